@@ -1,0 +1,100 @@
+//! Dense likelihood (eq. 7) by faer Cholesky: the O(n^3) reference path.
+
+use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::{Mat, Side};
+
+use crate::error::{Error, Result};
+use crate::kernel::StableSpline;
+use crate::likelihood::{Noise, Terms};
+use crate::okernel::cross_matrix_with;
+use crate::record::Record;
+use crate::scalar::Real;
+
+/// Largest n the dense path accepts (an n x n matrix of 8-byte floats: 8 n^2 bytes).
+pub const DENSE_MAX_SAMPLES: usize = 20_000;
+
+pub fn check_size(n: usize) -> Result<()> {
+    if n > DENSE_MAX_SAMPLES {
+        return Err(Error::TooLarge(format!(
+            "{n} samples is too many for method=\"dense\" (limit {DENSE_MAX_SAMPLES}, O(n^2) memory, O(n^3) time); \
+             use method=\"structured\" or method=\"auto\""
+        )));
+    }
+    Ok(())
+}
+
+/// The output kernel O1 (lam = 1) with its tangent matrices.
+fn output_kernel<T: Real>(k: &StableSpline<T>, rec: &Record) -> (Mat<f64>, Vec<Mat<f64>>) {
+    let split = |x: T| {
+        let mut d = [0.0; 4];
+        for (i, di) in d.iter_mut().enumerate().take(T::NT) {
+            *di = x.tan(i);
+        }
+        (x.val(), d)
+    };
+    let (o, mut tans) = cross_matrix_with::<T, 4>(k, &rec.input, &rec.t, &rec.input, &rec.t, split);
+    tans.truncate(T::NT);
+    (o, tans)
+}
+
+/// Q = y' (O1 + rho I)^-1 y and log det (O1 + rho I), with tangents.
+pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Result<Terms<T>> {
+    let n = rec.len();
+    check_size(n)?;
+    assert!(T::NT <= 4, "at most 4 tangents on the dense path");
+    let (mut sigma, dos) = output_kernel(k, rec);
+    let mut dbar_t = vec![0.0; T::NT];
+    let mut dbar_v = 0.0;
+    for i in 0..n {
+        dbar_v += sigma[(i, i)];
+        for (c, d) in dbar_t.iter_mut().zip(&dos) {
+            *c += d[(i, i)];
+        }
+    }
+    let dbar = T::with_tangents(dbar_v / n as f64, &dbar_t.iter().map(|x| x / n as f64).collect::<Vec<_>>());
+    let rho = noise.rho(dbar);
+    for i in 0..n {
+        sigma[(i, i)] += rho.val();
+    }
+    let llt = sigma.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
+    let l = llt.L();
+    let mut logdet = 0.0;
+    for i in 0..n {
+        let d = l[(i, i)];
+        if !(d > 0.0) || !d.is_finite() {
+            return Err(Error::NotPositiveDefinite { pivot: i, value: d * d });
+        }
+        logdet += 2.0 * d.ln();
+    }
+    let y = Mat::from_fn(n, 1, |i, _| rec.y[i]);
+    let alpha = llt.solve(&y);
+    let q: f64 = (0..n).map(|i| rec.y[i] * alpha[(i, 0)]).sum();
+    if T::NT == 0 {
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: alpha.col(0).iter().copied().collect() });
+    }
+    let inv = llt.inverse();
+    let tr_inv: f64 = (0..n).map(|i| inv[(i, i)]).sum();
+    let aa: f64 = (0..n).map(|i| alpha[(i, 0)] * alpha[(i, 0)]).sum();
+    let mut dq = vec![0.0; T::NT];
+    let mut dl = vec![0.0; T::NT];
+    for t in 0..T::NT {
+        let (mut quad, mut tr) = (0.0, 0.0);
+        let d = &dos[t];
+        for j in 0..n {
+            let aj = alpha[(j, 0)];
+            for i in 0..n {
+                let dij = d[(i, j)];
+                quad += alpha[(i, 0)] * dij * aj;
+                tr += inv[(i, j)] * dij;
+            }
+        }
+        let drho = rho.tan(t);
+        dq[t] = -(quad + drho * aa);
+        dl[t] = tr + drho * tr_inv;
+    }
+    Ok(Terms {
+        quad: T::with_tangents(q, &dq),
+        logdet: T::with_tangents(logdet, &dl),
+        alpha: alpha.col(0).iter().copied().collect(),
+    })
+}

@@ -1,0 +1,180 @@
+//! The stable-spline kernel of order q (paper eq. 10, method.md section 1) and
+//! its integrals K1, K2 (method.md section 2).
+//!
+//! k_q(a, b) = lam * sum_{h=0}^{q-1} gam_h exp(-beta (m_h max(a,b) + h min(a,b))),
+//! m_h = 2q - h - 1, gam_h = (-1)^(q+h-1) / (h! (2q-h-1)!). Everything here is
+//! at lam = 1: the scale is profiled out (method.md section 3).
+
+use crate::error::{Error, Result};
+use crate::scalar::{g1, g2, Real};
+
+/// Largest kernel order accepted (gam_h and the series below are checked to it).
+pub const MAX_ORDER: usize = 8;
+
+/// Below this value of (2q-1) beta b the S_h of method.md section 2 use their series.
+const SERIES_LIMIT: f64 = 0.5;
+
+fn factorial(k: usize) -> f64 {
+    (1..=k).map(|i| i as f64).product()
+}
+
+/// Stable-spline kernel of order `q` at decay rate `beta` (lam = 1).
+#[derive(Clone, Debug)]
+pub struct StableSpline<T: Real> {
+    pub q: usize,
+    pub beta: T,
+    /// gam_h, h = 0..q-1.
+    pub gam: Vec<f64>,
+    /// m_h = 2q - h - 1.
+    pub m: Vec<f64>,
+    /// Series coefficients of S_h (h >= 1): sum_k (-1)^k z^(k-1) (m_h^k - B'^k)/(k+1)!.
+    series: Vec<Vec<f64>>,
+}
+
+impl<T: Real> StableSpline<T> {
+    pub fn new(q: usize, beta: T) -> Result<Self> {
+        if q == 0 || q > MAX_ORDER {
+            return Err(Error::Input(format!(
+                "kernel order q must be between 1 and {MAX_ORDER}, got {q}"
+            )));
+        }
+        let b = beta.val();
+        if !(b.is_finite() && b > 0.0) {
+            return Err(Error::Input(format!("beta must be positive and finite, got {b}")));
+        }
+        let gam = (0..q)
+            .map(|h| {
+                let sign = if (q + h - 1) % 2 == 0 { 1.0 } else { -1.0 };
+                sign / (factorial(h) * factorial(2 * q - h - 1))
+            })
+            .collect();
+        let m: Vec<f64> = (0..q).map(|h| (2 * q - h - 1) as f64).collect();
+        let big_b = (2 * q - 1) as f64;
+        let series = (0..q)
+            .map(|h| {
+                if h == 0 {
+                    return Vec::new();
+                }
+                // 30 terms: (B' beta b)^k/(k+1)! with B' beta b < 0.5 is < 1e-40 by k = 30.
+                (1..=30)
+                    .map(|k: i32| {
+                        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                        sign * (m[h].powi(k) - big_b.powi(k)) / factorial(k as usize + 1)
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(Self { q, beta, gam, m, series })
+    }
+
+    /// B = beta (2q - 1): m_h + h = 2q - 1 for every h.
+    #[inline]
+    pub fn big_b(&self) -> T {
+        self.beta * (2 * self.q - 1) as f64
+    }
+
+    /// k(a, b) at lam = 1 for a, b >= 0.
+    pub fn k(&self, a: f64, b: f64) -> T {
+        let (hi, lo) = if a >= b { (a, b) } else { (b, a) };
+        let mut s = T::cst(0.0);
+        for h in 0..self.q {
+            s += (self.beta * -(self.m[h] * hi + h as f64 * lo)).exp() * self.gam[h];
+        }
+        s
+    }
+
+    /// phi_h(b) = int_0^b exp(-beta h x) dx.
+    #[inline]
+    pub fn phi(&self, h: usize, b: f64) -> T {
+        if h == 0 {
+            T::cst(b)
+        } else {
+            g1(self.beta * (h as f64 * b)) * b
+        }
+    }
+
+    /// S_h(b) of method.md section 2 (series for small beta b).
+    pub fn s_h(&self, h: usize, b: f64) -> T {
+        let big_b = (2 * self.q - 1) as f64;
+        if h == 0 {
+            return g2(self.beta * (big_b * b)) * (2.0 * b * b);
+        }
+        let z = self.beta * b;
+        if big_b * z.val() < SERIES_LIMIT {
+            let c = &self.series[h];
+            let mut acc = T::cst(c[c.len() - 1]);
+            for &ck in c.iter().rev().skip(1) {
+                acc = acc * z + ck;
+            }
+            acc * (2.0 * b * b / h as f64)
+        } else {
+            (g1(self.beta * (self.m[h] * b)) - g1(self.beta * (big_b * b))) * (2.0 * b / h as f64) / self.beta
+        }
+    }
+
+    /// K2(b, b) = int_0^b int_0^b k: the diagonal of the step output kernel.
+    pub fn k2_diag(&self, b: f64) -> T {
+        let mut s = T::cst(0.0);
+        for h in 0..self.q {
+            s += self.s_h(h, b) * self.gam[h];
+        }
+        s
+    }
+
+    /// K2(a, b) = int_0^a int_0^b k(x, y) dy dx for a, b >= 0 (zero if either is 0).
+    ///
+    /// Written without the 1/beta generators of the semiseparable form, so it
+    /// keeps full relative accuracy for small beta*a: the dense reference.
+    pub fn k2(&self, a: f64, b: f64) -> T {
+        let (hi, lo) = if a >= b { (a, b) } else { (b, a) };
+        if lo <= 0.0 {
+            return T::cst(0.0);
+        }
+        let mut s = T::cst(0.0);
+        let gap = hi - lo;
+        for h in 0..self.q {
+            let decay = (self.beta * -(self.m[h] * lo)).exp();
+            let tail = g1(self.beta * (self.m[h] * gap)) * gap;
+            s += (self.s_h(h, lo) + self.phi(h, lo) * decay * tail) * self.gam[h];
+        }
+        s
+    }
+
+    /// K1(t, a) = int_0^a k(t, x) dx: covariance of g(t) with a unit step response at lag a.
+    pub fn k1(&self, t: f64, a: f64) -> T {
+        if a <= 0.0 || t < 0.0 {
+            return T::cst(0.0);
+        }
+        let mut s = T::cst(0.0);
+        if t >= a {
+            for h in 0..self.q {
+                s += (self.beta * -(self.m[h] * t)).exp() * self.phi(h, a) * self.gam[h];
+            }
+        } else {
+            let eb = (self.big_b() * -t).exp();
+            let gap = a - t;
+            for h in 0..self.q {
+                let near = (self.beta * -(self.m[h] * t)).exp() * self.phi(h, t);
+                let far = eb * g1(self.beta * (self.m[h] * gap)) * gap;
+                s += (near + far) * self.gam[h];
+            }
+        }
+        s
+    }
+
+    /// F(b) of method.md section 2: the rate-0 right generator of K2.
+    pub fn f_gen(&self, b: f64) -> T {
+        let mut s = T::cst(0.0);
+        for h in 0..self.q {
+            let bm = self.beta * self.m[h];
+            s += (self.s_h(h, b) + (bm * -b).exp() * self.phi(h, b) / bm) * self.gam[h];
+        }
+        s
+    }
+
+    /// exp(-beta m_h b) G_h(b): the transported (bounded) right generator of rate beta m_h.
+    pub fn g_gen(&self, h: usize, b: f64) -> T {
+        let bm = self.beta * self.m[h];
+        -(bm * -b).exp() * self.phi(h, b) / bm * self.gam[h]
+    }
+}

@@ -1,0 +1,26 @@
+//! ctkrs: nonparametric continuous-time identification of linear systems with
+//! stable-spline kernels (Scandella, Mazzoleni, Formentin & Previdi,
+//! IFAC-PapersOnLine 54-7, 2021), with an O(n) structured likelihood.
+//!
+//! Layers, each depending only on those above it: [`scalar`] (forward-mode
+//! tangents), [`kernel`] (eq. 10 and its integrals), [`input`], [`record`],
+//! [`okernel`] (dense O), [`dense`] and [`structured`] (eq. 7),
+//! [`likelihood`], [`optimize`], [`response`], [`l1`]. The PyO3 bindings live
+//! in `python/` behind the `python` feature.
+
+pub mod error;
+pub mod scalar;
+pub mod kernel;
+pub mod input;
+pub mod record;
+pub mod okernel;
+pub mod likelihood;
+pub mod dense;
+pub mod structured;
+pub mod optimize;
+pub mod response;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use error::{Error, Result};

@@ -1,0 +1,109 @@
+//! The marginal likelihood (eq. 7) with lam profiled out (method.md section 3),
+//! on either path.
+//!
+//! Sigma = lam (O1 + rho I), rho = tau / lam, O1 = O at lam = 1. With
+//! Q = y' (O1 + rho I)^-1 y:  l = Q / lam + n ln lam + log det (O1 + rho I),
+//! minimised over lam by lam_hat = Q / n, giving
+//! l_p(beta, rho) = n + n ln(Q / n) + log det (O1 + rho I).
+
+use crate::error::{Error, Result};
+use crate::kernel::StableSpline;
+use crate::record::Record;
+use crate::scalar::Real;
+use crate::{dense, structured};
+
+/// Which linear algebra evaluates the likelihood.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// faer Cholesky of the n x n matrix: O(n^3) time, O(n^2) memory.
+    Dense,
+    /// The transported semiseparable sweep: O(n p^2) time, O(n p) memory.
+    Structured,
+}
+
+/// Below this many samples `auto` uses the dense path (measured: see README, "dense vs structured").
+pub const AUTO_DENSE_BELOW: usize = 300;
+
+impl Method {
+    /// Parse "dense" | "structured" | "auto" (auto resolved for `n` samples and this input).
+    pub fn parse(s: &str, n: usize, rec: &Record) -> Result<Self> {
+        match s {
+            "dense" => Ok(Method::Dense),
+            "structured" => {
+                structured::supports(&rec.input)?;
+                Ok(Method::Structured)
+            }
+            "auto" => Ok(if n >= AUTO_DENSE_BELOW && structured::supports(&rec.input).is_ok() {
+                Method::Structured
+            } else {
+                Method::Dense
+            }),
+            other => Err(Error::Input(format!(
+                "method must be \"dense\", \"structured\" or \"auto\", got {other:?}"
+            ))),
+        }
+    }
+}
+
+/// How the noise-to-scale ratio rho is given.
+#[derive(Clone, Copy, Debug)]
+pub enum Noise<T: Real> {
+    /// rho itself.
+    Rho(T),
+    /// rho = r * mean(diag O1): scale-free, used by the optimiser so that the
+    /// search box in r does not depend on the units of t and u.
+    Relative(T),
+}
+
+impl<T: Real> Noise<T> {
+    /// rho given the mean diagonal of O1.
+    #[inline]
+    pub fn rho(self, mean_diag: T) -> T {
+        match self {
+            Noise::Rho(rho) => rho,
+            Noise::Relative(r) => r * mean_diag,
+        }
+    }
+}
+
+/// The two data-dependent terms of eq. 7 at lam = 1, and alpha1 = (O1 + rho I)^-1 y.
+#[derive(Clone, Debug)]
+pub struct Terms<T: Real> {
+    pub quad: T,
+    pub logdet: T,
+    pub alpha: Vec<f64>,
+}
+
+/// Q, log det and alpha1 by the chosen method.
+pub fn terms<T: Real>(method: Method, k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Result<Terms<T>> {
+    let out = match method {
+        Method::Dense => dense::terms(k, rec, noise),
+        Method::Structured => structured::terms(k, rec, noise),
+    }?;
+    if !(out.quad.val() > 0.0 && out.quad.val().is_finite() && out.logdet.val().is_finite()) {
+        return Err(Error::Numerical(format!(
+            "likelihood terms not finite (Q = {:e}, log det = {:e}); the data or hyperparameters are degenerate",
+            out.quad.val(),
+            out.logdet.val()
+        )));
+    }
+    Ok(out)
+}
+
+/// Profiled cost l_p = n + n ln(Q/n) + log det (O1 + rho I).
+pub fn profiled<T: Real>(n: usize, t: &Terms<T>) -> T {
+    let nf = n as f64;
+    (t.quad / nf).ln() * nf + t.logdet + nf
+}
+
+/// Eq. 7 at given lam (tau = rho lam): Q / lam + n ln lam + log det (O1 + rho I).
+pub fn neg_log_likelihood(method: Method, q: usize, lam: f64, beta: f64, tau: f64, rec: &Record) -> Result<f64> {
+    for (name, v) in [("lam", lam), ("beta", beta), ("tau", tau)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Error::Input(format!("{name} must be positive and finite, got {v}")));
+        }
+    }
+    let k = StableSpline::new(q, beta)?;
+    let t = terms(method, &k, rec, Noise::Rho(tau / lam))?;
+    Ok(t.quad / lam + rec.len() as f64 * lam.ln() + t.logdet)
+}

@@ -1,0 +1,368 @@
+//! Hyperparameter search (method.md section 3): lam profiled out, (beta, r)
+//! optimised on a log scale by a box-constrained quasi-Newton method (BFGS
+//! with projected gradients and an Armijo line search) using the exact
+//! gradient, from the best points of a coarse grid; the order q is chosen
+//! over the candidates by the likelihood. Candidates and starts run in
+//! parallel (rayon).
+//!
+//! The noise ratio is searched as r = rho / mean(diag O1), which makes the
+//! search box independent of the units of t, u and y.
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::kernel::StableSpline;
+use crate::likelihood::{profiled, terms, Method, Noise};
+use crate::record::Record;
+use crate::scalar::{Dual, Real};
+
+/// Default lower bound of beta as a multiple of 1 / (record span).
+///
+/// Why a bound at all: on slow thermal records the profiled likelihood keeps
+/// improving as beta -> 0 and the extrapolated DC gain drifts (method.md
+/// section 3, "Real data warning"). Measured on the bundled TCLab record: see
+/// README, "Choice of the beta bound".
+pub const BETA_LO_SPAN: f64 = 1.0;
+/// Default upper bound of beta as a multiple of 1 / (median sample spacing).
+pub const BETA_HI_SPACING: f64 = 10.0;
+/// Default search box of r = rho / mean(diag O1).
+pub const R_BOUNDS: (f64, f64) = (1e-10, 1e2);
+
+#[derive(Clone, Debug)]
+pub struct Options {
+    pub orders: Vec<usize>,
+    pub method: Method,
+    /// (lo, hi) for beta; `None`: from the record (BETA_LO_SPAN, BETA_HI_SPACING).
+    pub beta_bounds: Option<(f64, f64)>,
+    pub r_bounds: (f64, f64),
+    /// Grid points in beta and in r for the starting points.
+    pub grid: (usize, usize),
+    /// Quasi-Newton runs per order, from the best distinct grid points.
+    pub starts: usize,
+    pub max_iter: usize,
+}
+
+impl Options {
+    pub fn new(orders: Vec<usize>, method: Method) -> Self {
+        Self { orders, method, beta_bounds: None, r_bounds: R_BOUNDS, grid: (6, 5), starts: 2, max_iter: 200 }
+    }
+}
+
+/// Which bounds the optimum of one order touches.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct AtBound {
+    pub beta_lower: bool,
+    pub beta_upper: bool,
+    pub r_lower: bool,
+    pub r_upper: bool,
+}
+
+impl AtBound {
+    pub fn any(&self) -> bool {
+        self.beta_lower || self.beta_upper || self.r_lower || self.r_upper
+    }
+}
+
+/// The optimum for one kernel order.
+#[derive(Clone, Debug)]
+pub struct OrderFit {
+    pub q: usize,
+    pub beta: f64,
+    /// r = rho / mean(diag O1) at the optimum.
+    pub r: f64,
+    /// Profiled cost l_p: eq. 7 at (lam_hat, tau_hat).
+    pub cost: f64,
+    pub converged: bool,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub at_bound: AtBound,
+    pub grad_norm: f64,
+}
+
+/// The identified hyperparameters and coefficients.
+#[derive(Clone, Debug)]
+pub struct Fit {
+    pub q: usize,
+    pub lam: f64,
+    pub beta: f64,
+    pub tau: f64,
+    pub rho: f64,
+    /// eq. 7 at the optimum.
+    pub neg_log_likelihood: f64,
+    /// c* = (O + tau I)^-1 y (eq. 5), in the record's (sorted) order.
+    pub c: Vec<f64>,
+    pub beta_bounds: (f64, f64),
+    pub r_bounds: (f64, f64),
+    pub per_order: Vec<OrderFit>,
+    pub method: Method,
+}
+
+impl Fit {
+    pub fn best(&self) -> &OrderFit {
+        self.per_order.iter().find(|o| o.q == self.q).expect("best order is among the candidates")
+    }
+}
+
+type D2 = Dual<2>;
+
+/// Profiled cost and gradient in (ln beta, ln r); +inf where the matrix is
+/// numerically not positive definite (never NaN).
+fn objective(method: Method, q: usize, rec: &Record, x: [f64; 2], grad: bool) -> (f64, [f64; 2]) {
+    let (beta, r) = (x[0].exp(), x[1].exp());
+    let eval = || -> Result<(f64, [f64; 2])> {
+        if grad {
+            let k = StableSpline::new(q, D2::var(beta, 0, beta))?;
+            let t = terms(method, &k, rec, Noise::Relative(D2::var(r, 1, r)))?;
+            let l = profiled(rec.len(), &t);
+            Ok((l.v, l.d))
+        } else {
+            let k = StableSpline::new(q, beta)?;
+            let t = terms(method, &k, rec, Noise::Relative(r))?;
+            Ok((profiled(rec.len(), &t), [0.0; 2]))
+        }
+    };
+    match eval() {
+        Ok((v, g)) if v.is_finite() && g.iter().all(|x| x.is_finite()) => (v, g),
+        _ => (f64::INFINITY, [0.0; 2]),
+    }
+}
+
+struct Minimum {
+    x: [f64; 2],
+    f: f64,
+    converged: bool,
+    iterations: usize,
+    evaluations: usize,
+    grad_norm: f64,
+}
+
+fn project(x: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> [f64; 2] {
+    [x[0].clamp(lo[0], hi[0]), x[1].clamp(lo[1], hi[1])]
+}
+
+/// Projected BFGS on a 2-D box.
+fn minimize(
+    f: impl Fn([f64; 2]) -> (f64, [f64; 2]),
+    x0: [f64; 2],
+    lo: [f64; 2],
+    hi: [f64; 2],
+    max_iter: usize,
+) -> Minimum {
+    let mut x = project(x0, lo, hi);
+    let (mut fx, mut g) = f(x);
+    let mut evals = 1;
+    let mut h = [[1.0, 0.0], [0.0, 1.0]];
+    let mut converged = false;
+    let mut pg_norm = f64::INFINITY;
+    let mut it = 0;
+    while it < max_iter && fx.is_finite() {
+        it += 1;
+        // Free variables: not pinned at a bound by an outward gradient.
+        let free = [0, 1].map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)));
+        let pg = [0, 1].map(|i| if free[i] { g[i] } else { 0.0 });
+        pg_norm = pg[0].abs().max(pg[1].abs());
+        if pg_norm <= 1e-7 * (1.0 + fx.abs()) {
+            converged = true;
+            break;
+        }
+        let mut d = [0, 1].map(|i| if free[i] { -(h[i][0] * pg[0] + h[i][1] * pg[1]) } else { 0.0 });
+        for i in 0..2 {
+            if !free[i] {
+                d[i] = 0.0;
+            }
+        }
+        if d[0] * g[0] + d[1] * g[1] >= 0.0 {
+            h = [[1.0, 0.0], [0.0, 1.0]];
+            d = [-pg[0], -pg[1]];
+        }
+        // Cap the step at a factor e^3 in beta or r.
+        let dn = d[0].abs().max(d[1].abs());
+        if dn > 3.0 {
+            d = [d[0] * 3.0 / dn, d[1] * 3.0 / dn];
+        }
+        let mut t = 1.0;
+        let mut accepted = None;
+        for _ in 0..40 {
+            let xn = project([x[0] + t * d[0], x[1] + t * d[1]], lo, hi);
+            let (fn_, gn) = f(xn);
+            evals += 1;
+            let decrease = g[0] * (xn[0] - x[0]) + g[1] * (xn[1] - x[1]);
+            if fn_.is_finite() && fn_ <= fx + 1e-4 * decrease {
+                accepted = Some((xn, fn_, gn));
+                break;
+            }
+            t *= 0.5;
+        }
+        let Some((xn, fn_, gn)) = accepted else {
+            // No decrease along a descent direction: at a minimum to working precision.
+            converged = pg_norm <= 1e-3 * (1.0 + fx.abs());
+            break;
+        };
+        let s = [xn[0] - x[0], xn[1] - x[1]];
+        let yv = [gn[0] - g[0], gn[1] - g[1]];
+        let sy = s[0] * yv[0] + s[1] * yv[1];
+        let small_step = s[0].abs().max(s[1].abs()) < 1e-10;
+        let small_change = (fx - fn_).abs() <= 1e-14 * (1.0 + fx.abs());
+        x = xn;
+        fx = fn_;
+        g = gn;
+        if small_step || small_change {
+            let free = [0, 1].map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)));
+            let pg = [0, 1].map(|i| if free[i] { g[i] } else { 0.0 });
+            pg_norm = pg[0].abs().max(pg[1].abs());
+            converged = pg_norm <= 1e-3 * (1.0 + fx.abs());
+            break;
+        }
+        if sy > 1e-12 * (s[0] * s[0] + s[1] * s[1]).sqrt() * (yv[0] * yv[0] + yv[1] * yv[1]).sqrt() {
+            // BFGS update of the inverse Hessian: H <- (I - rho s y') H (I - rho y s') + rho s s'.
+            let rho = 1.0 / sy;
+            let hy = [h[0][0] * yv[0] + h[0][1] * yv[1], h[1][0] * yv[0] + h[1][1] * yv[1]];
+            let yhy = yv[0] * hy[0] + yv[1] * hy[1];
+            for i in 0..2 {
+                for j in 0..2 {
+                    h[i][j] += -rho * (hy[i] * s[j] + s[i] * hy[j]) + (rho * rho * yhy + rho) * s[i] * s[j];
+                }
+            }
+        }
+    }
+    Minimum { x, f: fx, converged, iterations: it, evaluations: evals, grad_norm: pg_norm }
+}
+
+/// Geometric grid of `k` points on [lo, hi] in log space.
+fn grid(lo: f64, hi: f64, k: usize) -> Vec<f64> {
+    if k <= 1 {
+        return vec![0.5 * (lo + hi)];
+    }
+    (0..k).map(|i| lo + (hi - lo) * i as f64 / (k - 1) as f64).collect()
+}
+
+fn check_options(opts: &Options, rec: &Record) -> Result<((f64, f64), (f64, f64))> {
+    if opts.orders.is_empty() {
+        return Err(Error::Input("orders is empty; pass at least one kernel order, e.g. orders=(1, 2, 3)".into()));
+    }
+    let beta_bounds = match opts.beta_bounds {
+        Some(b) => b,
+        None => (BETA_LO_SPAN / rec.span(), BETA_HI_SPACING / rec.median_spacing()),
+    };
+    for (name, (lo, hi)) in [("beta_bounds", beta_bounds), ("r_bounds", opts.r_bounds)] {
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+            return Err(Error::Input(format!("{name} must satisfy 0 < lo < hi < inf, got ({lo}, {hi})")));
+        }
+    }
+    Ok((beta_bounds, opts.r_bounds))
+}
+
+/// Identify (q, lam, beta, tau) and c for a record (method.md section 3).
+pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
+    let (beta_bounds, r_bounds) = check_options(opts, rec)?;
+    for &q in &opts.orders {
+        StableSpline::new(q, 1.0)?;
+    }
+    if opts.method == Method::Dense {
+        crate::dense::check_size(rec.len())?;
+    }
+    let lo = [beta_bounds.0.ln(), r_bounds.0.ln()];
+    let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];
+    let bgrid = grid(lo[0], hi[0], opts.grid.0);
+    let rgrid = grid(lo[1], hi[1], opts.grid.1);
+    let mut points: Vec<(usize, [f64; 2])> = Vec::new();
+    for &q in &opts.orders {
+        for &b in &bgrid {
+            points.extend(rgrid.iter().map(|&r| (q, [b, r])));
+        }
+    }
+    let values: Vec<f64> =
+        points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, x, false).0).collect();
+    // Best distinct grid points per order as starts.
+    let mut runs = Vec::new();
+    for &q in &opts.orders {
+        let mut cand: Vec<(f64, [f64; 2])> = points
+            .iter()
+            .zip(&values)
+            .filter(|((pq, _), v)| *pq == q && v.is_finite())
+            .map(|((_, x), &v)| (v, *x))
+            .collect();
+        cand.sort_by(|a, b| a.0.total_cmp(&b.0));
+        runs.extend(cand.into_iter().take(opts.starts.max(1)).map(|(_, x)| (q, x)));
+    }
+    if runs.is_empty() {
+        return Err(Error::Numerical(
+            "the likelihood is not finite anywhere on the search grid: the output kernel is numerically singular \
+             for every hyperparameter tried (check for a constant or degenerate record)"
+                .into(),
+        ));
+    }
+    let minima: Vec<(usize, Minimum)> = runs
+        .par_iter()
+        .map(|&(q, x0)| (q, minimize(|x| objective(opts.method, q, rec, x, true), x0, lo, hi, opts.max_iter)))
+        .collect();
+    let mut per_order: Vec<OrderFit> = Vec::new();
+    for &q in &opts.orders {
+        let best = minima
+            .iter()
+            .filter(|(mq, m)| *mq == q && m.f.is_finite())
+            .min_by(|a, b| a.1.f.total_cmp(&b.1.f));
+        if let Some((_, m)) = best {
+            let tol = 1e-6;
+            per_order.push(OrderFit {
+                q,
+                beta: m.x[0].exp(),
+                r: m.x[1].exp(),
+                cost: m.f,
+                converged: m.converged,
+                iterations: m.iterations,
+                evaluations: m.evaluations,
+                grad_norm: m.grad_norm,
+                at_bound: AtBound {
+                    beta_lower: m.x[0] <= lo[0] + tol,
+                    beta_upper: m.x[0] >= hi[0] - tol,
+                    r_lower: m.x[1] <= lo[1] + tol,
+                    r_upper: m.x[1] >= hi[1] - tol,
+                },
+            });
+        }
+    }
+    let best = per_order
+        .iter()
+        .min_by(|a, b| a.cost.total_cmp(&b.cost))
+        .ok_or_else(|| Error::Convergence("no kernel order reached a finite likelihood".into()))?
+        .clone();
+    finish(rec, opts.method, &best, per_order, beta_bounds, r_bounds)
+}
+
+/// lam_hat, tau_hat and c* at the chosen optimum.
+fn finish(
+    rec: &Record,
+    method: Method,
+    best: &OrderFit,
+    per_order: Vec<OrderFit>,
+    beta_bounds: (f64, f64),
+    r_bounds: (f64, f64),
+) -> Result<Fit> {
+    let k = StableSpline::new(best.q, best.beta)?;
+    let n = rec.len();
+    let t = terms(method, &k, rec, Noise::Relative(best.r))?;
+    let mean_diag = mean_diag_o1(&k, rec);
+    let lam = t.quad.val() / n as f64;
+    let rho = best.r * mean_diag;
+    let c: Vec<f64> = t.alpha.iter().map(|a| a / lam).collect();
+    Ok(Fit {
+        q: best.q,
+        lam,
+        beta: best.beta,
+        tau: rho * lam,
+        rho,
+        neg_log_likelihood: profiled(n, &t),
+        c,
+        beta_bounds,
+        r_bounds,
+        per_order,
+        method,
+    })
+}
+
+/// mean(diag O1), the scale of r.
+pub fn mean_diag_o1(k: &StableSpline<f64>, rec: &Record) -> f64 {
+    let s: f64 = rec.t.iter().map(|&t| crate::okernel::cross(k, &rec.input, t, &rec.input, t)).sum();
+    s / rec.len() as f64
+}

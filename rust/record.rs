@@ -1,0 +1,86 @@
+//! A validated identification record: samples sorted by time, only those
+//! after the input starts (earlier ones carry no information about g).
+
+use crate::error::{Error, Result};
+use crate::input::Excitation;
+
+/// Fewest informative samples accepted.
+pub const MIN_SAMPLES: usize = 3;
+
+#[derive(Clone, Debug)]
+pub struct Record {
+    /// Sample times, sorted ascending, all after `input.start()`.
+    pub t: Vec<f64>,
+    /// Outputs (baseline already removed), in the order of `t`.
+    pub y: Vec<f64>,
+    pub input: Excitation,
+}
+
+impl Record {
+    /// Validate, sort (stable, so repeated times keep their order) and drop
+    /// samples at or before the input start.
+    pub fn new(t: &[f64], y: &[f64], input: Excitation) -> Result<Self> {
+        check_samples(t, y)?;
+        let start = input.start();
+        let mut idx: Vec<usize> = (0..t.len()).filter(|&i| t[i] > start).collect();
+        if idx.len() < MIN_SAMPLES {
+            return Err(Error::Input(format!(
+                "only {} of {} samples lie after the input starts at t = {start}; at least {MIN_SAMPLES} are needed \
+                 (check the input time and the time column)",
+                idx.len(),
+                t.len()
+            )));
+        }
+        idx.sort_by(|&i, &j| t[i].total_cmp(&t[j]));
+        Ok(Self { t: idx.iter().map(|&i| t[i]).collect(), y: idx.iter().map(|&i| y[i]).collect(), input })
+    }
+
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    /// Time from the input start to the last sample.
+    pub fn span(&self) -> f64 {
+        self.t[self.t.len() - 1] - self.input.start()
+    }
+
+    /// Median positive spacing between samples (the sampling period of a uniform record).
+    pub fn median_spacing(&self) -> f64 {
+        let mut d: Vec<f64> = self.t.windows(2).map(|w| w[1] - w[0]).filter(|&d| d > 0.0).collect();
+        if d.is_empty() {
+            return self.span();
+        }
+        let mid = d.len() / 2;
+        *d.select_nth_unstable_by(mid, f64::total_cmp).1
+    }
+}
+
+/// Lengths equal, non-empty, finite.
+pub fn check_samples(t: &[f64], y: &[f64]) -> Result<()> {
+    if t.len() != y.len() {
+        return Err(Error::Input(format!(
+            "t has {} samples but y has {}; pass arrays of equal length",
+            t.len(),
+            y.len()
+        )));
+    }
+    if t.is_empty() {
+        return Err(Error::Input("t and y are empty; pass at least 3 samples after the input starts".into()));
+    }
+    check_finite("t", t)?;
+    check_finite("y", y)
+}
+
+pub fn check_finite(name: &str, x: &[f64]) -> Result<()> {
+    if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+        return Err(Error::Input(format!(
+            "{name}[{i}] = {} is not finite; remove or interpolate NaN/inf samples",
+            x[i]
+        )));
+    }
+    Ok(())
+}

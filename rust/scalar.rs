@@ -1,0 +1,305 @@
+//! Forward-mode automatic differentiation for the hyperparameter gradient.
+//!
+//! Every kernel formula is written once, generic over [`Real`]: with `f64` it
+//! gives values, with [`Dual`] it also carries exact tangents (with respect to
+//! `ln beta` and `ln r`, method.md section 3 "Gradients"). Special functions
+//! whose derivative would cancel catastrophically under the quotient rule are
+//! primitives with analytic derivatives ([`Real::chain`]).
+
+use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
+
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + std::fmt::Debug
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+{
+    fn cst(x: f64) -> Self;
+    fn val(self) -> f64;
+    fn exp(self) -> Self;
+    fn ln(self) -> Self;
+    /// `f(self)` given the value `f` and derivative `df` of `f` at `self.val()`.
+    fn chain(self, f: f64, df: f64) -> Self;
+    /// Number of tangent components carried.
+    const NT: usize;
+    /// Tangent component `i` (< `NT`).
+    fn tan(self, i: usize) -> f64;
+    /// A value with the given tangents.
+    fn with_tangents(v: f64, d: &[f64]) -> Self;
+}
+
+impl Real for f64 {
+    #[inline]
+    fn cst(x: f64) -> Self {
+        x
+    }
+    #[inline]
+    fn val(self) -> f64 {
+        self
+    }
+    #[inline]
+    fn exp(self) -> Self {
+        f64::exp(self)
+    }
+    #[inline]
+    fn ln(self) -> Self {
+        f64::ln(self)
+    }
+    #[inline]
+    fn chain(self, f: f64, _df: f64) -> Self {
+        f
+    }
+    const NT: usize = 0;
+    #[inline]
+    fn tan(self, _i: usize) -> f64 {
+        0.0
+    }
+    #[inline]
+    fn with_tangents(v: f64, _d: &[f64]) -> Self {
+        v
+    }
+}
+
+/// A value with `N` tangent components.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dual<const N: usize> {
+    pub v: f64,
+    pub d: [f64; N],
+}
+
+impl<const N: usize> Dual<N> {
+    /// The `i`-th independent variable with value `v` and tangent `dv`.
+    pub fn var(v: f64, i: usize, dv: f64) -> Self {
+        let mut d = [0.0; N];
+        d[i] = dv;
+        Self { v, d }
+    }
+    #[inline]
+    fn map(self, f: f64, df: f64) -> Self {
+        let mut d = self.d;
+        for x in &mut d {
+            *x *= df;
+        }
+        Self { v: f, d }
+    }
+}
+
+impl<const N: usize> Real for Dual<N> {
+    #[inline]
+    fn cst(x: f64) -> Self {
+        Self { v: x, d: [0.0; N] }
+    }
+    #[inline]
+    fn val(self) -> f64 {
+        self.v
+    }
+    #[inline]
+    fn exp(self) -> Self {
+        let e = self.v.exp();
+        self.map(e, e)
+    }
+    #[inline]
+    fn ln(self) -> Self {
+        self.map(self.v.ln(), 1.0 / self.v)
+    }
+    #[inline]
+    fn chain(self, f: f64, df: f64) -> Self {
+        self.map(f, df)
+    }
+    const NT: usize = N;
+    #[inline]
+    fn tan(self, i: usize) -> f64 {
+        self.d[i]
+    }
+    #[inline]
+    fn with_tangents(v: f64, d: &[f64]) -> Self {
+        let mut t = [0.0; N];
+        t.copy_from_slice(d);
+        Self { v, d: t }
+    }
+}
+
+impl<const N: usize> Add for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn add(mut self, o: Self) -> Self {
+        self.v += o.v;
+        for i in 0..N {
+            self.d[i] += o.d[i];
+        }
+        self
+    }
+}
+impl<const N: usize> Sub for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn sub(mut self, o: Self) -> Self {
+        self.v -= o.v;
+        for i in 0..N {
+            self.d[i] -= o.d[i];
+        }
+        self
+    }
+}
+impl<const N: usize> Mul for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn mul(self, o: Self) -> Self {
+        let mut d = [0.0; N];
+        for i in 0..N {
+            d[i] = self.v * o.d[i] + o.v * self.d[i];
+        }
+        Self { v: self.v * o.v, d }
+    }
+}
+impl<const N: usize> Div for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn div(self, o: Self) -> Self {
+        let inv = 1.0 / o.v;
+        let v = self.v * inv;
+        let mut d = [0.0; N];
+        for i in 0..N {
+            d[i] = (self.d[i] - v * o.d[i]) * inv;
+        }
+        Self { v, d }
+    }
+}
+impl<const N: usize> Neg for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn neg(self) -> Self {
+        self * -1.0
+    }
+}
+impl<const N: usize> Add<f64> for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn add(mut self, o: f64) -> Self {
+        self.v += o;
+        self
+    }
+}
+impl<const N: usize> Sub<f64> for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn sub(mut self, o: f64) -> Self {
+        self.v -= o;
+        self
+    }
+}
+impl<const N: usize> Mul<f64> for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn mul(mut self, o: f64) -> Self {
+        self.v *= o;
+        for x in &mut self.d {
+            *x *= o;
+        }
+        self
+    }
+}
+impl<const N: usize> Div<f64> for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn div(self, o: f64) -> Self {
+        self * (1.0 / o)
+    }
+}
+impl<const N: usize> AddAssign for Dual<N> {
+    #[inline]
+    fn add_assign(&mut self, o: Self) {
+        *self = *self + o;
+    }
+}
+impl<const N: usize> SubAssign for Dual<N> {
+    #[inline]
+    fn sub_assign(&mut self, o: Self) {
+        *self = *self - o;
+    }
+}
+impl<const N: usize> MulAssign for Dual<N> {
+    #[inline]
+    fn mul_assign(&mut self, o: Self) {
+        *self = *self * o;
+    }
+}
+
+/// `f_k(x) = int_0^1 s^(k-1) exp(-x s) ds` for x >= 0 (k >= 1).
+///
+/// f_1(x) = (1 - e^-x)/x, f_2(x) = (1 - e^-x (1 + x))/x^2, ...: the closed
+/// forms cancel for small x, so a series is used below x = 2.
+pub fn fk(k: u32, x: f64) -> f64 {
+    if x < 2.0 {
+        // sum_j (-x)^j / (j! (j + k)); 40 terms reach 2^40/40! ~ 1e-36.
+        let mut term = 1.0;
+        let mut sum = 1.0 / k as f64;
+        for j in 1..40u32 {
+            term *= -x / j as f64;
+            let t = term / (j + k) as f64;
+            sum += t;
+            if t.abs() < 1e-18 * sum.abs() {
+                break;
+            }
+        }
+        sum
+    } else {
+        // Integration by parts: f_k = ((k-1) f_{k-1} - e^-x) / x, f_1 = -expm1(-x)/x.
+        let e = (-x).exp();
+        let mut f = -(-x).exp_m1() / x;
+        for j in 2..=k {
+            f = ((j - 1) as f64 * f - e) / x;
+        }
+        f
+    }
+}
+
+/// `f_1` on [`Real`]: (1 - e^-x)/x with exact tangent -f_2.
+#[inline]
+pub fn g1<T: Real>(x: T) -> T {
+    let xv = x.val();
+    x.chain(fk(1, xv), -fk(2, xv))
+}
+
+/// `f_2` on [`Real`] with exact tangent -f_3.
+#[inline]
+pub fn g2<T: Real>(x: T) -> T {
+    let xv = x.val();
+    x.chain(fk(2, xv), -fk(3, xv))
+}
+
+/// Neumaier-compensated sum, for likelihood accumulations over 1e6+ terms.
+#[derive(Clone, Copy, Default, Debug)]
+pub struct KahanSum {
+    sum: f64,
+    comp: f64,
+}
+
+impl KahanSum {
+    #[inline]
+    pub fn add(&mut self, x: f64) {
+        let t = self.sum + x;
+        if self.sum.abs() >= x.abs() {
+            self.comp += (self.sum - t) + x;
+        } else {
+            self.comp += (x - t) + self.sum;
+        }
+        self.sum = t;
+    }
+    #[inline]
+    pub fn value(&self) -> f64 {
+        self.sum + self.comp
+    }
+}

@@ -1,0 +1,73 @@
+//! method.md section 7 test vectors, and dense vs structured agreement.
+
+use ctkrs::input::Excitation;
+use ctkrs::kernel::StableSpline;
+use ctkrs::likelihood::{neg_log_likelihood, Method};
+use ctkrs::okernel::cross;
+use ctkrs::record::Record;
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs()
+}
+
+#[test]
+fn output_kernel_vectors() {
+    // q, a, b, O(a,b), O(a,a) at lam = 1.3, beta = 0.7, unit step at 0.
+    let cases = [
+        (1, 0.5, 2.0, 6.836250353385704e-01, 2.582547042598283e-01),
+        (1, 3.0, 40.0, 3.974096402876977e+00, 3.291839159757073e+00),
+        (2, 0.5, 2.0, 1.332151971198293e-01, 6.513860048696217e-02),
+        (2, 0.01, 0.02, 8.531328418332900e-05, 4.288097675695050e-05),
+        (3, 0.5, 2.0, 1.168668154710464e-02, 7.188387848668716e-03),
+        (3, 1.0, 1.0, 1.428893093527310e-02, 1.428893093527310e-02),
+        (4, 3.0, 40.0, 8.379858754541322e-04, 8.376694938720851e-04),
+        (4, 0.01, 0.02, 9.946363653724191e-07, 5.034121576040694e-07),
+    ];
+    let step = Excitation::step(0.0, 1.0).unwrap();
+    for (q, a, b, oab, oaa) in cases {
+        let k = StableSpline::new(q, 0.7).unwrap();
+        let lam = 1.3;
+        let got_ab = lam * cross(&k, &step, a, &step, b);
+        let got_ba = lam * cross(&k, &step, b, &step, a);
+        let got_aa = lam * cross(&k, &step, a, &step, a);
+        let diag = lam * k.k2_diag(a);
+        assert!(rel(got_ab, oab) < 1e-12, "q={q} O({a},{b}) = {got_ab:e}, want {oab:e}");
+        assert_eq!(got_ab, got_ba, "symmetry");
+        assert!(rel(got_aa, oaa) < 1e-12, "q={q} O({a},{a}) = {got_aa:e}, want {oaa:e}");
+        assert!(rel(diag, oaa) < 1e-12);
+        // Semiseparable generators reproduce the same entry (a <= b here).
+        let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+        let mut gen = k.f_gen(lo);
+        for h in 0..q {
+            gen += (-0.7 * k.m[h] * (hi - lo)).exp() * k.g_gen(h, lo);
+        }
+        assert!(rel(lam * gen, oab) < 1e-10, "q={q} generators {:e} vs {oab:e}", lam * gen);
+    }
+}
+
+fn likelihood_data() -> (Vec<f64>, Vec<f64>) {
+    let a: Vec<f64> = (0..40).map(|i| 0.05 + (5.0 - 0.05) * i as f64 / 39.0).collect();
+    let y = a.iter().map(|&a| 1.0 - (-a).exp() * (2.0 * a).cos() + 0.05 * (17.0 * a).sin()).collect();
+    (a, y)
+}
+
+#[test]
+fn likelihood_vectors_both_paths() {
+    let cases = [
+        (1, 2.0, 0.9, 1e-2, -1.509017243184e+02),
+        (1, 50.0, 3.0, 1e-4, 6.037497086018e+01),
+        (2, 2.0, 0.9, 1e-2, -1.304424771641e+02),
+        (2, 50.0, 3.0, 1e-4, 2.651707739784e+03),
+        (3, 2.0, 0.9, 1e-2, -7.135057702472e+01),
+        (3, 50.0, 3.0, 1e-4, 5.732910309871e+03),
+    ];
+    let (t, y) = likelihood_data();
+    let rec = Record::new(&t, &y, Excitation::step(0.0, 1.0).unwrap()).unwrap();
+    for (q, lam, beta, tau, want) in cases {
+        for method in [Method::Dense, Method::Structured] {
+            let got = neg_log_likelihood(method, q, lam, beta, tau, &rec).unwrap();
+            // The issue asks for 1e-9; the tau = 1e-4 cases have a condition number ~1e7.
+            assert!(rel(got, want) < 1e-9, "{method:?} q={q}: {got:.12e} vs {want:.12e}");
+        }
+    }
+}
