@@ -6,7 +6,7 @@ use faer::{Mat, Side};
 use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
 use crate::likelihood::{Noise, Terms};
-use crate::okernel::cross_matrix_with;
+use crate::okernel::output_kernel_with;
 use crate::record::Record;
 use crate::scalar::Real;
 
@@ -23,26 +23,11 @@ pub fn check_size(n: usize) -> Result<()> {
     Ok(())
 }
 
-/// The output kernel O1 (lam = 1) with its tangent matrices.
-fn output_kernel<T: Real>(k: &StableSpline<T>, rec: &Record) -> (Mat<f64>, Vec<Mat<f64>>) {
-    let split = |x: T| {
-        let mut d = [0.0; 4];
-        for (i, di) in d.iter_mut().enumerate().take(T::NT) {
-            *di = x.tan(i);
-        }
-        (x.val(), d)
-    };
-    let (o, mut tans) = cross_matrix_with::<T, 4>(k, &rec.input, &rec.t, &rec.input, &rec.t, split);
-    tans.truncate(T::NT);
-    (o, tans)
-}
-
 /// Q = y' (O1 + rho I)^-1 y and log det (O1 + rho I), with tangents.
 pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Result<Terms<T>> {
     let n = rec.len();
     check_size(n)?;
-    assert!(T::NT <= 4, "at most 4 tangents on the dense path");
-    let (mut sigma, dos) = output_kernel(k, rec);
+    let (mut sigma, dos) = output_kernel_with(k, &rec.input, &rec.t);
     let mut dbar_t = vec![0.0; T::NT];
     let mut dbar_v = 0.0;
     for i in 0..n {

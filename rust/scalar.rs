@@ -240,19 +240,19 @@ impl<const N: usize> MulAssign for Dual<N> {
 /// `f_k(x) = int_0^1 s^(k-1) exp(-x s) ds` for x >= 0 (k >= 1).
 ///
 /// f_1(x) = (1 - e^-x)/x, f_2(x) = (1 - e^-x (1 + x))/x^2, ...: the closed
-/// forms cancel for small x, so a series is used below x = 2.
+/// forms cancel for small x, so a series is used below x = 0.5 (where the
+/// closed form loses at most a factor ~10 to cancellation).
 pub fn fk(k: u32, x: f64) -> f64 {
-    if x < 2.0 {
-        // sum_j (-x)^j / (j! (j + k)); 40 terms reach 2^40/40! ~ 1e-36.
+    if k == 1 && x > 0.0 {
+        return -(-x).exp_m1() / x;
+    }
+    if x < 0.5 {
+        // sum_j (-x)^j / (j! (j + k)); 0.5^18/18! ~ 6e-22.
         let mut term = 1.0;
         let mut sum = 1.0 / k as f64;
-        for j in 1..40u32 {
+        for j in 1..18u32 {
             term *= -x / j as f64;
-            let t = term / (j + k) as f64;
-            sum += t;
-            if t.abs() < 1e-18 * sum.abs() {
-                break;
-            }
+            sum += term / (j + k) as f64;
         }
         sum
     } else {
@@ -270,14 +270,16 @@ pub fn fk(k: u32, x: f64) -> f64 {
 #[inline]
 pub fn g1<T: Real>(x: T) -> T {
     let xv = x.val();
-    x.chain(fk(1, xv), -fk(2, xv))
+    let df = if T::NT == 0 { 0.0 } else { -fk(2, xv) };
+    x.chain(fk(1, xv), df)
 }
 
 /// `f_2` on [`Real`] with exact tangent -f_3.
 #[inline]
 pub fn g2<T: Real>(x: T) -> T {
     let xv = x.val();
-    x.chain(fk(2, xv), -fk(3, xv))
+    let df = if T::NT == 0 { 0.0 } else { -fk(3, xv) };
+    x.chain(fk(2, xv), df)
 }
 
 /// Neumaier-compensated sum, for likelihood accumulations over 1e6+ terms.

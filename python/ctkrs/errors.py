@@ -11,6 +11,8 @@ __all__ = [
     "CtkrsError",
     "InputError",
     "NumericalError",
+    "ConvergenceError",
+    "TooLargeError",
     "ConvergenceWarning",
     "BoundWarning",
     "ModelFileError",
@@ -27,6 +29,14 @@ class InputError(CtkrsError, ValueError):
 
 class NumericalError(CtkrsError, ArithmeticError):
     """Ill-conditioning, loss of positive definiteness or non-convergence."""
+
+
+class ConvergenceError(NumericalError):
+    """An iterative solver (optimiser, LP) failed to converge."""
+
+
+class TooLargeError(InputError):
+    """The problem is too large for the requested algorithm; the message names the one to use."""
 
 
 class ModelFileError(CtkrsError, OSError):

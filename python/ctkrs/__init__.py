@@ -1,0 +1,42 @@
+"""ctkrs: nonparametric continuous-time identification of linear systems.
+
+A Gaussian-process (stable-spline kernel) estimate of the impulse response,
+hyperparameters by the marginal likelihood, the transfer function in closed
+form, a rational model by Pade and balanced reduction (Scandella et al.,
+IFAC-PapersOnLine 54-7, 2021). The likelihood runs in O(n) for long records.
+"""
+
+from ._core import __version__
+from .errors import (
+    BoundWarning,
+    ConvergenceError,
+    ConvergenceWarning,
+    CtkrsError,
+    InputError,
+    ModelFileError,
+    NumericalError,
+    TooLargeError,
+)
+from .identify import fit_index, identify, neg_log_likelihood
+from .inputs import Impulse, PiecewiseConstant, Step
+from .model import KernelModel, load
+
+__all__ = [
+    "__version__",
+    "Step",
+    "Impulse",
+    "PiecewiseConstant",
+    "identify",
+    "neg_log_likelihood",
+    "fit_index",
+    "KernelModel",
+    "load",
+    "CtkrsError",
+    "InputError",
+    "NumericalError",
+    "ConvergenceError",
+    "TooLargeError",
+    "ModelFileError",
+    "ConvergenceWarning",
+    "BoundWarning",
+]

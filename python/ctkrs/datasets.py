@@ -1,0 +1,79 @@
+"""Bundled real records (with their licence notices in ``ctkrs/data``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+
+from .inputs import Input, PiecewiseConstant, Step
+
+__all__ = ["Record", "tclab_step", "daisy_heating"]
+
+
+@dataclass(frozen=True)
+class Record:
+    """A measured record: times, output, the input that produced it, and provenance."""
+
+    name: str
+    t: np.ndarray
+    y: np.ndarray
+    input: Input
+    time_unit: str
+    output_unit: str
+    input_unit: str
+    source: str
+
+
+def _text(*parts: str) -> str:
+    return resources.files("ctkrs").joinpath("data", *parts).read_text(encoding="utf-8")
+
+
+def tclab_step() -> Record:
+    """TCLab heater step test (J. Kantor, MIT licence): heater Q1 0 -> 100 at t = 0, sensor T1.
+
+    Published model of this file: G(s) = 0.31 / ((16 s + 1)(135 s + 1)) deg C per unit Q1.
+    """
+    import csv
+    import io
+
+    rows = list(csv.DictReader(io.StringIO(_text("tclab_step", "step_test_data.csv"))))
+    t = np.array([float(r["Time"]) for r in rows])
+    y = np.array([float(r["T1"]) for r in rows])
+    return Record(
+        name="TCLab heater step test",
+        t=t,
+        y=y,
+        input=Step(0.0, 100.0),
+        time_unit="s",
+        output_unit="degC",
+        input_unit="% heater (Q1)",
+        source="github.com/jckantor/TCLab notebooks/step_test_data.csv (MIT licence, (c) 2018 Jeffrey Kantor)",
+    )
+
+
+def daisy_heating() -> Record:
+    """DaISy 99-001 heating system (research use; cite DaISy and Dullerud & Smith 1996).
+
+    Lamp voltage u [V] (piecewise constant, 6 V before t = 0), plate temperature y [deg C], Ts = 2 s.
+    """
+    data = np.loadtxt(io_lines(_text("daisy_heating", "heating_system.dat")))
+    t, u, y = data[:, 0], data[:, 1], data[:, 2]
+    change = np.flatnonzero(np.diff(u) != 0) + 1
+    times = np.concatenate([[t[0]], t[change]])
+    values = np.concatenate([[u[0]], u[change]])
+    return Record(
+        name="DaISy heating system",
+        t=t,
+        y=y,
+        input=PiecewiseConstant(times, values, initial=6.0),
+        time_unit="s",
+        output_unit="degC",
+        input_unit="V",
+        source="DaISy 99-001 (KU Leuven), contributed by R. Smith; research use with attribution",
+    )
+
+
+def io_lines(text: str) -> list[str]:
+    return [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith(("%", "#"))]

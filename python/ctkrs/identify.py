@@ -1,0 +1,155 @@
+"""Identification: validation, baseline, and the Rust core's hyperparameter search.
+
+The cost is the negative log marginal likelihood (paper eq. 7) with the scale
+lam profiled out (method.md section 3); (beta, tau/lam) are optimised on a log
+scale for each kernel order q in ``orders`` and the order with the lowest cost
+is kept.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from . import _core
+from . import _validate as v
+from .errors import BoundWarning, ConvergenceWarning, InputError
+from .inputs import Input, Step
+from .model import KernelModel
+
+__all__ = ["identify", "neg_log_likelihood", "fit_index"]
+
+
+def fit_index(y_hat: Any, y: Any) -> float:
+    """FIT = 100 (1 - ||y_hat - y|| / ||y - mean(y)||) in percent (paper eq. 27)."""
+    y_hat, y = v.array1("y_hat", y_hat), v.array1("y", y)
+    if y_hat.shape != y.shape:
+        raise InputError(f"y_hat has {y_hat.size} samples but y has {y.size}")
+    spread = np.linalg.norm(y - y.mean())
+    if spread == 0:
+        raise InputError("y is constant: FIT (eq. 27) is undefined")
+    return float(100.0 * (1.0 - np.linalg.norm(y_hat - y) / spread))
+
+
+def neg_log_likelihood(
+    t: Any, y: Any, input: Input, *, order: int, lam: float, beta: float, tau: float, method: str = "auto"
+) -> float:
+    """Negative log marginal likelihood l = y' Sigma^-1 y + log det Sigma (eq. 7), Sigma = O + tau I.
+
+    ``y`` is used as given (no baseline removal); samples at or before the
+    input start are dropped, as in :func:`identify`.
+    """
+    t, y = v.samples(t, y)
+    return float(
+        _core.neg_log_likelihood(
+            t,
+            y,
+            v.input_spec(v.as_input(input)),
+            int(v.orders([order])[0]),
+            v.positive("lam", lam),
+            v.positive("beta", beta),
+            v.positive("tau", tau),
+            v.method(method),
+        )
+    )
+
+
+def _baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> float:
+    if baseline is None:
+        return 0.0
+    if isinstance(baseline, str):
+        if baseline != "auto":
+            raise InputError(f"baseline must be 'auto', a number or None, got {baseline!r}")
+        before = t < start
+        if before.any():
+            return float(y[before].mean())
+        order = np.argsort(t, kind="stable")
+        return float(np.interp(start, t[order], y[order]))
+    try:
+        b = float(baseline)
+    except (TypeError, ValueError):
+        raise InputError(f"baseline must be 'auto', a number or None, got {baseline!r}") from None
+    if not np.isfinite(b):
+        raise InputError(f"baseline must be finite, got {b}")
+    return b
+
+
+def identify(
+    t: Any,
+    y: Any,
+    input: Input = Step(),
+    *,
+    orders: Iterable[int] = (1, 2, 3),
+    baseline: Any = "auto",
+    method: str = "auto",
+    progress: bool = False,
+    beta_bounds: Sequence[float] | None = None,
+    r_bounds: Sequence[float] | None = None,
+) -> KernelModel:
+    """Identify a continuous-time model from one record (paper sections 2-3).
+
+    Parameters
+    ----------
+    t, y : 1-D array-likes of equal length; any sampling (non-uniform,
+        unsorted, repeated times), sorted internally.
+    input : :class:`Step`, :class:`Impulse` or :class:`PiecewiseConstant`.
+    orders : kernel orders q to try; the one with the best marginal likelihood wins.
+    baseline : ``"auto"`` (mean of y before the input starts, else y at the
+        input time), a number, or None (0).
+    method : ``"dense"`` (faer Cholesky), ``"structured"`` (O(n) sweep) or ``"auto"``.
+    progress : show a progress bar over the kernel orders.
+    beta_bounds : search box for beta; default (1/span, 10/median spacing) of the record.
+    r_bounds : search box for r = (tau/lam) / mean(diag O1); default (1e-10, 1e2).
+
+    Returns an immutable :class:`KernelModel`. Warns (:class:`BoundWarning`)
+    when the optimum sits on a search bound and (:class:`ConvergenceWarning`)
+    when the optimiser did not converge; both are recorded in the model.
+    """
+    t, y = v.samples(t, y)
+    u = v.as_input(input)
+    qs = v.orders(orders)
+    meth = v.method(method)
+    base = _baseline(t, y, u.start, baseline)
+    kw: dict[str, Any] = {}
+    for name, b in (("beta_bounds", beta_bounds), ("r_bounds", r_bounds)):
+        if b is not None:
+            lo, hi = (v.positive(f"{name}[0]", b[0]), v.positive(f"{name}[1]", b[1]))
+            if not lo < hi:
+                raise InputError(f"{name} must be (lo, hi) with lo < hi, got {tuple(b)}")
+            kw[name] = (lo, hi)
+    spec = v.input_spec(u)
+    yb = y - base
+    if progress:
+        from tqdm.auto import tqdm
+
+        fits = []
+        for q in tqdm(qs, desc="ctkrs identify", unit="order"):
+            fits.append(_core.fit(t, yb, spec, [q], meth, **kw))
+        result = min(fits, key=lambda f: f["neg_log_likelihood"])
+        result["per_order"] = [f["per_order"][0] for f in fits]
+    else:
+        result = _core.fit(t, yb, spec, qs, meth, **kw)
+    model = KernelModel._from_fit(result, input=u, baseline=base)
+    _warn(model)
+    return model
+
+
+def _warn(model: KernelModel) -> None:
+    if not model.converged:
+        warnings.warn(
+            f"the hyperparameter optimiser did not converge for order {model.order}; the best point found is "
+            "returned (model.converged is False)",
+            ConvergenceWarning,
+            stacklevel=3,
+        )
+    hit = [name for name, on in model.at_bound.items() if on]
+    if hit:
+        warnings.warn(
+            f"the optimum sits on the search bound ({', '.join(hit)}): beta = {model.beta:.4g} in "
+            f"[{model.beta_bounds[0]:.4g}, {model.beta_bounds[1]:.4g}]. The record may be too short for the "
+            "slowest dynamics; see model.at_bound and pass beta_bounds to widen the search",
+            BoundWarning,
+            stacklevel=3,
+        )

@@ -1,0 +1,12 @@
+//! The binding wing: the only place with PyO3 code. `ctkrs._core`.
+
+mod api;
+mod convert;
+mod errors;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    api::register(m)
+}

@@ -1,0 +1,197 @@
+"""identify end to end: the paper's scenario, the bundled TCLab record, bad input, persistence."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+import ctkrs
+from ctkrs import datasets
+
+STEP = ctkrs.Step(0.5, 1.25)
+
+
+@pytest.fixture(scope="module")
+def uniform_model(paper_uniform):
+    t, y, _ = paper_uniform
+    return ctkrs.identify(t, y, STEP)
+
+
+@pytest.mark.parametrize("which", ["paper_uniform", "paper_random"])
+def test_paper_scenario_accuracy(which, request):
+    t, y, y0 = request.getfixturevalue(which)
+    model = ctkrs.identify(t, y, STEP)
+    fit = ctkrs.fit_index(model.predict(t), y0)
+    assert fit >= 97.0, fit
+    assert model.dc_gain == pytest.approx(40.0, rel=0.01)
+    assert model.converged and not any(model.at_bound.values())
+
+
+def test_dense_and_structured_identify_agree(paper_uniform):
+    t, y, _ = paper_uniform
+    sl = slice(0, None, 5)  # 400 samples keeps the dense path quick
+    a = ctkrs.identify(t[sl], y[sl], STEP, method="dense")
+    b = ctkrs.identify(t[sl], y[sl], STEP, method="structured")
+    assert a.order == b.order
+    assert a.beta == pytest.approx(b.beta, rel=1e-4)
+    assert a.neg_log_likelihood == pytest.approx(b.neg_log_likelihood, rel=1e-8)
+    grid = np.linspace(0, 12, 50)
+    np.testing.assert_allclose(a.predict(grid), b.predict(grid), rtol=1e-4, atol=1e-4 * np.abs(y).max())
+
+
+def test_tclab_record():
+    rec = datasets.tclab_step()
+    model = ctkrs.identify(rec.t, rec.y, rec.input)
+    assert ctkrs.fit_index(model.predict(rec.t), rec.y) >= 98.0
+    assert model.dc_gain == pytest.approx(0.31, rel=0.05)
+    assert model.baseline == pytest.approx(23.48)  # y at the input time (no samples before it)
+
+
+def test_predict_matches_dense_posterior_mean(uniform_model):
+    from ctkrs import _core
+
+    m = uniform_model
+    inp = ("step", [0.5], [1.25])
+    tp = np.array([0.3, 0.5, 0.6, 2.0, 9.99, 15.0])
+    cross = _core.cross_kernel(tp, inp, m.t, inp, m.order, m.lam, m.beta)
+    # Summation order differs: the bound is eps-level in the size of the summands.
+    size = np.abs(cross) @ np.abs(m.c)
+    assert np.all(np.abs(m.predict(tp) - m.baseline - cross @ m.c) <= 1e-13 * size + 1e-300)
+    assert m.predict(tp)[0] == m.baseline  # nothing before the step
+
+
+def test_impulse_and_frequency_response_are_consistent(uniform_model):
+    m = uniform_model
+    # Step response of the model = integral of its impulse response (times the amplitude).
+    tt = np.linspace(0, 3, 3001)
+    g = m.impulse_response(tt)
+    step = m.step_response(tt)
+    np.testing.assert_allclose(step[1:], integrate.cumulative_trapezoid(g, tt)[0:], rtol=0, atol=1e-5 * 40)
+    # G(j w) against a quadrature of the Laplace integral of g.
+    tail = np.linspace(0, 20, 40001)
+    gt = m.impulse_response(tail)
+    for w in (0.0, 0.3, 6.0, 30.0):
+        ref = integrate.simpson(gt * np.exp(-1j * w * tail), x=tail)
+        got = m.frequency_response([w])[0]
+        assert abs(got - ref) <= 1e-6 * 40, (w, got, ref)
+    assert m.frequency_response([0.0])[0].real == pytest.approx(m.dc_gain, rel=1e-14)
+    # Near the removable pole at s = 0 the response is smooth (no cancellation blow-up).
+    tiny = m.frequency_response([1e-12, 1e-9, 1e-6])
+    assert np.all(np.abs(tiny - m.dc_gain) < 1e-4 * abs(m.dc_gain))
+
+
+def test_model_is_immutable_and_round_trips(tmp_path, uniform_model):
+    m = uniform_model
+    with pytest.raises(AttributeError):
+        m.beta = 1.0  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        m.c[0] = 0.0
+    path = tmp_path / "model.json"
+    m.save(path)
+    back = ctkrs.load(path)
+    assert back.to_dict() == m.to_dict()
+    grid = np.linspace(0, 10, 7)
+    np.testing.assert_array_equal(back.predict(grid), m.predict(grid))
+    assert ctkrs.KernelModel.from_dict(json.loads(path.read_text())).dc_gain == m.dc_gain
+
+
+def test_bad_model_files(tmp_path, uniform_model):
+    good = uniform_model.to_dict()
+    cases = {
+        "truncated.json": json.dumps(good)[:200],
+        "foreign.json": json.dumps({"hello": 1}),
+        "future.json": json.dumps({**good, "version": 99}),
+        "corrupt.json": json.dumps({**good, "c": good["c"][:-1]}),
+    }
+    for name, text in cases.items():
+        p = tmp_path / name
+        p.write_text(text)
+        with pytest.raises(ctkrs.ModelFileError) as err:
+            ctkrs.load(p)
+        assert name in str(err.value)
+    assert "version" in str(pytest.raises(ctkrs.ModelFileError, ctkrs.load, tmp_path / "future.json").value)
+
+
+def test_save_does_not_clobber_on_failure(tmp_path, uniform_model, monkeypatch):
+    p = tmp_path / "keep.json"
+    p.write_text("precious")
+    monkeypatch.setattr(json, "dump", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("disk full")))
+    with pytest.raises(RuntimeError):
+        uniform_model.save(p)
+    assert p.read_text() == "precious"
+
+
+GOOD_T = np.linspace(0, 1, 20)
+GOOD_Y = np.sin(GOOD_T)
+
+
+@pytest.mark.parametrize(
+    "t,y,inp,needle",
+    [
+        (GOOD_T, GOOD_Y[:-1], ctkrs.Step(), "equal length"),
+        (np.array([0.0, np.nan, 1.0]), np.ones(3), ctkrs.Step(), "not finite"),
+        (GOOD_T, np.where(GOOD_T > 0.5, np.inf, 0.0), ctkrs.Step(), "not finite"),
+        (GOOD_T.reshape(4, 5), GOOD_Y.reshape(4, 5), ctkrs.Step(), "1-D"),
+        (np.array([]), np.array([]), ctkrs.Step(), "empty"),
+        (GOOD_T, GOOD_Y, ctkrs.Step(time=5.0), "after the input"),
+        (GOOD_T, GOOD_Y, "step", "ctkrs.Step"),
+    ],
+)
+def test_bad_input_raises_input_error(t, y, inp, needle):
+    with pytest.raises(ctkrs.InputError, match=needle):
+        ctkrs.identify(t, y, inp)
+
+
+def test_bad_arguments():
+    assert issubclass(ctkrs.InputError, ValueError)
+    with pytest.raises(ctkrs.InputError, match="zero"):
+        ctkrs.Step(0.0, 0.0)
+    with pytest.raises(ctkrs.InputError, match="zero"):
+        ctkrs.Impulse(0.0, 0.0)
+    with pytest.raises(ctkrs.InputError, match="method"):
+        ctkrs.identify(GOOD_T, GOOD_Y, method="fast")
+    with pytest.raises(ctkrs.InputError, match="orders"):
+        ctkrs.identify(GOOD_T, GOOD_Y, orders=())
+    with pytest.raises(ctkrs.InputError, match="order"):
+        ctkrs.identify(GOOD_T, GOOD_Y, orders=(0,))
+    with pytest.raises(ctkrs.InputError, match="baseline"):
+        ctkrs.identify(GOOD_T, GOOD_Y, baseline="mean")
+    with pytest.raises(ctkrs.InputError, match="beta_bounds"):
+        ctkrs.identify(GOOD_T, GOOD_Y, beta_bounds=(2.0, 1.0))
+
+
+def test_baseline_options():
+    t = np.linspace(-1, 5, 120)
+    y = 3.0 + np.where(t > 0, 1 - np.exp(-t), 0.0) + 0.01 * np.sin(40 * t)
+    m = ctkrs.identify(t, y, orders=(1,))
+    assert m.baseline == pytest.approx(np.mean(y[t < 0]))
+    assert ctkrs.identify(t, y, baseline=2.5, orders=(1,)).baseline == 2.5
+    assert ctkrs.identify(t, y, baseline=None, orders=(1,)).baseline == 0.0
+
+
+def test_bound_is_reported_and_warned():
+    t = np.linspace(0, 10, 200)
+    y = 1 - np.exp(-t / 3) + 0.01 * np.random.default_rng(0).standard_normal(200)
+    # A box that excludes the likelihood optimum: the model must say it sits on the bound.
+    with pytest.warns(ctkrs.BoundWarning, match="beta_upper"):
+        m = ctkrs.identify(t, y, orders=(1,), beta_bounds=(0.001, 0.002))
+    assert m.at_bound["beta_upper"]
+    assert m.beta == pytest.approx(0.002)
+
+
+def test_unsorted_repeated_times_give_same_model(paper_uniform):
+    t, y, _ = paper_uniform
+    t, y = t[::4], y[::4]
+    perm = np.random.default_rng(5).permutation(t.size)
+    a = ctkrs.identify(t, y, STEP, orders=(2,))
+    b = ctkrs.identify(t[perm], y[perm], STEP, orders=(2,))
+    assert a.beta == b.beta and a.lam == b.lam
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c = ctkrs.identify(np.repeat(t, 2), np.repeat(y, 2), STEP, orders=(2,))
+    assert c.n_samples == 2 * a.n_samples
+    assert c.dc_gain == pytest.approx(a.dc_gain, rel=0.02)
