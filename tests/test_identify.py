@@ -43,9 +43,14 @@ def test_dense_and_structured_identify_agree(paper_uniform):
     np.testing.assert_allclose(a.predict(grid), b.predict(grid), rtol=1e-4, atol=1e-4 * np.abs(y).max())
 
 
-def test_tclab_record():
-    rec = datasets.tclab_step()
-    model = ctkrs.identify(rec.t, rec.y, rec.input)
+@pytest.mark.parametrize("remove_dropout", [True, False])
+def test_tclab_record(remove_dropout):
+    rec = datasets.tclab_step(remove_dropout=remove_dropout)
+    assert rec.t.size == (1001 if remove_dropout else 1002)
+    with warnings.catch_warnings():
+        # On the clean record the optimum beta sits on its default lower bound (README, "beta bound").
+        warnings.simplefilter("ignore", ctkrs.BoundWarning)
+        model = ctkrs.identify(rec.t, rec.y, rec.input)
     assert ctkrs.fit_index(model.predict(rec.t), rec.y) >= 98.0
     assert model.dc_gain == pytest.approx(0.31, rel=0.05)
     assert model.baseline == pytest.approx(23.48)  # y at the input time (no samples before it)

@@ -30,10 +30,17 @@ def _text(*parts: str) -> str:
     return resources.files("ctkrs").joinpath("data", *parts).read_text(encoding="utf-8")
 
 
-def tclab_step() -> Record:
+#: The documented sensor dropout of the TCLab file (T1 = 21.22 C where ~36.9 C is true).
+TCLAB_DROPOUT_TIME = 93.82
+
+
+def tclab_step(remove_dropout: bool = True) -> Record:
     """TCLab heater step test (J. Kantor, MIT licence): heater Q1 0 -> 100 at t = 0, sensor T1.
 
     Published model of this file: G(s) = 0.31 / ((16 s + 1)(135 s + 1)) deg C per unit Q1.
+    ``remove_dropout`` drops the one documented sensor dropout sample at
+    t = 93.82 s (data/tclab_step/README.md); with it, the likelihood prefers
+    a rough kernel that chases the spike.
     """
     import csv
     import io
@@ -41,6 +48,9 @@ def tclab_step() -> Record:
     rows = list(csv.DictReader(io.StringIO(_text("tclab_step", "step_test_data.csv"))))
     t = np.array([float(r["Time"]) for r in rows])
     y = np.array([float(r["T1"]) for r in rows])
+    if remove_dropout:
+        keep = np.abs(t - TCLAB_DROPOUT_TIME) > 1e-6
+        t, y = t[keep], y[keep]
     return Record(
         name="TCLab heater step test",
         t=t,

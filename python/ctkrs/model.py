@@ -210,6 +210,12 @@ class KernelModel:
 
     # -- display ---------------------------------------------------------------------------
 
+    def plot(self, t: Any = None, y: Any = None, *, units: tuple[str, str] = ("s", "")) -> "Figure":
+        """Data and fit, residuals, impulse response, exact Bode magnitude; returns the Figure."""
+        from .plotting import model_figure
+
+        return model_figure(self, t, y, units=units)
+
     def summary(self) -> str:
         """A short human-readable description."""
         lines = [

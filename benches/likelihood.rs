@@ -1,0 +1,64 @@
+//! Criterion benchmarks: dense O build and likelihood (n = 500, 2000, 4000),
+//! structured likelihood value and value+gradient (n = 1e4, 1e5, 1e6), q = 2.
+//! Run: `cargo bench --bench likelihood`; single-threaded figures with RAYON_NUM_THREADS=1.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use std::hint::black_box;
+
+use ctkrs::input::Excitation;
+use ctkrs::kernel::StableSpline;
+use ctkrs::likelihood::{profiled, terms, Method, Noise};
+use ctkrs::okernel::output_kernel;
+use ctkrs::record::Record;
+use ctkrs::scalar::Dual;
+
+/// Random non-uniform record of a first-order step response, span 10.
+fn record(n: usize) -> Record {
+    let mut state = 0x9E3779B97F4A7C15u64;
+    let mut uniform = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let t: Vec<f64> = (0..n).map(|_| 10.0 * uniform()).collect();
+    let y: Vec<f64> = t.iter().map(|&t| 1.0 - (-t / 2.0f64).exp() + 0.01 * (uniform() - 0.5)).collect();
+    Record::new(&t, &y, Excitation::step(0.0, 1.0).unwrap()).unwrap()
+}
+
+fn dense(c: &mut Criterion) {
+    let mut g = c.benchmark_group("dense");
+    g.sample_size(10);
+    for n in [500, 2000, 4000] {
+        let rec = record(n);
+        let k = StableSpline::new(2, 0.8).unwrap();
+        g.bench_with_input(BenchmarkId::new("build_O", n), &rec, |b, rec| {
+            b.iter(|| black_box(output_kernel(&k, &rec.input, &rec.t)))
+        });
+        g.bench_with_input(BenchmarkId::new("likelihood", n), &rec, |b, rec| {
+            b.iter(|| black_box(terms(Method::Dense, &k, rec, Noise::Relative(1e-4)).unwrap().quad))
+        });
+    }
+    g.finish();
+}
+
+fn structured(c: &mut Criterion) {
+    let mut g = c.benchmark_group("structured");
+    g.sample_size(10);
+    for n in [10_000, 100_000, 1_000_000] {
+        let rec = record(n);
+        g.bench_with_input(BenchmarkId::new("value", n), &rec, |b, rec| {
+            let k = StableSpline::new(2, 0.8).unwrap();
+            b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(1e-4)).unwrap())))
+        });
+        g.bench_with_input(BenchmarkId::new("value_and_gradient", n), &rec, |b, rec| {
+            let k = StableSpline::new(2, Dual::<2>::var(0.8, 0, 0.8)).unwrap();
+            let r = Dual::<2>::var(1e-4, 1, 1e-4);
+            b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(r)).unwrap())))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, dense, structured);
+criterion_main!(benches);
