@@ -140,16 +140,18 @@ fn project(x: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> [f64; 2] {
     [x[0].clamp(lo[0], hi[0]), x[1].clamp(lo[1], hi[1])]
 }
 
-/// Projected BFGS on a 2-D box.
+/// Projected BFGS on a 2-D box. `f(x, true)` returns value and gradient,
+/// `f(x, false)` the value only: line-search trials skip the gradient, which
+/// on the dense path costs an O(n^3) inverse.
 fn minimize(
-    f: impl Fn([f64; 2]) -> (f64, [f64; 2]),
+    f: impl Fn([f64; 2], bool) -> (f64, [f64; 2]),
     x0: [f64; 2],
     lo: [f64; 2],
     hi: [f64; 2],
     max_iter: usize,
 ) -> Minimum {
     let mut x = project(x0, lo, hi);
-    let (mut fx, mut g) = f(x);
+    let (mut fx, mut g) = f(x, true);
     let mut evals = 1;
     let mut h = [[1.0, 0.0], [0.0, 1.0]];
     let mut converged = false;
@@ -184,11 +186,15 @@ fn minimize(
         let mut accepted = None;
         for _ in 0..40 {
             let xn = project([x[0] + t * d[0], x[1] + t * d[1]], lo, hi);
-            let (fn_, gn) = f(xn);
+            let (fn_, _) = f(xn, false);
             evals += 1;
             let decrease = g[0] * (xn[0] - x[0]) + g[1] * (xn[1] - x[1]);
             if fn_.is_finite() && fn_ <= fx + 1e-4 * decrease {
-                accepted = Some((xn, fn_, gn));
+                let (fg, gn) = f(xn, true);
+                evals += 1;
+                if fg.is_finite() {
+                    accepted = Some((xn, fg, gn));
+                }
                 break;
             }
             t *= 0.5;
@@ -294,7 +300,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     }
     let minima: Vec<(usize, Minimum)> = runs
         .par_iter()
-        .map(|&(q, x0)| (q, minimize(|x| objective(opts.method, q, rec, x, true), x0, lo, hi, opts.max_iter)))
+        .map(|&(q, x0)| (q, minimize(|x, grad| objective(opts.method, q, rec, x, grad), x0, lo, hi, opts.max_iter)))
         .collect();
     let mut per_order: Vec<OrderFit> = Vec::new();
     for &q in &opts.orders {
