@@ -119,6 +119,21 @@ class KernelModel:
         """Exact G(j omega), omega in rad/s (eq. 19, no rational approximation)."""
         return _core.frequency_response(self._spec(), v.array1("omega", omega, allow_empty=True))
 
+    def coefficients(self, norm: str = "l2") -> np.ndarray:
+        """The c of eq. 5, O (O + tau I) c = O y. ``"l2"``: c* = (O + tau I)^-1 y;
+        ``"l1"``: the least-L1 solution (paper section 3.4; complete orthogonal
+        decomposition and an LP solved by clarabel in Rust; dense, so limited
+        to ``ctkrs._core.L1_MAX_SAMPLES`` samples). All solutions give the same fitted output."""
+        if norm == "l2":
+            return self.c
+        if norm != "l1":
+            raise InputError(f"norm must be 'l2' or 'l1', got {norm!r}")
+        c, _rank, _residual, _status = _core.least_l1(
+            self.t, self.y, v.input_spec(self.input), self.order, self.lam, self.beta, self.tau
+        )
+        c.setflags(write=False)
+        return c
+
     @property
     def dc_gain(self) -> float:
         """G(0): steady-state output change per unit input change."""

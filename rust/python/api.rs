@@ -228,6 +228,45 @@ fn dc_gain(py: Python<'_>, model: ModelSpec<'_>) -> PyResult<f64> {
     with_model(py, model, |m| Ok(m.dc_gain()))
 }
 
+/// Least-L1 coefficients c (paper section 3.4): min ||c||_1 s.t. O (O + tau I) c = O y,
+/// with O = lam * O1 built densely. Returns (c, rank, constraint_residual, status).
+#[pyfunction]
+#[pyo3(signature = (t, y, input, order, lam, beta, tau))]
+#[allow(clippy::too_many_arguments)]
+fn least_l1<'py>(
+    py: Python<'py>,
+    t: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray1<'py, f64>,
+    input: InputSpec,
+    order: usize,
+    lam: f64,
+    beta: f64,
+    tau: f64,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, usize, f64, String)> {
+    let (t, y) = (vec1(&t), vec1(&y));
+    let sol = run(py, || {
+        check_samples(&t, &y)?;
+        if t.len() > crate::l1::L1_MAX_SAMPLES {
+            return Err(crate::error::Error::TooLarge(format!(
+                "least-L1 coefficients are dense (an LP in 2n variables): {} samples exceeds the limit of {}; \
+                 use coefficients=\"l2\"",
+                t.len(),
+                crate::l1::L1_MAX_SAMPLES
+            )));
+        }
+        let e = excitation(input)?;
+        let k = StableSpline::new(order, beta)?;
+        let mut o = crate::okernel::output_kernel(&k, &e, &t);
+        for j in 0..t.len() {
+            for i in 0..t.len() {
+                o[(i, j)] *= lam;
+            }
+        }
+        crate::l1::least_l1_coefficients(o.as_ref(), tau, &y)
+    })?;
+    Ok((sol.c.into_pyarray(py), sol.rank, sol.constraint_residual, sol.solver_status))
+}
+
 /// Raise the Python exception mapped to a core error variant (for the mapping test).
 #[pyfunction]
 fn _raise_error(py: Python<'_>, variant: &str) -> PyResult<()> {
@@ -253,7 +292,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(impulse_response, m)?)?;
     m.add_function(wrap_pyfunction!(frequency_response, m)?)?;
     m.add_function(wrap_pyfunction!(dc_gain, m)?)?;
+    m.add_function(wrap_pyfunction!(least_l1, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
+    m.add("L1_MAX_SAMPLES", crate::l1::L1_MAX_SAMPLES)?;
     m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
