@@ -39,13 +39,16 @@ def _diff_integral_exp(c1: float, c2: float, x: np.ndarray) -> np.ndarray:
     """int_0^x (exp(-c1 u) - exp(-c2 u)) du without cancellation at small x."""
     x = np.asarray(x, dtype=float)
     out = _integral_exp(c1, x) - _integral_exp(c2, x)
-    small = max(c1, c2) * x < 0.5
+    # below 0.1 the direct difference would lose more than ~1e-14 relative
+    small = max(c1, c2) * x < 0.1
     if np.any(small):
         xs = x[small]
         # Series -sum_{k>=2} (-x)^k (c1^(k-1) - c2^(k-1)) / k!: the leading x terms cancel exactly.
         acc = np.zeros_like(xs)
-        for k in range(2, 30):
-            acc -= (-xs) ** k * (c1 ** (k - 1) - c2 ** (k - 1)) / math.factorial(k)
+        power = -xs
+        for k in range(2, 17):
+            power *= -xs
+            acc -= power * (c1 ** (k - 1) - c2 ** (k - 1)) / math.factorial(k)
         out[small] = acc
     return out
 
@@ -54,12 +57,14 @@ def _one_minus_exp_times(x: np.ndarray) -> np.ndarray:
     """1 - exp(-x) (1 + x), by series at small x where it is O(x^2)."""
     x = np.asarray(x, dtype=float)
     out = -np.expm1(-x) - x * np.exp(-x)
-    small = x < 0.5
+    small = x < 0.1
     if np.any(small):
         xs = x[small]
         acc = np.zeros_like(xs)
-        for k in range(2, 30):
-            acc += (-1.0) ** k * (k - 1) * xs**k / math.factorial(k)
+        power = -xs
+        for k in range(2, 17):
+            power *= -xs
+            acc += (k - 1) * power / math.factorial(k)
         out[small] = acc
     return out
 

@@ -119,6 +119,36 @@ class KernelModel:
         """Exact G(j omega), omega in rad/s (eq. 19, no rational approximation)."""
         return _core.frequency_response(self._spec(), v.array1("omega", omega, allow_empty=True))
 
+    def rational_model(self, pade_order: int = 25, coefficients: str = "l2") -> Any:
+        """The stable rational model of eq. 19 (Proposition 3, Pade of the delay sum by Theorem 2),
+        with its relative H-infinity error against :meth:`frequency_response` (``.hinf_error``)
+        and the Pade order z actually used (``.pade_order``); see :mod:`ctkrs.transfer`."""
+        from .transfer import rational_model
+        from .inputs import Impulse
+
+        c = self.coefficients(coefficients)
+        u = self.input
+        kw: dict[str, Any] = (
+            {"impulse": (u.time, u.area)} if isinstance(u, Impulse) else {"steps": list(u.steps())}
+        )
+        return rational_model(
+            c, self.t, lam=self.lam, beta=self.beta, order=self.order, pade_order=pade_order,
+            exact=lambda w: _core.frequency_response(self._spec(c), np.asarray(w, dtype=float)), **kw,
+        )
+
+    def transfer_function(
+        self, pade_order: int = 25, reduce: int | float | None = None, coefficients: str = "l2"
+    ) -> "control.TransferFunction":
+        """Asymptotically stable continuous-time transfer function (python-control).
+
+        ``reduce``: None (full rational model), an int (target order) or a float in
+        (0, 1) (keep the fewest Hankel singular values whose normalised cumulative
+        sum exceeds it; balanced reduction as in the paper)."""
+        rm = self.rational_model(pade_order, coefficients)
+        if reduce is None:
+            return rm.tf
+        return rm.reduce(reduce).tf
+
     def coefficients(self, norm: str = "l2") -> np.ndarray:
         """The c of eq. 5, O (O + tau I) c = O y. ``"l2"``: c* = (O + tau I)^-1 y;
         ``"l1"``: the least-L1 solution (paper section 3.4; complete orthogonal
