@@ -36,7 +36,7 @@ fn dense(c: &mut Criterion) {
             b.iter(|| black_box(output_kernel(&k, &rec.input, &rec.t)))
         });
         g.bench_with_input(BenchmarkId::new("likelihood", n), &rec, |b, rec| {
-            b.iter(|| black_box(terms(Method::Dense, &k, rec, Noise::Relative(1e-4)).unwrap().quad))
+            b.iter(|| black_box(terms(Method::Dense, &k, rec, Noise::Relative(1e-4), false).unwrap().quad))
         });
     }
     g.finish();
@@ -49,12 +49,12 @@ fn structured(c: &mut Criterion) {
         let rec = record(n);
         g.bench_with_input(BenchmarkId::new("value", n), &rec, |b, rec| {
             let k = StableSpline::new(2, 0.8).unwrap();
-            b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(1e-4)).unwrap())))
+            b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(1e-4), false).unwrap())))
         });
         g.bench_with_input(BenchmarkId::new("value_and_gradient", n), &rec, |b, rec| {
             let k = StableSpline::new(2, Dual::<2>::var(0.8, 0, 0.8)).unwrap();
             let r = Dual::<2>::var(1e-4, 1, 1e-4);
-            b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(r)).unwrap())))
+            b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(r), false).unwrap())))
         });
     }
     g.finish();

@@ -28,16 +28,7 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Res
     let n = rec.len();
     check_size(n)?;
     let (mut sigma, dos) = output_kernel_with(k, &rec.input, &rec.t);
-    let mut dbar_t = vec![0.0; T::NT];
-    let mut dbar_v = 0.0;
-    for i in 0..n {
-        dbar_v += sigma[(i, i)];
-        for (c, d) in dbar_t.iter_mut().zip(&dos) {
-            *c += d[(i, i)];
-        }
-    }
-    let dbar = T::with_tangents(dbar_v / n as f64, &dbar_t.iter().map(|x| x / n as f64).collect::<Vec<_>>());
-    let rho = noise.rho(dbar);
+    let rho = noise.rho(k, rec);
     for i in 0..n {
         sigma[(i, i)] += rho.val();
     }
@@ -55,7 +46,7 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Res
     let alpha = llt.solve(&y);
     let q: f64 = (0..n).map(|i| rec.y[i] * alpha[(i, 0)]).sum();
     if T::NT == 0 {
-        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: alpha.col(0).iter().copied().collect() });
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha.col(0).iter().copied().collect()) });
     }
     let inv = llt.inverse();
     let tr_inv: f64 = (0..n).map(|i| inv[(i, i)]).sum();
@@ -80,6 +71,6 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Res
     Ok(Terms {
         quad: T::with_tangents(q, &dq),
         logdet: T::with_tangents(logdet, &dl),
-        alpha: alpha.col(0).iter().copied().collect(),
+        alpha: Some(alpha.col(0).iter().copied().collect()),
     })
 }

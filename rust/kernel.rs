@@ -13,6 +13,8 @@ pub const MAX_ORDER: usize = 8;
 
 /// Below this value of (2q-1) beta b the S_h of method.md section 2 use their series.
 const SERIES_LIMIT: f64 = 0.5;
+/// From this beta b on, the semiseparable generators use the closed forms in e^(-beta b).
+const FAST_LIMIT: f64 = 0.5;
 
 fn factorial(k: usize) -> f64 {
     (1..=k).map(|i| i as f64).product()
@@ -29,6 +31,11 @@ pub struct StableSpline<T: Real> {
     pub m: Vec<f64>,
     /// Series coefficients of S_h (h >= 1): sum_k (-1)^k z^(k-1) (m_h^k - B'^k)/(k+1)!.
     series: Vec<Vec<f64>>,
+    /// 1/(beta m_h), 1/(beta h) (h >= 1; entry 0 unused) and 1/(beta (2q-1)): the
+    /// generators are evaluated per sample, so divisions are hoisted here.
+    inv_bm: Vec<T>,
+    inv_bh: Vec<T>,
+    inv_bb: T,
 }
 
 impl<T: Real> StableSpline<T> {
@@ -64,7 +71,11 @@ impl<T: Real> StableSpline<T> {
                     .collect()
             })
             .collect();
-        Ok(Self { q, beta, gam, m, series })
+        let one = T::cst(1.0);
+        let inv_bm = m.iter().map(|&mh| one / (beta * mh)).collect();
+        let inv_bh = (0..q).map(|h| if h == 0 { T::cst(0.0) } else { one / (beta * h as f64) }).collect();
+        let inv_bb = one / (beta * big_b);
+        Ok(Self { q, beta, gam, m, series, inv_bm, inv_bh, inv_bb })
     }
 
     /// B = beta (2q - 1): m_h + h = 2q - 1 for every h.
@@ -162,19 +173,48 @@ impl<T: Real> StableSpline<T> {
         s
     }
 
-    /// F(b) of method.md section 2: the rate-0 right generator of K2.
-    pub fn f_gen(&self, b: f64) -> T {
-        let mut s = T::cst(0.0);
-        for h in 0..self.q {
-            let bm = self.beta * self.m[h];
-            s += (self.s_h(h, b) + (bm * -b).exp() * self.phi(h, b) / bm) * self.gam[h];
-        }
-        s
+    /// Semiseparable generators of the step output kernel at lag `b` (method.md
+    /// section 2): fills `out = [F(b), e^(-beta m_0 b) G_0(b), ..., e^(-beta m_(q-1) b) G_(q-1)(b)]`
+    /// (the transported, bounded right generators) and returns K2(b, b).
+    ///
+    /// For beta b >= FAST_LIMIT everything follows from one exponential E = e^(-beta b) and
+    /// its powers (cancellation there costs at most a factor ~10); below it the
+    /// series forms of [`Self::s_h`] keep full accuracy.
+    pub fn step_generators(&self, b: f64, out: &mut [T]) -> T {
+        self.step_generators_with(b, (self.beta * -b).exp(), out)
     }
 
-    /// exp(-beta m_h b) G_h(b): the transported (bounded) right generator of rate beta m_h.
-    pub fn g_gen(&self, h: usize, b: f64) -> T {
-        let bm = self.beta * self.m[h];
-        -(bm * -b).exp() * self.phi(h, b) / bm * self.gam[h]
+    /// [`Self::step_generators`] given `e` = e^(-beta b) (the sweep carries it along).
+    pub fn step_generators_with(&self, b: f64, e: T, out: &mut [T]) -> T {
+        let q = self.q;
+        let big = (2 * q - 1) as f64;
+        let x = self.beta * b;
+        let mut pw = [T::cst(1.0); 2 * MAX_ORDER];
+        for j in 1..2 * q {
+            pw[j] = pw[j - 1] * e;
+        }
+        let one = T::cst(1.0);
+        let fast = x.val() >= FAST_LIMIT;
+        let (mut f, mut diag) = (T::cst(0.0), T::cst(0.0));
+        for h in 0..q {
+            let em = pw[2 * q - 1 - h];
+            let (phi, s) = if fast {
+                let ib = self.inv_bb;
+                if h == 0 {
+                    (T::cst(b), (one - pw[2 * q - 1] * (x * big + 1.0)) * (ib * ib * 2.0))
+                } else {
+                    let ibh = self.inv_bh[h];
+                    ((one - pw[h]) * ibh, ((one - em) * self.inv_bm[h] - (one - pw[2 * q - 1]) * ib) * (ibh * 2.0))
+                }
+            } else {
+                (self.phi(h, b), self.s_h(h, b))
+            };
+            let g = em * phi * self.inv_bm[h];
+            f += (s + g) * self.gam[h];
+            diag += s * self.gam[h];
+            out[h + 1] = -g * self.gam[h];
+        }
+        out[0] = f;
+        diag
     }
 }

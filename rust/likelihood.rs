@@ -50,35 +50,60 @@ impl Method {
 pub enum Noise<T: Real> {
     /// rho itself.
     Rho(T),
-    /// rho = r * mean(diag O1): scale-free, used by the optimiser so that the
-    /// search box in r does not depend on the units of t and u.
+    /// rho = r * scale(O1) (see [`kernel_scale`]): scale-free, used by the optimiser so
+    /// that the search box in r does not depend on the units of t and u.
     Relative(T),
 }
 
 impl<T: Real> Noise<T> {
-    /// rho given the mean diagonal of O1.
+    /// rho for this record and kernel.
     #[inline]
-    pub fn rho(self, mean_diag: T) -> T {
+    pub fn rho(self, k: &StableSpline<T>, rec: &Record) -> T {
         match self {
             Noise::Rho(rho) => rho,
-            Noise::Relative(r) => r * mean_diag,
+            Noise::Relative(r) => r * kernel_scale(k, rec),
         }
     }
 }
 
-/// The two data-dependent terms of eq. 7 at lam = 1, and alpha1 = (O1 + rho I)^-1 y.
+/// Samples in the subsample that defines the kernel scale.
+const SCALE_SAMPLES: usize = 64;
+
+/// The scale of O1: the mean of its diagonal over (at most) 64 evenly spaced
+/// samples. O(1) per evaluation, so the structured path needs no extra pass over
+/// the data, and identical on both paths.
+pub fn kernel_scale<T: Real>(k: &StableSpline<T>, rec: &Record) -> T {
+    let n = rec.len();
+    let m = n.min(SCALE_SAMPLES);
+    let mut s = T::cst(0.0);
+    for j in 0..m {
+        let i = if m == 1 { 0 } else { j * (n - 1) / (m - 1) };
+        let t = rec.t[i];
+        s += crate::okernel::cross(k, &rec.input, t, &rec.input, t);
+    }
+    s / m as f64
+}
+
+/// The two data-dependent terms of eq. 7 at lam = 1, and alpha1 = (O1 + rho I)^-1 y
+/// (always from the dense path; from the structured one when asked for).
 #[derive(Clone, Debug)]
 pub struct Terms<T: Real> {
     pub quad: T,
     pub logdet: T,
-    pub alpha: Vec<f64>,
+    pub alpha: Option<Vec<f64>>,
 }
 
-/// Q, log det and alpha1 by the chosen method.
-pub fn terms<T: Real>(method: Method, k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Result<Terms<T>> {
+/// Q, log det and (if `want_alpha`) alpha1 by the chosen method.
+pub fn terms<T: Real>(
+    method: Method,
+    k: &StableSpline<T>,
+    rec: &Record,
+    noise: Noise<T>,
+    want_alpha: bool,
+) -> Result<Terms<T>> {
     let out = match method {
         Method::Dense => dense::terms(k, rec, noise),
-        Method::Structured => structured::terms(k, rec, noise),
+        Method::Structured => structured::terms(k, rec, noise, want_alpha),
     }?;
     if !(out.quad.val() > 0.0 && out.quad.val().is_finite() && out.logdet.val().is_finite()) {
         return Err(Error::Numerical(format!(
@@ -104,6 +129,6 @@ pub fn neg_log_likelihood(method: Method, q: usize, lam: f64, beta: f64, tau: f6
         }
     }
     let k = StableSpline::new(q, beta)?;
-    let t = terms(method, &k, rec, Noise::Rho(tau / lam))?;
+    let t = terms(method, &k, rec, Noise::Rho(tau / lam), false)?;
     Ok(t.quad / lam + rec.len() as f64 * lam.ln() + t.logdet)
 }

@@ -5,7 +5,7 @@
 //! over the candidates by the likelihood. Candidates and starts run in
 //! parallel (rayon).
 //!
-//! The noise ratio is searched as r = rho / mean(diag O1), which makes the
+//! The noise ratio is searched as r = rho / scale(O1) (likelihood::kernel_scale), which makes the
 //! search box independent of the units of t, u and y.
 
 use rayon::prelude::*;
@@ -25,7 +25,7 @@ use crate::scalar::{Dual, Real};
 pub const BETA_LO_SPAN: f64 = 1.0;
 /// Default upper bound of beta as a multiple of 1 / (median sample spacing).
 pub const BETA_HI_SPACING: f64 = 10.0;
-/// Default search box of r = rho / mean(diag O1).
+/// Default search box of r = rho / scale(O1).
 pub const R_BOUNDS: (f64, f64) = (1e-10, 1e2);
 
 #[derive(Clone, Debug)]
@@ -68,7 +68,7 @@ impl AtBound {
 pub struct OrderFit {
     pub q: usize,
     pub beta: f64,
-    /// r = rho / mean(diag O1) at the optimum.
+    /// r = rho / scale(O1) at the optimum.
     pub r: f64,
     /// Profiled cost l_p: eq. 7 at (lam_hat, tau_hat).
     pub cost: f64,
@@ -112,12 +112,12 @@ fn objective(method: Method, q: usize, rec: &Record, x: [f64; 2], grad: bool) ->
     let eval = || -> Result<(f64, [f64; 2])> {
         if grad {
             let k = StableSpline::new(q, D2::var(beta, 0, beta))?;
-            let t = terms(method, &k, rec, Noise::Relative(D2::var(r, 1, r)))?;
+            let t = terms(method, &k, rec, Noise::Relative(D2::var(r, 1, r)), false)?;
             let l = profiled(rec.len(), &t);
             Ok((l.v, l.d))
         } else {
             let k = StableSpline::new(q, beta)?;
-            let t = terms(method, &k, rec, Noise::Relative(r))?;
+            let t = terms(method, &k, rec, Noise::Relative(r), false)?;
             Ok((profiled(rec.len(), &t), [0.0; 2]))
         }
     };
@@ -347,11 +347,11 @@ fn finish(
 ) -> Result<Fit> {
     let k = StableSpline::new(best.q, best.beta)?;
     let n = rec.len();
-    let t = terms(method, &k, rec, Noise::Relative(best.r))?;
-    let mean_diag = mean_diag_o1(&k, rec);
+    let t = terms(method, &k, rec, Noise::Relative(best.r), true)?;
     let lam = t.quad.val() / n as f64;
-    let rho = best.r * mean_diag;
-    let c: Vec<f64> = t.alpha.iter().map(|a| a / lam).collect();
+    let rho = Noise::Relative(best.r).rho(&k, rec);
+    let alpha = t.alpha.as_ref().ok_or_else(|| Error::Numerical("alpha was not computed".into()))?;
+    let c: Vec<f64> = alpha.iter().map(|a| a / lam).collect();
     Ok(Fit {
         q: best.q,
         lam,
@@ -365,10 +365,4 @@ fn finish(
         per_order,
         method,
     })
-}
-
-/// mean(diag O1), the scale of r.
-pub fn mean_diag_o1(k: &StableSpline<f64>, rec: &Record) -> f64 {
-    let s: f64 = rec.t.iter().map(|&t| crate::okernel::cross(k, &rec.input, t, &rec.input, t)).sum();
-    s / rec.len() as f64
 }

@@ -305,3 +305,49 @@ impl KahanSum {
         self.sum + self.comp
     }
 }
+
+/// Sum of logarithms of positive numbers without one `ln` per term: mantissas are
+/// multiplied in blocks (exponents summed exactly), one `ln` per block.
+#[derive(Clone, Copy, Debug)]
+pub struct LogSum {
+    mant: f64,
+    exp: i64,
+    count: u32,
+    sum: KahanSum,
+}
+
+impl Default for LogSum {
+    fn default() -> Self {
+        Self { mant: 1.0, exp: 0, count: 0, sum: KahanSum::default() }
+    }
+}
+
+impl LogSum {
+    /// Block length: 16 mantissas in [1, 2) stay below 2^16.
+    const BLOCK: u32 = 16;
+
+    #[inline]
+    pub fn add(&mut self, x: f64) {
+        if !(x.is_normal() && x > 0.0) {
+            self.sum.add(x.ln());
+            return;
+        }
+        let bits = x.to_bits();
+        let e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+        self.exp += e;
+        self.mant *= f64::from_bits((bits & ((1u64 << 52) - 1)) | (1023u64 << 52));
+        self.count += 1;
+        if self.count == Self::BLOCK {
+            self.sum.add(self.mant.ln());
+            self.mant = 1.0;
+            self.count = 0;
+        }
+    }
+
+    pub fn value(&self) -> f64 {
+        let mut s = self.sum;
+        s.add(self.mant.ln());
+        s.add(self.exp as f64 * std::f64::consts::LN_2);
+        s.value()
+    }
+}

@@ -118,8 +118,10 @@ def test_tau_gradient_oracle():
     inp = ("step", [0.0], [1.0])
     q, beta, r = 2, 0.9, 1e-2
     o1 = _core.cross_kernel(t, inp, t, inp, q, 1.0, beta)
-    rho = r * np.mean(np.diag(o1))
     n = t.size
+    # r is relative to the kernel scale: the mean diagonal over 64 evenly spaced samples.
+    m = min(n, 64)
+    rho = r * np.mean(np.diag(o1)[[j * (n - 1) // (m - 1) for j in range(m)]])
     sigma1 = o1 + rho * np.eye(n)
     lam = y @ np.linalg.solve(sigma1, y) / n
     sigma = lam * sigma1

@@ -37,9 +37,12 @@ fn output_kernel_vectors() {
         assert!(rel(diag, oaa) < 1e-12);
         // Semiseparable generators reproduce the same entry (a <= b here).
         let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
-        let mut gen = k.f_gen(lo);
+        let mut v = vec![0.0; q + 1];
+        let diag_lo = k.step_generators(lo, &mut v);
+        assert!(rel(lam * diag_lo, lam * k.k2_diag(lo)) < 1e-12);
+        let mut gen = v[0];
         for h in 0..q {
-            gen += (-0.7 * k.m[h] * (hi - lo)).exp() * k.g_gen(h, lo);
+            gen += (-0.7 * k.m[h] * (hi - lo)).exp() * v[h + 1];
         }
         assert!(rel(lam * gen, oab) < 1e-10, "q={q} generators {:e} vs {oab:e}", lam * gen);
     }

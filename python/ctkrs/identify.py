@@ -101,7 +101,7 @@ def identify(
     method : ``"dense"`` (faer Cholesky), ``"structured"`` (O(n) sweep) or ``"auto"``.
     progress : show a progress bar over the kernel orders.
     beta_bounds : search box for beta; default (1/span, 10/median spacing) of the record.
-    r_bounds : search box for r = (tau/lam) / mean(diag O1); default (1e-10, 1e2).
+    r_bounds : search box for r = (tau/lam) / scale, scale = mean diagonal of O at lam = 1 over 64 evenly spaced samples; default (1e-10, 1e2).
 
     Returns an immutable :class:`KernelModel`. Warns (:class:`BoundWarning`)
     when the optimum sits on a search bound and (:class:`ConvergenceWarning`)

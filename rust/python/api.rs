@@ -76,7 +76,7 @@ fn neg_log_likelihood(
     })
 }
 
-/// Profiled cost l_p(beta, r) and its gradient in (ln beta, ln r), r = rho / mean(diag O1).
+/// Profiled cost l_p(beta, r) and its gradient in (ln beta, ln r), r = rho / scale(O1) (likelihood::kernel_scale).
 #[pyfunction]
 #[pyo3(signature = (t, y, input, order, beta, r, method))]
 fn profiled_cost(
@@ -94,7 +94,7 @@ fn profiled_cost(
         let rec = record(t, y, input)?;
         let method = Method::parse(&method, rec.len(), &rec)?;
         let k = StableSpline::new(order, Dual::<2>::var(beta, 0, beta))?;
-        let terms = likelihood::terms(method, &k, &rec, Noise::Relative(Dual::<2>::var(r, 1, r)))?;
+        let terms = likelihood::terms(method, &k, &rec, Noise::Relative(Dual::<2>::var(r, 1, r)), false)?;
         let l = profiled(rec.len(), &terms);
         Ok((l.val(), (l.d[0], l.d[1])))
     })
