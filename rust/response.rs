@@ -11,6 +11,9 @@ use crate::kernel::StableSpline;
 use crate::okernel::cross;
 use crate::record::check_finite;
 
+/// Above this many kernel evaluations (n x m x components) predictions use the sweeps.
+pub const FAST_MIN: usize = 1 << 18;
+
 /// The identified model as the responses need it: kernel, lam, the data times
 /// and input, and c (eq. 5).
 pub struct Model<'a> {
@@ -35,8 +38,13 @@ impl<'a> Model<'a> {
     }
 
     /// lam * sum_j Cov(y'(t'), y(t_j)) c_j: the posterior mean of an output driven by `other`.
+    /// Uses the O((n + m) q) sweeps of [`fast`] when the training input is one step and the
+    /// problem is large (n m > FAST_MIN), the exact pairwise sum otherwise.
     fn posterior_mean(&self, other: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
         check_finite("t", at)?;
+        if let Some(out) = self.fast_mean(other, at) {
+            return Ok(out);
+        }
         let one = |&tp: &f64| -> f64 {
             let mut s = 0.0;
             for (tj, cj) in self.t.iter().zip(self.c) {
@@ -45,6 +53,29 @@ impl<'a> Model<'a> {
             self.lam * s
         };
         Ok(if at.len() * self.t.len() > 1 << 16 { at.par_iter().map(one).collect() } else { at.iter().map(one).collect() })
+    }
+
+    fn fast_mean(&self, other: &Excitation, at: &[f64]) -> Option<Vec<f64>> {
+        let (d, w) = self.input.single()?;
+        let sorted = self.t.windows(2).all(|p| p[0] <= p[1]);
+        if self.input.kind != Kind::Step || !sorted || self.t.len() * at.len() * other.len() <= FAST_MIN {
+            return None;
+        }
+        let b: Vec<f64> = self.t.iter().map(|t| t - d).collect();
+        let mut order: Vec<usize> = (0..at.len()).collect();
+        order.sort_by(|&i, &j| at[i].total_cmp(&at[j]));
+        let mut out = vec![0.0; at.len()];
+        for (dk, wk) in other.times.iter().zip(&other.weights) {
+            let a: Vec<f64> = order.iter().map(|&i| at[i] - dk).collect();
+            let sums = match other.kind {
+                Kind::Step => fast::step_step(&self.kernel, &b, self.c, &a),
+                Kind::Impulse => fast::impulse_step(&self.kernel, &b, self.c, &a),
+            };
+            for (&i, s) in order.iter().zip(sums) {
+                out[i] += self.lam * wk * w * s;
+            }
+        }
+        Some(out)
     }
 
     /// Predicted output (without baseline) for `input` (eq. 5: O(t', t) c).
@@ -149,4 +180,131 @@ fn laplace_k1(k: &StableSpline<f64>, s: C64, a: f64) -> C64 {
         acc += (near + far + tail) * k.gam[h];
     }
     acc
+}
+
+/// Sums over the data of a semiseparable cross kernel, at many query lags, in
+/// O((n + m) q) (method.md section 4: "also O(n + m) with two sweeps"). Data
+/// lags `b` and query lags `a` must be sorted ascending.
+pub mod fast {
+    use crate::kernel::{StableSpline, MAX_ORDER};
+
+    /// Phi(a) = sum_j c_j K2(a, b_j) (step data, step query; lam = 1, unit weights).
+    pub fn step_step(k: &StableSpline<f64>, b: &[f64], c: &[f64], a: &[f64]) -> Vec<f64> {
+        let q = k.q;
+        let rates: Vec<f64> = k.m.iter().map(|m| k.beta * m).collect();
+        let mut out = vec![0.0; a.len()];
+        let mut gen = [0.0; MAX_ORDER + 1];
+        // Forward: data with b_j <= a: sum c_j [F(b_j) + sum_h e^(-beta m_h (a - b_j)) G^_h(b_j)].
+        let (mut f0, mut acc, mut last, mut j) = (0.0, [0.0; MAX_ORDER], f64::NAN, 0);
+        for (i, &ai) in a.iter().enumerate() {
+            while j < b.len() && b[j] <= ai {
+                move_to(&mut acc, &rates, &mut last, b[j]);
+                k.step_generators(b[j], &mut gen[..q + 1]);
+                f0 += c[j] * gen[0];
+                for h in 0..q {
+                    acc[h] += c[j] * gen[h + 1];
+                }
+                j += 1;
+            }
+            move_to(&mut acc, &rates, &mut last, ai);
+            out[i] = f0 + acc[..q].iter().sum::<f64>();
+        }
+        // Backward: data with b_j > a: F(a) sum c_j + sum_h G^_h(a) sum c_j e^(-beta m_h (b_j - a)).
+        let (mut c0, mut acc, mut last, mut j) = (0.0, [0.0; MAX_ORDER], f64::NAN, b.len());
+        for (i, &ai) in a.iter().enumerate().rev() {
+            while j > 0 && b[j - 1] > ai {
+                move_back(&mut acc, &rates, &mut last, b[j - 1]);
+                c0 += c[j - 1];
+                for x in acc[..q].iter_mut() {
+                    *x += c[j - 1];
+                }
+                j -= 1;
+            }
+            if ai > 0.0 {
+                move_back(&mut acc, &rates, &mut last, ai);
+                k.step_generators(ai, &mut gen[..q + 1]);
+                out[i] += gen[0] * c0 + (0..q).map(|h| gen[h + 1] * acc[h]).sum::<f64>();
+            } else {
+                out[i] = 0.0;
+            }
+        }
+        out
+    }
+
+    /// Psi(t) = sum_j c_j K1(t, b_j): the impulse response of a step-identified model.
+    pub fn impulse_step(k: &StableSpline<f64>, b: &[f64], c: &[f64], t: &[f64]) -> Vec<f64> {
+        let q = k.q;
+        let rates: Vec<f64> = k.m.iter().map(|m| k.beta * m).collect();
+        let mut out = vec![0.0; t.len()];
+        // Forward (b_j <= t): sum_h gam_h e^(-beta m_h t) phi_h(b_j), transported from b_j.
+        let (mut acc, mut last, mut j) = ([0.0; MAX_ORDER], f64::NAN, 0);
+        for (i, &ti) in t.iter().enumerate() {
+            while j < b.len() && b[j] <= ti {
+                move_to(&mut acc, &rates, &mut last, b[j]);
+                for h in 0..q {
+                    acc[h] += c[j] * k.gam[h] * (-rates[h] * b[j]).exp() * k.phi(h, b[j]);
+                }
+                j += 1;
+            }
+            move_to(&mut acc, &rates, &mut last, ti);
+            out[i] = acc[..q].iter().sum();
+        }
+        // Backward (b_j > t): sum_h gam_h [e^(-beta m_h t) phi_h(t) C0 + e^(-B t) D_h / (beta m_h)],
+        // C0 = sum c_j, D_h = sum c_j (1 - e^(-beta m_h (b_j - t))) carried without cancellation.
+        let (mut c0, mut dh, mut last, mut j) = (0.0, [0.0; MAX_ORDER], f64::NAN, b.len());
+        let big_b = k.big_b();
+        for (i, &ti) in t.iter().enumerate().rev() {
+            while j > 0 && b[j - 1] > ti {
+                carry_d(&mut dh, c0, &rates, &mut last, b[j - 1]);
+                c0 += c[j - 1];
+                j -= 1;
+            }
+            if ti >= 0.0 {
+                carry_d(&mut dh, c0, &rates, &mut last, ti);
+                let eb = (-big_b * ti).exp();
+                let mut s = 0.0;
+                for h in 0..q {
+                    s += k.gam[h] * ((-rates[h] * ti).exp() * k.phi(h, ti) * c0 + eb * dh[h] / rates[h]);
+                }
+                out[i] += s;
+            } else {
+                out[i] = 0.0;
+            }
+        }
+        out
+    }
+
+    /// Transport forward accumulators from `last` to `x` (x >= last).
+    #[inline]
+    fn move_to(acc: &mut [f64; MAX_ORDER], rates: &[f64], last: &mut f64, x: f64) {
+        if last.is_finite() && x > *last {
+            for (a, r) in acc.iter_mut().zip(rates) {
+                *a *= (-r * (x - *last)).exp();
+            }
+        }
+        *last = x;
+    }
+
+    /// Transport backward accumulators from `last` down to `x` (x <= last).
+    #[inline]
+    fn move_back(acc: &mut [f64; MAX_ORDER], rates: &[f64], last: &mut f64, x: f64) {
+        if last.is_finite() && x < *last {
+            for (a, r) in acc.iter_mut().zip(rates) {
+                *a *= (-r * (*last - x)).exp();
+            }
+        }
+        *last = x;
+    }
+
+    /// D_h(x) = (1 - e^(-r delta)) C0 + e^(-r delta) D_h(last) for x <= last.
+    #[inline]
+    fn carry_d(dh: &mut [f64; MAX_ORDER], c0: f64, rates: &[f64], last: &mut f64, x: f64) {
+        if last.is_finite() && x < *last {
+            for (d, r) in dh.iter_mut().zip(rates) {
+                let e = (-r * (*last - x)).exp();
+                *d = -(-r * (*last - x)).exp_m1() * c0 + e * *d;
+            }
+        }
+        *last = x;
+    }
 }

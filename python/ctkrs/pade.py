@@ -17,13 +17,14 @@ Floating point needs two choices the theorem leaves open:
   the [z/z] approximant in s of Theorem 2 (uniqueness of Pade approximants);
   only the numerics differ. The unit disk |zeta| < 1 is the half-plane
   Re s > -rho, which contains the whole imaginary axis and on which
-  |T| <= e * sum_i |w_i| exp(-decay a_i): the Taylor coefficients in zeta are
-  bounded (Laguerre functions, see :func:`delay_sum_taylor`), whereas in any
-  scaled s the coefficients decay like 1/j! and the robust algorithm below
-  truncates the degree long before the approximant is accurate on the
-  frequency band a transfer function needs. Measured on the paper's scenario
-  and on random systems, the s-variable (scaled by max a_i, or by 1/B) gave
-  up to 5x larger H-infinity errors of eq. 19 than zeta.
+  |T| <= e * sum_i |w_i|: the Taylor coefficients in zeta are bounded
+  (Laguerre functions, see :func:`delay_sum_taylor`), whereas in any scaled s
+  they decay like 1/j! and the robust algorithm below truncates the degree
+  long before the approximant is accurate on the band a transfer function
+  needs. Measured H-infinity errors of eq. 19 with the approximant: on the
+  paper's scenario 3.9e-5 in zeta, 9.4e-5 with s scaled by 1/B and 7.7e-2
+  with s scaled by max a_i (degree cut to 3); on seven random systems zeta
+  was better on six, by up to 40x.
 * The algorithm: the SVD-based robust Pade of Gonnet, Guettel and Trefethen,
   "Robust Pade approximation via SVD", SIAM Review 55 (2013), instead of the
   Toeplitz solve (21b). It lowers the degrees to the numerical rank of the
@@ -40,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ._validate import positive
 from .errors import InputError, NumericalError
 
 __all__ = ["PadeApproximant", "moebius_rho", "delay_sum_taylor", "robust_pade", "pade_delay_sum"]
@@ -157,9 +159,12 @@ def _delay_sum(weights, lags, decay) -> tuple[np.ndarray, np.ndarray, float]:
     return w, a, _nonnegative("decay", decay)
 
 
-def moebius_rho(lags, decay: float) -> float:
-    """rho = max(decay, 1 / max a_i): T is bounded by e * sum |w_i| exp(-decay a_i) on Re s > -rho."""
-    return max(float(decay), 1.0 / float(np.max(lags)))
+def moebius_rho(lags, decay: float = 0.0) -> float:
+    """rho = max(decay, 1 / max a_i): on Re s > -rho every |w_i exp(-(s + decay) a_i)| < e |w_i|."""
+    a = _vector("lags", lags)
+    if np.any(a <= 0):
+        raise InputError("lags must be positive: samples at or before the input time carry no delay")
+    return max(_nonnegative("decay", decay), 1.0 / float(a.max()))
 
 
 def delay_sum_taylor(weights, lags, n: int, *, decay: float = 0.0, rho: float | None = None) -> np.ndarray:
@@ -168,17 +173,13 @@ def delay_sum_taylor(weights, lags, n: int, *, decay: float = 0.0, rho: float | 
     From the Laguerre generating function exp(-x zeta / (1 - zeta)) =
     (1 - zeta) sum_j L_j(x) zeta^j with x_i = 2 rho a_i:
         t_j = sum_i w_i exp((rho - decay) a_i) [l_j(x_i) - l_{j-1}(x_i)],  l_j(x) = exp(-x/2) L_j(x),
-    |l_j| <= 1, by the three-term recurrence (forward-stable for the dominant L_j);
-    the weights are combined in log form so that no exponential overflows.
-    rho defaults to :func:`moebius_rho`.
+    |l_j| <= 1, by the three-term recurrence (forward-stable for the dominant L_j).
+    rho defaults to :func:`moebius_rho`, for which (rho - decay) a_i <= 1.
     """
     w, a, decay = _delay_sum(weights, lags, decay)
     n = _count("n", n, 0)
-    rho = moebius_rho(a, decay) if rho is None else float(rho)
-    if not (math.isfinite(rho) and rho > 0):
-        raise InputError(f"rho must be a positive finite number, got {rho}")
-    with np.errstate(divide="ignore"):
-        v = np.sign(w) * np.exp(np.log(np.abs(w)) + (rho - decay) * a)
+    rho = moebius_rho(a, decay) if rho is None else positive("rho", rho)
+    v = w * np.exp((rho - decay) * a)
     x = 2.0 * rho * a
     prev, cur = np.zeros_like(x), np.exp(-0.5 * x)
     out = np.empty(n + 1)
@@ -219,11 +220,11 @@ def robust_pade(coeffs, m: int, n: int, tol: float = 1e-14) -> tuple[np.ndarray,
         row[0] = c[0]
         Z = sla.toeplitz(c[: m + n + 1], row)
         C = Z[m + 1 : m + n + 1, :]
-        rho = int(np.sum(sla.svdvals(C) > ts))
-        if rho == n:
+        rank = int(np.sum(sla.svdvals(C) > ts))
+        if rank == n:
             break
         # Rank deficiency: the [m/n] block is degenerate, step down the diagonal.
-        m, n = max(m - (n - rho), 0), rho
+        m, n = max(m - (n - rank), 0), rank
     if n > 0:
         b = sla.svd(C)[2][-1]
         # Reweighting and the final QR keep exact zeros of b (GGT, section 5).

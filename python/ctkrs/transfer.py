@@ -37,13 +37,15 @@ the approximant to round-off. The transfer function is assembled from the same
 polynomials in x, then rescaled to s: it agrees with the state space to 1e-5
 or better, whereas converting the state space with SLICOT TB04AD (control.ss2tf)
 was off by up to 6 %. A companion form in zeta itself was unusable (the
-approximant may have a pole near s = -2 rho, i.e. zeta = infinity).
+approximant may have a pole near s = -2 rho, i.e. zeta = infinity). The roots
+of a transfer function of degree ~25 are ill-conditioned; when those computed
+from the assembled coefficients are not all in Re < 0, the transfer function of
+a balanced minimal realisation is returned instead (see :func:`rational_model`).
 """
 
 from __future__ import annotations
 
 import math
-import operator
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -51,8 +53,9 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
+from ._validate import array1, positive
 from .errors import InputError, NumericalError
-from .pade import PadeApproximant, pade_delay_sum
+from .pade import PadeApproximant, _count, pade_delay_sum
 from .reduction import Reduction, balanced_reduction
 
 __all__ = ["RationalModel", "rational_model", "bandwidth_grid", "relative_hinf_error", "frequency_response"]
@@ -80,7 +83,7 @@ class RationalModel:
 
     @property
     def order(self) -> int:
-        """Number of states (McMillan degree before any reduction)."""
+        """Number of states of ``ss`` (before any reduction)."""
         return self.ss.nstates
 
     def reduce(self, reduce: int | float, *, method: str = "matchdc") -> Reduction:
@@ -244,28 +247,6 @@ def _assemble_tf(polys, rhos, q: int, beta: float, impulse: bool) -> control.Tra
     return control.TransferFunction(to_s(num), to_s(den))
 
 
-def _count(name: str, v, minimum: int) -> int:
-    if isinstance(v, bool):
-        raise InputError(f"{name} must be an integer >= {minimum}, got {v!r}")
-    try:
-        k = operator.index(v)
-    except TypeError:
-        raise InputError(f"{name} must be an integer >= {minimum}, got {v!r}") from None
-    if k < minimum:
-        raise InputError(f"{name} must be an integer >= {minimum}, got {k}")
-    return k
-
-
-def _positive(name: str, v) -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a positive real number, got {v!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise InputError(f"{name} must be a positive finite number, got {x}")
-    return x
-
-
 def _pair(name: str, pair) -> tuple[float, float]:
     try:
         d, amp = (float(v) for v in pair)
@@ -302,16 +283,13 @@ def rational_model(
     Raises InputError for bad arguments and NumericalError if the model is not
     asymptotically stable.
     """
-    cv = np.asarray(c, dtype=float)
-    tv = np.asarray(t, dtype=float)
-    if cv.ndim != 1 or tv.ndim != 1 or cv.size != tv.size or cv.size == 0:
-        raise InputError(f"c and t must be non-empty 1-D arrays of equal length, got shapes {cv.shape} and {tv.shape}")
-    if not (np.all(np.isfinite(cv)) and np.all(np.isfinite(tv))):
-        raise InputError("c and t must be finite (no NaN or inf)")
+    cv, tv = array1("c", c), array1("t", t)
+    if cv.size != tv.size:
+        raise InputError(f"c has {cv.size} entries but t has {tv.size}; give one coefficient per sample time")
     if (steps is None) == (impulse is None):
         raise InputError("give exactly one of steps=[(time, delta), ...] or impulse=(time, area)")
-    lam = _positive("lam", lam)
-    beta = _positive("beta", beta)
+    lam = positive("lam", lam)
+    beta = positive("beta", beta)
     q = _count("order", order, 1)
     pade_order = _count("pade_order", pade_order, 1)
     if impulse is not None:
@@ -336,10 +314,21 @@ def rational_model(
         blocks.append(_block_state_space(n_x, m_x, q_x, pade.rho))
 
     ss = _assemble_ss(blocks, _w_state_space(q, beta, is_impulse))
+    poles = np.linalg.eigvals(ss.A)
+    if not np.all(poles.real < 0):
+        raise NumericalError(f"the rational model is not asymptotically stable: max Re(pole) = {poles.real.max():.3g}")
     tf = _assemble_tf(polys, [p.rho for p in pades], q, beta, is_impulse)
-    for name, poles in (("state-space", np.linalg.eigvals(ss.A)), ("transfer-function", control.poles(tf))):
-        if not np.all(poles.real < 0):
-            raise NumericalError(f"the rational {name} model is not asymptotically stable: max Re(pole) = {poles.real.max():.3g}")
+    if not np.all(control.poles(tf).real < 0):
+        # Roots of a high-degree polynomial are ill-conditioned: lightly damped poles of a Hurwitz
+        # model can come out with Re > 0 (measured on the TCLab record, q = 1). The transfer
+        # function of a balanced minimal realisation represents the same model (measured to 1e-10
+        # .. 2e-8) with other coefficients; use it when its computed poles are Hurwitz.
+        tf = balanced_reduction(ss, ss.nstates, method="truncate").tf
+        if not np.all(control.poles(tf).real < 0):
+            raise NumericalError(
+                "the rational model is stable but its transfer-function coefficients are too ill-conditioned "
+                "for their computed poles to stay in the left half-plane; use RationalModel.ss or a reduction"
+            )
     hinf = None
     if exact is not None:
         omega = bandwidth_grid(ss)
@@ -390,7 +379,7 @@ def bandwidth_grid(sys, *, points_per_decade: int = 100, drop: float = 1e3) -> n
     max |G| / ``drop`` for good, but no further than 100 x the fastest pole.
     """
     points_per_decade = _count("points_per_decade", points_per_decade, 1)
-    drop = _positive("drop", drop)
+    drop = positive("drop", drop)
     poles = np.linalg.eigvals(sys.A) if isinstance(sys, control.StateSpace) else np.asarray(control.poles(sys))
     mod = np.abs(poles[np.abs(poles) > 0])
     if mod.size == 0:
