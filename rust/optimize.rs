@@ -258,17 +258,11 @@ fn check_options(opts: &Options, rec: &Record) -> Result<((f64, f64), (f64, f64)
     Ok((beta_bounds, opts.r_bounds))
 }
 
-/// Identify (q, lam, beta, tau) and c for a record (method.md section 3).
-pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
-    let (beta_bounds, r_bounds) = check_options(opts, rec)?;
-    for &q in &opts.orders {
-        StableSpline::new(q, 1.0)?;
-    }
-    if opts.method == Method::Dense {
-        crate::dense::check_size(rec.len())?;
-    }
-    let lo = [beta_bounds.0.ln(), r_bounds.0.ln()];
-    let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];
+/// Above this many samples the search runs first on an evenly spaced subsample of this size.
+pub const COARSE_SAMPLES: usize = 20_000;
+
+/// Starting points: the best distinct points of a log grid, per order.
+fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Vec<(usize, [f64; 2])>> {
     let bgrid = grid(lo[0], hi[0], opts.grid.0);
     let rgrid = grid(lo[1], hi[1], opts.grid.1);
     let mut points: Vec<(usize, [f64; 2])> = Vec::new();
@@ -277,9 +271,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
             points.extend(rgrid.iter().map(|&r| (q, [b, r])));
         }
     }
-    let values: Vec<f64> =
-        points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, x, false).0).collect();
-    // Best distinct grid points per order as starts.
+    let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, x, false).0).collect();
     let mut runs = Vec::new();
     for &q in &opts.orders {
         let mut cand: Vec<(f64, [f64; 2])> = points
@@ -298,17 +290,47 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
                 .into(),
         ));
     }
-    let minima: Vec<(usize, Minimum)> = runs
-        .par_iter()
+    Ok(runs)
+}
+
+/// Quasi-Newton from each start, in parallel.
+fn descend(rec: &Record, opts: &Options, runs: &[(usize, [f64; 2])], lo: [f64; 2], hi: [f64; 2]) -> Vec<(usize, Minimum)> {
+    runs.par_iter()
         .map(|&(q, x0)| (q, minimize(|x, grad| objective(opts.method, q, rec, x, grad), x0, lo, hi, opts.max_iter)))
-        .collect();
+        .collect()
+}
+
+fn best_of(minima: &[(usize, Minimum)], q: usize) -> Option<&Minimum> {
+    minima.iter().filter(|(mq, m)| *mq == q && m.f.is_finite()).map(|(_, m)| m).min_by(|a, b| a.f.total_cmp(&b.f))
+}
+
+/// Identify (q, lam, beta, tau) and c for a record (method.md section 3).
+pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
+    let (beta_bounds, r_bounds) = check_options(opts, rec)?;
+    for &q in &opts.orders {
+        StableSpline::new(q, 1.0)?;
+    }
+    if opts.method == Method::Dense {
+        crate::dense::check_size(rec.len())?;
+    }
+    let lo = [beta_bounds.0.ln(), r_bounds.0.ln()];
+    let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];
+    let minima = if rec.len() > COARSE_SAMPLES {
+        // Long record: search on an evenly spaced subsample, then descend on the full
+        // record from each order's coarse optimum (a few full-data evaluations).
+        let coarse = rec.subsample(COARSE_SAMPLES);
+        let runs = starts(&coarse, opts, lo, hi)?;
+        let coarse_minima = descend(&coarse, opts, &runs, lo, hi);
+        let refined: Vec<(usize, [f64; 2])> =
+            opts.orders.iter().filter_map(|&q| best_of(&coarse_minima, q).map(|m| (q, m.x))).collect();
+        descend(rec, opts, &refined, lo, hi)
+    } else {
+        let runs = starts(rec, opts, lo, hi)?;
+        descend(rec, opts, &runs, lo, hi)
+    };
     let mut per_order: Vec<OrderFit> = Vec::new();
     for &q in &opts.orders {
-        let best = minima
-            .iter()
-            .filter(|(mq, m)| *mq == q && m.f.is_finite())
-            .min_by(|a, b| a.1.f.total_cmp(&b.1.f));
-        if let Some((_, m)) = best {
+        if let Some(m) = best_of(&minima, q) {
             let tol = 1e-6;
             per_order.push(OrderFit {
                 q,

@@ -43,6 +43,15 @@ impl Record {
         self.t.is_empty()
     }
 
+    /// `m` evenly spaced samples (by index, first and last kept).
+    pub fn subsample(&self, m: usize) -> Record {
+        let n = self.len();
+        let m = m.clamp(2, n);
+        let idx = (0..m).map(|j| j * (n - 1) / (m - 1));
+        let (t, y) = idx.map(|i| (self.t[i], self.y[i])).unzip();
+        Record { t, y, input: self.input.clone() }
+    }
+
     /// Time from the input start to the last sample.
     pub fn span(&self) -> f64 {
         self.t[self.t.len() - 1] - self.input.start()

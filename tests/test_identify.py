@@ -200,3 +200,32 @@ def test_unsorted_repeated_times_give_same_model(paper_uniform):
         c = ctkrs.identify(np.repeat(t, 2), np.repeat(y, 2), STEP, orders=(2,))
     assert c.n_samples == 2 * a.n_samples
     assert c.dc_gain == pytest.approx(a.dc_gain, rel=0.02)
+
+
+def test_long_record_coarse_then_full_search():
+    """Above 20000 samples the search starts on a subsample and ends on the full record."""
+    from conftest import paper_record
+
+    t, y, y0 = paper_record(30000, uniform=False, seed=9)
+    m = ctkrs.identify(t, y, STEP)
+    assert m.method == "structured" and m.converged
+    idx = np.linspace(0, t.size - 1, 3000).astype(int)
+    assert ctkrs.fit_index(m.predict(t[idx]), y0[idx]) >= 99.0
+    assert m.dc_gain == pytest.approx(40.0, rel=0.01)
+    # The returned point is a stationary point of the full-record likelihood.
+    from ctkrs import _core
+
+    f, g = _core.profiled_cost(m.t, m.y, ("step", [0.5], [1.25]), m.order, m.beta, m.tau / m.lam / _scale(m), "structured")
+    assert abs(g[0]) <= 1e-3 * abs(f) and abs(g[1]) <= 1e-3 * abs(f)
+    assert f == pytest.approx(m.neg_log_likelihood, rel=1e-9)
+
+
+def _scale(m):
+    """The kernel scale of r: mean diagonal of O at lam = 1 over 64 evenly spaced samples."""
+    from ctkrs import _core
+
+    n = m.t.size
+    idx = [j * (n - 1) // 63 for j in range(64)]
+    ts = m.t[idx]
+    o = _core.cross_kernel(ts, ("step", [0.5], [1.25]), ts, ("step", [0.5], [1.25]), m.order, 1.0, m.beta)
+    return float(np.mean(np.diag(o)))
