@@ -21,8 +21,11 @@ pub enum Method {
     Structured,
 }
 
-/// Below this many samples `auto` uses the dense path (measured: see README, "dense vs structured").
-pub const AUTO_DENSE_BELOW: usize = 300;
+/// Below this many samples `auto` uses the dense reference path. Measured
+/// (benches/bench_ratio.py, one evaluation, q = 2): structured is faster at every n
+/// tried, 55x at n = 100, 860x at 1000, 38000x at 8000; below 64 samples both take
+/// microseconds, so the exact dense path costs nothing there.
+pub const AUTO_DENSE_BELOW: usize = 64;
 
 impl Method {
     /// Parse "dense" | "structured" | "auto" (auto resolved for `n` samples and this input).
