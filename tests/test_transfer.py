@@ -664,3 +664,22 @@ def test_random_stable_systems(capsys):
     assert errors.max() <= _SUITE_WORST
     assert np.median(errors) <= _SUITE_MEDIAN
     assert np.sum(errors <= 1e-2) >= _SUITE_WITHIN_1PCT
+
+
+@pytest.mark.xfail(strict=True, reason="TCLab G(jw) ripples (period ~0.009 rad/s, ~5 % of max|G|) on 0.02..0.5 rad/s: "
+                   "Pade stalls at 9-11 %, the vector-fit fallback at ~10 % with <= 60 states")
+def test_tclab_default_rational_model_within_one_percent():
+    import warnings
+
+    import ctkrs
+    from ctkrs import datasets
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ctkrs.BoundWarning)
+        r = datasets.tclab_step()
+        m = ctkrs.identify(r.t, r.y, r.input)
+        rm = m.rational_model()
+    assert np.all(np.linalg.eigvals(rm.ss.A).real < 0)
+    assert np.all(control.poles(rm.tf).real < 0)
+    assert rm.method in ("pade", "fit")
+    assert rm.hinf_error <= 1e-2

@@ -17,6 +17,7 @@ from .errors import (
     NumericalError,
     TooLargeError,
 )
+from .batch import identify_many
 from .identify import fit_index, identify, neg_log_likelihood
 from .inputs import Impulse, PiecewiseConstant, Step
 from .model import KernelModel, load
@@ -27,6 +28,7 @@ __all__ = [
     "Impulse",
     "PiecewiseConstant",
     "identify",
+    "identify_many",
     "neg_log_likelihood",
     "fit_index",
     "KernelModel",

@@ -171,8 +171,8 @@ class KernelModel:
 
     @property
     def fitted(self) -> np.ndarray:
-        """Fitted output at the identification times (baseline included)."""
-        return self.predict(self.t)
+        """Fitted output at the identification times (baseline included): O c* = y - tau c* (eq. 5), O(n)."""
+        return self.baseline + self.y - self.tau * self.c
 
     @property
     def fit_percent(self) -> float:

@@ -58,7 +58,7 @@ from .errors import InputError, NumericalError
 from .pade import PadeApproximant, _count, pade_delay_sum
 from .reduction import Reduction, balanced_reduction
 
-__all__ = ["RationalModel", "rational_model", "bandwidth_grid", "relative_hinf_error", "frequency_response"]
+__all__ = ["RationalModel", "rational_model", "fit_frequency_response", "bandwidth_grid", "relative_hinf_error", "frequency_response"]
 
 _P = np.polynomial.polynomial
 
@@ -72,7 +72,10 @@ class RationalModel:
     further numerics: reduction, simulation, frequency response); ``pade``
     one approximant per step (or the impulse); ``pade_order`` the largest z
     used; ``hinf_error`` the relative H-infinity error of ``tf`` against the
-    exact response, when one was supplied.
+    exact response, when one was supplied. ``method`` is ``"pade"`` (eq. 19
+    with the approximants) or ``"fit"`` (the fallback of :func:`fit_frequency_response`,
+    used when the Pade model misses ``tol``; ``pade`` then still holds the
+    approximants and ``pade_hinf_error`` the Pade model's error).
     """
 
     tf: control.TransferFunction
@@ -80,6 +83,8 @@ class RationalModel:
     pade: tuple[PadeApproximant, ...]
     pade_order: int
     hinf_error: float | None = None
+    method: str = "pade"
+    pade_hinf_error: float | None = None
 
     @property
     def order(self) -> int:
@@ -270,6 +275,7 @@ def rational_model(
     order: int,
     pade_order: int = 25,
     exact: Callable[[np.ndarray], np.ndarray] | None = None,
+    tol: float = 1e-2,
 ) -> RationalModel:
     """Stable rational transfer function of eq. 19 (Proposition 3, Theorem 2).
 
@@ -279,7 +285,16 @@ def rational_model(
     are the kernel hyperparameters, ``pade_order`` the starting z.
 
     ``exact`` optionally maps omega (rad/s) to the exact G(j omega); then
-    ``hinf_error`` is filled in on :func:`bandwidth_grid` of the model.
+    ``hinf_error`` is filled in on :func:`bandwidth_grid` of the model. If that
+    error exceeds ``tol`` (relative H-infinity), a stable rational model is
+    fitted to ``exact`` instead (:func:`fit_frequency_response`) and returned
+    with ``method="fit"`` when it is more accurate. The Pade route cannot
+    always reach 1 %: its [z/z] approximant at s = 0 resolves exp(-s a) only
+    for |s| a up to about z, while the Taylor coefficients' numerical rank
+    caps z (measured on the TCLab record: rank ~10..16 in double precision,
+    model error stuck at 9 % for every rho = k / max a, k = 4..30, and z = 10..24,
+    accurate to 1e-9 below 0.01 rad/s but not on the 0.02..0.4 rad/s part of
+    the band, where max a * omega ~ 20..400).
     Raises InputError for bad arguments and NumericalError if the model is not
     asymptotically stable.
     """
@@ -330,10 +345,158 @@ def rational_model(
                 "for their computed poles to stay in the left half-plane; use RationalModel.ss or a reduction"
             )
     hinf = None
+    pade_order = max(p.order for p in pades)
     if exact is not None:
         omega = bandwidth_grid(ss)
         hinf = relative_hinf_error(tf, omega, exact(omega))
-    return RationalModel(tf=tf, ss=ss, pade=tuple(pades), pade_order=max(p.order for p in pades), hinf_error=hinf)
+        if hinf > tol:
+            fit = _fit_model(exact, ss, tv, inputs, tol)
+            if fit is not None and fit[2] < hinf:
+                return RationalModel(tf=fit[0], ss=fit[1], pade=tuple(pades), pade_order=pade_order,
+                                     hinf_error=fit[2], method="fit", pade_hinf_error=hinf)
+    return RationalModel(tf=tf, ss=ss, pade=tuple(pades), pade_order=pade_order, hinf_error=hinf,
+                         pade_hinf_error=hinf)
+
+
+def _fit_grid(exact, ss: control.StateSpace, t: np.ndarray, inputs) -> np.ndarray:
+    """Log grid for the fallback fit: from 1/1000 of the slowest time scale (the Pade model's
+    slowest pole, 1 / record span) to 10 x the Nyquist frequency of the finest sampling."""
+    mod = np.abs(np.linalg.eigvals(ss.A))
+    span = float(t.max() - min(d for d, _ in inputs))
+    dt = np.diff(np.unique(t))
+    lo = np.log10(min(mod[mod > 0].min() if np.any(mod > 0) else np.inf, 1.0 / span)) - 3.0
+    hi = np.log10(max(10.0 * np.pi / dt.min() if dt.size else 1.0, 100.0 * mod.max()))
+    return np.logspace(lo, hi, int(np.ceil((hi - lo) * 60)) + 1)
+
+
+def _fit_model(exact, ss, t, inputs, tol):
+    """Best of :func:`fit_frequency_response` by its error on its own :func:`bandwidth_grid`."""
+    omega = _fit_grid(exact, ss, t, inputs)
+    G = np.asarray(exact(omega), dtype=complex)
+    if not np.all(np.isfinite(G)):
+        return None
+    best = None
+    for n in range(2, 61, 2):
+        try:
+            tf_f, ss_f = fit_frequency_response(omega, G, n)
+            e = relative_hinf_error(tf_f, bandwidth_grid(ss_f), exact(bandwidth_grid(ss_f)))
+        except (NumericalError, np.linalg.LinAlgError, InputError):
+            continue
+        if best is None or e < best[2]:
+            best = (tf_f, ss_f, e)
+        if e <= 0.5 * tol:
+            break
+    return best
+
+
+def _vf_basis(s: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """Real-parameter partial-fraction basis: 1/(s - p) for real p; for each pair p, conj p
+    (p listed once, Im p > 0) 1/(s - p) + 1/(s - conj p) and j/(s - p) - j/(s - conj p)."""
+    cols = []
+    for p in poles:
+        if p.imag == 0.0:
+            cols.append(1.0 / (s - p.real))
+        else:
+            u, v = 1.0 / (s - p), 1.0 / (s - np.conj(p))
+            cols += [u + v, 1j * (u - v)]
+    return np.stack(cols, axis=1)
+
+
+def _vf_block(poles: np.ndarray):
+    """A, b of the real modal form matching :func:`_vf_basis` column by column."""
+    blocks, bs = [], []
+    for p in poles:
+        if p.imag == 0.0:
+            blocks.append(np.array([[p.real]]))
+            bs.append(1.0)
+        else:
+            blocks.append(np.array([[p.real, p.imag], [-p.imag, p.real]]))
+            bs += [2.0, 0.0]
+    return sla.block_diag(*blocks), np.array(bs, dtype=float).ravel()
+
+
+def _stable_poles(lam: np.ndarray, floor: float) -> np.ndarray:
+    """Reflect unstable poles into the left half-plane; one entry per real pole / conjugate pair."""
+    lam = np.where(lam.real > -floor, -np.abs(lam.real) - floor + 1j * lam.imag, lam)
+    real = lam[np.abs(lam.imag) <= 1e-12 * np.abs(lam)].real
+    cplx = lam[lam.imag > 1e-12 * np.abs(lam)]
+    return np.concatenate([real.astype(complex), cplx])
+
+
+def fit_frequency_response(omega, G, n: int, *, iterations: int = 12):
+    """Stable strictly proper real model of McMillan degree ~n fitted to G(j omega) (vector fitting).
+
+    Gustavsen & Semlyen's vector fitting (1999) with relaxed-free pole relocation, unstable
+    poles reflected into Re < 0 after every iteration, then a linear least-squares fit of the
+    residues with the final poles (absolute error, matching :func:`relative_hinf_error`).
+    Returns (tf, ss); ss is the real modal form, tf its transfer function (balanced
+    realisation's coefficients if the direct ones have non-Hurwitz computed roots).
+    """
+    w = np.asarray(omega, dtype=float).ravel()
+    g = np.asarray(G, dtype=complex).ravel()
+    n = _count("n", n, 1)
+    s = 1j * w
+    wpos = w[w > 0]
+    floor = 1e-6 * wpos.min()
+    beta = np.logspace(np.log10(wpos.min()), np.log10(wpos.max()), max(n // 2, 1))
+    poles = -beta / 100.0 + 1j * beta
+    if n % 2:
+        poles = np.concatenate([[-wpos.min() + 0j], poles])
+    for _ in range(iterations):
+        Phi = _vf_basis(s, poles)
+        K = np.hstack([Phi, -g[:, None] * Phi])
+        M = np.vstack([K.real, K.imag])
+        rhs = np.concatenate([g.real, g.imag])
+        sc = np.linalg.norm(M, axis=0)
+        sc[sc == 0] = 1.0
+        x = np.linalg.lstsq(M / sc, rhs, rcond=None)[0] / sc
+        ct = x[Phi.shape[1]:]
+        A, b = _vf_block(poles)
+        lam = np.linalg.eigvals(A - np.outer(b, ct))
+        if not np.all(np.isfinite(lam)):
+            raise NumericalError("vector fitting diverged")
+        poles = _stable_poles(lam, floor)
+    Phi = _vf_basis(s, poles)
+    M = np.vstack([Phi.real, Phi.imag])
+    sc = np.linalg.norm(M, axis=0)
+    sc[sc == 0] = 1.0
+    c = np.linalg.lstsq(M / sc, np.concatenate([g.real, g.imag]), rcond=None)[0] / sc
+    A, b = _vf_block(poles)
+    ss = control.StateSpace(A, b[:, None], c[None, :], np.zeros((1, 1)))
+    if not np.all(np.linalg.eigvals(A).real < 0):
+        raise NumericalError("the fitted model is not asymptotically stable")
+    scale = float(np.exp(np.mean(np.log(np.abs(np.linalg.eigvals(A))))))
+    # Transfer function from poles and residues, in x = s / scale (O(1) coefficients).
+    roots = []
+    for p in poles:
+        roots += [p] if p.imag == 0.0 else [p, np.conj(p)]
+    roots = np.array(roots) / scale
+    den = np.real(np.poly(roots))
+    num = np.zeros(den.size - 1)
+    k = 0
+    for p in poles:
+        if p.imag == 0.0:
+            r = [(c[k], p)]
+            k += 1
+        else:
+            r = [(c[k] + 1j * c[k + 1], p), (c[k] - 1j * c[k + 1], np.conj(p))]
+            k += 2
+        for res, pk in r:
+            others = np.poly(np.delete(roots, np.argmin(np.abs(roots - pk / scale))))
+            num = num + np.real(res / scale * others)
+    # in x: G = sum res/(scale (x - p/scale)); back to s: coefficient of x^j -> s^j / scale^j
+    deg = den.size - 1
+    den_s = den / scale ** np.arange(deg, -1, -1)
+    num_s = num / scale ** np.arange(deg - 1, -1, -1)
+    tf = control.TransferFunction(num_s / den_s[-1], den_s / den_s[-1])
+    omega_chk = w[:: max(w.size // 200, 1)]
+    if not np.all(control.poles(tf).real < 0) or relative_hinf_error(
+        tf, omega_chk, frequency_response(ss, omega_chk)
+    ) > 1e-6:
+        tf = balanced_reduction(ss, ss.nstates, method="truncate").tf
+        if not np.all(control.poles(tf).real < 0):
+            raise NumericalError("the fitted transfer function's computed poles are not Hurwitz")
+    return tf, ss
 
 
 def frequency_response(sys, omega) -> np.ndarray:
