@@ -260,6 +260,8 @@ fn check_options(opts: &Options, rec: &Record) -> Result<((f64, f64), (f64, f64)
 
 /// Above this many samples the search runs first on an evenly spaced subsample of this size.
 pub const COARSE_SAMPLES: usize = 20_000;
+/// The same for the dense path, whose evaluations cost O(n^3).
+pub const COARSE_SAMPLES_DENSE: usize = 500;
 
 /// Starting points: the best distinct points of a log grid, per order.
 fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Vec<(usize, [f64; 2])>> {
@@ -315,10 +317,14 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     }
     let lo = [beta_bounds.0.ln(), r_bounds.0.ln()];
     let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];
-    let minima = if rec.len() > COARSE_SAMPLES {
+    let coarse_n = match opts.method {
+        Method::Structured => COARSE_SAMPLES,
+        Method::Dense => COARSE_SAMPLES_DENSE,
+    };
+    let minima = if rec.len() > coarse_n {
         // Long record: search on an evenly spaced subsample, then descend on the full
         // record from each order's coarse optimum (a few full-data evaluations).
-        let coarse = rec.subsample(COARSE_SAMPLES);
+        let coarse = rec.subsample(coarse_n);
         let runs = starts(&coarse, opts, lo, hi)?;
         let coarse_minima = descend(&coarse, opts, &runs, lo, hi);
         let refined: Vec<(usize, [f64; 2])> =

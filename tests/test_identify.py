@@ -33,12 +33,15 @@ def test_paper_scenario_accuracy(which, request):
 
 def test_dense_and_structured_identify_agree(paper_uniform):
     t, y, _ = paper_uniform
-    sl = slice(0, None, 5)  # 400 samples keeps the dense path quick
+    # 1000 samples: the dense path searches a 500-sample subsample first, the structured
+    # one the whole record; both must land on the same optimum.
+    sl = slice(0, None, 2)
     a = ctkrs.identify(t[sl], y[sl], STEP, method="dense")
     b = ctkrs.identify(t[sl], y[sl], STEP, method="structured")
     assert a.order == b.order
     assert a.beta == pytest.approx(b.beta, rel=1e-4)
     assert a.neg_log_likelihood == pytest.approx(b.neg_log_likelihood, rel=1e-8)
+    assert a.converged and b.converged
     grid = np.linspace(0, 12, 50)
     np.testing.assert_allclose(a.predict(grid), b.predict(grid), rtol=1e-4, atol=1e-4 * np.abs(y).max())
 
