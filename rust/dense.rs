@@ -13,11 +13,19 @@ use crate::scalar::Real;
 /// Largest n the dense path accepts (an n x n matrix of 8-byte floats: 8 n^2 bytes).
 pub const DENSE_MAX_SAMPLES: usize = 20_000;
 
-pub fn check_size(n: usize) -> Result<()> {
+pub fn check_size(n: usize, input: &crate::input::Excitation) -> Result<()> {
     if n > DENSE_MAX_SAMPLES {
+        let advice = if input.len() == 1 {
+            "use method=\"structured\" or method=\"auto\"".to_string()
+        } else {
+            format!(
+                "this input has {} switches and the structured O(n) path supports a single step or impulse only: \
+                 decimate the record or split it at the switches",
+                input.len()
+            )
+        };
         return Err(Error::TooLarge(format!(
-            "{n} samples is too many for method=\"dense\" (limit {DENSE_MAX_SAMPLES}, O(n^2) memory, O(n^3) time); \
-             use method=\"structured\" or method=\"auto\""
+            "{n} samples is too many for the dense path (limit {DENSE_MAX_SAMPLES}, O(n^2) memory, O(n^3) time); {advice}"
         )));
     }
     Ok(())
@@ -26,7 +34,7 @@ pub fn check_size(n: usize) -> Result<()> {
 /// Q = y' (O1 + rho I)^-1 y and log det (O1 + rho I), with tangents.
 pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Result<Terms<T>> {
     let n = rec.len();
-    check_size(n)?;
+    check_size(n, &rec.input)?;
     let (mut sigma, dos) = output_kernel_with(k, &rec.input, &rec.t);
     let rho = noise.rho(k, rec);
     for i in 0..n {

@@ -313,7 +313,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         StableSpline::new(q, 1.0)?;
     }
     if opts.method == Method::Dense {
-        crate::dense::check_size(rec.len())?;
+        crate::dense::check_size(rec.len(), &rec.input)?;
     }
     let lo = [beta_bounds.0.ln(), r_bounds.0.ln()];
     let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];

@@ -17,7 +17,7 @@ pub struct Record {
 }
 
 impl Record {
-    /// Validate, sort (stable, so repeated times keep their order) and drop
+    /// Validate, sort and drop
     /// samples at or before the input start.
     pub fn new(t: &[f64], y: &[f64], input: Excitation) -> Result<Self> {
         check_samples(t, y)?;
@@ -31,7 +31,8 @@ impl Record {
                 t.len()
             )));
         }
-        idx.sort_by(|&i, &j| t[i].total_cmp(&t[j]));
+        // Sorted on (t, y): tied samples end up in one order whatever the caller's.
+        idx.sort_by(|&i, &j| t[i].total_cmp(&t[j]).then(y[i].total_cmp(&y[j])));
         Ok(Self { t: idx.iter().map(|&i| t[i]).collect(), y: idx.iter().map(|&i| y[i]).collect(), input })
     }
 

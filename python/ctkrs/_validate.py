@@ -12,10 +12,15 @@ from .inputs import Impulse, Input, PiecewiseConstant, Step
 
 def array1(name: str, x: Any, *, allow_empty: bool = False) -> np.ndarray:
     """A finite, 1-D float64 array (contiguous copy)."""
+    if np.ma.isMaskedArray(x):
+        raise InputError(f"{name} is a masked array: drop the masked samples first (e.g. use .compressed() on t and y)")
     try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a 1-D array of real numbers") from None
+        raw = np.asarray(x)
+        if np.iscomplexobj(raw):
+            raise InputError(f"{name} is complex: pass real samples")
+        a = raw.astype(float)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{name} must be a 1-D array of real (float-range) numbers") from None
     if a.ndim != 1:
         raise InputError(f"{name} must be 1-D, got an array of shape {a.shape}; pass a flat array (e.g. {name}.ravel())")
     if a.size == 0 and not allow_empty:
@@ -45,13 +50,26 @@ def input_spec(u: Any) -> tuple[str, list[float], list[float]]:
 
 
 def orders(x: Any) -> list[int]:
+    from ._core import MAX_ORDER
+
     try:
         out = [int(q) for q in (x if np.iterable(x) else [x])]
-    except (TypeError, ValueError):
-        raise InputError(f"orders must be integers >= 1, got {x!r}") from None
-    if not out or any(q < 1 for q in out) or any(float(q) != float(v) for q, v in zip(out, np.ravel(x))):
-        raise InputError(f"orders must be a non-empty sequence of integers >= 1, got {x!r}")
+        exact = all(float(q) == float(v) for q, v in zip(out, np.ravel(np.asarray(x, dtype=object))))
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"orders must be integers between 1 and {MAX_ORDER}, got {x!r}") from None
+    if not out or not exact or any(not 1 <= q <= MAX_ORDER for q in out):
+        raise InputError(f"orders must be a non-empty sequence of integers between 1 and {MAX_ORDER}, got {x!r}")
     return sorted(set(out))
+
+
+def bounds(name: str, b: Any) -> tuple[float, float]:
+    """A (lo, hi) search box with 0 < lo < hi < inf."""
+    if isinstance(b, (str, bytes)) or not np.iterable(b) or len(b) != 2:
+        raise InputError(f"{name} must be a pair (lo, hi), got {b!r}")
+    lo, hi = positive(f"{name}[0]", b[0]), positive(f"{name}[1]", b[1])
+    if not lo < hi:
+        raise InputError(f"{name} must be (lo, hi) with lo < hi, got {tuple(b)}")
+    return lo, hi
 
 
 def method(m: Any) -> str:
@@ -63,7 +81,7 @@ def method(m: Any) -> str:
 def positive(name: str, x: Any) -> float:
     try:
         v = float(x)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{name} must be a positive number, got {x!r}") from None
     if not (np.isfinite(v) and v > 0):
         raise InputError(f"{name} must be positive and finite, got {v}")

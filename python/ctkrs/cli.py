@@ -1,123 +1,392 @@
-"""Command line: ``ctkrs demo`` and ``ctkrs identify`` (exit 2 on bad input, no traceback)."""
+"""Command line: ``ctkrs demo`` and ``ctkrs identify`` (see ``ctkrs --help``).
+
+``ctkrs demo [--out DIR]`` identifies the bundled TCLab heater step test,
+prints the summary (q, lambda, beta, tau of eqs. 7-10, FIT of eq. 27, DC gain,
+dominant time constants, the reduced transfer function of section 3.5) and
+writes ``DIR/tclab_demo.png``.
+
+``ctkrs identify FILE.csv --time COL --output COL (--input COL | --step-time X
+--amplitude A) [--json OUT.json] [--plot OUT.png]`` does the same for a CSV
+log. ``--input COL`` reads the logged input as a zero-order hold: it switches
+where the logged value changes, and before the first sample it is
+``--initial U0`` (default: the first logged value); one change makes a
+:class:`ctkrs.Step`, several a :class:`ctkrs.PiecewiseConstant`.
+
+Exit status: 0 on success, 2 on a bad file, column, argument or data (one line
+on stderr starting ``ctkrs: error:``, no traceback), 130 when interrupted.
+Progress bars go to stderr when it is a terminal.
+"""
 
 from __future__ import annotations
 
 import argparse
 import csv
-import json
+import io
+import math
 import os
 import sys
 import warnings
-from typing import Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 from .errors import CtkrsError, InputError
 
+if TYPE_CHECKING:
+    from .inputs import Input
+    from .model import KernelModel
+    from .plotting import RationalCheck
+
+__all__ = ["main", "report", "input_from_column", "read_csv", "MAX_SWITCHES"]
+
+#: Most level changes accepted from a logged input column. Each pair of
+#: switching times adds a term to every output-kernel entry (eq. 6), so a
+#: noisy measured signal (a change at every sample) would take hours; such a
+#: column needs cleaning (quantising) first.
+MAX_SWITCHES = 200
+
+#: Multi-step inputs are identified on the dense O(n^3) path; above this many
+#: samples the CLI says that it may take minutes.
+_SLOW_DENSE = 1500
+
 
 class _Parser(argparse.ArgumentParser):
+    """argparse with exit status 2 and a one-line message pointing at ``--help``."""
+
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.print_usage(sys.stderr)
-        print(f"ctkrs: error: {message}", file=sys.stderr)
+        print(f"ctkrs: error: {' '.join(message.split())}; see '{self.prog} --help'", file=sys.stderr)
         raise SystemExit(2)
 
 
-def _read_csv(path: str, columns: Sequence[str]) -> dict[str, np.ndarray]:
+# -- reading logs ----------------------------------------------------------------------------
+
+
+def _sniff(sample: str) -> type[csv.Dialect] | str:
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            reader = csv.DictReader(fh)
-            header = reader.fieldnames or []
-            missing = [c for c in columns if c not in header]
-            if missing:
-                raise InputError(f"{path}: column(s) {', '.join(map(repr, missing))} not found; columns are {header}")
-            rows = list(reader)
+        return csv.Sniffer().sniff(sample, delimiters=",;\t")
+    except csv.Error:
+        return "excel"
+
+
+def read_csv(path: str, columns: Sequence[str]) -> dict[str, np.ndarray]:
+    """The named numeric columns of a CSV file (delimiter ``,``, ``;`` or tab; header row first).
+
+    Raises :class:`ctkrs.InputError` with the file, column and row for an
+    unreadable file, a missing column or a cell that is not a finite number.
+    """
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            text = fh.read()
+    except IsADirectoryError:
+        raise InputError(f"{path} is a directory, not a CSV file") from None
     except OSError as e:
         raise InputError(f"cannot read {path}: {e.strerror or e}") from None
-    except (UnicodeDecodeError, csv.Error) as e:
+    except UnicodeDecodeError:
+        raise InputError(f"{path} is not a text CSV file (not UTF-8)") from None
+    if "\x00" in text:
+        raise InputError(f"{path} is not a text CSV file (binary content)")
+    if not text.strip():
+        raise InputError(f"{path} is empty")
+    try:
+        reader = csv.reader(io.StringIO(text), _sniff(text[:8192]))
+        rows = [r for r in reader if any(cell.strip() for cell in r)]
+    except csv.Error as e:
         raise InputError(f"{path} is not a readable CSV file: {e}") from None
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise InputError(
+            f"{path}: column(s) {', '.join(map(repr, missing))} not found; the header has {', '.join(map(repr, header))}"
+        )
+    body = rows[1:]
+    if not body:
+        raise InputError(f"{path} has a header but no data rows")
     out = {}
-    for c in columns:
-        try:
-            out[c] = np.array([float(r[c]) for r in rows])
-        except (TypeError, ValueError):
-            bad = next(i for i, r in enumerate(rows) if not _is_float(r[c]))
-            raise InputError(f"{path}: column {c!r} row {bad + 2} is not a number: {rows[bad][c]!r}") from None
+    for c in dict.fromkeys(columns):
+        j = header.index(c)
+        vals = np.empty(len(body))
+        for i, r in enumerate(body):
+            cell = r[j].strip() if j < len(r) else ""
+            try:
+                x = float(cell)
+            except ValueError:
+                what = "is empty" if cell == "" else f"is not a number: {cell!r}"
+                raise InputError(f"{path}: column {c!r}, line {i + 2} {what}") from None
+            if not math.isfinite(x):
+                raise InputError(f"{path}: column {c!r}, line {i + 2} is {cell!r}; remove or fill the non-finite samples")
+            vals[i] = x
+        out[c] = vals
     return out
 
 
-def _is_float(x: object) -> bool:
+def input_from_column(t: Any, u: Any, initial: float | None = None, *, name: str = "input") -> "Input":
+    """The zero-order-hold input of a logged input column.
+
+    The input switches at the sample times where the logged value changes
+    (samples sorted by time) and is ``initial`` before the first sample
+    (default: the first logged value, i.e. no change at the first sample).
+    One change gives a :class:`ctkrs.Step` of the level difference, several a
+    :class:`ctkrs.PiecewiseConstant` (``initial`` = the level before the first
+    switch). Only level changes matter: the output baseline absorbs the level.
+    """
+    from .inputs import PiecewiseConstant, Step
+
+    t = np.asarray(t, dtype=float).ravel()
+    u = np.asarray(u, dtype=float).ravel()
+    if t.shape != u.shape or t.size == 0:
+        raise InputError(f"the time and {name} columns must be non-empty and of equal length")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u))):
+        raise InputError(f"the time and {name} columns must be finite")
+    order = np.argsort(t, kind="stable")
+    t, u = t[order], u[order]
+    init = float(u[0]) if initial is None else float(initial)
+    if not math.isfinite(init):
+        raise InputError(f"--initial must be finite, got {initial!r}")
+    prev = np.concatenate([[init], u[:-1]])
+    change = np.flatnonzero(u != prev)
+    if change.size == 0:
+        raise InputError(
+            f"the {name} column is constant ({init:g}) and equals the level before the log: no excitation. "
+            "If the step happened at the first sample, give --initial (the level before it)"
+        )
+    times, values = t[change], u[change]
+    # several rows at one time stamp: the last value logged at that time holds
+    last = np.flatnonzero(np.append(np.diff(times) > 0, True))
+    times, values = times[last], values[last]
+    if times.size > MAX_SWITCHES:
+        raise InputError(
+            f"the {name} column changes level {times.size} times (more than {MAX_SWITCHES}): it looks like a measured, "
+            "noisy signal rather than a piecewise-constant command; quantise it or give --step-time/--amplitude"
+        )
+    if times.size == 1:
+        return Step(float(times[0]), float(values[0] - init))
+    return PiecewiseConstant(times, values, initial=init)
+
+
+# -- the summary -----------------------------------------------------------------------------
+
+
+def report(
+    model: "KernelModel", title: str | None = None, *, time_unit: str = "s", check: "RationalCheck | None" = None
+) -> str:
+    """The CLI summary of a model: :meth:`KernelModel.summary` (q, lambda, beta, tau,
+    eq. 7, FIT of eq. 27, DC gain), the dominant time constants with their
+    provenance (:func:`ctkrs.plotting.dominant_time_constants`; when they come
+    from the reduced model's poles, the two-pole step-response fit as a
+    cross-check) and the reduced
+    transfer function (balanced reduction, section 3.5) with its accuracy
+    against the exact one (eq. 19)."""
+    from .plotting import _pct, dominant_time_constants, fit_time_constants, format_transfer_function, rational_check
+
+    chk = rational_check(model) if check is None else check
+    lines = [title] if title else []
+    lines.append(model.summary())
+    tc = dominant_time_constants(model, chk, time_unit)
+    lines.append(f"  dominant time constants: {tc.describe(time_unit)}")
+    if tc.source != "two-pole fit":  # the cross-check that does not depend on the rational model
+        lines.append(f"  cross-check: {fit_time_constants(model).describe(time_unit)}")
+    if chk.failure == "not requested":
+        lines.append("  reduced transfer function: not requested (--no-rational)")
+    elif chk.full_response is None or chk.reduced_tf is None:
+        lines.append(f"  reduced transfer function: not available ({chk.failure})")
+    else:
+        verdict = "accurate" if chk.accurate else "INACCURATE on this record, do not use it"
+        lines.append(
+            f"  reduced transfer function ({chk.reduced_order} states, balanced residualisation, section 3.5,"
+            f" {chk.reduce_note}; relative H-inf error {_pct(chk.reduced_error)} vs the exact eq. 19: {verdict}):"
+        )
+        poly, tc_form = format_transfer_function(chk.reduced_tf)
+        lines.append(f"    G_r(s) = {tc_form}")
+        lines.append(f"           = {poly}")
+    if chk.full_response is not None:
+        lines.append(
+            f"  full rational model ({chk.full_label}): {chk.full_order} states,"
+            f" relative H-inf error {_pct(chk.full_error)}"
+        )
+    return "\n".join(lines)
+
+
+# -- commands --------------------------------------------------------------------------------
+
+
+def _progress() -> bool:
     try:
-        float(x)  # type: ignore[arg-type]
-        return True
-    except (TypeError, ValueError):
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):
         return False
 
 
-def _report(model, title: str) -> str:
-    return f"{title}\n{model.summary()}"
+def _check_plot_path(path: str) -> None:
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if ext not in kinds:
+        raise InputError(
+            f"--plot {path}: give a file name ending in one of {', '.join('.' + k for k in sorted(kinds))}"
+        )
+    _check_out_path("--plot", path)
+
+
+def _check_out_path(flag: str, path: str) -> None:
+    if os.path.isdir(path):
+        raise InputError(f"{flag} {path} is a directory; give a file name")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"{flag} {path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"{flag} {path}: the folder {folder} is not writable")
 
 
 def _demo(args: argparse.Namespace) -> int:
     from . import datasets
     from .identify import identify
+    from .inputs import Step
+    from .plotting import model_figure, rational_check
 
-    rec = datasets.tclab_step()
-    model = identify(rec.t, rec.y, rec.input)
-    print(_report(model, f"{rec.name}: {rec.t.size} samples, step of {rec.input.amplitude:g} {rec.input_unit} at t = 0"))
-    print(f"  (the documented sensor dropout at t = {datasets.TCLAB_DROPOUT_TIME} s is removed)")
-    print("  published model (TCLab notebook): G(s) = 0.31 / ((16 s + 1)(135 s + 1)), DC gain 0.31")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise InputError(f"--out {args.out} exists and is not a folder")
     os.makedirs(args.out, exist_ok=True)
     png = os.path.join(args.out, "tclab_demo.png")
-    model.plot(units=(rec.time_unit, rec.output_unit)).savefig(png, dpi=110)
+    _check_out_path("--out", png)
+    rec = datasets.tclab_step()
+    step = rec.input
+    assert isinstance(step, Step)
+    model = identify(rec.t, rec.y, step, progress=_progress())
+    chk = rational_check(model)
+    head = (
+        f"{rec.name}: {rec.t.size} samples, step of {step.amplitude:g} {rec.input_unit} at t = {step.time:g} {rec.time_unit}"
+        f" (the documented sensor dropout at t = {datasets.TCLAB_DROPOUT_TIME} s is removed)"
+    )
+    print(report(model, head, time_unit=rec.time_unit, check=chk))
+    print("  published model (TCLab notebook): G(s) = 0.31 / ((135 s + 1)(16 s + 1)), DC gain 0.31")
+    fig = model_figure(model, units=(rec.time_unit, rec.output_unit, "%"), check=chk, title="TCLab heater step test")
+    fig.savefig(png, dpi=100)
     print(f"  plot written to {png}")
     return 0
 
 
 def _identify(args: argparse.Namespace) -> int:
     from .identify import identify
-    from .inputs import Step
+    from .inputs import PiecewiseConstant, Step
+    from .plotting import model_figure, rational_check
 
+    if args.input is not None and (args.step_time is not None or args.amplitude is not None):
+        raise InputError("give either --input COL or --step-time X --amplitude A, not both")
+    if args.input is None:
+        if args.step_time is None or args.amplitude is None:
+            raise InputError("give --input COL (a logged input column), or both --step-time X and --amplitude A")
+        if args.initial is not None:
+            raise InputError("--initial goes with --input COL")
+    orders = _orders(args.orders)
+    if args.json:
+        _check_out_path("--json", args.json)
+    if args.plot:
+        _check_plot_path(args.plot)
+    cols = read_csv(args.file, [args.time, args.output] + ([args.input] if args.input else []))
+    t, y = cols[args.time], cols[args.output]
     if args.input is not None:
-        raise InputError("--input (a logged piecewise-constant input column) is not supported yet; use --step-time and --amplitude")
-    if args.step_time is None or args.amplitude is None:
-        raise InputError("give --input COL, or both --step-time X and --amplitude A")
-    cols = _read_csv(args.file, [args.time, args.output])
-    model = identify(cols[args.time], cols[args.output], Step(args.step_time, args.amplitude), progress=sys.stderr.isatty())
-    print(_report(model, f"{args.file}: {cols[args.time].size} samples"))
+        u: Any = input_from_column(t, cols[args.input], args.initial, name=f"input {args.input!r}")
+    else:
+        u = Step(args.step_time, args.amplitude)
+    if isinstance(u, PiecewiseConstant):
+        n_live = int(np.sum(t > u.start))
+        print(f"{args.file}: input {args.input!r} read as {len(u.steps())} level changes (zero-order hold)", flush=True)
+        if n_live > _SLOW_DENSE and args.method != "structured":
+            print(f"  note: multi-step inputs use the dense O(n^3) path; {n_live} samples may take minutes", flush=True)
+    model = identify(t, y, u, orders=orders, method=args.method, progress=_progress())
+    chk = rational_check(model, build=not args.no_rational)
+    src = f" (from column {args.input!r})" if args.input else ""
+    kind = (f"step of {u.amplitude:g} at t = {u.time:g}{src}" if isinstance(u, Step)
+            else f"{len(u.steps())} input level changes from t = {u.start:g}{src}")
+    print(report(model, f"{args.file}: {t.size} samples, {kind}", time_unit=args.time_unit, check=chk))
     if args.json:
         model.save(args.json)
         print(f"  model written to {args.json}")
     if args.plot:
-        model.plot().savefig(args.plot, dpi=110)
+        units = (args.time_unit, args.output_unit or "", args.input_unit or "")
+        fig = model_figure(model, t, y, units=units, check=chk, title=os.path.basename(args.file))
+        fig.savefig(args.plot, dpi=100)
         print(f"  plot written to {args.plot}")
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = _Parser(prog="ctkrs", description="Continuous-time identification with stable-spline kernels.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    demo = sub.add_parser("demo", help="identify the bundled TCLab heater step test")
-    demo.add_argument("--out", default=".", help="folder for the plot (default: current folder)")
-    ident = sub.add_parser("identify", help="identify a CSV log")
-    ident.add_argument("file")
-    ident.add_argument("--time", required=True, help="time column")
-    ident.add_argument("--output", required=True, help="output column")
-    ident.add_argument("--input", help="logged input column (zero-order hold)")
-    ident.add_argument("--step-time", type=float, help="time of the input step")
-    ident.add_argument("--amplitude", type=float, help="size of the input step")
-    ident.add_argument("--json", help="write the model as JSON")
-    ident.add_argument("--plot", help="write a PNG plot")
-    args = parser.parse_args(argv)
+def _orders(text: str) -> tuple[int, ...]:
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        qs = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}") from None
+    if not qs or min(qs) < 1:
+        raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}")
+    return qs
+
+
+def _parser() -> _Parser:
+    from ._core import __version__
+
+    parser = _Parser(prog="ctkrs", description="Continuous-time identification of step tests with stable-spline kernels.")
+    parser.add_argument("--version", action="version", version=f"ctkrs {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{demo,identify,batch}")
+    demo = sub.add_parser("demo", help="identify the bundled TCLab heater step test",
+                          description="Identify the bundled TCLab heater step test, print the model, write DIR/tclab_demo.png.")
+    demo.add_argument("--out", default=".", metavar="DIR", help="folder for tclab_demo.png (default: current folder)")
+    ident = sub.add_parser(
+        "identify", help="identify a CSV log",
+        description="Identify a continuous-time model from a CSV log (header row, one column per signal).",
+        epilog="Example: ctkrs identify log.csv --time t --output y --step-time 0 --amplitude 100 --json m.json --plot m.png",
+    )
+    ident.add_argument("file", metavar="FILE.csv")
+    ident.add_argument("--time", required=True, metavar="COL", help="time column")
+    ident.add_argument("--output", required=True, metavar="COL", help="output column")
+    ident.add_argument("--input", metavar="COL", help="logged input column, read as a zero-order hold")
+    ident.add_argument("--initial", type=float, metavar="U0",
+                       help="with --input: input level before the first sample (default: the first logged value)")
+    ident.add_argument("--step-time", type=float, metavar="X", help="time of the input step")
+    ident.add_argument("--amplitude", type=float, metavar="A", help="size of the input step")
+    ident.add_argument("--orders", default="1,2,3", metavar="Q,...", help="kernel orders to try (default 1,2,3)")
+    ident.add_argument("--method", default="auto", choices=("auto", "dense", "structured"), help="likelihood path")
+    ident.add_argument("--no-rational", action="store_true",
+                       help="skip the rational and reduced transfer functions (faster on long records); "
+                            "the time constants then come from a two-pole fit to the step response")
+    ident.add_argument("--json", metavar="OUT.json", help="write the model (ctkrs.load reads it)")
+    ident.add_argument("--plot", metavar="OUT.png", help="write the figure")
+    ident.add_argument("--time-unit", default="s", metavar="U", help="time unit for the labels (default s)")
+    ident.add_argument("--output-unit", default="", metavar="U", help="output unit for the plot labels")
+    ident.add_argument("--input-unit", default="", metavar="U", help="input unit for the plot labels")
+    from .batch import add_batch_arguments
+
+    add_batch_arguments(sub.add_parser("batch", help="identify a folder of CSV logs (locally or on a Dask cluster)"))
+    return parser
+
+
+def _show_warning(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+    sys.stdout.flush()
+    print(f"ctkrs: warning: {' '.join(str(message).split())}", file=sys.stderr, flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ctkrs`` console script and ``python -m ctkrs``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        with warnings.catch_warnings():
             warnings.simplefilter("always")
-            code = _demo(args) if args.command == "demo" else _identify(args)
-        for w in caught:
-            print(f"ctkrs: warning: {w.message}", file=sys.stderr)
-        return code
+            warnings.showwarning = _show_warning
+            if args.command == "batch":
+                from .batch import batch_main
+
+                return batch_main(args)
+            return _demo(args) if args.command == "demo" else _identify(args)
     except CtkrsError as e:
-        print(f"ctkrs: error: {e}", file=sys.stderr)
+        sys.stdout.flush()
+        print(f"ctkrs: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
+    except OSError as e:  # writing the JSON or the plot
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"ctkrs: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ctkrs: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

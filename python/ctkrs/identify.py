@@ -8,6 +8,7 @@ is kept.
 
 from __future__ import annotations
 
+import math
 import warnings
 from typing import Any, Iterable, Sequence
 
@@ -64,9 +65,13 @@ def _baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> floa
             raise InputError(f"baseline must be 'auto', a number or None, got {baseline!r}")
         before = t < start
         if before.any():
-            return float(y[before].mean())
-        order = np.argsort(t, kind="stable")
-        return float(np.interp(start, t[order], y[order]))
+            # fsum is exactly rounded, so the baseline does not depend on the sample order.
+            return math.fsum(y[before]) / int(before.sum())
+        # Tied times averaged (sorted on (t, y) so the sums are order independent), then interpolated.
+        order = np.lexsort((y, t))
+        ts, first = np.unique(t[order], return_index=True)
+        ys = np.array([math.fsum(g) / g.size for g in np.split(y[order], first[1:])])
+        return float(np.interp(start, ts, ys))
     try:
         b = float(baseline)
     except (TypeError, ValueError):
@@ -87,6 +92,7 @@ def identify(
     progress: bool = False,
     beta_bounds: Sequence[float] | None = None,
     r_bounds: Sequence[float] | None = None,
+    max_iter: int | None = None,
 ) -> KernelModel:
     """Identify a continuous-time model from one record (paper sections 2-3).
 
@@ -101,6 +107,7 @@ def identify(
     method : ``"dense"`` (faer Cholesky), ``"structured"`` (O(n) sweep) or ``"auto"``.
     progress : show a progress bar over the kernel orders.
     beta_bounds : search box for beta; default (1/span, 10/median spacing) of the record.
+    max_iter : quasi-Newton iterations per start (default 200).
     r_bounds : search box for r = (tau/lam) / scale, scale = mean diagonal of O at lam = 1 over 64 evenly spaced samples; default (1e-10, 1e2).
 
     Returns an immutable :class:`KernelModel`. Warns (:class:`BoundWarning`)
@@ -115,12 +122,19 @@ def identify(
     kw: dict[str, Any] = {}
     for name, b in (("beta_bounds", beta_bounds), ("r_bounds", r_bounds)):
         if b is not None:
-            lo, hi = (v.positive(f"{name}[0]", b[0]), v.positive(f"{name}[1]", b[1]))
-            if not lo < hi:
-                raise InputError(f"{name} must be (lo, hi) with lo < hi, got {tuple(b)}")
-            kw[name] = (lo, hi)
+            kw[name] = v.bounds(name, b)
+    if max_iter is not None:
+        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
+            raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+        kw["max_iter"] = int(max_iter)
     spec = v.input_spec(u)
     yb = y - base
+    after = yb[t > u.start]
+    if after.size and np.all(after == 0.0):
+        raise InputError(
+            f"y is constant, equal to the baseline ({base:g}), at every sample after the input starts: the record "
+            "carries no response to identify (check the output column and the baseline)"
+        )
     if progress:
         from tqdm.auto import tqdm
 

@@ -65,8 +65,12 @@ class KernelModel:
     def _from_fit(cls, f: Mapping[str, Any], *, input: Input, baseline: float) -> "KernelModel":
         best = next(o for o in f["per_order"] if o["order"] == f["order"])
         names = ("beta_lower", "beta_upper", "r_lower", "r_upper")
+        def json_safe(x: Any) -> Any:
+            return None if isinstance(x, float) and not math.isfinite(x) else x
+
         per_order = tuple(
-            {**o, "at_bound": dict(zip(names, (bool(x) for x in o["at_bound"])))} for o in f["per_order"]
+            {**{k: json_safe(x) for k, x in o.items()}, "at_bound": dict(zip(names, (bool(x) for x in o["at_bound"])))}
+            for o in f["per_order"]
         )
         return cls(
             order=int(f["order"]),
@@ -212,7 +216,7 @@ class KernelModel:
         if not isinstance(d, Mapping) or d.get("format") != FORMAT:
             raise ModelFileError(f"not a ctkrs model (expected format {FORMAT!r})")
         ver = d.get("version")
-        if not isinstance(ver, int) or ver > FORMAT_VERSION or ver < 1:
+        if isinstance(ver, bool) or not isinstance(ver, int) or ver > FORMAT_VERSION or ver < 1:
             raise ModelFileError(
                 f"model format version {ver!r} is not supported by this ctkrs (reads up to {FORMAT_VERSION}); "
                 "upgrade ctkrs"
@@ -226,8 +230,15 @@ class KernelModel:
             scalars = {k: float(d[k]) for k in ("lam", "beta", "tau", "neg_log_likelihood", "baseline")}
             if not all(math.isfinite(x) for x in scalars.values()):
                 raise ValueError("non-finite hyperparameters")
+            if not all(scalars[k] > 0 for k in ("lam", "beta", "tau")):
+                raise ValueError("lam, beta and tau must be positive")
+            order = d["order"]
+            if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= _core.MAX_ORDER:
+                raise ValueError(f"order must be an integer between 1 and {_core.MAX_ORDER}, got {order!r}")
+            if not isinstance(d["input"], Mapping):
+                raise ValueError("input must be a mapping")
             return cls(
-                order=int(d["order"]),
+                order=order,
                 input=input_from_dict(d["input"]),
                 method=str(d["method"]),
                 beta_bounds=tuple(map(float, d["beta_bounds"])),  # type: ignore[arg-type]
@@ -242,7 +253,7 @@ class KernelModel:
             )
         except CtkrsError as e:
             raise ModelFileError(f"corrupted ctkrs model: {e}") from e
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as e:
             raise ModelFileError(f"corrupted ctkrs model: {type(e).__name__}: {e}") from e
 
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -290,6 +301,8 @@ def load(path: str | os.PathLike[str]) -> KernelModel:
             d = json.load(fh)
     except json.JSONDecodeError as e:
         raise ModelFileError(f"{os.fspath(path)} is not valid JSON (truncated or corrupted?): {e}") from e
+    except (RecursionError, ValueError) as e:
+        raise ModelFileError(f"{os.fspath(path)} is not a ctkrs model file (unreadable JSON: {type(e).__name__})") from e
     except UnicodeDecodeError as e:
         raise ModelFileError(f"{os.fspath(path)} is not a text JSON file: {e}") from e
     try:

@@ -1,46 +1,734 @@
-"""matplotlib figures (imported lazily; Agg-safe, no pyplot state kept)."""
+"""matplotlib figures and the checks behind them (imported lazily; Agg-safe, no pyplot state).
+
+:func:`model_figure` is what :meth:`ctkrs.KernelModel.plot` draws: the data with
+the fitted output (eq. 4 convolved with the input), the residuals, the
+estimated impulse response (eq. 4a) and the Bode diagram of the exact transfer
+function (eq. 19, Proposition 3) with the rational model (Pade approximant of
+the delay sum, Theorem 2) and its balanced reduction (section 3.5) drawn over
+it, so that the accuracy of the rational models can be seen.
+
+:func:`rational_check` builds those rational models once and measures them
+against eq. 19; :func:`dominant_time_constants` turns the reduced model's poles
+into time constants only when the reduced model is accurate, and otherwise
+falls back on a least-squares two-pole fit to the estimated step response,
+saying which it did.
+
+The figure is a :class:`matplotlib.figure.Figure` created directly (never
+through ``pyplot``), so it works under any backend, in threads, and leaves no
+global state behind; save it with ``fig.savefig(path)``.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from .inputs import Input
     from .model import KernelModel
 
+__all__ = [
+    "RationalCheck",
+    "TimeConstants",
+    "frequency_grid",
+    "rational_check",
+    "dominant_time_constants",
+    "pole_time_constants",
+    "fit_time_constants",
+    "two_pole_fit",
+    "modal_weights",
+    "format_transfer_function",
+    "model_figure",
+]
 
-def model_figure(model: "KernelModel", t: Any = None, y: Any = None, *, units: tuple[str, str] = ("s", "")) -> "Figure":
-    """Data and fitted response, residuals, impulse response and the exact Bode magnitude (eq. 19)."""
+#: A rational model whose relative H-infinity error against eq. 19 (on
+#: :func:`frequency_grid`) exceeds this is reported as inaccurate and its poles
+#: are not turned into time constants.
+ACCURATE_HINF = 0.10
+
+#: Default reduction for the figure and the CLI summary: keep the fewest states whose
+#: normalised Hankel singular values add up to more than 0.99 (the paper's rule, section 3.5).
+DEFAULT_REDUCE = 0.99
+
+#: A threshold reduction that would keep more states than this is capped here (summary and figure).
+MAX_REDUCED_STATES = 4
+
+
+# -- analysis behind the figure --------------------------------------------------------------
+
+
+def _span_and_spacing(model: "KernelModel") -> tuple[float, float]:
+    t = np.asarray(model.t, dtype=float)
+    start = float(model.input.start)
+    span = float(t.max() - start) if t.size else 1.0
+    if not (math.isfinite(span) and span > 0):
+        span = 1.0
+    ts = np.unique(np.concatenate([[start], t]))
+    d = np.diff(ts)
+    d = d[d > 0]
+    dt = float(np.median(d)) if d.size else span / 10.0
+    return span, dt
+
+
+def frequency_grid(model: "KernelModel", n: int = 500) -> np.ndarray:
+    """Log-spaced frequencies [rad per time unit] the record can speak about.
+
+    From 0.1 / T (T = record length after the input starts: the DC plateau)
+    to pi / dt (dt = median sample spacing: the Nyquist frequency of the
+    typical sampling); the exact response (eq. 19) above it is the kernel's
+    extrapolation, not information from the data.
+    """
+    span, dt = _span_and_spacing(model)
+    lo, hi = 0.1 / span, math.pi / dt
+    if not hi > 10.0 * lo:
+        hi = 1e3 * lo
+    return np.logspace(math.log10(lo), math.log10(hi), int(n))
+
+
+def _response(sys: Any, omega: np.ndarray) -> np.ndarray:
+    from .transfer import frequency_response
+
+    return frequency_response(sys, omega)
+
+
+def _rel_hinf(g: np.ndarray, exact: np.ndarray) -> float:
+    ref = float(np.max(np.abs(exact)))
+    return float(np.max(np.abs(g - exact)) / ref) if ref > 0 else math.inf
+
+
+def _one_line(e: BaseException) -> str:
+    msg = " ".join(str(e).split())
+    return f"{type(e).__name__}: {msg}" if msg else type(e).__name__
+
+
+@dataclass(frozen=True)
+class RationalCheck:
+    """The exact response (eq. 19) on ``omega`` and the rational models measured against it.
+
+    ``full`` is the rational model of eq. 19 with the Pade approximant of the
+    delay sum (Theorem 2), or the vector fit to eq. 19 that
+    :func:`ctkrs.transfer.rational_model` falls back on (``full_method`` =
+    ``"pade"`` or ``"fit"``), ``reduced`` its balanced reduction (section 3.5) by
+    ``reduce`` (an int: states; a float: Hankel singular value threshold);
+    each a python-control system (state space when available, the better
+    conditioned realisation), or None when it could not be built, with the
+    reason in ``failure``; ``reduce_note`` says how the reduced order was
+    chosen. ``*_error`` is the relative H-infinity error max |G_r - G| / max |G|
+    on ``omega``.
+    """
+
+    omega: np.ndarray
+    exact: np.ndarray
+    reduce: int | float
+    full: Any = None
+    full_order: int | None = None
+    full_error: float | None = None
+    full_response: np.ndarray | None = field(default=None, repr=False)
+    reduced: Any = None
+    reduced_tf: Any = None
+    reduced_order: int | None = None
+    reduced_error: float | None = None
+    reduced_response: np.ndarray | None = field(default=None, repr=False)
+    reduce_note: str = ""
+    full_method: str = "pade"
+    failure: str | None = None
+
+    @property
+    def full_label(self) -> str:
+        """How the full rational model was built (``RationalModel.method`` of :mod:`ctkrs.transfer`)."""
+        if self.full_method == "fit":
+            return "vector fit to eq. 19, the Pade route (Theorem 2) being less accurate"
+        return "Pade of the delay sum, Theorem 2"
+
+    @property
+    def accurate(self) -> bool:
+        """True when the reduced model is within :data:`ACCURATE_HINF` of eq. 19."""
+        return self.reduced_error is not None and self.reduced_error <= ACCURATE_HINF
+
+
+def rational_check(
+    model: "KernelModel",
+    reduce: int | float = DEFAULT_REDUCE,
+    omega: Any = None,
+    pade_order: int = 25,
+    max_states: int | None = MAX_REDUCED_STATES,
+    build: bool = True,
+) -> RationalCheck:
+    """Build the rational model (eq. 19 with Theorem 2) and its reduction (section 3.5) once,
+    and measure both against the exact frequency response (eq. 19) on ``omega``
+    (default :func:`frequency_grid`).
+
+    ``reduce``: an int (states) or a Hankel singular value threshold in (0, 1);
+    a threshold that would keep more than ``max_states`` states is capped
+    there (a readable summary). ``build=False`` skips the rational models
+    (their construction can take a while on long records) and records that
+    in ``failure``. Never raises for a model that cannot be made rational:
+    the reason is returned in ``failure``."""
+    w = frequency_grid(model) if omega is None else np.asarray(omega, dtype=float)
+    exact = model.frequency_response(w)
+    if not build:
+        return RationalCheck(omega=w, exact=exact, reduce=reduce, failure="not requested")
+    out: dict[str, Any] = {}
+    try:
+        if hasattr(model, "rational_model"):
+            rm = model.rational_model(pade_order)
+            full, full_order = rm.ss, rm.order
+            out["full_method"] = str(getattr(rm, "method", "pade"))
+        else:  # only the interface of interface.md
+            rm = None
+            full = model.transfer_function(pade_order)
+            full_order = len(full.den[0][0]) - 1
+        g = _response(full, w)
+        out.update(full=full, full_order=full_order, full_response=g, full_error=_rel_hinf(g, exact))
+    except Exception as e:  # a guard: the figure and the summary must not die with the optional rational model
+        return RationalCheck(omega=w, exact=exact, reduce=reduce, failure=_one_line(e))
+
+    def reduced(r: int | float) -> tuple[Any, Any, int]:
+        if rm is not None:
+            red = rm.reduce(r)
+            return red.ss, red.tf, int(red.order)
+        tf = model.transfer_function(pade_order, reduce=r)
+        return tf, tf, len(tf.den[0][0]) - 1
+
+    try:
+        rsys, rtf, rorder = reduced(reduce)
+        note = f"Hankel threshold {reduce:g}" if isinstance(reduce, float) else f"{reduce} states requested"
+        if isinstance(reduce, float) and max_states is not None and rorder > max_states:
+            note = f"Hankel threshold {reduce:g} keeps {rorder} states, capped at {max_states}"
+            rsys, rtf, rorder = reduced(int(max_states))
+        gr = _response(rsys, w)
+        out.update(reduced=rsys, reduced_tf=rtf, reduced_order=rorder, reduced_response=gr,
+                   reduced_error=_rel_hinf(gr, exact), reduce_note=note)
+    except Exception as e:  # the full model stays usable
+        out["failure"] = f"reduction failed: {_one_line(e)}"
+    return RationalCheck(omega=w, exact=exact, reduce=reduce, **out)
+
+
+@dataclass(frozen=True)
+class TimeConstants:
+    """Dominant time constants [time unit], slowest first, and where they come from.
+
+    ``source`` is ``"reduced model poles"`` (tau = -1 / Re p of the reduced
+    model's poles, used only when that model is accurate) or
+    ``"two-pole fit"`` (least squares fit of K / ((T1 s + 1)(T2 s + 1)) to the
+    estimated step response over the record); ``note`` says why, ``poles``
+    are the poles used (the fit's, -1/T, for the fallback) and ``fit`` is the
+    FIT (eq. 27) of the two-pole step response to the estimate's, in percent,
+    for the fallback.
+    """
+
+    values: tuple[float, ...]
+    source: str
+    note: str
+    poles: tuple[complex, ...] = ()
+    fit: float | None = None
+
+    def describe(self, unit: str = "s") -> str:
+        """The values, then their provenance on an indented second line."""
+        vals = ", ".join(f"{v:.4g} {unit}".rstrip() for v in self.values) or "none"
+        return f"{vals}\n    ({self.source}: {self.note})"
+
+
+#: Modes whose share of the step response (|r / p| of the partial fraction, a conjugate pair
+#: counted together) is below this fraction of the total are not called dominant.
+WEAK_MODE = 0.02
+
+
+def modal_weights(sys: Any) -> list[tuple[complex, float]]:
+    """(pole, weight) per mode of a stable SISO system, one entry per conjugate pair (Im p >= 0).
+
+    The weight |r / p| (r the residue of G(s) = sum r / (s - p) + D) is the
+    mode's amplitude in the unit-step response, summed over a conjugate pair;
+    the poles come from the eigen-decomposition of the state-space A.
+    """
+    import control
+
+    ss = sys if isinstance(sys, control.StateSpace) else control.tf2ss(sys)
+    A, B, C = (np.asarray(M, dtype=float) for M in (ss.A, ss.B, ss.C))
+    lam, V = np.linalg.eig(A)
+    res = (C @ V).ravel() * np.linalg.solve(V, B.astype(complex)).ravel()
+    weight = np.abs(res / lam)
+    out: list[tuple[complex, float]] = []
+    used = np.zeros(lam.size, dtype=bool)
+    for i in np.argsort(-lam.imag):  # upper half first, then pair each with its conjugate
+        if used[i]:
+            continue
+        used[i] = True
+        w = float(weight[i])
+        if abs(lam[i].imag) > 1e-12 * abs(lam[i]):
+            j = [k for k in range(lam.size) if not used[k]]
+            if j:
+                k = min(j, key=lambda k: abs(lam[k] - np.conj(lam[i])))
+                used[k] = True
+                w += float(weight[k])
+        p = complex(lam[i].real, abs(lam[i].imag))
+        out.append((p, w))
+    return out
+
+
+def _dominant_modes(sys: Any) -> tuple[list[complex], list[tuple[complex, float]]]:
+    """Poles of the modes that carry at least WEAK_MODE of the step response (slowest first),
+    and the (pole, share) of the weak ones left out."""
+    modes = [(p, w) for p, w in modal_weights(sys) if p.real < 0]
+    total = sum(w for _, w in modes) or 1.0
+    strong = sorted((p for p, w in modes if w >= WEAK_MODE * total), key=lambda p: -p.real)
+    weak = [(p, w / total) for p, w in modes if w < WEAK_MODE * total]
+    return strong, weak
+
+
+def _describe_mode(p: complex, t_unit: str = "") -> str:
+    if p.imag == 0:
+        return f"tau {-1.0 / p.real:.3g}"
+    wn = abs(p)
+    return f"pair at {wn:.3g} rad/{t_unit or 'time'}, zeta {-p.real / wn:.2g}"
+
+
+def _two_pole_step(t: np.ndarray, k: float, t1: float, t2: float) -> np.ndarray:
+    """Step response of k / ((t1 s + 1)(t2 s + 1)), t >= 0 (the repeated-pole limit included)."""
+    if abs(t1 - t2) <= 1e-9 * max(t1, t2):
+        return k * (1.0 - (1.0 + t / t1) * np.exp(-t / t1))
+    return k * (1.0 - (t1 * np.exp(-t / t1) - t2 * np.exp(-t / t2)) / (t1 - t2))
+
+
+def two_pole_fit(model: "KernelModel") -> tuple[float, float, float, float]:
+    """Least-squares K / ((T1 s + 1)(T2 s + 1)) to the estimated unit-step response on
+    [0, T] (T = record length after the input starts); returns (K, T1, T2, FIT %), T1 >= T2."""
+    from scipy.optimize import least_squares
+
+    span, dt = _span_and_spacing(model)
+    tg = np.linspace(0.0, span, 800)
+    s = np.asarray(model.step_response(tg), dtype=float)
+    k0 = float(s[-1]) if s[-1] != 0 else float(model.dc_gain)
+    # start: the 63 % rise time split between a slow and a fast pole
+    target = 0.632 * k0
+    idx = np.flatnonzero(np.abs(s) >= abs(target))
+    t63 = float(tg[idx[0]]) if idx.size else span
+    t63 = max(t63, dt)
+    x0 = np.array([k0, math.log(0.8 * t63), math.log(0.2 * t63)])
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        return _two_pole_step(tg, x[0], math.exp(x[1]), math.exp(x[2])) - s
+
+    lo, hi = math.log(dt / 100.0), math.log(span * 100.0)
+    x0[1:] = np.clip(x0[1:], lo + 1e-6, hi - 1e-6)
+    sol = least_squares(resid, x0, bounds=([-np.inf, lo, lo], [np.inf, hi, hi]), x_scale="jac")
+    k, t1, t2 = float(sol.x[0]), math.exp(sol.x[1]), math.exp(sol.x[2])
+    t1, t2 = max(t1, t2), min(t1, t2)
+    spread = float(np.linalg.norm(s - s.mean()))
+    fit = 100.0 * (1.0 - float(np.linalg.norm(sol.fun)) / spread) if spread > 0 else float("nan")
+    return k, t1, t2, fit
+
+
+def pole_time_constants(check: RationalCheck, time_unit: str = "s") -> TimeConstants | None:
+    """Time constants tau = -1 / Re(p) of the reduced model's dominant poles, slowest first, or
+    None when the reduced model is missing or not within :data:`ACCURATE_HINF` of eq. 19.
+
+    Dominant: the modes that carry at least :data:`WEAK_MODE` of the unit-step
+    response (:func:`modal_weights`); a lightly damped pair almost cancelled by
+    zeros is left out however slow its envelope, and listed in ``note``."""
+    if not check.accurate:
+        return None
+    strong, weak = _dominant_modes(check.reduced)
+    note = f"{check.reduced_order}-state balanced reduction, relative H-inf error {_pct(check.reduced_error)} vs eq. 19"
+    if weak:
+        note += "; weak modes left out (share of the step response): " + ", ".join(
+            f"{_describe_mode(p, time_unit)} ({100 * w:.2g} %)" for p, w in weak
+        )
+    return TimeConstants(
+        values=tuple(-1.0 / p.real for p in strong[:4]),
+        source="reduced model poles",
+        note=note,
+        poles=tuple(strong[:4]),
+    )
+
+
+def fit_time_constants(model: "KernelModel", why: str = "") -> TimeConstants:
+    """Time constants of a least-squares K / ((T1 s + 1)(T2 s + 1)) fit to the model's estimated
+    step response over the record (:func:`two_pole_fit`): independent of the rational model.
+    A T2 below half the sample spacing is dropped (a first-order fit)."""
+    _, t1, t2, fit = two_pole_fit(model)
+    _, dt = _span_and_spacing(model)
+    what = "K/((T1 s+1)(T2 s+1)) least-squares fit to the estimated step response"
+    values: tuple[float, ...] = (t1, t2)
+    if t2 < 0.5 * dt:  # the second pole collapsed below the sampling: a first-order fit
+        values = (t1,)
+        what += f" (T2 = {t2:.2g} is below the sample spacing: dropped)"
+    return TimeConstants(
+        values=values,
+        source="two-pole fit",
+        note=f"{what}, FIT {fit:.1f} %" + (f"; {why}" if why else ""),
+        poles=tuple(complex(-1.0 / v) for v in values),
+        fit=fit,
+    )
+
+
+def dominant_time_constants(
+    model: "KernelModel", check: RationalCheck | None = None, time_unit: str = "s"
+) -> TimeConstants:
+    """Dominant time constants of the identified system, robustly.
+
+    If the reduced rational model (section 3.5) is within :data:`ACCURATE_HINF`
+    (relative H-infinity) of the exact transfer function (eq. 19), the
+    dominant poles give them (:func:`pole_time_constants`). Otherwise (or if it
+    cannot be built) the poles of an inaccurate rational model would mislead,
+    and a two-pole fit to the estimated step response gives them
+    (:func:`fit_time_constants`); ``source`` and ``note`` say which.
+    """
+    chk = rational_check(model) if check is None else check
+    from_poles = pole_time_constants(chk, time_unit)
+    if from_poles is not None:
+        return from_poles
+    if chk.failure is not None:
+        why = f"no rational model ({chk.failure})"
+    else:
+        why = f"the reduced rational model is off by {_pct(chk.reduced_error)} (relative H-inf) vs eq. 19, poles not used"
+    return fit_time_constants(model, why)
+
+
+def _num(x: float, digits: int) -> str:
+    return f"{x:.{digits}g}"
+
+
+def _poly(c: Any, var: str, digits: int) -> str:
+    c = list(c)
+    deg = len(c) - 1
+    terms = []
+    for k, a in enumerate(c):
+        p = deg - k
+        if a == 0:
+            continue
+        mag = abs(a)
+        coef = "" if (mag == 1 and p > 0) else _num(mag, digits)
+        mono = "" if p == 0 else (var if p == 1 else f"{var}^{p}")
+        body = f"{coef} {mono}".strip()
+        terms.append(("-" if a < 0 else "+", body))
+    if not terms:
+        return "0"
+    out = ("-" if terms[0][0] == "-" else "") + terms[0][1]
+    for sign, body in terms[1:]:
+        out += f" {sign} {body}"
+    return out
+
+
+def _factors(roots: np.ndarray, digits: int) -> tuple[list[str], int]:
+    """Time-constant factors (T s + 1) and (s^2/wn^2 + 2 zeta s/wn + 1); roots at 0 are counted."""
+    out, at_zero = [], 0
+    scale = max(1.0, float(np.max(np.abs(roots)))) if roots.size else 1.0
+    for r in sorted((r for r in roots if r.imag >= 0), key=lambda r: abs(r)):
+        if abs(r) <= 1e-12 * scale:
+            at_zero += 1
+        elif abs(r.imag) <= 1e-9 * abs(r):
+            T = -1.0 / r.real
+            out.append(f"({_num(T, digits)} s + 1)" if T > 0 else f"(1 - {_num(-T, digits)} s)")
+        else:
+            wn = abs(r)
+            zeta = -r.real / wn
+            sign = "+" if zeta >= 0 else "-"
+            out.append(f"(s^2/{_num(wn, digits)}^2 {sign} 2*{_num(abs(zeta), digits)} s/{_num(wn, digits)} + 1)")
+    return out, at_zero
+
+
+def format_transfer_function(tf: Any, digits: int = 4) -> tuple[str, str]:
+    """Two one-line renderings of a SISO python-control transfer function:
+    ``(num) / (den)`` in powers of s, and the time-constant form
+    K (T s + 1).../((T s + 1)...) with K the gain at s = 0 (when finite)."""
+    num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
+    den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
+    nz = np.flatnonzero(num)
+    num = num[nz[0]:] if nz.size else np.zeros(1)
+    lead = den[np.flatnonzero(den)[0]]
+    num, den = num / lead, den[np.flatnonzero(den)[0]:] / lead
+    def wrap(c: np.ndarray) -> str:
+        body = _poly(c, "s", digits)
+        return f"({body})" if np.count_nonzero(c) > 1 else body
+
+    poly = f"{wrap(num)} / {wrap(den)}"
+    zr = np.roots(num) if num.size > 1 else np.zeros(0, complex)
+    pr = np.roots(den) if den.size > 1 else np.zeros(0, complex)
+    zf, z0 = _factors(zr, digits)
+    pf, p0 = _factors(pr, digits)
+    if num.size == 1 and num[0] == 0:
+        return poly, "0"
+    # a_n prod(s - z) / prod(s - p) = K s^(z0 - p0) prod(T s + 1) / prod(T s + 1), K = a_n prod(-z) / prod(-p)
+    tiny = 1e-12 * max(1.0, float(np.max(np.abs(np.concatenate([zr, pr]))))) if zr.size + pr.size else 0.0
+    k = float(num[0]) * np.prod([-z for z in zr if abs(z) > tiny]) / np.prod([-p for p in pr if abs(p) > tiny])
+    k = float(np.real(k))
+    rel = z0 - p0
+    lead_s = "" if rel <= 0 else (" s" if rel == 1 else f" s^{rel}")
+    denf = ([] if rel >= 0 else ["s" if rel == -1 else f"s^{-rel}"]) + pf
+    text = _num(k, digits) + lead_s + (" " + "".join(zf) if zf else "")
+    if denf:
+        body = " ".join(denf) if denf[0].startswith("s") and len(denf) > 1 else "".join(denf)
+        text += f" / {body}" if len(denf) == 1 else f" / ({body})"
+    return poly, text
+
+
+# -- the figure ------------------------------------------------------------------------------
+
+
+def _units(units: Sequence[str]) -> tuple[str, str, str]:
+    u = tuple(units)
+    if len(u) == 2:
+        return str(u[0]), str(u[1]), ""
+    if len(u) == 3:
+        return str(u[0]), str(u[1]), str(u[2])
+    raise ValueError(f"units must be (time, output) or (time, output, input), got {units!r}")
+
+
+def _br(unit: str) -> str:
+    return f" [{unit}]" if unit else ""
+
+
+def _fit(y_hat: np.ndarray, y: np.ndarray) -> float:
+    spread = float(np.linalg.norm(y - y.mean()))
+    return 100.0 * (1.0 - float(np.linalg.norm(y_hat - y)) / spread) if spread > 0 else float("nan")
+
+
+def _draw_input(ax: "Axes", u: "Input", t0: float, t1: float, u_unit: str, t_unit: str) -> None:
+    from .inputs import PiecewiseConstant
+
+    if not isinstance(u, PiecewiseConstant):
+        kind = "impulse" if not hasattr(u, "amplitude") else "step"
+        ax.axvline(u.start, color="0.3", ls=":", lw=1.0, label=f"input {kind} at t = {u.start:g} {t_unit}".rstrip())
+        return
+    tw = ax.twinx()
+    times = np.array([t0, *[x for x in u.times if t0 < x < t1], t1])
+    tw.step(times, u(times), where="post", color="C1", lw=1.0, alpha=0.6)
+    tw.set_ylabel(f"input{_br(u_unit)}", color="C1")
+    tw.tick_params(axis="y", colors="C1")
+    lo, hi = float(np.min(u(times))), float(np.max(u(times)))
+    pad = 0.1 * (hi - lo or 1.0)
+    # keep the input trace in the lower third so that it does not hide the data
+    tw.set_ylim(lo - pad, hi + 2.2 * (hi - lo + pad))
+
+
+def model_figure(
+    model: "KernelModel",
+    t: Any = None,
+    y: Any = None,
+    *,
+    units: Sequence[str] = ("s", ""),
+    input: "Input | None" = None,
+    split: float | None = None,
+    check: RationalCheck | None = None,
+    reduce: int | float = DEFAULT_REDUCE,
+    title: str | None = None,
+    reference: tuple[str, Any] | None = None,
+) -> "Figure":
+    """The model's figure (a matplotlib Figure, no pyplot state).
+
+    Panels: data with the fitted/predicted output and its FIT (eq. 27);
+    residuals with the +-2 sqrt(tau) band; the estimated impulse response
+    (eq. 4a); the Bode diagram, magnitude and phase, of the exact transfer
+    function (eq. 19) with the rational model (Theorem 2) and its balanced
+    reduction (section 3.5) and their relative H-infinity errors in the legend.
+
+    t, y: the record to show (default: the identification samples). units:
+    (time, output) or (time, output, input) unit names. input: the input
+    that produced ``y`` when it differs from the identification input (for
+    validation on a longer record). split: samples after this time are
+    validation data (shaded; FIT reported separately). check: a
+    precomputed :func:`rational_check`; reduce: the reduction to draw.
+    title: prefix of the first panel's title. reference: ``(label, G)`` with G
+    a python-control system or a callable omega -> G(j omega), drawn on the
+    Bode diagram (e.g. the true system of a simulation).
+    """
     from matplotlib.figure import Figure
 
-    t_unit, y_unit = units
-    t_data = model.t if t is None else np.asarray(t, dtype=float)
-    y_data = model.y + model.baseline if y is None else np.asarray(y, dtype=float)
-    span = float(t_data.max() - model.input.start)
-    grid = np.linspace(float(t_data.min()), float(t_data.max()), 2000)
-    fig = Figure(figsize=(11, 8), layout="constrained")
-    ax = fig.subplots(2, 2)
-    yl = f" [{y_unit}]" if y_unit else ""
-    ax[0, 0].plot(t_data, y_data, ".", ms=2, color="0.5", label="data")
-    ax[0, 0].plot(grid, model.predict(grid), "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})")
-    ax[0, 0].set(xlabel=f"time [{t_unit}]", ylabel=f"output{yl}", title=f"Fitted response, FIT {model.fit_percent:.2f} %")
-    ax[0, 0].legend()
-    res = y_data - model.predict(t_data)
-    ax[0, 1].plot(t_data, res, ".", ms=2, color="C3")
-    ax[0, 1].axhline(0, color="k", lw=0.8)
-    ax[0, 1].set(xlabel=f"time [{t_unit}]", ylabel=f"residual{yl}", title=f"Residuals (noise std {np.sqrt(model.tau):.3g})")
-    tg = np.linspace(0.0, span, 1000)
-    ax[1, 0].plot(tg, model.impulse_response(tg), "C2")
-    ax[1, 0].set(xlabel=f"time since input [{t_unit}]", ylabel=f"g(t) [{y_unit or 'output'}/(input {t_unit})]",
-                 title="Estimated impulse response")
-    w = np.logspace(np.log10(0.05 / span), np.log10(200.0 * model.order / max(span, 1e-300) * 50), 400)
-    mag = np.abs(model.frequency_response(w))
-    ax[1, 1].loglog(w, mag, "C0", label="exact (eq. 19)")
-    ax[1, 1].set(xlabel=f"frequency [rad/{t_unit}]", ylabel="|G(jw)|", title=f"Bode magnitude, DC gain {model.dc_gain:.4g}")
-    ax[1, 1].legend()
-    for a in ax.flat:
-        a.grid(True, which="both", alpha=0.3)
+    t_unit, y_unit, u_unit = _units(units)
+    u = model.input if input is None else input
+    if t is None:
+        t_data = np.asarray(model.t, dtype=float)
+        y_data = np.asarray(model.y, dtype=float) + model.baseline
+    else:
+        t_data = np.asarray(t, dtype=float).ravel()
+        y_data = np.asarray(y, dtype=float).ravel()
+        if t_data.shape != y_data.shape:
+            raise ValueError(f"t has {t_data.size} samples but y has {y_data.size}")
+    order = np.argsort(t_data, kind="stable")
+    t_data, y_data = t_data[order], y_data[order]
+    span, _ = _span_and_spacing(model)
+    chk = rational_check(model, reduce) if check is None else check
+
+    fig = Figure(figsize=(13, 9.5), layout="constrained")
+    gs = fig.add_gridspec(6, 2)
+    ax_fit = fig.add_subplot(gs[0:2, 0])
+    ax_res = fig.add_subplot(gs[2:4, 0], sharex=ax_fit)
+    ax_imp = fig.add_subplot(gs[4:6, 0])
+    ax_mag = fig.add_subplot(gs[0:3, 1])
+    ax_ph = fig.add_subplot(gs[3:6, 1], sharex=ax_mag)
+    yl = _br(y_unit)
+
+    # data and fit ---------------------------------------------------------------------------
+    t_lo, t_hi = float(t_data.min()), float(t_data.max())
+    grid = np.union1d(np.linspace(t_lo, t_hi, 3000), [x for x in _switches(u) if t_lo <= x <= t_hi])
+    y_hat_grid = model.predict(grid, input=u)
+    y_hat = model.predict(t_data, input=u)
+    live = t_data > u.start
+    n = t_data.size
+    ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
+    ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
+    if split is None:
+        fit_txt = f"FIT {_fit(y_hat[live], y_data[live]):.2f} %" if live.sum() > 1 else ""
+        ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
+    else:
+        ident = live & (t_data <= split)
+        val = t_data > split
+        f_id = _fit(y_hat[ident], y_data[ident]) if ident.sum() > 1 else float("nan")
+        f_val = _fit(y_hat[val], y_data[val]) if val.sum() > 1 else float("nan")
+        fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit})"
+        g_id = grid <= split
+        ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
+        ax_fit.plot(grid[~g_id], y_hat_grid[~g_id], "C3", lw=1.5, label="ctkrs prediction", zorder=3)
+        for a in (ax_fit, ax_res):
+            a.axvspan(split, t_hi, color="C3", alpha=0.06, lw=0)
+        ax_fit.axvline(split, color="C3", lw=0.8, ls="--")
+    _draw_input(ax_fit, u, t_lo, t_hi, u_unit, t_unit)
+    ax_fit.set(ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and model output, {fit_txt} (eq. 27)".replace(", \n", "\n"))
+    ax_fit.legend(loc="best", fontsize="small", markerscale=4)
+
+    # residuals ------------------------------------------------------------------------------
+    res = y_data - y_hat
+    sd = math.sqrt(model.tau)
+    ax_res.plot(t_data, res, ".", ms=ms, color="C3" if split is None else "0.35")
+    ax_res.axhline(0.0, color="k", lw=0.8)
+    ax_res.axhspan(-2 * sd, 2 * sd, color="C0", alpha=0.12, lw=0, label=f"$\\pm 2\\sqrt{{\\tau}}$ = $\\pm${2 * sd:.3g}")
+    r_live = res[live] if live.any() else res
+    lim = max(4.0 * sd, float(np.percentile(np.abs(r_live), 99.5)) * 1.2)
+    ax_res.set_ylim(-lim, lim)
+    n_out = int(np.sum(np.abs(res) > lim))
+    ax_res.set(xlabel=f"time [{t_unit}]", ylabel=f"residual{yl}",
+               title=f"residuals (noise std estimate $\\sqrt{{\\tau}}$ = {sd:.3g}{' ' + y_unit if y_unit else ''})"
+               + (f", {n_out} outside the axis" if n_out else ""))
+    ax_res.legend(loc="upper right", fontsize="small")
+
+    # impulse response -----------------------------------------------------------------------
+    tg = np.linspace(0.0, span, 1500)
+    g = model.impulse_response(tg)
+    ax_imp.plot(tg, g, "C2", lw=1.5)
+    big = np.flatnonzero(np.abs(g) > 1e-3 * float(np.max(np.abs(g)))) if np.any(g) else np.array([tg.size - 1])
+    t_end = min(span, max(1.3 * float(tg[big[-1]]), 20 * float(tg[1])))
+    ax_imp.set_xlim(-0.01 * t_end, t_end)
+    ax_imp.axhline(0.0, color="k", lw=0.8)
+    ax_imp.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
+    g_unit = f"{y_unit or 'output'}/({u_unit or 'input'} {t_unit})"
+    ax_imp.set(xlabel=f"time since the input starts [{t_unit}]", ylabel=f"g(t) [{g_unit}]",
+               title="estimated impulse response (eq. 4a)")
+
+    # Bode -----------------------------------------------------------------------------------
+    _bode(ax_mag, ax_ph, model, chk, t_unit, reference)
+    for a in (ax_fit, ax_res, ax_imp):
+        a.grid(True, alpha=0.3)
+    for a in (ax_mag, ax_ph):
+        a.grid(True, which="major", alpha=0.35)
+        a.grid(True, which="minor", alpha=0.12)
     return fig
+
+
+def _switches(u: "Input") -> list[float]:
+    steps = getattr(u, "steps", None)
+    return [float(s[0]) for s in steps()] if callable(steps) else [float(u.start)]
+
+
+def _db(g: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return 20.0 * np.log10(np.abs(g))
+
+
+def _phase(g: np.ndarray) -> np.ndarray:
+    ph = np.degrees(np.unwrap(np.angle(g)))
+    # the first (lowest) frequency is near DC: put its phase in (-180, 180]
+    shift = 360.0 * np.round(ph[0] / 360.0)
+    return ph - shift
+
+
+def _reference_response(g: Any, w: np.ndarray) -> np.ndarray:
+    if callable(g) and not hasattr(g, "nstates") and not hasattr(g, "num"):
+        return np.asarray(g(w), dtype=complex)
+    return _response(g, w)
+
+
+def _bode(
+    ax_mag: "Axes", ax_ph: "Axes", model: "KernelModel", chk: RationalCheck, t_unit: str,
+    reference: tuple[str, Any] | None = None,
+) -> None:
+    w = chk.omega
+    exact_db = _db(chk.exact)
+    top = float(np.nanmax(exact_db[np.isfinite(exact_db)])) if np.isfinite(exact_db).any() else 0.0
+    bottom = max(float(np.nanmin(exact_db[np.isfinite(exact_db)])), top - 100.0)
+    curves: list[tuple[str, np.ndarray | None, dict[str, Any]]] = [
+        ("exact G(j$\\omega$) (eq. 19)", chk.exact, dict(color="C0", lw=2.2))
+    ]
+    if chk.full_response is None:
+        why = "not requested" if chk.failure == "not requested" else "not available"
+        curves[0] = (f"exact G(j$\\omega$) (eq. 19); rational model {why}", chk.exact, dict(color="C0", lw=2.2))
+    else:
+        how = "vector fit" if chk.full_method == "fit" else "Pade, Th. 2"
+        curves.append((f"rational, {chk.full_order} states ({how}): H$_\\infty$ err {_pct(chk.full_error)}",
+                       chk.full_response, dict(color="C1", lw=1.4, ls="--")))
+        if chk.reduced_response is None:
+            curves[1] = (curves[1][0] + "; reduction failed", curves[1][1], curves[1][2])
+        else:
+            short = (f"threshold {chk.reduce:g}" if isinstance(chk.reduce, float) and "capped" not in chk.reduce_note
+                     else ("capped" if "capped" in chk.reduce_note else "requested"))
+            curves.append((f"reduced, {chk.reduced_order} states ({short}, sec. 3.5): H$_\\infty$ err {_pct(chk.reduced_error)}",
+                           chk.reduced_response, dict(color="C3", lw=1.4, ls=":")))
+    if reference is not None:
+        curves.append((str(reference[0]), _reference_response(reference[1], w), dict(color="k", lw=1.0, ls="-", alpha=0.7)))
+    ph_exact = _phase(chk.exact)
+    phases = []
+    for label, g, style in curves:
+        if g is None:
+            continue
+        ph = _phase(g)
+        phases.append(ph)
+        ax_mag.semilogx(w, _db(g), label=label, **style)
+        ax_ph.semilogx(w, ph, **style)
+    ax_mag.set_ylim(bottom - 0.25 * (top - bottom) - 5.0, top + 10.0)  # room for the legend below the curves
+    # Phase axis: everything, unless the exact phase runs away (a rough kernel estimate at
+    # frequencies where |G| is down at the noise level unwraps into thousands of degrees);
+    # then the band where |G| is within 20 dB of its peak, and say so.
+    allph = np.concatenate(phases)
+    lo_ph, hi_ph = float(np.min(allph)), float(np.max(allph))
+    if hi_ph - lo_ph > 540.0:
+        below = np.flatnonzero(exact_db < top - 20.0)
+        band = np.arange(w.size) if below.size == 0 else np.arange(max(int(below[0]), 2))
+        lo_ph = float(min(np.min(p[band]) for p in phases))
+        hi_ph = float(max(np.max(p[band]) for p in phases))
+        lo_ph, hi_ph = min(lo_ph, -180.0), max(hi_ph, 0.0)
+        if below.size:
+            ax_ph.text(0.02, 0.04, f"phase axis limited to the band |G| > peak - 20 dB (up to {w[band[-1]]:.3g} rad/{t_unit});\n"
+                       "beyond it the exact (kernel) phase is dominated by noise and leaves the axis",
+                       transform=ax_ph.transAxes, fontsize="small", va="bottom",
+                       bbox=dict(boxstyle="round", fc="white", ec="0.7", alpha=0.9))
+    pad = max(20.0, 0.08 * (hi_ph - lo_ph))
+    ax_ph.set_ylim(lo_ph - pad, hi_ph + pad)
+    ax_ph.yaxis.set_major_locator(_phase_locator(hi_ph - lo_ph + 2 * pad))
+    dc = model.dc_gain
+    ax_mag.axhline(_db(np.array([dc]))[0], color="0.5", lw=0.8, ls="-.", label=f"DC gain {dc:.4g} ({_db(np.array([dc]))[0]:.1f} dB)")
+    ax_mag.set(ylabel="magnitude [dB]", title="Bode diagram: exact transfer function and rational models")
+    ax_ph.set(xlabel=f"frequency [rad/{t_unit}]", ylabel="phase [deg]")
+    ax_mag.legend(loc="lower left", fontsize="small")
+    ax_mag.set_xlim(w[0], w[-1])
+
+
+def _pct(e: float | None) -> str:
+    if e is None or not math.isfinite(e):
+        return "n/a"
+    pct = 100.0 * e
+    return f"{pct:.0f} %" if pct >= 10 else (f"{pct:.2g} %" if pct >= 1e-3 else f"{pct:.1e} %")
+
+
+def _phase_locator(extent: float) -> Any:
+    from matplotlib.ticker import MultipleLocator
+
+    for step in (15, 30, 45, 90, 180, 360, 720):
+        if extent / step <= 8:
+            return MultipleLocator(step)
+    return MultipleLocator(1440)

@@ -376,7 +376,8 @@ def _fit_model(exact, ss, t, inputs, tol):
     if not np.all(np.isfinite(G)):
         return None
     best = None
-    for n in range(2, 61, 2):
+    # Beyond 24 poles the fits measured no better (TCLab: 0.106-0.114 for n = 6..24) and cost grows as n^2.
+    for n in range(2, 25, 2):
         try:
             tf_f, ss_f = fit_frequency_response(omega, G, n)
             e = relative_hinf_error(tf_f, bandwidth_grid(ss_f), exact(bandwidth_grid(ss_f)))

@@ -297,6 +297,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("L1_MAX_SAMPLES", crate::l1::L1_MAX_SAMPLES)?;
     m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;
+    m.add("MAX_ORDER", crate::kernel::MAX_ORDER)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,406 @@
+"""The front door (issue 5): ``ctkrs demo``, ``ctkrs identify`` on CSV logs, the error paths
+(exit 2, one line on stderr, no traceback), progress on a terminal, and the figure."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import ctkrs
+from ctkrs import cli, datasets, plotting
+
+PKG_PARENT = os.path.dirname(os.path.dirname(os.path.abspath(ctkrs.__file__)))
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([PKG_PARENT, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["MPLBACKEND"] = "Agg"
+    return env
+
+
+def run(argv: list[str], capsys) -> tuple[int, str, str]:
+    """main() in-process; argparse errors leave through SystemExit."""
+    try:
+        code = cli.main(argv)
+    except SystemExit as e:
+        code = int(e.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def number(pattern: str, text: str) -> float:
+    m = re.search(pattern, text)
+    assert m, f"{pattern!r} not in output:\n{text}"
+    return float(m.group(1))
+
+
+def write_csv(path, columns: dict[str, np.ndarray], sep: str = ",") -> str:
+    names = list(columns)
+    rows = zip(*(columns[n] for n in names))
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(sep.join(names) + "\n")
+        for r in rows:
+            fh.write(sep.join(repr(float(x)) for x in r) + "\n")
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def tclab():
+    return datasets.tclab_step()
+
+
+@pytest.fixture()
+def tclab_csv(tmp_path, tclab):
+    """The TCLab record as a user's log: time, heater (100 throughout), temperature."""
+    return write_csv(tmp_path / "tclab.csv", {"time": tclab.t, "Q1": np.full(tclab.t.size, 100.0), "T1": tclab.y})
+
+
+# -- demo ------------------------------------------------------------------------------------
+
+
+def test_demo_console_entry(tmp_path):
+    """`python -m ctkrs demo` as a user runs it: the summary fields, the PNG, no traceback."""
+    out_dir = tmp_path / "demo"
+    p = subprocess.run([sys.executable, "-m", "ctkrs", "demo", "--out", str(out_dir)], capture_output=True,
+                       text=True, env=_env(), timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr
+    text = p.stdout
+    for field in ("q = ", "lam = ", "beta = ", "tau = ", "FIT on the record = ", "DC gain = ",
+                  "dominant time constants:", "reduced transfer function", "G_r(s) = "):
+        assert field in text, field
+    assert number(r"FIT on the record = ([\d.]+) %", text) > 98.0  # measured 98.78
+    assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)  # published 0.31
+    taus = re.search(r"dominant time constants: ([\d.e+-]+) s(?:, ([\d.e+-]+) s)?", text)
+    assert taus, text
+    # the slow thermal mode of the published model is 135 s (16 s the fast one), whatever the source
+    assert 80.0 < float(taus.group(1)) < 250.0
+    assert re.search(r"\((reduced model poles|two-pole fit): ", text), "the time constants must say where they come from"
+    png = out_dir / "tclab_demo.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def test_demo_out_is_a_file(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    code, out, err = run(["demo", "--out", str(f)], capsys)
+    assert code == 2 and err.startswith("ctkrs: error:") and err.count("\n") == 1
+
+
+def test_version(capsys):
+    code, out, _ = run(["--version"], capsys)
+    assert code == 0 and out.strip() == f"ctkrs {ctkrs.__version__}"
+
+
+# -- identify --------------------------------------------------------------------------------
+
+
+def test_identify_step_json_plot(tmp_path, tclab_csv, capsys):
+    js, png = tmp_path / "m.json", tmp_path / "m.png"
+    code, out, err = run(["identify", tclab_csv, "--time", "time", "--output", "T1", "--step-time", "0",
+                          "--amplitude", "100", "--json", str(js), "--plot", str(png)], capsys)
+    assert code == 0, err
+    assert "Traceback" not in err
+    model = ctkrs.load(js)
+    assert isinstance(model.input, ctkrs.Step) and model.input.amplitude == 100.0
+    assert number(r"DC gain = ([\d.]+)", out) == pytest.approx(model.dc_gain, rel=1e-5)
+    assert model.dc_gain == pytest.approx(0.309, abs=0.01)
+    assert model.fit_percent > 98.0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    # the JSON is the model's own format
+    assert json.loads(js.read_text())["format"] == "ctkrs.KernelModel"
+
+
+def test_identify_input_column_equals_the_step(tmp_path, tclab_csv, capsys):
+    """--input with --initial 0 (heater off before the log) is the same experiment as the step."""
+    js_col, js_step = tmp_path / "col.json", tmp_path / "step.json"
+    code, _, err = run(["identify", tclab_csv, "--time", "time", "--output", "T1", "--input", "Q1",
+                        "--initial", "0", "--json", str(js_col), "--no-rational"], capsys)
+    assert code == 0, err
+    code, out, err = run(["identify", tclab_csv, "--time", "time", "--output", "T1", "--step-time", "0",
+                          "--amplitude", "100", "--json", str(js_step), "--no-rational"], capsys)
+    assert code == 0, err
+    a, b = ctkrs.load(js_col), ctkrs.load(js_step)
+    assert a.input == b.input == ctkrs.Step(0.0, 100.0)
+    assert a.dc_gain == pytest.approx(b.dc_gain, rel=1e-9)
+    assert "reduced transfer function: not requested (--no-rational)" in out
+    assert "(two-pole fit: " in out
+
+
+def test_identify_input_column_switching_later(tmp_path, tclab, capsys):
+    """A logged 0 at the first sample, 100 after: the zero-order hold switches at the second sample."""
+    u = np.full(tclab.t.size, 100.0)
+    u[0] = 0.0
+    path = write_csv(tmp_path / "log.csv", {"t": tclab.t, "u": u, "y": tclab.y}, sep=";")
+    js = tmp_path / "m.json"
+    code, out, err = run(["identify", path, "--time", "t", "--output", "y", "--input", "u", "--json", str(js),
+                          "--no-rational"], capsys)
+    assert code == 0, err
+    assert ctkrs.load(js).input == ctkrs.Step(float(tclab.t[1]), 100.0)
+
+
+def test_identify_multistep_column(tmp_path, capsys):
+    """The DaISy heating log (every 4th sample, order 1 to keep the dense path quick)."""
+    rec = datasets.daisy_heating()
+    k = slice(None, None, 4)
+    path = write_csv(tmp_path / "heat.csv", {"time": rec.t[k], "volts": rec.input(rec.t[k]), "temp": rec.y[k]})
+    js = tmp_path / "m.json"
+    code, out, err = run(["identify", path, "--time", "time", "--output", "temp", "--input", "volts",
+                          "--initial", "6", "--orders", "1", "--json", str(js), "--no-rational"], capsys)
+    assert code == 0, err
+    u = ctkrs.load(js).input
+    assert isinstance(u, ctkrs.PiecewiseConstant)
+    assert u.times == (0.0, 400.0, 800.0, 1000.0, 1200.0, 1400.0)
+    assert u.values == (9.0, 4.0, 8.0, 3.0, 7.0, 6.0) and u.initial == 6.0
+    assert "6 level changes" in out
+
+
+def test_input_from_column():
+    t = np.array([3.0, 0.0, 1.0, 2.0, 2.0, 4.0])
+    u = np.array([5.0, 1.0, 1.0, 2.0, 5.0, 5.0])  # unsorted; two rows at t = 2: the last holds
+    got = cli.input_from_column(t, u)
+    assert got == ctkrs.Step(2.0, 4.0)
+    got = cli.input_from_column([0, 1, 2, 3], [0, 2, 2, -1], initial=0.0)
+    assert got == ctkrs.PiecewiseConstant([1.0, 3.0], [2.0, -1.0], initial=0.0)
+    with pytest.raises(ctkrs.InputError, match="constant"):
+        cli.input_from_column([0, 1, 2], [1, 1, 1])
+    with pytest.raises(ctkrs.InputError, match="noisy"):
+        cli.input_from_column(np.arange(500.0), np.random.default_rng(0).standard_normal(500))
+
+
+def test_progress_on_a_terminal(tmp_path, tclab_csv):
+    """stderr on a terminal shows the progress bar of identify(progress=True); a pipe does not."""
+    pty = pytest.importorskip("pty")
+    fcntl, termios, struct, threading = (pytest.importorskip(m) for m in ("fcntl", "termios", "struct", "threading"))
+    argv = [sys.executable, "-m", "ctkrs", "identify", tclab_csv, "--time", "time", "--output", "T1",
+            "--step-time", "0", "--amplitude", "100", "--no-rational"]
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))  # tqdm draws nothing 0 columns wide
+    chunks: list[bytes] = []
+
+    def drain() -> None:  # read while the child writes: a full pty buffer would block it
+        while True:
+            try:
+                b = os.read(master, 65536)
+            except OSError:
+                return
+            if not b:
+                return
+            chunks.append(b)
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    try:
+        p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=slave, env=_env(), timeout=600)
+    finally:
+        os.close(slave)
+        reader.join(timeout=30)
+        os.close(master)
+    assert p.returncode == 0
+    tty_err = b"".join(chunks).decode(errors="replace")
+    assert "ctkrs identify" in tty_err and "100%" in tty_err, tty_err
+    piped = subprocess.run(argv, capture_output=True, text=True, env=_env(), timeout=600)
+    assert piped.returncode == 0 and "ctkrs identify" not in piped.stderr
+
+
+# -- error paths -----------------------------------------------------------------------------
+
+
+def _bad_files(tmp: str) -> dict[str, str]:
+    def w(name: str, text: str | bytes) -> str:
+        p = os.path.join(tmp, name)
+        with open(p, "wb") as fh:
+            fh.write(text.encode() if isinstance(text, str) else text)
+        return p
+
+    ok = "t,y,u\n" + "".join(f"{i},{i * 0.5},{0 if i < 2 else 1}\n" for i in range(10))
+    return {
+        "ok": w("ok.csv", ok),
+        "empty": w("empty.csv", ""),
+        "header_only": w("header.csv", "t,y,u\n"),
+        "binary": w("bin.csv", bytes(range(256))),
+        "text_cell": w("text.csv", ok.replace("3,1.5,1", "3,warm,1")),
+        "empty_cell": w("emptycell.csv", ok.replace("3,1.5,1", "3,,1")),
+        "nan_cell": w("nan.csv", ok.replace("3,1.5,1", "3,nan,1")),
+        "inf_cell": w("inf.csv", ok.replace("3,1.5,1", "inf,1.5,1")),
+        "short_row": w("short.csv", ok.replace("3,1.5,1", "3")),
+        "two_rows": w("two.csv", "t,y\n0,1\n1,2\n"),
+        "constant_y": w("const.csv", "t,y\n" + "".join(f"{i},1\n" for i in range(6))),
+        "constant_u": w("constu.csv", "t,y,u\n" + "".join(f"{i},{i},1\n" for i in range(6))),
+        "noisy_u": w("noisyu.csv", "t,y,u\n" + "".join(f"{i},{i},{np.sin(i * 1.3):.6f}\n" for i in range(400))),
+    }
+
+
+ERROR_CASES = {
+    "missing file": ["identify", "{tmp}/nope.csv", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "directory": ["identify", "{tmp}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "empty file": ["identify", "{empty}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "header only": ["identify", "{header_only}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "binary file": ["identify", "{binary}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "missing time column": ["identify", "{ok}", "--time", "T", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "missing output column": ["identify", "{ok}", "--time", "t", "--output", "Y", "--step-time", "0", "--amplitude", "1"],
+    "missing input column": ["identify", "{ok}", "--time", "t", "--output", "y", "--input", "U"],
+    "text cell": ["identify", "{text_cell}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "empty cell": ["identify", "{empty_cell}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "nan cell": ["identify", "{nan_cell}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "inf time": ["identify", "{inf_cell}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "short row": ["identify", "{short_row}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "too few samples": ["identify", "{two_rows}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+    "step after the data": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "99", "--amplitude", "1"],
+    "zero amplitude": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "0"],
+    "constant output": ["identify", "{constant_y}", "--time", "t", "--output", "y", "--step-time", "0.5", "--amplitude", "1"],
+    "constant input column": ["identify", "{constant_u}", "--time", "t", "--output", "y", "--input", "u"],
+    "noisy input column": ["identify", "{noisy_u}", "--time", "t", "--output", "y", "--input", "u"],
+    "structured multi-step": ["identify", "{ok}", "--time", "t", "--output", "y", "--input", "u", "--initial", "-1",
+                              "--method", "structured"],
+    "amplitude missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0"],
+    "no input at all": ["identify", "{ok}", "--time", "t", "--output", "y"],
+    "input and step": ["identify", "{ok}", "--time", "t", "--output", "y", "--input", "u", "--step-time", "0",
+                       "--amplitude", "1"],
+    "initial without input": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                              "--initial", "0"],
+    "bad plot suffix": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                        "--plot", "{tmp}/m.xyz"],
+    "plot folder missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                            "--plot", "{tmp}/no/m.png"],
+    "json folder missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                            "--json", "{tmp}/no/m.json"],
+    "json is a folder": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                         "--json", "{tmp}"],
+    "bad orders": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                   "--orders", "1,x"],
+    "zero order": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                   "--orders", "0"],
+    "not a number option": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "soon", "--amplitude", "1"],
+    "bad method": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                   "--method", "fast"],
+    "missing required": ["identify", "{ok}", "--time", "t"],
+    "unknown option": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1", "--x"],
+    "unknown command": ["fly"],
+    "no command": [],
+}
+
+
+@pytest.mark.parametrize("case", list(ERROR_CASES))
+def test_error_exits_2_with_one_line(case, tmp_path, capsys):
+    files = _bad_files(str(tmp_path))
+    argv = [a.format(tmp=tmp_path, **files) for a in ERROR_CASES[case]]
+    code, out, err = run(argv, capsys)
+    assert code == 2, (case, out, err)
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("ctkrs: error: ") and len(lines[0]) > len("ctkrs: error: ") + 10
+
+
+@pytest.mark.parametrize("case", ["binary file", "missing output column", "no command"])
+def test_error_paths_as_a_process(case, tmp_path):
+    """The same through the interpreter: exactly one stderr line, no traceback."""
+    files = _bad_files(str(tmp_path))
+    argv = [a.format(tmp=tmp_path, **files) for a in ERROR_CASES[case]]
+    p = subprocess.run([sys.executable, "-m", "ctkrs", *argv], capture_output=True, text=True, env=_env(), timeout=600)
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and p.stderr.startswith("ctkrs: error:")
+
+
+def test_error_message_says_what_to_fix(tmp_path, capsys):
+    files = _bad_files(str(tmp_path))
+    _, _, err = run(["identify", files["text_cell"], "--time", "t", "--output", "y", "--step-time", "0",
+                     "--amplitude", "1"], capsys)
+    assert "column 'y', line 5" in err and "'warm'" in err
+    _, _, err = run(["identify", files["ok"], "--time", "t", "--output", "Y", "--step-time", "0", "--amplitude", "1"],
+                    capsys)
+    assert "'Y'" in err and "'t', 'y', 'u'" in err
+
+
+# -- the figure ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tclab_model(tclab):
+    with pytest.warns(ctkrs.BoundWarning):
+        return ctkrs.identify(tclab.t, tclab.y, tclab.input)
+
+
+def _legend_texts(fig) -> list[str]:
+    return [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+
+
+@pytest.fixture(scope="module")
+def tclab_check(tclab_model):
+    return plotting.rational_check(tclab_model)
+
+
+def test_plot_returns_a_figure_without_pyplot(tclab_model, tclab_check, tmp_path):
+    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+
+    before = plt.get_fignums()
+    fig = plotting.model_figure(tclab_model, units=("s", "degC"), check=tclab_check)
+    assert isinstance(fig, Figure)
+    # no pyplot state (python-control imports pyplot, so check its figure registry, not the import)
+    assert plt.get_fignums() == before
+    titles = " | ".join(ax.get_title() for ax in fig.axes)
+    for what in ("data and model output", "residuals", "impulse response", "Bode"):
+        assert what in titles
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert "magnitude [dB]" in labels and "phase [deg]" in labels and "output [degC]" in labels
+    legend = " | ".join(_legend_texts(fig))
+    assert "exact" in legend and "rational" in legend and "reduced" in legend
+    fig.savefig(tmp_path / "f.png")
+    assert (tmp_path / "f.png").stat().st_size > 10_000
+
+
+def test_model_plot_is_the_figure(tclab_model, monkeypatch):
+    """model.plot() goes through plotting.model_figure (the rational part stubbed out: it is slow)."""
+    from matplotlib.figure import Figure
+
+    real = plotting.rational_check
+    monkeypatch.setattr(plotting, "rational_check", lambda m, *a, **k: real(m, build=False))
+    fig = tclab_model.plot(units=("s", "degC"))
+    assert isinstance(fig, Figure)
+    assert any("rational model not requested" in t for t in _legend_texts(fig))
+
+
+def test_plot_survives_a_failing_rational_model(tclab_model, monkeypatch):
+    def boom(*args, **kwargs):
+        raise ctkrs.NumericalError("no stable Pade approximant")
+
+    monkeypatch.setattr(ctkrs.KernelModel, "rational_model", boom)
+    fig = tclab_model.plot()
+    legend = " | ".join(_legend_texts(fig))
+    assert "rational model not available" in legend
+    assert "reduced" not in legend
+    text = cli.report(tclab_model)
+    assert "not available (NumericalError: no stable Pade approximant)" in text
+    assert "two-pole fit" in text  # the time constants do not depend on the rational model
+
+
+def test_time_constants_from_an_accurate_reduced_model(paper_uniform):
+    t, y, _ = paper_uniform
+    model = ctkrs.identify(t, y, ctkrs.Step(0.5, 1.25))
+    chk = plotting.rational_check(model)
+    assert chk.accurate, chk
+    tc = plotting.dominant_time_constants(model, chk)
+    assert tc.source == "reduced model poles"
+    # G0's dominant real pole is at 1 Hz: tau = 1 / (2 pi) = 0.159 s
+    assert tc.values[0] == pytest.approx(1 / (2 * np.pi), rel=0.15)
+
+
+def test_format_transfer_function():
+    import control
+
+    s = control.tf("s")
+    poly, tc_form = plotting.format_transfer_function(0.31 / ((16 * s + 1) * (135 * s + 1)))
+    assert tc_form == "0.31 / ((135 s + 1)(16 s + 1))"
+    assert poly == "0.0001435 / (s^2 + 0.06991 s + 0.000463)"
+    _, tc_form = plotting.format_transfer_function(2 * (1 - 3 * s) / (s * (s**2 + 0.2 * s + 1)))
+    assert tc_form == "2 (1 - 3 s) / (s (s^2/1^2 + 2*0.1 s/1 + 1))"

@@ -1,0 +1,77 @@
+"""The scripts in examples/ run on the bundled data (as a user runs them: a subprocess with
+``--out DIR``), write their PNG, and reach the figures measured when they were written.
+
+Measured (2-core development machine, this core): TCLab FIT 98.78 % on the record (the
+published two-pole model 96.75 %, a least-squares FOPDT 96.82 %), DC gain 0.309; paper
+scenario FIT 98.44 % against the noise-free output, DC gain 40.06; DaISy heating FIT
+99.69 % on t <= 1000 s and 55.80 % on the validation part t > 1000 s (beta on its lower
+bound: the drifting record is explained partly by a very slow mode).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import ctkrs
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+PKG_PARENT = str(Path(ctkrs.__file__).resolve().parent.parent)
+
+
+def run_example(name: str, out: Path, *args: str) -> str:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([PKG_PARENT, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["MPLBACKEND"] = "Agg"
+    p = subprocess.run([sys.executable, str(EXAMPLES / name), "--out", str(out), *args], capture_output=True,
+                       text=True, env=env, cwd=out.parent, timeout=1200)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr
+    return p.stdout
+
+
+def number(pattern: str, text: str) -> float:
+    m = re.search(pattern, text, re.MULTILINE)
+    assert m, f"{pattern!r} not in\n{text}"
+    return float(m.group(1))
+
+
+def is_png(path: Path) -> bool:
+    return path.is_file() and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 20_000
+
+
+def test_tclab_step(tmp_path):
+    out = tmp_path / "out"
+    text = run_example("tclab_step.py", out)
+    assert is_png(out / "tclab_step.png")
+    fit_kernel = number(r"^\s+ctkrs \(stable-spline kernel\)\s+([\d.]+)", text)
+    fit_pub = number(r"^\s+published \S+\s+([\d.]+)", text)
+    fit_fopdt = number(r"^\s+least-squares FOPDT .*?\)\s+([\d.]+)", text)
+    assert fit_kernel > 98.0  # measured 98.78
+    assert fit_pub > 95.0 and fit_fopdt > 95.0  # measured 96.75 and 96.82
+    assert fit_kernel > max(fit_pub, fit_fopdt)  # on the record, i.e. in-sample
+    assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)
+    model = ctkrs.load(out / "tclab_step.json")
+    assert model.dc_gain == pytest.approx(0.31, abs=0.01)
+
+
+def test_paper_scenario(tmp_path):
+    out = tmp_path / "out"
+    text = run_example("paper_scenario.py", out)
+    assert is_png(out / "paper_scenario.png")
+    assert number(r"FIT vs the noise-free output = ([\d.]+) %", text) > 97.5  # measured 98.44
+    assert number(r"^DC gain = ([\d.]+)", text) == pytest.approx(40.0, abs=1.0)  # measured 40.06
+
+
+def test_daisy_heating(tmp_path):
+    out = tmp_path / "out"
+    text = run_example("daisy_heating.py", out)
+    assert is_png(out / "daisy_heating.png")
+    assert number(r"identification FIT = ([\d.]+) %", text) > 99.0  # measured 99.69
+    assert number(r"validation FIT = (-?[\d.]+) %", text) > 50.0  # measured 55.80
