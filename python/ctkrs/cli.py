@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 from .errors import CtkrsError, InputError
+from .plotting import ACCURATE_HINF
 
 if TYPE_CHECKING:
     from .inputs import Input
@@ -190,7 +191,8 @@ def report(
     elif chk.full_response is None or chk.reduced_tf is None:
         lines.append(f"  reduced transfer function: not available ({chk.failure})")
     else:
-        verdict = "accurate" if chk.accurate else "INACCURATE on this record, do not use it"
+        verdict = (f"within the {ACCURATE_HINF:.0%} used for the time constants" if chk.accurate
+                   else "INACCURATE on this record, do not use it")
         lines.append(
             f"  reduced transfer function ({chk.reduced_order} states, balanced residualisation, section 3.5,"
             f" {chk.reduce_note}; relative H-inf error {_pct(chk.reduced_error)} vs the exact eq. 19: {verdict}):"
