@@ -78,9 +78,13 @@ impl<'a> Model<'a> {
         Some(out)
     }
 
-    /// Predicted output (without baseline) for `input` (eq. 5: O(t', t) c).
+    /// Predicted output (without baseline) for `input` (eq. 5: O(t', t) c). Linear in the
+    /// input, so it is computed for the input scaled to unit peak weight and scaled back:
+    /// no intermediate overflow for amplitudes near the float range.
     pub fn predict(&self, input: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
-        self.posterior_mean(input, at)
+        let peak = input.weights.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        let unit = Excitation { weights: input.weights.iter().map(|w| w / peak).collect(), ..input.clone() };
+        Ok(self.posterior_mean(&unit, at)?.into_iter().map(|y| y * peak).collect())
     }
 
     /// Estimated impulse response g_hat(t) (method.md section 4).
@@ -92,17 +96,33 @@ impl<'a> Model<'a> {
     /// Exact G(j omega) = int_0^inf g_hat(t) exp(-j omega t) dt.
     pub fn frequency_response(&self, omega: &[f64]) -> Result<Vec<C64>> {
         check_finite("omega", omega)?;
-        let one = |&w: &f64| self.laplace(C64::new(0.0, w));
-        Ok(if omega.len() * self.t.len() > 1 << 14 {
-            omega.par_iter().map(one).collect()
-        } else {
-            omega.iter().map(one).collect()
-        })
+        // Where |omega| * lag overflows, G(j omega) (strictly proper: g is integrable) is 0 to
+        // working precision; the closed forms would produce inf * 0.
+        let lag_max = self.t.iter().fold(0.0f64, |m, t| {
+            self.input.times.iter().fold(m, |m, d| m.max((t - d).abs()))
+        });
+        let one = |&w: &f64| {
+            if (w.abs() * lag_max * 8.0).is_finite() {
+                self.laplace(C64::new(0.0, w))
+            } else {
+                C64::new(0.0, 0.0)
+            }
+        };
+        let out: Vec<C64> =
+            if omega.len() * self.t.len() > 1 << 14 { omega.par_iter().map(one).collect() } else { omega.iter().map(one).collect() };
+        if out.iter().any(|g| !(g.re.is_finite() && g.im.is_finite())) {
+            return Err(Error::Numerical(format!(
+                "the frequency response overflows for beta = {:e} (a kernel this slow has no representable \
+                 transfer-function terms); identify with a larger lower bound on beta",
+                self.kernel.beta
+            )));
+        }
+        Ok(out)
     }
 
     /// G(0), real.
-    pub fn dc_gain(&self) -> f64 {
-        self.laplace(C64::new(0.0, 0.0)).re
+    pub fn dc_gain(&self) -> Result<f64> {
+        Ok(self.frequency_response(&[0.0])?[0].re)
     }
 
     /// G(s) as the sum over samples and input components of closed-form

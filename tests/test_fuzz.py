@@ -415,9 +415,6 @@ def test_malformed_bounds_are_input_errors():
             ctkrs.identify(t, 1 - np.exp(-t), beta_bounds=b)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: frequency_response returns NaN for |omega| * (t_j - input time) above "
-                   "~1.8e308 (s * a overflows in exp(-s a) of the closed-form Laplace transform): |omega| >= ~2e307 "
-                   "on a 10 s record, omega = 1e300 on a record with lags of 1e8; G(j omega) -> 0 there")
 def test_frequency_response_at_huge_omega_is_finite(model):
     g = model.frequency_response([1e300, 1e307, 2.1e307, 1e308, -1e308, np.finfo(float).max])
     assert not np.any(np.isnan(g)), g
@@ -428,7 +425,7 @@ def test_frequency_response_at_huge_omega_is_finite(model):
     assert not np.any(np.isnan(far.frequency_response([1e300]))), far.frequency_response([1e300])
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: dc_gain and frequency_response(0) are NaN when beta < ~1e-160 (found "
+@pytest.mark.xfail(strict=True, reason="BUG: dc_gain and frequency_response(0) raise NumericalError (they were NaN) when beta < ~1e-160 (found "
                    "by the fuzzer: t = [2, 2, 2], y = [0, 1, 1], Step(0, 1), beta_bounds=(1.6e-176, 1.0) puts beta on "
                    "the lower bound). G(0) ~ 1/(4 beta) is still representable (2.5e149 at beta = 1e-150); an "
                    "intermediate 1/beta^2 overflows")
@@ -443,9 +440,6 @@ def test_dc_gain_with_tiny_beta_is_not_nan(lo):
     assert not np.isnan(m.frequency_response([0.0])[0])
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: predict for an input of amplitude >= ~1e306 returns -inf or NaN "
-                   "(intermediate overflow) where the true value, ~1.0 * amplitude, is representable; prediction is "
-                   "linear in the input, so predicting for the unit input and scaling would be exact")
 def test_predict_with_huge_amplitude_is_not_nan(model):
     for A in (3.5e306, 1e308):
         for u in (ctkrs.Step(0.0, A), ctkrs.Impulse(0.0, A), ctkrs.PiecewiseConstant([0.0, 1.0], [A, A / 2])):

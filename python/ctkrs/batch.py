@@ -389,13 +389,12 @@ def _run_dask(dist: Any, client: Any, jobs: list[tuple[int, _Job]], res: _Result
     try:
         for fut in dist.as_completed(unique):
             idx = slots[fut.key]
-            if fut.status != "finished":
-                e = fut.exception() if fut.status == "error" else None
-                if e is None:
-                    raise RuntimeError(f"ctkrs.identify_many: the task of record {idx[0]} was {fut.status}")
+            try:
+                # result() also waits out a task that was lost with its worker and is being rerun.
+                status, value = fut.result()
+            except Exception as e:
                 _note(e, f"ctkrs.identify_many: raised by the task of record(s) {', '.join(map(str, idx))}")
-                raise e
-            status, value = fut.result()
+                raise
             if status == "ok":
                 value = KernelModel.from_dict(value)
             for i in idx:

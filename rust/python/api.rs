@@ -225,7 +225,7 @@ fn frequency_response<'py>(
 /// G(0).
 #[pyfunction]
 fn dc_gain(py: Python<'_>, model: ModelSpec<'_>) -> PyResult<f64> {
-    with_model(py, model, |m| Ok(m.dc_gain()))
+    with_model(py, model, |m| m.dc_gain())
 }
 
 /// Least-L1 coefficients c (paper section 3.4): min ||c||_1 s.t. O (O + tau I) c = O y,
