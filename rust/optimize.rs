@@ -140,6 +140,13 @@ fn project(x: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> [f64; 2] {
     [x[0].clamp(lo[0], hi[0]), x[1].clamp(lo[1], hi[1])]
 }
 
+/// Free variables (not pinned at a bound by an outward gradient) and the gradient
+/// projected on them.
+fn projected_gradient(x: [f64; 2], g: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> ([bool; 2], [f64; 2]) {
+    let free = [0, 1].map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)));
+    (free, [0, 1].map(|i| if free[i] { g[i] } else { 0.0 }))
+}
+
 /// Projected BFGS on a 2-D box. `f(x, true)` returns value and gradient,
 /// `f(x, false)` the value only: line-search trials skip the gradient, which
 /// on the dense path costs an O(n^3) inverse.
@@ -159,20 +166,13 @@ fn minimize(
     let mut it = 0;
     while it < max_iter && fx.is_finite() {
         it += 1;
-        // Free variables: not pinned at a bound by an outward gradient.
-        let free = [0, 1].map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)));
-        let pg = [0, 1].map(|i| if free[i] { g[i] } else { 0.0 });
+        let (free, pg) = projected_gradient(x, g, lo, hi);
         pg_norm = pg[0].abs().max(pg[1].abs());
         if pg_norm <= 1e-7 * (1.0 + fx.abs()) {
             converged = true;
             break;
         }
         let mut d = [0, 1].map(|i| if free[i] { -(h[i][0] * pg[0] + h[i][1] * pg[1]) } else { 0.0 });
-        for i in 0..2 {
-            if !free[i] {
-                d[i] = 0.0;
-            }
-        }
         if d[0] * g[0] + d[1] * g[1] >= 0.0 {
             h = [[1.0, 0.0], [0.0, 1.0]];
             d = [-pg[0], -pg[1]];
@@ -213,8 +213,7 @@ fn minimize(
         fx = fn_;
         g = gn;
         if small_step || small_change {
-            let free = [0, 1].map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)));
-            let pg = [0, 1].map(|i| if free[i] { g[i] } else { 0.0 });
+            let (_, pg) = projected_gradient(x, g, lo, hi);
             pg_norm = pg[0].abs().max(pg[1].abs());
             converged = pg_norm <= 1e-3 * (1.0 + fx.abs());
             break;

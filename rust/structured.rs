@@ -18,16 +18,15 @@ use crate::scalar::{KahanSum, LogSum, Real};
 /// A pivot below this fraction of its diagonal means numerically not positive definite.
 const PIVOT_TOL: f64 = 1e-14;
 
-/// The structured path needs a single step or a single impulse.
-pub fn supports(input: &Excitation) -> Result<()> {
-    if input.len() == 1 {
-        Ok(())
-    } else {
-        Err(Error::Input(format!(
+/// The structured path needs a single step or a single impulse: its (time, weight).
+pub fn supports(input: &Excitation) -> Result<(f64, f64)> {
+    match input.single() {
+        Some(one) => Ok(one),
+        None => Err(Error::Input(format!(
             "method=\"structured\" supports a single step or impulse; this input has {} switches: use method=\"dense\" \
              (or \"auto\")",
             input.len()
-        )))
+        ))),
     }
 }
 
@@ -67,13 +66,7 @@ fn generators<T: Real>(k: &StableSpline<T>, kind: Kind, a: f64, e: T, row: &mut 
 /// with generators computed on the fly: O(n p^2) time, O(1) extra memory for the value
 /// (O(n p) when alpha is wanted).
 pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, want_alpha: bool) -> Result<Terms<T>> {
-    let (d0, w) = rec.input.single().ok_or_else(|| {
-        Error::Input(format!(
-            "method=\"structured\" supports a single step or impulse; this input has {} switches: use \
-             method=\"dense\" (or \"auto\")",
-            rec.input.len()
-        ))
-    })?;
+    let (d0, w) = supports(&rec.input)?;
     let kind = rec.input.kind;
     let w2 = w * w;
     let kap = kappa(kind, k.q);
