@@ -11,8 +11,9 @@ with the measurement (validation FIT, eq. 27). Writes DIR/daisy_heating.png.
 
 The plant is mildly nonlinear (radiation) and DaISy notes a drift in the data
 (6 V reads about 129 degC at the start and 121 degC at the end); the
-likelihood puts beta on its lower bound, i.e. it explains part of the record
-by a very slow mode, which costs validation accuracy.
+likelihood puts beta on its lower bound (2 / span by default), i.e. it would
+explain part of the record by an even slower mode: the validation FIT follows
+that bound (README, "Choice of the beta bound").
 """
 
 from __future__ import annotations

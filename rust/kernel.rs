@@ -173,6 +173,20 @@ impl<T: Real> StableSpline<T> {
         s
     }
 
+    /// F(b), G_h(b) and e^(-beta m_h b) of method.md section 2, so that
+    /// K2(a, b) = F(b) + sum_h e^(-beta m_h a) G_h(b) for a >= b: the split form for sums
+    /// over many lags. G_h(b) = -gam_h phi_h(b) / (beta m_h) stays bounded (phi_h <= b and
+    /// <= 1/(beta h)), and e^(-beta m_h a) <= 1, so no term grows.
+    pub fn step_split(&self, b: f64, g: &mut [T], e: &mut [T]) -> T {
+        let mut gen = [T::cst(0.0); MAX_ORDER + 1];
+        self.step_generators(b, &mut gen[..self.q + 1]);
+        for h in 0..self.q {
+            g[h] = self.phi(h, b) * self.inv_bm[h] * -self.gam[h];
+            e[h] = (self.beta * -(self.m[h] * b)).exp();
+        }
+        gen[0]
+    }
+
     /// Semiseparable generators of the step output kernel at lag `b` (method.md
     /// section 2): fills `out = [F(b), e^(-beta m_0 b) G_0(b), ..., e^(-beta m_(q-1) b) G_(q-1)(b)]`
     /// (the transported, bounded right generators) and returns K2(b, b).

@@ -58,12 +58,37 @@ pub fn cross<T: Real>(k: &StableSpline<T>, e1: &Excitation, t1: f64, e2: &Excita
 const PAR_MIN: usize = 256;
 
 /// Dense cross-kernel matrix C_ij = Cov(y1(t1_i), y2(t2_j)) (lam = 1), rows in parallel.
+/// Step trains use the merged sums of [`TrainParts`] (see [`MERGE_MIN_SWITCHES`]).
 pub fn cross_matrix(k: &StableSpline<f64>, e1: &Excitation, t1: &[f64], e2: &Excitation, t2: &[f64]) -> Mat<f64> {
     let n = t2.len();
-    let row = |t: &f64| t2.iter().map(|s| cross(k, e1, *t, e2, *s)).collect::<Vec<f64>>();
-    let rows: Vec<Vec<f64>> =
-        if t1.len() * n >= PAR_MIN * PAR_MIN { t1.par_iter().map(row).collect() } else { t1.iter().map(row).collect() };
+    let par = t1.len() * n >= PAR_MIN * PAR_MIN;
+    let rows: Vec<Vec<f64>> = if merged(k, e1, t1, e2, t2) {
+        let p2: Vec<TrainParts<f64>> = t2.iter().map(|&s| TrainParts::new(k, e2, s)).collect();
+        let row = |t: &f64| {
+            let p1 = TrainParts::new(k, e1, *t);
+            p2.iter().map(|p| p1.cross(p, k.q)).collect::<Vec<f64>>()
+        };
+        if par { t1.par_iter().map(row).collect() } else { t1.iter().map(row).collect() }
+    } else {
+        let row = |t: &f64| t2.iter().map(|s| cross(k, e1, *t, e2, *s)).collect::<Vec<f64>>();
+        if par { t1.par_iter().map(row).collect() } else { t1.iter().map(row).collect() }
+    };
     Mat::from_fn(t1.len(), n, |i, j| rows[i][j])
+}
+
+/// The split form of [`TrainParts`] cancels like eps / (beta lag) for lags short against
+/// 1 / beta; below this beta * (longest lag) the pairwise closed forms are used (the
+/// merged sums are tested to 1e-11 of the kernel scale from beta * span = 0.1 on).
+pub const MERGE_MIN_BETA_LAG: f64 = 0.1;
+
+/// Whether the cross kernel of outputs to `e1` at `t1` and to `e2` at `t2` is summed by
+/// [`TrainParts`]: step trains, and lags long enough against 1 / beta.
+pub fn merged<T: Real>(k: &StableSpline<T>, e1: &Excitation, t1: &[f64], e2: &Excitation, t2: &[f64]) -> bool {
+    let longest = |e: &Excitation, t: &[f64]| t.iter().fold(f64::NEG_INFINITY, |m, &x| m.max(x)) - e.start();
+    e1.kind == Kind::Step
+        && e2.kind == Kind::Step
+        && e1.len().max(e2.len()) >= MERGE_MIN_SWITCHES
+        && k.beta.val() * longest(e1, t1).max(longest(e2, t2)) >= MERGE_MIN_BETA_LAG
 }
 
 /// Per-lag parts of the output kernel, computed once per (sample, input component):
@@ -121,27 +146,124 @@ fn pair_from_parts<T: Real>(k: &StableSpline<T>, kind: Kind, x: &LagParts<T>, y:
     s
 }
 
+/// A step train of at least this many switches uses the merged sums of [`TrainParts`]
+/// (O(m) per entry) instead of the m^2 pairwise closed forms.
+pub const MERGE_MIN_SWITCHES: usize = 2;
+
+/// Per-sample parts of a step train (method.md section 2, superposition) for sums
+/// over all pairs of lags in O(m): the active lags ascending with their weights,
+/// F(a), G_h(a), and suffix sums over the lags >= a of w and of w e^(-beta m_h a).
+/// Then sum_(k,l) w_k w_l K2(a_k, b_l) is two merges over sorted lags
+/// (K2(a, b) = F(b) + sum_h e^(-beta m_h a) G_h(b) for a >= b).
+pub struct TrainParts<T: Real> {
+    lag: Vec<f64>,
+    w: Vec<f64>,
+    f: Vec<T>,
+    g: Vec<T>,
+    sum_w: Vec<f64>,
+    sum_we: Vec<T>,
+}
+
+impl<T: Real> TrainParts<T> {
+    pub fn new(k: &StableSpline<T>, e: &Excitation, t: f64) -> Self {
+        let q = k.q;
+        let mut lags: Vec<(f64, f64)> =
+            e.times.iter().zip(&e.weights).map(|(d, w)| (t - d, *w)).filter(|&(a, _)| active(Kind::Step, a)).collect();
+        lags.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let n = lags.len();
+        let (mut f, mut g, mut ex) = (Vec::with_capacity(n), vec![T::cst(0.0); n * q], vec![T::cst(0.0); n * q]);
+        for (i, &(a, _)) in lags.iter().enumerate() {
+            f.push(k.step_split(a, &mut g[i * q..(i + 1) * q], &mut ex[i * q..(i + 1) * q]));
+        }
+        let (mut sum_w, mut sum_we) = (vec![0.0; n + 1], vec![T::cst(0.0); (n + 1) * q]);
+        for i in (0..n).rev() {
+            let w = lags[i].1;
+            sum_w[i] = sum_w[i + 1] + w;
+            for h in 0..q {
+                sum_we[i * q + h] = sum_we[(i + 1) * q + h] + ex[i * q + h] * w;
+            }
+        }
+        let (lag, w) = lags.into_iter().unzip();
+        Self { lag, w, f, g, sum_w, sum_we }
+    }
+
+    /// sum over lags b_l of `y` of w_l [F(b_l) W(>= b_l) + sum_h G_h(b_l) WE_h(>= b_l)],
+    /// W and WE the suffix sums of `self`; `strict` takes lags > b_l instead.
+    #[inline]
+    fn half(&self, y: &Self, q: usize, strict: bool) -> T {
+        let (mut s, mut p) = (T::cst(0.0), 0);
+        for l in 0..y.lag.len() {
+            let b = y.lag[l];
+            while p < self.lag.len() && (self.lag[p] < b || (strict && self.lag[p] == b)) {
+                p += 1;
+            }
+            if p == self.lag.len() {
+                break;
+            }
+            let mut x = y.f[l] * self.sum_w[p];
+            for h in 0..q {
+                x += y.g[l * q + h] * self.sum_we[p * q + h];
+            }
+            s += x * y.w[l];
+        }
+        s
+    }
+
+    /// sum_(k,l) w_k w_l K2(a_k, b_l) over the lags a of `self` and b of `other` (lam = 1).
+    #[inline]
+    pub fn cross(&self, other: &Self, q: usize) -> T {
+        self.half(other, q, false) + other.half(self, q, true)
+    }
+}
+
+/// Per-sample parts and the pair sum of one of the two ways to build an output kernel.
+enum Parts<T: Real> {
+    Pairwise(Vec<Vec<LagParts<T>>>),
+    Merged(Vec<TrainParts<T>>),
+}
+
+impl<T: Real> Parts<T> {
+    fn new(k: &StableSpline<T>, e: &Excitation, t: &[f64]) -> Self {
+        let par = t.len() >= PAR_MIN;
+        if merged(k, e, t, e, t) {
+            let one = |&ti: &f64| TrainParts::new(k, e, ti);
+            Parts::Merged(if par { t.par_iter().map(one).collect() } else { t.iter().map(one).collect() })
+        } else {
+            let one = |&ti: &f64| lag_parts(k, e, ti);
+            Parts::Pairwise(if par { t.par_iter().map(one).collect() } else { t.iter().map(one).collect() })
+        }
+    }
+
+    #[inline]
+    fn entry(&self, k: &StableSpline<T>, kind: Kind, i: usize, j: usize) -> T {
+        match self {
+            Parts::Merged(p) => p[i].cross(&p[j], k.q),
+            Parts::Pairwise(p) => {
+                let mut s = T::cst(0.0);
+                for x in &p[i] {
+                    for y in &p[j] {
+                        s += pair_from_parts(k, kind, x, y) * (x.weight * y.weight);
+                    }
+                }
+                s
+            }
+        }
+    }
+}
+
 /// Dense output kernel O1 of a record (lam = 1, method.md section 2) with the
 /// tangent matrices of a [`Real`] with tangents: lower triangle computed from
-/// per-lag parts, in parallel over columns, then mirrored.
+/// per-sample parts, in parallel over columns, then mirrored. Step trains of
+/// [`MERGE_MIN_SWITCHES`] or more switches cost O(n^2 m), other inputs O(n^2 m^2).
 pub fn output_kernel_with<T: Real>(k: &StableSpline<T>, e: &Excitation, t: &[f64]) -> (Mat<f64>, Vec<Mat<f64>>) {
     let n = t.len();
-    let parts: Vec<Vec<LagParts<T>>> = if n >= PAR_MIN {
-        t.par_iter().map(|&ti| lag_parts(k, e, ti)).collect()
-    } else {
-        t.iter().map(|&ti| lag_parts(k, e, ti)).collect()
-    };
+    let parts = Parts::new(k, e, t);
     let nt = T::NT;
     // Column-major value and tangent buffers: chunk j is column j of all 1 + nt matrices.
     let mut buf = vec![0.0; n * n * (1 + nt)];
     let fill = |(j, col): (usize, &mut [f64])| {
         for i in j..n {
-            let mut s = T::cst(0.0);
-            for x in &parts[i] {
-                for y in &parts[j] {
-                    s += pair_from_parts(k, e.kind, x, y) * (x.weight * y.weight);
-                }
-            }
+            let s = parts.entry(k, e.kind, i, j);
             col[i * (1 + nt)] = s.val();
             for r in 0..nt {
                 col[i * (1 + nt) + 1 + r] = s.tan(r);

@@ -16,13 +16,15 @@ use crate::likelihood::{profiled, terms, Method, Noise};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
 
-/// Default lower bound of beta as a multiple of 1 / (record span).
+/// Default lower bound of beta as a multiple of 1 / (record span): at 2, the prior
+/// standard deviation of a q = 1 impulse response, e^(-beta t / 2), may decay by no
+/// less than 1/e over the record.
 ///
 /// Why a bound at all: on slow thermal records the profiled likelihood keeps
 /// improving as beta -> 0 and the extrapolated DC gain drifts (method.md
-/// section 3, "Real data warning"). Measured on the bundled TCLab record: see
-/// README, "Choice of the beta bound".
-pub const BETA_LO_SPAN: f64 = 1.0;
+/// section 3, "Real data warning"). Why 2: measured on the bundled TCLab and DaISy
+/// records (benches/beta_bound_table.py, README "Choice of the beta bound").
+pub const BETA_LO_SPAN: f64 = 2.0;
 /// Default upper bound of beta as a multiple of 1 / (median sample spacing).
 pub const BETA_HI_SPACING: f64 = 10.0;
 /// Default search box of r = rho / scale(O1).

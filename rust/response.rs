@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernel::StableSpline;
-use crate::okernel::cross;
+use crate::okernel::{cross, merged, TrainParts};
 use crate::record::check_finite;
 
 /// Above this many kernel evaluations (n x m x components) predictions use the sweeps.
@@ -38,12 +38,23 @@ impl<'a> Model<'a> {
     }
 
     /// lam * sum_j Cov(y'(t'), y(t_j)) c_j: the posterior mean of an output driven by `other`.
-    /// Uses the O((n + m) q) sweeps of [`fast`] when the training input is one step and the
-    /// problem is large (n m > FAST_MIN), the exact pairwise sum otherwise.
+    /// Uses the O((n + n') q) sweeps of [`fast`], one per pair of input components, when the
+    /// problem is large (n n' m m' > FAST_MIN) and the training input is made of steps; the
+    /// exact sums otherwise (merged O(m) sums for step trains, see [`TrainParts`]).
     fn posterior_mean(&self, other: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
         check_finite("t", at)?;
         if let Some(out) = self.fast_mean(other, at) {
             return Ok(out);
+        }
+        let par = at.len() * self.t.len() > 1 << 16;
+        if merged(&self.kernel, other, at, self.input, self.t) {
+            let k = &self.kernel;
+            let data: Vec<TrainParts<f64>> = self.t.iter().map(|&tj| TrainParts::new(k, self.input, tj)).collect();
+            let one = |&tp: &f64| -> f64 {
+                let p = TrainParts::new(k, other, tp);
+                self.lam * data.iter().zip(self.c).map(|(d, cj)| p.cross(d, k.q) * cj).sum::<f64>()
+            };
+            return Ok(if par { at.par_iter().map(one).collect() } else { at.iter().map(one).collect() });
         }
         let one = |&tp: &f64| -> f64 {
             let mut s = 0.0;
@@ -52,27 +63,32 @@ impl<'a> Model<'a> {
             }
             self.lam * s
         };
-        Ok(if at.len() * self.t.len() > 1 << 16 { at.par_iter().map(one).collect() } else { at.iter().map(one).collect() })
+        Ok(if par { at.par_iter().map(one).collect() } else { at.iter().map(one).collect() })
     }
 
     fn fast_mean(&self, other: &Excitation, at: &[f64]) -> Option<Vec<f64>> {
-        let (d, w) = self.input.single()?;
         let sorted = self.t.windows(2).all(|p| p[0] <= p[1]);
-        if self.input.kind != Kind::Step || !sorted || self.t.len() * at.len() * other.len() <= FAST_MIN {
+        let work = self.t.len() * at.len() * other.len() * self.input.len();
+        if self.input.kind != Kind::Step || !sorted || work <= FAST_MIN {
             return None;
         }
-        let b: Vec<f64> = self.t.iter().map(|t| t - d).collect();
         let mut order: Vec<usize> = (0..at.len()).collect();
         order.sort_by(|&i, &j| at[i].total_cmp(&at[j]));
         let mut out = vec![0.0; at.len()];
-        for (dk, wk) in other.times.iter().zip(&other.weights) {
-            let a: Vec<f64> = order.iter().map(|&i| at[i] - dk).collect();
-            let sums = match other.kind {
-                Kind::Step => fast::step_step(&self.kernel, &b, self.c, &a),
-                Kind::Impulse => fast::impulse_step(&self.kernel, &b, self.c, &a),
-            };
-            for (&i, s) in order.iter().zip(sums) {
-                out[i] += self.lam * wk * w * s;
+        // One O(n + n') sweep per pair of input components (superposition).
+        for (d, w) in self.input.times.iter().zip(&self.input.weights) {
+            // Samples at or before this component do not see it (K2 = 0 there).
+            let j0 = self.t.partition_point(|t| t - d <= 0.0);
+            let (b, c): (Vec<f64>, &[f64]) = (self.t[j0..].iter().map(|t| t - d).collect(), &self.c[j0..]);
+            for (dk, wk) in other.times.iter().zip(&other.weights) {
+                let a: Vec<f64> = order.iter().map(|&i| at[i] - dk).collect();
+                let sums = match other.kind {
+                    Kind::Step => fast::step_step(&self.kernel, &b, c, &a),
+                    Kind::Impulse => fast::impulse_step(&self.kernel, &b, c, &a),
+                };
+                for (&i, s) in order.iter().zip(sums) {
+                    out[i] += self.lam * wk * w * s;
+                }
             }
         }
         Some(out)

@@ -4,8 +4,8 @@
 Measured (2-core development machine, this core): TCLab FIT 98.78 % on the record (the
 published two-pole model 96.75 %, a least-squares FOPDT 96.82 %), DC gain 0.309; paper
 scenario FIT 98.44 % against the noise-free output, DC gain 40.06; DaISy heating FIT
-99.69 % on t <= 1000 s and 55.80 % on the validation part t > 1000 s (beta on its lower
-bound: the drifting record is explained partly by a very slow mode).
+99.66 % on t <= 1000 s and 79.76 % on the validation part t > 1000 s (issue 6 target 72 %;
+beta on its default lower bound 2 / span).
 """
 
 from __future__ import annotations
@@ -73,5 +73,5 @@ def test_daisy_heating(tmp_path):
     out = tmp_path / "out"
     text = run_example("daisy_heating.py", out)
     assert is_png(out / "daisy_heating.png")
-    assert number(r"identification FIT = ([\d.]+) %", text) > 99.0  # measured 99.69
-    assert number(r"validation FIT = (-?[\d.]+) %", text) > 50.0  # measured 55.80
+    assert number(r"identification FIT = ([\d.]+) %", text) > 99.0  # measured 99.66
+    assert number(r"validation FIT = (-?[\d.]+) %", text) >= 72.0  # measured 79.76

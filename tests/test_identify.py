@@ -232,3 +232,37 @@ def _scale(m):
     ts = m.t[idx]
     o = _core.cross_kernel(ts, ("step", [0.5], [1.25]), ts, ("step", [0.5], [1.25]), m.order, 1.0, m.beta)
     return float(np.mean(np.diag(o)))
+
+
+def _staircase_response(t, times, deltas):
+    """Noise-free output of the paper's G0 to steps `deltas` at `times` (superposed step responses)."""
+    import control
+
+    from conftest import paper_system
+
+    fine = np.linspace(0.0, 10.0, 40001)
+    _, s = control.step_response(paper_system(), T=fine)
+    return sum(dk * np.interp(np.clip(t - tk, 0.0, None), fine, s) for tk, dk in zip(times, deltas))
+
+
+def test_multistep_paper_scenario():
+    """Issue 6 acceptance: the paper's G0 under a four-level staircase, 1000 samples, 2 % noise,
+    FIT >= 97 % against the noise-free response; then the model predicts the response to another
+    staircase (new switching times and levels)."""
+    rng = np.random.default_rng(6)
+    t = np.linspace(0.0, 10.0, 1000)
+    u = ctkrs.PiecewiseConstant([0.5, 3.0, 5.5, 8.0], [1.25, -0.5, 0.75, 0.25], initial=0.0)
+    times, deltas = zip(*u.steps())
+    y0 = _staircase_response(t, times, deltas)
+    y = y0 + 0.02 * np.max(np.abs(y0)) * rng.standard_normal(t.size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ctkrs.BoundWarning)
+        m = ctkrs.identify(t, y, u)
+    live = t > 0.5
+    assert ctkrs.fit_index(m.predict(t)[live], y0[live]) >= 97.0
+    assert m.dc_gain == pytest.approx(40.0, rel=0.02)
+    v = ctkrs.PiecewiseConstant([0.2, 1.7, 4.1, 6.6], [-1.0, 0.5, 1.5, -0.25], initial=0.0)
+    vt, vd = zip(*v.steps())
+    assert ctkrs.fit_index(m.predict(t, input=v), _staircase_response(t, vt, vd)) >= 97.0
+    # the superposed eq. 19: one Pade block per switch (measured 0.2 %)
+    assert m.rational_model().hinf_error <= 1e-2

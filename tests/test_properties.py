@@ -144,7 +144,10 @@ def test_output_kernel_superposes_steps(t, steps, q, beta):
     for dk, wk in steps:
         for dl, wl in steps:
             ref += wk * wl * _core.cross_kernel(t, ("step", [dk], [1.0]), t, ("step", [dl], [1.0]), q, 1.0, beta)
-    scale = max(np.abs(ref).max(), np.abs(o).max(), 1e-300)
+    # steps of opposite sign cancel: measure against the size of the terms (|Delta| weights)
+    size = _core.cross_kernel(t, ("step", multi[1], [abs(w) for w in multi[2]]), t,
+                              ("step", multi[1], [abs(w) for w in multi[2]]), q, 1.0, beta)
+    scale = max(np.abs(size).max(), 1e-300)
     assert np.abs(o - ref).max() <= 1e-10 * scale
     # amplitude enters squared, lam linearly
     a = _core.cross_kernel(t, ("step", [steps[0][0]], [3.0]), t, ("step", [steps[0][0]], [3.0]), q, 2.0, beta)

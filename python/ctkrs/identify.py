@@ -106,7 +106,8 @@ def identify(
         input time), a number, or None (0).
     method : ``"dense"`` (faer Cholesky), ``"structured"`` (O(n) sweep) or ``"auto"``.
     progress : show a progress bar over the kernel orders.
-    beta_bounds : search box for beta; default (1/span, 10/median spacing) of the record.
+    beta_bounds : search box for beta; default (2/span, 10/median spacing) of the record
+        (README, "Choice of the beta bound").
     max_iter : quasi-Newton iterations per start (default 200).
     r_bounds : search box for r = (tau/lam) / scale, scale = mean diagonal of O at lam = 1 over 64 evenly spaced samples; default (1e-10, 1e2).
 
