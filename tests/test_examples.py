@@ -75,3 +75,6 @@ def test_daisy_heating(tmp_path):
     assert is_png(out / "daisy_heating.png")
     assert number(r"identification FIT = ([\d.]+) %", text) > 99.0  # measured 99.66
     assert number(r"validation FIT = (-?[\d.]+) %", text) >= 72.0  # measured 79.76
+    # Pade has no stable order on this record: the Hankel realisation stands in (measured 1.4 %)
+    assert "Hankel fit" in text
+    assert number(r"full rational model .*?: \d+ states, relative H-inf error ([\d.]+) %", text) < 2.0

@@ -3,8 +3,9 @@
 Checks, in order: eq. 19 (Proposition 3) in the closed form used by
 ctkrs.transfer against numerical quadrature of the Laplace integral, the
 removable poles at s = -beta h, the Pade approximant of Theorem 2, the rational
-model and its balanced reduction on the paper's simulated scenario, and a
-suite of random stable systems. Coefficients c come from the dense reference
+model and its balanced reduction on the paper's simulated scenario, a suite
+of random stable systems, and the Hankel fit of the TCLab record's rough
+estimate. Coefficients c come from the dense reference
 (tests/_dense_reference.py), never from ctkrs itself.
 """
 
@@ -381,11 +382,13 @@ def test_paper_rational_model_is_stable_and_accurate(paper, capsys):
     assert np.all(control.poles(m.tf).real < 0)
     assert np.all(m.pade[0].poles.real < 0)
     assert m.tf.isctime(strict=True)
-    # the reported error is the transfer function's, on its bandwidth
+    # the reported errors are those of ss and of tf, on the bandwidth of ss
     omega = transfer.bandwidth_grid(m.ss)
     G = paper["exact"](omega)
-    assert m.hinf_error == pytest.approx(transfer.relative_hinf_error(m.tf, omega, G))
-    assert m.hinf_error <= 1e-2
+    assert m.method == "pade"
+    assert m.hinf_error == pytest.approx(transfer.relative_hinf_error(m.ss, omega, G))
+    assert m.tf_hinf_error == pytest.approx(transfer.relative_hinf_error(m.tf, omega, G))
+    assert m.hinf_error <= 1e-4 and m.tf_hinf_error <= 1e-4  # measured 1.6e-5 both
     # tf and ss are one model
     assert transfer.relative_hinf_error(m.ss, omega, transfer.frequency_response(m.tf, omega)) <= 1e-6
     # the full model reproduces the noise-free step response
@@ -418,7 +421,7 @@ def test_ill_conditioned_tf_roots_fall_back_to_balanced_realisation(paper, monke
     assert np.all(control.poles(m.tf).real < 0)
     omega = transfer.bandwidth_grid(m.ss)
     assert transfer.relative_hinf_error(m.tf, omega, transfer.frequency_response(m.ss, omega)) <= 1e-6
-    assert m.hinf_error <= 1e-2
+    assert m.tf_hinf_error <= 1e-2
 
 
 def test_paper_pade_matches_delay_sum_on_band(paper):
@@ -604,11 +607,11 @@ def _random_system(rng, order):
 
 
 _SUITE = 24
-# Measured over these 24 seeds (q = 2): 22 below 1e-2, median ~5e-4, worst 0.35 (seed 17, whose
-# estimate peaks near 4 B: a Pade approximant around s = 0 cannot follow the delay sum that far).
-_SUITE_WORST = 0.5
-_SUITE_MEDIAN = 2e-3
-_SUITE_WITHIN_1PCT = 20
+# Measured over these 24 seeds (q = 2): all below 1e-2, median 2.8e-4, worst 8.6e-3 (seed 2, Pade);
+# seeds 6 and 17 (Pade 1.8 % and 1.4 %) take the Hankel fit, 6.5e-3 and 6.7e-3 with 12 and 11 states.
+_SUITE_WORST = 1e-2
+_SUITE_MEDIAN = 1e-3
+_SUITE_WITHIN_1PCT = 24
 
 
 def test_random_stable_systems(capsys):
@@ -648,12 +651,12 @@ def test_random_stable_systems(capsys):
             assert _hinf_norm(control.parallel(m.ss, -red.ss)) <= red.error_bound * (1 + 1e-9) + 1e-12, (seed, reduce)
         errors.append(m.hinf_error)
         omega = transfer.bandwidth_grid(m.ss)
-        at = omega[np.argmax(np.abs(transfer.frequency_response(m.tf, omega) - exact(omega)))]
+        at = omega[np.argmax(np.abs(transfer.frequency_response(m.ss, omega) - exact(omega)))]
         rows.append(
             f"{seed:3d} ord {order} zeros {len(zeros)} (rhp {int(np.sum(np.real(zeros) > 0))}) "
             f"{'uniform' if uniform else 'random '} noise {100 * noise:4.1f} % beta {beta:7.3g} "
-            f"z {m.pade_order:2d} states {m.order:2d} H-inf {m.hinf_error:.2e} at {at / (3 * beta):5.2f} B "
-            f"FIT {fit:5.1f}"
+            f"z {m.pade_order:2d} {m.method:4s} states {m.order:2d} H-inf {m.hinf_error:.2e} "
+            f"at {at / (3 * beta):5.2f} B FIT {fit:5.1f}"
         )
     errors = np.array(errors)
     with capsys.disabled():
@@ -666,9 +669,28 @@ def test_random_stable_systems(capsys):
     assert np.sum(errors <= 1e-2) >= _SUITE_WITHIN_1PCT
 
 
-@pytest.mark.xfail(strict=True, reason="TCLab G(jw) ripples (period ~0.009 rad/s, ~5 % of max|G|) on 0.02..0.5 rad/s: "
-                   "Pade stalls at 9-11 %, the vector-fit fallback at ~10 % with <= 60 states")
-def test_tclab_default_rational_model_within_one_percent():
+# ---------------------------------------------------- (f) the TCLab record: a rough estimate
+
+
+@pytest.mark.parametrize("kind", sorted(_KINDS))
+@pytest.mark.parametrize("q", [1, 2, 3, 4])
+def test_impulse_response_matches_dense_reference(q, kind):
+    """transfer._impulse_response (what the Hankel fit realises) against the dense reference,
+    before and beyond the largest lag (where only the tail of transfer._tail is left)."""
+    rng = np.random.default_rng(7 * q + len(kind))
+    lam, beta = 1.7, 0.9
+    t = np.sort(rng.uniform(0.3, 4.0, 6))
+    c = rng.normal(size=6)
+    kw = _KINDS[kind]
+    inputs = kw.get("steps") or [kw["impulse"]]
+    tau = np.concatenate([np.linspace(0.0, 4.0, 41), [4.5, 7.0, 12.0]])
+    want = ref.impulse_response(tau, c, t, q=q, lam=lam, beta=beta, **kw)
+    got = transfer._impulse_response(tau, c, t, inputs, q, lam, beta, "impulse" in kw)
+    np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12 * np.abs(want).max())
+
+
+@pytest.fixture(scope="module")
+def tclab():
     import warnings
 
     import ctkrs
@@ -678,8 +700,76 @@ def test_tclab_default_rational_model_within_one_percent():
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
         r = datasets.tclab_step()
         m = ctkrs.identify(r.t, r.y, r.input)
-        rm = m.rational_model()
+    return m, m.rational_model()
+
+
+def test_tclab_exact_response_matches_fourier_quadrature(tclab):
+    """The target itself: eq. 19 (model.frequency_response) against Simpson's rule on
+    model.impulse_response, split at the largest lag, out to where the tail is below 1e-16."""
+    m, _ = tclab
+    L = float(m.t.max())
+    w = np.array([1e-4, 0.01, 0.03, 0.13, 0.3, 1.0, 2.0])
+    G_quad = np.zeros(w.size, dtype=complex)
+    for lo, hi, n in [(0.0, L, 200_001), (L, L + 40.0 / m.beta, 200_001)]:
+        x = np.linspace(lo, hi, n)
+        G_quad += si.simpson(m.impulse_response(x)[None, :] * np.exp(-1j * np.outer(w, x)), x=x, axis=1)
+    G = m.frequency_response(w)
+    assert np.max(np.abs(G - G_quad)) <= 1e-8 * np.max(np.abs(G))  # measured 1.1e-10
+
+
+def test_tclab_estimate_needs_many_states(tclab):
+    """AAK: no stable model of k states is closer than sigma_{k+1} of the Hankel operator.
+    Its singular values, from the impulse response sampled every second (h sigma of the Hankel
+    matrix; every 0.5 s gives the same count), leave > 1 % for every model below ~90 states:
+    the impulse response follows the sensor's 0.32 degC quantisation (beta on its lower bound)."""
+    m, rm = tclab
+    h = 1.0
+    n = int(m.t.max() / h) + 1
+    g = m.impulse_response(np.arange(2 * n - 1) * h)
+    sigma = h * sla.svdvals(sla.hankel(g[:n], g[n - 1 :]))
+    peak = abs(m.frequency_response([0.0])[0])
+    needed = int(np.sum(sigma > 1e-2 * peak))
+    assert needed >= 60  # measured 90
+    assert sigma[4] >= 0.05 * peak  # every model of 1..4 states is off by > 5 %: measured 7.1 %
+    assert rm.order > needed
+
+
+def test_tclab_default_rational_model_within_one_percent(tclab, capsys):
+    m, rm = tclab
+    assert rm.method == "fit" and rm.pade_hinf_error > 1e-2
     assert np.all(np.linalg.eigvals(rm.ss.A).real < 0)
-    assert np.all(control.poles(rm.tf).real < 0)
-    assert rm.method in ("pade", "fit")
+    omega = transfer.bandwidth_grid(rm.ss)
+    G = m.frequency_response(omega)
+    assert rm.hinf_error == pytest.approx(transfer.relative_hinf_error(rm.ss, omega, G))
     assert rm.hinf_error <= 1e-2
+    # not an artefact of the grid: 16 points per period 2 pi / L of the ripple, up to the grid's top
+    L = float(m.t.max())
+    fine = np.union1d(omega, np.arange(1, int(omega[-1] * 8 * L / np.pi) + 1) * np.pi / (8 * L))
+    dense = transfer.relative_hinf_error(rm.ss, fine, m.frequency_response(fine))
+    assert dense <= 1e-2
+    # tf: polynomial coefficients cannot carry ~100 lightly damped poles, so a smaller Hankel
+    # fit's; its computed poles are Hurwitz and it is what its error says
+    assert np.all(control.poles(rm.tf).real < 0)
+    n_tf = len(rm.tf.den[0][0]) - 1
+    assert 1 <= n_tf < rm.order
+    assert rm.tf_hinf_error == pytest.approx(transfer.relative_hinf_error(rm.tf, omega, G))
+    assert rm.tf_hinf_error < rm.pade_hinf_error
+    with capsys.disabled():
+        print(f"\n[TCLab] {rm.order} states: rel. H-inf error {rm.hinf_error:.2e} (dense grid {dense:.2e}); "
+              f"tf {n_tf} states: {rm.tf_hinf_error:.2e}; Pade: {rm.pade_hinf_error:.2e}")
+
+
+def test_tclab_reduction_of_the_fit(tclab):
+    m, rm = tclab
+    red = rm.reduce(4)
+    assert red.order == 4
+    assert np.all(np.linalg.eigvals(red.ss.A).real < 0) and np.all(control.poles(red.tf).real < 0)
+    assert np.all(np.isfinite(red.hsv)) and np.all(np.diff(red.hsv) <= 0)
+    assert _hinf_norm(control.parallel(rm.ss, -red.ss)) <= red.error_bound
+    # balanced residualisation keeps the DC gain of the fit, itself within its error of eq. 19's
+    assert control.dcgain(red.ss) == pytest.approx(control.dcgain(rm.ss), rel=1e-6)
+    assert abs(control.dcgain(rm.ss) - m.dc_gain) <= rm.hinf_error * abs(m.dc_gain)
+    # the paper's threshold rule keeps most of the states of such a rough estimate, stably
+    big = rm.reduce(0.99)
+    assert 20 < big.order < rm.order
+    assert np.all(np.linalg.eigvals(big.ss.A).real < 0)

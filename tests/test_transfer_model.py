@@ -17,6 +17,7 @@ def test_rational_model_is_stable_and_accurate(model):
     rm = model.rational_model()
     assert np.all(control.poles(rm.tf).real < 0)
     assert rm.hinf_error is not None and rm.hinf_error <= 0.01
+    assert rm.tf_hinf_error is not None and rm.tf_hinf_error <= 0.01
     assert 1 <= rm.pade_order <= 25
     w = np.logspace(-2, 3, 50)
     exact = model.frequency_response(w)

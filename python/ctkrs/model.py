@@ -147,7 +147,12 @@ class KernelModel:
 
         ``reduce``: None (full rational model), an int (target order) or a float in
         (0, 1) (keep the fewest Hankel singular values whose normalised cumulative
-        sum exceeds it; balanced reduction as in the paper)."""
+        sum exceeds it; balanced reduction as in the paper).
+
+        For a rough estimate (e.g. TCLab, q = 1: about 90 states are needed for 1 %) the full
+        model has more states than polynomial coefficients carry: the transfer function is
+        then a smaller fit (``rational_model().tf_hinf_error`` says how far off), and
+        ``rational_model().ss`` is the accurate model."""
         rm = self.rational_model(pade_order, coefficients)
         if reduce is None:
             return rm.tf

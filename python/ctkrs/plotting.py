@@ -112,8 +112,8 @@ class RationalCheck:
     """The exact response (eq. 19) on ``omega`` and the rational models measured against it.
 
     ``full`` is the rational model of eq. 19 with the Pade approximant of the
-    delay sum (Theorem 2), or the vector fit to eq. 19 that
-    :func:`ctkrs.transfer.rational_model` falls back on (``full_method`` =
+    delay sum (Theorem 2), or the realisation of the estimated impulse response
+    (Hankel / ERA fit) that :func:`ctkrs.transfer.rational_model` falls back on (``full_method`` =
     ``"pade"`` or ``"fit"``), ``reduced`` its balanced reduction (section 3.5) by
     ``reduce`` (an int: states; a float: Hankel singular value threshold);
     each a python-control system (state space when available, the better
@@ -143,7 +143,7 @@ class RationalCheck:
     def full_label(self) -> str:
         """How the full rational model was built (``RationalModel.method`` of :mod:`ctkrs.transfer`)."""
         if self.full_method == "fit":
-            return "vector fit to eq. 19, the Pade route (Theorem 2) being less accurate"
+            return "Hankel fit of the estimated impulse response, the Pade route (Theorem 2) being less accurate or unstable"
         return "Pade of the delay sum, Theorem 2"
 
     @property
@@ -669,7 +669,7 @@ def _bode(
         why = "not requested" if chk.failure == "not requested" else "not available"
         curves[0] = (f"exact G(j$\\omega$) (eq. 19); rational model {why}", chk.exact, dict(color="C0", lw=2.2))
     else:
-        how = "vector fit" if chk.full_method == "fit" else "Pade, Th. 2"
+        how = "Hankel fit" if chk.full_method == "fit" else "Pade, Th. 2"
         curves.append((f"rational, {chk.full_order} states ({how}): H$_\\infty$ err {_pct(chk.full_error)}",
                        chk.full_response, dict(color="C1", lw=1.4, ls="--")))
         if chk.reduced_response is None:

@@ -41,6 +41,14 @@ approximant may have a pole near s = -2 rho, i.e. zeta = infinity). The roots
 of a transfer function of degree ~25 are ill-conditioned; when those computed
 from the assembled coefficients are not all in Re < 0, the transfer function of
 a balanced minimal realisation is returned instead (see :func:`rational_model`).
+
+When the Pade model misses the tolerance, the impulse response g_hat itself is
+realised (:func:`_hankel_fit`). A rough estimate can need far more states than
+polynomial coefficients carry: on the TCLab record (q = 1, beta on its lower
+bound) g_hat wiggles by ~6 % of its peak (it follows the quantised sensor) and
+G(j omega) by about its own size above ~0.03 rad/s; its Hankel singular
+values put any stable model of fewer than ~90 states more than 1 % away
+(AAK), so ``ss`` has 100-160 states while ``tf`` keeps ~25.
 """
 
 from __future__ import annotations
@@ -58,7 +66,7 @@ from .errors import InputError, NumericalError
 from .pade import PadeApproximant, _count, pade_delay_sum
 from .reduction import Reduction, balanced_reduction
 
-__all__ = ["RationalModel", "rational_model", "fit_frequency_response", "bandwidth_grid", "relative_hinf_error", "frequency_response"]
+__all__ = ["RationalModel", "rational_model", "bandwidth_grid", "relative_hinf_error", "frequency_response"]
 
 _P = np.polynomial.polynomial
 
@@ -67,15 +75,21 @@ _P = np.polynomial.polynomial
 class RationalModel:
     """Rational approximation of eq. 19.
 
-    ``tf`` is the continuous-time transfer function (all poles Re < 0); ``ss``
-    the well-scaled state-space realisation of the same model (prefer it for
-    further numerics: reduction, simulation, frequency response); ``pade``
-    one approximant per step (or the impulse); ``pade_order`` the largest z
-    used; ``hinf_error`` the relative H-infinity error of ``tf`` against the
-    exact response, when one was supplied. ``method`` is ``"pade"`` (eq. 19
-    with the approximants) or ``"fit"`` (the fallback of :func:`fit_frequency_response`,
-    used when the Pade model misses ``tol``; ``pade`` then still holds the
-    approximants and ``pade_hinf_error`` the Pade model's error).
+    ``ss`` is the model: a well-scaled state-space realisation, all poles in
+    Re < 0 (prefer it for further numerics: reduction, simulation, frequency
+    response); ``hinf_error`` its relative H-infinity error against the exact
+    response on its :func:`bandwidth_grid`, when one was supplied. ``tf`` is a
+    continuous-time transfer function with computed poles in Re < 0 and
+    ``tf_hinf_error`` its error on the same grid: the transfer function of ``ss``
+    itself, except when ``ss`` has more states than polynomial coefficients can
+    carry (their computed roots leave the left half-plane), and then that of the
+    largest Hankel fit of fewer states whose coefficients can (``method="fit"``
+    only; measured on TCLab, q = 1: ``ss`` 113 states, 0.8 %, ``tf`` 26, 5.7 %).
+    ``pade`` holds one approximant per step (or the impulse), ``pade_order`` the
+    largest z used. ``method`` is ``"pade"`` (eq. 19 with the approximants) or
+    ``"fit"`` (the Hankel fit of the impulse response, :func:`_hankel_fit`, used
+    when the Pade model misses ``tol``; ``pade_hinf_error`` is then the Pade
+    model's error).
     """
 
     tf: control.TransferFunction
@@ -85,6 +99,7 @@ class RationalModel:
     hinf_error: float | None = None
     method: str = "pade"
     pade_hinf_error: float | None = None
+    tf_hinf_error: float | None = None
 
     @property
     def order(self) -> int:
@@ -264,57 +279,8 @@ def _pair(name: str, pair) -> tuple[float, float]:
     return d, amp
 
 
-def rational_model(
-    c,
-    t,
-    steps: Sequence[tuple[float, float]] | None = None,
-    impulse: tuple[float, float] | None = None,
-    *,
-    lam: float,
-    beta: float,
-    order: int,
-    pade_order: int = 25,
-    exact: Callable[[np.ndarray], np.ndarray] | None = None,
-    tol: float = 1e-2,
-) -> RationalModel:
-    """Stable rational transfer function of eq. 19 (Proposition 3, Theorem 2).
-
-    c: coefficients of eq. 5, one per sample time t (samples at or before an
-    input time are ignored for that input). Exactly one of ``steps`` (a
-    sequence of (d_k, Delta_k)) or ``impulse`` ((d, A)). lam, beta, order (= q)
-    are the kernel hyperparameters, ``pade_order`` the starting z.
-
-    ``exact`` optionally maps omega (rad/s) to the exact G(j omega); then
-    ``hinf_error`` is filled in on :func:`bandwidth_grid` of the model. If that
-    error exceeds ``tol`` (relative H-infinity), a stable rational model is
-    fitted to ``exact`` instead (:func:`fit_frequency_response`) and returned
-    with ``method="fit"`` when it is more accurate. The Pade route cannot
-    always reach 1 %: its [z/z] approximant at s = 0 resolves exp(-s a) only
-    for |s| a up to about z, while the Taylor coefficients' numerical rank
-    caps z (measured on the TCLab record: rank ~10..16 in double precision,
-    model error stuck at 9 % for every rho = k / max a, k = 4..30, and z = 10..24,
-    accurate to 1e-9 below 0.01 rad/s but not on the 0.02..0.4 rad/s part of
-    the band, where max a * omega ~ 20..400).
-    Raises InputError for bad arguments and NumericalError if the model is not
-    asymptotically stable.
-    """
-    cv, tv = array1("c", c), array1("t", t)
-    if cv.size != tv.size:
-        raise InputError(f"c has {cv.size} entries but t has {tv.size}; give one coefficient per sample time")
-    if (steps is None) == (impulse is None):
-        raise InputError("give exactly one of steps=[(time, delta), ...] or impulse=(time, area)")
-    lam = positive("lam", lam)
-    beta = positive("beta", beta)
-    q = _count("order", order, 1)
-    pade_order = _count("pade_order", pade_order, 1)
-    if impulse is not None:
-        inputs = [_pair("impulse", impulse)]
-    else:
-        inputs = [_pair(f"steps[{k}]", s) for k, s in enumerate(steps)]
-        if not inputs:
-            raise InputError("steps is empty: give at least one (time, delta)")
-
-    is_impulse = impulse is not None
+def _pade_model(cv, tv, inputs, lam, q, beta, is_impulse, pade_order):
+    """tf, ss and the approximants of eq. 19 with one Pade block per input component."""
     B = beta * (2 * q - 1)
     pades, polys, blocks = [], [], []
     for d, amp in inputs:
@@ -344,67 +310,150 @@ def rational_model(
                 "the rational model is stable but its transfer-function coefficients are too ill-conditioned "
                 "for their computed poles to stay in the left half-plane; use RationalModel.ss or a reduction"
             )
-    hinf = None
+    return tf, ss, pades
+
+
+def rational_model(
+    c,
+    t,
+    steps: Sequence[tuple[float, float]] | None = None,
+    impulse: tuple[float, float] | None = None,
+    *,
+    lam: float,
+    beta: float,
+    order: int,
+    pade_order: int = 25,
+    exact: Callable[[np.ndarray], np.ndarray] | None = None,
+    tol: float = 1e-2,
+) -> RationalModel:
+    """Stable rational transfer function of eq. 19 (Proposition 3, Theorem 2).
+
+    c: coefficients of eq. 5, one per sample time t (samples at or before an
+    input time are ignored for that input). Exactly one of ``steps`` (a
+    sequence of (d_k, Delta_k)) or ``impulse`` ((d, A)). lam, beta, order (= q)
+    are the kernel hyperparameters, ``pade_order`` the starting z.
+
+    ``exact`` optionally maps omega (rad/s) to the exact G(j omega); then
+    ``hinf_error`` (of ``ss``) and ``tf_hinf_error`` are filled in on
+    :func:`bandwidth_grid` of ``ss``. If the Pade model misses ``tol`` (relative
+    H-infinity), the estimate's impulse response is realised instead
+    (:func:`_hankel_fit`) and returned with ``method="fit"`` when more accurate.
+    The Pade route cannot always reach 1 %: its [z/z] approximant at s = 0
+    resolves exp(-s a) only for |s| a up to about z, while the Taylor
+    coefficients' numerical rank caps z (TCLab record: rank ~10..16 in double
+    precision, max a * omega ~ 20..400 on the 0.02..0.4 rad/s part of the band;
+    with q = 1 no z above 4 gives a Hurwitz denominator and the model is off by
+    90 % or more).
+    Raises InputError for bad arguments and NumericalError if the model is not
+    asymptotically stable.
+    """
+    cv, tv = array1("c", c), array1("t", t)
+    if cv.size != tv.size:
+        raise InputError(f"c has {cv.size} entries but t has {tv.size}; give one coefficient per sample time")
+    if (steps is None) == (impulse is None):
+        raise InputError("give exactly one of steps=[(time, delta), ...] or impulse=(time, area)")
+    lam = positive("lam", lam)
+    beta = positive("beta", beta)
+    q = _count("order", order, 1)
+    pade_order = _count("pade_order", pade_order, 1)
+    if impulse is not None:
+        inputs = [_pair("impulse", impulse)]
+    else:
+        inputs = [_pair(f"steps[{k}]", s) for k, s in enumerate(steps)]
+        if not inputs:
+            raise InputError("steps is empty: give at least one (time, delta)")
+
+    is_impulse = impulse is not None
+    try:
+        tf, ss, pades = _pade_model(cv, tv, inputs, lam, q, beta, is_impulse, pade_order)
+    except NumericalError as err:
+        # No stable Pade model (e.g. DaISy: no z in 25..1 gives a Hurwitz denominator): with
+        # the exact response at hand the impulse-response realisation still gives one.
+        fit = None if exact is None else _hankel_fit(exact, cv, tv, inputs, q, lam, beta, is_impulse, tol)
+        if fit is None:
+            raise
+        (ss_f, poles, coef, k), candidate = fit
+        omega_f = bandwidth_grid(ss_f)
+        G_f = exact(omega_f)
+        tf_f = _fit_tf(poles, coef, k, candidate, omega_f, ss_f)
+        if tf_f is None:
+            raise err
+        return RationalModel(tf=tf_f, ss=ss_f, pade=(), pade_order=0,
+                             hinf_error=relative_hinf_error(ss_f, omega_f, G_f), method="fit",
+                             tf_hinf_error=relative_hinf_error(tf_f, omega_f, G_f))
+    hinf = tf_hinf = None
     pade_order = max(p.order for p in pades)
     if exact is not None:
         omega = bandwidth_grid(ss)
-        hinf = relative_hinf_error(tf, omega, exact(omega))
-        if hinf > tol:
-            fit = _fit_model(exact, ss, tv, inputs, tol)
-            if fit is not None and fit[2] < hinf:
-                return RationalModel(tf=fit[0], ss=fit[1], pade=tuple(pades), pade_order=pade_order,
-                                     hinf_error=fit[2], method="fit", pade_hinf_error=hinf)
+        G = exact(omega)
+        hinf = relative_hinf_error(ss, omega, G)
+        tf_hinf = relative_hinf_error(tf, omega, G)
+        fit = _hankel_fit(exact, cv, tv, inputs, q, lam, beta, is_impulse, tol) if hinf > tol else None
+        if fit is not None:
+            (ss_f, poles, coef, k), candidate = fit
+            omega_f = bandwidth_grid(ss_f)
+            G_f = exact(omega_f)
+            e = relative_hinf_error(ss_f, omega_f, G_f)
+            tf_f = _fit_tf(poles, coef, k, candidate, omega_f, ss_f) if e < hinf else None
+            if tf_f is not None:
+                return RationalModel(tf=tf_f, ss=ss_f, pade=tuple(pades), pade_order=pade_order, hinf_error=e,
+                                     method="fit", pade_hinf_error=hinf,
+                                     tf_hinf_error=relative_hinf_error(tf_f, omega_f, G_f))
     return RationalModel(tf=tf, ss=ss, pade=tuple(pades), pade_order=pade_order, hinf_error=hinf,
-                         pade_hinf_error=hinf)
+                         pade_hinf_error=hinf, tf_hinf_error=tf_hinf)
 
 
-def _fit_grid(exact, ss: control.StateSpace, t: np.ndarray, inputs) -> np.ndarray:
-    """Log grid for the fallback fit: from 1/1000 of the slowest time scale (the Pade model's
-    slowest pole, 1 / record span) to 10 x the Nyquist frequency of the finest sampling."""
-    mod = np.abs(np.linalg.eigvals(ss.A))
-    span = float(t.max() - min(d for d, _ in inputs))
-    dt = np.diff(np.unique(t))
-    lo = np.log10(min(mod[mod > 0].min() if np.any(mod > 0) else np.inf, 1.0 / span)) - 3.0
-    hi = np.log10(max(10.0 * np.pi / dt.min() if dt.size else 1.0, 100.0 * mod.max()))
-    return np.logspace(lo, hi, int(np.ceil((hi - lo) * 60)) + 1)
+def _phi(r: float, u: np.ndarray) -> np.ndarray:
+    """int_0^u exp(-r x) dx."""
+    return u if r == 0.0 else -np.expm1(-r * u) / r
 
 
-def _fit_model(exact, ss, t, inputs, tol):
-    """Best of :func:`fit_frequency_response` by its error on its own :func:`bandwidth_grid`."""
-    omega = _fit_grid(exact, ss, t, inputs)
-    G = np.asarray(exact(omega), dtype=complex)
-    if not np.all(np.isfinite(G)):
-        return None
-    best = None
-    # Beyond 24 poles the fits measured no better (TCLab: 0.106-0.114 for n = 6..24) and cost grows as n^2.
-    for n in range(2, 25, 2):
-        try:
-            tf_f, ss_f = fit_frequency_response(omega, G, n)
-            e = relative_hinf_error(tf_f, bandwidth_grid(ss_f), exact(bandwidth_grid(ss_f)))
-        except (NumericalError, np.linalg.LinAlgError, InputError):
-            continue
-        if best is None or e < best[2]:
-            best = (tf_f, ss_f, e)
-        if e <= 0.5 * tol:
-            break
-    return best
+def _tail(c, t, inputs, q: int, lam: float, beta: float, impulse: bool):
+    """Beyond the largest lag L every sample's term of g_hat is in its t > a form, so that
+    g_hat(tau) = sum_h rho_h exp(-beta m_h tau) for tau >= L. Returns rho and the rates beta m_h."""
+    gam = _gammas(q)
+    rho = np.zeros(q)
+    for d, amp in inputs:
+        live = t > d
+        a, ci = t[live] - d, c[live]
+        for h in range(q):
+            # t > a: k(t, a) = lam sum_h gam_h exp(-beta (m_h t + h a)); a step integrates it over [0, a]
+            w = np.exp(-beta * h * a) if impulse else _phi(beta * h, a)
+            rho[h] += amp * lam * gam[h] * (ci @ w)
+    return rho, beta * (2 * q - 1 - np.arange(q))
 
 
-def _vf_basis(s: np.ndarray, poles: np.ndarray) -> np.ndarray:
-    """Real-parameter partial-fraction basis: 1/(s - p) for real p; for each pair p, conj p
-    (p listed once, Im p > 0) 1/(s - p) + 1/(s - conj p) and j/(s - p) - j/(s - conj p)."""
-    cols = []
-    for p in poles:
-        if p.imag == 0.0:
-            cols.append(1.0 / (s - p.real))
-        else:
-            u, v = 1.0 / (s - p), 1.0 / (s - np.conj(p))
-            cols += [u + v, 1j * (u - v)]
-    return np.stack(cols, axis=1)
+def _impulse_response(tau: np.ndarray, c, t, inputs, q: int, lam: float, beta: float, impulse: bool) -> np.ndarray:
+    """g_hat(tau) (method.md section 4): the tail of :func:`_tail` plus, for the samples with
+    u = a - tau > 0, what their t < a form adds to it. Since m_h + h = 2q - 1 that is
+    lam exp(-B tau) sum_h gam_h (exp(-beta m_h u) - exp(-beta h u)) per unit c_i for an impulse,
+    and its integral over u, sum_h gam_h (phi_{beta m_h}(u) - phi_{beta h}(u)), for a step."""
+    gam = _gammas(q)
+    m = 2 * q - 1 - np.arange(q)
+    rho, rates = _tail(c, t, inputs, q, lam, beta, impulse)
+    g = np.exp(-np.outer(tau, rates)) @ rho
+    head = np.zeros(tau.size)
+    for d, amp in inputs:
+        live = t > d
+        a, ci = t[live] - d, c[live]
+        rows = max(1, 2_000_000 // a.size)  # bounded memory for long records
+        for lo in range(0, tau.size, rows):
+            u = a[None, :] - tau[lo : lo + rows, None]
+            w = np.where(u > 0.0, ci[None, :], 0.0)
+            u = np.maximum(u, 0.0)
+            for h in range(q):
+                if impulse:
+                    f = np.exp(-beta * m[h] * u) - np.exp(-beta * h * u)
+                else:
+                    f = _phi(beta * m[h], u) - _phi(beta * h, u)
+                head[lo : lo + rows] += amp * lam * gam[h] * np.sum(w * f, axis=1)
+    return g + np.exp(-beta * (2 * q - 1) * tau) * head
 
 
-def _vf_block(poles: np.ndarray):
-    """A, b of the real modal form matching :func:`_vf_basis` column by column."""
+def _modal_block(poles: np.ndarray):
+    """A, b of the real modal form: 1 x 1 blocks for real poles, for each pair p, conj p (p listed
+    once, Im p > 0) [[Re p, Im p], [-Im p, Re p]] with b = (2, 0); with c = (Re r, Im r) such a
+    block is r / (s - p) + conj(r) / (s - conj p)."""
     blocks, bs = [], []
     for p in poles:
         if p.imag == 0.0:
@@ -413,110 +462,188 @@ def _vf_block(poles: np.ndarray):
         else:
             blocks.append(np.array([[p.real, p.imag], [-p.imag, p.real]]))
             bs += [2.0, 0.0]
-    return sla.block_diag(*blocks), np.array(bs, dtype=float).ravel()
+    return sla.block_diag(*blocks), np.array(bs, dtype=float)
 
 
-def _stable_poles(lam: np.ndarray, floor: float) -> np.ndarray:
-    """Reflect unstable poles into the left half-plane; one entry per real pole / conjugate pair."""
-    lam = np.where(lam.real > -floor, -np.abs(lam.real) - floor + 1j * lam.imag, lam)
-    real = lam[np.abs(lam.imag) <= 1e-12 * np.abs(lam)].real
-    cplx = lam[lam.imag > 1e-12 * np.abs(lam)]
-    return np.concatenate([real.astype(complex), cplx])
-
-
-def fit_frequency_response(omega, G, n: int, *, iterations: int = 12):
-    """Stable strictly proper real model of McMillan degree ~n fitted to G(j omega) (vector fitting).
-
-    Gustavsen & Semlyen's vector fitting (1999) with relaxed-free pole relocation, unstable
-    poles reflected into Re < 0 after every iteration, then a linear least-squares fit of the
-    residues with the final poles (absolute error, matching :func:`relative_hinf_error`).
-    Returns (tf, ss); ss is the real modal form, tf its transfer function (balanced
-    realisation's coefficients if the direct ones have non-Hurwitz computed roots).
-    """
-    w = np.asarray(omega, dtype=float).ravel()
-    g = np.asarray(G, dtype=complex).ravel()
-    n = _count("n", n, 1)
-    s = 1j * w
-    wpos = w[w > 0]
-    floor = 1e-6 * wpos.min()
-    beta = np.logspace(np.log10(wpos.min()), np.log10(wpos.max()), max(n // 2, 1))
-    poles = -beta / 100.0 + 1j * beta
-    if n % 2:
-        poles = np.concatenate([[-wpos.min() + 0j], poles])
-    for _ in range(iterations):
-        Phi = _vf_basis(s, poles)
-        K = np.hstack([Phi, -g[:, None] * Phi])
-        M = np.vstack([K.real, K.imag])
-        rhs = np.concatenate([g.real, g.imag])
-        sc = np.linalg.norm(M, axis=0)
-        sc[sc == 0] = 1.0
-        x = np.linalg.lstsq(M / sc, rhs, rcond=None)[0] / sc
-        ct = x[Phi.shape[1]:]
-        A, b = _vf_block(poles)
-        lam = np.linalg.eigvals(A - np.outer(b, ct))
-        if not np.all(np.isfinite(lam)):
-            raise NumericalError("vector fitting diverged")
-        poles = _stable_poles(lam, floor)
-    Phi = _vf_basis(s, poles)
-    M = np.vstack([Phi.real, Phi.imag])
-    sc = np.linalg.norm(M, axis=0)
-    sc[sc == 0] = 1.0
-    c = np.linalg.lstsq(M / sc, np.concatenate([g.real, g.imag]), rcond=None)[0] / sc
-    A, b = _vf_block(poles)
-    ss = control.StateSpace(A, b[:, None], c[None, :], np.zeros((1, 1)))
-    if not np.all(np.linalg.eigvals(A).real < 0):
-        raise NumericalError("the fitted model is not asymptotically stable")
-    scale = float(np.exp(np.mean(np.log(np.abs(np.linalg.eigvals(A))))))
-    # Transfer function from poles and residues, in x = s / scale (O(1) coefficients).
-    roots = []
-    for p in poles:
-        roots += [p] if p.imag == 0.0 else [p, np.conj(p)]
-    roots = np.array(roots) / scale
-    den = np.real(np.poly(roots))
-    num = np.zeros(den.size - 1)
+def _residues(poles: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every pole and its residue of the real modal form (poles, c) of :func:`_modal_block`."""
+    pairs: list[tuple[complex, complex]] = []
     k = 0
     for p in poles:
         if p.imag == 0.0:
-            r = [(c[k], p)]
+            pairs.append((p, c[k]))
             k += 1
         else:
-            r = [(c[k] + 1j * c[k + 1], p), (c[k] - 1j * c[k + 1], np.conj(p))]
+            pairs += [(p, c[k] + 1j * c[k + 1]), (np.conj(p), c[k] - 1j * c[k + 1])]
             k += 2
-        for res, pk in r:
-            others = np.poly(np.delete(roots, np.argmin(np.abs(roots - pk / scale))))
-            num = num + np.real(res / scale * others)
-    # in x: G = sum res/(scale (x - p/scale)); back to s: coefficient of x^j -> s^j / scale^j
+    roots, res = (np.array(v, dtype=complex) for v in zip(*pairs))
+    return roots, res
+
+
+def _pole_residue_tf(poles: np.ndarray, c: np.ndarray, omega: np.ndarray, ss: control.StateSpace):
+    """Transfer function of the real modal form (poles, c) of :func:`_modal_block`, built in
+    x = s / scale (O(1) coefficients); None unless its computed poles are Hurwitz and it agrees
+    with ``ss`` to 1e-6 on omega (beyond ~25 lightly damped poles neither holds, measured on TCLab)."""
+    roots, res = _residues(poles, c)
+    scale = float(np.exp(np.mean(np.log(np.abs(roots)))))
+    x = roots / scale
+    den = np.real(np.poly(x))
+    num = np.zeros(den.size - 1)
+    for j in range(x.size):
+        num = num + np.real(res[j] / scale * np.poly(np.delete(x, j)))
     deg = den.size - 1
     den_s = den / scale ** np.arange(deg, -1, -1)
     num_s = num / scale ** np.arange(deg - 1, -1, -1)
     tf = control.TransferFunction(num_s / den_s[-1], den_s / den_s[-1])
-    omega_chk = w[:: max(w.size // 200, 1)]
-    if not np.all(control.poles(tf).real < 0) or relative_hinf_error(
-        tf, omega_chk, frequency_response(ss, omega_chk)
-    ) > 1e-6:
-        tf = balanced_reduction(ss, ss.nstates, method="truncate").tf
-        if not np.all(control.poles(tf).real < 0):
-            raise NumericalError("the fitted transfer function's computed poles are not Hurwitz")
-    return tf, ss
+    if not np.all(control.poles(tf).real < 0):
+        return None
+    if relative_hinf_error(tf, omega, frequency_response(ss, omega)) > 1e-6:
+        return None
+    return tf
+
+
+# Hankel matrices above this size cost more than a second to decompose (SVD, 2-core machine).
+_HANKEL_MAX = 1200
+# Schur forms and balanced reductions of the fit cost O(n^3): ~0.5 s at this many states.
+_MAX_STATES = 400
+
+
+def _hankel_fit(exact, c, t, inputs, q: int, lam: float, beta: float, impulse: bool, tol: float):
+    """Stable real modal model of the estimate by the eigensystem realisation algorithm (Kung 1978)
+    on samples g_hat(j h) of its impulse response (:func:`_impulse_response`).
+
+    Why: by the AAK theorem no stable model of McMillan degree k is closer to G in
+    H-infinity than its (k+1)-th Hankel singular value sigma_{k+1}, and the
+    realisation from the truncated SVD of the Hankel matrix [g_hat((i + j) h)]
+    comes close to that bound. A rough estimate needs many states: on TCLab
+    (q = 1) sigma_k / max|G| > 1 % for k <= 90, the fit reaches 1 % with
+    ~110-160 states, where vector fitting (up to 24 poles: 10 %) and Pade did not.
+
+    h = pi / omega_top, omega_top the highest frequency where |G| reaches
+    tol / 10 of its peak (what folds back lies below that), unless the Hankel
+    matrix would exceed _HANKEL_MAX; the window covers the tail of :func:`_tail`
+    until what it leaves out is below tol / 10 of the peak too. The model
+    C exp(A t) B with exp(A h) the realised transition matrix interpolates the
+    samples. Candidate orders are the counts of h sigma_k (the continuous
+    system's Hankel singular values, approximately) above tol 2^(-j/2) max|G|,
+    j = 2..14, below _MAX_STATES; the first candidate within ``tol`` is kept,
+    else the best once two in a row did not improve on it.
+
+    Returns ((ss, poles, c, k) of that candidate, the candidate builder k ->
+    (poles, c, ss)), or None; ss in the real modal form of :func:`_modal_block`.
+    """
+    span = float(t.max() - min(d for d, _ in inputs))
+    lags = np.unique(np.concatenate([t[t > d] - d for d, _ in inputs]))
+    spacing = float(np.median(np.diff(lags))) if lags.size > 1 else span
+    lo, hi = math.log10(0.01 / span), math.log10(100.0 * np.pi / spacing)
+    probe = np.logspace(lo, hi, int(20 * (hi - lo)) + 1)
+    mag = np.abs(np.asarray(exact(probe), dtype=complex))
+    if not np.all(np.isfinite(mag)) or mag.max() == 0.0:
+        return None
+    peak, floor = mag.max(), 0.1 * tol * mag.max()
+    omega_top = probe[np.flatnonzero(mag >= floor)[-1]]
+    rho, rates = _tail(c, t, inputs, q, lam, beta, impulse)
+    # every tail term decays at least like exp(-beta q tau): bound what lies beyond the window
+    left = float(np.sum(np.abs(rho) * np.exp(-rates * span) / rates))
+    window = span + (math.log(left / floor) / rates.min() if left > floor else 0.0)
+    h = max(np.pi / omega_top, window / (_HANKEL_MAX - 1))
+    n = int(math.ceil(window / h)) + 1
+    g = _impulse_response(np.arange(2 * n) * h, c, t, inputs, q, lam, beta, impulse)
+    U, S, Vt = sla.svd(sla.hankel(g[:n], g[n - 1 : 2 * n - 1]))
+    counts = sorted({int(np.sum(h * S > tol * peak * 0.5 ** (j / 2))) for j in range(2, 15)} - {0})
+    counts = [k for k in counts if k < min(n, _MAX_STATES)] or [1]
+    core = U[:, : counts[-1]].T @ sla.hankel(g[1 : n + 1], g[n : 2 * n]) @ Vt[: counts[-1]].T
+
+    def candidate(k: int):
+        sq = np.sqrt(S[:k])
+        lam_d, W = np.linalg.eig(core[:k, :k] / np.outer(sq, sq))
+        r = (U[0, :k] * sq @ W) * np.linalg.solve(W, sq * Vt[:k, 0])
+        # lambda = 0 only shapes the sample at t = 0: it has no continuous-time counterpart
+        live = lam_d != 0.0
+        lam_d, r = lam_d[live], r[live]
+        mu = np.log(lam_d.astype(complex)) / h
+        # a negative real lambda is a mode at pi / h, where |G| < tol / 10: kept as a real pole
+        mu = np.where(lam_d.imag == 0.0, mu.real + 0j, mu)
+        # |lambda| >= 1 (none on TCLab): reflect into Re < 0, which keeps the term's modulus on the
+        # axis (|lambda| = 1 exactly gets a decay time of 1e9 windows)
+        mu = np.where(mu.real < 0.0, mu, -np.maximum(np.abs(mu.real), 1e-9 / window) + 1j * mu.imag)
+        keep = mu.imag >= 0.0
+        poles = mu[keep]
+        coef = np.concatenate([[z.real] if p.imag == 0.0 else [z.real, z.imag] for p, z in zip(poles, r[keep])])
+        A, b = _modal_block(poles)
+        return poles, coef, control.StateSpace(A, b[:, None], coef[None, :], np.zeros((1, 1)))
+
+    # G(j omega) of a response that ends at the largest lag varies on the scale 2 pi / span, which
+    # the bandwidth grid samples less than once per period at 0.3 rad/s on TCLab: judge with up to 8
+    # points per period as well, on a superset of the bandwidth grid, term by term (O(k) per frequency)
+    step = max(np.pi / (4.0 * span), omega_top / (4 * _HANKEL_MAX))
+    dense = np.arange(1, int(omega_top / step) + 1) * step
+    G_dense = np.asarray(exact(dense), dtype=complex)
+    best, worse = None, 0
+    for k in counts:
+        try:
+            poles, coef, ss = candidate(k)
+        except np.linalg.LinAlgError:  # defective realised transition matrix: no modal form
+            continue
+        roots, res = _residues(poles, coef)
+        grid = _pole_grid(roots, 100)
+        omega = np.concatenate([grid, dense])
+        G = np.concatenate([np.asarray(exact(grid), dtype=complex), G_dense])
+        e = float(np.max(np.abs((res / (1j * omega[:, None] - roots)).sum(axis=1) - G)) / np.max(np.abs(G)))
+        if best is None or e < best[0]:
+            best, worse = (e, (ss, poles, coef, k)), 0
+        else:
+            worse += 1
+        # more states stop helping when the samples alias (e.g. TCLab with its sensor dropout kept)
+        if e <= tol or worse == 2:
+            break
+    return None if best is None else (best[1], candidate)
+
+
+def _fit_tf(poles, coef, k: int, candidate, omega, ss):
+    """The transfer function of the k-state Hankel fit ss if trustworthy (:func:`_pole_residue_tf`),
+    else of the largest candidate of fewer states whose is (bisection on the order), or None."""
+    tf = _pole_residue_tf(poles, coef, omega, ss)
+    if tf is not None:
+        return tf
+    lo, hi = 0, k  # the tf of lo states is trusted (none at 0), that of hi states is not
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        try:
+            p_m, c_m, ss_m = candidate(mid)
+            tf_m = _pole_residue_tf(p_m, c_m, bandwidth_grid(ss_m), ss_m)
+        except np.linalg.LinAlgError:
+            tf_m = None
+        if tf_m is None:
+            hi = mid
+        else:
+            lo, tf = mid, tf_m
+    return tf
 
 
 def frequency_response(sys, omega) -> np.ndarray:
     """G(j omega) of a SISO control.StateSpace or control.TransferFunction, as a complex array.
 
-    State space: one dense solve per frequency. (control's own evaluation goes
-    through SLICOT TB05AD, measured here to be off by tens of percent on
-    companion-form models.)
+    State space: complex Schur form, then one triangular solve per frequency
+    (agrees with a dense solve per frequency to 1e-14 relative on the TCLab Pade
+    models, 1e-9 on the paper scenario's, cond(A) ~ 4e13; 100-200 state fits
+    made a dense O(n^3) solve per frequency too slow).
+    (control's own evaluation goes through SLICOT TB05AD, measured here to be
+    off by tens of percent on companion-form models.)
     """
     w = np.asarray(omega, dtype=float).ravel()
     s = 1j * w
     if isinstance(sys, control.StateSpace):
-        A, B, C, D = sys.A, sys.B, sys.C, sys.D
-        n = A.shape[0]
+        n = sys.A.shape[0]
         if n == 0:
-            return np.full(w.shape, D[0, 0], dtype=complex)
-        M = s[:, None, None] * np.eye(n) - A[None, :, :]
-        x = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (w.size, n, 1)))
-        return (C @ x)[:, 0, 0] + D[0, 0]
+            return np.full(w.shape, sys.D[0, 0], dtype=complex)
+        # complex Schur form once, then back substitution for all s together: O(n^2) per frequency
+        T, Z = sla.schur(sys.A, output="complex")
+        b, c = Z.conj().T @ sys.B[:, 0], sys.C[0] @ Z
+        x = np.empty((n, s.size), dtype=complex)
+        for i in range(n - 1, -1, -1):
+            x[i] = (b[i] + T[i, i + 1 :] @ x[i + 1 :]) / (s - T[i, i])
+        return c @ x + sys.D[0, 0]
     if isinstance(sys, control.TransferFunction):
         return np.polyval(sys.num[0][0], s) / np.polyval(sys.den[0][0], s)
     raise InputError(f"expected a control.StateSpace or control.TransferFunction, got {type(sys).__name__}")
@@ -536,6 +663,17 @@ def relative_hinf_error(sys, omega, G_exact) -> float:
     return float(np.max(np.abs(frequency_response(sys, w) - g)) / ref)
 
 
+def _pole_grid(poles: np.ndarray, points_per_decade: int) -> np.ndarray:
+    """Log grid from 1/100 of the slowest pole's modulus to 100 x the fastest, with every |pole|
+    and Im(pole) on it (resonance peaks sit near them)."""
+    mod = np.abs(poles[np.abs(poles) > 0])
+    if mod.size == 0:
+        raise InputError("the model has no nonzero poles: its bandwidth is undefined")
+    lo, hi = np.log10(mod.min()) - 2.0, np.log10(mod.max()) + 2.0
+    w = np.logspace(lo, hi, int(np.ceil((hi - lo) * points_per_decade)) + 1)
+    return np.union1d(np.union1d(w, mod), np.abs(poles.imag[poles.imag > 0]))
+
+
 def bandwidth_grid(sys, *, points_per_decade: int = 100, drop: float = 1e3) -> np.ndarray:
     """Log grid (rad/s) covering a stable model's bandwidth, with every pole's frequency on it.
 
@@ -545,13 +683,7 @@ def bandwidth_grid(sys, *, points_per_decade: int = 100, drop: float = 1e3) -> n
     points_per_decade = _count("points_per_decade", points_per_decade, 1)
     drop = positive("drop", drop)
     poles = np.linalg.eigvals(sys.A) if isinstance(sys, control.StateSpace) else np.asarray(control.poles(sys))
-    mod = np.abs(poles[np.abs(poles) > 0])
-    if mod.size == 0:
-        raise InputError("the model has no nonzero poles: its bandwidth is undefined")
-    lo, hi = np.log10(mod.min()) - 2.0, np.log10(mod.max()) + 2.0
-    w = np.logspace(lo, hi, int(np.ceil((hi - lo) * points_per_decade)) + 1)
-    # resonance peaks sit near |pole| and Im(pole): put them on the grid
-    w = np.union1d(np.union1d(w, mod), np.abs(poles.imag[poles.imag > 0]))
+    w = _pole_grid(poles, points_per_decade)
     mag = np.abs(frequency_response(sys, w))
     above = np.flatnonzero(mag >= mag.max() / drop)
     return w[: above[-1] + 1] if above.size else w
