@@ -404,3 +404,26 @@ def test_format_transfer_function():
     assert poly == "0.0001435 / (s^2 + 0.06991 s + 0.000463)"
     _, tc_form = plotting.format_transfer_function(2 * (1 - 3 * s) / (s * (s**2 + 0.2 * s + 1)))
     assert tc_form == "2 (1 - 3 s) / (s (s^2/1^2 + 2*0.1 s/1 + 1))"
+
+
+def test_reduced_model_record_fit(tclab_model, tclab_check):
+    """The reduced model's FIT on the record (reported next to its H-inf error) against an
+    independent simulation: python-control's step response on a fine uniform grid, interpolated."""
+    import control
+
+    chk = tclab_check
+    fine = np.linspace(0.0, float(tclab_model.t.max() - tclab_model.input.start), 40001)
+    _, s = control.step_response(chk.reduced, T=fine)
+    y = tclab_model.input.amplitude * np.interp(tclab_model.t - tclab_model.input.start, fine, s)
+    want = ctkrs.fit_index(y, tclab_model.y)
+    assert chk.reduced_fit == pytest.approx(want, abs=0.02)  # measured 96.22 %
+    assert 90.0 < chk.reduced_fit < tclab_model.fit_percent
+    assert f"its output fits the record {chk.reduced_fit:.2f} %" in cli.report(tclab_model, check=chk)
+    # a multi-step model: superposed step responses
+    t = np.linspace(0.0, 10.0, 400)
+    u = ctkrs.PiecewiseConstant([0.5, 4.0], [1.0, -0.5])
+    y0 = np.where(t > 0.5, 1 - np.exp(-(t - 0.5)), 0.0) - 1.5 * np.where(t > 4.0, 1 - np.exp(-(t - 4.0)), 0.0)
+    y = y0 + 0.01 * np.random.default_rng(3).standard_normal(t.size)
+    m = ctkrs.identify(t, y, u, orders=(1,))
+    one_pole = control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    assert plotting.record_fit(m, one_pole) == pytest.approx(ctkrs.fit_index(y0[t > 0.5], m.y), abs=1e-9)

@@ -40,10 +40,11 @@ if TYPE_CHECKING:
 
 __all__ = ["main", "report", "input_from_column", "read_csv", "MAX_SWITCHES"]
 
-#: Most level changes accepted from a logged input column. Each pair of
-#: switching times adds a term to every output-kernel entry (eq. 6), so a
-#: noisy measured signal (a change at every sample) would take hours; such a
-#: column needs cleaning (quantising) first.
+#: Most level changes accepted from a logged input column. Every output-kernel
+#: entry (eq. 6) sums over the switching times (O(m) per entry, rust/okernel.rs),
+#: so a noisy measured signal (a change at every sample) makes the dense path
+#: O(n^3) per evaluation and identification take hours; such a column needs
+#: cleaning (quantising) first.
 MAX_SWITCHES = 200
 
 #: Multi-step inputs are identified on the dense O(n^3) path; above this many
@@ -191,8 +192,13 @@ def report(
     elif chk.full_response is None or chk.reduced_tf is None:
         lines.append(f"  reduced transfer function: not available ({chk.failure})")
     else:
-        verdict = (f"within the {ACCURATE_HINF:.0%} used for the time constants" if chk.accurate
-                   else "INACCURATE on this record, do not use it")
+        if chk.accurate:
+            verdict = f"within the {ACCURATE_HINF:.0%} used for the time constants"
+        elif chk.reduced_fit is not None:
+            verdict = (f"beyond the {ACCURATE_HINF:.0%} used for the time constants; its output fits the record"
+                       f" {chk.reduced_fit:.2f} % (the kernel model {model.fit_percent:.2f} %)")
+        else:
+            verdict = f"beyond the {ACCURATE_HINF:.0%} used for the time constants"
         lines.append(
             f"  reduced transfer function ({chk.reduced_order} states, balanced residualisation, section 3.5,"
             f" {chk.reduce_note}; relative H-inf error {_pct(chk.reduced_error)} vs the exact eq. 19: {verdict}):"

@@ -120,7 +120,10 @@ class RationalCheck:
     conditioned realisation), or None when it could not be built, with the
     reason in ``failure``; ``reduce_note`` says how the reduced order was
     chosen. ``*_error`` is the relative H-infinity error max |G_r - G| / max |G|
-    on ``omega``.
+    on ``omega``; ``reduced_fit`` the FIT (eq. 27) of the reduced model's output on
+    the identification record (the measure of :attr:`KernelModel.fit_percent`): a
+    rough estimate's exact response ripples, and a low-order model can be far from
+    it in H-infinity yet fit the record nearly as well.
     """
 
     omega: np.ndarray
@@ -136,6 +139,7 @@ class RationalCheck:
     reduced_error: float | None = None
     reduced_response: np.ndarray | None = field(default=None, repr=False)
     reduce_note: str = ""
+    reduced_fit: float | None = None
     full_method: str = "pade"
     failure: str | None = None
 
@@ -205,9 +209,35 @@ def rational_check(
         gr = _response(rsys, w)
         out.update(reduced=rsys, reduced_tf=rtf, reduced_order=rorder, reduced_response=gr,
                    reduced_error=_rel_hinf(gr, exact), reduce_note=note)
+        out["reduced_fit"] = record_fit(model, rsys)
     except Exception as e:  # the full model stays usable
         out["failure"] = f"reduction failed: {_one_line(e)}"
     return RationalCheck(omega=w, exact=exact, reduce=reduce, **out)
+
+
+def record_fit(model: "KernelModel", sys: Any) -> float | None:
+    """FIT (eq. 27) of a stable state-space model's output to the model's own input, on its
+    identification record (``model.t``, ``model.y``); None if the model is not diagonalisable
+    to working accuracy. The response is exact at any sample times: with A = V diag(mu) V^-1,
+    a unit step gives C V diag((e^(mu a) - 1) / mu) V^-1 B + D at lag a, an impulse C V diag(e^(mu a)) V^-1 B."""
+    from .identify import fit_index
+    from .inputs import Impulse
+
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
+    mu, V = np.linalg.eig(A)
+    if np.linalg.cond(V) > 1e8:
+        return None
+    cv, vb = (C @ V).ravel(), np.linalg.solve(V, B).ravel()
+    impulse = isinstance(model.input, Impulse)
+    comps = [(model.input.time, model.input.area)] if impulse else list(model.input.steps())
+    y = np.zeros(model.t.size)
+    for d, w in comps:
+        a = model.t - d
+        live = a >= 0 if impulse else a > 0
+        e = np.exp(np.outer(a[live], mu))
+        resp = e if impulse else (e - 1.0) / mu
+        y[live] += w * (np.real(resp @ (cv * vb)) + (0.0 if impulse else float(D[0, 0])))
+    return float(fit_index(y, model.y)) if np.all(np.isfinite(y)) else None
 
 
 @dataclass(frozen=True)
