@@ -773,3 +773,17 @@ def test_tclab_reduction_of_the_fit(tclab):
     big = rm.reduce(0.99)
     assert 20 < big.order < rm.order
     assert np.all(np.linalg.eigvals(big.ss.A).real < 0)
+
+
+def test_step_after_the_last_sample_adds_nothing():
+    """A switch at or after the last sample time (a log cut at a level change) is seen by no
+    sample: the rational model is the one without it (it used to raise InputError)."""
+    t = np.linspace(0.05, 4.0, 80)
+    c = np.exp(-t) * np.cos(3 * t)
+    kw = dict(lam=2.0, beta=1.5, order=2)
+    base = transfer.rational_model(c, t, steps=[(0.0, 1.0)], **kw)
+    cut = transfer.rational_model(c, t, steps=[(0.0, 1.0), (4.0, -3.0), (7.0, 2.0)], **kw)
+    w = np.logspace(-2, 2, 50)
+    np.testing.assert_allclose(transfer.frequency_response(cut.ss, w), transfer.frequency_response(base.ss, w),
+                               rtol=1e-12, atol=0)
+    assert len(cut.pade) == 1

@@ -285,8 +285,6 @@ def _pade_model(cv, tv, inputs, lam, q, beta, is_impulse, pade_order):
     pades, polys, blocks = [], [], []
     for d, amp in inputs:
         live = tv > d
-        if not np.any(live):
-            raise InputError(f"no sample time after the input time {d}: nothing identifies G")
         a, ci = tv[live] - d, cv[live]
         pade = pade_delay_sum(ci, a, pade_order, decay=B)
         n_x, m_x, q_x = _block_polynomials(pade, float(ci.sum()), lam * amp, q, beta, is_impulse)
@@ -362,6 +360,11 @@ def rational_model(
         inputs = [_pair(f"steps[{k}]", s) for k, s in enumerate(steps)]
         if not inputs:
             raise InputError("steps is empty: give at least one (time, delta)")
+    # A component at or after the last sample time is seen by no sample: it adds nothing to eq. 19.
+    seen = [(d, amp) for d, amp in inputs if np.any(tv > d)]
+    if not seen:
+        raise InputError(f"no sample time after the input time {min(d for d, _ in inputs)}: nothing identifies G")
+    inputs = seen
 
     is_impulse = impulse is not None
     try:
