@@ -6,6 +6,19 @@ import numpy as np
 import pytest
 
 
+def method_vectors(tag: str) -> list[tuple]:
+    """Rows of tests/data/method_vectors.txt (method.md section 7): ``"kernel"`` gives
+    (q, a, b, O(a, b), O(a, a)), ``"likelihood"`` (q, lam, beta, tau, l)."""
+    from pathlib import Path
+
+    rows = []
+    for line in (Path(__file__).parent / "data" / "method_vectors.txt").read_text().splitlines():
+        f = line.split()
+        if f and f[0] == tag:
+            rows.append((int(f[1]), *map(float, f[2:])))
+    return rows
+
+
 def paper_system():
     """G0: DC gain 40, real pole at 1 Hz, complex poles at 10 Hz (zeta 0.3), complex zeros at 12 Hz (zeta 0.5)."""
     import control

@@ -7,18 +7,12 @@ import pytest
 
 import ctkrs
 from ctkrs import _core
+from conftest import method_vectors
 
 A = np.linspace(0.05, 5, 40)
 Y = 1 - np.exp(-A) * np.cos(2 * A) + 0.05 * np.sin(17 * A)
 
-VECTORS = [
-    (1, 2.0, 0.9, 1e-2, -1.509017243184e02),
-    (1, 50.0, 3.0, 1e-4, 6.037497086018e01),
-    (2, 2.0, 0.9, 1e-2, -1.304424771641e02),
-    (2, 50.0, 3.0, 1e-4, 2.651707739784e03),
-    (3, 2.0, 0.9, 1e-2, -7.135057702472e01),
-    (3, 50.0, 3.0, 1e-4, 5.732910309871e03),
-]
+VECTORS = method_vectors("likelihood")
 
 
 @pytest.mark.parametrize("method", ["dense", "structured"])

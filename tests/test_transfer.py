@@ -24,6 +24,7 @@ from slycot import ab13dd
 import _dense_reference as ref
 from ctkrs import pade, reduction, transfer
 from ctkrs.errors import InputError, NumericalError
+from conftest import method_vectors
 
 _P = np.polynomial.polynomial
 
@@ -175,16 +176,7 @@ def _paper_system():
 # ---------------------------------------------------- the dense reference itself
 
 # method.md section 7 (step at d = 0, A = 1, lam = 1.3, beta = 0.7): q, a, b, O(a, b), O(a, a)
-_VECTORS = [
-    (1, 0.5, 2.0, 6.836250353385704e-01, 2.582547042598283e-01),
-    (1, 3.0, 40.0, 3.974096402876977e00, 3.291839159757073e00),
-    (2, 0.5, 2.0, 1.332151971198293e-01, 6.513860048696217e-02),
-    (2, 0.01, 0.02, 8.531328418332900e-05, 4.288097675695050e-05),
-    (3, 0.5, 2.0, 1.168668154710464e-02, 7.188387848668716e-03),
-    (3, 1.0, 1.0, 1.428893093527310e-02, 1.428893093527310e-02),
-    (4, 3.0, 40.0, 8.379858754541322e-04, 8.376694938720851e-04),
-    (4, 0.01, 0.02, 9.946363653724191e-07, 5.034121576040694e-07),
-]
+_VECTORS = method_vectors("kernel")
 
 
 @pytest.mark.parametrize("q, a, b, o_ab, o_aa", _VECTORS)

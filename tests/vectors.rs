@@ -10,21 +10,28 @@ fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
 }
 
+/// Rows `tag q x1 x2 x3 x4` of tests/data/method_vectors.txt (method.md section 7).
+fn vectors(tag: &str) -> Vec<(usize, [f64; 4])> {
+    include_str!("data/method_vectors.txt")
+        .lines()
+        .filter_map(|l| {
+            let mut f = l.split_whitespace();
+            (f.next() == Some(tag)).then(|| {
+                let q = f.next().unwrap().parse().unwrap();
+                let x: Vec<f64> = f.map(|v| v.parse().unwrap()).collect();
+                (q, [x[0], x[1], x[2], x[3]])
+            })
+        })
+        .collect()
+}
+
 #[test]
 fn output_kernel_vectors() {
     // q, a, b, O(a,b), O(a,a) at lam = 1.3, beta = 0.7, unit step at 0.
-    let cases = [
-        (1, 0.5, 2.0, 6.836250353385704e-01, 2.582547042598283e-01),
-        (1, 3.0, 40.0, 3.974096402876977e+00, 3.291839159757073e+00),
-        (2, 0.5, 2.0, 1.332151971198293e-01, 6.513860048696217e-02),
-        (2, 0.01, 0.02, 8.531328418332900e-05, 4.288097675695050e-05),
-        (3, 0.5, 2.0, 1.168668154710464e-02, 7.188387848668716e-03),
-        (3, 1.0, 1.0, 1.428893093527310e-02, 1.428893093527310e-02),
-        (4, 3.0, 40.0, 8.379858754541322e-04, 8.376694938720851e-04),
-        (4, 0.01, 0.02, 9.946363653724191e-07, 5.034121576040694e-07),
-    ];
+    let cases = vectors("kernel");
+    assert_eq!(cases.len(), 8);
     let step = Excitation::step(0.0, 1.0).unwrap();
-    for (q, a, b, oab, oaa) in cases {
+    for (q, [a, b, oab, oaa]) in cases {
         let k = StableSpline::new(q, 0.7).unwrap();
         let lam = 1.3;
         let got_ab = lam * cross(&k, &step, a, &step, b);
@@ -56,17 +63,11 @@ fn likelihood_data() -> (Vec<f64>, Vec<f64>) {
 
 #[test]
 fn likelihood_vectors_both_paths() {
-    let cases = [
-        (1, 2.0, 0.9, 1e-2, -1.509017243184e+02),
-        (1, 50.0, 3.0, 1e-4, 6.037497086018e+01),
-        (2, 2.0, 0.9, 1e-2, -1.304424771641e+02),
-        (2, 50.0, 3.0, 1e-4, 2.651707739784e+03),
-        (3, 2.0, 0.9, 1e-2, -7.135057702472e+01),
-        (3, 50.0, 3.0, 1e-4, 5.732910309871e+03),
-    ];
+    let cases = vectors("likelihood");
+    assert_eq!(cases.len(), 6);
     let (t, y) = likelihood_data();
     let rec = Record::new(&t, &y, Excitation::step(0.0, 1.0).unwrap()).unwrap();
-    for (q, lam, beta, tau, want) in cases {
+    for (q, [lam, beta, tau, want]) in cases {
         for method in [Method::Dense, Method::Structured] {
             let got = neg_log_likelihood(method, q, lam, beta, tau, &rec).unwrap();
             // The issue asks for 1e-9; the tau = 1e-4 cases have a condition number ~1e7.
