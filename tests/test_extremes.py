@@ -93,10 +93,11 @@ def test_epoch_timestamps_and_large_offsets(reference, method):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="BUG (robustness): identify is not scale-free. y scaled by 1e-160 or 1e160 (Q = y'(O1+rho I)^-1 y "
+    reason="LIMITATION: identify is not scale-free. y scaled by 1e-160 or 1e160 (Q = y'(O1+rho I)^-1 y "
     "under/overflows) and t scaled by 1e-200 or 1e200 (O1 ~ t^2) raise NumericalError/ConvergenceError although "
-    "the problem is the same one up to scaling; normalising y by its RMS and t by the span inside identify "
-    "(and scaling lam, tau, beta back) would make it exact",
+    "the problem is the same one up to scaling. Searching on an exactly (power-of-two) rescaled record was tried "
+    "and is not enough: the model's own lam in the record's units, ~ (y / (u t))^2, is then out of the float "
+    "range (~1e+-320 for y ~ 1e+-160, ~1e-+400 for t ~ 1e+-200), so KernelModel would have to carry its scales",
 )
 @pytest.mark.parametrize("ts,ys", [(1.0, 1e-160), (1.0, 1e160), (1e-200, 1.0), (1e200, 1.0)])
 def test_far_magnitudes_are_still_the_scaled_model(reference, ts, ys):
