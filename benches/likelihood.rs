@@ -1,6 +1,6 @@
 //! Criterion benchmarks: dense O build and likelihood (n = 500, 2000, 4000),
 //! structured likelihood value and value+gradient (n = 1e4, 1e5, 1e6), q = 2; O of step
-//! trains (m = 6, 50 switches at n = 1000): merged O(m) sums, and the m^2 pairwise sums at m = 6.
+//! trains (m = 6, 50 switches at n = 1000): merged O(m) sums against the m^2 pairwise closed forms.
 //! Run: `cargo bench --bench likelihood`; single-threaded figures with RAYON_NUM_THREADS=1.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -9,7 +9,7 @@ use std::hint::black_box;
 use ctkrs::input::Excitation;
 use ctkrs::kernel::StableSpline;
 use ctkrs::likelihood::{profiled, terms, Method, Noise};
-use ctkrs::okernel::{cross, output_kernel};
+use ctkrs::okernel::{output_kernel, output_kernel_pairwise};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
 
@@ -61,17 +61,6 @@ fn structured(c: &mut Criterion) {
     g.finish();
 }
 
-/// Pairwise reference build of the same matrix (lower triangle), as the merged path replaced it.
-fn pairwise_output_kernel(k: &StableSpline<f64>, e: &Excitation, t: &[f64]) -> f64 {
-    let mut s = 0.0;
-    for i in 0..t.len() {
-        for j in 0..=i {
-            s += cross::<f64>(k, e, t[i], e, t[j]);
-        }
-    }
-    s
-}
-
 fn step_trains(c: &mut Criterion) {
     let mut g = c.benchmark_group("step_train");
     g.sample_size(10);
@@ -84,12 +73,9 @@ fn step_trains(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("build_O_merged", m), &e, |b, e| {
             b.iter(|| black_box(output_kernel(&k, e, &rec.t)))
         });
-        if m <= 6 {
-            // ~40 s per build at m = 50
-            g.bench_with_input(BenchmarkId::new("build_O_pairwise_1thread", m), &e, |b, e| {
-                b.iter(|| black_box(pairwise_output_kernel(&k, e, &rec.t)))
-            });
-        }
+        g.bench_with_input(BenchmarkId::new("build_O_pairwise", m), &e, |b, e| {
+            b.iter(|| black_box(output_kernel_pairwise(&k, e, &rec.t)))
+        });
     }
     g.finish();
 }

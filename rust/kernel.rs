@@ -175,8 +175,10 @@ impl<T: Real> StableSpline<T> {
 
     /// F(b), G_h(b) and e^(-beta m_h b) of method.md section 2, so that
     /// K2(a, b) = F(b) + sum_h e^(-beta m_h a) G_h(b) for a >= b: the split form for sums
-    /// over many lags. G_h(b) = -gam_h phi_h(b) / (beta m_h) stays bounded (phi_h <= b and
-    /// <= 1/(beta h)), and e^(-beta m_h a) <= 1, so no term grows.
+    /// over many lags. G_h(b) = -gam_h phi_h(b) / (beta m_h) is bounded for h >= 1
+    /// (phi_h <= 1/(beta h)) and grows like b for h = 0, where it only meets
+    /// e^(-beta m_0 a) with a >= b: no product grows. F(b) comes from
+    /// [`Self::step_generators`] (its series for small beta b).
     pub fn step_split(&self, b: f64, g: &mut [T], e: &mut [T]) -> T {
         let mut gen = [T::cst(0.0); MAX_ORDER + 1];
         self.step_generators(b, &mut gen[..self.q + 1]);

@@ -223,9 +223,9 @@ enum Parts<T: Real> {
 }
 
 impl<T: Real> Parts<T> {
-    fn new(k: &StableSpline<T>, e: &Excitation, t: &[f64]) -> Self {
+    fn new(k: &StableSpline<T>, e: &Excitation, t: &[f64], merge: bool) -> Self {
         let par = t.len() >= PAR_MIN;
-        if merged(k, e, t, e, t) {
+        if merge {
             let one = |&ti: &f64| TrainParts::new(k, e, ti);
             Parts::Merged(if par { t.par_iter().map(one).collect() } else { t.iter().map(one).collect() })
         } else {
@@ -256,8 +256,18 @@ impl<T: Real> Parts<T> {
 /// per-sample parts, in parallel over columns, then mirrored. Step trains of
 /// [`MERGE_MIN_SWITCHES`] or more switches cost O(n^2 m), other inputs O(n^2 m^2).
 pub fn output_kernel_with<T: Real>(k: &StableSpline<T>, e: &Excitation, t: &[f64]) -> (Mat<f64>, Vec<Mat<f64>>) {
+    build(k, e, t, merged(k, e, t, e, t))
+}
+
+/// O1 by the m^2 pairwise closed forms for any input: the reference the merged sums are
+/// benchmarked against (benches/likelihood.rs).
+pub fn output_kernel_pairwise(k: &StableSpline<f64>, e: &Excitation, t: &[f64]) -> Mat<f64> {
+    build(k, e, t, false).0
+}
+
+fn build<T: Real>(k: &StableSpline<T>, e: &Excitation, t: &[f64], merge: bool) -> (Mat<f64>, Vec<Mat<f64>>) {
     let n = t.len();
-    let parts = Parts::new(k, e, t);
+    let parts = Parts::new(k, e, t, merge);
     let nt = T::NT;
     // Column-major value and tangent buffers: chunk j is column j of all 1 + nt matrices.
     let mut buf = vec![0.0; n * n * (1 + nt)];

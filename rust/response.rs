@@ -11,7 +11,7 @@ use crate::kernel::StableSpline;
 use crate::okernel::{cross, merged, TrainParts};
 use crate::record::check_finite;
 
-/// Above this many kernel evaluations (n x m x components) predictions use the sweeps.
+/// Above this many pair-of-lag evaluations (n n' m m') predictions may use the sweeps.
 pub const FAST_MIN: usize = 1 << 18;
 
 /// The identified model as the responses need it: kernel, lam, the data times
@@ -68,8 +68,12 @@ impl<'a> Model<'a> {
 
     fn fast_mean(&self, other: &Excitation, at: &[f64]) -> Option<Vec<f64>> {
         let sorted = self.t.windows(2).all(|p| p[0] <= p[1]);
-        let work = self.t.len() * at.len() * other.len() * self.input.len();
-        if self.input.kind != Kind::Step || !sorted || work <= FAST_MIN {
+        let (n, np, m, mp) = (self.t.len(), at.len(), self.input.len(), other.len());
+        let work = n.saturating_mul(np).saturating_mul(m).saturating_mul(mp);
+        // The sweeps cost (n + n') m m'; the exact sums n n' m m', or n n' (m + m') merged.
+        let exact = if merged(&self.kernel, other, at, self.input, self.t) { (m + mp).saturating_mul(n).saturating_mul(np) } else { work };
+        let sweeps = (n + np).saturating_mul(m).saturating_mul(mp);
+        if self.input.kind != Kind::Step || !sorted || work <= FAST_MIN || sweeps >= exact {
             return None;
         }
         let mut order: Vec<usize> = (0..at.len()).collect();

@@ -3,7 +3,7 @@
 
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernel::StableSpline;
-use ctkrs::okernel::{cross, cross_matrix, output_kernel, output_kernel_with};
+use ctkrs::okernel::{cross, cross_matrix, merged, output_kernel, output_kernel_with};
 use ctkrs::response::Model;
 use ctkrs::scalar::{Dual, Real};
 
@@ -15,7 +15,8 @@ fn lcg(state: &mut u64) -> f64 {
 /// Switches spread over [-1, 1.1 span] (some before the first sample, some after the last),
 /// with alternating signs as in a PRBS, and sample times with repeats and samples on switches.
 fn case(s: &mut u64, m: usize, n: usize, span: f64) -> (Excitation, Excitation, Vec<f64>) {
-    let times: Vec<f64> = (0..m).map(|_| -1.0 + (1.1 * span + 1.0) * lcg(s)).collect();
+    // one switch at -1: the longest lag exceeds the span, so beta span >= 0.1 takes the merged sums
+    let times: Vec<f64> = (0..m).map(|i| if i == 0 { -1.0 } else { -1.0 + (1.1 * span + 1.0) * lcg(s) }).collect();
     let w: Vec<f64> = (0..m).map(|i| if i % 2 == 0 { 1.0 } else { -1.0 } * (0.2 + lcg(s))).collect();
     let abs_w = w.iter().map(|x| x.abs()).collect();
     let mut t: Vec<f64> = (0..n).map(|_| span * lcg(s)).collect();
@@ -32,6 +33,7 @@ fn merged_output_kernel_matches_pairwise_sums() {
                 let span = 10.0;
                 let k = StableSpline::new(q, beta_t / span).unwrap();
                 let (e, e_abs, t) = case(&mut s, m, 60, span);
+                assert!(merged(&k, &e, &t, &e, &t));
                 let o = output_kernel(&k, &e, &t);
                 let size = output_kernel(&k, &e_abs, &t);
                 let scale = (0..t.len()).map(|i| size[(i, i)]).fold(0.0, f64::max);
@@ -81,20 +83,23 @@ fn merged_cross_kernel_of_two_trains_matches_pairwise() {
     for i in 0..t1.len() {
         for j in 0..t2.len() {
             let r: f64 = cross(&k, &e1, t1[i], &e2, t2[j]);
-            assert!((c[(i, j)] - r).abs() <= 1e-11 * scale * e1.len() as f64, "({i},{j})");
+            assert!((c[(i, j)] - r).abs() <= 1e-11 * scale, "({i},{j})");
         }
     }
 }
 
-/// Predictions of a step-train model for another step train: above FAST_MIN work they use one
-/// sweep per pair of components; the exact sum over the data is the reference.
+/// Predictions of a step-train model for another step train against the exact pairwise sum
+/// over the data: large problems use one sweep per pair of components, small ones (and
+/// unsorted data) the merged sums.
 #[test]
 fn step_train_predictions_match_exact_sums() {
     let mut s = 17u64;
-    for q in 1..=3 {
+    for (q, n, sort) in [(1, 400, true), (2, 400, true), (3, 400, true), (2, 10, true), (2, 400, false)] {
         let span = 10.0;
-        let (e, _, mut t) = case(&mut s, 6, 400, span);
-        t.sort_by(f64::total_cmp);
+        let (e, _, mut t) = case(&mut s, 6, n, span);
+        if sort {
+            t.sort_by(f64::total_cmp);
+        }
         let c: Vec<f64> = (0..t.len()).map(|_| lcg(&mut s) - 0.5).collect();
         let (other, _, at) = case(&mut s, 5, 300, 1.2 * span);
         let lam = 2.5;
@@ -108,7 +113,7 @@ fn step_train_predictions_match_exact_sums() {
                 r += lam * x * cj;
                 size += (lam * x * cj).abs();
             }
-            assert!((y[i] - r).abs() <= 1e-6 * size + 1e-300, "q={q} t={tp}: {} vs {r}", y[i]);
+            assert!((y[i] - r).abs() <= 1e-9 * size + 1e-300, "q={q} n={n} sorted={sort} t={tp}: {} vs {r}", y[i]);
         }
     }
 }

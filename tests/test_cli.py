@@ -427,3 +427,18 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     m = ctkrs.identify(t, y, u, orders=(1,))
     one_pole = control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
     assert plotting.record_fit(m, one_pole) == pytest.approx(ctkrs.fit_index(y0[t > 0.5], m.y), abs=1e-9)
+
+
+def test_record_fit_impulse_and_defective():
+    """record_fit against closed forms: an impulse-identified model and a double pole (defective A)."""
+    import control
+
+    t = np.linspace(0.0, 8.0, 300)
+    g0 = t * np.exp(-t)  # impulse response of 1 / (s + 1)^2
+    y = 0.5 * g0 + 0.002 * np.random.default_rng(4).standard_normal(t.size)
+    m = ctkrs.identify(t, y, ctkrs.Impulse(0.0, 0.5), orders=(2,), baseline=None)
+    double = control.ss([[-1.0, 1.0], [0.0, -1.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]])  # 1 / (s + 1)^2
+    live = t >= 0.0
+    assert plotting.record_fit(m, double) == pytest.approx(ctkrs.fit_index(0.5 * g0[live][-m.t.size:], m.y), abs=1e-9)
+    assert plotting.record_fit(m, control.tf([1.0], [1.0, 2.0, 1.0])) == pytest.approx(
+        plotting.record_fit(m, double), abs=1e-9)  # a TransferFunction is converted

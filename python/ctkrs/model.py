@@ -124,9 +124,11 @@ class KernelModel:
         return _core.frequency_response(self._spec(), v.array1("omega", omega, allow_empty=True))
 
     def rational_model(self, pade_order: int = 25, coefficients: str = "l2") -> Any:
-        """The stable rational model of eq. 19 (Proposition 3, Pade of the delay sum by Theorem 2),
-        with its relative H-infinity error against :meth:`frequency_response` (``.hinf_error``)
-        and the Pade order z actually used (``.pade_order``); see :mod:`ctkrs.transfer`."""
+        """The stable rational model of eq. 19 (Proposition 3, Pade of the delay sum by Theorem 2,
+        or a Hankel realisation of the estimated impulse response when that is more accurate or
+        Pade has no stable order: ``.method``), with its relative H-infinity error against
+        :meth:`frequency_response` (``.hinf_error``) and the Pade order z actually used
+        (``.pade_order``, 0 without a Pade model); see :mod:`ctkrs.transfer`."""
         from .transfer import rational_model
         from .inputs import Impulse
 

@@ -209,34 +209,52 @@ def rational_check(
         gr = _response(rsys, w)
         out.update(reduced=rsys, reduced_tf=rtf, reduced_order=rorder, reduced_response=gr,
                    reduced_error=_rel_hinf(gr, exact), reduce_note=note)
-        out["reduced_fit"] = record_fit(model, rsys)
     except Exception as e:  # the full model stays usable
         out["failure"] = f"reduction failed: {_one_line(e)}"
+    if out.get("reduced") is not None:
+        try:
+            out["reduced_fit"] = record_fit(model, out["reduced"])
+        except Exception:  # a guard, as above: the FIT is a side figure of the summary
+            out["reduced_fit"] = None
     return RationalCheck(omega=w, exact=exact, reduce=reduce, **out)
 
 
 def record_fit(model: "KernelModel", sys: Any) -> float | None:
-    """FIT (eq. 27) of a stable state-space model's output to the model's own input, on its
-    identification record (``model.t``, ``model.y``); None if the model is not diagonalisable
-    to working accuracy. The response is exact at any sample times: with A = V diag(mu) V^-1,
-    a unit step gives C V diag((e^(mu a) - 1) / mu) V^-1 B + D at lag a, an impulse C V diag(e^(mu a)) V^-1 B."""
+    """FIT (eq. 27) of a stable model's output to the model's own input, on its identification
+    record (``model.t``, ``model.y``); None if the output is not finite.
+
+    Exact at any sample times: the state is carried from one sorted lag to the next with
+    expm([[A, B], [0, 0]] delta) = [[Phi, Gamma], [0, 1]] (a step: x <- Phi x + Gamma, y = C x + D;
+    an impulse: x(0) = B, x <- Phi x, y = C x: D only acts at the lag 0 itself)."""
+    import control
+    from scipy.linalg import expm
+
     from .identify import fit_index
     from .inputs import Impulse
 
-    A, B, C, D = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
-    mu, V = np.linalg.eig(A)
-    if np.linalg.cond(V) > 1e8:
-        return None
-    cv, vb = (C @ V).ravel(), np.linalg.solve(V, B).ravel()
+    ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C, ss.D))
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = A, B[:, 0]
+    steps: dict[float, np.ndarray] = {}  # uniform sampling: one exponential for all gaps
     impulse = isinstance(model.input, Impulse)
     comps = [(model.input.time, model.input.area)] if impulse else list(model.input.steps())
     y = np.zeros(model.t.size)
     for d, w in comps:
         a = model.t - d
         live = a >= 0 if impulse else a > 0
-        e = np.exp(np.outer(a[live], mu))
-        resp = e if impulse else (e - 1.0) / mu
-        y[live] += w * (np.real(resp @ (cv * vb)) + (0.0 if impulse else float(D[0, 0])))
+        lags, back = np.unique(a[live], return_inverse=True)
+        x, last, out = (B[:, 0].copy() if impulse else np.zeros(n)), 0.0, np.empty(lags.size)
+        for i, lag in enumerate(lags):
+            gap = float(lag - last)
+            if gap not in steps:
+                steps[gap] = expm(M * gap)
+            E = steps[gap]
+            x = E[:n, :n] @ x + (0.0 if impulse else E[:n, n])
+            out[i] = C[0] @ x + (0.0 if impulse else D[0, 0])
+            last = lag
+        y[np.flatnonzero(live)] += w * out[back]
     return float(fit_index(y, model.y)) if np.all(np.isfinite(y)) else None
 
 

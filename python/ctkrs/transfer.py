@@ -42,8 +42,8 @@ of a transfer function of degree ~25 are ill-conditioned; when those computed
 from the assembled coefficients are not all in Re < 0, the transfer function of
 a balanced minimal realisation is returned instead (see :func:`rational_model`).
 
-When the Pade model misses the tolerance, the impulse response g_hat itself is
-realised (:func:`_hankel_fit`). A rough estimate can need far more states than
+When the Pade model misses the tolerance or no order of it is stable, the
+impulse response g_hat itself is realised (:func:`_hankel_fit`). A rough estimate can need far more states than
 polynomial coefficients carry: on the TCLab record (q = 1, beta on its lower
 bound) g_hat wiggles by ~6 % of its peak (it follows the quantised sensor) and
 G(j omega) by about its own size above ~0.03 rad/s; its Hankel singular
@@ -89,7 +89,8 @@ class RationalModel:
     largest z used. ``method`` is ``"pade"`` (eq. 19 with the approximants) or
     ``"fit"`` (the Hankel fit of the impulse response, :func:`_hankel_fit`, used
     when the Pade model misses ``tol``; ``pade_hinf_error`` is then the Pade
-    model's error).
+    model's error). When no Pade order gives a stable model, the fit stands in
+    with ``pade=()``, ``pade_order=0`` and ``pade_hinf_error=None``.
     """
 
     tf: control.TransferFunction
@@ -367,23 +368,38 @@ def rational_model(
     inputs = seen
 
     is_impulse = impulse is not None
+
+    def hankel(pades: tuple, pade_order: int, pade_err: float | None) -> RationalModel | None:
+        """The Hankel fit as a RationalModel, if it beats ``pade_err`` (None: no Pade model)."""
+        fit = _hankel_fit(exact, cv, tv, inputs, q, lam, beta, is_impulse, tol)
+        if fit is None:
+            return None
+        (ss_f, poles, coef, k), candidate = fit
+        omega_f = bandwidth_grid(ss_f)
+        G_f = exact(omega_f)
+        e = relative_hinf_error(ss_f, omega_f, G_f)
+        if pade_err is not None and e >= pade_err:
+            return None
+        tf_f = _fit_tf(poles, coef, k, candidate, omega_f, ss_f)
+        if tf_f is None:
+            return None
+        return RationalModel(tf=tf_f, ss=ss_f, pade=pades, pade_order=pade_order, hinf_error=e, method="fit",
+                             pade_hinf_error=pade_err, tf_hinf_error=relative_hinf_error(tf_f, omega_f, G_f))
+
     try:
         tf, ss, pades = _pade_model(cv, tv, inputs, lam, q, beta, is_impulse, pade_order)
     except NumericalError as err:
         # No stable Pade model (e.g. DaISy: no z in 25..1 gives a Hurwitz denominator): with
         # the exact response at hand the impulse-response realisation still gives one.
-        fit = None if exact is None else _hankel_fit(exact, cv, tv, inputs, q, lam, beta, is_impulse, tol)
+        if exact is None:
+            raise
+        try:
+            fit = hankel((), 0, None)
+        except (NumericalError, InputError, np.linalg.LinAlgError) as fit_err:
+            raise err from fit_err
         if fit is None:
             raise
-        (ss_f, poles, coef, k), candidate = fit
-        omega_f = bandwidth_grid(ss_f)
-        G_f = exact(omega_f)
-        tf_f = _fit_tf(poles, coef, k, candidate, omega_f, ss_f)
-        if tf_f is None:
-            raise err
-        return RationalModel(tf=tf_f, ss=ss_f, pade=(), pade_order=0,
-                             hinf_error=relative_hinf_error(ss_f, omega_f, G_f), method="fit",
-                             tf_hinf_error=relative_hinf_error(tf_f, omega_f, G_f))
+        return fit
     hinf = tf_hinf = None
     pade_order = max(p.order for p in pades)
     if exact is not None:
@@ -391,17 +407,9 @@ def rational_model(
         G = exact(omega)
         hinf = relative_hinf_error(ss, omega, G)
         tf_hinf = relative_hinf_error(tf, omega, G)
-        fit = _hankel_fit(exact, cv, tv, inputs, q, lam, beta, is_impulse, tol) if hinf > tol else None
+        fit = hankel(tuple(pades), pade_order, hinf) if hinf > tol else None
         if fit is not None:
-            (ss_f, poles, coef, k), candidate = fit
-            omega_f = bandwidth_grid(ss_f)
-            G_f = exact(omega_f)
-            e = relative_hinf_error(ss_f, omega_f, G_f)
-            tf_f = _fit_tf(poles, coef, k, candidate, omega_f, ss_f) if e < hinf else None
-            if tf_f is not None:
-                return RationalModel(tf=tf_f, ss=ss_f, pade=tuple(pades), pade_order=pade_order, hinf_error=e,
-                                     method="fit", pade_hinf_error=hinf,
-                                     tf_hinf_error=relative_hinf_error(tf_f, omega_f, G_f))
+            return fit
     return RationalModel(tf=tf, ss=ss, pade=tuple(pades), pade_order=pade_order, hinf_error=hinf,
                          pade_hinf_error=hinf, tf_hinf_error=tf_hinf)
 
@@ -520,14 +528,15 @@ def _hankel_fit(exact, c, t, inputs, q: int, lam: float, beta: float, impulse: b
     realisation from the truncated SVD of the Hankel matrix [g_hat((i + j) h)]
     comes close to that bound. A rough estimate needs many states: on TCLab
     (q = 1) sigma_k / max|G| > 1 % for k <= 90, the fit reaches 1 % with
-    ~110-160 states, where vector fitting (up to 24 poles: 10 %) and Pade did not.
+    ~110-160 states, which neither Pade nor a 24-pole vector fit (10 %, the fallback it replaced) reach.
 
     h = pi / omega_top, omega_top the highest frequency where |G| reaches
     tol / 10 of its peak (what folds back lies below that), unless the Hankel
     matrix would exceed _HANKEL_MAX; the window covers the tail of :func:`_tail`
     until what it leaves out is below tol / 10 of the peak too. The model
     C exp(A t) B with exp(A h) the realised transition matrix interpolates the
-    samples. Candidate orders are the counts of h sigma_k (the continuous
+    samples, except for realised modes at the Nyquist frequency pi / h (negative
+    real eigenvalues, where |G| < tol / 10), which become real poles. Candidate orders are the counts of h sigma_k (the continuous
     system's Hankel singular values, approximately) above tol 2^(-j/2) max|G|,
     j = 2..14, below _MAX_STATES; the first candidate within ``tol`` is kept,
     else the best once two in a row did not improve on it.
@@ -560,6 +569,8 @@ def _hankel_fit(exact, c, t, inputs, q: int, lam: float, beta: float, impulse: b
     def candidate(k: int):
         sq = np.sqrt(S[:k])
         lam_d, W = np.linalg.eig(core[:k, :k] / np.outer(sq, sq))
+        if np.linalg.cond(W) > 1e10:  # (nearly) defective: eig does not raise, the residues would be wrong
+            raise np.linalg.LinAlgError("defective realised transition matrix")
         r = (U[0, :k] * sq @ W) * np.linalg.solve(W, sq * Vt[:k, 0])
         # lambda = 0 only shapes the sample at t = 0: it has no continuous-time counterpart
         live = lam_d != 0.0
