@@ -1,14 +1,17 @@
 """Piecewise-constant inputs (issue 6): cost of the output kernel and of one likelihood
 evaluation for m switches at n samples, and why there is no O(n) path for m > 1.
 
-    python benches/bench_piecewise.py [--n 5000] [--m 6 50 500] [--rank-n 800]
+    python benches/bench_piecewise.py [--n 5000] [--m 6 50 500] [--rank-n 800] [--identify 2000 5000]
 
-Prints two markdown tables:
+Prints two markdown tables (three with --identify):
 1. seconds for the dense O build (``cross_kernel``) and for one dense likelihood evaluation
    (``neg_log_likelihood``, build + Cholesky), q = 2, PRBS-like levels at random switch times;
    the structured sweep is shown for m = 1 (it refuses m > 1).
 2. numerical rank (singular values > 1e-13 of the largest) of off-diagonal blocks O[I:, :I]
-   of the superposed O: a semiseparable matrix of rank p would give <= p for every I.
+   of the superposed O: a semiseparable matrix of rank p would give <= p for every I;
+3. with --identify N ...: identify end to end (orders 1-3, dense path) on N samples of a
+   first-order lag (time constant span/10) driven by the same kind of train, 2 % noise, with
+   its FIT against the noise-free output.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ def main(argv=None) -> None:
     ap.add_argument("--n", type=int, default=5000)
     ap.add_argument("--m", type=int, nargs="+", default=[6, 50, 500])
     ap.add_argument("--rank-n", type=int, default=800)
+    ap.add_argument("--identify", type=int, nargs="*", default=[], metavar="N")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     span, q, lam, beta = 1000.0, 2, 1.0, 0.01
@@ -71,6 +75,31 @@ def main(argv=None) -> None:
                 s = np.linalg.svd(O[i:, :i], compute_uv=False)
                 ranks.append(int(np.sum(s > 1e-13 * s[0])))
             print(f"| {m} | {qq} | {m * (qq + 1)} | {', '.join(map(str, ranks))} |", flush=True)
+
+    if args.identify:
+        import warnings
+
+        import ctkrs
+
+        print("\nidentify, orders 1-3 (first-order lag, time constant span / 10, 2 % noise):")
+        print("| n | m | wall [s] | q | FIT vs noise-free [%] |")
+        print("|---|---|---|---|---|")
+        for n in args.identify:
+            for m in args.m:
+                if m > 50:
+                    continue  # 64 s per evaluation at n = 5000 (table 1): not an interactive case
+                kind, times, deltas = train(rng, m, span)
+                tt = np.sort(rng.uniform(0.0, span, n))
+                tc = span / 10.0
+                y0 = sum(dk * np.where(tt > tk, 1.0 - np.exp(-(tt - tk) / tc), 0.0) for tk, dk in zip(times, deltas))
+                y = y0 + 0.02 * np.max(np.abs(y0)) * rng.standard_normal(n)
+                u = ctkrs.PiecewiseConstant(times, np.cumsum(deltas), initial=0.0)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ctkrs.BoundWarning)
+                    wall, model = timed(lambda: ctkrs.identify(tt, y, u))
+                live = tt > times[0]
+                fit = ctkrs.fit_index(model.predict(tt)[live], y0[live])
+                print(f"| {n} | {m} | {wall:.1f} | {model.order} | {fit:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
