@@ -89,7 +89,6 @@ import numpy as np
 
 from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InputError
 from .identify import fit_index, identify
-from .inputs import Step
 from .model import KernelModel
 
 __all__ = ["identify_many", "add_batch_arguments", "batch_main", "SUMMARY_COLUMNS", "SUMMARY_FILE"]
@@ -412,51 +411,15 @@ def _run_dask(dist: Any, client: Any, jobs: list[tuple[int, _Job]], res: _Result
 
 def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``ctkrs batch`` (for :func:`batch_main`); the input options are those of ``ctkrs identify``."""
+    from .cli import add_record_arguments
+
     parser.add_argument("dir", metavar="DIR", help="folder of CSV logs (*.csv, not recursive)")
     parser.add_argument(
         "--scheduler", metavar="ADDRESS",
         help="dask.distributed scheduler, e.g. tcp://scheduler:8786 (default: local threads); needs ctkrs[dask]",
     )
-    parser.add_argument("--time", required=True, metavar="COL", help="time column")
-    parser.add_argument("--output", required=True, metavar="COL", help="output column")
-    parser.add_argument("--input", metavar="COL", help="logged input column, read as a zero-order hold")
-    parser.add_argument("--initial", type=float, metavar="U0",
-                        help="with --input: input level before the first sample (default: the first logged value)")
-    parser.add_argument("--step-time", type=float, metavar="X", help="time of the input step (every log)")
-    parser.add_argument("--amplitude", type=float, metavar="A", help="size of the input step (every log)")
-    parser.add_argument("--orders", default="1,2,3", metavar="Q,...", help="kernel orders to try (default 1,2,3)")
-    parser.add_argument("--method", default="auto", choices=("auto", "dense", "structured"), help="likelihood path")
+    add_record_arguments(parser, every_log=True)
     parser.add_argument("--out", required=True, metavar="DIR", help=f"folder for the JSON models and {SUMMARY_FILE}")
-
-
-def _orders(text: Any) -> tuple[int, ...]:
-    if text is None:
-        return (1, 2, 3)
-    try:
-        qs = tuple(int(q) for q in str(text).split(",") if q.strip())
-    except ValueError:
-        raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}") from None
-    if not qs or min(qs) < 1:
-        raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}")
-    return qs
-
-
-def _input_maker(args: argparse.Namespace) -> Any:
-    """A function (t, columns) -> Input for each log, from --input/--initial or --step-time/--amplitude."""
-    from .cli import input_from_column
-
-    col, initial = getattr(args, "input", None), getattr(args, "initial", None)
-    step_time, amplitude = getattr(args, "step_time", None), getattr(args, "amplitude", None)
-    if col is not None:
-        if step_time is not None or amplitude is not None:
-            raise InputError("give either --input COL or --step-time X --amplitude A, not both")
-        return lambda t, cols: input_from_column(t, cols[col], initial, name=f"input {col!r}")
-    if step_time is None or amplitude is None:
-        raise InputError("give --input COL (a logged input column), or both --step-time X and --amplitude A")
-    if initial is not None:
-        raise InputError("--initial goes with --input COL")
-    u = Step(step_time, amplitude)
-    return lambda t, cols: u
 
 
 def _logs(folder: Path, out: Path) -> list[Path]:
@@ -530,13 +493,13 @@ def batch_main(args: argparse.Namespace) -> int:
     go to stderr and to the ``error`` column). Raises :class:`~ctkrs.InputError`
     for a bad folder, arguments or scheduler address.
     """
-    from .cli import read_csv
+    from .cli import input_maker, parse_orders, read_csv
 
     folder, out = Path(args.dir), Path(args.out)
     files = _logs(folder, out)
-    orders = _orders(getattr(args, "orders", None))
+    orders = parse_orders(getattr(args, "orders", None))
     method = getattr(args, "method", "auto")
-    make_input = _input_maker(args)
+    make_input = input_maker(args)
     columns = [args.time, args.output] + ([args.input] if getattr(args, "input", None) else [])
     try:
         out.mkdir(parents=True, exist_ok=True)

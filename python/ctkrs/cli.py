@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from .model import KernelModel
     from .plotting import RationalCheck
 
-__all__ = ["main", "report", "input_from_column", "read_csv", "MAX_SWITCHES"]
+__all__ = ["main", "report", "input_from_column", "input_maker", "add_record_arguments", "parse_orders", "read_csv", "MAX_SWITCHES"]
 
 #: Most level changes accepted from a logged input column. Every output-kernel
 #: entry (eq. 6) sums over the switching times (O(m) per entry, rust/okernel.rs),
@@ -279,24 +279,15 @@ def _identify(args: argparse.Namespace) -> int:
     from .inputs import PiecewiseConstant, Step
     from .plotting import model_figure, rational_check
 
-    if args.input is not None and (args.step_time is not None or args.amplitude is not None):
-        raise InputError("give either --input COL or --step-time X --amplitude A, not both")
-    if args.input is None:
-        if args.step_time is None or args.amplitude is None:
-            raise InputError("give --input COL (a logged input column), or both --step-time X and --amplitude A")
-        if args.initial is not None:
-            raise InputError("--initial goes with --input COL")
-    orders = _orders(args.orders)
+    make_input = input_maker(args)
+    orders = parse_orders(args.orders)
     if args.json:
         _check_out_path("--json", args.json)
     if args.plot:
         _check_plot_path(args.plot)
     cols = read_csv(args.file, [args.time, args.output] + ([args.input] if args.input else []))
     t, y = cols[args.time], cols[args.output]
-    if args.input is not None:
-        u: Any = input_from_column(t, cols[args.input], args.initial, name=f"input {args.input!r}")
-    else:
-        u = Step(args.step_time, args.amplitude)
+    u = make_input(t, cols)
     if isinstance(u, PiecewiseConstant):
         n_live = int(np.sum(t > u.start))
         print(f"{args.file}: input {args.input!r} read as {len(u.steps())} level changes (zero-order hold)", flush=True)
@@ -319,14 +310,50 @@ def _identify(args: argparse.Namespace) -> int:
     return 0
 
 
-def _orders(text: str) -> tuple[int, ...]:
+def parse_orders(text: Any) -> tuple[int, ...]:
+    """``--orders Q,...`` as a tuple (None: the default 1, 2, 3)."""
+    if text is None:
+        return (1, 2, 3)
     try:
-        qs = tuple(int(x) for x in text.split(",") if x.strip())
+        qs = tuple(int(q) for q in str(text).split(",") if q.strip())
     except ValueError:
         raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}") from None
     if not qs or min(qs) < 1:
         raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}")
     return qs
+
+
+def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = False) -> None:
+    """The column, input and search options shared by ``ctkrs identify`` and ``ctkrs batch``."""
+    each = " (every log)" if every_log else ""
+    parser.add_argument("--time", required=True, metavar="COL", help="time column")
+    parser.add_argument("--output", required=True, metavar="COL", help="output column")
+    parser.add_argument("--input", metavar="COL", help="logged input column, read as a zero-order hold")
+    parser.add_argument("--initial", type=float, metavar="U0",
+                        help="with --input: input level before the first sample (default: the first logged value)")
+    parser.add_argument("--step-time", type=float, metavar="X", help=f"time of the input step{each}")
+    parser.add_argument("--amplitude", type=float, metavar="A", help=f"size of the input step{each}")
+    parser.add_argument("--orders", default="1,2,3", metavar="Q,...", help="kernel orders to try (default 1,2,3)")
+    parser.add_argument("--method", default="auto", choices=("auto", "dense", "structured"), help="likelihood path")
+
+
+def input_maker(args: argparse.Namespace) -> Any:
+    """A function (t, columns) -> Input for a log, from --input/--initial or --step-time/--amplitude
+    (checked here, before any log is read)."""
+    from .inputs import Step
+
+    col, initial = getattr(args, "input", None), getattr(args, "initial", None)
+    step_time, amplitude = getattr(args, "step_time", None), getattr(args, "amplitude", None)
+    if col is not None:
+        if step_time is not None or amplitude is not None:
+            raise InputError("give either --input COL or --step-time X --amplitude A, not both")
+        return lambda t, cols: input_from_column(t, cols[col], initial, name=f"input {col!r}")
+    if step_time is None or amplitude is None:
+        raise InputError("give --input COL (a logged input column), or both --step-time X and --amplitude A")
+    if initial is not None:
+        raise InputError("--initial goes with --input COL")
+    u = Step(step_time, amplitude)
+    return lambda t, cols: u
 
 
 def _parser() -> _Parser:
@@ -344,15 +371,7 @@ def _parser() -> _Parser:
         epilog="Example: ctkrs identify log.csv --time t --output y --step-time 0 --amplitude 100 --json m.json --plot m.png",
     )
     ident.add_argument("file", metavar="FILE.csv")
-    ident.add_argument("--time", required=True, metavar="COL", help="time column")
-    ident.add_argument("--output", required=True, metavar="COL", help="output column")
-    ident.add_argument("--input", metavar="COL", help="logged input column, read as a zero-order hold")
-    ident.add_argument("--initial", type=float, metavar="U0",
-                       help="with --input: input level before the first sample (default: the first logged value)")
-    ident.add_argument("--step-time", type=float, metavar="X", help="time of the input step")
-    ident.add_argument("--amplitude", type=float, metavar="A", help="size of the input step")
-    ident.add_argument("--orders", default="1,2,3", metavar="Q,...", help="kernel orders to try (default 1,2,3)")
-    ident.add_argument("--method", default="auto", choices=("auto", "dense", "structured"), help="likelihood path")
+    add_record_arguments(ident)
     ident.add_argument("--no-rational", action="store_true",
                        help="skip the rational and reduced transfer functions (faster on long records); "
                             "the time constants then come from a two-pole fit to the step response")
