@@ -3,7 +3,7 @@
     python benches/bench_batch.py                     # 200 records of n = 2000 (paper scenario), 2 workers
     python benches/bench_batch.py --records 50 --n 1000 --workers 4
 
-Each record is the paper scenario (tests/conftest.py ``paper_record``) with its own noise seed;
+Each record is the paper scenario (``ctkrs.datasets.paper_scenario``) with its own noise seed;
 orders (1, 2, 3), method "auto". Every batch result is checked against serial identify bit for bit
 (``to_dict()``). Wall times exclude generating the records; the cluster start-up is reported apart.
 """
@@ -13,16 +13,12 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import sys
 import time
 import warnings
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from conftest import paper_record  # noqa: E402
-
-import ctkrs  # noqa: E402
-from ctkrs.batch import identify_many  # noqa: E402
+import ctkrs
+from ctkrs.batch import identify_many
+from ctkrs.datasets import paper_scenario
 
 STEP = ctkrs.Step(0.5, 1.25)
 
@@ -35,7 +31,7 @@ def main() -> None:
     args = ap.parse_args()
     warnings.simplefilter("ignore")  # bound/convergence notes are irrelevant for timing
 
-    records = [paper_record(args.n, seed=1000 + s)[:2] + (STEP,) for s in range(args.records)]
+    records = [paper_scenario(args.n, seed=1000 + s)[:2] + (STEP,) for s in range(args.records)]
     print(f"{args.records} records of n = {args.n} (paper scenario), orders (1, 2, 3); {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f} at start", flush=True)
 

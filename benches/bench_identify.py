@@ -8,21 +8,17 @@ from __future__ import annotations
 
 import argparse
 import resource
-import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from conftest import paper_record  # noqa: E402
-
-import ctkrs  # noqa: E402
+import ctkrs
+from ctkrs.datasets import paper_scenario
 
 
 def run(n: int, method: str, uniform: bool) -> tuple[float, float, float, int]:
-    t, y, y0 = paper_record(n, uniform=uniform, seed=n)
+    t, y, y0 = paper_scenario(n, uniform=uniform, seed=n)
     start = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -16,30 +16,12 @@ from __future__ import annotations
 import argparse
 import os
 
-import control
 import numpy as np
 
 import ctkrs
 from ctkrs.cli import report
+from ctkrs.datasets import paper_scenario, paper_system
 from ctkrs.plotting import format_transfer_function, model_figure, rational_check
-
-
-def paper_system() -> control.TransferFunction:
-    """G0 of the paper's simulation study (section 4.1)."""
-    s = control.tf("s")
-    wp, wz, w1 = 2 * np.pi * 10, 2 * np.pi * 12, 2 * np.pi * 1
-    return 40 / (s / w1 + 1) * wp**2 / (s**2 + 2 * 0.3 * wp * s + wp**2) * (s**2 + 2 * 0.5 * wz * s + wz**2) / wz**2
-
-
-def paper_record(n: int, uniform: bool, seed: int, noise: float = 0.02):
-    """t, noisy y and noise-free y0 of the 1.25 step at t = 0.5 s (as tests/conftest.py)."""
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0.0, 10.0, n) if uniform else np.sort(rng.uniform(0.0, 10.0, n))
-    fine = np.linspace(0.0, 10.0, 40001)
-    _, ys = control.step_response(paper_system() * 1.25, T=fine)
-    y0 = np.interp(np.clip(t - 0.5, 0.0, None), fine, ys)
-    y = y0 + noise * np.max(np.abs(y0)) * rng.standard_normal(n)
-    return t, y, y0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
 
-    t, y, y0 = paper_record(args.n, not args.nonuniform, args.seed)
+    t, y, y0 = paper_scenario(args.n, uniform=not args.nonuniform, seed=args.seed)
     u = ctkrs.Step(0.5, 1.25)
     model = ctkrs.identify(t, y, u)
     chk = rational_check(model)

@@ -1,4 +1,4 @@
-"""Bundled real records (with their licence notices in ``ctkrs/data``)."""
+"""Bundled real records (with their licence notices in ``ctkrs/data``) and the paper's simulated scenario."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 
 from .inputs import Input, PiecewiseConstant, Step
 
-__all__ = ["Record", "tclab_step", "daisy_heating"]
+__all__ = ["Record", "tclab_step", "daisy_heating", "paper_system", "paper_scenario"]
 
 
 @dataclass(frozen=True)
@@ -87,3 +87,28 @@ def daisy_heating() -> Record:
 
 def io_lines(text: str) -> list[str]:
     return [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith(("%", "#"))]
+
+
+def paper_system():
+    """The paper's G0 (section 4.1) as a control.TransferFunction: DC gain 40, a real pole at
+    1 Hz, poles at 10 Hz (zeta 0.3), zeros at 12 Hz (zeta 0.5)."""
+    import control
+
+    s = control.tf("s")
+    wp, wz, w1 = 2 * np.pi * 10, 2 * np.pi * 12, 2 * np.pi * 1
+    return 40 / (s / w1 + 1) * wp**2 / (s**2 + 2 * 0.3 * wp * s + wp**2) * (s**2 + 2 * 0.5 * wz * s + wz**2) / wz**2
+
+
+def paper_scenario(n: int = 2000, *, uniform: bool = True, seed: int = 0, noise: float = 0.02):
+    """The paper's simulated record (section 4.1): a step of 1.25 at t = 0.5 s into G0, n samples
+    on [0, 10] s (uniform, or uniformly random), white noise of ``noise`` x the peak output.
+    Returns (t, y, y0), y0 the noise-free output."""
+    import control
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 10.0, n) if uniform else np.sort(rng.uniform(0.0, 10.0, n))
+    fine = np.linspace(0.0, 10.0, 40001)
+    _, ys = control.step_response(paper_system() * 1.25, T=fine)
+    y0 = np.interp(np.clip(t - 0.5, 0.0, None), fine, ys)
+    y = y0 + noise * np.max(np.abs(y0)) * rng.standard_normal(n)
+    return t, y, y0
