@@ -57,6 +57,15 @@ pub fn cross<T: Real>(k: &StableSpline<T>, e1: &Excitation, t1: f64, e2: &Excita
 /// Rows of at least this many samples are built in parallel.
 const PAR_MIN: usize = 256;
 
+/// `xs.map(f)` in parallel when `par` (work large enough to pay for rayon), serially otherwise.
+pub(crate) fn map_maybe_par<X: Sync, R: Send>(xs: &[X], par: bool, f: impl Fn(&X) -> R + Sync + Send) -> Vec<R> {
+    if par {
+        xs.par_iter().map(f).collect()
+    } else {
+        xs.iter().map(f).collect()
+    }
+}
+
 /// Dense cross-kernel matrix C_ij = Cov(y1(t1_i), y2(t2_j)) (lam = 1), rows in parallel.
 /// Step trains use the merged sums of [`TrainParts`] (see [`MERGE_MIN_SWITCHES`]).
 pub fn cross_matrix(k: &StableSpline<f64>, e1: &Excitation, t1: &[f64], e2: &Excitation, t2: &[f64]) -> Mat<f64> {
@@ -68,10 +77,10 @@ pub fn cross_matrix(k: &StableSpline<f64>, e1: &Excitation, t1: &[f64], e2: &Exc
             let p1 = TrainParts::new(k, e1, *t);
             p2.iter().map(|p| p1.cross(p, k.q)).collect::<Vec<f64>>()
         };
-        if par { t1.par_iter().map(row).collect() } else { t1.iter().map(row).collect() }
+        map_maybe_par(t1, par, row)
     } else {
         let row = |t: &f64| t2.iter().map(|s| cross(k, e1, *t, e2, *s)).collect::<Vec<f64>>();
-        if par { t1.par_iter().map(row).collect() } else { t1.iter().map(row).collect() }
+        map_maybe_par(t1, par, row)
     };
     Mat::from_fn(t1.len(), n, |i, j| rows[i][j])
 }
@@ -227,10 +236,10 @@ impl<T: Real> Parts<T> {
         let par = t.len() >= PAR_MIN;
         if merge {
             let one = |&ti: &f64| TrainParts::new(k, e, ti);
-            Parts::Merged(if par { t.par_iter().map(one).collect() } else { t.iter().map(one).collect() })
+            Parts::Merged(map_maybe_par(t, par, one))
         } else {
             let one = |&ti: &f64| lag_parts(k, e, ti);
-            Parts::Pairwise(if par { t.par_iter().map(one).collect() } else { t.iter().map(one).collect() })
+            Parts::Pairwise(map_maybe_par(t, par, one))
         }
     }
 

@@ -3,12 +3,11 @@
 //! per sample, so the removable poles at s = -beta h never appear).
 
 use num_complex::Complex64 as C64;
-use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernel::StableSpline;
-use crate::okernel::{cross, merged, TrainParts};
+use crate::okernel::{cross, map_maybe_par, merged, TrainParts};
 use crate::record::check_finite;
 
 /// Above this many pair-of-lag evaluations (n n' m m') predictions may use the sweeps.
@@ -54,7 +53,7 @@ impl<'a> Model<'a> {
                 let p = TrainParts::new(k, other, tp);
                 self.lam * data.iter().zip(self.c).map(|(d, cj)| p.cross(d, k.q) * cj).sum::<f64>()
             };
-            return Ok(if par { at.par_iter().map(one).collect() } else { at.iter().map(one).collect() });
+            return Ok(map_maybe_par(at, par, one));
         }
         let one = |&tp: &f64| -> f64 {
             let mut s = 0.0;
@@ -63,7 +62,7 @@ impl<'a> Model<'a> {
             }
             self.lam * s
         };
-        Ok(if par { at.par_iter().map(one).collect() } else { at.iter().map(one).collect() })
+        Ok(map_maybe_par(at, par, one))
     }
 
     fn fast_mean(&self, other: &Excitation, at: &[f64]) -> Option<Vec<f64>> {
@@ -129,7 +128,7 @@ impl<'a> Model<'a> {
             }
         };
         let out: Vec<C64> =
-            if omega.len() * self.t.len() > 1 << 14 { omega.par_iter().map(one).collect() } else { omega.iter().map(one).collect() };
+            map_maybe_par(omega, omega.len() * self.t.len() > 1 << 14, one);
         if out.iter().any(|g| !(g.re.is_finite() && g.im.is_finite())) {
             return Err(Error::Numerical(format!(
                 "the frequency response overflows for beta = {:e} (a kernel this slow has no representable \

@@ -229,8 +229,8 @@ def record_fit(model: "KernelModel", sys: Any) -> float | None:
     import control
     from scipy.linalg import expm
 
+    from ._validate import input_spec
     from .identify import fit_index
-    from .inputs import Impulse
 
     ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
     A, B, C, D = (np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C, ss.D))
@@ -238,10 +238,10 @@ def record_fit(model: "KernelModel", sys: Any) -> float | None:
     M = np.zeros((n + 1, n + 1))
     M[:n, :n], M[:n, n] = A, B[:, 0]
     steps: dict[float, np.ndarray] = {}  # uniform sampling: one exponential for all gaps
-    impulse = isinstance(model.input, Impulse)
-    comps = [(model.input.time, model.input.area)] if impulse else list(model.input.steps())
+    kind, times, weights = input_spec(model.input)
+    impulse = kind == "impulse"
     y = np.zeros(model.t.size)
-    for d, w in comps:
+    for d, w in zip(times, weights):
         a = model.t - d
         live = a >= 0 if impulse else a > 0
         lags, back = np.unique(a[live], return_inverse=True)
