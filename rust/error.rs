@@ -25,9 +25,3 @@ pub enum Error {
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
-
-/// Shorthand for an input error with a formatted message.
-#[macro_export]
-macro_rules! input_err {
-    ($($arg:tt)*) => { $crate::error::Error::Input(format!($($arg)*)) };
-}

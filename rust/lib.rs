@@ -19,6 +19,7 @@ pub mod dense;
 pub mod structured;
 pub mod optimize;
 pub mod response;
+pub mod cod;
 pub mod l1;
 
 #[cfg(feature = "python")]

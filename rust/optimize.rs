@@ -59,12 +59,6 @@ pub struct AtBound {
     pub r_upper: bool,
 }
 
-impl AtBound {
-    pub fn any(&self) -> bool {
-        self.beta_lower || self.beta_upper || self.r_lower || self.r_upper
-    }
-}
-
 /// The optimum for one kernel order.
 #[derive(Clone, Debug)]
 pub struct OrderFit {

@@ -112,6 +112,36 @@ impl<'a> Model<'a> {
         self.posterior_mean(&unit, at)
     }
 
+    /// Response to a unit step at t = 0.
+    pub fn step_response(&self, at: &[f64]) -> Result<Vec<f64>> {
+        self.posterior_mean(&Excitation::step(0.0, 1.0)?, at)
+    }
+
+    /// The tail of g_hat: beyond the largest lag L every sample's term of g_hat is in its
+    /// t > a form, so g_hat(tau) = sum_h coef_h exp(-rate_h tau) for tau >= L, with
+    /// rate_h = beta m_h (docs/method.md section 4). Returns (coef, rate).
+    pub fn tail(&self) -> (Vec<f64>, Vec<f64>) {
+        let k = &self.kernel;
+        let mut coef = vec![0.0; k.q];
+        for (tj, cj) in self.t.iter().zip(self.c) {
+            for (d, w) in self.input.times.iter().zip(&self.input.weights) {
+                let a = tj - d;
+                if !crate::okernel::active(self.input.kind, a) {
+                    continue;
+                }
+                for (h, ch) in coef.iter_mut().enumerate() {
+                    // For t > a: k(t, a) = sum_h gam_h exp(-beta (m_h t + h a)); a step integrates it over [0, a].
+                    let x = match self.input.kind {
+                        Kind::Impulse => (-k.beta * h as f64 * a).exp(),
+                        Kind::Step => k.phi(h, a),
+                    };
+                    *ch += self.lam * k.gam[h] * w * cj * x;
+                }
+            }
+        }
+        (coef, k.m.iter().map(|m| k.beta * m).collect())
+    }
+
     /// Exact G(j omega) = int_0^inf g_hat(t) exp(-j omega t) dt.
     pub fn frequency_response(&self, omega: &[f64]) -> Result<Vec<C64>> {
         check_finite("omega", omega)?;

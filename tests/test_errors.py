@@ -14,7 +14,6 @@ from ctkrs import _core
         ("NotPositiveDefinite", ctkrs.NumericalError),
         ("Numerical", ctkrs.NumericalError),
         ("Convergence", ctkrs.ConvergenceError),
-        ("panic", ctkrs.NumericalError),
     ],
 )
 def test_variant_mapping(variant, cls):
@@ -22,6 +21,14 @@ def test_variant_mapping(variant, cls):
         _core._raise_error(variant)
     assert isinstance(err.value, ctkrs.CtkrsError)
     assert type(err.value) is cls
+
+
+def test_panic_is_an_internal_error_not_a_data_error():
+    from ctkrs.errors import InternalError
+
+    with pytest.raises(InternalError, match="deliberate test panic") as err:
+        _core._raise_error("panic")
+    assert not isinstance(err.value, ctkrs.CtkrsError)
 
 
 def test_hierarchy():

@@ -236,16 +236,16 @@ def test_optimiser_stopped_early_is_flagged(method):
     spec = ("step", [0.0], [1.0])
     full = _core.fit(t, y, spec, [1, 2], method)
     short = _core.fit(t, y, spec, [1, 2], method, max_iter=1)
-    assert all(o["converged"] for o in full["per_order"])
-    for o in short["per_order"]:
-        assert o["converged"] is False
-        assert o["iterations"] == 1
-        assert np.isfinite(o["neg_log_likelihood"]) and np.isfinite(o["beta"]) and np.isfinite(o["r"])
+    assert all(o.converged for o in full.per_order)
+    for o in short.per_order:
+        assert o.converged is False
+        assert o.iterations == 1
+        assert np.isfinite(o.neg_log_likelihood) and np.isfinite(o.beta) and np.isfinite(o.r)
     # The best point found is returned: finite, within its box, and no better than the converged optimum.
-    assert np.isfinite(short["neg_log_likelihood"]) and np.all(np.isfinite(short["c"]))
-    lo, hi = short["beta_bounds"]
-    assert lo <= short["beta"] <= hi
-    assert short["neg_log_likelihood"] >= full["neg_log_likelihood"] - 1e-9 * abs(full["neg_log_likelihood"])
+    assert np.isfinite(short.neg_log_likelihood) and np.all(np.isfinite(short.c))
+    lo, hi = short.beta_bounds
+    assert lo <= short.beta <= hi
+    assert short.neg_log_likelihood >= full.neg_log_likelihood - 1e-9 * abs(full.neg_log_likelihood)
     m = KernelModel._from_fit(short, input=ctkrs.Step(), baseline=0.0)
     assert m.converged is False
     assert "did not converge" in m.summary()

@@ -30,54 +30,80 @@ def _stub_tree(source: str | None = None) -> ast.Module:
     return ast.parse(STUB.read_text(encoding="utf-8") if source is None else source)
 
 
-def _stub_api(tree: ast.Module) -> tuple[dict[str, list[tuple[str, str, object]]], dict[str, str], list[str] | None]:
-    """Functions as [(name, kind, default)], constants as {name: annotation}, and __all__."""
+def _params(a: ast.arguments, drop_first: bool = False) -> list[tuple[str, str, object]]:
+    pos = a.posonlyargs + a.args
+    defaults: list[object] = [inspect.Parameter.empty] * (len(pos) - len(a.defaults)) + [
+        ast.literal_eval(d) for d in a.defaults
+    ]
+    params = [(p.arg, "POSITIONAL_ONLY" if p in a.posonlyargs else "POSITIONAL_OR_KEYWORD", d)
+              for p, d in zip(pos, defaults)]
+    if a.vararg:
+        params.append((a.vararg.arg, "VAR_POSITIONAL", inspect.Parameter.empty))
+    for p, d in zip(a.kwonlyargs, a.kw_defaults):
+        params.append((p.arg, "KEYWORD_ONLY", inspect.Parameter.empty if d is None else ast.literal_eval(d)))
+    if a.kwarg:
+        params.append((a.kwarg.arg, "VAR_KEYWORD", inspect.Parameter.empty))
+    return params[1:] if drop_first else params
+
+
+def _stub_api(tree: ast.Module):
+    """Functions as [(name, kind, default)], constants as {name: annotation}, classes as
+    {name: {member: params, or "property"}} (``__new__``'s params are the constructor's), and __all__."""
     funcs: dict[str, list[tuple[str, str, object]]] = {}
     consts: dict[str, str] = {}
+    classes: dict[str, dict[str, object]] = {}
     all_: list[str] | None = None
     for node in tree.body:
         if isinstance(node, ast.FunctionDef):
-            a = node.args
-            pos = a.posonlyargs + a.args
-            defaults: list[object] = [inspect.Parameter.empty] * (len(pos) - len(a.defaults)) + [
-                ast.literal_eval(d) for d in a.defaults
-            ]
-            params = [(p.arg, "POSITIONAL_ONLY" if p in a.posonlyargs else "POSITIONAL_OR_KEYWORD", d)
-                      for p, d in zip(pos, defaults)]
-            if a.vararg:
-                params.append((a.vararg.arg, "VAR_POSITIONAL", inspect.Parameter.empty))
-            for p, d in zip(a.kwonlyargs, a.kw_defaults):
-                params.append((p.arg, "KEYWORD_ONLY", inspect.Parameter.empty if d is None else ast.literal_eval(d)))
-            if a.kwarg:
-                params.append((a.kwarg.arg, "VAR_KEYWORD", inspect.Parameter.empty))
-            funcs[node.name] = params
+            funcs[node.name] = _params(node.args)
+        elif isinstance(node, ast.ClassDef):
+            members: dict[str, object] = {}
+            for m in node.body:
+                if isinstance(m, ast.FunctionDef):
+                    prop = any(isinstance(d, ast.Name) and d.id == "property" for d in m.decorator_list)
+                    members[m.name] = "property" if prop else _params(m.args, drop_first=True)
+            classes[node.name] = members
         elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
             name = node.target.id
             if not name.startswith("_") or name.startswith("__"):
                 consts[name] = ast.unparse(node.annotation)
         elif isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
             all_ = list(ast.literal_eval(node.value))
-    return funcs, consts, all_
+    return funcs, consts, classes, all_
 
 
-def _runtime_api() -> tuple[dict[str, list[tuple[str, str, object]]], dict[str, type]]:
-    funcs, consts = {}, {}
+def _signature(obj) -> list[tuple[str, str, object]]:
+    return [(p.name, p.kind.name, p.default) for p in inspect.signature(obj).parameters.values()]
+
+
+def _runtime_api():
+    funcs, consts, classes = {}, {}, {}
     for name in dir(_core):
         obj = getattr(_core, name)
         if name.startswith("__") and name != "__version__":
             continue
-        if callable(obj):
-            sig = inspect.signature(obj)
-            funcs[name] = [(p.name, p.kind.name, p.default) for p in sig.parameters.values()]
+        if isinstance(obj, type):
+            members: dict[str, object] = {}
+            for m, attr in vars(obj).items():
+                if m.startswith("_"):
+                    continue
+                members[m] = "property" if inspect.isdatadescriptor(attr) else [
+                    p for p in _signature(getattr(obj, m)) if p[0] != "self"
+                ]
+            if "__new__" in vars(obj) and getattr(obj, "__text_signature__", None):
+                members["__new__"] = _signature(obj)
+            classes[name] = members
+        elif callable(obj):
+            funcs[name] = _signature(obj)
         else:
             consts[name] = type(obj)
-    return funcs, consts
+    return funcs, consts, classes
 
 
 def stub_drift(source: str | None = None) -> list[str]:
     """Differences between the stub (or ``source``) and the built extension; [] when in step."""
-    s_funcs, s_consts, s_all = _stub_api(_stub_tree(source))
-    r_funcs, r_consts = _runtime_api()
+    s_funcs, s_consts, s_classes, s_all = _stub_api(_stub_tree(source))
+    r_funcs, r_consts, r_classes = _runtime_api()
     problems = []
     for name in sorted(set(r_funcs) - set(s_funcs)):
         problems.append(f"function {name} is in the module but not in the stub")
@@ -86,6 +112,11 @@ def stub_drift(source: str | None = None) -> list[str]:
     for name in sorted(set(s_funcs) & set(r_funcs)):
         if s_funcs[name] != r_funcs[name]:
             problems.append(f"{name}: stub {s_funcs[name]} != module {r_funcs[name]}")
+    for name in sorted(set(r_classes) ^ set(s_classes)):
+        problems.append(f"class {name} is in only one of stub and module")
+    for name in sorted(set(r_classes) & set(s_classes)):
+        if s_classes[name] != r_classes[name]:
+            problems.append(f"class {name}: stub {s_classes[name]} != module {r_classes[name]}")
     for name in sorted(set(r_consts) ^ set(s_consts)):
         problems.append(f"constant {name} is in only one of stub and module")
     for name in sorted(set(r_consts) & set(s_consts)):
@@ -105,11 +136,13 @@ def test_stub_matches_the_extension():
 @pytest.mark.parametrize(
     "old, new",
     [
-        ("def predict(model: _ModelSpec, at: _F64, input: _InputSpec)", "def predict(model: _ModelSpec, t: _F64, input: _InputSpec)"),
+        ("    def predict(self, at: _F64, input: _InputSpec)", "    def predict(self, t: _F64, input: _InputSpec)"),
         ("    max_iter: int | None = None,\n", "    max_iter: int | None = 5,\n"),
         ("    max_iter: int | None = None,\n", ""),
         ("DENSE_MAX_SAMPLES: Final[int]", "DENSE_MAX_SAMPLES: Final[float]"),
-        ("def dc_gain(model: _ModelSpec)", "def dc_gain_at_zero(model: _ModelSpec)"),
+        ("    def dc_gain(self)", "    def dc_gain_at_zero(self)"),
+        ("    @property\n    def best(self) -> OrderFit: ...\n", ""),
+        ("@final\nclass AtBound:", "@final\nclass AtBounds:"),
     ],
 )
 def test_the_check_catches_drift(old, new):

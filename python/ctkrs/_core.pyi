@@ -1,16 +1,18 @@
-"""Type stubs of the Rust extension ``ctkrs._core`` (rust/python/api.rs).
+"""Type stubs of the Rust extension ``ctkrs._core`` (rust/python/api.rs, rust/python/types.rs).
 
 The extension is the numerical core behind :mod:`ctkrs`; its functions take
 validated arguments from the Python layer (``ctkrs._validate``): float64
-numpy arrays (not lists), inputs as ``(kind, times, weights)`` tuples with
-kind ``"step"`` (superposed steps, eq. 16, of heights ``weights`` at
-``times``) or ``"impulse"``, and a fitted model as the tuple
-``(t, c, input, order, lam, beta)``. Errors are raised as the
-:mod:`ctkrs.errors` classes. tests/test_stubs.py keeps this file in step with
-the built module (names, parameters, defaults, constants).
+numpy arrays (not lists) and inputs as their ``(kind, times, weights)``
+components (``Input.components()``: kind ``"step"``, superposed steps of eq. 16
+of heights ``weights`` at ``times``, or ``"impulse"``). Results come back as
+frozen classes: :class:`Fit` (with its :class:`OrderFit` and :class:`AtBound`)
+and the :class:`CoreModel` that computes every response. Errors are raised as
+the :mod:`ctkrs.errors` classes, a panic as ``InternalError``.
+tests/test_stubs.py keeps this file in step with the built module (names,
+parameters, defaults, constants, class members).
 """
 
-from typing import Any, Final, NoReturn, Sequence
+from typing import Final, Literal, NoReturn, Sequence, final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,12 +22,12 @@ __all__ = [
     "neg_log_likelihood",
     "profiled_cost",
     "fit",
-    "predict",
-    "impulse_response",
-    "frequency_response",
-    "dc_gain",
     "least_l1",
     "_raise_error",
+    "AtBound",
+    "OrderFit",
+    "Fit",
+    "CoreModel",
     "L1_MAX_SAMPLES",
     "DENSE_MAX_SAMPLES",
     "AUTO_DENSE_BELOW",
@@ -35,9 +37,9 @@ __all__ = [
 
 _F64 = NDArray[np.float64]
 #: ``(kind, times, weights)``: kind "step" (steps of height weights[k] at times[k]) or "impulse".
-_InputSpec = tuple[str, Sequence[float], Sequence[float]]
-#: ``(t, c, input, order, lam, beta)``: sample times, coefficients c of eq. 5, input, kernel order q, lambda, beta.
-_ModelSpec = tuple[_F64, _F64, _InputSpec, int, float, float]
+_InputSpec = tuple[Literal["step", "impulse"], Sequence[float], Sequence[float]]
+#: The likelihood paths (``"auto"`` picks one for the record).
+_Method = Literal["auto", "dense", "structured"]
 
 __version__: Final[str]
 """Version of the compiled core (the crate version)."""
@@ -61,13 +63,13 @@ def cross_kernel(
     eq. 6 with the stable-spline kernel of eq. 9); ``t2 = t1, input2 = input1`` gives O of eq. 5."""
 
 def neg_log_likelihood(
-    t: _F64, y: _F64, input: _InputSpec, order: int, lam: float, beta: float, tau: float, method: str
+    t: _F64, y: _F64, input: _InputSpec, order: int, lam: float, beta: float, tau: float, method: _Method
 ) -> float:
     """Negative log marginal likelihood y' (O + tau I)^-1 y + log det(O + tau I) (eq. 7), not profiled.
     ``method``: "dense", "structured" or "auto"."""
 
 def profiled_cost(
-    t: _F64, y: _F64, input: _InputSpec, order: int, beta: float, r: float, method: str
+    t: _F64, y: _F64, input: _InputSpec, order: int, beta: float, r: float, method: _Method
 ) -> tuple[float, tuple[float, float]]:
     """The cost of eq. 7 with lambda profiled out, at (beta, r), r = rho / mean(diag O1), and its
     gradient in (ln beta, ln r)."""
@@ -77,36 +79,13 @@ def fit(
     y: _F64,
     input: _InputSpec,
     orders: Sequence[int],
-    method: str,
+    method: _Method,
     beta_bounds: tuple[float, float] | None = None,
     r_bounds: tuple[float, float] | None = None,
-    grid: tuple[int, int] | None = None,
-    starts: int | None = None,
     max_iter: int | None = None,
-) -> dict[str, Any]:
+) -> Fit:
     """Hyperparameter search (eq. 7 minimised over beta and tau/lambda for each kernel order q of
-    eqs. 9-10) and the coefficients c* = (O + tau I)^-1 y solving eq. 5.
-
-    Returns a dict with ``order``, ``lam``, ``beta``, ``tau``, ``rho``,
-    ``neg_log_likelihood``, ``beta_bounds``, ``r_bounds``, ``method``,
-    ``per_order`` (one dict per q: ``order``, ``beta``, ``r``,
-    ``neg_log_likelihood``, ``converged``, ``iterations``, ``evaluations``,
-    ``grad_norm``, ``at_bound``) and the arrays ``c``, ``t``, ``y`` (sorted
-    samples after the input starts)."""
-
-def predict(model: _ModelSpec, at: _F64, input: _InputSpec) -> NDArray[np.float64]:
-    """Posterior-mean output at times ``at`` for ``input``: the convolution of the estimate of
-    eq. 4 with that input, O(at, t) c."""
-
-def impulse_response(model: _ModelSpec, at: _F64) -> NDArray[np.float64]:
-    """The estimated impulse response g_hat(t) of eq. 4a at times ``at``."""
-
-def frequency_response(model: _ModelSpec, omega: _F64) -> NDArray[np.complex128]:
-    """The exact transfer function G_hat(j omega) of eq. 19 (Proposition 3), omega in rad per
-    time unit, without rational approximation."""
-
-def dc_gain(model: _ModelSpec) -> float:
-    """G_hat(0) of eq. 19: the steady-state output change per unit input change."""
+    eqs. 9-10) and the coefficients c* = (O + tau I)^-1 y solving eq. 5."""
 
 def least_l1(
     t: _F64, y: _F64, input: _InputSpec, order: int, lam: float, beta: float, tau: float
@@ -117,3 +96,103 @@ def least_l1(
 
 def _raise_error(variant: str) -> NoReturn:
     """Raise the Python exception mapped to a core error variant (for the error-mapping test)."""
+
+@final
+class AtBound:
+    """Which search bounds the optimum of one kernel order touches."""
+
+    @property
+    def beta_lower(self) -> bool: ...
+    @property
+    def beta_upper(self) -> bool: ...
+    @property
+    def r_lower(self) -> bool: ...
+    @property
+    def r_upper(self) -> bool: ...
+
+@final
+class OrderFit:
+    """The optimum of the profiled likelihood for one kernel order q."""
+
+    @property
+    def order(self) -> int: ...
+    @property
+    def beta(self) -> float: ...
+    @property
+    def r(self) -> float:
+        """r = rho / mean(diag O1) at the optimum (the scale-free noise ratio)."""
+    @property
+    def neg_log_likelihood(self) -> float: ...
+    @property
+    def converged(self) -> bool: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def evaluations(self) -> int: ...
+    @property
+    def grad_norm(self) -> float: ...
+    @property
+    def at_bound(self) -> AtBound: ...
+
+@final
+class Fit:
+    """The identified hyperparameters of the best order, the search per order, the samples used
+    (sorted, after the input starts, baseline removed) and the model they define."""
+
+    @property
+    def order(self) -> int: ...
+    @property
+    def lam(self) -> float: ...
+    @property
+    def beta(self) -> float: ...
+    @property
+    def tau(self) -> float: ...
+    @property
+    def rho(self) -> float: ...
+    @property
+    def neg_log_likelihood(self) -> float: ...
+    @property
+    def beta_bounds(self) -> tuple[float, float]: ...
+    @property
+    def r_bounds(self) -> tuple[float, float]: ...
+    @property
+    def method(self) -> Literal["dense", "structured"]: ...
+    @property
+    def per_order(self) -> list[OrderFit]: ...
+    @property
+    def best(self) -> OrderFit: ...
+    @property
+    def t(self) -> _F64: ...
+    @property
+    def y(self) -> _F64: ...
+    @property
+    def c(self) -> _F64: ...
+    @property
+    def model(self) -> CoreModel: ...
+
+@final
+class CoreModel:
+    """An identified model (kernel order, lambda, beta, sample times, input, c of eq. 5): every
+    response of :class:`ctkrs.KernelModel` is one of its methods."""
+
+    def __new__(cls, t: _F64, c: _F64, input: _InputSpec, order: int, lam: float, beta: float) -> CoreModel: ...
+    @property
+    def order(self) -> int: ...
+    @property
+    def lam(self) -> float: ...
+    @property
+    def beta(self) -> float: ...
+    def predict(self, at: _F64, input: _InputSpec) -> _F64:
+        """Posterior-mean output at times ``at`` for ``input``: the convolution of the estimate of
+        eq. 4 with that input, O(at, t) c."""
+    def impulse_response(self, at: _F64) -> _F64:
+        """The estimated impulse response g_hat(t) of eq. 4a at times ``at``."""
+    def step_response(self, at: _F64) -> _F64:
+        """The response to a unit step at t = 0."""
+    def frequency_response(self, omega: _F64) -> NDArray[np.complex128]:
+        """The exact transfer function G_hat(j omega) of eq. 19 (Proposition 3), omega in rad per
+        time unit, without rational approximation."""
+    def dc_gain(self) -> float:
+        """G_hat(0) of eq. 19: the steady-state output change per unit input change."""
+    def tail(self) -> tuple[_F64, _F64]:
+        """(coef, rate) with g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag."""

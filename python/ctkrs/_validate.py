@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .inputs import Impulse, Input, PiecewiseConstant, Step
+from .inputs import Components, Impulse, Input, PiecewiseConstant, Step
 
 
 def array1(name: str, x: Any, *, allow_empty: bool = False) -> np.ndarray:
@@ -39,14 +39,9 @@ def samples(t: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
     return t, y
 
 
-def input_spec(u: Any) -> tuple[str, list[float], list[float]]:
-    """The (kind, times, weights) tuple the Rust core takes."""
-    if isinstance(u, Impulse):
-        return ("impulse", [u.time], [u.area])
-    if isinstance(u, (Step, PiecewiseConstant)):
-        steps = u.steps()
-        return ("step", [s[0] for s in steps], [s[1] for s in steps])
-    raise InputError(f"input must be ctkrs.Step, ctkrs.Impulse or ctkrs.PiecewiseConstant, got {type(u).__name__}")
+def input_spec(u: Any) -> "Components":
+    """The (kind, times, weights) components the Rust core takes (owned by the input)."""
+    return as_input(u).components()
 
 
 def orders(x: Any) -> list[int]:
@@ -89,5 +84,7 @@ def positive(name: str, x: Any) -> float:
 
 
 def as_input(u: Any) -> Input:
-    input_spec(u)
+    """``u`` itself if it is a ctkrs input, else InputError."""
+    if not isinstance(u, (Step, Impulse, PiecewiseConstant)):
+        raise InputError(f"input must be ctkrs.Step, ctkrs.Impulse or ctkrs.PiecewiseConstant, got {type(u).__name__}")
     return u

@@ -2,7 +2,8 @@
 
 Every error ctkrs raises on purpose is a :class:`CtkrsError`. The Rust core's
 error variants are mapped onto these classes in one place
-(``rust/python/errors.rs``); nothing panics across the FFI boundary.
+(``rust/python/errors.rs``); a panic in the core arrives as :class:`InternalError`,
+which is not a CtkrsError.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ __all__ = [
     "ConvergenceWarning",
     "BoundWarning",
     "ModelFileError",
+    "InternalError",
 ]
 
 
@@ -41,6 +43,13 @@ class TooLargeError(InputError):
 
 class ModelFileError(CtkrsError, OSError):
     """A saved model is truncated, corrupted, foreign or from a future format."""
+
+
+class InternalError(RuntimeError):
+    """A bug in ctkrs (a panic caught at the Rust boundary): please report it.
+
+    Deliberately not a :class:`CtkrsError`, so code that handles the user's data errors
+    (``identify_many(errors="return")`` among it) never mistakes a bug for one."""
 
 
 class ConvergenceWarning(UserWarning):

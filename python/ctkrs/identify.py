@@ -139,14 +139,11 @@ def identify(
     if progress:
         from tqdm.auto import tqdm
 
-        fits = []
-        for q in tqdm(qs, desc="ctkrs identify", unit="order"):
-            fits.append(_core.fit(t, yb, spec, [q], meth, **kw))
-        result = min(fits, key=lambda f: f["neg_log_likelihood"])
-        result["per_order"] = [f["per_order"][0] for f in fits]
+        fits = [_core.fit(t, yb, spec, [q], meth, **kw) for q in tqdm(qs, desc="ctkrs identify", unit="order")]
+        best = min(fits, key=lambda f: f.neg_log_likelihood)
+        model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits])
     else:
-        result = _core.fit(t, yb, spec, qs, meth, **kw)
-    model = KernelModel._from_fit(result, input=u, baseline=base)
+        model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, **kw), input=u, baseline=base)
     _warn(model)
     return model
 

@@ -1,20 +1,28 @@
 """Input signals with closed-form output kernels (method.md section 2).
 
-Each input is an immutable value object. The Rust core receives it as a list
-of steps ``(time, delta)`` (Step, PiecewiseConstant) or one impulse.
+Each input is an immutable value object and owns its component form
+(:meth:`components`): the ``(kind, times, weights)`` superposition of unit steps
+or impulses the Rust core takes (docs/method.md section 2).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any, Literal, Union
 
 import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Step", "Impulse", "PiecewiseConstant", "Input", "input_from_dict"]
+__all__ = ["Step", "Impulse", "PiecewiseConstant", "Input", "Components", "input_from_dict"]
+
+#: ``(kind, times, weights)``: u(t) = sum_k weights[k] e(t - times[k]), e a unit step or a Dirac impulse.
+Components = tuple[Literal["step", "impulse"], list[float], list[float]]
+
+
+def _step_components(steps: tuple[tuple[float, float], ...]) -> Components:
+    return ("step", [s[0] for s in steps], [s[1] for s in steps])
 
 
 def _finite(name: str, value: Any) -> float:
@@ -50,6 +58,10 @@ class Step:
         """The input as superposed steps ``(time, delta)``."""
         return ((self.time, self.amplitude),)
 
+    def components(self) -> Components:
+        """The superposition the Rust core takes: one step."""
+        return _step_components(self.steps())
+
     def to_dict(self) -> dict[str, Any]:
         return {"type": "step", "time": self.time, "amplitude": self.amplitude}
 
@@ -71,6 +83,10 @@ class Impulse:
     @property
     def start(self) -> float:
         return self.time
+
+    def components(self) -> Components:
+        """The superposition the Rust core takes: one impulse."""
+        return ("impulse", [self.time], [self.area])
 
     def to_dict(self) -> dict[str, Any]:
         return {"type": "impulse", "time": self.time, "area": self.area}
@@ -114,6 +130,10 @@ class PiecewiseConstant:
         return tuple(
             (t, levels[k + 1] - levels[k]) for k, t in enumerate(self.times) if levels[k + 1] != levels[k]
         )
+
+    def components(self) -> Components:
+        """The superposition the Rust core takes: one step per level change."""
+        return _step_components(self.steps())
 
     def __call__(self, t: Any) -> np.ndarray:
         """Evaluate u(t)."""

@@ -6,7 +6,7 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
@@ -29,6 +29,32 @@ def _frozen(a: Any) -> np.ndarray:
     out = np.array(a, dtype=float)
     out.setflags(write=False)
     return out
+
+
+_BOUND_NAMES = ("beta_lower", "beta_upper", "r_lower", "r_upper")
+
+
+def _at_bound(b: "_core.AtBound") -> dict[str, bool]:
+    return {name: bool(getattr(b, name)) for name in _BOUND_NAMES}
+
+
+def _order_dict(o: "_core.OrderFit") -> dict[str, Any]:
+    """One order's search result as the JSON-safe mapping :attr:`KernelModel.per_order` holds."""
+
+    def json_safe(x: float) -> float | None:
+        return x if math.isfinite(x) else None
+
+    return {
+        "order": int(o.order),
+        "beta": json_safe(o.beta),
+        "r": json_safe(o.r),
+        "neg_log_likelihood": json_safe(o.neg_log_likelihood),
+        "converged": bool(o.converged),
+        "iterations": int(o.iterations),
+        "evaluations": int(o.evaluations),
+        "grad_norm": json_safe(o.grad_norm),
+        "at_bound": _at_bound(o.at_bound),
+    }
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,34 +87,38 @@ class KernelModel:
     c: np.ndarray = field(repr=False)
     """c* = (O + tau I)^-1 y (eq. 5)."""
 
-    @classmethod
-    def _from_fit(cls, f: Mapping[str, Any], *, input: Input, baseline: float) -> "KernelModel":
-        best = next(o for o in f["per_order"] if o["order"] == f["order"])
-        names = ("beta_lower", "beta_upper", "r_lower", "r_upper")
-        def json_safe(x: Any) -> Any:
-            return None if isinstance(x, float) and not math.isfinite(x) else x
+    _core_model: "_core.CoreModel" = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
+    """The Rust model every response is computed by: built once, here or by ``_core.fit``."""
 
-        per_order = tuple(
-            {**{k: json_safe(x) for k, x in o.items()}, "at_bound": dict(zip(names, (bool(x) for x in o["at_bound"])))}
-            for o in f["per_order"]
-        )
+    def __post_init__(self) -> None:
+        if self._core_model is None:
+            core = _core.CoreModel(self.t, self.c, self.input.components(), self.order, self.lam, self.beta)
+            object.__setattr__(self, "_core_model", core)
+
+    @classmethod
+    def _from_fit(
+        cls, f: "_core.Fit", *, input: Input, baseline: float, per_order: "Sequence[_core.OrderFit] | None" = None
+    ) -> "KernelModel":
+        """The model of a core fit; ``per_order`` replaces ``f.per_order`` (orders fitted one at a time)."""
+        orders = tuple(f.per_order if per_order is None else per_order)
         return cls(
-            order=int(f["order"]),
-            lam=float(f["lam"]),
-            beta=float(f["beta"]),
-            tau=float(f["tau"]),
-            neg_log_likelihood=float(f["neg_log_likelihood"]),
+            order=int(f.order),
+            lam=float(f.lam),
+            beta=float(f.beta),
+            tau=float(f.tau),
+            neg_log_likelihood=float(f.neg_log_likelihood),
             baseline=float(baseline),
             input=input,
-            method=str(f["method"]),
-            beta_bounds=tuple(map(float, f["beta_bounds"])),  # type: ignore[arg-type]
-            r_bounds=tuple(map(float, f["r_bounds"])),  # type: ignore[arg-type]
-            converged=bool(best["converged"]),
-            at_bound=dict(zip(names, (bool(x) for x in best["at_bound"]))),
-            per_order=per_order,
-            t=_frozen(f["t"]),
-            y=_frozen(f["y"]),
-            c=_frozen(f["c"]),
+            method=str(f.method),
+            beta_bounds=tuple(map(float, f.beta_bounds)),  # type: ignore[arg-type]
+            r_bounds=tuple(map(float, f.r_bounds)),  # type: ignore[arg-type]
+            converged=bool(f.best.converged),
+            at_bound=_at_bound(f.best.at_bound),
+            per_order=tuple(_order_dict(o) for o in orders),
+            t=_frozen(f.t),
+            y=_frozen(f.y),
+            c=_frozen(f.c),
+            _core_model=f.model,
         )
 
     # -- responses -------------------------------------------------------------------------
@@ -98,30 +128,24 @@ class KernelModel:
         """Number of samples used (those after the input starts)."""
         return int(self.t.size)
 
-    def _spec(self, c: np.ndarray | None = None) -> tuple[Any, ...]:
-        coef = self.c if c is None else c
-        return (self.t, coef, v.input_spec(self.input), self.order, self.lam, self.beta)
-
     def predict(self, t: Any, input: Input | None = None) -> np.ndarray:
         """Predicted output at times ``t`` (baseline included) for ``input``
-        (default: the identification input): y_hat(t') = O(t', t) c (method.md section 4)."""
+        (default: the identification input): y_hat(t') = O(t', t) c (docs/method.md section 4)."""
         t = v.array1("t", t, allow_empty=True)
         u = self.input if input is None else v.as_input(input)
-        return self.baseline + _core.predict(self._spec(), t, v.input_spec(u))
+        return self.baseline + self._core_model.predict(t, u.components())
 
     def impulse_response(self, t: Any) -> np.ndarray:
-        """Estimated impulse response g_hat(t) (method.md section 4)."""
-        return _core.impulse_response(self._spec(), v.array1("t", t, allow_empty=True))
+        """Estimated impulse response g_hat(t) (docs/method.md section 4)."""
+        return self._core_model.impulse_response(v.array1("t", t, allow_empty=True))
 
     def step_response(self, t: Any) -> np.ndarray:
         """Response to a unit step at t = 0, without baseline."""
-        from .inputs import Step
-
-        return _core.predict(self._spec(), v.array1("t", t, allow_empty=True), v.input_spec(Step(0.0, 1.0)))
+        return self._core_model.step_response(v.array1("t", t, allow_empty=True))
 
     def frequency_response(self, omega: Any) -> np.ndarray:
         """Exact G(j omega), omega in rad/s (eq. 19, no rational approximation)."""
-        return _core.frequency_response(self._spec(), v.array1("omega", omega, allow_empty=True))
+        return self._core_model.frequency_response(v.array1("omega", omega, allow_empty=True))
 
     def rational_model(self, pade_order: int = 25, coefficients: str = "l2") -> Any:
         """The stable rational model of eq. 19 (Proposition 3, Pade of the delay sum by Theorem 2,
@@ -133,13 +157,16 @@ class KernelModel:
         from .inputs import Impulse
 
         c = self.coefficients(coefficients)
+        core = self._core_model if c is self.c else _core.CoreModel(
+            self.t, c, self.input.components(), self.order, self.lam, self.beta
+        )
         u = self.input
         kw: dict[str, Any] = (
             {"impulse": (u.time, u.area)} if isinstance(u, Impulse) else {"steps": list(u.steps())}
         )
         return rational_model(
             c, self.t, lam=self.lam, beta=self.beta, order=self.order, pade_order=pade_order,
-            exact=lambda w: _core.frequency_response(self._spec(c), np.asarray(w, dtype=float)), **kw,
+            exact=lambda w: core.frequency_response(np.asarray(w, dtype=float)), **kw,
         )
 
     def transfer_function(
@@ -170,7 +197,7 @@ class KernelModel:
         if norm != "l1":
             raise InputError(f"norm must be 'l2' or 'l1', got {norm!r}")
         c, _rank, _residual, _status = _core.least_l1(
-            self.t, self.y, v.input_spec(self.input), self.order, self.lam, self.beta, self.tau
+            self.t, self.y, self.input.components(), self.order, self.lam, self.beta, self.tau
         )
         c.setflags(write=False)
         return c
@@ -178,7 +205,7 @@ class KernelModel:
     @property
     def dc_gain(self) -> float:
         """G(0): steady-state output change per unit input change."""
-        return float(_core.dc_gain(self._spec()))
+        return float(self._core_model.dc_gain())
 
     @property
     def fitted(self) -> np.ndarray:

@@ -1,22 +1,23 @@
 //! Thin wrappers: convert, release the GIL (`py.detach`), call the core, map errors.
+//! Results cross as frozen `#[pyclass]` values (types.rs), never as dicts or tuples.
 
-use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 
 use super::convert::{excitation, vec1, InputSpec};
 use super::errors::{panic_to_pyerr, to_pyerr};
+use super::types::{AtBound, CoreModel, Fit, OrderFit};
 use crate::error::Result;
 use crate::kernel::StableSpline;
 use crate::likelihood::{self, profiled, Method, Noise};
 use crate::okernel::cross_matrix;
 use crate::optimize::{self, Options};
-use crate::record::{check_samples, Record};
-use crate::response::Model;
+use crate::record::{check_finite, Record};
 use crate::scalar::{Dual, Real};
 
-/// Run `f` without the GIL; errors and panics become `ctkrs.errors` exceptions.
-fn run<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T> + Send) -> PyResult<T> {
+/// Run `f` without the GIL; errors become `ctkrs.errors` exceptions and panics
+/// `ctkrs.errors.InternalError` (a bug, never a user's data error).
+pub(super) fn run<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T> + Send) -> PyResult<T> {
     match py.detach(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f))) {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => Err(to_pyerr(py, e)),
@@ -24,7 +25,7 @@ fn run<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T> + Send) -> PyResul
     }
 }
 
-/// Cross kernel matrix lam * Cov(y1(t1_i), y2(t2_j)) (method.md section 2); t2 = t1, input2 = input1 gives O.
+/// Cross kernel matrix lam * Cov(y1(t1_i), y2(t2_j)) (docs/method.md section 2); t2 = t1, input2 = input1 gives O.
 #[pyfunction]
 #[pyo3(signature = (t1, input1, t2, input2, order, lam, beta))]
 fn cross_kernel<'py>(
@@ -39,8 +40,8 @@ fn cross_kernel<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (t1, t2) = (vec1(&t1), vec1(&t2));
     let m = run(py, || {
-        crate::record::check_finite("t1", &t1)?;
-        crate::record::check_finite("t2", &t2)?;
+        check_finite("t1", &t1)?;
+        check_finite("t2", &t2)?;
         let (e1, e2) = (excitation(input1)?, excitation(input2)?);
         let k = StableSpline::new(order, beta)?;
         let m = cross_matrix(&k, &e1, &t1, &e2, &t2);
@@ -50,13 +51,13 @@ fn cross_kernel<'py>(
 }
 
 fn record(t: Vec<f64>, y: Vec<f64>, input: InputSpec) -> Result<Record> {
-    check_samples(&t, &y)?;
     Record::new(&t, &y, excitation(input)?)
 }
 
 /// Negative log marginal likelihood, eq. 7 (not profiled).
 #[pyfunction]
 #[pyo3(signature = (t, y, input, order, lam, beta, tau, method))]
+#[allow(clippy::too_many_arguments)]
 fn neg_log_likelihood(
     py: Python<'_>,
     t: PyReadonlyArray1<'_, f64>,
@@ -79,6 +80,7 @@ fn neg_log_likelihood(
 /// Profiled cost l_p(beta, r) and its gradient in (ln beta, ln r), r = rho / scale(O1) (likelihood::kernel_scale).
 #[pyfunction]
 #[pyo3(signature = (t, y, input, order, beta, r, method))]
+#[allow(clippy::too_many_arguments)]
 fn profiled_cost(
     py: Python<'_>,
     t: PyReadonlyArray1<'_, f64>,
@@ -100,23 +102,21 @@ fn profiled_cost(
     })
 }
 
-/// Identify (q, lam, beta, tau) and c (method.md section 3); returns a dict.
+/// Identify (q, lam, beta, tau) and c (docs/method.md section 3).
 #[pyfunction]
-#[pyo3(signature = (t, y, input, orders, method, beta_bounds=None, r_bounds=None, grid=None, starts=None, max_iter=None))]
+#[pyo3(signature = (t, y, input, orders, method, beta_bounds=None, r_bounds=None, max_iter=None))]
 #[allow(clippy::too_many_arguments)]
-fn fit<'py>(
-    py: Python<'py>,
-    t: PyReadonlyArray1<'py, f64>,
-    y: PyReadonlyArray1<'py, f64>,
+fn fit(
+    py: Python<'_>,
+    t: PyReadonlyArray1<'_, f64>,
+    y: PyReadonlyArray1<'_, f64>,
     input: InputSpec,
     orders: Vec<usize>,
     method: String,
     beta_bounds: Option<(f64, f64)>,
     r_bounds: Option<(f64, f64)>,
-    grid: Option<(usize, usize)>,
-    starts: Option<usize>,
     max_iter: Option<usize>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<Fit> {
     let (t, y) = (vec1(&t), vec1(&y));
     let (rec, fit) = run(py, || {
         let rec = record(t, y, input)?;
@@ -125,111 +125,17 @@ fn fit<'py>(
         if let Some(r) = r_bounds {
             opts.r_bounds = r;
         }
-        if let Some(g) = grid {
-            opts.grid = g;
-        }
-        if let Some(s) = starts {
-            opts.starts = s;
-        }
         if let Some(m) = max_iter {
             opts.max_iter = m;
         }
         let fit = optimize::fit(&rec, &opts)?;
         Ok((rec, fit))
     })?;
-    let d = PyDict::new(py);
-    d.set_item("order", fit.q)?;
-    d.set_item("lam", fit.lam)?;
-    d.set_item("beta", fit.beta)?;
-    d.set_item("tau", fit.tau)?;
-    d.set_item("rho", fit.rho)?;
-    d.set_item("neg_log_likelihood", fit.neg_log_likelihood)?;
-    d.set_item("beta_bounds", fit.beta_bounds)?;
-    d.set_item("r_bounds", fit.r_bounds)?;
-    d.set_item("method", if fit.method == Method::Dense { "dense" } else { "structured" })?;
-    let per = fit
-        .per_order
-        .iter()
-        .map(|o| {
-            let od = PyDict::new(py);
-            od.set_item("order", o.q)?;
-            od.set_item("beta", o.beta)?;
-            od.set_item("r", o.r)?;
-            od.set_item("neg_log_likelihood", o.cost)?;
-            od.set_item("converged", o.converged)?;
-            od.set_item("iterations", o.iterations)?;
-            od.set_item("evaluations", o.evaluations)?;
-            od.set_item("grad_norm", o.grad_norm)?;
-            let b = &o.at_bound;
-            od.set_item("at_bound", (b.beta_lower, b.beta_upper, b.r_lower, b.r_upper))?;
-            Ok(od)
-        })
-        .collect::<PyResult<Vec<_>>>()?;
-    d.set_item("per_order", per)?;
-    d.set_item("c", fit.c.into_pyarray(py))?;
-    d.set_item("t", rec.t.into_pyarray(py))?;
-    d.set_item("y", rec.y.into_pyarray(py))?;
-    Ok(d)
+    Fit::new(py, rec, fit)
 }
 
-/// The fitted model's parameters as passed from Python.
-type ModelSpec<'py> = (PyReadonlyArray1<'py, f64>, PyReadonlyArray1<'py, f64>, InputSpec, usize, f64, f64);
-
-fn with_model<T: Send>(py: Python<'_>, spec: ModelSpec<'_>, f: impl FnOnce(&Model) -> Result<T> + Send) -> PyResult<T> {
-    let (t, c, input, order, lam, beta) = spec;
-    let (t, c) = (vec1(&t), vec1(&c));
-    run(py, || {
-        let input = excitation(input)?;
-        let model = Model::new(order, lam, beta, &t, &input, &c)?;
-        f(&model)
-    })
-}
-
-/// Posterior-mean output at times `at` for `input` (method.md section 4).
-#[pyfunction]
-fn predict<'py>(
-    py: Python<'py>,
-    model: ModelSpec<'py>,
-    at: PyReadonlyArray1<'py, f64>,
-    input: InputSpec,
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let at = vec1(&at);
-    let out = with_model(py, model, |m| m.predict(&excitation(input)?, &at))?;
-    Ok(out.into_pyarray(py))
-}
-
-/// Estimated impulse response g_hat(t).
-#[pyfunction]
-fn impulse_response<'py>(
-    py: Python<'py>,
-    model: ModelSpec<'py>,
-    at: PyReadonlyArray1<'py, f64>,
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let at = vec1(&at);
-    let out = with_model(py, model, |m| m.impulse_response(&at))?;
-    Ok(out.into_pyarray(py))
-}
-
-/// Exact frequency response G(j omega) (eq. 19, no rational approximation).
-#[pyfunction]
-fn frequency_response<'py>(
-    py: Python<'py>,
-    model: ModelSpec<'py>,
-    omega: PyReadonlyArray1<'py, f64>,
-) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
-    let omega = vec1(&omega);
-    let out = with_model(py, model, |m| m.frequency_response(&omega))?;
-    Ok(out.into_pyarray(py))
-}
-
-/// G(0).
-#[pyfunction]
-fn dc_gain(py: Python<'_>, model: ModelSpec<'_>) -> PyResult<f64> {
-    with_model(py, model, |m| m.dc_gain())
-}
-
-/// Least-L1 coefficients c (paper section 3.4): min ||c||_1 s.t. O (O + tau I) c = O y,
-/// with O = lam * O1 built densely. Returns (c, rank, constraint_residual, status).
+/// Least-L1 coefficients (paper section 3.4): min ||c||_1 s.t. O (O + tau I) c = O y.
+/// Returns (c, rank, constraint_residual, status).
 #[pyfunction]
 #[pyo3(signature = (t, y, input, order, lam, beta, tau))]
 #[allow(clippy::too_many_arguments)]
@@ -245,24 +151,8 @@ fn least_l1<'py>(
 ) -> PyResult<(Bound<'py, PyArray1<f64>>, usize, f64, String)> {
     let (t, y) = (vec1(&t), vec1(&y));
     let sol = run(py, || {
-        check_samples(&t, &y)?;
-        if t.len() > crate::l1::L1_MAX_SAMPLES {
-            return Err(crate::error::Error::TooLarge(format!(
-                "least-L1 coefficients are dense (an LP in 2n variables): {} samples exceeds the limit of {}; \
-                 use coefficients=\"l2\"",
-                t.len(),
-                crate::l1::L1_MAX_SAMPLES
-            )));
-        }
-        let e = excitation(input)?;
         let k = StableSpline::new(order, beta)?;
-        let mut o = crate::okernel::output_kernel(&k, &e, &t);
-        for j in 0..t.len() {
-            for i in 0..t.len() {
-                o[(i, j)] *= lam;
-            }
-        }
-        crate::l1::least_l1_coefficients(o.as_ref(), tau, &y)
+        crate::l1::least_l1_for_model(&k, &excitation(input)?, &t, &y, lam, tau)
     })?;
     Ok((sol.c.into_pyarray(py), sol.rank, sol.constraint_residual, sol.solver_status))
 }
@@ -288,12 +178,12 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(neg_log_likelihood, m)?)?;
     m.add_function(wrap_pyfunction!(profiled_cost, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
-    m.add_function(wrap_pyfunction!(predict, m)?)?;
-    m.add_function(wrap_pyfunction!(impulse_response, m)?)?;
-    m.add_function(wrap_pyfunction!(frequency_response, m)?)?;
-    m.add_function(wrap_pyfunction!(dc_gain, m)?)?;
     m.add_function(wrap_pyfunction!(least_l1, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
+    m.add_class::<AtBound>()?;
+    m.add_class::<OrderFit>()?;
+    m.add_class::<Fit>()?;
+    m.add_class::<CoreModel>()?;
     m.add("L1_MAX_SAMPLES", crate::l1::L1_MAX_SAMPLES)?;
     m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;

@@ -23,12 +23,18 @@ pub fn to_pyerr(py: Python<'_>, e: Error) -> PyErr {
     make().unwrap_or_else(|err| err)
 }
 
-/// A panic caught at the boundary (a bug): reported as NumericalError, never a PanicException.
+/// A panic caught at the boundary is a bug, not a data error: `ctkrs.errors.InternalError`
+/// (not a `CtkrsError`, so `identify_many(errors="return")` never reports it as a record failure).
 pub fn panic_to_pyerr(py: Python<'_>, payload: Box<dyn std::any::Any + Send>) -> PyErr {
     let msg = payload
         .downcast_ref::<&str>()
         .map(|s| s.to_string())
         .or_else(|| payload.downcast_ref::<String>().cloned())
         .unwrap_or_else(|| "unknown panic".into());
-    to_pyerr(py, Error::Numerical(format!("internal error in the ctkrs core (please report): {msg}")))
+    let text = format!("internal error in the ctkrs core (a bug; please report it): {msg}");
+    let make = || -> PyResult<PyErr> {
+        let cls = py.import("ctkrs.errors")?.getattr("InternalError")?;
+        Ok(PyErr::from_value(cls.call1((text.clone(),))?))
+    };
+    make().unwrap_or_else(|err| err)
 }

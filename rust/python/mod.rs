@@ -3,6 +3,7 @@
 mod api;
 mod convert;
 mod errors;
+mod types;
 
 use pyo3::prelude::*;
 

@@ -1,0 +1,313 @@
+//! The values that cross the boundary: frozen pyclasses built once from core results.
+
+use numpy::{Complex64, IntoPyArray, PyArray1, PyReadonlyArray1};
+use pyo3::prelude::*;
+
+use super::api::run;
+use super::convert::{excitation, vec1, InputSpec};
+use crate::input::Excitation;
+use crate::kernel::StableSpline;
+use crate::likelihood::Method;
+use crate::optimize;
+use crate::record::Record;
+use crate::response::Model;
+
+/// Which search bounds the optimum of one order touches.
+#[pyclass(frozen, skip_from_py_object, module = "ctkrs._core")]
+#[derive(Clone)]
+pub struct AtBound {
+    #[pyo3(get)]
+    beta_lower: bool,
+    #[pyo3(get)]
+    beta_upper: bool,
+    #[pyo3(get)]
+    r_lower: bool,
+    #[pyo3(get)]
+    r_upper: bool,
+}
+
+#[pymethods]
+impl AtBound {
+    fn __repr__(&self) -> String {
+        format!(
+            "AtBound(beta_lower={}, beta_upper={}, r_lower={}, r_upper={})",
+            py_bool(self.beta_lower),
+            py_bool(self.beta_upper),
+            py_bool(self.r_lower),
+            py_bool(self.r_upper)
+        )
+    }
+}
+
+fn py_bool(b: bool) -> &'static str {
+    if b {
+        "True"
+    } else {
+        "False"
+    }
+}
+
+/// The optimum for one kernel order.
+#[pyclass(frozen, skip_from_py_object, module = "ctkrs._core")]
+#[derive(Clone)]
+pub struct OrderFit {
+    #[pyo3(get)]
+    order: usize,
+    #[pyo3(get)]
+    beta: f64,
+    #[pyo3(get)]
+    r: f64,
+    #[pyo3(get)]
+    neg_log_likelihood: f64,
+    #[pyo3(get)]
+    converged: bool,
+    #[pyo3(get)]
+    iterations: usize,
+    #[pyo3(get)]
+    evaluations: usize,
+    #[pyo3(get)]
+    grad_norm: f64,
+    #[pyo3(get)]
+    at_bound: AtBound,
+}
+
+impl From<&optimize::OrderFit> for OrderFit {
+    fn from(o: &optimize::OrderFit) -> Self {
+        let b = &o.at_bound;
+        Self {
+            order: o.q,
+            beta: o.beta,
+            r: o.r,
+            neg_log_likelihood: o.cost,
+            converged: o.converged,
+            iterations: o.iterations,
+            evaluations: o.evaluations,
+            grad_norm: o.grad_norm,
+            at_bound: AtBound {
+                beta_lower: b.beta_lower,
+                beta_upper: b.beta_upper,
+                r_lower: b.r_lower,
+                r_upper: b.r_upper,
+            },
+        }
+    }
+}
+
+#[pymethods]
+impl OrderFit {
+    fn __repr__(&self) -> String {
+        format!(
+            "OrderFit(order={}, beta={:e}, r={:e}, neg_log_likelihood={}, converged={})",
+            self.order,
+            self.beta,
+            self.r,
+            self.neg_log_likelihood,
+            py_bool(self.converged)
+        )
+    }
+}
+
+/// The identified hyperparameters, the samples used and the model they define.
+#[pyclass(frozen, module = "ctkrs._core")]
+pub struct Fit {
+    #[pyo3(get)]
+    order: usize,
+    #[pyo3(get)]
+    lam: f64,
+    #[pyo3(get)]
+    beta: f64,
+    #[pyo3(get)]
+    tau: f64,
+    #[pyo3(get)]
+    rho: f64,
+    #[pyo3(get)]
+    neg_log_likelihood: f64,
+    #[pyo3(get)]
+    beta_bounds: (f64, f64),
+    #[pyo3(get)]
+    r_bounds: (f64, f64),
+    #[pyo3(get)]
+    method: &'static str,
+    #[pyo3(get)]
+    per_order: Vec<OrderFit>,
+    #[pyo3(get)]
+    best: OrderFit,
+    t: Vec<f64>,
+    y: Vec<f64>,
+    model: Py<CoreModel>,
+}
+
+fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::Dense => "dense",
+        Method::Structured => "structured",
+    }
+}
+
+impl Fit {
+    pub fn new(py: Python<'_>, rec: Record, fit: optimize::Fit) -> PyResult<Self> {
+        let best = OrderFit::from(fit.best());
+        let per_order = fit.per_order.iter().map(OrderFit::from).collect();
+        let kernel = StableSpline::new(fit.q, fit.beta).map_err(|e| super::errors::to_pyerr(py, e))?;
+        let model = CoreModel { kernel, lam: fit.lam, t: rec.t.clone(), input: rec.input, c: fit.c };
+        Ok(Self {
+            order: fit.q,
+            lam: fit.lam,
+            beta: fit.beta,
+            tau: fit.tau,
+            rho: fit.rho,
+            neg_log_likelihood: fit.neg_log_likelihood,
+            beta_bounds: fit.beta_bounds,
+            r_bounds: fit.r_bounds,
+            method: method_name(fit.method),
+            per_order,
+            best,
+            t: rec.t,
+            y: rec.y,
+            model: Py::new(py, model)?,
+        })
+    }
+}
+
+#[pymethods]
+impl Fit {
+    /// Sample times used (sorted, after the input starts).
+    #[getter]
+    fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.t.clone().into_pyarray(py)
+    }
+
+    /// Outputs at `t` (baseline removed).
+    #[getter]
+    fn y<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.y.clone().into_pyarray(py)
+    }
+
+    /// c* = (O + tau I)^-1 y (eq. 5).
+    #[getter]
+    fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.model.get().c.clone().into_pyarray(py)
+    }
+
+    /// The identified model.
+    #[getter]
+    fn model(&self, py: Python<'_>) -> Py<CoreModel> {
+        self.model.clone_ref(py)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Fit(order={}, lam={:e}, beta={:e}, tau={:e}, method={:?}, n={})",
+            self.order,
+            self.lam,
+            self.beta,
+            self.tau,
+            self.method,
+            self.t.len()
+        )
+    }
+}
+
+/// An identified model as the responses need it (eq. 4-5, 19): kernel, lam, the sample
+/// times, the input and c. Built once; every response is a method.
+#[pyclass(frozen, module = "ctkrs._core")]
+pub struct CoreModel {
+    kernel: StableSpline<f64>,
+    lam: f64,
+    t: Vec<f64>,
+    input: Excitation,
+    c: Vec<f64>,
+}
+
+impl CoreModel {
+    fn view(&self) -> Model<'_> {
+        Model { kernel: self.kernel.clone(), lam: self.lam, t: &self.t, input: &self.input, c: &self.c }
+    }
+}
+
+#[pymethods]
+impl CoreModel {
+    #[new]
+    #[pyo3(signature = (t, c, input, order, lam, beta))]
+    fn py_new(
+        py: Python<'_>,
+        t: PyReadonlyArray1<'_, f64>,
+        c: PyReadonlyArray1<'_, f64>,
+        input: InputSpec,
+        order: usize,
+        lam: f64,
+        beta: f64,
+    ) -> PyResult<Self> {
+        let (t, c) = (vec1(&t), vec1(&c));
+        run(py, || {
+            let input = excitation(input)?;
+            let kernel = Model::new(order, lam, beta, &t, &input, &c)?.kernel;
+            Ok(Self { kernel, lam, t, input, c })
+        })
+    }
+
+    /// Kernel order q.
+    #[getter]
+    fn order(&self) -> usize {
+        self.kernel.q
+    }
+
+    #[getter]
+    fn lam(&self) -> f64 {
+        self.lam
+    }
+
+    #[getter]
+    fn beta(&self) -> f64 {
+        self.kernel.beta
+    }
+
+    /// Posterior-mean output at times `at` for `input` (docs/method.md section 4).
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        at: PyReadonlyArray1<'py, f64>,
+        input: InputSpec,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let at = vec1(&at);
+        let out = run(py, || self.view().predict(&excitation(input)?, &at))?;
+        Ok(out.into_pyarray(py))
+    }
+
+    /// Estimated impulse response g_hat(t).
+    fn impulse_response<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let at = vec1(&at);
+        Ok(run(py, || self.view().impulse_response(&at))?.into_pyarray(py))
+    }
+
+    /// Response to a unit step at t = 0.
+    fn step_response<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let at = vec1(&at);
+        Ok(run(py, || self.view().step_response(&at))?.into_pyarray(py))
+    }
+
+    /// Exact G(j omega) (eq. 19, no rational approximation).
+    fn frequency_response<'py>(
+        &self,
+        py: Python<'py>,
+        omega: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
+        let omega = vec1(&omega);
+        Ok(run(py, || self.view().frequency_response(&omega))?.into_pyarray(py))
+    }
+
+    /// G(0).
+    fn dc_gain(&self, py: Python<'_>) -> PyResult<f64> {
+        run(py, || self.view().dc_gain())
+    }
+
+    /// (coef, rate): g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag.
+    fn tail<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>) {
+        let (coef, rate) = self.view().tail();
+        (coef.into_pyarray(py), rate.into_pyarray(py))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("CoreModel(order={}, lam={:e}, beta={:e}, n={})", self.kernel.q, self.lam, self.kernel.beta, self.t.len())
+    }
+}
