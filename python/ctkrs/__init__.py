@@ -19,7 +19,7 @@ from .errors import (
 )
 from .batch import identify_many
 from .identify import fit_index, identify, neg_log_likelihood
-from .inputs import Impulse, PiecewiseConstant, Step
+from .inputs import Impulse, PiecewiseConstant, Sampled, Step
 from .model import KernelModel, load
 
 __all__ = [
@@ -27,6 +27,7 @@ __all__ = [
     "Step",
     "Impulse",
     "PiecewiseConstant",
+    "Sampled",
     "identify",
     "identify_many",
     "neg_log_likelihood",

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .inputs import Components, Impulse, Input, PiecewiseConstant, Step
+from .inputs import Components, Impulse, Input, PiecewiseConstant, Sampled, Step
 
 
 def array1(name: str, x: Any, *, allow_empty: bool = False) -> np.ndarray:
@@ -85,6 +85,8 @@ def positive(name: str, x: Any) -> float:
 
 def as_input(u: Any) -> Input:
     """``u`` itself if it is a ctkrs input, else InputError."""
-    if not isinstance(u, (Step, Impulse, PiecewiseConstant)):
-        raise InputError(f"input must be ctkrs.Step, ctkrs.Impulse or ctkrs.PiecewiseConstant, got {type(u).__name__}")
+    if not isinstance(u, (Step, Impulse, PiecewiseConstant, Sampled)):
+        raise InputError(
+            f"input must be ctkrs.Step, ctkrs.Impulse, ctkrs.PiecewiseConstant or ctkrs.Sampled, got {type(u).__name__}"
+        )
     return u

@@ -17,7 +17,7 @@ import numpy as np
 from . import _core
 from . import _validate as v
 from .errors import BoundWarning, ConvergenceWarning, InputError
-from .inputs import Input, Step
+from .inputs import Input, Sampled, Step
 from .model import KernelModel
 
 __all__ = ["identify", "neg_log_likelihood", "fit_index"]
@@ -117,6 +117,8 @@ def identify(
     """
     t, y = v.samples(t, y)
     u = v.as_input(input)
+    if isinstance(u, Sampled):
+        u.check_covers(t)
     qs = v.orders(orders)
     meth = v.method(method)
     base = _baseline(t, y, u.start, baseline)

@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Step", "Impulse", "PiecewiseConstant", "Input", "Components", "input_from_dict"]
+__all__ = ["Step", "Impulse", "PiecewiseConstant", "Sampled", "Input", "Components", "input_from_dict"]
 
 #: ``(kind, times, weights)``: u(t) = sum_k weights[k] e(t - times[k]), e a unit step or a Dirac impulse.
 Components = tuple[Literal["step", "impulse"], list[float], list[float]]
@@ -146,7 +146,96 @@ class PiecewiseConstant:
         return {"type": "piecewise_constant", "times": list(self.times), "values": list(self.values), "initial": self.initial}
 
 
-Input = Union[Step, Impulse, PiecewiseConstant]
+@dataclass(frozen=True, eq=False)
+class Sampled:
+    """A logged input with its own timestamps, held between them (zero-order hold):
+    u(t) = u[k] on [t_u[k], t_u[k+1]), and u[-1] after the last sample.
+
+    The system is taken to rest at the first level u[0], which the output baseline absorbs
+    (as PiecewiseConstant's ``initial``). The timestamps may differ from the output's, but
+    they must cover its span (checked by :func:`ctkrs.identify`)."""
+
+    t_u: np.ndarray
+    u: np.ndarray
+    hold: Literal["zoh"] = "zoh"
+
+    def __post_init__(self) -> None:
+        t_u = np.array(self.t_u, dtype=float).ravel() if np.size(self.t_u) else np.zeros(0)
+        u = np.array(self.u, dtype=float).ravel() if np.size(self.u) else np.zeros(0)
+        if self.hold != "zoh":
+            raise InputError(f"Sampled hold must be 'zoh' (zero-order hold), got {self.hold!r}")
+        if t_u.shape != u.shape:
+            raise InputError(f"Sampled: {t_u.size} input timestamps but {u.size} input values; give one value per timestamp")
+        if t_u.size < 2:
+            raise InputError("Sampled needs at least 2 input samples")
+        for name, x in (("t_u", t_u), ("u", u)):
+            bad = ~np.isfinite(x)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise InputError(f"Sampled {name}[{i}] = {x[i]} is not finite; remove or interpolate the NaN/inf input samples")
+        d = np.diff(t_u)
+        if np.any(d <= 0):
+            i = int(np.flatnonzero(d <= 0)[0])
+            what = "repeated" if d[i] == 0 else "decreasing"
+            raise InputError(
+                f"Sampled input timestamps must be strictly increasing: t_u[{i + 1}] = {t_u[i + 1]} is {what} "
+                f"(after t_u[{i}] = {t_u[i]}); sort the log and drop duplicate timestamps"
+            )
+        for name, x in (("t_u", t_u), ("u", u)):
+            x.setflags(write=False)
+            object.__setattr__(self, name, x)
+        if not np.any(u[1:] != u[:-1]):
+            raise InputError("Sampled input never changes level: the output carries no information")
+
+    @property
+    def start(self) -> float:
+        """Time of the first level change (the system is at rest before it)."""
+        return float(self.t_u[1:][self.u[1:] != self.u[:-1]][0])
+
+    def steps(self) -> tuple[tuple[float, float], ...]:
+        """Level changes ``(time, delta)``."""
+        du = np.diff(self.u)
+        keep = du != 0.0
+        return tuple(zip(self.t_u[1:][keep].tolist(), du[keep].tolist()))
+
+    def components(self) -> Components:
+        """The superposition the Rust core takes: one step per level change."""
+        return _step_components(self.steps())
+
+    def __call__(self, t: Any) -> np.ndarray:
+        """Evaluate u(t) (u[0] before the first timestamp)."""
+        idx = np.searchsorted(self.t_u, np.asarray(t, dtype=float), side="right") - 1
+        return self.u[np.maximum(idx, 0)]
+
+    def check_covers(self, t: np.ndarray) -> None:
+        """InputError unless the log covers the output times ``t`` (first input sample at or before
+        the first output sample; last no more than one input interval before the last output)."""
+        if t.size == 0:
+            return
+        step = float(np.max(np.diff(self.t_u)))
+        if self.t_u[0] > t.min() or self.t_u[-1] < t.max() - step:
+            raise InputError(
+                f"the input log covers [{self.t_u[0]:g}, {self.t_u[-1]:g}] but the output is sampled on "
+                f"[{t.min():g}, {t.max():g}]: the input must be known over the whole output record "
+                "(trim the output to the logged span, or pass the complete input log)"
+            )
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, Sampled)
+            and np.array_equal(self.t_u, other.t_u)
+            and np.array_equal(self.u, other.u)
+            and self.hold == other.hold
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.t_u.tobytes(), self.u.tobytes(), self.hold))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"type": "sampled", "t_u": self.t_u.tolist(), "u": self.u.tolist(), "hold": self.hold}
+
+
+Input = Union[Step, Impulse, PiecewiseConstant, Sampled]
 
 
 def input_from_dict(d: dict[str, Any]) -> Input:
@@ -158,4 +247,6 @@ def input_from_dict(d: dict[str, Any]) -> Input:
         return Impulse(d["time"], d["area"])
     if kind == "piecewise_constant":
         return PiecewiseConstant(d["times"], d["values"], d.get("initial", 0.0))
-    raise InputError(f"unknown input type {kind!r}; expected 'step', 'impulse' or 'piecewise_constant'")
+    if kind == "sampled":
+        return Sampled(d["t_u"], d["u"], d.get("hold", "zoh"))
+    raise InputError(f"unknown input type {kind!r}; expected 'step', 'impulse', 'piecewise_constant' or 'sampled'")

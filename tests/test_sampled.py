@@ -1,0 +1,68 @@
+"""ctkrs.Sampled: a logged input with its own timestamps (issue 14, item 2)."""
+
+import numpy as np
+import pytest
+
+import ctkrs
+
+
+def test_components_are_the_level_changes():
+    u = ctkrs.Sampled([0.0, 1.0, 2.0, 3.0, 4.0], [2.0, 3.0, 3.0, 1.0, 1.5])
+    assert u.components() == ("step", [1.0, 3.0, 4.0], [1.0, -2.0, 0.5])
+    assert u.start == 1.0
+    np.testing.assert_array_equal(u(np.array([-1.0, 0.5, 1.0, 2.9, 3.0, 10.0])), [2.0, 2.0, 3.0, 3.0, 1.0, 1.5])
+
+
+def test_same_model_as_the_piecewise_constant_it_holds():
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.uniform(0, 10, 300))
+    t_u = np.linspace(-0.5, 10, 22)
+    u = rng.choice([0.0, 1.0, 2.0], t_u.size)
+    u[1] = u[0] + 1.0
+    pwc = ctkrs.PiecewiseConstant(t_u[1:], u[1:], initial=u[0])
+    y = 1 - np.exp(-t) + 0.01 * rng.standard_normal(t.size)
+    a = ctkrs.identify(t, y, ctkrs.Sampled(t_u, u), orders=(1,), baseline=None)
+    b = ctkrs.identify(t, y, pwc, orders=(1,), baseline=None)
+    assert a.neg_log_likelihood == b.neg_log_likelihood
+    np.testing.assert_array_equal(a.c, b.c)
+
+
+def test_round_trip(tmp_path):
+    rng = np.random.default_rng(1)
+    t = np.sort(rng.uniform(0, 5, 120))
+    u = ctkrs.Sampled(np.linspace(0, 5, 11), (np.arange(11) % 3).astype(float))
+    m = ctkrs.identify(t, np.tanh(t), u, orders=(1,))
+    m.save(tmp_path / "m.json")
+    back = ctkrs.load(tmp_path / "m.json")
+    assert back.input == u and back.to_dict() == m.to_dict()
+
+
+@pytest.mark.parametrize(
+    "t_u, u, match",
+    [
+        ([0.0, 1.0, 1.0], [0.0, 1.0, 2.0], "repeated"),
+        ([0.0, 2.0, 1.0], [0.0, 1.0, 2.0], "decreasing"),
+        ([0.0, np.nan, 2.0], [0.0, 1.0, 2.0], r"t_u\[1\] = nan"),
+        ([0.0, 1.0, 2.0], [0.0, np.inf, 2.0], r"u\[1\] = inf"),
+        ([0.0, 1.0], [0.0, 1.0, 2.0], "2 input timestamps but 3 input values"),
+        ([0.0, 1.0, 2.0], [1.0, 1.0, 1.0], "never changes level"),
+    ],
+)
+def test_bad_logs_are_input_errors(t_u, u, match):
+    with pytest.raises(ctkrs.InputError, match=match):
+        ctkrs.Sampled(t_u, u)
+
+
+def test_log_must_cover_the_output():
+    t = np.linspace(0.1, 10, 200)
+    late = ctkrs.Sampled(np.linspace(1.0, 10, 10), np.arange(10) % 2)
+    with pytest.raises(ctkrs.InputError, match="must be known over the whole output record"):
+        ctkrs.identify(t, np.sin(t), late)
+    short = ctkrs.Sampled(np.linspace(0.0, 5.0, 6), np.arange(6) % 2)
+    with pytest.raises(ctkrs.InputError, match="covers"):
+        ctkrs.identify(t, np.sin(t), short)
+
+
+def test_hold_other_than_zoh_is_refused():
+    with pytest.raises(ctkrs.InputError, match="zero-order hold"):
+        ctkrs.Sampled([0.0, 1.0], [0.0, 1.0], hold="foh")  # type: ignore[arg-type]
