@@ -87,8 +87,10 @@ from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
+from .diagnostics import search_notes, warn_search
 from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InputError
-from .identify import fit_index, identify
+from .identify import identify
+from .metrics import fit_index
 from .model import KernelModel
 
 __all__ = ["identify_many", "add_batch_arguments", "batch_main", "SUMMARY_COLUMNS", "SUMMARY_FILE"]
@@ -227,20 +229,11 @@ def _reissue_warnings(named: list[tuple[Any, Any]], n: int, what: str) -> None:
     models = [(name, m) for name, m in named if isinstance(m, KernelModel)]
     bound = [name for name, m in models if any(m.at_bound.values())]
     stuck = [name for name, m in models if not m.converged]
-    if bound:
-        warnings.warn(
-            f"{len(bound)} of {n} {what} have the optimum on a search bound ({_ids(what, bound)}): the record may "
-            "be too short for the slowest dynamics; see model.at_bound and pass beta_bounds to widen the search",
-            BoundWarning,
-            stacklevel=3,
-        )
-    if stuck:
-        warnings.warn(
-            f"the hyperparameter optimiser did not converge for {len(stuck)} of {n} {what} ({_ids(what, stuck)}); "
-            "the best point found is returned (model.converged is False)",
-            ConvergenceWarning,
-            stacklevel=3,
-        )
+    warn_search(
+        stuck=f"{len(stuck)} of {n} {what} ({_ids(what, stuck)})" if stuck else None,
+        bound=f"{len(bound)} of {n} {what} have the optimum on a search bound ({_ids(what, bound)})" if bound else None,
+        stacklevel=3,
+    )
 
 
 def _ids(what: str, names: list[Any], limit: int = 20) -> str:
@@ -451,12 +444,6 @@ def _connect(address: str) -> Any:
 def _row(name: str, r: Any) -> dict[str, Any]:
     if isinstance(r, BaseException):
         return {"file": name, "error": str(r)}
-    notes = []
-    hit = [k for k, on in r.at_bound.items() if on]
-    if hit:
-        notes.append(f"optimum on the search bound ({', '.join(hit)})")
-    if not r.converged:
-        notes.append("optimiser did not converge")
     return {
         "file": name,
         "order": r.order,
@@ -466,7 +453,7 @@ def _row(name: str, r: Any) -> dict[str, Any]:
         "fit_percent": _fit_percent(r),
         "dc_gain": repr(r.dc_gain),
         "error": "",
-        "warning": "; ".join(notes),
+        "warning": "; ".join(search_notes(r.at_bound, r.converged)),
     }
 
 

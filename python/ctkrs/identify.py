@@ -9,29 +9,19 @@ is kept.
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
 from . import _core
 from . import _validate as v
-from .errors import BoundWarning, ConvergenceWarning, InputError
+from .diagnostics import bound_hits, warn_search
+from .errors import InputError
 from .inputs import Input, Step
+from .metrics import fit_index
 from .model import KernelModel
 
 __all__ = ["identify", "neg_log_likelihood", "fit_index"]
-
-
-def fit_index(y_hat: Any, y: Any) -> float:
-    """FIT = 100 (1 - ||y_hat - y|| / ||y - mean(y)||) in percent (paper eq. 27)."""
-    y_hat, y = v.array1("y_hat", y_hat), v.array1("y", y)
-    if y_hat.shape != y.shape:
-        raise InputError(f"y_hat has {y_hat.size} samples but y has {y.size}")
-    spread = np.linalg.norm(y - y.mean())
-    if spread == 0:
-        raise InputError("y is constant: FIT (eq. 27) is undefined")
-    return float(100.0 * (1.0 - np.linalg.norm(y_hat - y) / spread))
 
 
 def neg_log_likelihood(
@@ -152,19 +142,10 @@ def identify(
 
 
 def _warn(model: KernelModel) -> None:
-    if not model.converged:
-        warnings.warn(
-            f"the hyperparameter optimiser did not converge for order {model.order}; the best point found is "
-            "returned (model.converged is False)",
-            ConvergenceWarning,
-            stacklevel=3,
-        )
-    hit = [name for name, on in model.at_bound.items() if on]
-    if hit:
-        warnings.warn(
-            f"the optimum sits on the search bound ({', '.join(hit)}): beta = {model.beta:.4g} in "
-            f"[{model.beta_bounds[0]:.4g}, {model.beta_bounds[1]:.4g}]. The record may be too short for the "
-            "slowest dynamics; see model.at_bound and pass beta_bounds to widen the search",
-            BoundWarning,
-            stacklevel=3,
-        )
+    hit = bound_hits(model.at_bound)
+    warn_search(
+        stuck=None if model.converged else f"order {model.order}",
+        bound=(f"the optimum sits on the search bound ({', '.join(hit)}), beta = {model.beta:.4g} in "
+               f"[{model.beta_bounds[0]:.4g}, {model.beta_bounds[1]:.4g}]") if hit else None,
+        stacklevel=3,
+    )

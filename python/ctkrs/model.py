@@ -188,7 +188,7 @@ class KernelModel:
     @property
     def fit_percent(self) -> float:
         """FIT (eq. 27) of the fitted output on the identification data, in percent."""
-        from .identify import fit_index
+        from .metrics import fit_index
 
         return fit_index(self.fitted - self.baseline, self.y)
 

@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
+from .metrics import fit_from_residual, fit_index, relative_hinf, span_and_spacing
+
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
@@ -64,16 +66,7 @@ MAX_REDUCED_STATES = 4
 
 
 def _span_and_spacing(model: "KernelModel") -> tuple[float, float]:
-    t = np.asarray(model.t, dtype=float)
-    start = float(model.input.start)
-    span = float(t.max() - start) if t.size else 1.0
-    if not (math.isfinite(span) and span > 0):
-        span = 1.0
-    ts = np.unique(np.concatenate([[start], t]))
-    d = np.diff(ts)
-    d = d[d > 0]
-    dt = float(np.median(d)) if d.size else span / 10.0
-    return span, dt
+    return span_and_spacing(model.t, [float(model.input.start)])
 
 
 def frequency_grid(model: "KernelModel", n: int = 500) -> np.ndarray:
@@ -95,11 +88,6 @@ def _response(sys: Any, omega: np.ndarray) -> np.ndarray:
     from .transfer import frequency_response
 
     return frequency_response(sys, omega)
-
-
-def _rel_hinf(g: np.ndarray, exact: np.ndarray) -> float:
-    ref = float(np.max(np.abs(exact)))
-    return float(np.max(np.abs(g - exact)) / ref) if ref > 0 else math.inf
 
 
 def _one_line(e: BaseException) -> str:
@@ -189,7 +177,7 @@ def rational_check(
             full = model.transfer_function(pade_order)
             full_order = len(full.den[0][0]) - 1
         g = _response(full, w)
-        out.update(full=full, full_order=full_order, full_response=g, full_error=_rel_hinf(g, exact))
+        out.update(full=full, full_order=full_order, full_response=g, full_error=relative_hinf(g, exact))
     except Exception as e:  # a guard: the figure and the summary must not die with the optional rational model
         return RationalCheck(omega=w, exact=exact, reduce=reduce, failure=_one_line(e))
 
@@ -208,7 +196,7 @@ def rational_check(
             rsys, rtf, rorder = reduced(int(max_states))
         gr = _response(rsys, w)
         out.update(reduced=rsys, reduced_tf=rtf, reduced_order=rorder, reduced_response=gr,
-                   reduced_error=_rel_hinf(gr, exact), reduce_note=note)
+                   reduced_error=relative_hinf(gr, exact), reduce_note=note)
     except Exception as e:  # the full model stays usable
         out["failure"] = f"reduction failed: {_one_line(e)}"
     if out.get("reduced") is not None:
@@ -230,7 +218,6 @@ def record_fit(model: "KernelModel", sys: Any) -> float | None:
     from scipy.linalg import expm
 
     from ._validate import input_spec
-    from .identify import fit_index
 
     ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
     A, B, C, D = (np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C, ss.D))
@@ -368,8 +355,7 @@ def two_pole_fit(model: "KernelModel") -> tuple[float, float, float, float]:
     sol = least_squares(resid, x0, bounds=([-np.inf, lo, lo], [np.inf, hi, hi]), x_scale="jac")
     k, t1, t2 = float(sol.x[0]), math.exp(sol.x[1]), math.exp(sol.x[2])
     t1, t2 = max(t1, t2), min(t1, t2)
-    spread = float(np.linalg.norm(s - s.mean()))
-    fit = 100.0 * (1.0 - float(np.linalg.norm(sol.fun)) / spread) if spread > 0 else float("nan")
+    fit = fit_from_residual(sol.fun, s)
     return k, t1, t2, fit
 
 
@@ -533,11 +519,6 @@ def _br(unit: str) -> str:
     return f" [{unit}]" if unit else ""
 
 
-def _fit(y_hat: np.ndarray, y: np.ndarray) -> float:
-    spread = float(np.linalg.norm(y - y.mean()))
-    return 100.0 * (1.0 - float(np.linalg.norm(y_hat - y)) / spread) if spread > 0 else float("nan")
-
-
 def _draw_input(ax: "Axes", u: "Input", t0: float, t1: float, u_unit: str, t_unit: str) -> None:
     from .inputs import PiecewiseConstant
 
@@ -623,13 +604,13 @@ def model_figure(
     ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
     ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
     if split is None:
-        fit_txt = f"FIT {_fit(y_hat[live], y_data[live]):.2f} %" if live.sum() > 1 else ""
+        fit_txt = f"FIT {fit_from_residual(y_hat[live] - y_data[live], y_data[live]):.2f} %" if live.sum() > 1 else ""
         ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
     else:
         ident = live & (t_data <= split)
         val = t_data > split
-        f_id = _fit(y_hat[ident], y_data[ident]) if ident.sum() > 1 else float("nan")
-        f_val = _fit(y_hat[val], y_data[val]) if val.sum() > 1 else float("nan")
+        f_id = fit_from_residual(y_hat[ident] - y_data[ident], y_data[ident]) if ident.sum() > 1 else float("nan")
+        f_val = fit_from_residual(y_hat[val] - y_data[val], y_data[val]) if val.sum() > 1 else float("nan")
         fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit})"
         g_id = grid <= split
         ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)

@@ -63,6 +63,7 @@ import scipy.linalg as sla
 
 from ._validate import array1, positive
 from .errors import InputError, NumericalError
+from .metrics import relative_hinf, span_and_spacing
 from .pade import PadeApproximant, _count, pade_delay_sum
 from .reduction import Reduction, balanced_reduction
 
@@ -544,9 +545,7 @@ def _hankel_fit(exact, c, t, inputs, q: int, lam: float, beta: float, impulse: b
     Returns ((ss, poles, c, k) of that candidate, the candidate builder k ->
     (poles, c, ss)), or None; ss in the real modal form of :func:`_modal_block`.
     """
-    span = float(t.max() - min(d for d, _ in inputs))
-    lags = np.unique(np.concatenate([t[t > d] - d for d, _ in inputs]))
-    spacing = float(np.median(np.diff(lags))) if lags.size > 1 else span
+    span, spacing = span_and_spacing(t, [d for d, _ in inputs])
     lo, hi = math.log10(0.01 / span), math.log10(100.0 * np.pi / spacing)
     probe = np.logspace(lo, hi, int(20 * (hi - lo)) + 1)
     mag = np.abs(np.asarray(exact(probe), dtype=complex))
@@ -603,7 +602,7 @@ def _hankel_fit(exact, c, t, inputs, q: int, lam: float, beta: float, impulse: b
         grid = _pole_grid(roots, 100)
         omega = np.concatenate([grid, dense])
         G = np.concatenate([np.asarray(exact(grid), dtype=complex), G_dense])
-        e = float(np.max(np.abs((res / (1j * omega[:, None] - roots)).sum(axis=1) - G)) / np.max(np.abs(G)))
+        e = relative_hinf((res / (1j * omega[:, None] - roots)).sum(axis=1), G)
         if best is None or e < best[0]:
             best, worse = (e, (ss, poles, coef, k)), 0
         else:
@@ -671,10 +670,9 @@ def relative_hinf_error(sys, omega, G_exact) -> float:
         raise InputError(f"omega and G_exact must be non-empty and of equal length, got {w.size} and {g.size}")
     if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
         raise InputError("omega and G_exact must be finite")
-    ref = np.max(np.abs(g))
-    if ref == 0.0:
+    if not np.any(g):
         raise InputError("G_exact is zero on the whole grid: a relative error is undefined")
-    return float(np.max(np.abs(frequency_response(sys, w) - g)) / ref)
+    return relative_hinf(frequency_response(sys, w), g)
 
 
 def _pole_grid(poles: np.ndarray, points_per_decade: int) -> np.ndarray:

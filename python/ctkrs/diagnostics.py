@@ -1,0 +1,51 @@
+"""The wording of the hyperparameter search's diagnostics (a bound hit, no convergence), in one place.
+
+:func:`ctkrs.identify` warns about one model, :func:`ctkrs.identify_many` and
+``ctkrs batch`` about many at once, and the batch summary table notes them per
+record; all of them say it with these functions.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Mapping
+
+from .errors import BoundWarning, ConvergenceWarning
+
+__all__ = ["bound_hits", "search_notes", "warn_search"]
+
+
+def bound_hits(at_bound: Mapping[str, bool]) -> list[str]:
+    """The names of the search bounds the optimum sits on (``KernelModel.at_bound``)."""
+    return [name for name, on in at_bound.items() if on]
+
+
+def search_notes(at_bound: Mapping[str, bool], converged: bool) -> list[str]:
+    """Short notes on a model's search: on a bound, not converged; [] when neither."""
+    notes = []
+    hit = bound_hits(at_bound)
+    if hit:
+        notes.append(f"optimum on the search bound ({', '.join(hit)})")
+    if not converged:
+        notes.append("optimiser did not converge")
+    return notes
+
+
+def warn_search(*, stuck: str | None = None, bound: str | None = None, stacklevel: int = 2) -> None:
+    """A :class:`ConvergenceWarning` naming what did not converge (``stuck``, e.g. "order 2"), and a
+    :class:`BoundWarning` starting with ``bound`` (what sits on a bound), with the advice that goes
+    with each; None skips one. ``stacklevel`` as in :func:`warnings.warn`, for the caller."""
+    if stuck:
+        warnings.warn(
+            f"the hyperparameter optimiser did not converge for {stuck}; the best point found is returned "
+            "(model.converged is False)",
+            ConvergenceWarning,
+            stacklevel=stacklevel + 1,
+        )
+    if bound:
+        warnings.warn(
+            f"{bound}: the record may be too short for the slowest dynamics; see model.at_bound and pass "
+            "beta_bounds to widen the search",
+            BoundWarning,
+            stacklevel=stacklevel + 1,
+        )
