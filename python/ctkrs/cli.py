@@ -31,12 +31,12 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 from .errors import CtkrsError, InputError
-from .plotting import ACCURATE_HINF
+from .analysis import ACCURATE_HINF
 
 if TYPE_CHECKING:
     from .inputs import Input
     from .model import KernelModel
-    from .plotting import RationalCheck
+    from .analysis import RationalCheck
 
 __all__ = ["main", "report", "input_from_column", "input_maker", "add_record_arguments", "parse_orders", "read_csv", "MAX_SWITCHES"]
 
@@ -173,12 +173,18 @@ def report(
 ) -> str:
     """The CLI summary of a model: :meth:`KernelModel.summary` (q, lambda, beta, tau,
     eq. 7, FIT of eq. 27, DC gain), the dominant time constants with their
-    provenance (:func:`ctkrs.plotting.dominant_time_constants`; when they come
+    provenance (:func:`ctkrs.analysis.dominant_time_constants`; when they come
     from the reduced model's poles, the two-pole step-response fit as a
     cross-check) and the reduced
     transfer function (balanced reduction, section 3.5) with its accuracy
     against the exact one (eq. 19)."""
-    from .plotting import _pct, dominant_time_constants, fit_time_constants, format_transfer_function, rational_check
+    from .analysis import (
+        dominant_time_constants,
+        fit_time_constants,
+        format_percent,
+        format_transfer_function,
+        rational_check,
+    )
 
     chk = rational_check(model) if check is None else check
     lines = [title] if title else []
@@ -187,7 +193,7 @@ def report(
     lines.append(f"  dominant time constants: {tc.describe(time_unit)}")
     if tc.source != "two-pole fit":  # the cross-check that does not depend on the rational model
         lines.append(f"  cross-check: {fit_time_constants(model).describe(time_unit)}")
-    if chk.failure == "not requested":
+    if not chk.requested:
         lines.append("  reduced transfer function: not requested (--no-rational)")
     elif chk.full_response is None or chk.reduced_tf is None:
         lines.append(f"  reduced transfer function: not available ({chk.failure})")
@@ -201,7 +207,7 @@ def report(
             verdict = f"beyond the {ACCURATE_HINF:.0%} used for the time constants"
         lines.append(
             f"  reduced transfer function ({chk.reduced_order} states, balanced residualisation, section 3.5,"
-            f" {chk.reduce_note}; relative H-inf error {_pct(chk.reduced_error)} vs the exact eq. 19: {verdict}):"
+            f" {chk.reduce_note}; relative H-inf error {format_percent(chk.reduced_error)} vs the exact eq. 19: {verdict}):"
         )
         poly, tc_form = format_transfer_function(chk.reduced_tf)
         lines.append(f"    G_r(s) = {tc_form}")
@@ -209,7 +215,7 @@ def report(
     if chk.full_response is not None:
         lines.append(
             f"  full rational model ({chk.full_label}): {chk.full_order} states,"
-            f" relative H-inf error {_pct(chk.full_error)}"
+            f" relative H-inf error {format_percent(chk.full_error)}"
         )
     return "\n".join(lines)
 
@@ -250,7 +256,8 @@ def _demo(args: argparse.Namespace) -> int:
     from . import datasets
     from .identify import identify
     from .inputs import Step
-    from .plotting import model_figure, rational_check
+    from .analysis import rational_check
+    from .plotting import model_figure
 
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise InputError(f"--out {args.out} exists and is not a folder")
@@ -277,7 +284,8 @@ def _demo(args: argparse.Namespace) -> int:
 def _identify(args: argparse.Namespace) -> int:
     from .identify import identify
     from .inputs import PiecewiseConstant, Step
-    from .plotting import model_figure, rational_check
+    from .analysis import rational_check
+    from .plotting import model_figure
 
     make_input = input_maker(args)
     orders = parse_orders(args.orders)

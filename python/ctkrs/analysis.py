@@ -1,0 +1,516 @@
+"""What the CLI summary and the figure say about a model: the rational check, record FIT, time constants, TF text.
+
+:func:`rational_check` builds the rational model (eq. 19 with the Pade
+approximant of Theorem 2, or the Hankel fit of :mod:`ctkrs.realization`) and
+its balanced reduction (section 3.5) once, and measures both against the exact
+frequency response (eq. 19) in a typed :class:`RationalCheck`;
+:func:`dominant_time_constants` turns the reduced model's poles into time
+constants only when the reduced model is accurate, and otherwise falls back on
+a least-squares two-pole fit to the estimated step response, saying which it
+did; :func:`format_transfer_function` renders a transfer function on one line.
+No figures here (:mod:`ctkrs.plotting`), no matplotlib.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .metrics import fit_from_residual, fit_index, relative_hinf, span_and_spacing
+
+if TYPE_CHECKING:
+    from .model import KernelModel
+
+__all__ = [
+    "ACCURATE_HINF",
+    "DEFAULT_REDUCE",
+    "MAX_REDUCED_STATES",
+    "WEAK_MODE",
+    "ReducedBy",
+    "RationalCheck",
+    "TimeConstants",
+    "frequency_grid",
+    "rational_check",
+    "record_fit",
+    "dominant_time_constants",
+    "pole_time_constants",
+    "fit_time_constants",
+    "two_pole_fit",
+    "modal_weights",
+    "format_transfer_function",
+    "format_percent",
+]
+
+#: A rational model whose relative H-infinity error against eq. 19 (on
+#: :func:`frequency_grid`) exceeds this is reported as inaccurate and its poles
+#: are not turned into time constants.
+ACCURATE_HINF = 0.10
+
+#: Default reduction for the figure and the CLI summary: keep the fewest states whose
+#: normalised Hankel singular values add up to more than 0.99 (the paper's rule, section 3.5).
+DEFAULT_REDUCE = 0.99
+
+#: A threshold reduction that would keep more states than this is capped here (summary and figure).
+MAX_REDUCED_STATES = 4
+
+
+def _span_and_spacing(model: "KernelModel") -> tuple[float, float]:
+    return span_and_spacing(model.t, [float(model.input.start)])
+
+
+def frequency_grid(model: "KernelModel", n: int = 500) -> np.ndarray:
+    """Log-spaced frequencies [rad per time unit] the record can speak about.
+
+    From 0.1 / T (T = record length after the input starts: the DC plateau)
+    to pi / dt (dt = median sample spacing: the Nyquist frequency of the
+    typical sampling); the exact response (eq. 19) above it is the kernel's
+    extrapolation, not information from the data.
+    """
+    span, dt = _span_and_spacing(model)
+    lo, hi = 0.1 / span, math.pi / dt
+    if not hi > 10.0 * lo:
+        hi = 1e3 * lo
+    return np.logspace(math.log10(lo), math.log10(hi), int(n))
+
+
+def _response(sys: Any, omega: np.ndarray) -> np.ndarray:
+    from .transfer import frequency_response
+
+    return frequency_response(sys, omega)
+
+
+def _one_line(e: BaseException) -> str:
+    msg = " ".join(str(e).split())
+    return f"{type(e).__name__}: {msg}" if msg else type(e).__name__
+
+
+class ReducedBy(enum.Enum):
+    """How :func:`rational_check` chose the reduced order (``RationalCheck.reduced_by``)."""
+
+    THRESHOLD = "threshold"  #: the Hankel singular value threshold's own order
+    CAPPED = "capped"  #: the threshold kept more than ``max_states`` states: capped there
+    STATES = "states"  #: the number of states asked for
+
+
+@dataclass(frozen=True)
+class RationalCheck:
+    """The exact response (eq. 19) on ``omega`` and the rational models measured against it.
+
+    ``full`` is the rational model of eq. 19 with the Pade approximant of the
+    delay sum (Theorem 2), or the realisation of the estimated impulse response
+    (Hankel / ERA fit) that :func:`ctkrs.transfer.rational_model` falls back on (``full_method`` =
+    ``"pade"`` or ``"fit"``), ``reduced`` its balanced reduction (section 3.5) by
+    ``reduce`` (an int: states; a float: Hankel singular value threshold);
+    each a python-control system (state space when available, the better
+    conditioned realisation), or None when it could not be built, with the
+    reason in ``failure`` (``requested`` is False when they were not asked
+    for: ``build=False``); ``reduced_by`` (a :class:`ReducedBy`) says how the
+    reduced order was chosen and ``reduce_note`` says it in words. ``*_error`` is the relative H-infinity error max |G_r - G| / max |G|
+    on ``omega``; ``reduced_fit`` the FIT (eq. 27) of the reduced model's output on
+    the identification record (the measure of :attr:`KernelModel.fit_percent`): a
+    rough estimate's exact response ripples, and a low-order model can be far from
+    it in H-infinity yet fit the record nearly as well.
+    """
+
+    omega: np.ndarray
+    exact: np.ndarray
+    reduce: int | float
+    full: Any = None
+    full_order: int | None = None
+    full_error: float | None = None
+    full_response: np.ndarray | None = field(default=None, repr=False)
+    reduced: Any = None
+    reduced_tf: Any = None
+    reduced_order: int | None = None
+    reduced_error: float | None = None
+    reduced_response: np.ndarray | None = field(default=None, repr=False)
+    reduce_note: str = ""
+    reduced_fit: float | None = None
+    full_method: str = "pade"
+    failure: str | None = None
+    requested: bool = True
+    reduced_by: ReducedBy | None = None
+
+    @property
+    def full_label(self) -> str:
+        """How the full rational model was built (``RationalModel.method`` of :mod:`ctkrs.transfer`)."""
+        if self.full_method == "fit":
+            return "Hankel fit of the estimated impulse response, the Pade route (Theorem 2) being less accurate or unstable"
+        return "Pade of the delay sum, Theorem 2"
+
+    @property
+    def accurate(self) -> bool:
+        """True when the reduced model is within :data:`ACCURATE_HINF` of eq. 19."""
+        return self.reduced_error is not None and self.reduced_error <= ACCURATE_HINF
+
+
+def rational_check(
+    model: "KernelModel",
+    reduce: int | float = DEFAULT_REDUCE,
+    omega: Any = None,
+    pade_order: int = 25,
+    max_states: int | None = MAX_REDUCED_STATES,
+    build: bool = True,
+) -> RationalCheck:
+    """Build the rational model (eq. 19 with Theorem 2) and its reduction (section 3.5) once,
+    and measure both against the exact frequency response (eq. 19) on ``omega``
+    (default :func:`frequency_grid`).
+
+    ``reduce``: an int (states) or a Hankel singular value threshold in (0, 1);
+    a threshold that would keep more than ``max_states`` states is capped
+    there (a readable summary). ``build=False`` skips the rational models
+    (their construction can take a while on long records) and records that
+    in ``failure``. Never raises for a model that cannot be made rational:
+    the reason is returned in ``failure``."""
+    w = frequency_grid(model) if omega is None else np.asarray(omega, dtype=float)
+    exact = model.frequency_response(w)
+    if not build:
+        return RationalCheck(omega=w, exact=exact, reduce=reduce, failure="not requested", requested=False)
+    out: dict[str, Any] = {}
+    try:
+        if hasattr(model, "rational_model"):
+            rm = model.rational_model(pade_order)
+            full, full_order = rm.ss, rm.order
+            out["full_method"] = str(getattr(rm, "method", "pade"))
+        else:  # only the interface of interface.md
+            rm = None
+            full = model.transfer_function(pade_order)
+            full_order = len(full.den[0][0]) - 1
+        g = _response(full, w)
+        out.update(full=full, full_order=full_order, full_response=g, full_error=relative_hinf(g, exact))
+    except Exception as e:  # a guard: the figure and the summary must not die with the optional rational model
+        return RationalCheck(omega=w, exact=exact, reduce=reduce, failure=_one_line(e))
+
+    def reduced(r: int | float) -> tuple[Any, Any, int]:
+        if rm is not None:
+            red = rm.reduce(r)
+            return red.ss, red.tf, int(red.order)
+        tf = model.transfer_function(pade_order, reduce=r)
+        return tf, tf, len(tf.den[0][0]) - 1
+
+    try:
+        rsys, rtf, rorder = reduced(reduce)
+        by, note = ((ReducedBy.THRESHOLD, f"Hankel threshold {reduce:g}") if isinstance(reduce, float)
+                    else (ReducedBy.STATES, f"{reduce} states requested"))
+        if isinstance(reduce, float) and max_states is not None and rorder > max_states:
+            by, note = ReducedBy.CAPPED, f"Hankel threshold {reduce:g} keeps {rorder} states, capped at {max_states}"
+            rsys, rtf, rorder = reduced(int(max_states))
+        gr = _response(rsys, w)
+        out.update(reduced=rsys, reduced_tf=rtf, reduced_order=rorder, reduced_response=gr,
+                   reduced_error=relative_hinf(gr, exact), reduce_note=note, reduced_by=by)
+    except Exception as e:  # the full model stays usable
+        out["failure"] = f"reduction failed: {_one_line(e)}"
+    if out.get("reduced") is not None:
+        try:
+            out["reduced_fit"] = record_fit(model, out["reduced"])
+        except Exception:  # a guard, as above: the FIT is a side figure of the summary
+            out["reduced_fit"] = None
+    return RationalCheck(omega=w, exact=exact, reduce=reduce, **out)
+
+
+def record_fit(model: "KernelModel", sys: Any) -> float | None:
+    """FIT (eq. 27) of a stable model's output to the model's own input, on its identification
+    record (``model.t``, ``model.y``); None if the output is not finite.
+
+    Exact at any sample times: the state is carried from one sorted lag to the next with
+    expm([[A, B], [0, 0]] delta) = [[Phi, Gamma], [0, 1]] (a step: x <- Phi x + Gamma, y = C x + D;
+    an impulse: x(0) = B, x <- Phi x, y = C x: D only acts at the lag 0 itself)."""
+    import control
+    from scipy.linalg import expm
+
+    from ._validate import input_spec
+
+    ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C, ss.D))
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = A, B[:, 0]
+    steps: dict[float, np.ndarray] = {}  # uniform sampling: one exponential for all gaps
+    kind, times, weights = input_spec(model.input)
+    impulse = kind == "impulse"
+    y = np.zeros(model.t.size)
+    for d, w in zip(times, weights):
+        a = model.t - d
+        live = a >= 0 if impulse else a > 0
+        lags, back = np.unique(a[live], return_inverse=True)
+        x, last, out = (B[:, 0].copy() if impulse else np.zeros(n)), 0.0, np.empty(lags.size)
+        for i, lag in enumerate(lags):
+            gap = float(lag - last)
+            if gap not in steps:
+                steps[gap] = expm(M * gap)
+            E = steps[gap]
+            x = E[:n, :n] @ x + (0.0 if impulse else E[:n, n])
+            out[i] = C[0] @ x + (0.0 if impulse else D[0, 0])
+            last = lag
+        y[np.flatnonzero(live)] += w * out[back]
+    return float(fit_index(y, model.y)) if np.all(np.isfinite(y)) else None
+
+
+@dataclass(frozen=True)
+class TimeConstants:
+    """Dominant time constants [time unit], slowest first, and where they come from.
+
+    ``source`` is ``"reduced model poles"`` (tau = -1 / Re p of the reduced
+    model's poles, used only when that model is accurate) or
+    ``"two-pole fit"`` (least squares fit of K / ((T1 s + 1)(T2 s + 1)) to the
+    estimated step response over the record); ``note`` says why, ``poles``
+    are the poles used (the fit's, -1/T, for the fallback) and ``fit`` is the
+    FIT (eq. 27) of the two-pole step response to the estimate's, in percent,
+    for the fallback.
+    """
+
+    values: tuple[float, ...]
+    source: str
+    note: str
+    poles: tuple[complex, ...] = ()
+    fit: float | None = None
+
+    def describe(self, unit: str = "s") -> str:
+        """The values, then their provenance on an indented second line."""
+        vals = ", ".join(f"{v:.4g} {unit}".rstrip() for v in self.values) or "none"
+        return f"{vals}\n    ({self.source}: {self.note})"
+
+
+#: Modes whose share of the step response (|r / p| of the partial fraction, a conjugate pair
+#: counted together) is below this fraction of the total are not called dominant.
+WEAK_MODE = 0.02
+
+
+def modal_weights(sys: Any) -> list[tuple[complex, float]]:
+    """(pole, weight) per mode of a stable SISO system, one entry per conjugate pair (Im p >= 0).
+
+    The weight |r / p| (r the residue of G(s) = sum r / (s - p) + D) is the
+    mode's amplitude in the unit-step response, summed over a conjugate pair;
+    the poles come from the eigen-decomposition of the state-space A.
+    """
+    import control
+
+    ss = sys if isinstance(sys, control.StateSpace) else control.tf2ss(sys)
+    A, B, C = (np.asarray(M, dtype=float) for M in (ss.A, ss.B, ss.C))
+    lam, V = np.linalg.eig(A)
+    res = (C @ V).ravel() * np.linalg.solve(V, B.astype(complex)).ravel()
+    weight = np.abs(res / lam)
+    out: list[tuple[complex, float]] = []
+    used = np.zeros(lam.size, dtype=bool)
+    for i in np.argsort(-lam.imag):  # upper half first, then pair each with its conjugate
+        if used[i]:
+            continue
+        used[i] = True
+        w = float(weight[i])
+        if abs(lam[i].imag) > 1e-12 * abs(lam[i]):
+            j = [k for k in range(lam.size) if not used[k]]
+            if j:
+                k = min(j, key=lambda k: abs(lam[k] - np.conj(lam[i])))
+                used[k] = True
+                w += float(weight[k])
+        p = complex(lam[i].real, abs(lam[i].imag))
+        out.append((p, w))
+    return out
+
+
+def _dominant_modes(sys: Any) -> tuple[list[complex], list[tuple[complex, float]]]:
+    """Poles of the modes that carry at least WEAK_MODE of the step response (slowest first),
+    and the (pole, share) of the weak ones left out."""
+    modes = [(p, w) for p, w in modal_weights(sys) if p.real < 0]
+    total = sum(w for _, w in modes) or 1.0
+    strong = sorted((p for p, w in modes if w >= WEAK_MODE * total), key=lambda p: -p.real)
+    weak = [(p, w / total) for p, w in modes if w < WEAK_MODE * total]
+    return strong, weak
+
+
+def _describe_mode(p: complex, t_unit: str = "") -> str:
+    if p.imag == 0:
+        return f"tau {-1.0 / p.real:.3g}"
+    wn = abs(p)
+    return f"pair at {wn:.3g} rad/{t_unit or 'time'}, zeta {-p.real / wn:.2g}"
+
+
+def _two_pole_step(t: np.ndarray, k: float, t1: float, t2: float) -> np.ndarray:
+    """Step response of k / ((t1 s + 1)(t2 s + 1)), t >= 0 (the repeated-pole limit included)."""
+    if abs(t1 - t2) <= 1e-9 * max(t1, t2):
+        return k * (1.0 - (1.0 + t / t1) * np.exp(-t / t1))
+    return k * (1.0 - (t1 * np.exp(-t / t1) - t2 * np.exp(-t / t2)) / (t1 - t2))
+
+
+def two_pole_fit(model: "KernelModel") -> tuple[float, float, float, float]:
+    """Least-squares K / ((T1 s + 1)(T2 s + 1)) to the estimated unit-step response on
+    [0, T] (T = record length after the input starts); returns (K, T1, T2, FIT %), T1 >= T2."""
+    from scipy.optimize import least_squares
+
+    span, dt = _span_and_spacing(model)
+    tg = np.linspace(0.0, span, 800)
+    s = np.asarray(model.step_response(tg), dtype=float)
+    k0 = float(s[-1]) if s[-1] != 0 else float(model.dc_gain)
+    # start: the 63 % rise time split between a slow and a fast pole
+    target = 0.632 * k0
+    idx = np.flatnonzero(np.abs(s) >= abs(target))
+    t63 = float(tg[idx[0]]) if idx.size else span
+    t63 = max(t63, dt)
+    x0 = np.array([k0, math.log(0.8 * t63), math.log(0.2 * t63)])
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        return _two_pole_step(tg, x[0], math.exp(x[1]), math.exp(x[2])) - s
+
+    lo, hi = math.log(dt / 100.0), math.log(span * 100.0)
+    x0[1:] = np.clip(x0[1:], lo + 1e-6, hi - 1e-6)
+    sol = least_squares(resid, x0, bounds=([-np.inf, lo, lo], [np.inf, hi, hi]), x_scale="jac")
+    k, t1, t2 = float(sol.x[0]), math.exp(sol.x[1]), math.exp(sol.x[2])
+    t1, t2 = max(t1, t2), min(t1, t2)
+    fit = fit_from_residual(sol.fun, s)
+    return k, t1, t2, fit
+
+
+def pole_time_constants(check: RationalCheck, time_unit: str = "s") -> TimeConstants | None:
+    """Time constants tau = -1 / Re(p) of the reduced model's dominant poles, slowest first, or
+    None when the reduced model is missing or not within :data:`ACCURATE_HINF` of eq. 19.
+
+    Dominant: the modes that carry at least :data:`WEAK_MODE` of the unit-step
+    response (:func:`modal_weights`); a lightly damped pair almost cancelled by
+    zeros is left out however slow its envelope, and listed in ``note``."""
+    if not check.accurate:
+        return None
+    strong, weak = _dominant_modes(check.reduced)
+    note = f"{check.reduced_order}-state balanced reduction, relative H-inf error {format_percent(check.reduced_error)} vs eq. 19"
+    if weak:
+        note += "; weak modes left out (share of the step response): " + ", ".join(
+            f"{_describe_mode(p, time_unit)} ({100 * w:.2g} %)" for p, w in weak
+        )
+    return TimeConstants(
+        values=tuple(-1.0 / p.real for p in strong[:4]),
+        source="reduced model poles",
+        note=note,
+        poles=tuple(strong[:4]),
+    )
+
+
+def fit_time_constants(model: "KernelModel", why: str = "") -> TimeConstants:
+    """Time constants of a least-squares K / ((T1 s + 1)(T2 s + 1)) fit to the model's estimated
+    step response over the record (:func:`two_pole_fit`): independent of the rational model.
+    A T2 below half the sample spacing is dropped (a first-order fit)."""
+    _, t1, t2, fit = two_pole_fit(model)
+    _, dt = _span_and_spacing(model)
+    what = "K/((T1 s+1)(T2 s+1)) least-squares fit to the estimated step response"
+    values: tuple[float, ...] = (t1, t2)
+    if t2 < 0.5 * dt:  # the second pole collapsed below the sampling: a first-order fit
+        values = (t1,)
+        what += f" (T2 = {t2:.2g} is below the sample spacing: dropped)"
+    return TimeConstants(
+        values=values,
+        source="two-pole fit",
+        note=f"{what}, FIT {fit:.1f} %" + (f"; {why}" if why else ""),
+        poles=tuple(complex(-1.0 / v) for v in values),
+        fit=fit,
+    )
+
+
+def dominant_time_constants(
+    model: "KernelModel", check: RationalCheck | None = None, time_unit: str = "s"
+) -> TimeConstants:
+    """Dominant time constants of the identified system, robustly.
+
+    If the reduced rational model (section 3.5) is within :data:`ACCURATE_HINF`
+    (relative H-infinity) of the exact transfer function (eq. 19), the
+    dominant poles give them (:func:`pole_time_constants`). Otherwise (or if it
+    cannot be built) the poles of an inaccurate rational model would mislead,
+    and a two-pole fit to the estimated step response gives them
+    (:func:`fit_time_constants`); ``source`` and ``note`` say which.
+    """
+    chk = rational_check(model) if check is None else check
+    from_poles = pole_time_constants(chk, time_unit)
+    if from_poles is not None:
+        return from_poles
+    if chk.failure is not None:
+        why = f"no rational model ({chk.failure})"
+    else:
+        why = f"the reduced rational model is off by {format_percent(chk.reduced_error)} (relative H-inf) vs eq. 19, poles not used"
+    return fit_time_constants(model, why)
+
+
+def _num(x: float, digits: int) -> str:
+    return f"{x:.{digits}g}"
+
+
+def _poly(c: Any, var: str, digits: int) -> str:
+    c = list(c)
+    deg = len(c) - 1
+    terms = []
+    for k, a in enumerate(c):
+        p = deg - k
+        if a == 0:
+            continue
+        mag = abs(a)
+        coef = "" if (mag == 1 and p > 0) else _num(mag, digits)
+        mono = "" if p == 0 else (var if p == 1 else f"{var}^{p}")
+        body = f"{coef} {mono}".strip()
+        terms.append(("-" if a < 0 else "+", body))
+    if not terms:
+        return "0"
+    out = ("-" if terms[0][0] == "-" else "") + terms[0][1]
+    for sign, body in terms[1:]:
+        out += f" {sign} {body}"
+    return out
+
+
+def _factors(roots: np.ndarray, digits: int) -> tuple[list[str], int]:
+    """Time-constant factors (T s + 1) and (s^2/wn^2 + 2 zeta s/wn + 1); roots at 0 are counted."""
+    out, at_zero = [], 0
+    scale = max(1.0, float(np.max(np.abs(roots)))) if roots.size else 1.0
+    for r in sorted((r for r in roots if r.imag >= 0), key=lambda r: abs(r)):
+        if abs(r) <= 1e-12 * scale:
+            at_zero += 1
+        elif abs(r.imag) <= 1e-9 * abs(r):
+            T = -1.0 / r.real
+            out.append(f"({_num(T, digits)} s + 1)" if T > 0 else f"(1 - {_num(-T, digits)} s)")
+        else:
+            wn = abs(r)
+            zeta = -r.real / wn
+            sign = "+" if zeta >= 0 else "-"
+            out.append(f"(s^2/{_num(wn, digits)}^2 {sign} 2*{_num(abs(zeta), digits)} s/{_num(wn, digits)} + 1)")
+    return out, at_zero
+
+
+def format_transfer_function(tf: Any, digits: int = 4) -> tuple[str, str]:
+    """Two one-line renderings of a SISO python-control transfer function:
+    ``(num) / (den)`` in powers of s, and the time-constant form
+    K (T s + 1).../((T s + 1)...) with K the gain at s = 0 (when finite)."""
+    num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
+    den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
+    nz = np.flatnonzero(num)
+    num = num[nz[0]:] if nz.size else np.zeros(1)
+    lead = den[np.flatnonzero(den)[0]]
+    num, den = num / lead, den[np.flatnonzero(den)[0]:] / lead
+    def wrap(c: np.ndarray) -> str:
+        body = _poly(c, "s", digits)
+        return f"({body})" if np.count_nonzero(c) > 1 else body
+
+    poly = f"{wrap(num)} / {wrap(den)}"
+    zr = np.roots(num) if num.size > 1 else np.zeros(0, complex)
+    pr = np.roots(den) if den.size > 1 else np.zeros(0, complex)
+    zf, z0 = _factors(zr, digits)
+    pf, p0 = _factors(pr, digits)
+    if num.size == 1 and num[0] == 0:
+        return poly, "0"
+    # a_n prod(s - z) / prod(s - p) = K s^(z0 - p0) prod(T s + 1) / prod(T s + 1), K = a_n prod(-z) / prod(-p)
+    tiny = 1e-12 * max(1.0, float(np.max(np.abs(np.concatenate([zr, pr]))))) if zr.size + pr.size else 0.0
+    k = float(num[0]) * np.prod([-z for z in zr if abs(z) > tiny]) / np.prod([-p for p in pr if abs(p) > tiny])
+    k = float(np.real(k))
+    rel = z0 - p0
+    lead_s = "" if rel <= 0 else (" s" if rel == 1 else f" s^{rel}")
+    denf = ([] if rel >= 0 else ["s" if rel == -1 else f"s^{-rel}"]) + pf
+    text = _num(k, digits) + lead_s + (" " + "".join(zf) if zf else "")
+    if denf:
+        body = " ".join(denf) if denf[0].startswith("s") and len(denf) > 1 else "".join(denf)
+        text += f" / {body}" if len(denf) == 1 else f" / ({body})"
+    return poly, text
+
+
+def format_percent(e: float | None) -> str:
+    """A relative error as a percentage with sensible digits ("n/a" for None or a non-finite value)."""
+    if e is None or not math.isfinite(e):
+        return "n/a"
+    pct = 100.0 * e
+    return f"{pct:.0f} %" if pct >= 10 else (f"{pct:.2g} %" if pct >= 1e-3 else f"{pct:.1e} %")
