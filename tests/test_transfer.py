@@ -22,7 +22,7 @@ from scipy.optimize import minimize_scalar
 from slycot import ab13dd
 
 import _dense_reference as ref
-from ctkrs import pade, reduction, transfer
+from ctkrs import _ghat, pade, reduction, transfer
 from ctkrs.errors import InputError, NumericalError
 from conftest import method_vectors
 
@@ -667,8 +667,8 @@ def test_random_stable_systems(capsys):
 @pytest.mark.parametrize("kind", sorted(_KINDS))
 @pytest.mark.parametrize("q", [1, 2, 3, 4])
 def test_impulse_response_matches_dense_reference(q, kind):
-    """transfer._impulse_response (what the Hankel fit realises) against the dense reference,
-    before and beyond the largest lag (where only the tail of transfer._tail is left)."""
+    """_ghat._impulse_response (what the Hankel fit realises) against the dense reference,
+    before and beyond the largest lag (where only the tail of _ghat._tail is left)."""
     rng = np.random.default_rng(7 * q + len(kind))
     lam, beta = 1.7, 0.9
     t = np.sort(rng.uniform(0.3, 4.0, 6))
@@ -677,7 +677,7 @@ def test_impulse_response_matches_dense_reference(q, kind):
     inputs = kw.get("steps") or [kw["impulse"]]
     tau = np.concatenate([np.linspace(0.0, 4.0, 41), [4.5, 7.0, 12.0]])
     want = ref.impulse_response(tau, c, t, q=q, lam=lam, beta=beta, **kw)
-    got = transfer._impulse_response(tau, c, t, inputs, q, lam, beta, "impulse" in kw)
+    got = _ghat._impulse_response(tau, c, t, inputs, q, lam, beta, "impulse" in kw)
     np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12 * np.abs(want).max())
 
 

@@ -78,7 +78,7 @@ def frequency_grid(model: "KernelModel", n: int = 500) -> np.ndarray:
 
 
 def _response(sys: Any, omega: np.ndarray) -> np.ndarray:
-    from .transfer import frequency_response
+    from .frequency import frequency_response
 
     return frequency_response(sys, omega)
 

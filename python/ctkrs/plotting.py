@@ -242,7 +242,7 @@ def _phase(g: np.ndarray) -> np.ndarray:
 def _reference_response(g: Any, w: np.ndarray) -> np.ndarray:
     if callable(g) and not hasattr(g, "nstates") and not hasattr(g, "num"):
         return np.asarray(g(w), dtype=complex)
-    from .transfer import frequency_response
+    from .frequency import frequency_response
 
     return frequency_response(g, w)
 

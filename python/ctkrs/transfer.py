@@ -43,12 +43,10 @@ from the assembled coefficients are not all in Re < 0, the transfer function of
 a balanced minimal realisation is returned instead (see :func:`rational_model`).
 
 When the Pade model misses the tolerance or no order of it is stable, the
-impulse response g_hat itself is realised (:func:`_hankel_fit`). A rough estimate can need far more states than
-polynomial coefficients carry: on the TCLab record (q = 1, beta on its lower
-bound) g_hat wiggles by ~6 % of its peak (it follows the quantised sensor) and
-G(j omega) by about its own size above ~0.03 rad/s; its Hankel singular
-values put any stable model of fewer than ~90 states more than 1 % away
-(AAK), so ``ss`` has 100-160 states while ``tf`` keeps ~25.
+impulse response g_hat itself is realised (:mod:`ctkrs.realization`). The
+frequency utilities (:func:`frequency_response`, :func:`bandwidth_grid`,
+:func:`relative_hinf_error`) live in :mod:`ctkrs.frequency` and are re-exported
+here.
 """
 
 from __future__ import annotations
@@ -61,10 +59,12 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
+from ._ghat import _gammas
 from ._validate import array1, positive
 from .errors import InputError, NumericalError
-from .metrics import relative_hinf, span_and_spacing
+from .frequency import bandwidth_grid, frequency_response, relative_hinf_error
 from .pade import PadeApproximant, _count, pade_delay_sum
+from .realization import _fit_tf, _hankel_fit
 from .reduction import Reduction, balanced_reduction
 
 __all__ = ["RationalModel", "rational_model", "bandwidth_grid", "relative_hinf_error", "frequency_response"]
@@ -88,7 +88,7 @@ class RationalModel:
     only; measured on TCLab, q = 1: ``ss`` 113 states, 0.8 %, ``tf`` 26, 5.7 %).
     ``pade`` holds one approximant per step (or the impulse), ``pade_order`` the
     largest z used. ``method`` is ``"pade"`` (eq. 19 with the approximants) or
-    ``"fit"`` (the Hankel fit of the impulse response, :func:`_hankel_fit`, used
+    ``"fit"`` (the Hankel fit of the impulse response, :func:`ctkrs.realization._hankel_fit`, used
     when the Pade model misses ``tol``; ``pade_hinf_error`` is then the Pade
     model's error). When no Pade order gives a stable model, the fit stands in
     with ``pade=()``, ``pade_order=0`` and ``pade_hinf_error=None``.
@@ -111,11 +111,6 @@ class RationalModel:
     def reduce(self, reduce: int | float, *, method: str = "matchdc") -> Reduction:
         """Balanced reduction of this model (section 3.5), see :func:`ctkrs.reduction.balanced_reduction`."""
         return balanced_reduction(self.ss, reduce, method=method)
-
-
-def _gammas(q: int) -> np.ndarray:
-    """gam_h of eq. 10 (sign (-1)^(q+h-1), method.md section 1)."""
-    return np.array([(-1.0) ** (q + h - 1) / (math.factorial(h) * math.factorial(2 * q - h - 1)) for h in range(q)])
 
 
 def _synthetic_division(c: np.ndarray, root: float) -> np.ndarray:
@@ -337,7 +332,7 @@ def rational_model(
     ``hinf_error`` (of ``ss``) and ``tf_hinf_error`` are filled in on
     :func:`bandwidth_grid` of ``ss``. If the Pade model misses ``tol`` (relative
     H-infinity), the estimate's impulse response is realised instead
-    (:func:`_hankel_fit`) and returned with ``method="fit"`` when more accurate.
+    (:func:`ctkrs.realization._hankel_fit`) and returned with ``method="fit"`` when more accurate.
     The Pade route cannot always reach 1 %: its [z/z] approximant at s = 0
     resolves exp(-s a) only for |s| a up to about z, while the Taylor
     coefficients' numerical rank caps z (TCLab record: rank ~10..16 in double
@@ -415,287 +410,3 @@ def rational_model(
                          pade_hinf_error=hinf, tf_hinf_error=tf_hinf)
 
 
-def _phi(r: float, u: np.ndarray) -> np.ndarray:
-    """int_0^u exp(-r x) dx."""
-    return u if r == 0.0 else -np.expm1(-r * u) / r
-
-
-def _tail(c, t, inputs, q: int, lam: float, beta: float, impulse: bool):
-    """Beyond the largest lag L every sample's term of g_hat is in its t > a form, so that
-    g_hat(tau) = sum_h rho_h exp(-beta m_h tau) for tau >= L. Returns rho and the rates beta m_h."""
-    gam = _gammas(q)
-    rho = np.zeros(q)
-    for d, amp in inputs:
-        live = t > d
-        a, ci = t[live] - d, c[live]
-        for h in range(q):
-            # t > a: k(t, a) = lam sum_h gam_h exp(-beta (m_h t + h a)); a step integrates it over [0, a]
-            w = np.exp(-beta * h * a) if impulse else _phi(beta * h, a)
-            rho[h] += amp * lam * gam[h] * (ci @ w)
-    return rho, beta * (2 * q - 1 - np.arange(q))
-
-
-def _impulse_response(tau: np.ndarray, c, t, inputs, q: int, lam: float, beta: float, impulse: bool) -> np.ndarray:
-    """g_hat(tau) (method.md section 4): the tail of :func:`_tail` plus, for the samples with
-    u = a - tau > 0, what their t < a form adds to it. Since m_h + h = 2q - 1 that is
-    lam exp(-B tau) sum_h gam_h (exp(-beta m_h u) - exp(-beta h u)) per unit c_i for an impulse,
-    and its integral over u, sum_h gam_h (phi_{beta m_h}(u) - phi_{beta h}(u)), for a step."""
-    gam = _gammas(q)
-    m = 2 * q - 1 - np.arange(q)
-    rho, rates = _tail(c, t, inputs, q, lam, beta, impulse)
-    g = np.exp(-np.outer(tau, rates)) @ rho
-    head = np.zeros(tau.size)
-    for d, amp in inputs:
-        live = t > d
-        a, ci = t[live] - d, c[live]
-        rows = max(1, 2_000_000 // a.size)  # bounded memory for long records
-        for lo in range(0, tau.size, rows):
-            u = a[None, :] - tau[lo : lo + rows, None]
-            w = np.where(u > 0.0, ci[None, :], 0.0)
-            u = np.maximum(u, 0.0)
-            for h in range(q):
-                if impulse:
-                    f = np.exp(-beta * m[h] * u) - np.exp(-beta * h * u)
-                else:
-                    f = _phi(beta * m[h], u) - _phi(beta * h, u)
-                head[lo : lo + rows] += amp * lam * gam[h] * np.sum(w * f, axis=1)
-    return g + np.exp(-beta * (2 * q - 1) * tau) * head
-
-
-def _modal_block(poles: np.ndarray):
-    """A, b of the real modal form: 1 x 1 blocks for real poles, for each pair p, conj p (p listed
-    once, Im p > 0) [[Re p, Im p], [-Im p, Re p]] with b = (2, 0); with c = (Re r, Im r) such a
-    block is r / (s - p) + conj(r) / (s - conj p)."""
-    blocks, bs = [], []
-    for p in poles:
-        if p.imag == 0.0:
-            blocks.append(np.array([[p.real]]))
-            bs.append(1.0)
-        else:
-            blocks.append(np.array([[p.real, p.imag], [-p.imag, p.real]]))
-            bs += [2.0, 0.0]
-    return sla.block_diag(*blocks), np.array(bs, dtype=float)
-
-
-def _residues(poles: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every pole and its residue of the real modal form (poles, c) of :func:`_modal_block`."""
-    pairs: list[tuple[complex, complex]] = []
-    k = 0
-    for p in poles:
-        if p.imag == 0.0:
-            pairs.append((p, c[k]))
-            k += 1
-        else:
-            pairs += [(p, c[k] + 1j * c[k + 1]), (np.conj(p), c[k] - 1j * c[k + 1])]
-            k += 2
-    roots, res = (np.array(v, dtype=complex) for v in zip(*pairs))
-    return roots, res
-
-
-def _pole_residue_tf(poles: np.ndarray, c: np.ndarray, omega: np.ndarray, ss: control.StateSpace):
-    """Transfer function of the real modal form (poles, c) of :func:`_modal_block`, built in
-    x = s / scale (O(1) coefficients); None unless its computed poles are Hurwitz and it agrees
-    with ``ss`` to 1e-6 on omega (beyond ~25 lightly damped poles neither holds, measured on TCLab)."""
-    roots, res = _residues(poles, c)
-    scale = float(np.exp(np.mean(np.log(np.abs(roots)))))
-    x = roots / scale
-    den = np.real(np.poly(x))
-    num = np.zeros(den.size - 1)
-    for j in range(x.size):
-        num = num + np.real(res[j] / scale * np.poly(np.delete(x, j)))
-    deg = den.size - 1
-    den_s = den / scale ** np.arange(deg, -1, -1)
-    num_s = num / scale ** np.arange(deg - 1, -1, -1)
-    tf = control.TransferFunction(num_s / den_s[-1], den_s / den_s[-1])
-    if not np.all(control.poles(tf).real < 0):
-        return None
-    if relative_hinf_error(tf, omega, frequency_response(ss, omega)) > 1e-6:
-        return None
-    return tf
-
-
-# Hankel matrices above this size cost more than a second to decompose (SVD, 2-core machine).
-_HANKEL_MAX = 1200
-# Schur forms and balanced reductions of the fit cost O(n^3): ~0.5 s at this many states.
-_MAX_STATES = 400
-
-
-def _hankel_fit(exact, c, t, inputs, q: int, lam: float, beta: float, impulse: bool, tol: float):
-    """Stable real modal model of the estimate by the eigensystem realisation algorithm (Kung 1978)
-    on samples g_hat(j h) of its impulse response (:func:`_impulse_response`).
-
-    Why: by the AAK theorem no stable model of McMillan degree k is closer to G in
-    H-infinity than its (k+1)-th Hankel singular value sigma_{k+1}, and the
-    realisation from the truncated SVD of the Hankel matrix [g_hat((i + j) h)]
-    comes close to that bound. A rough estimate needs many states: on TCLab
-    (q = 1) sigma_k / max|G| > 1 % for k <= 90, the fit reaches 1 % with
-    ~110-160 states, which neither Pade nor a 24-pole vector fit (10 %, the fallback it replaced) reach.
-
-    h = pi / omega_top, omega_top the highest frequency where |G| reaches
-    tol / 10 of its peak (what folds back lies below that), unless the Hankel
-    matrix would exceed _HANKEL_MAX; the window covers the tail of :func:`_tail`
-    until what it leaves out is below tol / 10 of the peak too. The model
-    C exp(A t) B with exp(A h) the realised transition matrix interpolates the
-    samples, except for realised modes at the Nyquist frequency pi / h (negative
-    real eigenvalues, where |G| < tol / 10), which become real poles. Candidate orders are the counts of h sigma_k (the continuous
-    system's Hankel singular values, approximately) above tol 2^(-j/2) max|G|,
-    j = 2..14, below _MAX_STATES; the first candidate within ``tol`` is kept,
-    else the best once two in a row did not improve on it.
-
-    Returns ((ss, poles, c, k) of that candidate, the candidate builder k ->
-    (poles, c, ss)), or None; ss in the real modal form of :func:`_modal_block`.
-    """
-    span, spacing = span_and_spacing(t, [d for d, _ in inputs])
-    lo, hi = math.log10(0.01 / span), math.log10(100.0 * np.pi / spacing)
-    probe = np.logspace(lo, hi, int(20 * (hi - lo)) + 1)
-    mag = np.abs(np.asarray(exact(probe), dtype=complex))
-    if not np.all(np.isfinite(mag)) or mag.max() == 0.0:
-        return None
-    peak, floor = mag.max(), 0.1 * tol * mag.max()
-    omega_top = probe[np.flatnonzero(mag >= floor)[-1]]
-    rho, rates = _tail(c, t, inputs, q, lam, beta, impulse)
-    # every tail term decays at least like exp(-beta q tau): bound what lies beyond the window
-    left = float(np.sum(np.abs(rho) * np.exp(-rates * span) / rates))
-    window = span + (math.log(left / floor) / rates.min() if left > floor else 0.0)
-    h = max(np.pi / omega_top, window / (_HANKEL_MAX - 1))
-    n = int(math.ceil(window / h)) + 1
-    g = _impulse_response(np.arange(2 * n) * h, c, t, inputs, q, lam, beta, impulse)
-    U, S, Vt = sla.svd(sla.hankel(g[:n], g[n - 1 : 2 * n - 1]))
-    counts = sorted({int(np.sum(h * S > tol * peak * 0.5 ** (j / 2))) for j in range(2, 15)} - {0})
-    counts = [k for k in counts if k < min(n, _MAX_STATES)] or [1]
-    core = U[:, : counts[-1]].T @ sla.hankel(g[1 : n + 1], g[n : 2 * n]) @ Vt[: counts[-1]].T
-
-    def candidate(k: int):
-        sq = np.sqrt(S[:k])
-        lam_d, W = np.linalg.eig(core[:k, :k] / np.outer(sq, sq))
-        if np.linalg.cond(W) > 1e10:  # (nearly) defective: eig does not raise, the residues would be wrong
-            raise np.linalg.LinAlgError("defective realised transition matrix")
-        r = (U[0, :k] * sq @ W) * np.linalg.solve(W, sq * Vt[:k, 0])
-        # lambda = 0 only shapes the sample at t = 0: it has no continuous-time counterpart
-        live = lam_d != 0.0
-        lam_d, r = lam_d[live], r[live]
-        mu = np.log(lam_d.astype(complex)) / h
-        # a negative real lambda is a mode at pi / h, where |G| < tol / 10: kept as a real pole
-        mu = np.where(lam_d.imag == 0.0, mu.real + 0j, mu)
-        # |lambda| >= 1 (none on TCLab): reflect into Re < 0, which keeps the term's modulus on the
-        # axis (|lambda| = 1 exactly gets a decay time of 1e9 windows)
-        mu = np.where(mu.real < 0.0, mu, -np.maximum(np.abs(mu.real), 1e-9 / window) + 1j * mu.imag)
-        keep = mu.imag >= 0.0
-        poles = mu[keep]
-        coef = np.concatenate([[z.real] if p.imag == 0.0 else [z.real, z.imag] for p, z in zip(poles, r[keep])])
-        A, b = _modal_block(poles)
-        return poles, coef, control.StateSpace(A, b[:, None], coef[None, :], np.zeros((1, 1)))
-
-    # G(j omega) of a response that ends at the largest lag varies on the scale 2 pi / span, which
-    # the bandwidth grid samples less than once per period at 0.3 rad/s on TCLab: judge with up to 8
-    # points per period as well, on a superset of the bandwidth grid, term by term (O(k) per frequency)
-    step = max(np.pi / (4.0 * span), omega_top / (4 * _HANKEL_MAX))
-    dense = np.arange(1, int(omega_top / step) + 1) * step
-    G_dense = np.asarray(exact(dense), dtype=complex)
-    best, worse = None, 0
-    for k in counts:
-        try:
-            poles, coef, ss = candidate(k)
-        except np.linalg.LinAlgError:  # defective realised transition matrix: no modal form
-            continue
-        roots, res = _residues(poles, coef)
-        grid = _pole_grid(roots, 100)
-        omega = np.concatenate([grid, dense])
-        G = np.concatenate([np.asarray(exact(grid), dtype=complex), G_dense])
-        e = relative_hinf((res / (1j * omega[:, None] - roots)).sum(axis=1), G)
-        if best is None or e < best[0]:
-            best, worse = (e, (ss, poles, coef, k)), 0
-        else:
-            worse += 1
-        # more states stop helping when the samples alias (e.g. TCLab with its sensor dropout kept)
-        if e <= tol or worse == 2:
-            break
-    return None if best is None else (best[1], candidate)
-
-
-def _fit_tf(poles, coef, k: int, candidate, omega, ss):
-    """The transfer function of the k-state Hankel fit ss if trustworthy (:func:`_pole_residue_tf`),
-    else of the largest candidate of fewer states whose is (bisection on the order), or None."""
-    tf = _pole_residue_tf(poles, coef, omega, ss)
-    if tf is not None:
-        return tf
-    lo, hi = 0, k  # the tf of lo states is trusted (none at 0), that of hi states is not
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        try:
-            p_m, c_m, ss_m = candidate(mid)
-            tf_m = _pole_residue_tf(p_m, c_m, bandwidth_grid(ss_m), ss_m)
-        except np.linalg.LinAlgError:
-            tf_m = None
-        if tf_m is None:
-            hi = mid
-        else:
-            lo, tf = mid, tf_m
-    return tf
-
-
-def frequency_response(sys, omega) -> np.ndarray:
-    """G(j omega) of a SISO control.StateSpace or control.TransferFunction, as a complex array.
-
-    State space: complex Schur form, then one triangular solve per frequency
-    (agrees with a dense solve per frequency to 1e-14 relative on the TCLab Pade
-    models, 1e-9 on the paper scenario's, cond(A) ~ 4e13; 100-200 state fits
-    made a dense O(n^3) solve per frequency too slow).
-    (control's own evaluation goes through SLICOT TB05AD, measured here to be
-    off by tens of percent on companion-form models.)
-    """
-    w = np.asarray(omega, dtype=float).ravel()
-    s = 1j * w
-    if isinstance(sys, control.StateSpace):
-        n = sys.A.shape[0]
-        if n == 0:
-            return np.full(w.shape, sys.D[0, 0], dtype=complex)
-        # complex Schur form once, then back substitution for all s together: O(n^2) per frequency
-        T, Z = sla.schur(sys.A, output="complex")
-        b, c = Z.conj().T @ sys.B[:, 0], sys.C[0] @ Z
-        x = np.empty((n, s.size), dtype=complex)
-        for i in range(n - 1, -1, -1):
-            x[i] = (b[i] + T[i, i + 1 :] @ x[i + 1 :]) / (s - T[i, i])
-        return c @ x + sys.D[0, 0]
-    if isinstance(sys, control.TransferFunction):
-        return np.polyval(sys.num[0][0], s) / np.polyval(sys.den[0][0], s)
-    raise InputError(f"expected a control.StateSpace or control.TransferFunction, got {type(sys).__name__}")
-
-
-def relative_hinf_error(sys, omega, G_exact) -> float:
-    """max |G_sys(j w) - G_exact(j w)| / max |G_exact(j w)| over the grid omega (rad/s)."""
-    w = np.asarray(omega, dtype=float).ravel()
-    g = np.asarray(G_exact, dtype=complex).ravel()
-    if w.size == 0 or w.shape != g.shape:
-        raise InputError(f"omega and G_exact must be non-empty and of equal length, got {w.size} and {g.size}")
-    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
-        raise InputError("omega and G_exact must be finite")
-    if not np.any(g):
-        raise InputError("G_exact is zero on the whole grid: a relative error is undefined")
-    return relative_hinf(frequency_response(sys, w), g)
-
-
-def _pole_grid(poles: np.ndarray, points_per_decade: int) -> np.ndarray:
-    """Log grid from 1/100 of the slowest pole's modulus to 100 x the fastest, with every |pole|
-    and Im(pole) on it (resonance peaks sit near them)."""
-    mod = np.abs(poles[np.abs(poles) > 0])
-    if mod.size == 0:
-        raise InputError("the model has no nonzero poles: its bandwidth is undefined")
-    lo, hi = np.log10(mod.min()) - 2.0, np.log10(mod.max()) + 2.0
-    w = np.logspace(lo, hi, int(np.ceil((hi - lo) * points_per_decade)) + 1)
-    return np.union1d(np.union1d(w, mod), np.abs(poles.imag[poles.imag > 0]))
-
-
-def bandwidth_grid(sys, *, points_per_decade: int = 100, drop: float = 1e3) -> np.ndarray:
-    """Log grid (rad/s) covering a stable model's bandwidth, with every pole's frequency on it.
-
-    From 1/100 of the slowest pole's modulus up to where |G| has fallen below
-    max |G| / ``drop`` for good, but no further than 100 x the fastest pole.
-    """
-    points_per_decade = _count("points_per_decade", points_per_decade, 1)
-    drop = positive("drop", drop)
-    poles = np.linalg.eigvals(sys.A) if isinstance(sys, control.StateSpace) else np.asarray(control.poles(sys))
-    w = _pole_grid(poles, points_per_decade)
-    mag = np.abs(frequency_response(sys, w))
-    above = np.flatnonzero(mag >= mag.max() / drop)
-    return w[: above[-1] + 1] if above.size else w
