@@ -21,7 +21,8 @@ import pytest
 
 import ctkrs
 from ctkrs import datasets
-from ctkrs.batch import SUMMARY_COLUMNS, SUMMARY_FILE, add_batch_arguments, batch_main, identify_many
+from ctkrs.batch import identify_many
+from ctkrs.cli.batch import SUMMARY_COLUMNS, SUMMARY_FILE, add_batch_arguments, batch_main
 
 from conftest import paper_record
 

@@ -1,4 +1,4 @@
-"""Many records at once: :func:`identify_many` (local threads or a Dask cluster) and ``ctkrs batch``.
+"""Many records at once: :func:`identify_many`, on local threads or a Dask cluster (``ctkrs batch``: :mod:`ctkrs.cli.batch`).
 
 One task per record, each an ordinary :func:`ctkrs.identify` call; the results
 come back in record order and equal serial ``identify`` bit for bit (the Rust
@@ -71,34 +71,24 @@ process-wide.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-import csv
 import inspect
 import os
-import sys
 import uuid
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures import as_completed as _cf_as_completed
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
-from .diagnostics import search_notes, warn_search
+from .diagnostics import warn_search
 from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InputError
 from .identify import identify
-from .metrics import fit_index
 from .model import KernelModel
 
-__all__ = ["identify_many", "add_batch_arguments", "batch_main", "SUMMARY_COLUMNS", "SUMMARY_FILE"]
-
-#: Columns of the ``ctkrs batch`` summary table.
-SUMMARY_COLUMNS = ("file", "order", "beta", "lam", "tau", "fit_percent", "dc_gain", "error", "warning")
-#: Name of the summary table written into ``--out``.
-SUMMARY_FILE = "summary.csv"
+__all__ = ["identify_many"]
 
 # Identifies this process: a task that finds the same token runs inside the client's process
 # (a threaded LocalCluster), where the caller's warning filters are already set up.
@@ -397,143 +387,3 @@ def _run_dask(dist: Any, client: Any, jobs: list[tuple[int, _Job]], res: _Result
     finally:
         for fut in unique:
             fut.release()  # unwanted tasks are dropped by the scheduler (not cancelled for others)
-
-
-# -- ctkrs batch ------------------------------------------------------------------------------
-
-
-def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``ctkrs batch`` (for :func:`batch_main`); the input options are those of ``ctkrs identify``."""
-    from .cli import add_record_arguments
-
-    parser.add_argument("dir", metavar="DIR", help="folder of CSV logs (*.csv, not recursive)")
-    parser.add_argument(
-        "--scheduler", metavar="ADDRESS",
-        help="dask.distributed scheduler, e.g. tcp://scheduler:8786 (default: local threads); needs ctkrs[dask]",
-    )
-    add_record_arguments(parser, every_log=True)
-    parser.add_argument("--out", required=True, metavar="DIR", help=f"folder for the JSON models and {SUMMARY_FILE}")
-
-
-def _logs(folder: Path, out: Path) -> list[Path]:
-    if not folder.is_dir():
-        raise InputError(f"{folder} is not a folder; pass a folder of CSV logs")
-    summary = (out / SUMMARY_FILE).resolve()
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".csv" and p.is_file() and p.resolve() != summary)
-    if not files:
-        raise InputError(f"no CSV logs (*.csv) in {folder}")
-    seen: dict[str, Path] = {}
-    for p in files:
-        if p.stem in seen:
-            raise InputError(f"{seen[p.stem].name} and {p.name} would both be written to {p.stem}.json; rename one")
-        seen[p.stem] = p
-    return files
-
-
-def _connect(address: str) -> Any:
-    try:
-        from distributed import Client
-    except ImportError:
-        raise InputError("--scheduler needs dask.distributed: pip install 'ctkrs[dask]'") from None
-    try:
-        return Client(address, timeout="10s")
-    except (OSError, TimeoutError, ValueError) as e:
-        raise InputError(f"cannot connect to the dask scheduler at {address}: {e}") from None
-
-
-def _row(name: str, r: Any) -> dict[str, Any]:
-    if isinstance(r, BaseException):
-        return {"file": name, "error": str(r)}
-    return {
-        "file": name,
-        "order": r.order,
-        "beta": repr(r.beta),
-        "lam": repr(r.lam),
-        "tau": repr(r.tau),
-        "fit_percent": _fit_percent(r),
-        "dc_gain": repr(r.dc_gain),
-        "error": "",
-        "warning": "; ".join(search_notes(r.at_bound, r.converged)),
-    }
-
-
-def _fit_percent(m: KernelModel) -> str:
-    """FIT (eq. 27) on the record through O c* = y - tau c* (eq. 5): O(n), equal to ``model.fit_percent`` up to
-    round-off (1e-10 %), which evaluates the cross-kernel in O(n^2) (0.9 s at n = 2000)."""
-    try:
-        return repr(fit_index(m.y - m.tau * m.c, m.y))
-    except CtkrsError:  # a constant record: FIT undefined
-        return ""
-
-
-def _isatty(stream: Any) -> bool:
-    try:
-        return bool(stream.isatty())
-    except (AttributeError, ValueError):
-        return False
-
-
-def batch_main(args: argparse.Namespace) -> int:
-    """``ctkrs batch``: identify every CSV log in ``args.dir``; write ``<log>.json`` per log and ``summary.csv``.
-
-    Returns 0 when every log was identified, 2 when some failed (their messages
-    go to stderr and to the ``error`` column). Raises :class:`~ctkrs.InputError`
-    for a bad folder, arguments or scheduler address.
-    """
-    from .cli import input_maker, parse_orders, read_csv
-
-    folder, out = Path(args.dir), Path(args.out)
-    files = _logs(folder, out)
-    orders = parse_orders(getattr(args, "orders", None))
-    method = getattr(args, "method", "auto")
-    make_input = input_maker(args)
-    columns = [args.time, args.output] + ([args.input] if getattr(args, "input", None) else [])
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"cannot create the output folder {out}: {e.strerror or e}") from None
-
-    client = _connect(args.scheduler) if getattr(args, "scheduler", None) else None  # fail before reading
-    try:
-        results: list[Any] = [None] * len(files)
-        records, where = [], []
-        for k, p in enumerate(files):
-            try:
-                cols = read_csv(str(p), columns)
-                records.append((cols[args.time], cols[args.output], make_input(cols[args.time], cols)))
-            except CtkrsError as e:
-                results[k] = e
-                continue
-            where.append(k)
-        models = _identify_many(
-            records, client, "return", _isatty(sys.stderr), None, 2, {"orders": orders, "method": method}
-        )
-    finally:
-        if client is not None:
-            client.close()
-    for k, m in zip(where, models):
-        results[k] = m
-    _reissue_warnings([(p.name, r) for p, r in zip(files, results)], len(files), "logs")
-
-    rows = []
-    for p, r in zip(files, results):
-        if isinstance(r, KernelModel):
-            try:
-                r.save(out / f"{p.stem}.json")
-            except OSError as e:
-                raise InputError(f"cannot write {out / (p.stem + '.json')}: {e.strerror or e}") from None
-        rows.append(_row(p.name, r))
-    summary = out / SUMMARY_FILE
-    tmp = out / f".{SUMMARY_FILE}.tmp-{os.getpid()}"
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=SUMMARY_COLUMNS, restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, summary)
-
-    failed = [(p, r) for p, r in zip(files, results) if not isinstance(r, KernelModel)]
-    print(f"{len(files) - len(failed)} of {len(files)} logs identified: models in {out}, table in {summary}")
-    for p, r in failed:
-        msg = " ".join(str(r).split())
-        print(f"ctkrs: error: {msg if msg.startswith(str(p)) else f'{p}: {msg}'}", file=sys.stderr)
-    return 2 if failed else 0

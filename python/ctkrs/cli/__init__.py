@@ -1,4 +1,4 @@
-"""Command line: ``ctkrs demo`` and ``ctkrs identify`` (see ``ctkrs --help``).
+"""Command line: ``ctkrs demo``, ``ctkrs identify`` and ``ctkrs batch`` (see ``ctkrs --help``).
 
 ``ctkrs demo [--out DIR]`` identifies the bundled TCLab heater step test,
 prints the summary (q, lambda, beta, tau of eqs. 7-10, FIT of eq. 27, DC gain,
@@ -12,6 +12,10 @@ where the logged value changes, and before the first sample it is
 ``--initial U0`` (default: the first logged value); one change makes a
 :class:`ctkrs.Step`, several a :class:`ctkrs.PiecewiseConstant`.
 
+``ctkrs batch DIR ...`` identifies every log of a folder (:mod:`ctkrs.cli.batch`);
+the logs are read by :mod:`ctkrs.cli.csvlog`, the options the commands share
+are :mod:`ctkrs.cli.options`.
+
 Exit status: 0 on success, 2 on a bad file, column, argument or data (one line
 on stderr starting ``ctkrs: error:``, no traceback), 130 when interrupted.
 Progress bars go to stderr when it is a terminal.
@@ -20,9 +24,6 @@ Progress bars go to stderr when it is a terminal.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
-import math
 import os
 import sys
 import warnings
@@ -30,22 +31,16 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from .errors import CtkrsError, InputError
-from .analysis import ACCURATE_HINF
+from ..analysis import ACCURATE_HINF
+from ..errors import CtkrsError, InputError
+from .csvlog import MAX_SWITCHES, input_from_column, read_csv
+from .options import add_record_arguments, input_maker, parse_orders
 
 if TYPE_CHECKING:
-    from .inputs import Input
-    from .model import KernelModel
-    from .analysis import RationalCheck
+    from ..analysis import RationalCheck
+    from ..model import KernelModel
 
 __all__ = ["main", "report", "input_from_column", "input_maker", "add_record_arguments", "parse_orders", "read_csv", "MAX_SWITCHES"]
-
-#: Most level changes accepted from a logged input column. Every output-kernel
-#: entry (eq. 6) sums over the switching times (O(m) per entry, rust/okernel.rs),
-#: so a noisy measured signal (a change at every sample) makes the dense path
-#: O(n^3) per evaluation and identification take hours; such a column needs
-#: cleaning (quantising) first.
-MAX_SWITCHES = 200
 
 #: Multi-step inputs are identified on the dense O(n^3) path; above this many
 #: samples the CLI says that it may take minutes.
@@ -58,111 +53,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         print(f"ctkrs: error: {' '.join(message.split())}; see '{self.prog} --help'", file=sys.stderr)
         raise SystemExit(2)
-
-
-# -- reading logs ----------------------------------------------------------------------------
-
-
-def _sniff(sample: str) -> type[csv.Dialect] | str:
-    try:
-        return csv.Sniffer().sniff(sample, delimiters=",;\t")
-    except csv.Error:
-        return "excel"
-
-
-def read_csv(path: str, columns: Sequence[str]) -> dict[str, np.ndarray]:
-    """The named numeric columns of a CSV file (delimiter ``,``, ``;`` or tab; header row first).
-
-    Raises :class:`ctkrs.InputError` with the file, column and row for an
-    unreadable file, a missing column or a cell that is not a finite number.
-    """
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            text = fh.read()
-    except IsADirectoryError:
-        raise InputError(f"{path} is a directory, not a CSV file") from None
-    except OSError as e:
-        raise InputError(f"cannot read {path}: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path} is not a text CSV file (not UTF-8)") from None
-    if "\x00" in text:
-        raise InputError(f"{path} is not a text CSV file (binary content)")
-    if not text.strip():
-        raise InputError(f"{path} is empty")
-    try:
-        reader = csv.reader(io.StringIO(text), _sniff(text[:8192]))
-        rows = [r for r in reader if any(cell.strip() for cell in r)]
-    except csv.Error as e:
-        raise InputError(f"{path} is not a readable CSV file: {e}") from None
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in columns if c not in header]
-    if missing:
-        raise InputError(
-            f"{path}: column(s) {', '.join(map(repr, missing))} not found; the header has {', '.join(map(repr, header))}"
-        )
-    body = rows[1:]
-    if not body:
-        raise InputError(f"{path} has a header but no data rows")
-    out = {}
-    for c in dict.fromkeys(columns):
-        j = header.index(c)
-        vals = np.empty(len(body))
-        for i, r in enumerate(body):
-            cell = r[j].strip() if j < len(r) else ""
-            try:
-                x = float(cell)
-            except ValueError:
-                what = "is empty" if cell == "" else f"is not a number: {cell!r}"
-                raise InputError(f"{path}: column {c!r}, line {i + 2} {what}") from None
-            if not math.isfinite(x):
-                raise InputError(f"{path}: column {c!r}, line {i + 2} is {cell!r}; remove or fill the non-finite samples")
-            vals[i] = x
-        out[c] = vals
-    return out
-
-
-def input_from_column(t: Any, u: Any, initial: float | None = None, *, name: str = "input") -> "Input":
-    """The zero-order-hold input of a logged input column.
-
-    The input switches at the sample times where the logged value changes
-    (samples sorted by time) and is ``initial`` before the first sample
-    (default: the first logged value, i.e. no change at the first sample).
-    One change gives a :class:`ctkrs.Step` of the level difference, several a
-    :class:`ctkrs.PiecewiseConstant` (``initial`` = the level before the first
-    switch). Only level changes matter: the output baseline absorbs the level.
-    """
-    from .inputs import PiecewiseConstant, Step
-
-    t = np.asarray(t, dtype=float).ravel()
-    u = np.asarray(u, dtype=float).ravel()
-    if t.shape != u.shape or t.size == 0:
-        raise InputError(f"the time and {name} columns must be non-empty and of equal length")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u))):
-        raise InputError(f"the time and {name} columns must be finite")
-    order = np.argsort(t, kind="stable")
-    t, u = t[order], u[order]
-    init = float(u[0]) if initial is None else float(initial)
-    if not math.isfinite(init):
-        raise InputError(f"--initial must be finite, got {initial!r}")
-    prev = np.concatenate([[init], u[:-1]])
-    change = np.flatnonzero(u != prev)
-    if change.size == 0:
-        raise InputError(
-            f"the {name} column is constant ({init:g}) and equals the level before the log: no excitation. "
-            "If the step happened at the first sample, give --initial (the level before it)"
-        )
-    times, values = t[change], u[change]
-    # several rows at one time stamp: the last value logged at that time holds
-    last = np.flatnonzero(np.append(np.diff(times) > 0, True))
-    times, values = times[last], values[last]
-    if times.size > MAX_SWITCHES:
-        raise InputError(
-            f"the {name} column changes level {times.size} times (more than {MAX_SWITCHES}): it looks like a measured, "
-            "noisy signal rather than a piecewise-constant command; quantise it or give --step-time/--amplitude"
-        )
-    if times.size == 1:
-        return Step(float(times[0]), float(values[0] - init))
-    return PiecewiseConstant(times, values, initial=init)
 
 
 # -- the summary -----------------------------------------------------------------------------
@@ -178,7 +68,7 @@ def report(
     cross-check) and the reduced
     transfer function (balanced reduction, section 3.5) with its accuracy
     against the exact one (eq. 19)."""
-    from .analysis import (
+    from ..analysis import (
         dominant_time_constants,
         fit_time_constants,
         format_percent,
@@ -253,11 +143,11 @@ def _check_out_path(flag: str, path: str) -> None:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from . import datasets
-    from .identify import identify
-    from .inputs import Step
-    from .analysis import rational_check
-    from .plotting import model_figure
+    from .. import datasets
+    from ..identify import identify
+    from ..inputs import Step
+    from ..analysis import rational_check
+    from ..plotting import model_figure
 
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise InputError(f"--out {args.out} exists and is not a folder")
@@ -282,10 +172,10 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from .identify import identify
-    from .inputs import PiecewiseConstant, Step
-    from .analysis import rational_check
-    from .plotting import model_figure
+    from ..identify import identify
+    from ..inputs import PiecewiseConstant, Step
+    from ..analysis import rational_check
+    from ..plotting import model_figure
 
     make_input = input_maker(args)
     orders = parse_orders(args.orders)
@@ -318,54 +208,8 @@ def _identify(args: argparse.Namespace) -> int:
     return 0
 
 
-def parse_orders(text: Any) -> tuple[int, ...]:
-    """``--orders Q,...`` as a tuple (None: the default 1, 2, 3)."""
-    if text is None:
-        return (1, 2, 3)
-    try:
-        qs = tuple(int(q) for q in str(text).split(",") if q.strip())
-    except ValueError:
-        raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}") from None
-    if not qs or min(qs) < 1:
-        raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}")
-    return qs
-
-
-def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = False) -> None:
-    """The column, input and search options shared by ``ctkrs identify`` and ``ctkrs batch``."""
-    each = " (every log)" if every_log else ""
-    parser.add_argument("--time", required=True, metavar="COL", help="time column")
-    parser.add_argument("--output", required=True, metavar="COL", help="output column")
-    parser.add_argument("--input", metavar="COL", help="logged input column, read as a zero-order hold")
-    parser.add_argument("--initial", type=float, metavar="U0",
-                        help="with --input: input level before the first sample (default: the first logged value)")
-    parser.add_argument("--step-time", type=float, metavar="X", help=f"time of the input step{each}")
-    parser.add_argument("--amplitude", type=float, metavar="A", help=f"size of the input step{each}")
-    parser.add_argument("--orders", default="1,2,3", metavar="Q,...", help="kernel orders to try (default 1,2,3)")
-    parser.add_argument("--method", default="auto", choices=("auto", "dense", "structured"), help="likelihood path")
-
-
-def input_maker(args: argparse.Namespace) -> Any:
-    """A function (t, columns) -> Input for a log, from --input/--initial or --step-time/--amplitude
-    (checked here, before any log is read)."""
-    from .inputs import Step
-
-    col, initial = getattr(args, "input", None), getattr(args, "initial", None)
-    step_time, amplitude = getattr(args, "step_time", None), getattr(args, "amplitude", None)
-    if col is not None:
-        if step_time is not None or amplitude is not None:
-            raise InputError("give either --input COL or --step-time X --amplitude A, not both")
-        return lambda t, cols: input_from_column(t, cols[col], initial, name=f"input {col!r}")
-    if step_time is None or amplitude is None:
-        raise InputError("give --input COL (a logged input column), or both --step-time X and --amplitude A")
-    if initial is not None:
-        raise InputError("--initial goes with --input COL")
-    u = Step(step_time, amplitude)
-    return lambda t, cols: u
-
-
 def _parser() -> _Parser:
-    from ._core import __version__
+    from .._core import __version__
 
     parser = _Parser(prog="ctkrs", description="Continuous-time identification of step tests with stable-spline kernels.")
     parser.add_argument("--version", action="version", version=f"ctkrs {__version__}")
