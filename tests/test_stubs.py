@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 import ctkrs
-from ctkrs import _core, cli, plotting
+from ctkrs import _core, analysis, cli, plotting
 
 PKG = Path(ctkrs.__file__).resolve().parent
 STUB = PKG / "_core.pyi"
@@ -156,7 +156,7 @@ def test_stub_docstrings():
                 node.target.id
 
 
-@pytest.mark.parametrize("module", [cli, plotting])
+@pytest.mark.parametrize("module", [cli, plotting, analysis])
 def test_front_door_docstrings(module):
     assert module.__doc__
     for name in module.__all__:

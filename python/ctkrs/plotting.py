@@ -51,19 +51,7 @@ if TYPE_CHECKING:
     from .inputs import Input
     from .model import KernelModel
 
-__all__ = [
-    "RationalCheck",
-    "TimeConstants",
-    "frequency_grid",
-    "rational_check",
-    "dominant_time_constants",
-    "pole_time_constants",
-    "fit_time_constants",
-    "two_pole_fit",
-    "modal_weights",
-    "format_transfer_function",
-    "model_figure",
-]
+__all__ = ["model_figure"]
 
 # -- the figure ------------------------------------------------------------------------------
 
@@ -268,8 +256,8 @@ def _bode(
         if chk.reduced_response is None:
             curves[1] = (curves[1][0] + "; reduction failed", curves[1][1], curves[1][2])
         else:
-            short = {ReducedBy.THRESHOLD: f"threshold {chk.reduce:g}", ReducedBy.CAPPED: "capped",
-                     ReducedBy.STATES: "requested"}[chk.reduced_by]
+            short = ("capped" if chk.reduced_by is ReducedBy.CAPPED
+                     else f"threshold {chk.reduce:g}" if chk.reduced_by is ReducedBy.THRESHOLD else "requested")
             curves.append((f"reduced, {chk.reduced_order} states ({short}, sec. 3.5): H$_\\infty$ err {format_percent(chk.reduced_error)}",
                            chk.reduced_response, dict(color="C3", lw=1.4, ls=":")))
     if reference is not None:

@@ -90,7 +90,7 @@ _MAX_STATES = 400
 
 def _hankel_fit(exact, c, t, inputs, q: int, lam: float, beta: float, impulse: bool, tol: float):
     """Stable real modal model of the estimate by the eigensystem realisation algorithm (Kung 1978)
-    on samples g_hat(j h) of its impulse response (:func:`_impulse_response`).
+    on samples g_hat(j h) of its impulse response (:func:`ctkrs._ghat._impulse_response`).
 
     Why: by the AAK theorem no stable model of McMillan degree k is closer to G in
     H-infinity than its (k+1)-th Hankel singular value sigma_{k+1}, and the
@@ -101,7 +101,7 @@ def _hankel_fit(exact, c, t, inputs, q: int, lam: float, beta: float, impulse: b
 
     h = pi / omega_top, omega_top the highest frequency where |G| reaches
     tol / 10 of its peak (what folds back lies below that), unless the Hankel
-    matrix would exceed _HANKEL_MAX; the window covers the tail of :func:`_tail`
+    matrix would exceed _HANKEL_MAX; the window covers the tail of :func:`ctkrs._ghat._tail`
     until what it leaves out is below tol / 10 of the peak too. The model
     C exp(A t) B with exp(A h) the realised transition matrix interpolates the
     samples, except for realised modes at the Nyquist frequency pi / h (negative
