@@ -23,6 +23,7 @@ __all__ = [
     "profiled_cost",
     "fit",
     "least_l1",
+    "kernel_weights",
     "_raise_error",
     "AtBound",
     "OrderFit",
@@ -93,6 +94,9 @@ def least_l1(
     """Least-L1 coefficients (section 3.4, eqs. 22-24): min ||c||_1 subject to
     O (O + tau I) c = O y, by a complete orthogonal decomposition and an LP (clarabel).
     Returns ``(c, rank, constraint_residual, solver_status)``; at most :data:`L1_MAX_SAMPLES` samples."""
+
+def kernel_weights(order: int) -> list[float]:
+    """gam_h, h = 0..q-1, of the stable-spline kernel of order q (eq. 10, sign (-1)^(q+h-1))."""
 
 def _raise_error(variant: str) -> NoReturn:
     """Raise the Python exception mapped to a core error variant (for the error-mapping test)."""

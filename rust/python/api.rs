@@ -157,6 +157,12 @@ fn least_l1<'py>(
     Ok((sol.c.into_pyarray(py), sol.rank, sol.constraint_residual, sol.solver_status))
 }
 
+/// gam_h of eq. 10 for order q (docs/method.md section 1).
+#[pyfunction]
+fn kernel_weights(py: Python<'_>, order: usize) -> PyResult<Vec<f64>> {
+    run(py, || Ok(StableSpline::new(order, 1.0)?.gam))
+}
+
 /// Raise the Python exception mapped to a core error variant (for the mapping test).
 #[pyfunction]
 fn _raise_error(py: Python<'_>, variant: &str) -> PyResult<()> {
@@ -179,6 +185,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(profiled_cost, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(least_l1, m)?)?;
+    m.add_function(wrap_pyfunction!(kernel_weights, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
     m.add_class::<AtBound>()?;
     m.add_class::<OrderFit>()?;
