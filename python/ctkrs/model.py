@@ -314,11 +314,9 @@ class KernelModel:
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
             f"  FIT on the record = {self.fit_percent:.2f} %, DC gain = {self.dc_gain:.6g}",
         ]
-        hit = [k for k, on in self.at_bound.items() if on]
-        if hit:
-            lines.append(f"  WARNING: optimum on the search bound ({', '.join(hit)})")
-        if not self.converged:
-            lines.append("  WARNING: optimiser did not converge")
+        from .diagnostics import search_notes
+
+        lines += [f"  WARNING: {note}" for note in search_notes(self.at_bound, self.converged)]
         return "\n".join(lines)
 
     def __repr__(self) -> str:
