@@ -5,7 +5,7 @@ use faer::{Mat, Side};
 
 use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
-use crate::likelihood::{Noise, Terms};
+use crate::likelihood::{Noise, Ou, Terms};
 use crate::okernel::output_kernel_with;
 use crate::record::Record;
 use crate::scalar::Real;
@@ -31,14 +31,25 @@ pub fn check_size(n: usize, input: &crate::input::Excitation) -> Result<()> {
     Ok(())
 }
 
-/// Q = y' (O1 + rho I)^-1 y and log det (O1 + rho I), with tangents.
-pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Result<Terms<T>> {
+/// Q = y' (O1 + rho I + rho_ou E)^-1 y and its log det, with tangents; the leave-one-out
+/// residuals from the inverse if `want_loo`.
+pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want_loo: bool) -> Result<Terms<T>> {
     let n = rec.len();
     check_size(n, &rec.input)?;
     let (mut sigma, dos) = output_kernel_with(k, &rec.input, &rec.t);
     let rho = noise.rho(k, rec);
     for i in 0..n {
         sigma[(i, i)] += rho.val();
+    }
+    let ou = ou.map(|o| o.resolve(k, rec)).transpose()?;
+    // The OU entry rho_ou exp(-|t_i - t_j| / ell) with its tangents.
+    let ou_entry = |(rho_ou, inv_ell): (T, T), i: usize, j: usize| rho_ou * (inv_ell * -(rec.t[i] - rec.t[j]).abs()).exp();
+    if let Some(o) = ou {
+        for j in 0..n {
+            for i in 0..n {
+                sigma[(i, j)] += ou_entry(o, i, j).val();
+            }
+        }
     }
     let llt = sigma.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
     let l = llt.L();
@@ -53,10 +64,15 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Res
     let y = Mat::from_fn(n, 1, |i, _| rec.y[i]);
     let alpha = llt.solve(&y);
     let q: f64 = (0..n).map(|i| rec.y[i] * alpha[(i, 0)]).sum();
-    if T::NT == 0 {
-        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha.col(0).iter().copied().collect()) });
+    let alpha_vec = || alpha.col(0).iter().copied().collect::<Vec<f64>>();
+    if T::NT == 0 && !want_loo {
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha_vec()), loo: None });
     }
     let inv = llt.inverse();
+    let loo = want_loo.then(|| (0..n).map(|i| alpha[(i, 0)] / inv[(i, i)]).collect());
+    if T::NT == 0 {
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha_vec()), loo });
+    }
     let tr_inv: f64 = (0..n).map(|i| inv[(i, i)]).sum();
     let aa: f64 = (0..n).map(|i| alpha[(i, 0)] * alpha[(i, 0)]).sum();
     let mut dq = vec![0.0; T::NT];
@@ -76,9 +92,23 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>) -> Res
         dq[t] = -(quad + drho * aa);
         dl[t] = tr + drho * tr_inv;
     }
+    if let Some(o) = ou {
+        // d Sigma = d(OU entry): one pass, all tangents at once.
+        for j in 0..n {
+            let aj = alpha[(j, 0)];
+            for i in 0..n {
+                let e = ou_entry(o, i, j);
+                for t in 0..T::NT {
+                    dq[t] -= alpha[(i, 0)] * e.tan(t) * aj;
+                    dl[t] += inv[(i, j)] * e.tan(t);
+                }
+            }
+        }
+    }
     Ok(Terms {
         quad: T::with_tangents(q, &dq),
         logdet: T::with_tangents(logdet, &dl),
-        alpha: Some(alpha.col(0).iter().copied().collect()),
+        alpha: Some(alpha_vec()),
+        loo,
     })
 }

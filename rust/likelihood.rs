@@ -5,6 +5,10 @@
 //! Q = y' (O1 + rho I)^-1 y:  l = Q / lam + n ln lam + log det (O1 + rho I),
 //! minimised over lam by lam_hat = Q / n, giving
 //! l_p(beta, rho) = n + n ln(Q / n) + log det (O1 + rho I).
+//!
+//! Coloured noise (issue 13): Sigma = lam (O1 + rho I + rho_ou E), E_ij = exp(-|t_i - t_j| / ell),
+//! an Ornstein-Uhlenbeck term profiled in the same way (rho_ou = tau_ou / lam); everywhere
+//! below, "O1 + rho I" then reads "O1 + rho I + rho_ou E".
 
 use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
@@ -69,6 +73,32 @@ impl<T: Real> Noise<T> {
     }
 }
 
+/// The coloured-noise (Ornstein-Uhlenbeck) term rho_ou exp(-|t_i - t_j| / ell) of Sigma at lam = 1.
+#[derive(Clone, Copy, Debug)]
+pub struct Ou<T: Real> {
+    /// rho_ou, given like rho: itself or as r_ou = rho_ou / scale(O1). The optimiser uses the
+    /// ratio to the kernel scale, not to rho: when the noise is all coloured, rho falls to its
+    /// bound and a ratio to it would drag rho_ou along.
+    pub var: Noise<T>,
+    /// Correlation time ell, in the units of t.
+    pub ell: T,
+}
+
+impl<T: Real> Ou<T> {
+    /// (rho_ou, 1 / ell), checked: rho_ou >= 0 and ell > 0, both finite.
+    pub fn resolve(self, k: &StableSpline<T>, rec: &Record) -> Result<(T, T)> {
+        let rho = self.var.rho(k, rec);
+        let ell = self.ell.val();
+        if !(rho.val().is_finite() && rho.val() >= 0.0 && ell.is_finite() && ell > 0.0) {
+            return Err(Error::Input(format!(
+                "the coloured-noise term needs a variance >= 0 and a correlation time > 0, both finite; got {:e} and {ell:e}",
+                rho.val()
+            )));
+        }
+        Ok((rho, T::cst(1.0) / self.ell))
+    }
+}
+
 /// Samples in the subsample that defines the kernel scale.
 const SCALE_SAMPLES: usize = 64;
 
@@ -88,15 +118,25 @@ pub fn kernel_scale<T: Real>(k: &StableSpline<T>, rec: &Record) -> T {
 }
 
 /// The two data-dependent terms of eq. 7 at lam = 1, and alpha1 = (O1 + rho I)^-1 y
-/// (always from the dense path; from the structured one when asked for).
+/// (always from the dense path; from the structured one when asked for), and the
+/// leave-one-out residuals when asked for.
 #[derive(Clone, Debug)]
 pub struct Terms<T: Real> {
     pub quad: T,
     pub logdet: T,
     pub alpha: Option<Vec<f64>>,
+    /// e_i = alpha1_i / [(O1 + rho I)^-1]_ii: y_i minus its GP prediction from the other samples.
+    pub loo: Option<Vec<f64>>,
 }
 
-/// Q, log det and (if `want_alpha`) alpha1 by the chosen method.
+/// What [`terms_with`] computes beyond Q and log det.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Want {
+    pub alpha: bool,
+    pub loo: bool,
+}
+
+/// Q, log det and (if `want_alpha`) alpha1 by the chosen method, white noise.
 pub fn terms<T: Real>(
     method: Method,
     k: &StableSpline<T>,
@@ -104,9 +144,21 @@ pub fn terms<T: Real>(
     noise: Noise<T>,
     want_alpha: bool,
 ) -> Result<Terms<T>> {
+    terms_with(method, k, rec, noise, None, Want { alpha: want_alpha, loo: false })
+}
+
+/// Q, log det and what `want` asks for, with the coloured-noise term `ou` if given.
+pub fn terms_with<T: Real>(
+    method: Method,
+    k: &StableSpline<T>,
+    rec: &Record,
+    noise: Noise<T>,
+    ou: Option<Ou<T>>,
+    want: Want,
+) -> Result<Terms<T>> {
     let out = match method {
-        Method::Dense => dense::terms(k, rec, noise),
-        Method::Structured => structured::terms(k, rec, noise, want_alpha),
+        Method::Dense => dense::terms(k, rec, noise, ou, want.loo),
+        Method::Structured => structured::terms(k, rec, noise, ou, want),
     }?;
     if !(out.quad.val() > 0.0 && out.quad.val().is_finite() && out.logdet.val().is_finite()) {
         return Err(Error::Numerical(format!(
@@ -116,6 +168,24 @@ pub fn terms<T: Real>(
         )));
     }
     Ok(out)
+}
+
+/// Leave-one-out residuals e_i = [Sigma^-1 y]_i / [Sigma^-1]_ii (lam cancels): exact from the
+/// inverse on the dense path, O(n p^2) from the diagonal of the semiseparable inverse on the
+/// structured one. In the record's (sorted) order.
+pub fn loo_residuals(
+    method: Method,
+    k: &StableSpline<f64>,
+    rec: &Record,
+    noise: Noise<f64>,
+    ou: Option<Ou<f64>>,
+) -> Result<Vec<f64>> {
+    let t = terms_with(method, k, rec, noise, ou, Want { alpha: true, loo: true })?;
+    let loo = t.loo.ok_or_else(|| Error::Numerical("leave-one-out residuals were not computed".into()))?;
+    if let Some(i) = loo.iter().position(|e| !e.is_finite()) {
+        return Err(Error::Numerical(format!("leave-one-out residual {i} is not finite: Sigma is numerically singular")));
+    }
+    Ok(loo)
 }
 
 /// Profiled cost l_p = n + n ln(Q/n) + log det (O1 + rho I).

@@ -7,11 +7,15 @@
 //! O1 + rho I then runs as a Kalman-like recursion whose state is transported
 //! by exp(-beta kappa_r Delta) <= 1 between consecutive samples, never split
 //! into growing and decaying exponentials.
+//!
+//! The coloured-noise term rho_ou exp(-|t_i - t_j| / ell) is semiseparable of rank 1
+//! (right generator rho_ou, rate 1 / ell): one more state, transported by exp(-Delta / ell).
+//! The sweep is monomorphised on its presence, so white noise runs the same code as before.
 
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernel::StableSpline;
-use crate::likelihood::{Noise, Terms};
+use crate::likelihood::{Noise, Ou, Terms, Want};
 use crate::record::Record;
 use crate::scalar::{KahanSum, LogSum, Real};
 
@@ -62,20 +66,23 @@ fn generators<T: Real>(k: &StableSpline<T>, kind: Kind, a: f64, e: T, row: &mut 
     }
 }
 
-/// Q, log det and (if `want_alpha`) alpha1 = (O1 + rho I)^-1 y by the transported sweep,
-/// with generators computed on the fly: O(n p^2) time, O(1) extra memory for the value
-/// (O(n p) when alpha is wanted).
-pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, want_alpha: bool) -> Result<Terms<T>> {
+/// Q, log det and (if wanted) alpha1 = (O1 + rho I)^-1 y and the leave-one-out residuals
+/// by the transported sweep, with generators computed on the fly: O(n p^2) time, O(1) extra
+/// memory for the value (O(n p) when alpha or the residuals are wanted).
+pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want: Want) -> Result<Terms<T>> {
     let (d0, w) = supports(&rec.input)?;
     let kind = rec.input.kind;
     let w2 = w * w;
     let kap = kappa(kind, k.q);
     let rho = noise.rho(k, rec);
+    let ou = ou.map(|o| o.resolve(k, rec)).transpose()?;
+    let none = (T::cst(0.0), T::cst(0.0));
     macro_rules! dispatch {
         ($($p:literal)*) => {
-            match kap.len() {
-                $($p => sweep::<T, $p>(k, kind, &kap, w2, rho, d0, rec, want_alpha),)*
-                p => Err(Error::Input(format!("unsupported generator rank {p}"))),
+            match (kap.len(), ou) {
+                $(($p, None) => sweep::<T, $p, false>(k, kind, &kap, w2, rho, none, d0, rec, want),)*
+                $(($p, Some(o)) => sweep::<T, { $p + 1 }, true>(k, kind, &kap, w2, rho, o, d0, rec, want),)*
+                (p, _) => Err(Error::Input(format!("unsupported generator rank {p}"))),
             }
         };
     }
@@ -86,7 +93,8 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, want_a
 /// between it is the product of transport factors, relative drift <= 32 eps).
 const RESYNC: usize = 32;
 
-/// Transport factors exp(-beta kappa_r delta) as powers of e = exp(-beta delta).
+/// Transport factors exp(-beta kappa_r delta) as powers of e = exp(-beta delta), in the first
+/// kappa.len() entries (the rest 1).
 #[inline]
 fn transport<T: Real, const P: usize>(e: T, kappa: &[u32]) -> [T; P] {
     let mut pows = [T::cst(1.0); 18];
@@ -95,32 +103,50 @@ fn transport<T: Real, const P: usize>(e: T, kappa: &[u32]) -> [T; P] {
         pows[j] = pows[j - 1] * e;
     }
     let mut out = [T::cst(1.0); P];
-    for r in 0..P {
-        out[r] = pows[kappa[r] as usize];
+    for (o, &kr) in out.iter_mut().zip(kappa) {
+        *o = pows[kr as usize];
     }
     out
 }
 
+/// Transport factors of all P states from sample i - 1 to i (f64, for the backward sweeps).
+#[inline]
+fn transport_at<const P: usize, const OU: bool>(t: &[f64], i: usize, beta: f64, inv_ell: f64, kappa: &[u32]) -> [f64; P] {
+    let dt = t[i] - t[i - 1];
+    let mut phi = transport::<f64, P>((-beta * dt).exp(), kappa);
+    if OU {
+        phi[P - 1] = (inv_ell * -dt).exp();
+    }
+    phi
+}
+
 #[allow(clippy::too_many_arguments)]
-fn sweep<T: Real, const P: usize>(
+/// The sweep over P states: the kernel's kappa.len() and, if `OU`, the coloured-noise one
+/// last, with `ou` = (rho_ou, 1 / ell) (ignored otherwise).
+#[allow(clippy::too_many_arguments)]
+fn sweep<T: Real, const P: usize, const OU: bool>(
     k: &StableSpline<T>,
     kind: Kind,
     kappa: &[u32],
     w2: f64,
     rho: T,
+    ou: (T, T),
     d0: f64,
     rec: &Record,
-    want_alpha: bool,
+    want: Want,
 ) -> Result<Terms<T>> {
     let (t, y) = (&rec.t, &rec.y);
     let n = t.len();
     let beta = k.beta;
+    let pk = kappa.len();
+    let (rho_ou, inv_ell) = ou;
+    let want_alpha = want.alpha || want.loo;
     let mut s_mat = [[T::cst(0.0); P]; P];
     let mut f = [T::cst(0.0); P];
     let mut w_prev = [T::cst(0.0); P];
     let mut v = [T::cst(0.0); 9];
     let (mut d_prev, mut z_prev) = (T::cst(0.0), T::cst(0.0));
-    // d, z and w of every row, kept only for the backward solve of alpha.
+    // d, z and w of every row, kept only for the backward sweeps.
     let keep = if want_alpha { n } else { 0 };
     let (mut dv, mut zv, mut wv) = (vec![0.0; keep], vec![0.0; keep], vec![0.0; keep * P]);
     // Values by compensated sums; tangents (d ln d = d'/d) by plain sums.
@@ -136,7 +162,10 @@ fn sweep<T: Real, const P: usize>(
             if i % RESYNC != 0 {
                 e_a *= e;
             }
-            let phi = transport::<T, P>(e, kappa);
+            let mut phi = transport::<T, P>(e, kappa);
+            if OU {
+                phi[P - 1] = (inv_ell * -(t[i] - t[i - 1])).exp();
+            }
             for r in 0..P {
                 let dw = d_prev * w_prev[r];
                 for c in 0..=r {
@@ -147,7 +176,10 @@ fn sweep<T: Real, const P: usize>(
                 f[r] = phi[r] * (f[r] + w_prev[r] * z_prev);
             }
         }
-        let diag = generators(k, kind, t[i] - d0, e_a, &mut v[..P]) * w2 + rho;
+        let mut diag = generators(k, kind, t[i] - d0, e_a, &mut v[..pk]) * w2 + rho;
+        if OU {
+            diag += rho_ou;
+        }
         let (mut us, mut uf) = (T::cst(0.0), T::cst(0.0));
         let mut s = [T::cst(0.0); P];
         for r in 0..P {
@@ -162,8 +194,11 @@ fn sweep<T: Real, const P: usize>(
             return Err(Error::NotPositiveDefinite { pivot: i, value: d.val() });
         }
         let inv_d = T::cst(1.0) / d;
-        for r in 0..P {
+        for r in 0..pk {
             w_prev[r] = (v[r] * w2 - s[r]) * inv_d;
+        }
+        if OU {
+            w_prev[P - 1] = (rho_ou - s[P - 1]) * inv_d;
         }
         let z = uf * -1.0 + y[i];
         let zd = z * z * inv_d;
@@ -183,14 +218,14 @@ fn sweep<T: Real, const P: usize>(
         d_prev = d;
         z_prev = z;
     }
+    let (beta_v, inv_ell_v) = (beta.val(), inv_ell.val());
     let alpha = want_alpha.then(|| {
         // Backward sweep: alpha = L^-T D^-1 z with g_i = sum_{j>i} exp(-c (a_j - a_i)) alpha_j.
-        let beta_v = beta.val();
         let mut alpha = vec![0.0; n];
         let mut gsum = [0.0f64; P];
         alpha[n - 1] = zv[n - 1] / dv[n - 1];
         for i in (0..n - 1).rev() {
-            let phi = transport::<f64, P>((-beta_v * (t[i + 1] - t[i])).exp(), kappa);
+            let phi = transport_at::<P, OU>(t, i + 1, beta_v, inv_ell_v, kappa);
             let mut acc = 0.0;
             for r in 0..P {
                 gsum[r] = phi[r] * (gsum[r] + alpha[i + 1]);
@@ -200,10 +235,68 @@ fn sweep<T: Real, const P: usize>(
         }
         alpha
     });
+    let loo = match (&alpha, want.loo) {
+        (Some(alpha), true) => Some(inverse_diagonal::<P, OU>(t, &dv, &wv, beta_v, inv_ell_v, kappa)
+            .iter()
+            .zip(alpha)
+            .map(|(x, a)| a / x)
+            .collect()),
+        _ => None,
+    };
     let tangents = |x: T| (0..T::NT).map(|i| x.tan(i)).collect::<Vec<_>>();
     Ok(Terms {
         quad: T::with_tangents(quad_c.value(), &tangents(quad)),
         logdet: T::with_tangents(logdet_c.value(), &tangents(dlog)),
         alpha,
+        loo,
     })
+}
+
+/// diag(Sigma^-1) from the factors Sigma = L D L' of the sweep, L_ki = sum_r e_r(k, i) w_ir
+/// (k > i, e_r(k, i) = exp(-c_r (a_k - a_i))), in O(n P^2).
+///
+/// With X = Sigma^-1, L' X = D^-1 L^-1 is diagonal on and above the diagonal, so
+/// X_ii = 1/d_i - sum_{k>i} L_ki X_ki = 1/d_i + w_i' H_i w_i, where
+/// H_i[r][s] = sum_{k,m>i} e_r(k, i) e_s(m, i) X_mk obeys the backward recursion
+/// H_i = phi_r phi_s (X_{i+1,i+1} + G_r + G_s + H_{i+1}[r][s]), G = -H_{i+1} w_{i+1}
+/// (phi the transport from i to i+1, <= 1, so nothing grows).
+fn inverse_diagonal<const P: usize, const OU: bool>(
+    t: &[f64],
+    dv: &[f64],
+    wv: &[f64],
+    beta: f64,
+    inv_ell: f64,
+    kappa: &[u32],
+) -> Vec<f64> {
+    let n = t.len();
+    let mut x = vec![0.0; n];
+    let mut h = [[0.0f64; P]; P];
+    x[n - 1] = 1.0 / dv[n - 1];
+    for i in (0..n - 1).rev() {
+        let wn = &wv[(i + 1) * P..(i + 2) * P];
+        let mut g = [0.0f64; P];
+        for r in 0..P {
+            for c in 0..P {
+                g[r] -= h[r][c] * wn[c];
+            }
+        }
+        let phi = transport_at::<P, OU>(t, i + 1, beta, inv_ell, kappa);
+        let xn = x[i + 1];
+        for r in 0..P {
+            for c in 0..=r {
+                let v = phi[r] * phi[c] * (xn + g[r] + g[c] + h[r][c]);
+                h[r][c] = v;
+                h[c][r] = v;
+            }
+        }
+        let w = &wv[i * P..(i + 1) * P];
+        let mut quad = 0.0;
+        for r in 0..P {
+            for c in 0..P {
+                quad += w[r] * h[r][c] * w[c];
+            }
+        }
+        x[i] = 1.0 / dv[i] + quad;
+    }
+    x
 }
