@@ -1,5 +1,6 @@
 //! Criterion benchmarks: dense O build and likelihood (n = 500, 2000, 4000),
-//! structured likelihood value and value+gradient (n = 1e4, 1e5, 1e6), q = 2; O of step
+//! structured likelihood value and value+gradient (n = 1e4, 1e5, 1e6), q = 2, white and with the
+//! coloured-noise (OU) term (issue 13: within 1.5x of white at n = 1e6); O of step
 //! trains (m = 6, 50 switches at n = 1000): merged O(m) sums against the m^2 pairwise closed forms.
 //! Run: `cargo bench --bench likelihood`; single-threaded figures with RAYON_NUM_THREADS=1.
 
@@ -8,7 +9,7 @@ use std::hint::black_box;
 
 use ctkrs::input::Excitation;
 use ctkrs::kernel::StableSpline;
-use ctkrs::likelihood::{profiled, terms, Method, Noise};
+use ctkrs::likelihood::{profiled, terms, terms_with, Method, Noise, Ou, Want};
 use ctkrs::okernel::{output_kernel, output_kernel_pairwise};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
@@ -56,6 +57,23 @@ fn structured(c: &mut Criterion) {
             let k = StableSpline::new(2, Dual::<2>::var(0.8, 0, 0.8)).unwrap();
             let r = Dual::<2>::var(1e-4, 1, 1e-4);
             b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(r), false).unwrap())))
+        });
+        g.bench_with_input(BenchmarkId::new("value_ou", n), &rec, |b, rec| {
+            let k = StableSpline::new(2, 0.8).unwrap();
+            let ou = Some(Ou { var: Noise::Relative(1e-2), ell: 0.05 });
+            b.iter(|| {
+                let t = terms_with(Method::Structured, &k, rec, Noise::Relative(1e-4), ou, Want::default()).unwrap();
+                black_box(profiled(rec.len(), &t))
+            })
+        });
+        g.bench_with_input(BenchmarkId::new("value_and_gradient_ou", n), &rec, |b, rec| {
+            let k = StableSpline::new(2, Dual::<4>::var(0.8, 0, 0.8)).unwrap();
+            let r = Dual::<4>::var(1e-4, 1, 1e-4);
+            let ou = Some(Ou { var: Noise::Relative(Dual::<4>::var(1e-2, 2, 1e-2)), ell: Dual::<4>::var(0.05, 3, 0.05) });
+            b.iter(|| {
+                let t = terms_with(Method::Structured, &k, rec, Noise::Relative(r), ou, Want::default()).unwrap();
+                black_box(profiled(rec.len(), &t))
+            })
         });
     }
     g.finish();
