@@ -7,12 +7,16 @@
 //!
 //! The noise ratio is searched as r = rho / scale(O1) (likelihood::kernel_scale), which makes the
 //! search box independent of the units of t, u and y.
+//!
+//! With the coloured-noise term (issue 13, [`NoiseModel`]) the search is over
+//! (ln beta, ln r, ln r_ou, ln ell): r_ou = rho_ou / scale(O1) like r, and ell in a box set by
+//! the record (from half the median spacing to the span), so neither box depends on units.
 
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
-use crate::likelihood::{profiled, terms, Method, Noise};
+use crate::likelihood::{loo_residuals, profiled, terms_with, Method, Noise, Ou, Want};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
 
@@ -29,6 +33,46 @@ pub const BETA_LO_SPAN: f64 = 2.0;
 pub const BETA_HI_SPACING: f64 = 10.0;
 /// Default search box of r = rho / scale(O1).
 pub const R_BOUNDS: (f64, f64) = (1e-10, 1e2);
+/// Default search box of r_ou = rho_ou / scale(O1).
+pub const R_OU_BOUNDS: (f64, f64) = (1e-10, 1e2);
+/// Default lower bound of ell as a multiple of the median sample spacing: well below one
+/// spacing the OU term is white noise again and (r, r_ou) are not identifiable.
+pub const ELL_LO_SPACING: f64 = 0.5;
+/// Default upper bound of ell as a multiple of the record span: beyond it the term is a
+/// constant offset over the record.
+pub const ELL_HI_SPAN: f64 = 1.0;
+/// Grid points in ell (and in r_ou) for the starting points of the OU search.
+pub const OU_GRID: (usize, usize) = (5, 3);
+
+/// The noise model of Sigma.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NoiseModel {
+    /// tau I (paper eq. 2).
+    White,
+    /// tau I + tau_ou exp(-|t_i - t_j| / ell): Ornstein-Uhlenbeck coloured noise on top.
+    Ou,
+    /// Fit both; keep the OU term only when BIC prefers it. The cost l_p is eq. 7, i.e.
+    /// -2 ln L up to a constant, and the OU term adds 2 hyperparameters, so OU is kept iff
+    /// cost_white - cost_ou > 2 ln n.
+    Auto,
+}
+
+impl NoiseModel {
+    /// Parse "white" | "ou" | "auto".
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "white" => Ok(NoiseModel::White),
+            "ou" => Ok(NoiseModel::Ou),
+            "auto" => Ok(NoiseModel::Auto),
+            other => Err(Error::Input(format!("noise must be \"white\", \"ou\" or \"auto\", got {other:?}"))),
+        }
+    }
+
+    /// Whether `auto` keeps the OU term for a record of `n` samples (the BIC rule above).
+    pub fn bic_prefers_ou(n: usize, cost_white: f64, cost_ou: f64) -> bool {
+        cost_white - cost_ou > 2.0 * (n as f64).ln()
+    }
+}
 
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -42,11 +86,26 @@ pub struct Options {
     /// Quasi-Newton runs per order, from the best distinct grid points.
     pub starts: usize,
     pub max_iter: usize,
+    pub noise: NoiseModel,
+    pub r_ou_bounds: (f64, f64),
+    /// (lo, hi) for ell; `None`: from the record (ELL_LO_SPACING, ELL_HI_SPAN).
+    pub ell_bounds: Option<(f64, f64)>,
 }
 
 impl Options {
     pub fn new(orders: Vec<usize>, method: Method) -> Self {
-        Self { orders, method, beta_bounds: None, r_bounds: R_BOUNDS, grid: (6, 5), starts: 2, max_iter: 200 }
+        Self {
+            orders,
+            method,
+            beta_bounds: None,
+            r_bounds: R_BOUNDS,
+            grid: (6, 5),
+            starts: 2,
+            max_iter: 200,
+            noise: NoiseModel::White,
+            r_ou_bounds: R_OU_BOUNDS,
+            ell_bounds: None,
+        }
     }
 }
 
@@ -57,11 +116,23 @@ pub struct AtBound {
     pub beta_upper: bool,
     pub r_lower: bool,
     pub r_upper: bool,
+    /// The OU hyperparameters (false for white noise).
+    pub r_ou_lower: bool,
+    pub r_ou_upper: bool,
+    pub ell_lower: bool,
+    pub ell_upper: bool,
 }
 
 impl AtBound {
     pub fn any(&self) -> bool {
-        self.beta_lower || self.beta_upper || self.r_lower || self.r_upper
+        self.beta_lower
+            || self.beta_upper
+            || self.r_lower
+            || self.r_upper
+            || self.r_ou_lower
+            || self.r_ou_upper
+            || self.ell_lower
+            || self.ell_upper
     }
 }
 
@@ -72,6 +143,12 @@ pub struct OrderFit {
     pub beta: f64,
     /// r = rho / scale(O1) at the optimum.
     pub r: f64,
+    /// Ou or White (never Auto): the noise model of this fit.
+    pub noise: NoiseModel,
+    /// r_ou = rho_ou / scale(O1) at the optimum (0 for white noise).
+    pub r_ou: f64,
+    /// OU correlation time ell in the units of t (0 for white noise).
+    pub ell: f64,
     /// Profiled cost l_p: eq. 7 at (lam_hat, tau_hat).
     pub cost: f64,
     pub converged: bool,
@@ -97,40 +174,61 @@ pub struct Fit {
     pub r_bounds: (f64, f64),
     pub per_order: Vec<OrderFit>,
     pub method: Method,
+    /// The noise model chosen (White or Ou; Auto resolved), as in `best().noise`.
+    pub noise: NoiseModel,
+    /// OU hyperparameters at the optimum, all 0 for white noise: r_ou = rho_ou / scale(O1),
+    /// rho_ou = tau_ou / lam, tau_ou the variance of the OU noise (units of y^2), ell its
+    /// correlation time (units of t).
+    pub r_ou: f64,
+    pub rho_ou: f64,
+    pub tau_ou: f64,
+    pub ell: f64,
+    /// The best white-noise cost over the orders (`best().cost` when white is chosen).
+    pub cost_white: f64,
 }
 
 impl Fit {
     pub fn best(&self) -> &OrderFit {
         self.per_order.iter().find(|o| o.q == self.q).expect("best order is among the candidates")
     }
+
+    /// Leave-one-out residuals of the fitted model on `rec` (the record it was fitted to),
+    /// in the record's (sorted) order: see [`loo_residuals`].
+    pub fn residuals(&self, rec: &Record) -> Result<Vec<f64>> {
+        let k = StableSpline::new(self.q, self.beta)?;
+        let ou = (self.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Rho(self.rho_ou), ell: self.ell });
+        loo_residuals(self.method, &k, rec, Noise::Rho(self.rho), ou)
+    }
 }
 
-type D2 = Dual<2>;
-
-/// Profiled cost and gradient in (ln beta, ln r); +inf where the matrix is
+/// Profiled cost and gradient in x = (ln beta, ln r) for white noise (N = 2) or
+/// (ln beta, ln r, ln r_ou, ln ell) with the OU term (N = 4); +inf where the matrix is
 /// numerically not positive definite (never NaN).
-fn objective(method: Method, q: usize, rec: &Record, x: [f64; 2], grad: bool) -> (f64, [f64; 2]) {
-    let (beta, r) = (x[0].exp(), x[1].exp());
-    let eval = || -> Result<(f64, [f64; 2])> {
+fn objective<const N: usize>(method: Method, q: usize, rec: &Record, x: [f64; N], grad: bool) -> (f64, [f64; N]) {
+    let p = x.map(f64::exp);
+    let eval = || -> Result<(f64, [f64; N])> {
         if grad {
-            let k = StableSpline::new(q, D2::var(beta, 0, beta))?;
-            let t = terms(method, &k, rec, Noise::Relative(D2::var(r, 1, r)), false)?;
+            let v = |i: usize| Dual::<N>::var(p[i], i, p[i]);
+            let k = StableSpline::new(q, v(0))?;
+            let ou = (N == 4).then(|| Ou { var: Noise::Relative(v(2)), ell: v(3) });
+            let t = terms_with(method, &k, rec, Noise::Relative(v(1)), ou, Want::default())?;
             let l = profiled(rec.len(), &t);
             Ok((l.v, l.d))
         } else {
-            let k = StableSpline::new(q, beta)?;
-            let t = terms(method, &k, rec, Noise::Relative(r), false)?;
-            Ok((profiled(rec.len(), &t), [0.0; 2]))
+            let k = StableSpline::new(q, p[0])?;
+            let ou = (N == 4).then(|| Ou { var: Noise::Relative(p[2]), ell: p[3] });
+            let t = terms_with(method, &k, rec, Noise::Relative(p[1]), ou, Want::default())?;
+            Ok((profiled(rec.len(), &t), [0.0; N]))
         }
     };
     match eval() {
         Ok((v, g)) if v.is_finite() && g.iter().all(|x| x.is_finite()) => (v, g),
-        _ => (f64::INFINITY, [0.0; 2]),
+        _ => (f64::INFINITY, [0.0; N]),
     }
 }
 
-struct Minimum {
-    x: [f64; 2],
+struct Minimum<const N: usize> {
+    x: [f64; N],
     f: f64,
     converged: bool,
     iterations: usize,
@@ -138,59 +236,71 @@ struct Minimum {
     grad_norm: f64,
 }
 
-fn project(x: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> [f64; 2] {
-    [x[0].clamp(lo[0], hi[0]), x[1].clamp(lo[1], hi[1])]
+fn project<const N: usize>(x: [f64; N], lo: [f64; N], hi: [f64; N]) -> [f64; N] {
+    std::array::from_fn(|i| x[i].clamp(lo[i], hi[i]))
+}
+
+fn dot<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
+    (0..N).fold(0.0, |s, i| s + a[i] * b[i])
+}
+
+fn max_abs<const N: usize>(a: &[f64; N]) -> f64 {
+    a.iter().fold(0.0, |m, v| m.max(v.abs()))
 }
 
 /// Free variables (not pinned at a bound by an outward gradient) and the gradient
 /// projected on them.
-fn projected_gradient(x: [f64; 2], g: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> ([bool; 2], [f64; 2]) {
-    let free = [0, 1].map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)));
-    (free, [0, 1].map(|i| if free[i] { g[i] } else { 0.0 }))
+fn projected_gradient<const N: usize>(x: [f64; N], g: [f64; N], lo: [f64; N], hi: [f64; N]) -> ([bool; N], [f64; N]) {
+    let free: [bool; N] = std::array::from_fn(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)));
+    (free, std::array::from_fn(|i| if free[i] { g[i] } else { 0.0 }))
 }
 
-/// Projected BFGS on a 2-D box. `f(x, true)` returns value and gradient,
+fn identity<const N: usize>() -> [[f64; N]; N] {
+    std::array::from_fn(|i| std::array::from_fn(|j| if i == j { 1.0 } else { 0.0 }))
+}
+
+/// Projected BFGS on an N-D box. `f(x, true)` returns value and gradient,
 /// `f(x, false)` the value only: line-search trials skip the gradient, which
 /// on the dense path costs an O(n^3) inverse.
-fn minimize(
-    f: impl Fn([f64; 2], bool) -> (f64, [f64; 2]),
-    x0: [f64; 2],
-    lo: [f64; 2],
-    hi: [f64; 2],
+fn minimize<const N: usize>(
+    f: impl Fn([f64; N], bool) -> (f64, [f64; N]),
+    x0: [f64; N],
+    lo: [f64; N],
+    hi: [f64; N],
     max_iter: usize,
-) -> Minimum {
+) -> Minimum<N> {
     let mut x = project(x0, lo, hi);
     let (mut fx, mut g) = f(x, true);
     let mut evals = 1;
-    let mut h = [[1.0, 0.0], [0.0, 1.0]];
+    let mut h = identity::<N>();
     let mut converged = false;
     let mut pg_norm = f64::INFINITY;
     let mut it = 0;
     while it < max_iter && fx.is_finite() {
         it += 1;
         let (free, pg) = projected_gradient(x, g, lo, hi);
-        pg_norm = pg[0].abs().max(pg[1].abs());
+        pg_norm = max_abs(&pg);
         if pg_norm <= 1e-7 * (1.0 + fx.abs()) {
             converged = true;
             break;
         }
-        let mut d = [0, 1].map(|i| if free[i] { -(h[i][0] * pg[0] + h[i][1] * pg[1]) } else { 0.0 });
-        if d[0] * g[0] + d[1] * g[1] >= 0.0 {
-            h = [[1.0, 0.0], [0.0, 1.0]];
-            d = [-pg[0], -pg[1]];
+        let mut d: [f64; N] = std::array::from_fn(|i| if free[i] { -dot(&h[i], &pg) } else { 0.0 });
+        if dot(&d, &g) >= 0.0 {
+            h = identity::<N>();
+            d = pg.map(|v| -v);
         }
-        // Cap the step at a factor e^3 in beta or r.
-        let dn = d[0].abs().max(d[1].abs());
+        // Cap the step at a factor e^3 in any hyperparameter.
+        let dn = max_abs(&d);
         if dn > 3.0 {
-            d = [d[0] * 3.0 / dn, d[1] * 3.0 / dn];
+            d = d.map(|v| v * 3.0 / dn);
         }
         let mut t = 1.0;
         let mut accepted = None;
         for _ in 0..40 {
-            let xn = project([x[0] + t * d[0], x[1] + t * d[1]], lo, hi);
+            let xn = project(std::array::from_fn(|i| x[i] + t * d[i]), lo, hi);
             let (fn_, _) = f(xn, false);
             evals += 1;
-            let decrease = g[0] * (xn[0] - x[0]) + g[1] * (xn[1] - x[1]);
+            let decrease = dot(&g, &std::array::from_fn(|i| xn[i] - x[i]));
             if fn_.is_finite() && fn_ <= fx + 1e-4 * decrease {
                 let (fg, gn) = f(xn, true);
                 evals += 1;
@@ -206,27 +316,27 @@ fn minimize(
             converged = pg_norm <= 1e-3 * (1.0 + fx.abs());
             break;
         };
-        let s = [xn[0] - x[0], xn[1] - x[1]];
-        let yv = [gn[0] - g[0], gn[1] - g[1]];
-        let sy = s[0] * yv[0] + s[1] * yv[1];
-        let small_step = s[0].abs().max(s[1].abs()) < 1e-10;
+        let s: [f64; N] = std::array::from_fn(|i| xn[i] - x[i]);
+        let yv: [f64; N] = std::array::from_fn(|i| gn[i] - g[i]);
+        let sy = dot(&s, &yv);
+        let small_step = max_abs(&s) < 1e-10;
         let small_change = (fx - fn_).abs() <= 1e-14 * (1.0 + fx.abs());
         x = xn;
         fx = fn_;
         g = gn;
         if small_step || small_change {
             let (_, pg) = projected_gradient(x, g, lo, hi);
-            pg_norm = pg[0].abs().max(pg[1].abs());
+            pg_norm = max_abs(&pg);
             converged = pg_norm <= 1e-3 * (1.0 + fx.abs());
             break;
         }
-        if sy > 1e-12 * (s[0] * s[0] + s[1] * s[1]).sqrt() * (yv[0] * yv[0] + yv[1] * yv[1]).sqrt() {
+        if sy > 1e-12 * dot(&s, &s).sqrt() * dot(&yv, &yv).sqrt() {
             // BFGS update of the inverse Hessian: H <- (I - rho s y') H (I - rho y s') + rho s s'.
             let rho = 1.0 / sy;
-            let hy = [h[0][0] * yv[0] + h[0][1] * yv[1], h[1][0] * yv[0] + h[1][1] * yv[1]];
-            let yhy = yv[0] * hy[0] + yv[1] * hy[1];
-            for i in 0..2 {
-                for j in 0..2 {
+            let hy: [f64; N] = std::array::from_fn(|i| dot(&h[i], &yv));
+            let yhy = dot(&yv, &hy);
+            for i in 0..N {
+                for j in 0..N {
                     h[i][j] += -rho * (hy[i] * s[j] + s[i] * hy[j]) + (rho * rho * yhy + rho) * s[i] * s[j];
                 }
             }
@@ -259,6 +369,21 @@ fn check_options(opts: &Options, rec: &Record) -> Result<((f64, f64), (f64, f64)
     Ok((beta_bounds, opts.r_bounds))
 }
 
+/// The OU search box in (ln beta, ln r, ln r_ou, ln ell), extending the white one.
+fn ou_box(opts: &Options, rec: &Record, lo: [f64; 2], hi: [f64; 2]) -> Result<([f64; 4], [f64; 4])> {
+    let ell_bounds = match opts.ell_bounds {
+        Some(b) => b,
+        None => (ELL_LO_SPACING * rec.median_spacing(), ELL_HI_SPAN * rec.span()),
+    };
+    for (name, (lo, hi)) in [("r_ou_bounds", opts.r_ou_bounds), ("ell_bounds", ell_bounds)] {
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+            return Err(Error::Input(format!("{name} must satisfy 0 < lo < hi < inf, got ({lo}, {hi})")));
+        }
+    }
+    let (r_ou, ell) = (opts.r_ou_bounds, ell_bounds);
+    Ok(([lo[0], lo[1], r_ou.0.ln(), ell.0.ln()], [hi[0], hi[1], r_ou.1.ln(), ell.1.ln()]))
+}
+
 /// Above this many samples the search runs first on an evenly spaced subsample of this size.
 pub const COARSE_SAMPLES: usize = 20_000;
 /// The same for the dense path, whose evaluations cost O(n^3).
@@ -274,10 +399,34 @@ fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Ve
             points.extend(rgrid.iter().map(|&r| (q, [b, r])));
         }
     }
+    best_points(rec, opts, &points)
+}
+
+/// r_ou of the OU starting grid: noise-to-signal variance ratios from 1e-4 to 1.
+const OU_START_R: (f64, f64) = (1e-4, 1.0);
+
+/// OU starting points: each order's white optimum (beta, r) with r_ou and ell on a log grid
+/// (OU_GRID points over OU_START_R and the ell box), and with r_ou at its lower bound (the
+/// white optimum itself, to working precision: the OU search then never ends above white).
+fn starts_ou(rec: &Record, opts: &Options, white: &[OrderFit], lo: [f64; 4], hi: [f64; 4]) -> Result<Vec<(usize, [f64; 4])>> {
+    let rgrid = grid(OU_START_R.0.ln().max(lo[2]), OU_START_R.1.ln().min(hi[2]), OU_GRID.1);
+    let egrid = grid(lo[3], hi[3], OU_GRID.0);
+    let mut points = Vec::new();
+    for w in white {
+        for &e in &egrid {
+            points.extend(rgrid.iter().map(|&r| (w.q, [w.beta.ln(), w.r.ln(), r, e])));
+        }
+        points.push((w.q, [w.beta.ln(), w.r.ln(), lo[2], egrid[egrid.len() / 2]]));
+    }
+    best_points(rec, opts, &points)
+}
+
+/// The best `opts.starts` finite points of each order.
+fn best_points<const N: usize>(rec: &Record, opts: &Options, points: &[(usize, [f64; N])]) -> Result<Vec<(usize, [f64; N])>> {
     let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, x, false).0).collect();
     let mut runs = Vec::new();
     for &q in &opts.orders {
-        let mut cand: Vec<(f64, [f64; 2])> = points
+        let mut cand: Vec<(f64, [f64; N])> = points
             .iter()
             .zip(&values)
             .filter(|((pq, _), v)| *pq == q && v.is_finite())
@@ -297,13 +446,19 @@ fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Ve
 }
 
 /// Quasi-Newton from each start, in parallel.
-fn descend(rec: &Record, opts: &Options, runs: &[(usize, [f64; 2])], lo: [f64; 2], hi: [f64; 2]) -> Vec<(usize, Minimum)> {
+fn descend<const N: usize>(
+    rec: &Record,
+    opts: &Options,
+    runs: &[(usize, [f64; N])],
+    lo: [f64; N],
+    hi: [f64; N],
+) -> Vec<(usize, Minimum<N>)> {
     runs.par_iter()
         .map(|&(q, x0)| (q, minimize(|x, grad| objective(opts.method, q, rec, x, grad), x0, lo, hi, opts.max_iter)))
         .collect()
 }
 
-fn best_of(minima: &[(usize, Minimum)], q: usize) -> Option<&Minimum> {
+fn best_of<const N: usize>(minima: &[(usize, Minimum<N>)], q: usize) -> Option<&Minimum<N>> {
     minima.iter().filter(|(mq, m)| *mq == q && m.f.is_finite()).map(|(_, m)| m).min_by(|a, b| a.f.total_cmp(&b.f))
 }
 
@@ -328,44 +483,109 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         let coarse = rec.subsample(coarse_n);
         let runs = starts(&coarse, opts, lo, hi)?;
         let coarse_minima = descend(&coarse, opts, &runs, lo, hi);
-        let refined: Vec<(usize, [f64; 2])> =
-            opts.orders.iter().filter_map(|&q| best_of(&coarse_minima, q).map(|m| (q, m.x))).collect();
-        descend(rec, opts, &refined, lo, hi)
+        refine(rec, opts, &coarse_minima, lo, hi)
     } else {
         let runs = starts(rec, opts, lo, hi)?;
         descend(rec, opts, &runs, lo, hi)
     };
+    let mut per_order = order_fits(opts, &minima, lo, hi);
+    let mut best = best_order(&per_order)?;
+    let cost_white = best.cost;
+    if opts.noise != NoiseModel::White {
+        let (lo4, hi4) = ou_box(opts, rec, lo, hi)?;
+        let ou = fit_ou(rec, opts, &per_order, lo4, hi4, coarse_n).and_then(|p| best_order(&p).map(|b| (p, b)));
+        match ou {
+            Ok((p, b)) if opts.noise == NoiseModel::Ou || NoiseModel::bic_prefers_ou(rec.len(), cost_white, b.cost) => {
+                per_order = p;
+                best = b;
+            }
+            Err(e) if opts.noise == NoiseModel::Ou => return Err(e),
+            // auto: white noise stays when BIC prefers it or no OU optimum is finite
+            _ => {}
+        }
+    }
+    finish(rec, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)
+}
+
+/// The OU search, from each order's white optimum, on the same (sub)sample as the white one.
+fn fit_ou(
+    rec: &Record,
+    opts: &Options,
+    white: &[OrderFit],
+    lo: [f64; 4],
+    hi: [f64; 4],
+    coarse_n: usize,
+) -> Result<Vec<OrderFit>> {
+    let minima = if rec.len() > coarse_n {
+        let coarse = rec.subsample(coarse_n);
+        let runs = starts_ou(&coarse, opts, white, lo, hi)?;
+        refine(rec, opts, &descend(&coarse, opts, &runs, lo, hi), lo, hi)
+    } else {
+        let runs = starts_ou(rec, opts, white, lo, hi)?;
+        descend(rec, opts, &runs, lo, hi)
+    };
+    Ok(order_fits(opts, &minima, lo, hi))
+}
+
+/// Descend on the full record from each order's optimum on the subsample.
+fn refine<const N: usize>(
+    rec: &Record,
+    opts: &Options,
+    coarse_minima: &[(usize, Minimum<N>)],
+    lo: [f64; N],
+    hi: [f64; N],
+) -> Vec<(usize, Minimum<N>)> {
+    let refined: Vec<(usize, [f64; N])> =
+        opts.orders.iter().filter_map(|&q| best_of(coarse_minima, q).map(|m| (q, m.x))).collect();
+    descend(rec, opts, &refined, lo, hi)
+}
+
+/// The best minimum of each order, as an [`OrderFit`] (N = 4: with the OU term).
+fn order_fits<const N: usize>(opts: &Options, minima: &[(usize, Minimum<N>)], lo: [f64; N], hi: [f64; N]) -> Vec<OrderFit> {
     let mut per_order: Vec<OrderFit> = Vec::new();
     for &q in &opts.orders {
-        if let Some(m) = best_of(&minima, q) {
+        if let Some(m) = best_of(minima, q) {
             let tol = 1e-6;
+            let lower = |i: usize| N > i && m.x[i] <= lo[i] + tol;
+            let upper = |i: usize| N > i && m.x[i] >= hi[i] - tol;
+            let ou = |i: usize| if N == 4 { m.x[i].exp() } else { 0.0 };
             per_order.push(OrderFit {
                 q,
                 beta: m.x[0].exp(),
                 r: m.x[1].exp(),
+                noise: if N == 4 { NoiseModel::Ou } else { NoiseModel::White },
+                r_ou: ou(2),
+                ell: ou(3),
                 cost: m.f,
                 converged: m.converged,
                 iterations: m.iterations,
                 evaluations: m.evaluations,
                 grad_norm: m.grad_norm,
                 at_bound: AtBound {
-                    beta_lower: m.x[0] <= lo[0] + tol,
-                    beta_upper: m.x[0] >= hi[0] - tol,
-                    r_lower: m.x[1] <= lo[1] + tol,
-                    r_upper: m.x[1] >= hi[1] - tol,
+                    beta_lower: lower(0),
+                    beta_upper: upper(0),
+                    r_lower: lower(1),
+                    r_upper: upper(1),
+                    r_ou_lower: lower(2),
+                    r_ou_upper: upper(2),
+                    ell_lower: lower(3),
+                    ell_upper: upper(3),
                 },
             });
         }
     }
-    let best = per_order
-        .iter()
-        .min_by(|a, b| a.cost.total_cmp(&b.cost))
-        .ok_or_else(|| Error::Convergence("no kernel order reached a finite likelihood".into()))?
-        .clone();
-    finish(rec, opts.method, &best, per_order, beta_bounds, r_bounds)
+    per_order
 }
 
-/// lam_hat, tau_hat and c* at the chosen optimum.
+fn best_order(per_order: &[OrderFit]) -> Result<OrderFit> {
+    per_order
+        .iter()
+        .min_by(|a, b| a.cost.total_cmp(&b.cost))
+        .cloned()
+        .ok_or_else(|| Error::Convergence("no kernel order reached a finite likelihood".into()))
+}
+
+/// lam_hat, tau_hat (and tau_ou) and c* at the chosen optimum.
 fn finish(
     rec: &Record,
     method: Method,
@@ -373,12 +593,15 @@ fn finish(
     per_order: Vec<OrderFit>,
     beta_bounds: (f64, f64),
     r_bounds: (f64, f64),
+    cost_white: f64,
 ) -> Result<Fit> {
     let k = StableSpline::new(best.q, best.beta)?;
     let n = rec.len();
-    let t = terms(method, &k, rec, Noise::Relative(best.r), true)?;
+    let ou = (best.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
+    let t = terms_with(method, &k, rec, Noise::Relative(best.r), ou, Want { alpha: true, loo: false })?;
     let lam = t.quad.val() / n as f64;
     let rho = Noise::Relative(best.r).rho(&k, rec);
+    let rho_ou = Noise::Relative(best.r_ou).rho(&k, rec);
     let alpha = t.alpha.as_ref().ok_or_else(|| Error::Numerical("alpha was not computed".into()))?;
     let c: Vec<f64> = alpha.iter().map(|a| a / lam).collect();
     Ok(Fit {
@@ -393,5 +616,11 @@ fn finish(
         r_bounds,
         per_order,
         method,
+        noise: best.noise,
+        r_ou: best.r_ou,
+        rho_ou,
+        tau_ou: rho_ou * lam,
+        ell: best.ell,
+        cost_white,
     })
 }

@@ -12,6 +12,7 @@ use ctkrs::likelihood::{kernel_scale, loo_residuals, profiled, terms, terms_with
 use ctkrs::okernel::output_kernel;
 use ctkrs::record::Record;
 use ctkrs::scalar::{Dual, Real};
+use ctkrs::optimize::{fit, NoiseModel, Options};
 use ctkrs::Error;
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
@@ -202,5 +203,107 @@ fn bad_ou_parameters_are_input_errors() {
                 other => panic!("{method:?} ({var}, {ell}): expected an input error, got {other:?}"),
             }
         }
+    }
+}
+
+fn lcg(state: &mut u64) -> f64 {
+    *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    (*state >> 11) as f64 / (1u64 << 53) as f64
+}
+
+fn gauss(s: &mut u64) -> f64 {
+    let (u, v) = (lcg(s).max(1e-300), lcg(s));
+    (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+}
+
+/// y = 1 - exp(-t / 1.5) at n uniformly random times on (0, span], plus exact OU noise
+/// (standard deviation `sd_ou`, correlation time `ell`) and white noise `sd_white`.
+fn ou_record(seed: u64, n: usize, span: f64, ell: f64, sd_ou: f64, sd_white: f64) -> Record {
+    let mut s = seed;
+    let mut t: Vec<f64> = (0..n).map(|_| span * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    let mut x = sd_ou * gauss(&mut s);
+    let y: Vec<f64> = (0..n)
+        .map(|i| {
+            if i > 0 {
+                let a = (-(t[i] - t[i - 1]) / ell).exp();
+                x = a * x + sd_ou * (1.0 - a * a).sqrt() * gauss(&mut s);
+            }
+            1.0 - (-t[i] / 1.5f64).exp() + x + sd_white * gauss(&mut s)
+        })
+        .collect();
+    Record::new(&t, &y, ctkrs::input::Excitation::step(0.0, 1.0).unwrap()).unwrap()
+}
+
+#[test]
+fn noise_model_parses_and_rejects_unknown_names() {
+    assert_eq!(NoiseModel::parse("white").unwrap(), NoiseModel::White);
+    assert_eq!(NoiseModel::parse("ou").unwrap(), NoiseModel::Ou);
+    assert_eq!(NoiseModel::parse("auto").unwrap(), NoiseModel::Auto);
+    match NoiseModel::parse("pink") {
+        Err(Error::Input(msg)) => assert!(msg.contains("\"white\", \"ou\" or \"auto\""), "{msg}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+/// Simulated OU noise: the fit recovers its variance and correlation time, and auto keeps it.
+#[test]
+fn fit_recovers_ou_noise_parameters() {
+    let (ell, sd_ou, sd_white) = (0.3, 0.05, 0.01);
+    let rec = ou_record(42, 3000, 30.0, ell, sd_ou, sd_white);
+    let mut opts = Options::new(vec![1, 2], Method::Structured);
+    opts.noise = NoiseModel::Auto;
+    let f = fit(&rec, &opts).unwrap();
+    assert_eq!(f.noise, NoiseModel::Ou, "cost white {} vs ou {}", f.cost_white, f.neg_log_likelihood);
+    assert!(NoiseModel::bic_prefers_ou(rec.len(), f.cost_white, f.neg_log_likelihood));
+    // ~100 correlation times in the record: ell and tau_ou to ~15 % (1 sigma)
+    assert!((f.ell / ell - 1.0).abs() < 0.35, "ell {} vs {ell}", f.ell);
+    assert!((f.tau_ou / (sd_ou * sd_ou) - 1.0).abs() < 0.35, "tau_ou {} vs {}", f.tau_ou, sd_ou * sd_ou);
+    assert!((f.tau / (sd_white * sd_white) - 1.0).abs() < 0.5, "tau {} vs {}", f.tau, sd_white * sd_white);
+    assert!((f.rho_ou - f.r_ou * kernel_scale(&StableSpline::new(f.q, f.beta).unwrap(), &rec)).abs() <= 1e-12 * f.rho_ou);
+    assert!((f.tau_ou - f.rho_ou * f.lam).abs() <= 1e-12 * f.tau_ou);
+    // the Fit's residuals are the leave-one-out residuals at its hyperparameters
+    let k = StableSpline::new(f.q, f.beta).unwrap();
+    let ou = Ou { var: Noise::Rho(f.rho_ou), ell: f.ell };
+    assert_eq!(f.residuals(&rec).unwrap(), loo_residuals(f.method, &k, &rec, Noise::Rho(f.rho), Some(ou)).unwrap());
+    // white noise: forcing the white model gives the white cost recorded in the OU fit
+    let white = fit(&rec, &Options::new(vec![1, 2], Method::Structured)).unwrap();
+    assert_eq!(white.noise, NoiseModel::White);
+    assert_eq!(white.cost_white, white.best().cost);
+    assert!((white.neg_log_likelihood - f.cost_white).abs() <= 1e-9 * f.cost_white.abs());
+}
+
+/// On white noise, auto keeps the white model in at least 95 % of 100 seeded records.
+#[test]
+fn auto_keeps_white_noise_on_white_records() {
+    let mut kept = 0;
+    for seed in 0..100u64 {
+        let rec = ou_record(1000 + seed, 200, 10.0, 1.0, 0.0, 0.02);
+        let mut opts = Options::new(vec![1, 2], Method::Structured);
+        opts.noise = NoiseModel::Auto;
+        let f = fit(&rec, &opts).unwrap();
+        assert!(f.neg_log_likelihood <= f.cost_white + 1e-12 * f.cost_white.abs(), "seed {seed}: {} vs white {} ({:?})", f.neg_log_likelihood, f.cost_white, f.noise);
+        kept += (f.noise == NoiseModel::White) as usize;
+    }
+    eprintln!("auto kept white noise in {kept} of 100 white records");
+    assert!(kept >= 95, "auto kept white noise in {kept} of 100 white records");
+}
+
+/// The OU search gives the same optimum on the dense and the structured path.
+#[test]
+fn ou_fit_dense_matches_structured() {
+    let rec = ou_record(7, 300, 10.0, 0.2, 0.05, 0.01);
+    let fits: Vec<_> = [Method::Dense, Method::Structured]
+        .map(|m| {
+            let mut opts = Options::new(vec![1, 2], m);
+            opts.noise = NoiseModel::Ou;
+            fit(&rec, &opts).unwrap()
+        })
+        .into();
+    let (d, s) = (&fits[0], &fits[1]);
+    assert_eq!((d.q, d.noise, s.noise), (s.q, NoiseModel::Ou, NoiseModel::Ou));
+    assert!((d.neg_log_likelihood - s.neg_log_likelihood).abs() <= 1e-6 * d.neg_log_likelihood.abs());
+    for (name, a, b) in [("beta", d.beta, s.beta), ("tau", d.tau, s.tau), ("tau_ou", d.tau_ou, s.tau_ou), ("ell", d.ell, s.ell)] {
+        assert!((a / b - 1.0).abs() < 1e-3, "{name}: dense {a} vs structured {b}");
     }
 }
