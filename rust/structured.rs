@@ -120,7 +120,6 @@ fn transport_at<const P: usize, const OU: bool>(t: &[f64], i: usize, beta: f64, 
     phi
 }
 
-#[allow(clippy::too_many_arguments)]
 /// The sweep over P states: the kernel's kappa.len() and, if `OU`, the coloured-noise one
 /// last, with `ou` = (rho_ou, 1 / ell) (ignored otherwise).
 #[allow(clippy::too_many_arguments)]
