@@ -66,12 +66,14 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
     let q: f64 = (0..n).map(|i| rec.y[i] * alpha[(i, 0)]).sum();
     let alpha_vec = || alpha.col(0).iter().copied().collect::<Vec<f64>>();
     if T::NT == 0 && !want_loo {
-        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha_vec()), loo: None });
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha_vec()), loo: None, innovations: None });
     }
     let inv = llt.inverse();
     let loo = want_loo.then(|| (0..n).map(|i| alpha[(i, 0)] / inv[(i, i)]).collect());
+    // Standardised innovations L^-1 y = L' alpha (Sigma = L L').
+    let innovations = want_loo.then(|| (0..n).map(|i| (i..n).map(|j| l[(j, i)] * alpha[(j, 0)]).sum()).collect());
     if T::NT == 0 {
-        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha_vec()), loo });
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha_vec()), loo, innovations });
     }
     let tr_inv: f64 = (0..n).map(|i| inv[(i, i)]).sum();
     let aa: f64 = (0..n).map(|i| alpha[(i, 0)] * alpha[(i, 0)]).sum();
@@ -110,5 +112,6 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
         logdet: T::with_tangents(logdet, &dl),
         alpha: Some(alpha_vec()),
         loo,
+        innovations,
     })
 }

@@ -127,6 +127,18 @@ pub struct Terms<T: Real> {
     pub alpha: Option<Vec<f64>>,
     /// e_i = alpha1_i / [(O1 + rho I)^-1]_ii: y_i minus its GP prediction from the other samples.
     pub loo: Option<Vec<f64>>,
+    /// With `loo`: L^-1 y for Sigma1 = L L' in time order, the one-step-ahead prediction errors
+    /// over their standard deviations (at lam = 1): i.i.d. N(0, 1 / lam) under the model.
+    pub innovations: Option<Vec<f64>>,
+}
+
+/// A model's residuals on its record (docs/method.md section 9).
+#[derive(Clone, Debug)]
+pub struct Residuals {
+    /// Leave-one-out residuals e_i = [Sigma^-1 y]_i / [Sigma^-1]_ii (units of y).
+    pub loo: Vec<f64>,
+    /// Standardised innovations L^-1 y at lam = 1 (divide by sqrt(lam) for unit variance).
+    pub innovations: Vec<f64>,
 }
 
 /// What [`terms_with`] computes beyond Q and log det.
@@ -180,12 +192,24 @@ pub fn loo_residuals(
     noise: Noise<f64>,
     ou: Option<Ou<f64>>,
 ) -> Result<Vec<f64>> {
+    Ok(residuals(method, k, rec, noise, ou)?.loo)
+}
+
+/// The leave-one-out residuals and the standardised innovations (see [`Residuals`]), both
+/// O(n p^2) on the structured path; the whiteness test uses the innovations, which are
+/// independent under the model whatever its noise term, while the leave-one-out residuals are
+/// correlated (their covariance is Sigma^-1 scaled by its diagonal).
+pub fn residuals(method: Method, k: &StableSpline<f64>, rec: &Record, noise: Noise<f64>, ou: Option<Ou<f64>>) -> Result<Residuals> {
     let t = terms_with(method, k, rec, noise, ou, Want { alpha: true, loo: true })?;
-    let loo = t.loo.ok_or_else(|| Error::Numerical("leave-one-out residuals were not computed".into()))?;
-    if let Some(i) = loo.iter().position(|e| !e.is_finite()) {
-        return Err(Error::Numerical(format!("leave-one-out residual {i} is not finite: Sigma is numerically singular")));
+    let (Some(loo), Some(innovations)) = (t.loo, t.innovations) else {
+        return Err(Error::Numerical("the residuals were not computed".into()));
+    };
+    for (what, v) in [("leave-one-out residual", &loo), ("innovation", &innovations)] {
+        if let Some(i) = v.iter().position(|e| !e.is_finite()) {
+            return Err(Error::Numerical(format!("{what} {i} is not finite: Sigma is numerically singular")));
+        }
     }
-    Ok(loo)
+    Ok(Residuals { loo, innovations })
 }
 
 /// Profiled cost l_p = n + n ln(Q/n) + log det (O1 + rho I).

@@ -242,12 +242,15 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
             .collect()),
         _ => None,
     };
+    // The sweep's z_i / sqrt(d_i) are the standardised one-step-ahead prediction errors.
+    let innovations = want.loo.then(|| zv.iter().zip(&dv).map(|(z, d)| z / d.sqrt()).collect());
     let tangents = |x: T| (0..T::NT).map(|i| x.tan(i)).collect::<Vec<_>>();
     Ok(Terms {
         quad: T::with_tangents(quad_c.value(), &tangents(quad)),
         logdet: T::with_tangents(logdet_c.value(), &tangents(dlog)),
         alpha,
         loo,
+        innovations,
     })
 }
 

@@ -14,6 +14,7 @@ from .errors import (
     CtkrsError,
     InputError,
     ModelFileError,
+    NoiseWarning,
     NumericalError,
     TooLargeError,
 )
@@ -42,4 +43,5 @@ __all__ = [
     "ModelFileError",
     "ConvergenceWarning",
     "BoundWarning",
+    "NoiseWarning",
 ]

@@ -24,11 +24,13 @@ __all__ = [
     "fit",
     "least_l1",
     "kernel_weights",
+    "residuals",
     "_raise_error",
     "AtBound",
     "OrderFit",
     "Fit",
     "CoreModel",
+    "ResidualSeries",
     "L1_MAX_SAMPLES",
     "DENSE_MAX_SAMPLES",
     "AUTO_DENSE_BELOW",
@@ -41,6 +43,8 @@ _F64 = NDArray[np.float64]
 _InputSpec = tuple[Literal["step", "impulse"], Sequence[float], Sequence[float]]
 #: The likelihood paths (``"auto"`` picks one for the record).
 _Method = Literal["auto", "dense", "structured"]
+#: The noise models: white (paper eq. 2), white plus an OU term, or the better by BIC.
+_Noise = Literal["white", "ou", "auto"]
 
 __version__: Final[str]
 """Version of the compiled core (the crate version)."""
@@ -81,6 +85,7 @@ def fit(
     input: _InputSpec,
     orders: Sequence[int],
     method: _Method,
+    noise: _Noise = "white",
     beta_bounds: tuple[float, float] | None = None,
     r_bounds: tuple[float, float] | None = None,
     max_iter: int | None = None,
@@ -94,6 +99,13 @@ def least_l1(
     """Least-L1 coefficients (section 3.4, eqs. 22-24): min ||c||_1 subject to
     O (O + tau I) c = O y, by a complete orthogonal decomposition and an LP (clarabel).
     Returns ``(c, rank, constraint_residual, solver_status)``; at most :data:`L1_MAX_SAMPLES` samples."""
+
+def residuals(
+    t: _F64, y: _F64, input: _InputSpec, order: int, beta: float, rho: float, method: _Method,
+    rho_ou: float = 0.0, ell: float = 0.0,
+) -> ResidualSeries:
+    """The leave-one-out residuals and the innovations of a model on its record, Sigma = lam (O1 +
+    rho I + rho_ou exp(-|t_i - t_j| / ell)), in the order of the sorted samples after the input starts."""
 
 def kernel_weights(order: int) -> list[float]:
     """gam_h, h = 0..q-1, of the stable-spline kernel of order q (eq. 10, sign (-1)^(q+h-1))."""
@@ -113,6 +125,14 @@ class AtBound:
     def r_lower(self) -> bool: ...
     @property
     def r_upper(self) -> bool: ...
+    @property
+    def r_ou_lower(self) -> bool: ...
+    @property
+    def r_ou_upper(self) -> bool: ...
+    @property
+    def ell_lower(self) -> bool: ...
+    @property
+    def ell_upper(self) -> bool: ...
 
 @final
 class OrderFit:
@@ -125,6 +145,14 @@ class OrderFit:
     @property
     def r(self) -> float:
         """r = rho / mean(diag O1) at the optimum (the scale-free noise ratio)."""
+    @property
+    def noise(self) -> Literal["white", "ou"]: ...
+    @property
+    def r_ou(self) -> float:
+        """rho_ou / mean(diag O1) at the optimum (0 for white noise)."""
+    @property
+    def ell(self) -> float:
+        """OU correlation time (0 for white noise)."""
     @property
     def neg_log_likelihood(self) -> float: ...
     @property
@@ -161,6 +189,15 @@ class Fit:
     def r_bounds(self) -> tuple[float, float]: ...
     @property
     def method(self) -> Literal["dense", "structured"]: ...
+    @property
+    def noise(self) -> Literal["white", "ou"]: ...
+    @property
+    def tau_ou(self) -> float: ...
+    @property
+    def ell(self) -> float: ...
+    @property
+    def neg_log_likelihood_white(self) -> float:
+        """The best white-noise cost over the orders (what noise="auto" compares against)."""
     @property
     def per_order(self) -> list[OrderFit]: ...
     @property
@@ -200,3 +237,14 @@ class CoreModel:
         """G_hat(0) of eq. 19: the steady-state output change per unit input change."""
     def tail(self) -> tuple[_F64, _F64]:
         """(coef, rate) with g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag."""
+
+@final
+class ResidualSeries:
+    """A model's residuals on its record (sorted sample order)."""
+
+    @property
+    def loo(self) -> _F64:
+        """Leave-one-out residuals e_i = [Sigma^-1 y]_i / [Sigma^-1]_ii."""
+    @property
+    def innovations(self) -> _F64:
+        """L^-1 y with Sigma = lam L L'; divided by sqrt(lam) they are i.i.d. N(0, 1) under the model."""

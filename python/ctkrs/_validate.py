@@ -73,6 +73,12 @@ def method(m: Any) -> str:
     return str(m)
 
 
+def noise(m: Any) -> str:
+    if m not in ("auto", "white", "ou"):
+        raise InputError(f"noise must be 'auto', 'white' or 'ou', got {m!r}")
+    return str(m)
+
+
 def positive(name: str, x: Any) -> float:
     try:
         v = float(x)

@@ -18,6 +18,7 @@ __all__ = [
     "BoundWarning",
     "ModelFileError",
     "InternalError",
+    "NoiseWarning",
 ]
 
 
@@ -58,3 +59,9 @@ class ConvergenceWarning(UserWarning):
 
 class BoundWarning(UserWarning):
     """An optimised hyperparameter sits on its search bound (see ``KernelModel.at_bound``)."""
+
+
+class NoiseWarning(UserWarning):
+    """The model's residuals are not white (Ljung-Box test rejected at the 1 % level): the noise
+    is coloured (or the model is wrong), and the likelihood may have explained noise with the
+    impulse response. See ``model.residuals()``; try ``noise="ou"`` or decimate the record."""

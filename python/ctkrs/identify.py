@@ -9,6 +9,7 @@ is kept.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -16,7 +17,7 @@ import numpy as np
 from . import _core
 from . import _validate as v
 from .diagnostics import bound_hits, warn_search
-from .errors import InputError
+from .errors import InputError, NoiseWarning
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
 from .model import KernelModel
@@ -79,6 +80,7 @@ def identify(
     orders: Iterable[int] = (1, 2, 3),
     baseline: Any = "auto",
     method: str = "auto",
+    noise: str = "auto",
     progress: bool = False,
     beta_bounds: Sequence[float] | None = None,
     r_bounds: Sequence[float] | None = None,
@@ -95,6 +97,10 @@ def identify(
     baseline : ``"auto"`` (mean of y before the input starts, else y at the
         input time), a number, or None (0).
     method : ``"dense"`` (faer Cholesky), ``"structured"`` (O(n) sweep) or ``"auto"``.
+    noise : ``"white"`` (paper eq. 2), ``"ou"`` (white plus an exponential, Ornstein-Uhlenbeck,
+        term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell)) or ``"auto"``: the OU term is kept
+        when it improves the marginal likelihood by more than BIC asks for two extra
+        hyperparameters, -2 log L lower by more than 2 ln n (docs/method.md section 9).
     progress : show a progress bar over the kernel orders.
     beta_bounds : search box for beta; default (2/span, 10/median spacing) of the record
         (README, "Choice of the beta bound").
@@ -102,8 +108,10 @@ def identify(
     r_bounds : search box for r = (tau/lam) / scale, scale = mean diagonal of O at lam = 1 over 64 evenly spaced samples; default (1e-10, 1e2).
 
     Returns an immutable :class:`KernelModel`. Warns (:class:`BoundWarning`)
-    when the optimum sits on a search bound and (:class:`ConvergenceWarning`)
-    when the optimiser did not converge; both are recorded in the model.
+    when the optimum sits on a search bound, (:class:`ConvergenceWarning`)
+    when the optimiser did not converge (both are recorded in the model), and
+    (:class:`NoiseWarning`) when the residuals fail the whiteness test at 1 %
+    (``model.residuals()``).
     """
     t, y = v.samples(t, y)
     u = v.as_input(input)
@@ -111,6 +119,7 @@ def identify(
         u.check_covers(t)
     qs = v.orders(orders)
     meth = v.method(method)
+    noise_model = v.noise(noise)
     base = _baseline(t, y, u.start, baseline)
     kw: dict[str, Any] = {}
     for name, b in (("beta_bounds", beta_bounds), ("r_bounds", r_bounds)):
@@ -131,11 +140,11 @@ def identify(
     if progress:
         from tqdm.auto import tqdm
 
-        fits = [_core.fit(t, yb, spec, [q], meth, **kw) for q in tqdm(qs, desc="ctkrs identify", unit="order")]
+        fits = [_core.fit(t, yb, spec, [q], meth, noise_model, **kw) for q in tqdm(qs, desc="ctkrs identify", unit="order")]
         best = min(fits, key=lambda f: f.neg_log_likelihood)
         model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits])
     else:
-        model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, **kw), input=u, baseline=base)
+        model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, noise_model, **kw), input=u, baseline=base)
     _warn(model)
     return model
 
@@ -148,3 +157,16 @@ def _warn(model: KernelModel) -> None:
                f"[{model.beta_bounds[0]:.4g}, {model.beta_bounds[1]:.4g}]") if hit else None,
         stacklevel=3,
     )
+    white = model.residuals().whiteness
+    if not white.white:
+        advice = (
+            "decimate the record or check the sensor" if model.noise == "ou"
+            else 'identify with noise="ou" (or "auto"), or decimate the record'
+        )
+        warnings.warn(
+            f"the residuals are not white ({white.describe()}): the noise is coloured or the model misses "
+            f"something, and the likelihood may have explained noise with the impulse response, so the fit can look "
+            f"better than the model is; see model.residuals(); {advice}",
+            NoiseWarning,
+            stacklevel=3,
+        )

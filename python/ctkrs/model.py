@@ -6,6 +6,7 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
@@ -17,12 +18,15 @@ from .inputs import Input, input_from_dict
 
 if TYPE_CHECKING:
     import control
+
+    from .residuals import Residuals
     from matplotlib.figure import Figure
 
 __all__ = ["KernelModel", "load", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "ctkrs.KernelModel"
-FORMAT_VERSION = 1
+#: 2 adds the noise model ("noise": {"model", "tau_ou", "ell"}); version-1 files load as white noise.
+FORMAT_VERSION = 2
 
 
 def _frozen(a: Any) -> np.ndarray:
@@ -32,10 +36,13 @@ def _frozen(a: Any) -> np.ndarray:
 
 
 _BOUND_NAMES = ("beta_lower", "beta_upper", "r_lower", "r_upper")
+_OU_BOUND_NAMES = ("r_ou_lower", "r_ou_upper", "ell_lower", "ell_upper")
 
 
-def _at_bound(b: "_core.AtBound") -> dict[str, bool]:
-    return {name: bool(getattr(b, name)) for name in _BOUND_NAMES}
+def _at_bound(b: "_core.AtBound", noise: str) -> dict[str, bool]:
+    """The bounds that apply to the noise model (the OU ones only with the OU term)."""
+    names = _BOUND_NAMES + (_OU_BOUND_NAMES if noise == "ou" else ())
+    return {name: bool(getattr(b, name)) for name in names}
 
 
 def _order_dict(o: "_core.OrderFit") -> dict[str, Any]:
@@ -44,7 +51,7 @@ def _order_dict(o: "_core.OrderFit") -> dict[str, Any]:
     def json_safe(x: float) -> float | None:
         return x if math.isfinite(x) else None
 
-    return {
+    out: dict[str, Any] = {
         "order": int(o.order),
         "beta": json_safe(o.beta),
         "r": json_safe(o.r),
@@ -53,18 +60,23 @@ def _order_dict(o: "_core.OrderFit") -> dict[str, Any]:
         "iterations": int(o.iterations),
         "evaluations": int(o.evaluations),
         "grad_norm": json_safe(o.grad_norm),
-        "at_bound": _at_bound(o.at_bound),
+        "at_bound": _at_bound(o.at_bound, o.noise),
     }
+    if o.noise == "ou":
+        out.update(noise="ou", r_ou=json_safe(o.r_ou), ell=json_safe(o.ell))
+    return out
 
 
 @dataclass(frozen=True, eq=False)
 class KernelModel:
     """A continuous-time model identified with the stable-spline kernel (paper sections 2-3).
 
-    Attributes: ``order`` (q), ``lam``, ``beta``, ``tau`` (noise variance),
+    Attributes: ``order`` (q), ``lam``, ``beta``, ``tau`` (white-noise variance),
     ``neg_log_likelihood`` (eq. 7 at the optimum), ``n_samples``, ``baseline``,
-    ``input``, and the search diagnostics ``at_bound``, ``converged``,
-    ``beta_bounds``, ``per_order``, ``method``.
+    ``input``, the noise model ``noise`` ("white" or "ou") with the OU term's variance
+    ``tau_ou`` and correlation time ``ell`` (docs/method.md section 9), and the search
+    diagnostics ``at_bound``, ``converged``, ``beta_bounds``, ``per_order``, ``method``.
+    Responses and predictions are of the noise-free posterior.
     """
 
     order: int
@@ -85,7 +97,13 @@ class KernelModel:
     y: np.ndarray = field(repr=False)
     """Outputs at ``t`` with the baseline removed."""
     c: np.ndarray = field(repr=False)
-    """c* = (O + tau I)^-1 y (eq. 5)."""
+    """c* = Sigma^-1 y (eq. 5; Sigma = O + tau I, plus the OU term with ``noise="ou"``)."""
+    noise: str = "white"
+    """The noise model: "white" (paper eq. 2) or "ou" (white plus an exponential term)."""
+    tau_ou: float = 0.0
+    """Variance of the OU noise term (0 for white noise)."""
+    ell: float = 0.0
+    """Correlation time of the OU noise term, in the units of t (0 for white noise)."""
 
     _core_model: "_core.CoreModel" = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
     """The Rust model every response is computed by: built once, here or by ``_core.fit``."""
@@ -113,11 +131,14 @@ class KernelModel:
             beta_bounds=tuple(map(float, f.beta_bounds)),  # type: ignore[arg-type]
             r_bounds=tuple(map(float, f.r_bounds)),  # type: ignore[arg-type]
             converged=bool(f.best.converged),
-            at_bound=_at_bound(f.best.at_bound),
+            at_bound=_at_bound(f.best.at_bound, f.noise),
             per_order=tuple(_order_dict(o) for o in orders),
             t=_frozen(f.t),
             y=_frozen(f.y),
             c=_frozen(f.c),
+            noise=str(f.noise),
+            tau_ou=float(f.tau_ou),
+            ell=float(f.ell),
             _core_model=f.model,
         )
 
@@ -209,8 +230,11 @@ class KernelModel:
 
     @property
     def fitted(self) -> np.ndarray:
-        """Fitted output at the identification times (baseline included): O c* = y - tau c* (eq. 5), O(n)."""
-        return self.baseline + self.y - self.tau * self.c
+        """Fitted output at the identification times (baseline included): the noise-free posterior
+        mean O c* (eq. 5), which is y - tau c* for white noise."""
+        if self.noise == "white":
+            return self.baseline + self.y - self.tau * self.c
+        return self.predict(self.t)
 
     @property
     def fit_percent(self) -> float:
@@ -218,6 +242,26 @@ class KernelModel:
         from .metrics import fit_index
 
         return fit_index(self.fitted - self.baseline, self.y)
+
+    @cached_property
+    def _residuals(self) -> "Residuals":
+        from .residuals import analyse
+
+        rho_ou = self.tau_ou / self.lam if self.noise == "ou" else 0.0
+        r = _core.residuals(
+            self.t, self.y, self.input.components(), self.order, self.beta, self.tau / self.lam,
+            self.method, rho_ou, self.ell,
+        )
+        return analyse(self.t, r.loo, r.innovations / math.sqrt(self.lam), self.input, self.noise)
+
+    def residuals(self) -> "Residuals":
+        """Residual analysis (docs/method.md section 9): the leave-one-out residuals of the GP,
+        their autocorrelation with 99 % bounds and a Ljung-Box test, and (for piecewise-constant
+        and sampled inputs) their cross-correlation with the input; ``.plot()`` draws them. The
+        tests use the standardised innovations (one-step-ahead prediction errors), which are
+        independent under the model. O(n) on the structured path, exact (an n x n inverse) on
+        the dense one."""
+        return self._residuals
 
     # -- persistence -----------------------------------------------------------------------
 
@@ -239,6 +283,7 @@ class KernelModel:
             "converged": self.converged,
             "at_bound": dict(self.at_bound),
             "per_order": [dict(o) for o in self.per_order],
+            "noise": {"model": self.noise, "tau_ou": self.tau_ou, "ell": self.ell},
             "t": self.t.tolist(),
             "y": self.y.tolist(),
             "c": self.c.tolist(),
@@ -271,6 +316,12 @@ class KernelModel:
                 raise ValueError(f"order must be an integer between 1 and {_core.MAX_ORDER}, got {order!r}")
             if not isinstance(d["input"], Mapping):
                 raise ValueError("input must be a mapping")
+            noise = dict(d["noise"]) if ver >= 2 else {"model": "white", "tau_ou": 0.0, "ell": 0.0}
+            if noise["model"] not in ("white", "ou"):
+                raise ValueError(f"noise model must be 'white' or 'ou', got {noise['model']!r}")
+            tau_ou, ell = float(noise["tau_ou"]), float(noise["ell"])
+            if noise["model"] == "ou" and not (math.isfinite(tau_ou) and tau_ou > 0 and math.isfinite(ell) and ell > 0):
+                raise ValueError("the OU noise term needs a positive, finite variance and correlation time")
             return cls(
                 order=order,
                 input=input_from_dict(d["input"]),
@@ -283,6 +334,9 @@ class KernelModel:
                 t=t,
                 y=y,
                 c=c,
+                noise=str(noise["model"]),
+                tau_ou=tau_ou if noise["model"] == "ou" else 0.0,
+                ell=ell if noise["model"] == "ou" else 0.0,
                 **scalars,
             )
         except CtkrsError as e:
@@ -311,11 +365,14 @@ class KernelModel:
         lines = [
             f"KernelModel: stable-spline order q = {self.order}, {self.n_samples} samples ({self.method} path)",
             f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}, tau = {self.tau:.6g} (noise std {math.sqrt(self.tau):.4g})",
+            *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}"]
+              if self.noise == "ou" else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
             f"  FIT on the record = {self.fit_percent:.2f} %, DC gain = {self.dc_gain:.6g}",
         ]
         from .diagnostics import search_notes
 
+        lines.append(f"  residuals ({self.noise} noise model): {self.residuals().whiteness.describe()}")
         lines += [f"  WARNING: {note}" for note in search_notes(self.at_bound, self.converged)]
         return "\n".join(lines)
 

@@ -45,13 +45,14 @@ from .analysis import (  # noqa: F401
 from .metrics import fit_from_residual, span_and_spacing
 
 if TYPE_CHECKING:
+    from .residuals import Residuals
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from .inputs import Input
     from .model import KernelModel
 
-__all__ = ["model_figure"]
+__all__ = ["model_figure", "residuals_figure"]
 
 # -- the figure ------------------------------------------------------------------------------
 
@@ -207,6 +208,41 @@ def model_figure(
     for a in (ax_mag, ax_ph):
         a.grid(True, which="major", alpha=0.35)
         a.grid(True, which="minor", alpha=0.12)
+    return fig
+
+
+def residuals_figure(res: "Residuals") -> "Figure":
+    """The residual analysis (:meth:`ctkrs.KernelModel.residuals`): the leave-one-out residuals
+    over time, their autocorrelation against the lag with the 99 % band of white noise and the
+    Ljung-Box test in the title, and, for a piecewise-constant or sampled input, the
+    cross-correlation with the input (99 % band)."""
+    from matplotlib.figure import Figure
+
+    rows = 3 if res.xcorr is not None else 2
+    fig = Figure(figsize=(8, 2.6 * rows), layout="constrained")
+    axes = fig.subplots(rows, 1)
+    ax = axes[0]
+    ax.plot(res.t, res.e, ".", ms=2, color="C0", label="leave-one-out residual")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("t")
+    ax.set_title(f"Residuals ({res.noise} noise model)")
+    ax.legend(loc="upper right", fontsize=8)
+    w = res.whiteness
+    ax = axes[1]
+    ax.vlines(w.lags, 0.0, w.acf, color="C0", lw=1.5, label="autocorrelation")
+    ax.fill_between(w.lags, -w.bound, w.bound, color="0.85", step="mid", label="99 % band (white)")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("lag")
+    ax.set_title(w.describe(), fontsize=9)
+    ax.legend(loc="upper right", fontsize=8)
+    if res.xcorr is not None and res.xcorr_lags is not None and res.xcorr_bound is not None:
+        ax = axes[2]
+        ax.vlines(res.xcorr_lags, 0.0, res.xcorr, color="C1", lw=1.5, label="cross-correlation with the input")
+        ax.fill_between(res.xcorr_lags, -res.xcorr_bound, res.xcorr_bound, color="0.85", step="mid",
+                        label="99 % band (independent)")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xlabel("lag (input leads for lag > 0)")
+        ax.legend(loc="upper right", fontsize=8)
     return fig
 
 

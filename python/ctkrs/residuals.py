@@ -2,10 +2,13 @@
 uncorrelated with the input? As MATLAB's ``resid`` and ControlSystemIdentification.jl's
 ``residualplot``, for any (also non-uniform) sampling.
 
-The residuals are the Gaussian process's leave-one-out (predictive) residuals
+The residuals shown are the Gaussian process's leave-one-out (predictive) residuals
 e_i = [Sigma^-1 y]_i / [Sigma^-1]_ii: y_i minus its prediction from every other sample,
-with the identified hyperparameters. The whiteness test uses them standardised,
-z_i = e_i sqrt([Sigma^-1]_ii), which have unit variance under the model.
+with the identified hyperparameters. They are correlated even when the model is right
+(their covariance is Sigma^-1 scaled by its diagonal, far from diagonal under an OU noise
+term), so the tests use the standardised innovations z = L^-1 y / sqrt(lam) of
+Sigma = lam L L' in time order: the one-step-ahead prediction errors over their standard
+deviations, independent N(0, 1) under the model whatever its noise term.
 
 Non-uniform samples: the lags are binned. With Delta the median sample spacing, the
 autocorrelation at lag k (k = 1..K) averages z_i z_j over the N_k pairs whose time
@@ -27,7 +30,7 @@ from scipy import stats
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["Residuals", "Whiteness", "binned_correlation", "whiteness", "WHITENESS_LEVEL", "DEFAULT_LAGS"]
+__all__ = ["Residuals", "Whiteness", "analyse", "binned_correlation", "input_correlation", "whiteness", "WHITENESS_LEVEL", "DEFAULT_LAGS"]
 
 #: The significance level of the whiteness test behind :class:`ctkrs.NoiseWarning`.
 WHITENESS_LEVEL = 0.01
@@ -131,7 +134,8 @@ class Residuals:
     e: np.ndarray
     """Leave-one-out residuals e_i = [Sigma^-1 y]_i / [Sigma^-1]_ii, in output units."""
     z: np.ndarray
-    """Standardised residuals e_i sqrt([Sigma^-1]_ii): unit variance under the model."""
+    """Standardised innovations (one-step-ahead prediction errors over their std): i.i.d. N(0, 1)
+    under the model."""
     whiteness: Whiteness
     """Autocorrelation of z with 99 % bounds and the Ljung-Box test."""
     xcorr_lags: np.ndarray | None
@@ -179,3 +183,17 @@ def input_correlation(
     r = np.where(counts > 0, sums / (np.maximum(counts, 1) * scale), 0.0)
     bound = np.where(counts > 0, _Z99 / np.sqrt(np.maximum(counts, 1)), np.inf)
     return k * dt, r, bound
+
+
+def analyse(t: np.ndarray, e: np.ndarray, z: np.ndarray, input: Any, noise: str) -> Residuals:
+    """The :class:`Residuals` of a model from its leave-one-out residuals ``e`` and standardised
+    innovations ``z`` (unit variance under the model)."""
+    white = whiteness(t, z)
+    lags = xc = bound = None
+    if callable(input):  # a piecewise-constant or sampled input: its level at the sample times
+        u = np.asarray(input(t), dtype=float)
+        if np.ptp(u) > 0:
+            lags, xc, bound = input_correlation(t, z, u)
+    for a in (e, z):
+        a.setflags(write=False)
+    return Residuals(t=t, e=e, z=z, whiteness=white, xcorr_lags=lags, xcorr=xc, xcorr_bound=bound, noise=noise)

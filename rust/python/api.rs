@@ -6,12 +6,12 @@ use pyo3::prelude::*;
 
 use super::convert::{excitation, vec1, InputSpec};
 use super::errors::{panic_to_pyerr, to_pyerr};
-use super::types::{AtBound, CoreModel, Fit, OrderFit};
+use super::types::{AtBound, CoreModel, Fit, OrderFit, ResidualSeries};
 use crate::error::Result;
 use crate::kernel::StableSpline;
-use crate::likelihood::{self, profiled, Method, Noise};
+use crate::likelihood::{self, profiled, Method, Noise, Ou};
 use crate::okernel::cross_matrix;
-use crate::optimize::{self, Options};
+use crate::optimize::{self, NoiseModel, Options};
 use crate::record::{check_finite, Record};
 use crate::scalar::{Dual, Real};
 
@@ -104,7 +104,7 @@ fn profiled_cost(
 
 /// Identify (q, lam, beta, tau) and c (docs/method.md section 3).
 #[pyfunction]
-#[pyo3(signature = (t, y, input, orders, method, beta_bounds=None, r_bounds=None, max_iter=None))]
+#[pyo3(signature = (t, y, input, orders, method, noise="white", beta_bounds=None, r_bounds=None, max_iter=None))]
 #[allow(clippy::too_many_arguments)]
 fn fit(
     py: Python<'_>,
@@ -113,6 +113,7 @@ fn fit(
     input: InputSpec,
     orders: Vec<usize>,
     method: String,
+    noise: &str,
     beta_bounds: Option<(f64, f64)>,
     r_bounds: Option<(f64, f64)>,
     max_iter: Option<usize>,
@@ -121,6 +122,7 @@ fn fit(
     let (rec, fit) = run(py, || {
         let rec = record(t, y, input)?;
         let mut opts = Options::new(orders, Method::parse(&method, rec.len(), &rec)?);
+        opts.noise = NoiseModel::parse(noise)?;
         opts.beta_bounds = beta_bounds;
         if let Some(r) = r_bounds {
             opts.r_bounds = r;
@@ -157,6 +159,34 @@ fn least_l1<'py>(
     Ok((sol.c.into_pyarray(py), sol.rank, sol.constraint_residual, sol.solver_status))
 }
 
+/// The residuals of a model on its record (docs/method.md section 9), Sigma = lam (O1 + rho I +
+/// rho_ou E) with rho_ou = 0 for white noise: leave-one-out residuals and innovations.
+#[pyfunction]
+#[pyo3(signature = (t, y, input, order, beta, rho, method, rho_ou=0.0, ell=0.0))]
+#[allow(clippy::too_many_arguments)]
+fn residuals(
+    py: Python<'_>,
+    t: PyReadonlyArray1<'_, f64>,
+    y: PyReadonlyArray1<'_, f64>,
+    input: InputSpec,
+    order: usize,
+    beta: f64,
+    rho: f64,
+    method: String,
+    rho_ou: f64,
+    ell: f64,
+) -> PyResult<ResidualSeries> {
+    let (t, y) = (vec1(&t), vec1(&y));
+    let r = run(py, || {
+        let rec = record(t, y, input)?;
+        let method = Method::parse(&method, rec.len(), &rec)?;
+        let k = StableSpline::new(order, beta)?;
+        let ou = (rho_ou > 0.0).then_some(Ou { var: Noise::Rho(rho_ou), ell });
+        likelihood::residuals(method, &k, &rec, Noise::Rho(rho), ou)
+    })?;
+    Ok(ResidualSeries::from(r))
+}
+
 /// gam_h of eq. 10 for order q (docs/method.md section 1).
 #[pyfunction]
 fn kernel_weights(py: Python<'_>, order: usize) -> PyResult<Vec<f64>> {
@@ -186,11 +216,13 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(least_l1, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_weights, m)?)?;
+    m.add_function(wrap_pyfunction!(residuals, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
     m.add_class::<AtBound>()?;
     m.add_class::<OrderFit>()?;
     m.add_class::<Fit>()?;
     m.add_class::<CoreModel>()?;
+    m.add_class::<ResidualSeries>()?;
     m.add("L1_MAX_SAMPLES", crate::l1::L1_MAX_SAMPLES)?;
     m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;

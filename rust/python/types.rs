@@ -8,7 +8,7 @@ use super::convert::{excitation, vec1, InputSpec};
 use crate::input::Excitation;
 use crate::kernel::StableSpline;
 use crate::likelihood::Method;
-use crate::optimize;
+use crate::optimize::{self, NoiseModel};
 use crate::record::Record;
 use crate::response::Model;
 
@@ -24,17 +24,30 @@ pub struct AtBound {
     r_lower: bool,
     #[pyo3(get)]
     r_upper: bool,
+    #[pyo3(get)]
+    r_ou_lower: bool,
+    #[pyo3(get)]
+    r_ou_upper: bool,
+    #[pyo3(get)]
+    ell_lower: bool,
+    #[pyo3(get)]
+    ell_upper: bool,
 }
 
 #[pymethods]
 impl AtBound {
     fn __repr__(&self) -> String {
         format!(
-            "AtBound(beta_lower={}, beta_upper={}, r_lower={}, r_upper={})",
+            "AtBound(beta_lower={}, beta_upper={}, r_lower={}, r_upper={}, r_ou_lower={}, r_ou_upper={}, \
+             ell_lower={}, ell_upper={})",
             py_bool(self.beta_lower),
             py_bool(self.beta_upper),
             py_bool(self.r_lower),
-            py_bool(self.r_upper)
+            py_bool(self.r_upper),
+            py_bool(self.r_ou_lower),
+            py_bool(self.r_ou_upper),
+            py_bool(self.ell_lower),
+            py_bool(self.ell_upper)
         )
     }
 }
@@ -58,6 +71,12 @@ pub struct OrderFit {
     #[pyo3(get)]
     r: f64,
     #[pyo3(get)]
+    noise: &'static str,
+    #[pyo3(get)]
+    r_ou: f64,
+    #[pyo3(get)]
+    ell: f64,
+    #[pyo3(get)]
     neg_log_likelihood: f64,
     #[pyo3(get)]
     converged: bool,
@@ -78,6 +97,9 @@ impl From<&optimize::OrderFit> for OrderFit {
             order: o.q,
             beta: o.beta,
             r: o.r,
+            noise: noise_name(o.noise),
+            r_ou: o.r_ou,
+            ell: o.ell,
             neg_log_likelihood: o.cost,
             converged: o.converged,
             iterations: o.iterations,
@@ -88,6 +110,10 @@ impl From<&optimize::OrderFit> for OrderFit {
                 beta_upper: b.beta_upper,
                 r_lower: b.r_lower,
                 r_upper: b.r_upper,
+                r_ou_lower: b.r_ou_lower,
+                r_ou_upper: b.r_ou_upper,
+                ell_lower: b.ell_lower,
+                ell_upper: b.ell_upper,
             },
         }
     }
@@ -129,12 +155,28 @@ pub struct Fit {
     #[pyo3(get)]
     method: &'static str,
     #[pyo3(get)]
+    noise: &'static str,
+    #[pyo3(get)]
+    tau_ou: f64,
+    #[pyo3(get)]
+    ell: f64,
+    #[pyo3(get)]
+    neg_log_likelihood_white: f64,
+    #[pyo3(get)]
     per_order: Vec<OrderFit>,
     #[pyo3(get)]
     best: OrderFit,
     t: Vec<f64>,
     y: Vec<f64>,
     model: Py<CoreModel>,
+}
+
+pub(super) fn noise_name(m: NoiseModel) -> &'static str {
+    match m {
+        NoiseModel::White => "white",
+        NoiseModel::Ou => "ou",
+        NoiseModel::Auto => "auto",
+    }
 }
 
 fn method_name(m: Method) -> &'static str {
@@ -160,6 +202,10 @@ impl Fit {
             beta_bounds: fit.beta_bounds,
             r_bounds: fit.r_bounds,
             method: method_name(fit.method),
+            noise: noise_name(fit.noise),
+            tau_ou: fit.tau_ou,
+            ell: fit.ell,
+            neg_log_likelihood_white: fit.cost_white,
             per_order,
             best,
             t: rec.t,
@@ -309,5 +355,33 @@ impl CoreModel {
 
     fn __repr__(&self) -> String {
         format!("CoreModel(order={}, lam={:e}, beta={:e}, n={})", self.kernel.q, self.lam, self.kernel.beta, self.t.len())
+    }
+}
+
+/// A model's residuals on its record, in the order of the sorted samples.
+#[pyclass(frozen, module = "ctkrs._core")]
+pub struct ResidualSeries {
+    loo: Vec<f64>,
+    innovations: Vec<f64>,
+}
+
+impl From<crate::likelihood::Residuals> for ResidualSeries {
+    fn from(r: crate::likelihood::Residuals) -> Self {
+        Self { loo: r.loo, innovations: r.innovations }
+    }
+}
+
+#[pymethods]
+impl ResidualSeries {
+    /// Leave-one-out residuals e_i = [Sigma^-1 y]_i / [Sigma^-1]_ii.
+    #[getter]
+    fn loo<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.loo.clone().into_pyarray(py)
+    }
+
+    /// L^-1 y with Sigma = lam L L': divided by sqrt(lam), i.i.d. N(0, 1) under the model.
+    #[getter]
+    fn innovations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.innovations.clone().into_pyarray(py)
     }
 }
