@@ -114,13 +114,14 @@ def test_bad_arguments(records):
 
 def test_bound_warnings_are_reissued_once_with_record_numbers():
     rec = datasets.tclab_step()
-    with pytest.warns(ctkrs.BoundWarning, match="optimum sits on the search bound"):
-        serial = ctkrs.identify(rec.t, rec.y, rec.input, orders=(1,))
+    # White noise: TCLab's beta then sits on its lower bound (README, "beta bound"), the case under test.
+    with pytest.warns(ctkrs.BoundWarning, match="optimum sits on the search bound"), pytest.warns(ctkrs.NoiseWarning):
+        serial = ctkrs.identify(rec.t, rec.y, rec.input, orders=(1,), noise="white")
     t, y, _ = paper_record(300, seed=4)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        out = identify_many([(t, y, STEP), (rec.t, rec.y, rec.input)], orders=(1,))
-    assert [w.category for w in caught] == [ctkrs.BoundWarning]
+        out = identify_many([(t, y, STEP), (rec.t, rec.y, rec.input)], orders=(1,), noise="white")
+    assert [w.category for w in caught] == [ctkrs.BoundWarning, ctkrs.NoiseWarning]
     assert str(caught[0].message).startswith("1 of 2 records have the optimum on a search bound (records 1):")
     assert out[1].to_dict() == serial.to_dict()
 
@@ -232,8 +233,9 @@ def test_dask_in_process_threaded_cluster_warnings():
         y2 = rec.y + 1e-3  # a second, distinct task
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            out = identify_many([(rec.t, rec.y, rec.input), (rec.t, y2, rec.input)], client=c, orders=(1,))
-    assert [w.category for w in caught] == [ctkrs.BoundWarning]
+            out = identify_many([(rec.t, rec.y, rec.input), (rec.t, y2, rec.input)], client=c, orders=(1,),
+                                noise="white")
+    assert [w.category for w in caught] == [ctkrs.BoundWarning, ctkrs.NoiseWarning]
     assert str(caught[0].message).startswith("2 of 2 records have the optimum on a search bound (records 0, 1):")
     assert out[0].at_bound["beta_lower"] and out[1].at_bound["beta_lower"]
     assert warnings.filters == before

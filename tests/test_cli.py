@@ -76,7 +76,8 @@ def test_demo_console_entry(tmp_path):
     for field in ("q = ", "lam = ", "beta = ", "tau = ", "FIT on the record = ", "DC gain = ",
                   "dominant time constants:", "reduced transfer function", "G_r(s) = "):
         assert field in text, field
-    assert number(r"FIT on the record = ([\d.]+) %", text) > 98.0  # measured 98.78
+    # measured 97.49 with the OU noise term the default picks (98.78 white, which fitted the sensor noise)
+    assert number(r"FIT on the record = ([\d.]+) %", text) > 97.0
     assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)  # published 0.31
     taus = re.search(r"dominant time constants: ([\d.e+-]+) s(?:, ([\d.e+-]+) s)?", text)
     assert taus, text
@@ -112,7 +113,8 @@ def test_identify_step_json_plot(tmp_path, tclab_csv, capsys):
     assert isinstance(model.input, ctkrs.Step) and model.input.amplitude == 100.0
     assert number(r"DC gain = ([\d.]+)", out) == pytest.approx(model.dc_gain, rel=1e-5)
     assert model.dc_gain == pytest.approx(0.309, abs=0.01)
-    assert model.fit_percent > 98.0
+    assert model.fit_percent > 97.0  # 97.49: noise="auto" picks the OU term (98.78 white)
+    assert model.noise == "ou" and not any(model.at_bound.values())
     assert png.read_bytes()[:4] == b"\x89PNG"
     # the JSON is the model's own format
     assert json.loads(js.read_text())["format"] == "ctkrs.KernelModel"
@@ -326,8 +328,9 @@ def test_error_message_says_what_to_fix(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def tclab_model(tclab):
-    with pytest.warns(ctkrs.BoundWarning):
-        return ctkrs.identify(tclab.t, tclab.y, tclab.input)
+    # The white-noise model, whose figures (113-state rational model, 4-state reduction) these tests pin.
+    with pytest.warns(ctkrs.BoundWarning), pytest.warns(ctkrs.NoiseWarning):
+        return ctkrs.identify(tclab.t, tclab.y, tclab.input, noise="white")
 
 
 def _legend_texts(fig) -> list[str]:

@@ -53,7 +53,7 @@ def test_tclab_step(tmp_path):
     fit_kernel = number(r"^\s+ctkrs \(stable-spline kernel\)\s+([\d.]+)", text)
     fit_pub = number(r"^\s+published \S+\s+([\d.]+)", text)
     fit_fopdt = number(r"^\s+least-squares FOPDT .*?\)\s+([\d.]+)", text)
-    assert fit_kernel > 98.0  # measured 98.78
+    assert fit_kernel > 97.0  # measured 97.49 with the OU noise term (98.78 white: it fitted the sensor noise)
     assert fit_pub > 95.0 and fit_fopdt > 95.0  # measured 96.75 and 96.82
     assert fit_kernel > max(fit_pub, fit_fopdt)  # on the record, i.e. in-sample
     assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)
@@ -73,7 +73,7 @@ def test_daisy_heating(tmp_path):
     out = tmp_path / "out"
     text = run_example("daisy_heating.py", out)
     assert is_png(out / "daisy_heating.png")
-    assert number(r"identification FIT = ([\d.]+) %", text) > 99.0  # measured 99.66
+    assert number(r"identification FIT = ([\d.]+) %", text) > 93.0  # measured 94.06 (99.66 white, which fitted the drift)
     assert number(r"validation FIT = (-?[\d.]+) %", text) >= 72.0  # measured 79.76
     # Pade has no stable order on this record: the Hankel realisation stands in (measured 1.4 %)
     assert "Hankel fit" in text

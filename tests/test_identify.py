@@ -51,12 +51,27 @@ def test_tclab_record(remove_dropout):
     rec = datasets.tclab_step(remove_dropout=remove_dropout)
     assert rec.t.size == (1001 if remove_dropout else 1002)
     with warnings.catch_warnings():
-        # On the clean record the optimum beta sits on its default lower bound (README, "beta bound").
+        # White noise: the optimum beta sits on its default lower bound (README, "beta bound"), and the
+        # quantised sensor's residuals are not white.
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
-        model = ctkrs.identify(rec.t, rec.y, rec.input)
+        warnings.simplefilter("ignore", ctkrs.NoiseWarning)
+        model = ctkrs.identify(rec.t, rec.y, rec.input, noise="white")
     assert ctkrs.fit_index(model.predict(rec.t), rec.y) >= 98.0
     assert model.dc_gain == pytest.approx(0.31, rel=0.05)
     assert model.baseline == pytest.approx(23.48)  # y at the input time (no samples before it)
+    assert not model.residuals().whiteness.white
+    if not remove_dropout:
+        return
+    # The default (noise="auto") takes the OU term: no bound, white innovations, the same DC gain, and the
+    # in-sample FIT drops because the noise is no longer fitted.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ou = ctkrs.identify(rec.t, rec.y, rec.input)
+    assert ou.noise == "ou" and not any(ou.at_bound.values())
+    assert ou.residuals().whiteness.white
+    assert ou.neg_log_likelihood < model.neg_log_likelihood - 100.0  # measured 141 better
+    assert ou.dc_gain == pytest.approx(0.31, rel=0.02)
+    assert 96.5 <= ctkrs.fit_index(ou.predict(rec.t), rec.y) < ctkrs.fit_index(model.predict(rec.t), rec.y)
 
 
 def test_predict_matches_dense_posterior_mean(uniform_model):
@@ -172,13 +187,15 @@ def test_bad_arguments():
         ctkrs.identify(GOOD_T, GOOD_Y, beta_bounds=(2.0, 1.0))
 
 
+# The 0.01 sin(40 t) ripple is coloured by construction: its residuals are rightly not white.
+@pytest.mark.filterwarnings("ignore::ctkrs.NoiseWarning")
 def test_baseline_options():
     t = np.linspace(-1, 5, 120)
     y = 3.0 + np.where(t > 0, 1 - np.exp(-t), 0.0) + 0.01 * np.sin(40 * t)
-    m = ctkrs.identify(t, y, orders=(1,))
+    m = ctkrs.identify(t, y, orders=(1,), noise="white")
     assert m.baseline == pytest.approx(np.mean(y[t < 0]))
-    assert ctkrs.identify(t, y, baseline=2.5, orders=(1,)).baseline == 2.5
-    assert ctkrs.identify(t, y, baseline=None, orders=(1,)).baseline == 0.0
+    assert ctkrs.identify(t, y, baseline=2.5, orders=(1,), noise="white").baseline == 2.5
+    assert ctkrs.identify(t, y, baseline=None, orders=(1,), noise="white").baseline == 0.0
 
 
 def test_bound_is_reported_and_warned():
@@ -198,9 +215,15 @@ def test_unsorted_repeated_times_give_same_model(paper_uniform):
     a = ctkrs.identify(t, y, STEP, orders=(2,))
     b = ctkrs.identify(t[perm], y[perm], STEP, orders=(2,))
     assert a.beta == b.beta and a.lam == b.lam
+    # White noise for the duplicated record: exact copies are perfectly correlated noise, which
+    # noise="auto" rightly models with an OU term at its shortest correlation time.
+    # Under white noise, exact copies make the innovations non-white (the second copy is predicted
+    # exactly): a NoiseWarning, and only that.
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        c = ctkrs.identify(np.repeat(t, 2), np.repeat(y, 2), STEP, orders=(2,))
+        warnings.simplefilter("ignore", ctkrs.NoiseWarning)
+        c = ctkrs.identify(np.repeat(t, 2), np.repeat(y, 2), STEP, orders=(2,), noise="white")
+    assert not c.residuals().whiteness.white
     assert c.n_samples == 2 * a.n_samples
     assert c.dc_gain == pytest.approx(a.dc_gain, rel=0.02)
 

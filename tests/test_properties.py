@@ -185,6 +185,7 @@ def test_scaling_y_scales_the_gains(seed, n, k, order, method, pre):
     assert b.neg_log_likelihood == pytest.approx(a.neg_log_likelihood + t[t > u.start].size * np.log(k * k), rel=1e-7, abs=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore::ctkrs.NoiseWarning")  # synthetic records, not necessarily white
 @SETTINGS
 @given(
     seed=st.integers(0, 2**31 - 1),
@@ -290,6 +291,7 @@ def test_permuting_tied_samples_is_bit_identical(method):
         assert (b.beta, b.lam) == (a.beta, a.lam)  # ... but not bit-identical
 
 
+@pytest.mark.filterwarnings("ignore::ctkrs.NoiseWarning")  # synthetic records, not necessarily white
 @SETTINGS
 @given(
     seed=st.integers(0, 2**31 - 1),

@@ -6,6 +6,11 @@ import pytest
 import ctkrs
 
 
+def _first_order(t, u):
+    """Output of 1 / (s + 1) driven by the input's level changes, from rest."""
+    return sum(d * np.where(t > s, 1 - np.exp(-(t - s)), 0.0) for s, d in u.steps())
+
+
 def test_components_are_the_level_changes():
     u = ctkrs.Sampled([0.0, 1.0, 2.0, 3.0, 4.0], [2.0, 3.0, 3.0, 1.0, 1.5])
     assert u.components() == ("step", [1.0, 3.0, 4.0], [1.0, -2.0, 0.5])
@@ -20,9 +25,9 @@ def test_same_model_as_the_piecewise_constant_it_holds():
     u = rng.choice([0.0, 1.0, 2.0], t_u.size)
     u[1] = u[0] + 1.0
     pwc = ctkrs.PiecewiseConstant(t_u[1:], u[1:], initial=u[0])
-    y = 1 - np.exp(-t) + 0.01 * rng.standard_normal(t.size)
-    a = ctkrs.identify(t, y, ctkrs.Sampled(t_u, u), orders=(1,), baseline=None)
-    b = ctkrs.identify(t, y, pwc, orders=(1,), baseline=None)
+    y = _first_order(t, pwc) + 0.01 * rng.standard_normal(t.size)
+    a = ctkrs.identify(t, y, ctkrs.Sampled(t_u, u), orders=(1,), baseline=None, noise="white")
+    b = ctkrs.identify(t, y, pwc, orders=(1,), baseline=None, noise="white")
     assert a.neg_log_likelihood == b.neg_log_likelihood
     np.testing.assert_array_equal(a.c, b.c)
 
@@ -31,7 +36,7 @@ def test_round_trip(tmp_path):
     rng = np.random.default_rng(1)
     t = np.sort(rng.uniform(0, 5, 120))
     u = ctkrs.Sampled(np.linspace(0, 5, 11), (np.arange(11) % 3).astype(float))
-    m = ctkrs.identify(t, np.tanh(t), u, orders=(1,))
+    m = ctkrs.identify(t, _first_order(t, u) + 0.01 * rng.standard_normal(t.size), u, orders=(1,))
     m.save(tmp_path / "m.json")
     back = ctkrs.load(tmp_path / "m.json")
     assert back.input == u and back.to_dict() == m.to_dict()

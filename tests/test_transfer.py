@@ -697,9 +697,11 @@ def tclab():
     from ctkrs import datasets
 
     with warnings.catch_warnings():
+        # The white-noise model: its rough estimate is what these tests are about.
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
+        warnings.simplefilter("ignore", ctkrs.NoiseWarning)
         r = datasets.tclab_step()
-        m = ctkrs.identify(r.t, r.y, r.input)
+        m = ctkrs.identify(r.t, r.y, r.input, noise="white")
     return m, m.rational_model()
 
 

@@ -61,11 +61,11 @@ the same ctkrs error class with ``record i:`` in front of its message (and
 ``record_index`` set); pending records are cancelled. ``errors="return"`` puts
 the :class:`~ctkrs.CtkrsError` in that record's slot and carries on. Anything
 that is not a ctkrs error (a worker that kept dying, a bug) always propagates.
-The per-record :class:`~ctkrs.BoundWarning` and
-:class:`~ctkrs.ConvergenceWarning` of ``identify`` are replaced by one warning
+The per-record :class:`~ctkrs.BoundWarning`, :class:`~ctkrs.ConvergenceWarning`
+and :class:`~ctkrs.NoiseWarning` of ``identify`` are replaced by one warning
 per kind listing the record numbers, issued in the calling thread (warnings on
 remote workers would be lost, and ``warnings.catch_warnings`` is not
-thread-safe). While a batch runs, these two warning kinds are silenced
+thread-safe). While a batch runs, these warning kinds are silenced
 process-wide.
 """
 
@@ -83,8 +83,8 @@ from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
-from .diagnostics import warn_search
-from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InputError
+from .diagnostics import warn_noise, warn_search
+from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InputError, NoiseWarning
 from .identify import identify
 from .model import KernelModel
 
@@ -130,6 +130,7 @@ def _remote_job(job: _Job, token: str) -> tuple[str, Any]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", BoundWarning)
             warnings.simplefilter("ignore", ConvergenceWarning)
+            warnings.simplefilter("ignore", NoiseWarning)
             status, value = _identify_job(job)
     if status == "ok":
         value = _to_wire(value)
@@ -211,11 +212,12 @@ def _model_warnings_silenced() -> Iterator[None]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BoundWarning)
         warnings.simplefilter("ignore", ConvergenceWarning)
+        warnings.simplefilter("ignore", NoiseWarning)
         yield
 
 
 def _reissue_warnings(named: list[tuple[Any, Any]], n: int, what: str) -> None:
-    """One BoundWarning / ConvergenceWarning for all the models among ``named`` (name, result) pairs."""
+    """One BoundWarning / ConvergenceWarning / NoiseWarning for all the models among ``named`` (name, result) pairs."""
     models = [(name, m) for name, m in named if isinstance(m, KernelModel)]
     bound = [name for name, m in models if any(m.at_bound.values())]
     stuck = [name for name, m in models if not m.converged]
@@ -224,6 +226,13 @@ def _reissue_warnings(named: list[tuple[Any, Any]], n: int, what: str) -> None:
         bound=f"{len(bound)} of {n} {what} have the optimum on a search bound ({_ids(what, bound)})" if bound else None,
         stacklevel=3,
     )
+    coloured = [(name, m) for name, m in models if not m.residuals().whiteness.white]
+    if coloured:
+        warn_noise(
+            f"{len(coloured)} of {n} {what} have residuals that are not white ({_ids(what, [c[0] for c in coloured])})",
+            ou=all(m.noise == "ou" for _, m in coloured),
+            stacklevel=3,
+        )
 
 
 def _ids(what: str, names: list[Any], limit: int = 20) -> str:

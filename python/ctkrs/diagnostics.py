@@ -10,9 +10,9 @@ from __future__ import annotations
 import warnings
 from typing import Mapping
 
-from .errors import BoundWarning, ConvergenceWarning
+from .errors import BoundWarning, ConvergenceWarning, NoiseWarning
 
-__all__ = ["bound_hits", "search_notes", "warn_search"]
+__all__ = ["bound_hits", "search_notes", "warn_search", "warn_noise"]
 
 
 def bound_hits(at_bound: Mapping[str, bool]) -> list[str]:
@@ -49,3 +49,16 @@ def warn_search(*, stuck: str | None = None, bound: str | None = None, stackleve
             BoundWarning,
             stacklevel=stacklevel + 1,
         )
+
+
+def warn_noise(subject: str, *, ou: bool, stacklevel: int = 2) -> None:
+    """A :class:`NoiseWarning` starting with ``subject`` (whose residuals are not white), with what it
+    means and what to try; ``ou``: the model(s) already have the OU noise term."""
+    advice = "decimate the record or check the sensor" if ou else 'identify with noise="ou" or "auto", or decimate the record'
+    warnings.warn(
+        f"{subject}: the noise is coloured or the model misses something, and the likelihood may have explained "
+        f"noise with the impulse response, so the fit can look better than the model is; see model.residuals(); "
+        f"{advice}",
+        NoiseWarning,
+        stacklevel=stacklevel + 1,
+    )

@@ -9,15 +9,14 @@ is kept.
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
 from . import _core
 from . import _validate as v
-from .diagnostics import bound_hits, warn_search
-from .errors import InputError, NoiseWarning
+from .diagnostics import bound_hits, warn_noise, warn_search
+from .errors import InputError
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
 from .model import KernelModel
@@ -159,14 +158,4 @@ def _warn(model: KernelModel) -> None:
     )
     white = model.residuals().whiteness
     if not white.white:
-        advice = (
-            "decimate the record or check the sensor" if model.noise == "ou"
-            else 'identify with noise="ou" (or "auto"), or decimate the record'
-        )
-        warnings.warn(
-            f"the residuals are not white ({white.describe()}): the noise is coloured or the model misses "
-            f"something, and the likelihood may have explained noise with the impulse response, so the fit can look "
-            f"better than the model is; see model.residuals(); {advice}",
-            NoiseWarning,
-            stacklevel=3,
-        )
+        warn_noise(f"the residuals are not white ({white.describe()})", ou=model.noise == "ou", stacklevel=3)

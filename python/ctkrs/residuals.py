@@ -37,6 +37,8 @@ WHITENESS_LEVEL = 0.01
 #: Lags tested by default (MATLAB ``resid`` uses 25).
 DEFAULT_LAGS = 25
 _Z99 = float(stats.norm.ppf(0.995))
+#: Fewest samples at distinct times for which the whiteness test is run.
+MIN_SAMPLES = 8
 
 
 def _lag_count(n: int, n_lags: int | None) -> int:
@@ -91,15 +93,22 @@ class Whiteness:
     dof: int
     """Degrees of freedom of Q (the lags with at least one pair)."""
     p_value: float
-    """P(chi^2_dof > Q): small means the residuals are not white."""
+    """P(chi^2_dof > Q): small means the residuals are not white (1.0 when not tested)."""
+
+    @property
+    def tested(self) -> bool:
+        """False when the record is too short for the test (fewer than MIN_SAMPLES distinct times)."""
+        return self.dof > 0
 
     @property
     def white(self) -> bool:
-        """Whiteness not rejected at the 1 % level."""
+        """Whiteness not rejected at the 1 % level (True when not tested)."""
         return self.p_value >= WHITENESS_LEVEL
 
     def describe(self) -> str:
         """One line: Q, dof, p and the verdict at 1 %."""
+        if not self.tested:
+            return f"whiteness not tested (fewer than {MIN_SAMPLES} samples at distinct times)"
         verdict = "white" if self.white else "NOT white"
         return f"Ljung-Box Q = {self.statistic:.4g} on {self.dof} lags, p = {self.p_value:.3g}: residuals {verdict} at 1 %"
 
@@ -109,9 +118,13 @@ def whiteness(t: Any, z: Any, *, n_lags: int | None = None, spacing: float | Non
     (see the module docstring for the binning)."""
     t = np.asarray(t, dtype=float)
     z = np.asarray(z, dtype=float)
+    gaps = np.diff(t)[np.diff(t) > 0]
+    if gaps.size + 1 < MIN_SAMPLES:
+        empty = np.zeros(0)
+        return Whiteness(lags=empty, acf=empty, bound=empty, pairs=empty, statistic=0.0, dof=0, p_value=1.0)
     z = z - z.mean()
     n = z.size
-    dt = float(np.median(np.diff(t)[np.diff(t) > 0])) if spacing is None else float(spacing)
+    dt = float(np.median(gaps)) if spacing is None else float(spacing)
     k = np.arange(1, _lag_count(n, n_lags) + 1)
     sums, counts = binned_correlation(t, z, z, dt, k)
     s2 = float(np.mean(z * z))
@@ -190,7 +203,7 @@ def analyse(t: np.ndarray, e: np.ndarray, z: np.ndarray, input: Any, noise: str)
     innovations ``z`` (unit variance under the model)."""
     white = whiteness(t, z)
     lags = xc = bound = None
-    if callable(input):  # a piecewise-constant or sampled input: its level at the sample times
+    if callable(input) and white.tested:  # a piecewise-constant or sampled input: its level at the sample times
         u = np.asarray(input(t), dtype=float)
         if np.ptp(u) > 0:
             lags, xc, bound = input_correlation(t, z, u)
