@@ -72,13 +72,18 @@ def test_search_wording():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         # stacklevel counts as if warnings.warn stood here: 1 is this line
-        diagnostics.warn_search(stuck="order 2", bound="the optimum sits on the search bound (r_upper)", stacklevel=1)
+        diagnostics.warn_search(stuck="order 2", bound="the optimum sits on the search bound (r_upper)", hits=["r_upper"],
+                                stacklevel=1)
     assert [w.category for w in caught] == [ctkrs.ConvergenceWarning, ctkrs.BoundWarning]
     assert str(caught[0].message) == (
         "the hyperparameter optimiser did not converge for order 2; the best point found is returned "
         "(model.converged is False)"
     )
-    assert str(caught[1].message).startswith("the optimum sits on the search bound (r_upper): the record may be")
+    # worded per bound: the upper noise bound says nothing about the record's length
+    assert str(caught[1].message) == (
+        "the optimum sits on the search bound (r_upper): the white-noise variance at its upper bound: the output is "
+        "mostly noise; see model.at_bound"
+    )
     assert all(w.filename == __file__ for w in caught)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -125,6 +130,6 @@ def test_identify_warnings_point_at_the_caller():
         assert [w.category for w in caught] == [ctkrs.BoundWarning]
         assert caught[0].filename == __file__
         assert str(caught[0].message).endswith(
-            ": the record may be too short for the slowest dynamics; see model.at_bound and pass beta_bounds to "
-            "widen the search"
+            ": beta at its upper bound: the response decays faster than the sampling resolves, or the output is "
+            "static (pass beta_bounds to widen the search); see model.at_bound"
         )

@@ -83,7 +83,7 @@ from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
-from .diagnostics import warn_noise, warn_search
+from .diagnostics import bound_hits, warn_noise, warn_search
 from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InputError, NoiseWarning
 from .identify import identify
 from .model import KernelModel
@@ -220,10 +220,12 @@ def _reissue_warnings(named: list[tuple[Any, Any]], n: int, what: str) -> None:
     """One BoundWarning / ConvergenceWarning / NoiseWarning for all the models among ``named`` (name, result) pairs."""
     models = [(name, m) for name, m in named if isinstance(m, KernelModel)]
     bound = [name for name, m in models if any(m.at_bound.values())]
+    hits = sorted({h for _, m in models for h in bound_hits(m.at_bound)})
     stuck = [name for name, m in models if not m.converged]
     warn_search(
         stuck=f"{len(stuck)} of {n} {what} ({_ids(what, stuck)})" if stuck else None,
         bound=f"{len(bound)} of {n} {what} have the optimum on a search bound ({_ids(what, bound)})" if bound else None,
+        hits=hits,
         stacklevel=3,
     )
     coloured = [(name, m) for name, m in models if not m.residuals().whiteness.white]

@@ -8,11 +8,11 @@ record; all of them say it with these functions.
 from __future__ import annotations
 
 import warnings
-from typing import Mapping
+from typing import Mapping, Sequence
 
 from .errors import BoundWarning, ConvergenceWarning, NoiseWarning
 
-__all__ = ["bound_hits", "search_notes", "warn_search", "warn_noise"]
+__all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise"]
 
 
 def bound_hits(at_bound: Mapping[str, bool]) -> list[str]:
@@ -31,10 +31,35 @@ def search_notes(at_bound: Mapping[str, bool], converged: bool) -> list[str]:
     return notes
 
 
-def warn_search(*, stuck: str | None = None, bound: str | None = None, stacklevel: int = 2) -> None:
+#: What each search bound means when the optimum sits on it, and what to do.
+BOUND_ADVICE = {
+    "beta_lower": "beta at its lower bound: the record may be too short for the slowest dynamics "
+                  "(pass beta_bounds to widen the search)",
+    "beta_upper": "beta at its upper bound: the response decays faster than the sampling resolves, or the "
+                  "output is static (pass beta_bounds to widen the search)",
+    "r_lower": "the white-noise variance at its lower bound: the output is nearly noise-free at this sampling, "
+               "or its noise is coloured (see model.residuals())",
+    "r_upper": "the white-noise variance at its upper bound: the output is mostly noise",
+    "r_ou_lower": "the coloured-noise variance at its lower bound: the OU term is not needed",
+    "r_ou_upper": "the coloured-noise variance at its upper bound: the output is mostly coloured noise",
+    "ell_lower": "the noise correlation time at its lower bound (half the sample spacing): the coloured noise "
+                 "is not told apart from white noise",
+    "ell_upper": "the noise correlation time at its upper bound (the record span): the OU term stands in for a "
+                 "drift or an offset (detrend, or check the baseline)",
+}
+
+
+def bound_advice(hits: Sequence[str]) -> str:
+    """The meaning of each bound in ``hits`` and what to do, joined; see :data:`BOUND_ADVICE`."""
+    return "; ".join(BOUND_ADVICE.get(h, h) for h in hits)
+
+
+def warn_search(
+    *, stuck: str | None = None, bound: str | None = None, hits: Sequence[str] = (), stacklevel: int = 2
+) -> None:
     """A :class:`ConvergenceWarning` naming what did not converge (``stuck``, e.g. "order 2"), and a
-    :class:`BoundWarning` starting with ``bound`` (what sits on a bound), with the advice that goes
-    with each; None skips one. ``stacklevel`` as in :func:`warnings.warn`, for the caller."""
+    :class:`BoundWarning` starting with ``bound`` (what sits on a bound), with the advice for each of
+    the bounds ``hits``; None skips one. ``stacklevel`` as in :func:`warnings.warn`, for the caller."""
     if stuck:
         warnings.warn(
             f"the hyperparameter optimiser did not converge for {stuck}; the best point found is returned "
@@ -43,12 +68,8 @@ def warn_search(*, stuck: str | None = None, bound: str | None = None, stackleve
             stacklevel=stacklevel + 1,
         )
     if bound:
-        warnings.warn(
-            f"{bound}: the record may be too short for the slowest dynamics; see model.at_bound and pass "
-            "beta_bounds to widen the search",
-            BoundWarning,
-            stacklevel=stacklevel + 1,
-        )
+        advice = f"{bound_advice(hits)}; " if hits else ""
+        warnings.warn(f"{bound}: {advice}see model.at_bound", BoundWarning, stacklevel=stacklevel + 1)
 
 
 def warn_noise(subject: str, *, ou: bool, stacklevel: int = 2) -> None:

@@ -154,6 +154,7 @@ def _warn(model: KernelModel) -> None:
         stuck=None if model.converged else f"order {model.order}",
         bound=(f"the optimum sits on the search bound ({', '.join(hit)}), beta = {model.beta:.4g} in "
                f"[{model.beta_bounds[0]:.4g}, {model.beta_bounds[1]:.4g}]") if hit else None,
+        hits=hit,
         stacklevel=3,
     )
     white = model.residuals().whiteness
