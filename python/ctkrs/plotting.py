@@ -104,7 +104,7 @@ def model_figure(
     """The model's figure (a matplotlib Figure, no pyplot state).
 
     Panels: data with the fitted/predicted output and its FIT (eq. 27);
-    residuals with the +-2 sqrt(tau) band; the estimated impulse response
+    residuals with the +-2 noise std band (sqrt(tau), or sqrt(tau + tau_ou) with the OU term); the estimated impulse response
     (eq. 4a); the Bode diagram, magnitude and phase, of the exact transfer
     function (eq. 19) with the rational model (Theorem 2) and its balanced
     reduction (section 3.5) and their relative H-infinity errors in the legend.
@@ -175,16 +175,18 @@ def model_figure(
 
     # residuals ------------------------------------------------------------------------------
     res = y_data - y_hat
-    sd = math.sqrt(model.tau)
+    # The output noise is white plus, with the OU model, the coloured term: its std is the band.
+    sd = math.sqrt(model.tau + model.tau_ou)
+    sym = "\\sqrt{\\tau + \\tau_{ou}}" if model.noise == "ou" else "\\sqrt{\\tau}"
     ax_res.plot(t_data, res, ".", ms=ms, color="C3" if split is None else "0.35")
     ax_res.axhline(0.0, color="k", lw=0.8)
-    ax_res.axhspan(-2 * sd, 2 * sd, color="C0", alpha=0.12, lw=0, label=f"$\\pm 2\\sqrt{{\\tau}}$ = $\\pm${2 * sd:.3g}")
+    ax_res.axhspan(-2 * sd, 2 * sd, color="C0", alpha=0.12, lw=0, label=f"$\\pm 2{sym}$ = $\\pm${2 * sd:.3g}")
     r_live = res[live] if live.any() else res
     lim = max(4.0 * sd, float(np.percentile(np.abs(r_live), 99.5)) * 1.2)
     ax_res.set_ylim(-lim, lim)
     n_out = int(np.sum(np.abs(res) > lim))
     ax_res.set(xlabel=f"time [{t_unit}]", ylabel=f"residual{yl}",
-               title=f"residuals (noise std estimate $\\sqrt{{\\tau}}$ = {sd:.3g}{' ' + y_unit if y_unit else ''})"
+               title=f"residuals (noise std estimate ${sym}$ = {sd:.3g}{' ' + y_unit if y_unit else ''})"
                + (f", {n_out} outside the axis" if n_out else ""))
     ax_res.legend(loc="upper right", fontsize="small")
 
