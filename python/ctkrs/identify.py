@@ -9,7 +9,7 @@ is kept.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Literal, Sequence
 
 import numpy as np
 
@@ -78,8 +78,8 @@ def identify(
     *,
     orders: Iterable[int] = (1, 2, 3),
     baseline: Any = "auto",
-    method: str = "auto",
-    noise: str = "auto",
+    method: Literal["auto", "dense", "structured"] = "auto",
+    noise: Literal["auto", "white", "ou"] = "auto",
     progress: bool = False,
     beta_bounds: Sequence[float] | None = None,
     r_bounds: Sequence[float] | None = None,

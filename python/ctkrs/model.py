@@ -7,7 +7,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Literal, Mapping, Sequence
 
 import numpy as np
 
@@ -98,7 +98,7 @@ class KernelModel:
     """Outputs at ``t`` with the baseline removed."""
     c: np.ndarray = field(repr=False)
     """c* = Sigma^-1 y (eq. 5; Sigma = O + tau I, plus the OU term with ``noise="ou"``)."""
-    noise: str = "white"
+    noise: Literal["white", "ou"] = "white"
     """The noise model: "white" (paper eq. 2) or "ou" (white plus an exponential term)."""
     tau_ou: float = 0.0
     """Variance of the OU noise term (0 for white noise)."""
@@ -168,7 +168,7 @@ class KernelModel:
         """Exact G(j omega), omega in rad/s (eq. 19, no rational approximation)."""
         return self._core_model.frequency_response(v.array1("omega", omega, allow_empty=True))
 
-    def rational_model(self, pade_order: int = 25, coefficients: str = "l2") -> Any:
+    def rational_model(self, pade_order: int = 25, coefficients: Literal["l2", "l1"] = "l2") -> Any:
         """The stable rational model of eq. 19 (Proposition 3, Pade of the delay sum by Theorem 2,
         or a Hankel realisation of the estimated impulse response when that is more accurate or
         Pade has no stable order: ``.method``), with its relative H-infinity error against
@@ -191,7 +191,7 @@ class KernelModel:
         )
 
     def transfer_function(
-        self, pade_order: int = 25, reduce: int | float | None = None, coefficients: str = "l2"
+        self, pade_order: int = 25, reduce: int | float | None = None, coefficients: Literal["l2", "l1"] = "l2"
     ) -> "control.TransferFunction":
         """Asymptotically stable continuous-time transfer function (python-control).
 
@@ -208,7 +208,7 @@ class KernelModel:
             return rm.tf
         return rm.reduce(reduce).tf
 
-    def coefficients(self, norm: str = "l2") -> np.ndarray:
+    def coefficients(self, norm: Literal["l2", "l1"] = "l2") -> np.ndarray:
         """The c of eq. 5, O (O + tau I) c = O y. ``"l2"``: c* = (O + tau I)^-1 y;
         ``"l1"``: the least-L1 solution (paper section 3.4; complete orthogonal
         decomposition and an LP solved by clarabel in Rust; dense, so limited
