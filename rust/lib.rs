@@ -5,7 +5,7 @@
 //! Layers, each depending only on those above it: [`scalar`] (forward-mode
 //! tangents), [`kernel`] (eq. 10 and its integrals), [`input`], [`record`],
 //! [`okernel`] (dense O), [`dense`] and [`structured`] (eq. 7),
-//! [`likelihood`], [`optimize`], [`response`], [`l1`]. The PyO3 bindings live
+//! [`likelihood`], [`grid`] (the lag-grid path), [`optimize`], [`response`], [`l1`]. The PyO3 bindings live
 //! in `python/` behind the `python` feature.
 
 pub mod error;
@@ -15,6 +15,7 @@ pub mod input;
 pub mod record;
 pub mod okernel;
 pub mod likelihood;
+pub mod grid;
 pub mod dense;
 pub mod structured;
 pub mod optimize;

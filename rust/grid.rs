@@ -1,0 +1,670 @@
+//! The lag-grid likelihood (issue 14, method "grid"): any zero-order-hold input, cost
+//! independent of n after one pass over the data.
+//!
+//! With u = u0 + sum_k du_k H(t - d_k), y(t_i) = sum_k du_k S(t_i - d_k), S the step
+//! response. S is carried by its values s_j = S(k_j) at knots 0 = k_0 < ... < k_p = L,
+//! linearly interpolated, S(a) = S(L) beyond L, S(0) = 0. Then y = A s + e with A n x p,
+//! and the prior of s is exact: s ~ N(0, lam K2), K2[j, l] = K2(k_j, k_l).
+//!
+//! One pass builds the triangular factor of [A y] by a blocked QR (row blocks, never A whole;
+//! Chen & Ljung 2013): R (p x p, R'R = A'A), z (R'z = A'y) and |y - P_A y|^2. R may be
+//! singular (knots no lag reaches, fewer samples than knots): nothing below inverts it.
+//! With M = rho I_p + R K2 R' (PSD + rho I, so no inverse of K2 either):
+//!   log det (A K2 A' + rho I_n) = (n - p) ln rho + log det M   (Sylvester),
+//!   y' (A K2 A' + rho I_n)^-1 y = (y'y - z'z) / rho + z' M^-1 z (push-through identity),
+//!   A' (A K2 A' + rho I_n)^-1 y = R' M^-1 z.
+//! Each evaluation is O(p^3).
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
+use faer::linalg::matmul::matmul;
+use faer::linalg::qr::no_pivoting::factor::{
+    qr_in_place, qr_in_place_scratch, recommended_block_size,
+};
+use faer::linalg::triangular_solve::{
+    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
+use faer::{Accum, Mat, Par};
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::input::{Excitation, Kind};
+use crate::kernel::StableSpline;
+use crate::likelihood::{Noise, Terms};
+use crate::record::Record;
+use crate::scalar::{KahanSum, Real};
+
+/// Default number of uniform intervals of width h0 from lag 0.
+pub const DEFAULT_UNIFORM: usize = 64;
+/// Default growth factor of the interval width beyond the uniform part.
+pub const DEFAULT_RATIO: f64 = 1.04;
+/// Most knots accepted (an evaluation costs ~5 p^3 flops, the statistics 8 p^2 bytes each).
+pub const MAX_KNOTS: usize = 4000;
+/// Rows per block of A: fixed, so the sums (and the result) do not depend on the thread count.
+const BLOCK_ROWS: usize = 4096;
+/// Row blocks folded serially into one triangular factor by each parallel task.
+const TASK_BLOCKS: usize = 8;
+/// Tasks run in parallel per round before their factors are merged (bounded memory).
+const TASKS_PER_ROUND: usize = 8;
+/// Samples in the subsample that defines the kernel scale (as likelihood::kernel_scale).
+const SCALE_SAMPLES: usize = 64;
+
+/// Knots 0 = k_0 < k_1 < ... < k_p = L of the step response.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LagGrid {
+    knots: Vec<f64>,
+}
+
+impl LagGrid {
+    /// Explicit knots: finite, strictly increasing, starting at 0, at least one interval.
+    pub fn new(knots: Vec<f64>) -> Result<Self> {
+        if knots.len() < 2 || knots[0] != 0.0 {
+            return Err(Error::Input(format!(
+                "the lag grid must start at 0 and have at least 2 knots, got {} knots starting at {:?}",
+                knots.len(),
+                knots.first()
+            )));
+        }
+        if knots.len() > MAX_KNOTS + 1 {
+            return Err(Error::Input(format!(
+                "the lag grid has {} intervals, more than {MAX_KNOTS}; use a coarser grid",
+                knots.len() - 1
+            )));
+        }
+        if let Some(j) = knots
+            .windows(2)
+            .position(|w| !(w[1] > w[0] && w[1].is_finite()))
+        {
+            return Err(Error::Input(format!(
+                "lag grid knots must be finite and strictly increasing: knot {} = {} follows {}",
+                j + 1,
+                knots[j + 1],
+                knots[j]
+            )));
+        }
+        Ok(Self { knots })
+    }
+
+    /// `uniform` intervals of width `h0`, then widths h0 ratio, h0 ratio^2, ... up to `horizon`
+    /// (the last interval is cut, or merged into the previous one when under half its width).
+    pub fn geometric(h0: f64, uniform: usize, ratio: f64, horizon: f64) -> Result<Self> {
+        if !(h0.is_finite() && h0 > 0.0 && horizon.is_finite() && horizon > 0.0) {
+            return Err(Error::Input(format!(
+                "lag grid spacing and horizon must be positive and finite, got h0 = {h0}, horizon = {horizon}"
+            )));
+        }
+        if !(ratio.is_finite() && ratio >= 1.0) {
+            return Err(Error::Input(format!(
+                "lag grid growth ratio must be finite and >= 1, got {ratio}"
+            )));
+        }
+        let mut knots = vec![0.0];
+        let mut h = h0;
+        let mut j = 0usize;
+        while *knots.last().unwrap() < horizon {
+            if knots.len() > MAX_KNOTS + 1 {
+                return Err(Error::Input(format!(
+                    "the lag grid needs more than {MAX_KNOTS} intervals to reach the horizon {horizon} from spacing {h0} \
+                     (growth {ratio}); increase the spacing or the growth ratio, or shorten the horizon"
+                )));
+            }
+            let last = *knots.last().unwrap();
+            let next = last + h;
+            if next >= horizon || horizon - next < 0.5 * h {
+                knots.push(horizon);
+                if knots.len() > 2 && horizon - last < 0.5 * h {
+                    let n = knots.len();
+                    knots.remove(n - 2);
+                }
+                break;
+            }
+            knots.push(next);
+            j += 1;
+            if j >= uniform {
+                h *= ratio;
+            }
+        }
+        Self::new(knots)
+    }
+
+    pub fn knots(&self) -> &[f64] {
+        &self.knots
+    }
+
+    /// Number of free values p (s_1..s_p; s_0 = S(0) = 0).
+    pub fn p(&self) -> usize {
+        self.knots.len() - 1
+    }
+
+    /// L = k_p.
+    pub fn horizon(&self) -> f64 {
+        self.knots[self.knots.len() - 1]
+    }
+}
+
+/// How the default grid is derived from a record; every field can be set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridSpec {
+    /// Spacing near lag 0; `None`: the smaller of the median sample spacing and the median
+    /// spacing between switches (exact for samples and switches on one uniform grid).
+    pub h0: Option<f64>,
+    pub uniform: usize,
+    pub ratio: f64,
+    /// L; `None`: the record span from the first switch (no lag is longer).
+    pub horizon: Option<f64>,
+}
+
+impl Default for GridSpec {
+    fn default() -> Self {
+        Self {
+            h0: None,
+            uniform: DEFAULT_UNIFORM,
+            ratio: DEFAULT_RATIO,
+            horizon: None,
+        }
+    }
+}
+
+impl GridSpec {
+    pub fn build(&self, rec: &Record) -> Result<LagGrid> {
+        let horizon = self.horizon.unwrap_or_else(|| rec.span());
+        let h0 = match self.h0 {
+            Some(h) => h,
+            None => {
+                let mut d: Vec<f64> = rec.input.times.clone();
+                d.sort_by(f64::total_cmp);
+                let mut gaps: Vec<f64> = d
+                    .windows(2)
+                    .map(|w| w[1] - w[0])
+                    .filter(|&g| g > 0.0)
+                    .collect();
+                let ts = rec.median_spacing();
+                if gaps.is_empty() {
+                    ts
+                } else {
+                    let mid = gaps.len() / 2;
+                    ts.min(*gaps.select_nth_unstable_by(mid, f64::total_cmp).1)
+                }
+            }
+        };
+        LagGrid::geometric(h0.min(horizon), self.uniform, self.ratio, horizon)
+    }
+}
+
+/// Step input sorted by switch time, times relative to the first switch, with compensated
+/// prefix sums P0[k] = sum_{i<k} du_i and P1[k] = sum_{i<k} du_i d_i.
+struct Switches {
+    origin: f64,
+    d: Vec<f64>,
+    p0: Vec<f64>,
+    p1: Vec<f64>,
+}
+
+impl Switches {
+    fn new(input: &Excitation) -> Result<Self> {
+        if input.kind != Kind::Step {
+            return Err(Error::Input(
+                "method \"grid\" needs a step or piecewise-constant input; for an impulse input use method \"structured\" \
+                 or \"dense\""
+                    .into(),
+            ));
+        }
+        let origin = input.start();
+        let mut idx: Vec<usize> = (0..input.len()).collect();
+        idx.sort_by(|&i, &j| input.times[i].total_cmp(&input.times[j]));
+        let d: Vec<f64> = idx.iter().map(|&i| input.times[i] - origin).collect();
+        let (mut s0, mut s1) = (KahanSum::default(), KahanSum::default());
+        let (mut p0, mut p1) = (vec![0.0], vec![0.0]);
+        for (&i, &di) in idx.iter().zip(&d) {
+            let w = input.weights[i];
+            s0.add(w);
+            s1.add(w * di);
+            p0.push(s0.value());
+            p1.push(s1.value());
+        }
+        Ok(Self { origin, d, p0, p1 })
+    }
+
+    /// Number of switches with (relative) time < x.
+    #[inline]
+    fn count_below(&self, x: f64) -> usize {
+        self.d.partition_point(|&d| d < x)
+    }
+}
+
+/// Rows of A for sample times `t` (ascending) into `out` (t.len() x p, zeroed), O(p) per row
+/// plus the switches passed: for each knot j a pointer c_j = #{d < t - k_j} moves forward with t;
+/// the switches with lag in (k_j, k_{j+1}] are [c_{j+1}, c_j), summed from the prefix sums.
+fn fill_rows(sw: &Switches, knots: &[f64], t: &[f64], mut out: faer::MatMut<'_, f64>) {
+    let p = knots.len() - 1;
+    let mut c: Vec<usize> = Vec::new();
+    for (i, &ti) in t.iter().enumerate() {
+        let ti = ti - sw.origin;
+        if c.is_empty() {
+            c = knots.iter().map(|&k| sw.count_below(ti - k)).collect();
+        } else {
+            for (cj, &k) in c.iter_mut().zip(knots) {
+                let x = ti - k;
+                while *cj < sw.d.len() && sw.d[*cj] < x {
+                    *cj += 1;
+                }
+            }
+        }
+        // Lags beyond L: S = s_p.
+        out[(i, p - 1)] += sw.p0[c[p]];
+        for j in 0..p {
+            let (lo, hi) = (c[j + 1], c[j]);
+            if lo == hi {
+                continue;
+            }
+            let s0 = sw.p0[hi] - sw.p0[lo];
+            let s1 = sw.p1[hi] - sw.p1[lo];
+            let h = knots[j + 1] - knots[j];
+            // sum du (a - k_j) / h with a = t - d, and the rest of s0 on the left knot.
+            let right = ((ti - knots[j]) * s0 - s1) / h;
+            out[(i, j)] += right;
+            if j > 0 {
+                out[(i, j - 1)] += s0 - right;
+            }
+        }
+    }
+}
+
+/// `at` in ascending order, and where each sorted time came from.
+fn sorted_times(at: &[f64]) -> Result<(Vec<usize>, Vec<f64>)> {
+    crate::record::check_finite("t", at)?;
+    let mut order: Vec<usize> = (0..at.len()).collect();
+    order.sort_by(|&i, &j| at[i].total_cmp(&at[j]));
+    let sorted = order.iter().map(|&i| at[i]).collect();
+    Ok((order, sorted))
+}
+
+/// Rows of A for any times (any order), as a dense matrix: for small problems and tests.
+pub fn design(input: &Excitation, grid: &LagGrid, at: &[f64]) -> Result<Mat<f64>> {
+    let sw = Switches::new(input)?;
+    let (order, sorted) = sorted_times(at)?;
+    let mut rows = Mat::<f64>::zeros(at.len(), grid.p());
+    fill_rows(&sw, &grid.knots, &sorted, rows.as_mut());
+    let mut out = Mat::<f64>::zeros(at.len(), grid.p());
+    for (i, &o) in order.iter().enumerate() {
+        out.row_mut(o).copy_from(rows.row(i));
+    }
+    Ok(out)
+}
+
+/// R factor (c x c, upper triangular) of the QR of `a`, rows >= 1; zero rows when a has fewer
+/// rows than columns. Serial: the callers parallelise over blocks.
+fn qr_r(mut a: Mat<f64>) -> Mat<f64> {
+    let (m, c) = (a.nrows(), a.ncols());
+    let bs = recommended_block_size::<f64>(m, c);
+    let mut coeff = Mat::<f64>::zeros(bs, m.min(c));
+    let mut buf = MemBuffer::new(qr_in_place_scratch::<f64>(
+        m,
+        c,
+        bs,
+        Par::Seq,
+        Default::default(),
+    ));
+    qr_in_place(
+        a.as_mut(),
+        coeff.as_mut(),
+        Par::Seq,
+        MemStack::new(&mut buf),
+        Default::default(),
+    );
+    Mat::from_fn(c, c, |i, j| if i <= j && i < m { a[(i, j)] } else { 0.0 })
+}
+
+/// R of the QR of [top; rows] (both with c columns).
+fn qr_stack(top: &Mat<f64>, rows: Mat<f64>) -> Mat<f64> {
+    let (t, c) = (top.nrows(), top.ncols());
+    qr_r(Mat::from_fn(t + rows.nrows(), c, |i, j| {
+        if i < t {
+            top[(i, j)]
+        } else {
+            rows[(i - t, j)]
+        }
+    }))
+}
+
+/// The triangular factor of [A y] (p + 1 square) by a blocked QR (Chen & Ljung 2013): tasks of
+/// TASK_BLOCKS row blocks each fold their blocks into one R, TASKS_PER_ROUND tasks run in
+/// parallel, their factors are stacked in task order. Fixed split and order: the result does not
+/// depend on the thread count.
+fn factor(sw: &Switches, knots: &[f64], t: &[f64], y: &[f64]) -> Mat<f64> {
+    let (n, p) = (t.len(), knots.len() - 1);
+    let task_rows = TASK_BLOCKS * BLOCK_ROWS;
+    let tasks: Vec<(usize, usize)> = (0..n.div_ceil(task_rows))
+        .map(|k| (k * task_rows, ((k + 1) * task_rows).min(n)))
+        .collect();
+    let mut acc: Option<Mat<f64>> = None;
+    for round in tasks.chunks(TASKS_PER_ROUND) {
+        let parts: Vec<Mat<f64>> = round
+            .par_iter()
+            .map(|&(i0, i1)| {
+                let mut r: Option<Mat<f64>> = None;
+                for b0 in (i0..i1).step_by(BLOCK_ROWS) {
+                    let b1 = (b0 + BLOCK_ROWS).min(i1);
+                    let mut rows = Mat::<f64>::zeros(b1 - b0, p + 1);
+                    fill_rows(sw, knots, &t[b0..b1], rows.as_mut().subcols_mut(0, p));
+                    for i in b0..b1 {
+                        rows[(i - b0, p)] = y[i];
+                    }
+                    r = Some(match r {
+                        None => qr_r(rows),
+                        Some(r) => qr_stack(&r, rows),
+                    });
+                }
+                r.expect("a task has at least one row")
+            })
+            .collect();
+        for part in parts {
+            acc = Some(match acc {
+                None => part,
+                Some(a) => qr_stack(&a, part),
+            });
+        }
+    }
+    acc.expect("a record has samples")
+}
+
+/// What every evaluation needs: R (p x p upper triangular, R'R = A'A), z (R'z = A'y),
+/// |y - P_A y|^2 = y'y - z'z from the factor itself (no cancellation), the kernel-scale Gram,
+/// the knots.
+#[derive(Clone, Debug)]
+pub struct Stats {
+    pub grid: LagGrid,
+    pub n: usize,
+    r: Mat<f64>,
+    z: Vec<f64>,
+    resid: f64,
+    /// (1/m) sum a_i a_i' over the (at most) 64 evenly spaced samples of
+    /// likelihood::kernel_scale, so that <S, K2> is the mean diagonal of A K2 A' there.
+    scale_gram: Mat<f64>,
+}
+
+impl Stats {
+    /// The record's statistics on `grid`: one pass over the data, O(n p^2), A never stored.
+    pub fn new(rec: &Record, grid: &LagGrid) -> Result<Self> {
+        let sw = Switches::new(&rec.input)?;
+        let (n, p) = (rec.len(), grid.p());
+        let knots = &grid.knots;
+        let f = factor(&sw, knots, &rec.t, &rec.y);
+        let r = Mat::from_fn(p, p, |i, j| f[(i, j)]);
+        if !(0..p).any(|i| r[(i, i)] != 0.0) {
+            return Err(Error::Input(
+                "no sample sees the input on the lag grid (A is zero): the samples must follow the switches".into(),
+            ));
+        }
+        let z = (0..p).map(|i| f[(i, p)]).collect();
+        let resid = f[(p, p)] * f[(p, p)];
+        let m = n.min(SCALE_SAMPLES);
+        let ts: Vec<f64> = (0..m)
+            .map(|j| rec.t[if m == 1 { 0 } else { j * (n - 1) / (m - 1) }])
+            .collect();
+        let mut rows = Mat::<f64>::zeros(m, p);
+        fill_rows(&sw, knots, &ts, rows.as_mut());
+        let mut scale_gram = Mat::<f64>::zeros(p, p);
+        matmul(
+            scale_gram.as_mut(),
+            Accum::Replace,
+            rows.transpose(),
+            rows.as_ref(),
+            1.0 / m as f64,
+            Par::Seq,
+        );
+        Ok(Self {
+            grid: grid.clone(),
+            n,
+            r,
+            z,
+            resid,
+            scale_gram,
+        })
+    }
+
+    /// R (p x p upper triangular) with R'R = A'A.
+    pub fn r(&self) -> faer::MatRef<'_, f64> {
+        self.r.as_ref()
+    }
+
+    /// z with R'z = A'y.
+    pub fn z(&self) -> &[f64] {
+        &self.z
+    }
+
+    /// |y - P_A y|^2, so that z'z + resid = y'y.
+    pub fn resid(&self) -> f64 {
+        self.resid
+    }
+
+    /// Kernel scale: the mean diagonal of A K2 A' at the samples of likelihood::kernel_scale.
+    fn scale<T: Real>(&self, k2: &[T]) -> T {
+        let p = self.grid.p();
+        let mut s = T::cst(0.0);
+        for j in 0..p {
+            for l in 0..p {
+                s += k2[j * p + l] * self.scale_gram[(j, l)];
+            }
+        }
+        s
+    }
+}
+
+/// K2 at the knots k_1..k_p (row-major p x p), rows in parallel.
+fn knot_kernel<T: Real>(k: &StableSpline<T>, knots: &[f64]) -> Vec<T> {
+    let kn = &knots[1..];
+    let p = kn.len();
+    let rows: Vec<Vec<T>> = kn
+        .par_iter()
+        .map(|&a| kn.iter().map(|&b| k.k2(a, b)).collect())
+        .collect();
+    let mut out = Vec::with_capacity(p * p);
+    for r in rows {
+        out.extend(r);
+    }
+    out
+}
+
+/// rho for this kernel on the grid (the scale of [`Stats`] for relative noise).
+pub fn rho<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>) -> T {
+    match noise {
+        Noise::Rho(r) => r,
+        Noise::Relative(_) => rho_with(&knot_kernel(k, &st.grid.knots), st, noise),
+    }
+}
+
+fn rho_with<T: Real>(k2: &[T], st: &Stats, noise: Noise<T>) -> T {
+    match noise {
+        Noise::Rho(r) => r,
+        Noise::Relative(r) => r * st.scale(k2),
+    }
+}
+
+/// Q, log det with tangents, and (if `want_w`) w = A'(A K2 A' + rho I)^-1 y.
+/// `Terms::alpha` is None: the n-vector is never formed.
+pub fn terms<T: Real>(
+    k: &StableSpline<T>,
+    st: &Stats,
+    noise: Noise<T>,
+    want_w: bool,
+) -> Result<(Terms<T>, Option<Vec<f64>>)> {
+    let p = st.grid.p();
+    let k2 = knot_kernel(k, &st.grid.knots);
+    let rho = rho_with(&k2, st, noise);
+    let rv = rho.val();
+    if !(rv > 0.0 && rv.is_finite()) {
+        return Err(Error::Numerical(format!(
+            "noise ratio rho = {rv:e} is not positive and finite"
+        )));
+    }
+    let kv = Mat::from_fn(p, p, |i, j| k2[i * p + j].val());
+    // M = rho I + R K2 R'
+    let mut rkm = Mat::<f64>::zeros(p, p);
+    matmul(
+        rkm.as_mut(),
+        Accum::Replace,
+        st.r.as_ref(),
+        kv.as_ref(),
+        1.0,
+        Par::Seq,
+    );
+    let mut m = Mat::<f64>::zeros(p, p);
+    matmul(
+        m.as_mut(),
+        Accum::Replace,
+        rkm.as_ref(),
+        st.r.transpose(),
+        1.0,
+        Par::Seq,
+    );
+    for i in 0..p {
+        for j in 0..i {
+            let s = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = s;
+            m[(j, i)] = s;
+        }
+        m[(i, i)] += rv;
+    }
+    let mut buf = MemBuffer::new(cholesky_in_place_scratch::<f64>(
+        p,
+        Par::Seq,
+        Default::default(),
+    ));
+    cholesky_in_place(
+        m.as_mut(),
+        Default::default(),
+        Par::Seq,
+        MemStack::new(&mut buf),
+        Default::default(),
+    )
+    .map_err(|_| Error::NotPositiveDefinite {
+        pivot: 0,
+        value: f64::NAN,
+    })?;
+    let l = m.as_ref();
+    let mut logdet = (st.n as f64 - p as f64) * rv.ln();
+    for i in 0..p {
+        let d = l[(i, i)];
+        if !(d > 0.0 && d.is_finite()) {
+            return Err(Error::NotPositiveDefinite {
+                pivot: i,
+                value: d * d,
+            });
+        }
+        logdet += 2.0 * d.ln();
+    }
+    // lz = L^-1 z, v = M^-1 z = L^-T lz.
+    let mut x = Mat::from_fn(p, 1, |i, _| st.z[i]);
+    solve_lower_triangular_in_place(l, x.as_mut(), Par::Seq);
+    let lz: Vec<f64> = x.col(0).iter().copied().collect();
+    solve_upper_triangular_in_place(l.transpose(), x.as_mut(), Par::Seq);
+    let v: Vec<f64> = x.col(0).iter().copied().collect();
+    let quad = st.resid / rv + lz.iter().map(|a| a * a).sum::<f64>();
+    // u = R' v = A' Sigma1^-1 y
+    let u: Vec<f64> = (0..p)
+        .map(|j| (0..p).map(|i| st.r[(i, j)] * v[i]).sum())
+        .collect();
+    if T::NT == 0 {
+        return Ok((
+            Terms {
+                quad: T::cst(quad),
+                logdet: T::cst(logdet),
+                alpha: None,
+            },
+            want_w.then_some(u),
+        ));
+    }
+    // W = R' M^-1 R = X'X with X = L^-1 R; tr M^-1 = |L^-1|_F^2.
+    let mut xr = st.r.clone();
+    solve_lower_triangular_in_place(l, xr.as_mut(), Par::Seq);
+    let mut w = Mat::<f64>::zeros(p, p);
+    matmul(
+        w.as_mut(),
+        Accum::Replace,
+        xr.transpose(),
+        xr.as_ref(),
+        1.0,
+        Par::Seq,
+    );
+    let mut linv = Mat::<f64>::identity(p, p);
+    solve_lower_triangular_in_place(l, linv.as_mut(), Par::Seq);
+    let tr_minv: f64 = (0..p)
+        .map(|j| (j..p).map(|i| linv[(i, j)] * linv[(i, j)]).sum::<f64>())
+        .sum();
+    let vv: f64 = v.iter().map(|a| a * a).sum();
+    let mut dq = vec![0.0; T::NT];
+    let mut dl = vec![0.0; T::NT];
+    for t in 0..T::NT {
+        let (mut tr, mut uku) = (0.0, 0.0);
+        for j in 0..p {
+            let mut row = 0.0;
+            for l2 in 0..p {
+                let d = k2[j * p + l2].tan(t);
+                tr += w[(j, l2)] * d;
+                row += d * u[l2];
+            }
+            uku += u[j] * row;
+        }
+        let drho = rho.tan(t);
+        dq[t] = -uku - drho * vv - st.resid * drho / (rv * rv);
+        dl[t] = tr + drho * tr_minv + (st.n as f64 - p as f64) * drho / rv;
+    }
+    Ok((
+        Terms {
+            quad: T::with_tangents(quad, &dq),
+            logdet: T::with_tangents(logdet, &dl),
+            alpha: None,
+        },
+        want_w.then_some(u),
+    ))
+}
+
+/// The posterior at fixed (beta, rho): w = A' Sigma1^-1 y and the posterior mean of s, s_hat = K2 w
+/// (both lam-free: Sigma = lam Sigma1, Cov(s) = lam K2).
+#[derive(Clone, Debug)]
+pub struct Posterior {
+    pub w: Vec<f64>,
+    pub s_hat: Vec<f64>,
+}
+
+pub fn posterior(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Posterior> {
+    let (_, w) = terms(k, st, Noise::Rho(rho), true)?;
+    let w = w.ok_or_else(|| Error::Numerical("w was not computed".into()))?;
+    let p = st.grid.p();
+    let k2 = knot_kernel(k, &st.grid.knots);
+    let s_hat = (0..p)
+        .map(|j| (0..p).map(|l| k2[j * p + l] * w[l]).sum())
+        .collect();
+    Ok(Posterior { w, s_hat })
+}
+
+/// y_hat = A_new s_hat for any step input at any times, O((n_new + m) p), rows never stored
+/// beyond a block.
+pub fn predict(grid: &LagGrid, s_hat: &[f64], input: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
+    if s_hat.len() != grid.p() {
+        return Err(Error::Input(format!(
+            "{} step-response values for a grid of {} knots",
+            s_hat.len(),
+            grid.p()
+        )));
+    }
+    let sw = Switches::new(input)?;
+    let (order, sorted) = sorted_times(at)?;
+    let p = grid.p();
+    let vals: Vec<Vec<f64>> = sorted
+        .par_chunks(BLOCK_ROWS)
+        .map(|ts| {
+            let mut rows = Mat::<f64>::zeros(ts.len(), p);
+            fill_rows(&sw, &grid.knots, ts, rows.as_mut());
+            (0..ts.len())
+                .map(|i| (0..p).map(|j| rows[(i, j)] * s_hat[j]).sum())
+                .collect()
+        })
+        .collect();
+    let mut out = vec![0.0; at.len()];
+    for (&i, v) in order.iter().zip(vals.into_iter().flatten()) {
+        out[i] = v;
+    }
+    Ok(out)
+}

@@ -1,0 +1,467 @@
+//! The lag-grid path (issue 14) against the dense reference: exact when samples, switches and
+//! knots share one uniform grid; tangents against finite differences; the blocked A'A against a
+//! naively built A; thread-count independence; the default grid's error on the paper's G0.
+
+use num_complex::Complex64 as C64;
+
+use ctkrs::grid::{self, GridSpec, LagGrid, Stats};
+use ctkrs::input::{Excitation, Kind};
+use ctkrs::kernel::StableSpline;
+use ctkrs::likelihood::{profiled, terms, Method, Noise};
+use ctkrs::record::Record;
+use ctkrs::response::Model;
+use ctkrs::scalar::Dual;
+
+fn lcg(state: &mut u64) -> f64 {
+    *state = state
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (*state >> 11) as f64 / (1u64 << 53) as f64
+}
+
+fn normal(s: &mut u64) -> f64 {
+    let (u1, u2) = (lcg(s).max(1e-300), lcg(s));
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// The paper's G0 (section 4.1): unit step response as G(0) + sum of residues of G(s)/s.
+fn g0_step(t: f64) -> f64 {
+    if t <= 0.0 {
+        return 0.0;
+    }
+    let (w1, wp, wz) = (
+        2.0 * std::f64::consts::PI,
+        20.0 * std::f64::consts::PI,
+        24.0 * std::f64::consts::PI,
+    );
+    let zp = 0.3;
+    let wd = wp * (1.0f64 - zp * zp).sqrt();
+    let poles = [
+        C64::new(-w1, 0.0),
+        C64::new(-zp * wp, wd),
+        C64::new(-zp * wp, -wd),
+    ];
+    let c = 40.0 * w1 * wp * wp / (wz * wz);
+    let zeros = |s: C64| s * s + s * (2.0 * 0.5 * wz) + wz * wz;
+    let mut y = C64::new(40.0, 0.0);
+    for (i, &pi) in poles.iter().enumerate() {
+        let mut den = pi;
+        for (k, &pk) in poles.iter().enumerate() {
+            if k != i {
+                den *= pi - pk;
+            }
+        }
+        y += c * zeros(pi) / den * (pi * t).exp();
+    }
+    y.re
+}
+
+/// Output of G0 to steps `du` at `d`, plus white noise of `noise` x peak.
+fn g0_record(s: &mut u64, t: &[f64], d: &[f64], du: &[f64], noise: f64) -> (Record, Vec<f64>) {
+    let y0: Vec<f64> = t
+        .iter()
+        .map(|&ti| d.iter().zip(du).map(|(dk, wk)| wk * g0_step(ti - dk)).sum())
+        .collect();
+    let peak = y0.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let y: Vec<f64> = y0.iter().map(|v| v + noise * peak * normal(s)).collect();
+    let e = Excitation::new(Kind::Step, d.to_vec(), du.to_vec()).unwrap();
+    (Record::new(t, &y, e).unwrap(), y0)
+}
+
+/// Samples and switches on multiples of `step`: a random subset of the sample grid, switches
+/// of alternating sign at random grid points, the first at 0.
+fn on_grid(s: &mut u64, step: f64, cells: usize, n: usize, m: usize) -> Record {
+    let mut idx: Vec<usize> = (0..n)
+        .map(|_| 1 + (lcg(s) * cells as f64) as usize % cells)
+        .collect();
+    idx.sort();
+    let t: Vec<f64> = idx.iter().map(|&i| i as f64 * step).collect();
+    let mut d: Vec<f64> = (0..m)
+        .map(|k| {
+            if k == 0 {
+                0.0
+            } else {
+                ((lcg(s) * cells as f64) as usize) as f64 * step
+            }
+        })
+        .collect();
+    d.sort_by(f64::total_cmp);
+    let du: Vec<f64> = (0..m)
+        .map(|k| if k % 2 == 0 { 1.0 } else { -1.0 } * (0.3 + lcg(s)))
+        .collect();
+    g0_record(s, &t, &d, &du, 0.02).0
+}
+
+fn uniform_knots(step: f64, cells: usize) -> LagGrid {
+    LagGrid::new((0..=cells).map(|j| j as f64 * step).collect()).unwrap()
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1e-300)
+}
+
+#[test]
+fn exact_on_a_shared_uniform_grid() {
+    let mut s = 3u64;
+    let (step, cells) = (0.05, 200);
+    let rec = on_grid(&mut s, step, cells, 160, 9);
+    let span_cells = (rec.span() / step).round() as usize;
+    // fewer samples than knots (R singular); knots beyond the span (zero columns of A)
+    assert!(rec.len() < span_cells);
+    for extra in [0usize, 40] {
+        let st = Stats::new(&rec, &uniform_knots(step, span_cells + extra)).unwrap();
+        for q in 1..=3 {
+            for &beta in &[0.5, 3.0, 20.0] {
+                let k = StableSpline::new(q, beta).unwrap();
+                // down to r = 1e-5: below it cond(O1 + rho I) ~ n / r makes the dense
+                // reference itself uncertain at 1e-9
+                for noise in [
+                    Noise::Rho(1e-3),
+                    Noise::Relative(1e-3),
+                    Noise::Relative(1e-5),
+                ] {
+                    let d = terms(Method::Dense, &k, &rec, noise, false).unwrap();
+                    let (g, _) = grid::terms(&k, &st, noise, false).unwrap();
+                    assert!(
+                        rel(g.quad, d.quad) < 1e-9,
+                        "q={q} beta={beta} {noise:?}: Q {} vs {}",
+                        g.quad,
+                        d.quad
+                    );
+                    assert!(
+                        rel(g.logdet, d.logdet) < 1e-9,
+                        "q={q} beta={beta} {noise:?}: logdet {} vs {}",
+                        g.logdet,
+                        d.logdet
+                    );
+                    let (lg, ld) = (profiled(rec.len(), &g), profiled(rec.len(), &d));
+                    assert!(rel(lg, ld) < 1e-9, "q={q} beta={beta}: l_p {lg} vs {ld}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn exact_tangents_match_the_dense_path() {
+    let mut s = 5u64;
+    let (step, cells) = (0.05, 200);
+    let rec = on_grid(&mut s, step, cells, 120, 6);
+    let st = Stats::new(
+        &rec,
+        &uniform_knots(step, (rec.span() / step).round() as usize),
+    )
+    .unwrap();
+    for q in 1..=3 {
+        let beta = Dual::<2>::var(2.0, 0, 2.0);
+        let r = Dual::<2>::var(1e-4, 1, 1e-4);
+        let k = StableSpline::new(q, beta).unwrap();
+        let d = profiled(
+            rec.len(),
+            &terms(Method::Dense, &k, &rec, Noise::Relative(r), false).unwrap(),
+        );
+        let g = profiled(
+            rec.len(),
+            &grid::terms(&k, &st, Noise::Relative(r), false).unwrap().0,
+        );
+        for i in 0..2 {
+            assert!(
+                (g.d[i] - d.d[i]).abs() <= 1e-7 * (1.0 + d.d[i].abs()),
+                "q={q} tangent {i}: {} vs {}",
+                g.d[i],
+                d.d[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn exact_posterior_predictions_and_impulse_response() {
+    let mut s = 9u64;
+    let (step, cells) = (0.05, 200);
+    let rec = on_grid(&mut s, step, cells, 150, 7);
+    let grid_ = uniform_knots(step, (rec.span() / step).round() as usize);
+    let st = Stats::new(&rec, &grid_).unwrap();
+    for q in 1..=3 {
+        let (beta, rho) = (2.5, 1e-3);
+        let k = StableSpline::new(q, beta).unwrap();
+        let d = terms(Method::Dense, &k, &rec, Noise::Rho(rho), true).unwrap();
+        let lam = d.quad / rec.len() as f64;
+        let c: Vec<f64> = d.alpha.unwrap().iter().map(|a| a / lam).collect();
+        let dense = Model::new(q, lam, beta, &rec.t, &rec.input, &c).unwrap();
+        let post = grid::posterior(&k, &st, rho).unwrap();
+        // E[g(tau) | y] = sum_j w_j K1(tau, k_j): the model of a unit step at 0 sampled at the knots.
+        let unit = Excitation::step(0.0, 1.0).unwrap();
+        let cw: Vec<f64> = post.w.iter().map(|w| w / lam).collect();
+        let on_knots = Model::new(q, lam, beta, &grid_.knots()[1..], &unit, &cw).unwrap();
+        let tau: Vec<f64> = (0..80).map(|i| 0.013 * i as f64).collect();
+        let (gd, gg) = (
+            dense.impulse_response(&tau).unwrap(),
+            on_knots.impulse_response(&tau).unwrap(),
+        );
+        let peak = gd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for i in 0..tau.len() {
+            assert!(
+                (gd[i] - gg[i]).abs() <= 1e-9 * peak,
+                "q={q} g({}) {} vs {}",
+                tau[i],
+                gg[i],
+                gd[i]
+            );
+        }
+        assert!(
+            rel(on_knots.dc_gain().unwrap(), dense.dc_gain().unwrap()) < 1e-9,
+            "q={q} DC gain"
+        );
+        // A new staircase on the same grid, lags within the horizon, times in any order.
+        let v = Excitation::new(
+            Kind::Step,
+            vec![0.5, 1.0, 3.35, 6.0],
+            vec![-1.0, 2.0, 0.5, -0.7],
+        )
+        .unwrap();
+        let at: Vec<f64> = (0..60)
+            .map(|i| 0.5 + ((i * 37) % 160) as f64 * step)
+            .collect();
+        let (pd, pg) = (
+            dense.predict(&v, &at).unwrap(),
+            grid::predict(&grid_, &post.s_hat, &v, &at).unwrap(),
+        );
+        let peak = pd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for i in 0..at.len() {
+            assert!(
+                (pd[i] - pg[i]).abs() <= 1e-9 * peak,
+                "q={q} y({}) {} vs {}",
+                at[i],
+                pg[i],
+                pd[i]
+            );
+        }
+    }
+}
+
+/// Finite differences of the profiled cost in (ln beta, ln r) on a non-uniform record and
+/// the default (interpolating) grid.
+#[test]
+fn gradient_matches_central_differences() {
+    let mut s = 17u64;
+    let mut t: Vec<f64> = (0..3000).map(|_| 10.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    let d: Vec<f64> = (0..40)
+        .map(|k| 0.2 + 9.0 * k as f64 / 40.0 + 0.1 * lcg(&mut s))
+        .collect();
+    let du: Vec<f64> = (0..40)
+        .map(|k| if k % 2 == 0 { 1.0 } else { -1.0 } * (0.5 + lcg(&mut s)))
+        .collect();
+    let (rec, _) = g0_record(&mut s, &t, &d, &du, 0.02);
+    let st = Stats::new(&rec, &GridSpec::default().build(&rec).unwrap()).unwrap();
+    let cost = |q: usize, lb: f64, lr: f64| -> f64 {
+        let k = StableSpline::new(q, lb.exp()).unwrap();
+        profiled(
+            rec.len(),
+            &grid::terms(&k, &st, Noise::Relative(lr.exp()), false)
+                .unwrap()
+                .0,
+        )
+    };
+    for q in 1..=3 {
+        for &(lb, lr) in &[(0.5f64, -9.0f64), (2.0, -5.0), (3.5, -12.0)] {
+            let k = StableSpline::new(q, Dual::<2>::var(lb.exp(), 0, lb.exp())).unwrap();
+            let noise = Noise::Relative(Dual::<2>::var(lr.exp(), 1, lr.exp()));
+            let l = profiled(rec.len(), &grid::terms(&k, &st, noise, false).unwrap().0);
+            // Dual divides as a * (1/b): 1-ulp differences in K2, amplified by cond(M)
+            assert!(
+                rel(l.v, cost(q, lb, lr)) < 1e-9,
+                "q={q} ({lb},{lr}): {} vs {}",
+                l.v,
+                cost(q, lb, lr)
+            );
+            // the cost carries ~1e-12 relative noise (condition of M): a step that FD noise
+            // does not dominate, truncation h^2 f''' / 6 ~ 1e-6 relative
+            let h = 1e-3;
+            let fd = [
+                (cost(q, lb + h, lr) - cost(q, lb - h, lr)) / (2.0 * h),
+                (cost(q, lb, lr + h) - cost(q, lb, lr - h)) / (2.0 * h),
+            ];
+            for i in 0..2 {
+                assert!(
+                    (l.d[i] - fd[i]).abs() <= 2e-5 * (1.0 + fd[i].abs()),
+                    "q={q} ({lb},{lr}) {i}: {} vs {}",
+                    l.d[i],
+                    fd[i]
+                );
+            }
+        }
+    }
+}
+
+/// Linear-interpolation weights of one lag, written directly (hat functions), for a naive A.
+fn hat_row(knots: &[f64], a: f64, w: f64, row: &mut [f64]) {
+    let p = knots.len() - 1;
+    if a <= 0.0 {
+        return;
+    }
+    if a >= knots[p] {
+        row[p - 1] += w;
+        return;
+    }
+    let j = knots.iter().rposition(|&k| k <= a).unwrap();
+    let f = (a - knots[j]) / (knots[j + 1] - knots[j]);
+    row[j] += w * f;
+    if j > 0 {
+        row[j - 1] += w * (1.0 - f);
+    }
+}
+
+#[test]
+fn blocked_factor_matches_naive_design() {
+    let mut s = 23u64;
+    let n = 10_000; // three row blocks
+    let mut t: Vec<f64> = (0..n).map(|_| 0.01 + 50.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    t[7] = t[6]; // a repeated time
+    let m = 300;
+    let d: Vec<f64> = (0..m).map(|_| 45.0 * lcg(&mut s)).collect();
+    let du: Vec<f64> = (0..m).map(|_| lcg(&mut s) - 0.5).collect();
+    let y: Vec<f64> = (0..n).map(|_| normal(&mut s)).collect();
+    let rec = Record::new(
+        &t,
+        &y,
+        Excitation::new(Kind::Step, d.clone(), du.clone()).unwrap(),
+    )
+    .unwrap();
+    let g = LagGrid::geometric(0.05, 20, 1.06, rec.span()).unwrap();
+    let st = Stats::new(&rec, &g).unwrap();
+    let p = g.p();
+    let mut a = vec![vec![0.0; p]; rec.len()];
+    for (i, &ti) in rec.t.iter().enumerate() {
+        for (dk, wk) in d.iter().zip(&du) {
+            hat_row(g.knots(), ti - dk, *wk, &mut a[i]);
+        }
+    }
+    let design = grid::design(&rec.input, &g, &rec.t).unwrap();
+    for i in 0..rec.len() {
+        for j in 0..p {
+            assert!(
+                (design[(i, j)] - a[i][j]).abs() <= 1e-12 * (1.0 + a[i][j].abs()),
+                "A[{i},{j}]"
+            );
+        }
+    }
+    // R'R = A'A, R'z = A'y, z'z + resid = y'y
+    let r = st.r();
+    let mut big = 0.0f64;
+    for j in 0..p {
+        for l in 0..p {
+            let v: f64 = (0..rec.len()).map(|i| a[i][j] * a[i][l]).sum();
+            let rr: f64 = (0..p).map(|i| r[(i, j)] * r[(i, l)]).sum();
+            big = big.max(v.abs());
+            assert!(
+                (rr - v).abs() <= 1e-10 * (1.0 + v.abs()),
+                "A'A[{j},{l}] {rr} vs {v}"
+            );
+        }
+        let v: f64 = (0..rec.len()).map(|i| a[i][j] * rec.y[i]).sum();
+        let rz: f64 = (0..p).map(|i| r[(i, j)] * st.z()[i]).sum();
+        assert!(
+            (rz - v).abs() <= 1e-10 * (1.0 + v.abs()),
+            "A'y[{j}] {rz} vs {v}"
+        );
+    }
+    assert!(big > 1.0);
+    let yy: f64 = rec.y.iter().map(|v| v * v).sum();
+    assert!(rel(st.z().iter().map(|v| v * v).sum::<f64>() + st.resid(), yy) < 1e-12);
+    assert!(st.resid() > 0.5 * yy); // y is noise: most of it is outside range(A)
+}
+
+#[test]
+fn result_does_not_depend_on_the_thread_count() {
+    let mut s = 29u64;
+    let n = 300_000; // two rounds of tasks
+    let mut t: Vec<f64> = (0..n).map(|_| 20.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    let d: Vec<f64> = (0..2000).map(|k| k as f64 * 0.01).collect();
+    let du: Vec<f64> = (0..2000)
+        .map(|k| if k % 2 == 0 { 1.0 } else { -1.0 })
+        .collect();
+    let (rec, _) = g0_record(&mut s, &t, &d, &du, 0.02);
+    let g = GridSpec::default().build(&rec).unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let st = Stats::new(&rec, &g).unwrap();
+            let k = StableSpline::new(2, Dual::<2>::var(3.0, 0, 3.0)).unwrap();
+            let tm = grid::terms(
+                &k,
+                &st,
+                Noise::Relative(Dual::<2>::var(1e-5, 1, 1e-5)),
+                false,
+            )
+            .unwrap()
+            .0;
+            (st, tm.quad, tm.logdet)
+        })
+    };
+    let (g1, q1, l1) = run(1);
+    let (g2, q2, l2) = run(2);
+    assert_eq!(g1.r(), g2.r());
+    assert_eq!(g1.z(), g2.z());
+    assert_eq!(g1.resid().to_bits(), g2.resid().to_bits());
+    assert_eq!(q1, q2);
+    assert_eq!(l1, l2);
+}
+
+/// Issue 14's measurement: the default grid on the paper's multi-step scenario (G0, the
+/// four-level staircase of tests/test_identify.py, 1000 samples on [0, 10] s, 2 % noise),
+/// uniform and random samples, against the exact dense likelihood at hyperparameters near the
+/// dense optimum of each order (optimize::fit, method dense, on these records: q = 1 at
+/// beta ~ 11, r ~ 5e-3; q = 2 at 4.0, 3e-3; q = 3 at 2.5, 2e-3), and at two points off it.
+#[test]
+fn default_grid_error_on_the_paper_multistep_scenario() {
+    let d = [0.5, 3.0, 5.5, 8.0];
+    let du = [1.25, -1.75, 1.25, -0.5];
+    for uniform in [true, false] {
+        let mut s = 31u64;
+        let mut t: Vec<f64> = (0..1000)
+            .map(|i| {
+                if uniform {
+                    10.0 * i as f64 / 999.0
+                } else {
+                    10.0 * lcg(&mut s)
+                }
+            })
+            .collect();
+        t.sort_by(f64::total_cmp);
+        let (rec, _) = g0_record(&mut s, &t, &d, &du, 0.02);
+        let g = GridSpec::default().build(&rec).unwrap();
+        let st = Stats::new(&rec, &g).unwrap();
+        for &(q, beta, r, tol) in &[
+            (1, 11.0, 5e-3, 0.5),
+            (2, 4.0, 3e-3, 0.5),
+            (3, 2.5, 2e-3, 0.5),
+            (2, 4.0, 3e-4, 2.0),
+            (2, 12.0, 3e-3, 2.0),
+        ] {
+            {
+                let k = StableSpline::new(q, beta).unwrap();
+                let ld = profiled(
+                    rec.len(),
+                    &terms(Method::Dense, &k, &rec, Noise::Relative(r), false).unwrap(),
+                );
+                let lg = profiled(
+                    rec.len(),
+                    &grid::terms(&k, &st, Noise::Relative(r), false).unwrap().0,
+                );
+                println!(
+                    "uniform={uniform} p={} q={q} beta={beta} r={r:e}: l_p dense {ld:.3}, grid {lg:.3}, error {:.4} nats",
+                    g.p(),
+                    lg - ld
+                );
+                assert!((lg - ld).abs() < tol, "error {} nats", lg - ld);
+            }
+        }
+    }
+}
