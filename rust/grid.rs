@@ -6,11 +6,12 @@
 //! linearly interpolated, S(a) = S(L) beyond L, S(0) = 0. Then y = A s + e with A n x p,
 //! and the prior of s is exact: s ~ N(0, lam K2), K2[j, l] = K2(k_j, k_l).
 //!
-//! One pass builds the triangular factor of [A y] by a blocked QR (row blocks, never A whole;
-//! Chen & Ljung 2013): R (p x p, R'R = A'A), z (R'z = A'y) and |y - P_A y|^2. R may be
-//! singular (knots no lag reaches, fewer samples than knots): nothing below inverts it.
-//! With M = rho I_p + R K2 R' (PSD + rho I, so no inverse of K2 either):
-//!   log det (A K2 A' + rho I_n) = (n - p) ln rho + log det M   (Sylvester),
+//! One pass builds [A y]'[A y] (row blocks, never A whole). Its eigendecomposition (columns
+//! equilibrated) gives R (r x p, R'R = A'A, r the numerical rank of A: knots no lag reaches
+//! and fewer samples than knots are allowed), z (R'z = A'y, z = Q'y of a QR of A) and
+//! |y - P_A y|^2; nothing inverts R. With M = rho I_r + R K2 R' (PSD + rho I, so no inverse
+//! of K2 either):
+//!   log det (A K2 A' + rho I_n) = (n - r) ln rho + log det M   (Sylvester),
 //!   y' (A K2 A' + rho I_n)^-1 y = (y'y - z'z) / rho + z' M^-1 z (push-through identity),
 //!   A' (A K2 A' + rho I_n)^-1 y = R' M^-1 z.
 //! Each evaluation is O(p^3).
@@ -18,18 +19,14 @@
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
 use faer::linalg::matmul::matmul;
-use faer::linalg::qr::no_pivoting::factor::{
-    qr_in_place, qr_in_place_scratch, recommended_block_size,
-};
-use faer::linalg::triangular_solve::{
-    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
-};
+use faer::linalg::matmul::triangular::{self, BlockStructure};
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::{Accum, Mat, Par};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
-use crate::kernel::StableSpline;
+use crate::kernel::{StableSpline, MAX_ORDER};
 use crate::likelihood::{Noise, Terms};
 use crate::record::Record;
 use crate::scalar::{KahanSum, Real};
@@ -42,7 +39,11 @@ pub const DEFAULT_RATIO: f64 = 1.04;
 pub const MAX_KNOTS: usize = 4000;
 /// Rows per block of A: fixed, so the sums (and the result) do not depend on the thread count.
 const BLOCK_ROWS: usize = 4096;
-/// Row blocks folded serially into one triangular factor by each parallel task.
+/// Eigenvalues of the unit-diagonal D A'A D below this fraction of the largest are dropped:
+/// directions of s the data do not see to working precision (A restricted to the others
+/// differs from A by at most sqrt(RANK_TOL) of its column scale).
+pub const RANK_TOL: f64 = 1e-13;
+/// Row blocks folded serially into one Gram matrix by each parallel task.
 const TASK_BLOCKS: usize = 8;
 /// Tasks run in parallel per round before their factors are merged (bounded memory).
 const TASKS_PER_ROUND: usize = 8;
@@ -200,15 +201,21 @@ struct Switches {
     p1: Vec<f64>,
 }
 
+/// Whether the grid path handles this input: steps (a step, a staircase, any ZOH input).
+pub fn supports(input: &Excitation) -> Result<()> {
+    if input.kind != Kind::Step {
+        return Err(Error::Input(
+            "method \"grid\" needs a step or piecewise-constant input; for an impulse input use method \"structured\" \
+             or \"dense\""
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
 impl Switches {
     fn new(input: &Excitation) -> Result<Self> {
-        if input.kind != Kind::Step {
-            return Err(Error::Input(
-                "method \"grid\" needs a step or piecewise-constant input; for an impulse input use method \"structured\" \
-                 or \"dense\""
-                    .into(),
-            ));
-        }
+        supports(input)?;
         let origin = input.start();
         let mut idx: Vec<usize> = (0..input.len()).collect();
         idx.sort_by(|&i, &j| input.times[i].total_cmp(&input.times[j]));
@@ -292,57 +299,21 @@ pub fn design(input: &Excitation, grid: &LagGrid, at: &[f64]) -> Result<Mat<f64>
     Ok(out)
 }
 
-/// R factor (c x c, upper triangular) of the QR of `a`, rows >= 1; zero rows when a has fewer
-/// rows than columns. Serial: the callers parallelise over blocks.
-fn qr_r(mut a: Mat<f64>) -> Mat<f64> {
-    let (m, c) = (a.nrows(), a.ncols());
-    let bs = recommended_block_size::<f64>(m, c);
-    let mut coeff = Mat::<f64>::zeros(bs, m.min(c));
-    let mut buf = MemBuffer::new(qr_in_place_scratch::<f64>(
-        m,
-        c,
-        bs,
-        Par::Seq,
-        Default::default(),
-    ));
-    qr_in_place(
-        a.as_mut(),
-        coeff.as_mut(),
-        Par::Seq,
-        MemStack::new(&mut buf),
-        Default::default(),
-    );
-    Mat::from_fn(c, c, |i, j| if i <= j && i < m { a[(i, j)] } else { 0.0 })
-}
-
-/// R of the QR of [top; rows] (both with c columns).
-fn qr_stack(top: &Mat<f64>, rows: Mat<f64>) -> Mat<f64> {
-    let (t, c) = (top.nrows(), top.ncols());
-    qr_r(Mat::from_fn(t + rows.nrows(), c, |i, j| {
-        if i < t {
-            top[(i, j)]
-        } else {
-            rows[(i - t, j)]
-        }
-    }))
-}
-
-/// The triangular factor of [A y] (p + 1 square) by a blocked QR (Chen & Ljung 2013): tasks of
-/// TASK_BLOCKS row blocks each fold their blocks into one R, TASKS_PER_ROUND tasks run in
-/// parallel, their factors are stacked in task order. Fixed split and order: the result does not
-/// depend on the thread count.
-fn factor(sw: &Switches, knots: &[f64], t: &[f64], y: &[f64]) -> Mat<f64> {
+/// G = [A y]'[A y] ((p + 1) square, symmetric) in one pass over the samples: tasks of
+/// TASK_BLOCKS row blocks each fold their blocks into one lower triangle, TASKS_PER_ROUND tasks
+/// run in parallel, their sums are added in task order. Fixed split and order: the result does
+/// not depend on the thread count.
+fn gram(sw: &Switches, knots: &[f64], t: &[f64], y: &[f64]) -> Mat<f64> {
     let (n, p) = (t.len(), knots.len() - 1);
     let task_rows = TASK_BLOCKS * BLOCK_ROWS;
-    let tasks: Vec<(usize, usize)> = (0..n.div_ceil(task_rows))
-        .map(|k| (k * task_rows, ((k + 1) * task_rows).min(n)))
-        .collect();
-    let mut acc: Option<Mat<f64>> = None;
+    let tasks: Vec<(usize, usize)> =
+        (0..n.div_ceil(task_rows)).map(|k| (k * task_rows, ((k + 1) * task_rows).min(n))).collect();
+    let mut acc = Mat::<f64>::zeros(p + 1, p + 1);
     for round in tasks.chunks(TASKS_PER_ROUND) {
         let parts: Vec<Mat<f64>> = round
             .par_iter()
             .map(|&(i0, i1)| {
-                let mut r: Option<Mat<f64>> = None;
+                let mut g = Mat::<f64>::zeros(p + 1, p + 1);
                 for b0 in (i0..i1).step_by(BLOCK_ROWS) {
                     let b1 = (b0 + BLOCK_ROWS).min(i1);
                     let mut rows = Mat::<f64>::zeros(b1 - b0, p + 1);
@@ -350,31 +321,45 @@ fn factor(sw: &Switches, knots: &[f64], t: &[f64], y: &[f64]) -> Mat<f64> {
                     for i in b0..b1 {
                         rows[(i - b0, p)] = y[i];
                     }
-                    r = Some(match r {
-                        None => qr_r(rows),
-                        Some(r) => qr_stack(&r, rows),
-                    });
+                    triangular::matmul(
+                        g.as_mut(),
+                        BlockStructure::TriangularLower,
+                        Accum::Add,
+                        rows.transpose(),
+                        BlockStructure::Rectangular,
+                        rows.as_ref(),
+                        BlockStructure::Rectangular,
+                        1.0,
+                        Par::Seq,
+                    );
                 }
-                r.expect("a task has at least one row")
+                g
             })
             .collect();
-        for part in parts {
-            acc = Some(match acc {
-                None => part,
-                Some(a) => qr_stack(&a, part),
-            });
+        for g in parts {
+            for j in 0..=p {
+                for i in j..=p {
+                    acc[(i, j)] += g[(i, j)];
+                }
+            }
         }
     }
-    acc.expect("a record has samples")
+    for j in 0..=p {
+        for i in 0..j {
+            acc[(i, j)] = acc[(j, i)];
+        }
+    }
+    acc
 }
 
-/// What every evaluation needs: R (p x p upper triangular, R'R = A'A), z (R'z = A'y),
-/// |y - P_A y|^2 = y'y - z'z from the factor itself (no cancellation), the kernel-scale Gram,
-/// the knots.
+/// What every evaluation needs: R (r x p, R'R = A'A on the directions the data see), z
+/// (R'z = A'y), |y - P_A y|^2 = y'y - z'z, the kernel-scale Gram, the knots.
 #[derive(Clone, Debug)]
 pub struct Stats {
     pub grid: LagGrid,
     pub n: usize,
+    /// Rank r of A kept (see [`RANK_TOL`]).
+    pub rank: usize,
     r: Mat<f64>,
     z: Vec<f64>,
     resid: f64,
@@ -384,46 +369,46 @@ pub struct Stats {
 }
 
 impl Stats {
-    /// The record's statistics on `grid`: one pass over the data, O(n p^2), A never stored.
+    /// The record's statistics on `grid`: one pass over the data, O(n p^2), A never stored;
+    /// then an O(p^3) eigendecomposition of A'A.
     pub fn new(rec: &Record, grid: &LagGrid) -> Result<Self> {
         let sw = Switches::new(&rec.input)?;
         let (n, p) = (rec.len(), grid.p());
         let knots = &grid.knots;
-        let f = factor(&sw, knots, &rec.t, &rec.y);
-        let r = Mat::from_fn(p, p, |i, j| f[(i, j)]);
-        if !(0..p).any(|i| r[(i, i)] != 0.0) {
+        let g = gram(&sw, knots, &rec.t, &rec.y);
+        // D A'A D with unit diagonal (D = diag(A'A)^(-1/2); 0 for columns no lag reaches), so
+        // the rank cut does not depend on the column scales: A'A = D^-1 V L V' D^-1,
+        // R = L^(1/2) V' D^-1, z = L^(-1/2) V' D A'y.
+        let dsc: Vec<f64> = (0..p).map(|j| if g[(j, j)] > 0.0 { 1.0 / g[(j, j)].sqrt() } else { 0.0 }).collect();
+        let scaled = nalgebra::DMatrix::from_fn(p, p, |i, j| g[(i, j)] * dsc[i] * dsc[j]);
+        let eig = scaled.symmetric_eigen();
+        let top = eig.eigenvalues.iter().fold(0.0f64, |m, &x| m.max(x));
+        if !(top > 0.0 && top.is_finite()) {
             return Err(Error::Input(
                 "no sample sees the input on the lag grid (A is zero): the samples must follow the switches".into(),
             ));
         }
-        let z = (0..p).map(|i| f[(i, p)]).collect();
-        let resid = f[(p, p)] * f[(p, p)];
-        let m = n.min(SCALE_SAMPLES);
-        let ts: Vec<f64> = (0..m)
-            .map(|j| rec.t[if m == 1 { 0 } else { j * (n - 1) / (m - 1) }])
+        let keep: Vec<usize> = (0..p).filter(|&k| eig.eigenvalues[k] > RANK_TOL * top).collect();
+        let rank = keep.len();
+        let r = Mat::from_fn(rank, p, |i, j| {
+            let k = keep[i];
+            if dsc[j] > 0.0 { eig.eigenvalues[k].sqrt() * eig.eigenvectors[(j, k)] / dsc[j] } else { 0.0 }
+        });
+        let z: Vec<f64> = keep
+            .iter()
+            .map(|&k| (0..p).map(|j| eig.eigenvectors[(j, k)] * dsc[j] * g[(j, p)]).sum::<f64>() / eig.eigenvalues[k].sqrt())
             .collect();
+        let resid = (g[(p, p)] - z.iter().map(|v| v * v).sum::<f64>()).max(0.0);
+        let m = n.min(SCALE_SAMPLES);
+        let ts: Vec<f64> = (0..m).map(|j| rec.t[if m == 1 { 0 } else { j * (n - 1) / (m - 1) }]).collect();
         let mut rows = Mat::<f64>::zeros(m, p);
         fill_rows(&sw, knots, &ts, rows.as_mut());
         let mut scale_gram = Mat::<f64>::zeros(p, p);
-        matmul(
-            scale_gram.as_mut(),
-            Accum::Replace,
-            rows.transpose(),
-            rows.as_ref(),
-            1.0 / m as f64,
-            Par::Seq,
-        );
-        Ok(Self {
-            grid: grid.clone(),
-            n,
-            r,
-            z,
-            resid,
-            scale_gram,
-        })
+        matmul(scale_gram.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0 / m as f64, Par::Seq);
+        Ok(Self { grid: grid.clone(), n, rank, r, z, resid, scale_gram })
     }
 
-    /// R (p x p upper triangular) with R'R = A'A.
+    /// R (r x p) with R'R = A'A (to RANK_TOL).
     pub fn r(&self) -> faer::MatRef<'_, f64> {
         self.r.as_ref()
     }
@@ -451,17 +436,53 @@ impl Stats {
     }
 }
 
-/// K2 at the knots k_1..k_p (row-major p x p), rows in parallel.
+/// From this beta * (shorter lag) on, K2 pairs use the split form of
+/// [`StableSpline::step_split`] (q products per pair); it loses ~eps / (beta b) of K2's size, so
+/// below it the pairwise closed form [`StableSpline::k2`] is used.
+const SPLIT_MIN_BETA_LAG: f64 = 0.1;
+
+/// K2 at the knots k_1..k_p (row-major p x p, symmetric), rows in parallel.
 fn knot_kernel<T: Real>(k: &StableSpline<T>, knots: &[f64]) -> Vec<T> {
     let kn = &knots[1..];
-    let p = kn.len();
-    let rows: Vec<Vec<T>> = kn
-        .par_iter()
-        .map(|&a| kn.iter().map(|&b| k.k2(a, b)).collect())
+    let (p, q) = (kn.len(), k.q);
+    let zero = T::cst(0.0);
+    // per knot b: F(b), G_h(b), e^(-beta m_h b)
+    let parts: Vec<(T, [T; MAX_ORDER], [T; MAX_ORDER])> = kn
+        .iter()
+        .map(|&b| {
+            let (mut g, mut e) = ([zero; MAX_ORDER], [zero; MAX_ORDER]);
+            let f = k.step_split(b, &mut g[..q], &mut e[..q]);
+            (f, g, e)
+        })
         .collect();
-    let mut out = Vec::with_capacity(p * p);
-    for r in rows {
-        out.extend(r);
+    let beta = k.beta.val();
+    // row j holds columns l >= j (a = k_l >= b = k_j); the lower half is mirrored below
+    let rows: Vec<Vec<T>> = (0..p)
+        .into_par_iter()
+        .map(|j| {
+            let b = kn[j];
+            if beta * b < SPLIT_MIN_BETA_LAG {
+                return kn[j..].iter().map(|&a| k.k2(a, b)).collect();
+            }
+            let (f, g, _) = &parts[j];
+            parts[j..]
+                .iter()
+                .map(|(_, _, e)| {
+                    let mut s = *f;
+                    for h in 0..q {
+                        s += e[h] * g[h];
+                    }
+                    s
+                })
+                .collect()
+        })
+        .collect();
+    let mut out = vec![zero; p * p];
+    for (j, row) in rows.iter().enumerate() {
+        for (i, &v) in row.iter().enumerate() {
+            out[j * p + j + i] = v;
+            out[(j + i) * p + j] = v;
+        }
     }
     out
 }
@@ -483,115 +504,56 @@ fn rho_with<T: Real>(k2: &[T], st: &Stats, noise: Noise<T>) -> T {
 
 /// Q, log det with tangents, and (if `want_w`) w = A'(A K2 A' + rho I)^-1 y.
 /// `Terms::alpha` is None: the n-vector is never formed.
-pub fn terms<T: Real>(
-    k: &StableSpline<T>,
-    st: &Stats,
-    noise: Noise<T>,
-    want_w: bool,
-) -> Result<(Terms<T>, Option<Vec<f64>>)> {
-    let p = st.grid.p();
+pub fn terms<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>, want_w: bool) -> Result<(Terms<T>, Option<Vec<f64>>)> {
+    let (p, rk) = (st.grid.p(), st.rank);
     let k2 = knot_kernel(k, &st.grid.knots);
     let rho = rho_with(&k2, st, noise);
     let rv = rho.val();
     if !(rv > 0.0 && rv.is_finite()) {
-        return Err(Error::Numerical(format!(
-            "noise ratio rho = {rv:e} is not positive and finite"
-        )));
+        return Err(Error::Numerical(format!("noise ratio rho = {rv:e} is not positive and finite")));
     }
     let kv = Mat::from_fn(p, p, |i, j| k2[i * p + j].val());
     // M = rho I + R K2 R'
-    let mut rkm = Mat::<f64>::zeros(p, p);
-    matmul(
-        rkm.as_mut(),
-        Accum::Replace,
-        st.r.as_ref(),
-        kv.as_ref(),
-        1.0,
-        Par::Seq,
-    );
-    let mut m = Mat::<f64>::zeros(p, p);
-    matmul(
-        m.as_mut(),
-        Accum::Replace,
-        rkm.as_ref(),
-        st.r.transpose(),
-        1.0,
-        Par::Seq,
-    );
-    for i in 0..p {
-        for j in 0..i {
-            let s = 0.5 * (m[(i, j)] + m[(j, i)]);
-            m[(i, j)] = s;
-            m[(j, i)] = s;
-        }
+    let mut rkm = Mat::<f64>::zeros(rk, p);
+    matmul(rkm.as_mut(), Accum::Replace, st.r.as_ref(), kv.as_ref(), 1.0, Par::Seq);
+    let mut m = Mat::<f64>::zeros(rk, rk);
+    matmul(m.as_mut(), Accum::Replace, rkm.as_ref(), st.r.transpose(), 1.0, Par::Seq);
+    for i in 0..rk {
         m[(i, i)] += rv;
     }
-    let mut buf = MemBuffer::new(cholesky_in_place_scratch::<f64>(
-        p,
-        Par::Seq,
-        Default::default(),
-    ));
-    cholesky_in_place(
-        m.as_mut(),
-        Default::default(),
-        Par::Seq,
-        MemStack::new(&mut buf),
-        Default::default(),
-    )
-    .map_err(|_| Error::NotPositiveDefinite {
-        pivot: 0,
-        value: f64::NAN,
-    })?;
+    // the factorisation reads the lower triangle only
+    let mut buf = MemBuffer::new(cholesky_in_place_scratch::<f64>(rk, Par::Seq, Default::default()));
+    cholesky_in_place(m.as_mut(), Default::default(), Par::Seq, MemStack::new(&mut buf), Default::default())
+        .map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
     let l = m.as_ref();
-    let mut logdet = (st.n as f64 - p as f64) * rv.ln();
-    for i in 0..p {
+    let free = st.n as f64 - rk as f64;
+    let mut logdet = free * rv.ln();
+    for i in 0..rk {
         let d = l[(i, i)];
         if !(d > 0.0 && d.is_finite()) {
-            return Err(Error::NotPositiveDefinite {
-                pivot: i,
-                value: d * d,
-            });
+            return Err(Error::NotPositiveDefinite { pivot: i, value: d * d });
         }
         logdet += 2.0 * d.ln();
     }
-    // lz = L^-1 z, v = M^-1 z = L^-T lz.
-    let mut x = Mat::from_fn(p, 1, |i, _| st.z[i]);
+    // lz = L^-1 z, v = M^-1 z = L^-T lz
+    let mut x = Mat::from_fn(rk, 1, |i, _| st.z[i]);
     solve_lower_triangular_in_place(l, x.as_mut(), Par::Seq);
-    let lz: Vec<f64> = x.col(0).iter().copied().collect();
+    let quad = st.resid / rv + x.col(0).iter().map(|a| a * a).sum::<f64>();
     solve_upper_triangular_in_place(l.transpose(), x.as_mut(), Par::Seq);
     let v: Vec<f64> = x.col(0).iter().copied().collect();
-    let quad = st.resid / rv + lz.iter().map(|a| a * a).sum::<f64>();
     // u = R' v = A' Sigma1^-1 y
-    let u: Vec<f64> = (0..p)
-        .map(|j| (0..p).map(|i| st.r[(i, j)] * v[i]).sum())
-        .collect();
+    let u: Vec<f64> = (0..p).map(|j| (0..rk).map(|i| st.r[(i, j)] * v[i]).sum()).collect();
     if T::NT == 0 {
-        return Ok((
-            Terms {
-                quad: T::cst(quad),
-                logdet: T::cst(logdet),
-                alpha: None,
-            },
-            want_w.then_some(u),
-        ));
+        return Ok((Terms { quad: T::cst(quad), logdet: T::cst(logdet), alpha: None }, want_w.then_some(u)));
     }
-    // W = R' M^-1 R = X'X with X = L^-1 R; tr M^-1 = |L^-1|_F^2.
+    // W = R' M^-1 R = X'X with X = L^-1 R; tr M^-1 = |L^-1|_F^2
     let mut xr = st.r.clone();
     solve_lower_triangular_in_place(l, xr.as_mut(), Par::Seq);
     let mut w = Mat::<f64>::zeros(p, p);
-    matmul(
-        w.as_mut(),
-        Accum::Replace,
-        xr.transpose(),
-        xr.as_ref(),
-        1.0,
-        Par::Seq,
-    );
-    let mut linv = Mat::<f64>::identity(p, p);
+    matmul(w.as_mut(), Accum::Replace, xr.transpose(), xr.as_ref(), 1.0, Par::Seq);
+    let mut linv = Mat::<f64>::identity(rk, rk);
     solve_lower_triangular_in_place(l, linv.as_mut(), Par::Seq);
-    let tr_minv: f64 = (0..p)
-        .map(|j| (j..p).map(|i| linv[(i, j)] * linv[(i, j)]).sum::<f64>())
-        .sum();
+    let tr_minv: f64 = (0..rk).map(|j| (j..rk).map(|i| linv[(i, j)] * linv[(i, j)]).sum::<f64>()).sum();
     let vv: f64 = v.iter().map(|a| a * a).sum();
     let mut dq = vec![0.0; T::NT];
     let mut dl = vec![0.0; T::NT];
@@ -608,16 +570,9 @@ pub fn terms<T: Real>(
         }
         let drho = rho.tan(t);
         dq[t] = -uku - drho * vv - st.resid * drho / (rv * rv);
-        dl[t] = tr + drho * tr_minv + (st.n as f64 - p as f64) * drho / rv;
+        dl[t] = tr + drho * tr_minv + free * drho / rv;
     }
-    Ok((
-        Terms {
-            quad: T::with_tangents(quad, &dq),
-            logdet: T::with_tangents(logdet, &dl),
-            alpha: None,
-        },
-        want_w.then_some(u),
-    ))
+    Ok((Terms { quad: T::with_tangents(quad, &dq), logdet: T::with_tangents(logdet, &dl), alpha: None }, want_w.then_some(u)))
 }
 
 /// The posterior at fixed (beta, rho): w = A' Sigma1^-1 y and the posterior mean of s, s_hat = K2 w

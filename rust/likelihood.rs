@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
 use crate::record::Record;
 use crate::scalar::Real;
-use crate::{dense, structured};
+use crate::{dense, grid, structured};
 
 /// Which linear algebra evaluates the likelihood.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -19,6 +19,9 @@ pub enum Method {
     Dense,
     /// The transported semiseparable sweep: O(n p^2) time, O(n p) memory.
     Structured,
+    /// The step response on a lag grid (rust/grid.rs): one O(n p^2) pass over the data, then
+    /// O(p^3) per evaluation (p knots), for step and piecewise-constant inputs.
+    Grid,
 }
 
 /// Below this many samples `auto` uses the dense reference path. Measured
@@ -27,8 +30,14 @@ pub enum Method {
 /// microseconds, so the exact dense path costs nothing there.
 pub const AUTO_DENSE_BELOW: usize = 64;
 
+/// From this many samples `auto` uses the lag grid for step trains (below it, dense).
+/// MEASURED_PLACEHOLDER
+pub const AUTO_GRID_FROM: usize = 200;
+
 impl Method {
-    /// Parse "dense" | "structured" | "auto" (auto resolved for `n` samples and this input).
+    /// Parse "dense" | "structured" | "grid" | "auto" (auto resolved for `n` samples and this
+    /// input: structured for a single step or impulse, grid for step trains from
+    /// [`AUTO_GRID_FROM`] samples on, dense otherwise).
     pub fn parse(s: &str, n: usize, rec: &Record) -> Result<Self> {
         match s {
             "dense" => Ok(Method::Dense),
@@ -36,13 +45,19 @@ impl Method {
                 structured::supports(&rec.input)?;
                 Ok(Method::Structured)
             }
+            "grid" => {
+                grid::supports(&rec.input)?;
+                Ok(Method::Grid)
+            }
             "auto" => Ok(if n >= AUTO_DENSE_BELOW && structured::supports(&rec.input).is_ok() {
                 Method::Structured
+            } else if n >= AUTO_GRID_FROM && grid::supports(&rec.input).is_ok() {
+                Method::Grid
             } else {
                 Method::Dense
             }),
             other => Err(Error::Input(format!(
-                "method must be \"dense\", \"structured\" or \"auto\", got {other:?}"
+                "method must be \"dense\", \"structured\", \"grid\" or \"auto\", got {other:?}"
             ))),
         }
     }
@@ -96,7 +111,10 @@ pub struct Terms<T: Real> {
     pub alpha: Option<Vec<f64>>,
 }
 
-/// Q, log det and (if `want_alpha`) alpha1 by the chosen method.
+/// Q, log det and (if `want_alpha`) alpha1 by the chosen method. For [`Method::Grid`] this
+/// builds the grid statistics of the record on the default grid (one O(n p^2) pass) and
+/// alpha is None; repeated evaluations should build [`grid::Stats`] once and call
+/// [`grid_terms`].
 pub fn terms<T: Real>(
     method: Method,
     k: &StableSpline<T>,
@@ -107,7 +125,27 @@ pub fn terms<T: Real>(
     let out = match method {
         Method::Dense => dense::terms(k, rec, noise),
         Method::Structured => structured::terms(k, rec, noise, want_alpha),
+        Method::Grid => {
+            let st = grid::Stats::new(rec, &grid::GridSpec::default().build(rec)?)?;
+            grid::terms(k, &st, noise, false).map(|(t, _)| t)
+        }
     }?;
+    checked(out)
+}
+
+/// Q, log det and (if `want_w`) w = A'(A K2 A' + rho I)^-1 y on the grid statistics.
+pub fn grid_terms<T: Real>(
+    k: &StableSpline<T>,
+    st: &grid::Stats,
+    noise: Noise<T>,
+    want_w: bool,
+) -> Result<(Terms<T>, Option<Vec<f64>>)> {
+    let (t, w) = grid::terms(k, st, noise, want_w)?;
+    Ok((checked(t)?, w))
+}
+
+/// Terms that can enter the profiled cost (Q > 0, both finite), or a numerical error.
+fn checked<T: Real>(out: Terms<T>) -> Result<Terms<T>> {
     if !(out.quad.val() > 0.0 && out.quad.val().is_finite() && out.logdet.val().is_finite()) {
         return Err(Error::Numerical(format!(
             "likelihood terms not finite (Q = {:e}, log det = {:e}); the data or hyperparameters are degenerate",

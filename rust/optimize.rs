@@ -11,8 +11,10 @@
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
+use crate::grid::{self, GridSpec, LagGrid};
+use crate::input::Excitation;
 use crate::kernel::StableSpline;
-use crate::likelihood::{profiled, terms, Method, Noise};
+use crate::likelihood::{grid_terms, profiled, terms, Method, Noise};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
 
@@ -42,11 +44,22 @@ pub struct Options {
     /// Quasi-Newton runs per order, from the best distinct grid points.
     pub starts: usize,
     pub max_iter: usize,
+    /// The lag grid of [`Method::Grid`] (default: from the record, see [`GridSpec`]).
+    pub lag_grid: GridSpec,
 }
 
 impl Options {
     pub fn new(orders: Vec<usize>, method: Method) -> Self {
-        Self { orders, method, beta_bounds: None, r_bounds: R_BOUNDS, grid: (6, 5), starts: 2, max_iter: 200 }
+        Self {
+            orders,
+            method,
+            beta_bounds: None,
+            r_bounds: R_BOUNDS,
+            grid: (6, 5),
+            starts: 2,
+            max_iter: 200,
+            lag_grid: GridSpec::default(),
+        }
     }
 }
 
@@ -91,35 +104,72 @@ pub struct Fit {
     pub rho: f64,
     /// eq. 7 at the optimum.
     pub neg_log_likelihood: f64,
-    /// c* = (O + tau I)^-1 y (eq. 5), in the record's (sorted) order.
+    /// c* = (O + tau I)^-1 y (eq. 5), in the record's (sorted) order. For [`Method::Grid`]: the
+    /// coefficients of the knot model, one per knot k_1..k_p (see [`Fit::model_support`]).
     pub c: Vec<f64>,
     pub beta_bounds: (f64, f64),
     pub r_bounds: (f64, f64),
     pub per_order: Vec<OrderFit>,
     pub method: Method,
+    /// The lag-grid estimate, for [`Method::Grid`].
+    pub grid: Option<GridFit>,
+}
+
+/// What the lag-grid path adds to a fit. The model is the paper's continuous-time model with the
+/// structure of a unit step at 0 "sampled" at the knots: E[g(t) | y] = lam sum_j c_j K1(t, k_j)
+/// (c = Fit::c), so every response of `response::Model` applies unchanged.
+#[derive(Clone, Debug)]
+pub struct GridFit {
+    /// The knots used, 0 = k_0 < ... < k_p = L.
+    pub grid: LagGrid,
+    /// Posterior mean of the step response at k_1..k_p (s_hat = K2 A' Sigma1^-1 y).
+    pub s_hat: Vec<f64>,
+}
+
+impl GridFit {
+    /// Predicted output (without baseline) for a step input at `at`: A(at) s_hat, O((n' + m) p).
+    pub fn predict(&self, input: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
+        grid::predict(&self.grid, &self.s_hat, input, at)
+    }
 }
 
 impl Fit {
     pub fn best(&self) -> &OrderFit {
         self.per_order.iter().find(|o| o.q == self.q).expect("best order is among the candidates")
     }
+
+    /// The sample times and input that `response::Model` takes with `c`: the record's, or for
+    /// the grid path the knots k_1..k_p and a unit step at 0.
+    pub fn model_support(&self, rec: &Record) -> Result<(Vec<f64>, Excitation)> {
+        Ok(match &self.grid {
+            Some(g) => (g.grid.knots()[1..].to_vec(), Excitation::step(0.0, 1.0)?),
+            None => (rec.t.clone(), rec.input.clone()),
+        })
+    }
 }
 
 type D2 = Dual<2>;
 
 /// Profiled cost and gradient in (ln beta, ln r); +inf where the matrix is
-/// numerically not positive definite (never NaN).
-fn objective(method: Method, q: usize, rec: &Record, x: [f64; 2], grad: bool) -> (f64, [f64; 2]) {
+/// numerically not positive definite (never NaN). `st`: the grid statistics of `rec`
+/// (built once) for [`Method::Grid`].
+fn objective(method: Method, q: usize, rec: &Record, st: Option<&grid::Stats>, x: [f64; 2], grad: bool) -> (f64, [f64; 2]) {
     let (beta, r) = (x[0].exp(), x[1].exp());
+    fn eval_terms<T: Real>(method: Method, k: &StableSpline<T>, rec: &Record, st: Option<&grid::Stats>, noise: Noise<T>) -> Result<crate::likelihood::Terms<T>> {
+        match st {
+            Some(st) => grid_terms(k, st, noise, false).map(|(t, _)| t),
+            None => terms(method, k, rec, noise, false),
+        }
+    }
     let eval = || -> Result<(f64, [f64; 2])> {
         if grad {
             let k = StableSpline::new(q, D2::var(beta, 0, beta))?;
-            let t = terms(method, &k, rec, Noise::Relative(D2::var(r, 1, r)), false)?;
+            let t = eval_terms(method, &k, rec, st, Noise::Relative(D2::var(r, 1, r)))?;
             let l = profiled(rec.len(), &t);
             Ok((l.v, l.d))
         } else {
             let k = StableSpline::new(q, beta)?;
-            let t = terms(method, &k, rec, Noise::Relative(r), false)?;
+            let t = eval_terms(method, &k, rec, st, Noise::Relative(r))?;
             Ok((profiled(rec.len(), &t), [0.0; 2]))
         }
     };
@@ -265,7 +315,7 @@ pub const COARSE_SAMPLES: usize = 20_000;
 pub const COARSE_SAMPLES_DENSE: usize = 500;
 
 /// Starting points: the best distinct points of a log grid, per order.
-fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Vec<(usize, [f64; 2])>> {
+fn starts(rec: &Record, st: Option<&grid::Stats>, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Vec<(usize, [f64; 2])>> {
     let bgrid = grid(lo[0], hi[0], opts.grid.0);
     let rgrid = grid(lo[1], hi[1], opts.grid.1);
     let mut points: Vec<(usize, [f64; 2])> = Vec::new();
@@ -274,7 +324,7 @@ fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Ve
             points.extend(rgrid.iter().map(|&r| (q, [b, r])));
         }
     }
-    let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, x, false).0).collect();
+    let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, st, x, false).0).collect();
     let mut runs = Vec::new();
     for &q in &opts.orders {
         let mut cand: Vec<(f64, [f64; 2])> = points
@@ -297,9 +347,16 @@ fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Ve
 }
 
 /// Quasi-Newton from each start, in parallel.
-fn descend(rec: &Record, opts: &Options, runs: &[(usize, [f64; 2])], lo: [f64; 2], hi: [f64; 2]) -> Vec<(usize, Minimum)> {
+fn descend(
+    rec: &Record,
+    st: Option<&grid::Stats>,
+    opts: &Options,
+    runs: &[(usize, [f64; 2])],
+    lo: [f64; 2],
+    hi: [f64; 2],
+) -> Vec<(usize, Minimum)> {
     runs.par_iter()
-        .map(|&(q, x0)| (q, minimize(|x, grad| objective(opts.method, q, rec, x, grad), x0, lo, hi, opts.max_iter)))
+        .map(|&(q, x0)| (q, minimize(|x, grad| objective(opts.method, q, rec, st, x, grad), x0, lo, hi, opts.max_iter)))
         .collect()
 }
 
@@ -318,22 +375,30 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     }
     let lo = [beta_bounds.0.ln(), r_bounds.0.ln()];
     let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];
+    // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the
+    // grid path needs no subsample stage.
+    let st = match opts.method {
+        Method::Grid => Some(grid::Stats::new(rec, &opts.lag_grid.build(rec)?)?),
+        _ => None,
+    };
+    let st = st.as_ref();
     let coarse_n = match opts.method {
         Method::Structured => COARSE_SAMPLES,
         Method::Dense => COARSE_SAMPLES_DENSE,
+        Method::Grid => usize::MAX,
     };
     let minima = if rec.len() > coarse_n {
         // Long record: search on an evenly spaced subsample, then descend on the full
         // record from each order's coarse optimum (a few full-data evaluations).
         let coarse = rec.subsample(coarse_n);
-        let runs = starts(&coarse, opts, lo, hi)?;
-        let coarse_minima = descend(&coarse, opts, &runs, lo, hi);
+        let runs = starts(&coarse, None, opts, lo, hi)?;
+        let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
         let refined: Vec<(usize, [f64; 2])> =
             opts.orders.iter().filter_map(|&q| best_of(&coarse_minima, q).map(|m| (q, m.x))).collect();
-        descend(rec, opts, &refined, lo, hi)
+        descend(rec, None, opts, &refined, lo, hi)
     } else {
-        let runs = starts(rec, opts, lo, hi)?;
-        descend(rec, opts, &runs, lo, hi)
+        let runs = starts(rec, st, opts, lo, hi)?;
+        descend(rec, st, opts, &runs, lo, hi)
     };
     let mut per_order: Vec<OrderFit> = Vec::new();
     for &q in &opts.orders {
@@ -362,12 +427,13 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         .min_by(|a, b| a.cost.total_cmp(&b.cost))
         .ok_or_else(|| Error::Convergence("no kernel order reached a finite likelihood".into()))?
         .clone();
-    finish(rec, opts.method, &best, per_order, beta_bounds, r_bounds)
+    finish(rec, st, opts.method, &best, per_order, beta_bounds, r_bounds)
 }
 
 /// lam_hat, tau_hat and c* at the chosen optimum.
 fn finish(
     rec: &Record,
+    st: Option<&grid::Stats>,
     method: Method,
     best: &OrderFit,
     per_order: Vec<OrderFit>,
@@ -376,6 +442,27 @@ fn finish(
 ) -> Result<Fit> {
     let k = StableSpline::new(best.q, best.beta)?;
     let n = rec.len();
+    if let Some(st) = st {
+        let noise = Noise::Relative(best.r);
+        let (t, _) = grid_terms(&k, st, noise, false)?;
+        let lam = t.quad.val() / n as f64;
+        let rho = grid::rho(&k, st, noise);
+        let post = grid::posterior(&k, st, rho)?;
+        return Ok(Fit {
+            q: best.q,
+            lam,
+            beta: best.beta,
+            tau: rho * lam,
+            rho,
+            neg_log_likelihood: profiled(n, &t),
+            c: post.w.iter().map(|w| w / lam).collect(),
+            beta_bounds,
+            r_bounds,
+            per_order,
+            method,
+            grid: Some(GridFit { grid: st.grid.clone(), s_hat: post.s_hat }),
+        });
+    }
     let t = terms(method, &k, rec, Noise::Relative(best.r), true)?;
     let lam = t.quad.val() / n as f64;
     let rho = Noise::Relative(best.r).rho(&k, rec);
@@ -393,5 +480,6 @@ fn finish(
         r_bounds,
         per_order,
         method,
+        grid: None,
     })
 }

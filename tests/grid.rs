@@ -8,6 +8,7 @@ use ctkrs::grid::{self, GridSpec, LagGrid, Stats};
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernel::StableSpline;
 use ctkrs::likelihood::{profiled, terms, Method, Noise};
+use ctkrs::optimize::{fit, Fit, Options};
 use ctkrs::record::Record;
 use ctkrs::response::Model;
 use ctkrs::scalar::Dual;
@@ -24,48 +25,78 @@ fn normal(s: &mut u64) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
-/// The paper's G0 (section 4.1): unit step response as G(0) + sum of residues of G(s)/s.
-fn g0_step(t: f64) -> f64 {
-    if t <= 0.0 {
-        return 0.0;
-    }
-    let (w1, wp, wz) = (
-        2.0 * std::f64::consts::PI,
-        20.0 * std::f64::consts::PI,
-        24.0 * std::f64::consts::PI,
-    );
+/// The paper's G0 (section 4.1): DC gain 40, a real pole at 1 Hz, poles at 10 Hz (zeta 0.3),
+/// zeros at 12 Hz (zeta 0.5). Its unit step response is 40 + sum_i c_i e^(p_i t), c_i the
+/// residues of G(s)/s at the poles p_i.
+fn g0_modes() -> [(C64, C64); 3] {
+    let (w1, wp, wz) = (2.0 * std::f64::consts::PI, 20.0 * std::f64::consts::PI, 24.0 * std::f64::consts::PI);
     let zp = 0.3;
     let wd = wp * (1.0f64 - zp * zp).sqrt();
-    let poles = [
-        C64::new(-w1, 0.0),
-        C64::new(-zp * wp, wd),
-        C64::new(-zp * wp, -wd),
-    ];
-    let c = 40.0 * w1 * wp * wp / (wz * wz);
+    let poles = [C64::new(-w1, 0.0), C64::new(-zp * wp, wd), C64::new(-zp * wp, -wd)];
+    let gain = 40.0 * w1 * wp * wp / (wz * wz);
     let zeros = |s: C64| s * s + s * (2.0 * 0.5 * wz) + wz * wz;
-    let mut y = C64::new(40.0, 0.0);
-    for (i, &pi) in poles.iter().enumerate() {
-        let mut den = pi;
-        for (k, &pk) in poles.iter().enumerate() {
-            if k != i {
-                den *= pi - pk;
-            }
-        }
-        y += c * zeros(pi) / den * (pi * t).exp();
-    }
-    y.re
+    poles.map(|pi| {
+        let den = poles.iter().filter(|&&pk| pk != pi).fold(pi, |d, &pk| d * (pi - pk));
+        (pi, gain * zeros(pi) / den)
+    })
 }
 
-/// Output of G0 to steps `du` at `d`, plus white noise of `noise` x peak.
+/// Exact output of G0 to steps `du` at `d` (any order) at times `t` (ascending), O(n + m): each
+/// mode's state is carried from event to event.
+fn g0_output(t: &[f64], d: &[f64], du: &[f64]) -> Vec<f64> {
+    let modes = g0_modes();
+    let mut sw: Vec<(f64, f64)> = d.iter().copied().zip(du.iter().copied()).collect();
+    sw.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut level, mut state, mut now, mut k) = (0.0, [C64::new(0.0, 0.0); 3], f64::NEG_INFINITY, 0);
+    let advance = |to: f64, state: &mut [C64; 3], now: &mut f64| {
+        if to > *now && now.is_finite() {
+            for (x, (p, _)) in state.iter_mut().zip(&modes) {
+                *x *= (*p * (to - *now)).exp();
+            }
+        }
+        *now = to;
+    };
+    let mut out = Vec::with_capacity(t.len());
+    for &ti in t {
+        // switches strictly before ti act on it (the step response is 0 at lag 0)
+        while k < sw.len() && sw[k].0 < ti {
+            advance(sw[k].0, &mut state, &mut now);
+            level += sw[k].1;
+            for (x, (_, c)) in state.iter_mut().zip(&modes) {
+                *x += c * sw[k].1;
+            }
+            k += 1;
+        }
+        advance(ti, &mut state, &mut now);
+        out.push(40.0 * level + state.iter().map(|x| x.re).sum::<f64>());
+    }
+    out
+}
+
+/// Output of G0 to steps `du` at `d` (t ascending), plus white noise of `noise` x peak.
 fn g0_record(s: &mut u64, t: &[f64], d: &[f64], du: &[f64], noise: f64) -> (Record, Vec<f64>) {
-    let y0: Vec<f64> = t
-        .iter()
-        .map(|&ti| d.iter().zip(du).map(|(dk, wk)| wk * g0_step(ti - dk)).sum())
-        .collect();
+    let y0 = g0_output(t, d, du);
     let peak = y0.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let y: Vec<f64> = y0.iter().map(|v| v + noise * peak * normal(s)).collect();
     let e = Excitation::new(Kind::Step, d.to_vec(), du.to_vec()).unwrap();
     (Record::new(t, &y, e).unwrap(), y0)
+}
+
+#[test]
+fn g0_output_is_the_superposed_step_response() {
+    // S(0+) = 0 (strictly proper), S(inf) = 40, and the recursion is the superposition of
+    // shifted step responses
+    let modes = g0_modes();
+    let step = |t: f64| if t > 0.0 { 40.0 + modes.iter().map(|(p, c)| (c * (p * t).exp()).re).sum::<f64>() } else { 0.0 };
+    assert!(step(1e-9).abs() < 1e-6, "S(0+) = {}", step(1e-9)); // strictly proper
+    assert!((step(20.0) - 40.0).abs() < 1e-9);
+    let t: Vec<f64> = (0..500).map(|i| 0.013 * i as f64).collect();
+    let (d, du) = ([0.5, 3.0, 1.1], [1.25, -1.75, 0.4]);
+    let y = g0_output(&t, &d, &du);
+    for (ti, yi) in t.iter().zip(&y) {
+        let r: f64 = d.iter().zip(&du).map(|(dk, wk)| wk * step(ti - dk)).sum();
+        assert!((yi - r).abs() <= 1e-9 * 40.0, "t={ti}: {yi} vs {r}");
+    }
 }
 
 /// Samples and switches on multiples of `step`: a random subset of the sample grid, switches
@@ -114,7 +145,8 @@ fn exact_on_a_shared_uniform_grid() {
             for &beta in &[0.5, 3.0, 20.0] {
                 let k = StableSpline::new(q, beta).unwrap();
                 // down to r = 1e-5: below it cond(O1 + rho I) ~ n / r makes the dense
-                // reference itself uncertain at 1e-9
+                // reference itself uncertain at 1e-9. The profiled cost l_p is held to 1e-9
+                // everywhere.
                 for noise in [
                     Noise::Rho(1e-3),
                     Noise::Relative(1e-3),
@@ -122,8 +154,11 @@ fn exact_on_a_shared_uniform_grid() {
                 ] {
                     let d = terms(Method::Dense, &k, &rec, noise, false).unwrap();
                     let (g, _) = grid::terms(&k, &st, noise, false).unwrap();
+                    // Q at r = 1e-5 (up to 2e13 here, far from any optimum) carries the
+                    // normal equations' cond(A)^2: measured 1e-9 at worst, 2e-12 at r = 1e-3
+                    let tol_q = if matches!(noise, Noise::Relative(r) if r < 1e-4) { 1e-8 } else { 1e-9 };
                     assert!(
-                        rel(g.quad, d.quad) < 1e-9,
+                        rel(g.quad, d.quad) < tol_q,
                         "q={q} beta={beta} {noise:?}: Q {} vs {}",
                         g.quad,
                         d.quad
@@ -314,7 +349,7 @@ fn hat_row(knots: &[f64], a: f64, w: f64, row: &mut [f64]) {
 }
 
 #[test]
-fn blocked_factor_matches_naive_design() {
+fn blocked_gram_matches_naive_design() {
     let mut s = 23u64;
     let n = 10_000; // three row blocks
     let mut t: Vec<f64> = (0..n).map(|_| 0.01 + 50.0 * lcg(&mut s)).collect();
@@ -354,7 +389,7 @@ fn blocked_factor_matches_naive_design() {
     for j in 0..p {
         for l in 0..p {
             let v: f64 = (0..rec.len()).map(|i| a[i][j] * a[i][l]).sum();
-            let rr: f64 = (0..p).map(|i| r[(i, j)] * r[(i, l)]).sum();
+            let rr: f64 = (0..st.rank).map(|i| r[(i, j)] * r[(i, l)]).sum();
             big = big.max(v.abs());
             assert!(
                 (rr - v).abs() <= 1e-10 * (1.0 + v.abs()),
@@ -362,7 +397,7 @@ fn blocked_factor_matches_naive_design() {
             );
         }
         let v: f64 = (0..rec.len()).map(|i| a[i][j] * rec.y[i]).sum();
-        let rz: f64 = (0..p).map(|i| r[(i, j)] * st.z()[i]).sum();
+        let rz: f64 = (0..st.rank).map(|i| r[(i, j)] * st.z()[i]).sum();
         assert!(
             (rz - v).abs() <= 1e-10 * (1.0 + v.abs()),
             "A'y[{j}] {rz} vs {v}"
@@ -464,4 +499,100 @@ fn default_grid_error_on_the_paper_multistep_scenario() {
             }
         }
     }
+}
+
+fn fit_index(y: &[f64], truth: &[f64]) -> f64 {
+    let mean = truth.iter().sum::<f64>() / truth.len() as f64;
+    let num: f64 = y.iter().zip(truth).map(|(a, b)| (a - b) * (a - b)).sum();
+    let den: f64 = truth.iter().map(|b| (b - mean) * (b - mean)).sum();
+    100.0 * (1.0 - (num / den).sqrt())
+}
+
+/// The identified model as `response::Model` sees it, on either path.
+fn model<'a>(f: &'a Fit, support: &'a (Vec<f64>, Excitation)) -> Model<'a> {
+    Model::new(f.q, f.lam, f.beta, &support.0, &support.1, &f.c).unwrap()
+}
+
+/// Issue 14 acceptance on the paper's multi-step scenario: the grid fit against the dense fit
+/// (same record, orders 1-3): cost, FIT of the impulse responses and of the predictions, DC gain.
+#[test]
+fn grid_fit_matches_dense_fit_on_the_multistep_scenario() {
+    let mut s = 6u64;
+    let t: Vec<f64> = (0..1000).map(|i| 10.0 * i as f64 / 999.0).collect();
+    let (d, du) = ([0.5, 3.0, 5.5, 8.0], [1.25, -1.75, 1.25, -0.5]);
+    let (rec, y0) = g0_record(&mut s, &t, &d, &du, 0.02);
+    let fd = fit(&rec, &Options::new(vec![1, 2, 3], Method::Dense)).unwrap();
+    let fg = fit(&rec, &Options::new(vec![1, 2, 3], Method::Grid)).unwrap();
+    assert_eq!(fg.method, Method::Grid);
+    let (sd, sg) = (fd.model_support(&rec).unwrap(), fg.model_support(&rec).unwrap());
+    let (md, mg) = (model(&fd, &sd), model(&fg, &sg));
+    let tau: Vec<f64> = (0..2000).map(|i| 0.005 * i as f64).collect();
+    let (gd, gg) = (md.impulse_response(&tau).unwrap(), mg.impulse_response(&tau).unwrap());
+    let live: Vec<usize> = (0..rec.len()).collect();
+    let pd = md.predict(&rec.input, &rec.t).unwrap();
+    let pg = fg.grid.as_ref().unwrap().predict(&rec.input, &rec.t).unwrap();
+    let truth: Vec<f64> = live.iter().map(|&i| y0[i + (t.len() - rec.len())]).collect();
+    let (fit_d, fit_g) = (fit_index(&pd, &truth), fit_index(&pg, &truth));
+    let (dc_d, dc_g) = (md.dc_gain().unwrap(), mg.dc_gain().unwrap());
+    println!(
+        "dense q={} cost {:.3} FIT {fit_d:.3} DC {dc_d:.4}; grid q={} p={} cost {:.3} FIT {fit_g:.3} DC {dc_g:.4}; g FIT {:.3}",
+        fd.q,
+        fd.neg_log_likelihood,
+        fg.q,
+        fg.grid.as_ref().unwrap().grid.p(),
+        fg.neg_log_likelihood,
+        fit_index(&gg, &gd)
+    );
+    assert!((fg.neg_log_likelihood - fd.neg_log_likelihood).abs() < 0.5);
+    assert!((fit_g - fit_d).abs() < 0.3, "FIT {fit_g} vs {fit_d}");
+    assert!(fit_d > 97.0);
+    assert!(fit_index(&gg, &gd) > 99.0, "impulse responses differ");
+    assert!(rel(dc_g, dc_d) < 0.005, "DC gain {dc_g} vs {dc_d}");
+    assert!(rel(dc_g, 40.0) < 0.02);
+    // the posterior step response at the knots is the knot model's own step response
+    let gf = fg.grid.as_ref().unwrap();
+    let at: Vec<f64> = gf.grid.knots()[1..].to_vec();
+    let unit = Excitation::step(0.0, 1.0).unwrap();
+    let sm = mg.predict(&unit, &at).unwrap();
+    for (a, b) in sm.iter().zip(&gf.s_hat) {
+        assert!((a - b).abs() <= 1e-9 * 40.0, "{a} vs {b}");
+    }
+}
+
+/// Issue 14 acceptance and timing: G0 under a PRBS, 1e5 random non-uniform samples over 100 s,
+/// 2 % noise: FIT >= 99 % against the noise-free output, DC gain within 1 %.
+#[test]
+fn prbs_of_1e5_samples() {
+    let mut s = 41u64;
+    let n = 100_000;
+    let mut t: Vec<f64> = (0..n).map(|_| 100.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    // clock 0.02 s, a level change with probability 1/2 per tick, levels +-1
+    let (mut d, mut du, mut level) = (vec![0.0], vec![1.0], 1.0);
+    for k in 1..5000 {
+        if lcg(&mut s) < 0.5 {
+            d.push(0.02 * k as f64);
+            du.push(-2.0 * level);
+            level = -level;
+        }
+    }
+    let (rec, y0) = g0_record(&mut s, &t, &d, &du, 0.02);
+    let start = std::time::Instant::now();
+    let f = fit(&rec, &Options::new(vec![1, 2, 3], Method::Grid)).unwrap();
+    let wall = start.elapsed().as_secs_f64();
+    let gf = f.grid.as_ref().unwrap();
+    let skip = t.len() - rec.len();
+    let pg = gf.predict(&rec.input, &rec.t).unwrap();
+    let fit_y = fit_index(&pg, &y0[skip..]);
+    let support = f.model_support(&rec).unwrap();
+    let dc = model(&f, &support).dc_gain().unwrap();
+    println!(
+        "PRBS n={} m={} p={}: fit wall {wall:.2} s, q={} FIT {fit_y:.3} DC {dc:.4}",
+        rec.len(),
+        rec.input.len(),
+        gf.grid.p(),
+        f.q
+    );
+    assert!(fit_y >= 99.0, "FIT {fit_y}");
+    assert!(rel(dc, 40.0) < 0.01, "DC gain {dc}");
 }
