@@ -35,6 +35,8 @@ use crate::scalar::{KahanSum, Real};
 pub const DEFAULT_UNIFORM: usize = 64;
 /// Default growth factor of the interval width beyond the uniform part.
 pub const DEFAULT_RATIO: f64 = 1.04;
+/// Default bound of h0 as a fraction of the horizon (GridSpec::finest).
+pub const DEFAULT_FINEST: f64 = 1.0 / 2000.0;
 /// Most knots accepted (an evaluation costs ~5 p^3 flops, the statistics 8 p^2 bytes each).
 pub const MAX_KNOTS: usize = 4000;
 /// Rows per block of A: fixed, so the sums (and the result) do not depend on the thread count.
@@ -147,9 +149,17 @@ impl LagGrid {
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridSpec {
     /// Spacing near lag 0; `None`: the smaller of the median sample spacing and the median
-    /// spacing between switches (exact for samples and switches on one uniform grid).
+    /// spacing between switches, divided by the smallest integer that brings it to at most
+    /// `finest` x L (an integer fraction: still exact for samples and switches on one uniform
+    /// grid).
     pub h0: Option<f64>,
+    /// Upper bound of the default h0 as a fraction of the horizon: sparse records get a grid
+    /// fine enough for their exact lags (measured on G0 at n = 50-200 samples, see
+    /// tests/grid.rs auto_threshold_timing).
+    pub finest: f64,
+    /// Intervals of width h0 from lag 0.
     pub uniform: usize,
+    /// Growth factor of the interval width beyond them.
     pub ratio: f64,
     /// L; `None`: the record span from the first switch (no lag is longer).
     pub horizon: Option<f64>,
@@ -159,6 +169,7 @@ impl Default for GridSpec {
     fn default() -> Self {
         Self {
             h0: None,
+            finest: DEFAULT_FINEST,
             uniform: DEFAULT_UNIFORM,
             ratio: DEFAULT_RATIO,
             horizon: None,
@@ -180,12 +191,20 @@ impl GridSpec {
                     .filter(|&g| g > 0.0)
                     .collect();
                 let ts = rec.median_spacing();
-                if gaps.is_empty() {
+                let base = if gaps.is_empty() {
                     ts
                 } else {
                     let mid = gaps.len() / 2;
                     ts.min(*gaps.select_nth_unstable_by(mid, f64::total_cmp).1)
+                };
+                let finest = self.finest * horizon;
+                if !(finest > 0.0 && finest.is_finite()) {
+                    return Err(Error::Input(format!(
+                        "the lag grid's finest fraction of the horizon must be positive and finite, got {}",
+                        self.finest
+                    )));
                 }
+                base / (base / finest).ceil().max(1.0)
             }
         };
         LagGrid::geometric(h0.min(horizon), self.uniform, self.ratio, horizon)

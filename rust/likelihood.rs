@@ -31,7 +31,11 @@ pub enum Method {
 pub const AUTO_DENSE_BELOW: usize = 64;
 
 /// From this many samples `auto` uses the lag grid for step trains (below it, dense).
-/// MEASURED_PLACEHOLDER
+/// Measured (tests/grid.rs auto_threshold_timing, identify with orders 1-3, G0, random
+/// samples over 10 s): for the 4-level staircase dense takes 0.05 / 0.09 / 0.24 / 1.0 / 3.6 s
+/// at n = 50 / 100 / 200 / 400 / 800 and the grid 0.16 / 0.25 / 0.24 / 0.29 / 0.27 s; with 40
+/// switches the grid wins from n = 50 (0.14 s against 1.3 s). Likelihood within 0.21 nats of
+/// the dense optimum and FIT within 0.02 points at every n.
 pub const AUTO_GRID_FROM: usize = 200;
 
 impl Method {

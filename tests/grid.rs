@@ -474,11 +474,11 @@ fn default_grid_error_on_the_paper_multistep_scenario() {
         let g = GridSpec::default().build(&rec).unwrap();
         let st = Stats::new(&rec, &g).unwrap();
         for &(q, beta, r, tol) in &[
-            (1, 11.0, 5e-3, 0.5),
-            (2, 4.0, 3e-3, 0.5),
-            (3, 2.5, 2e-3, 0.5),
-            (2, 4.0, 3e-4, 2.0),
-            (2, 12.0, 3e-3, 2.0),
+            (1, 11.0, 5e-3, 0.2),
+            (2, 4.0, 3e-3, 0.2),
+            (3, 2.5, 2e-3, 0.2),
+            (2, 4.0, 3e-4, 0.2),
+            (2, 12.0, 3e-3, 1.0),
         ] {
             {
                 let k = StableSpline::new(q, beta).unwrap();
@@ -595,4 +595,38 @@ fn prbs_of_1e5_samples() {
     );
     assert!(fit_y >= 99.0, "FIT {fit_y}");
     assert!(rel(dc, 40.0) < 0.01, "DC gain {dc}");
+}
+
+/// The `auto` threshold (likelihood::AUTO_GRID_FROM): identify times on both paths and the
+/// grid's cost and FIT differences, for the paper's staircase and a 40-switch train.
+/// Run: `cargo test --release --test grid auto_threshold -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn auto_threshold_timing() {
+    let d4 = vec![0.5, 3.0, 5.5, 8.0];
+    let du4 = vec![1.25, -1.75, 1.25, -0.5];
+    let d40: Vec<f64> = (0..40).map(|k| 0.5 + 0.23 * k as f64).collect();
+    let du40: Vec<f64> = (0..40).map(|k| if k % 2 == 0 { 1.0 } else { -1.0 }).collect();
+    for (name, d, du) in [("staircase", &d4, &du4), ("40 switches", &d40, &du40)] {
+        for n in [50, 100, 200, 400, 800] {
+            let mut s = 5u64;
+            let mut t: Vec<f64> = (0..n).map(|_| 10.0 * lcg(&mut s)).collect();
+            t.sort_by(f64::total_cmp);
+            let (rec, y0) = g0_record(&mut s, &t, d, du, 0.02);
+            let truth = &y0[t.len() - rec.len()..];
+            let mut out = Vec::new();
+            for method in [Method::Dense, Method::Grid] {
+                let start = std::time::Instant::now();
+                let f = fit(&rec, &Options::new(vec![1, 2, 3], method)).unwrap();
+                let wall = start.elapsed().as_secs_f64();
+                let support = f.model_support(&rec).unwrap();
+                let y = model(&f, &support).predict(&rec.input, &rec.t).unwrap();
+                out.push((wall, f.neg_log_likelihood, fit_index(&y, truth)));
+            }
+            println!(
+                "{name} n={n}: dense {:.3} s, grid {:.3} s; cost grid - dense {:+.3} nats; FIT dense {:.3} grid {:.3}",
+                out[0].0, out[1].0, out[1].1 - out[0].1, out[0].2, out[1].2
+            );
+        }
+    }
 }
