@@ -17,6 +17,11 @@ pub fn check_size(n: usize, input: &crate::input::Excitation) -> Result<()> {
     if n > DENSE_MAX_SAMPLES {
         let advice = if input.len() == 1 {
             "use method=\"structured\" or method=\"auto\"".to_string()
+        } else if input.kind == crate::input::Kind::Step {
+            format!(
+                "this input has {} switches: use method \"grid\" (step and piecewise-constant inputs, cost independent of n)",
+                input.len()
+            )
         } else {
             format!(
                 "this input has {} switches and the structured O(n) path supports a single step or impulse only: \

@@ -630,3 +630,42 @@ fn auto_threshold_timing() {
         }
     }
 }
+
+#[test]
+fn bad_input_is_refused_with_a_message() {
+    let input_err = |r: ctkrs::Result<LagGrid>| match r {
+        Err(ctkrs::Error::Input(m)) => m,
+        other => panic!("expected an input error, got {other:?}"),
+    };
+    assert!(input_err(LagGrid::new(vec![0.1, 0.2])).contains("start at 0"));
+    assert!(input_err(LagGrid::new(vec![0.0, 0.2, 0.2])).contains("strictly increasing"));
+    assert!(input_err(LagGrid::new(vec![0.0, f64::NAN])).contains("finite"));
+    assert!(input_err(LagGrid::geometric(0.0, 4, 1.1, 1.0)).contains("positive"));
+    assert!(input_err(LagGrid::geometric(0.1, 4, 0.9, 1.0)).contains(">= 1"));
+    assert!(input_err(LagGrid::geometric(1e-9, 4, 1.0, 1.0)).contains("more than"));
+    let t: Vec<f64> = (1..300).map(|i| 0.01 * i as f64).collect();
+    let y: Vec<f64> = t.iter().map(|x| x.sin()).collect();
+    let imp = Record::new(&t, &y, Excitation::impulse(0.0, 1.0).unwrap()).unwrap();
+    for r in [Method::parse("grid", imp.len(), &imp).map(|_| ()), Stats::new(&imp, &uniform_knots(0.01, 10)).map(|_| ())] {
+        match r {
+            Err(ctkrs::Error::Input(m)) => assert!(m.contains("method \"grid\" needs a step"), "{m}"),
+            other => panic!("impulse input accepted: {other:?}"),
+        }
+    }
+    // auto: a single step stays structured, an impulse train goes dense, a staircase goes grid
+    let stair = Record::new(&t, &y, Excitation::new(Kind::Step, vec![0.0, 1.0], vec![1.0, -0.5]).unwrap()).unwrap();
+    assert_eq!(Method::parse("auto", stair.len(), &stair).unwrap(), Method::Grid);
+    let short = Record::new(&t[..100], &y[..100], stair.input.clone()).unwrap();
+    assert_eq!(Method::parse("auto", short.len(), &short).unwrap(), Method::Dense);
+    let step = Record::new(&t, &y, Excitation::step(0.0, 1.0).unwrap()).unwrap();
+    assert_eq!(Method::parse("auto", step.len(), &step).unwrap(), Method::Structured);
+    let g = uniform_knots(0.01, 10);
+    assert!(matches!(grid::predict(&g, &[1.0; 3], &stair.input, &t), Err(ctkrs::Error::Input(_))));
+    assert!(matches!(grid::predict(&g, &[1.0; 10], &stair.input, &[f64::NAN]), Err(ctkrs::Error::Input(_))));
+    // the dense path's size refusal sends step trains to the grid
+    let n = ctkrs::dense::DENSE_MAX_SAMPLES + 1;
+    match ctkrs::dense::check_size(n, &stair.input) {
+        Err(ctkrs::Error::TooLarge(m)) => assert!(m.contains("method \"grid\""), "{m}"),
+        other => panic!("{other:?}"),
+    }
+}
