@@ -35,6 +35,9 @@ use crate::scalar::{KahanSum, Real};
 pub const DEFAULT_UNIFORM: usize = 64;
 /// Default growth factor of the interval width beyond the uniform part.
 pub const DEFAULT_RATIO: f64 = 1.04;
+/// Most knots of the exact lattice grid chosen by default for samples and switches on one
+/// uniform lattice (an evaluation at p = 600 costs ~ 0.1 s).
+pub const EXACT_MAX_KNOTS: usize = 600;
 /// Default bound of h0 as a fraction of the horizon (GridSpec::finest).
 pub const DEFAULT_FINEST: f64 = 1.0 / 2000.0;
 /// Most knots accepted (an evaluation costs ~5 p^3 flops, the statistics 8 p^2 bytes each).
@@ -148,10 +151,11 @@ impl LagGrid {
 /// How the default grid is derived from a record; every field can be set.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridSpec {
-    /// Spacing near lag 0; `None`: the smaller of the median sample spacing and the median
-    /// spacing between switches, divided by the smallest integer that brings it to at most
-    /// `finest` x L (an integer fraction: still exact for samples and switches on one uniform
-    /// grid).
+    /// Spacing near lag 0; `None`: when samples and switches lie on one lattice of step T
+    /// with L / T <= EXACT_MAX_KNOTS, the knots are the multiples of T (exact); otherwise the
+    /// smaller of the median sample spacing and the median spacing between switches, divided by
+    /// the smallest integer that brings it to at most `finest` x L (an integer fraction: the
+    /// uniform part stays exact on a lattice).
     pub h0: Option<f64>,
     /// Upper bound of the default h0 as a fraction of the horizon: sparse records get a grid
     /// fine enough for their exact lags (measured on G0 at n = 50-200 samples, see
@@ -178,25 +182,50 @@ impl Default for GridSpec {
 }
 
 impl GridSpec {
+    /// The smaller of the median sample spacing and the median spacing between switches.
+    fn base_spacing(rec: &Record) -> f64 {
+        let mut d: Vec<f64> = rec.input.times.clone();
+        d.sort_by(f64::total_cmp);
+        let mut gaps: Vec<f64> = d.windows(2).map(|w| w[1] - w[0]).filter(|&g| g > 0.0).collect();
+        let ts = rec.median_spacing();
+        if gaps.is_empty() {
+            return ts;
+        }
+        let mid = gaps.len() / 2;
+        ts.min(*gaps.select_nth_unstable_by(mid, f64::total_cmp).1)
+    }
+
+    /// The step T of a lattice holding every sample and switch (relative to the first switch,
+    /// to 1e-9 T) with the horizon a multiple of T, if there is one and it needs at most
+    /// EXACT_MAX_KNOTS knots: then knots at the multiples of T make the grid exact.
+    fn lattice(rec: &Record, horizon: f64) -> Option<f64> {
+        let step = Self::base_spacing(rec);
+        let origin = rec.input.start();
+        let on = |x: f64| {
+            let c = x / step;
+            (c - c.round()).abs() <= 1e-9 * c.abs().max(1.0)
+        };
+        let cells = horizon / step;
+        (step > 0.0
+            && cells.round() as usize <= EXACT_MAX_KNOTS
+            && on(horizon)
+            && rec.t.iter().all(|&t| on(t - origin))
+            && rec.input.times.iter().all(|&d| on(d - origin)))
+        .then_some(step)
+    }
+
     pub fn build(&self, rec: &Record) -> Result<LagGrid> {
         let horizon = self.horizon.unwrap_or_else(|| rec.span());
+        if self.h0.is_none() {
+            if let Some(step) = Self::lattice(rec, horizon) {
+                let cells = (horizon / step).round() as usize;
+                return LagGrid::new((0..=cells).map(|j| if j == cells { horizon } else { j as f64 * step }).collect());
+            }
+        }
         let h0 = match self.h0 {
             Some(h) => h,
             None => {
-                let mut d: Vec<f64> = rec.input.times.clone();
-                d.sort_by(f64::total_cmp);
-                let mut gaps: Vec<f64> = d
-                    .windows(2)
-                    .map(|w| w[1] - w[0])
-                    .filter(|&g| g > 0.0)
-                    .collect();
-                let ts = rec.median_spacing();
-                let base = if gaps.is_empty() {
-                    ts
-                } else {
-                    let mid = gaps.len() / 2;
-                    ts.min(*gaps.select_nth_unstable_by(mid, f64::total_cmp).1)
-                };
+                let base = Self::base_spacing(rec);
                 let finest = self.finest * horizon;
                 if !(finest > 0.0 && finest.is_finite()) {
                     return Err(Error::Input(format!(
@@ -216,6 +245,7 @@ impl GridSpec {
 struct Switches {
     origin: f64,
     d: Vec<f64>,
+    du: Vec<f64>,
     p0: Vec<f64>,
     p1: Vec<f64>,
 }
@@ -239,16 +269,16 @@ impl Switches {
         let mut idx: Vec<usize> = (0..input.len()).collect();
         idx.sort_by(|&i, &j| input.times[i].total_cmp(&input.times[j]));
         let d: Vec<f64> = idx.iter().map(|&i| input.times[i] - origin).collect();
+        let du: Vec<f64> = idx.iter().map(|&i| input.weights[i]).collect();
         let (mut s0, mut s1) = (KahanSum::default(), KahanSum::default());
         let (mut p0, mut p1) = (vec![0.0], vec![0.0]);
-        for (&i, &di) in idx.iter().zip(&d) {
-            let w = input.weights[i];
+        for (&w, &di) in du.iter().zip(&d) {
             s0.add(w);
             s1.add(w * di);
             p0.push(s0.value());
             p1.push(s1.value());
         }
-        Ok(Self { origin, d, p0, p1 })
+        Ok(Self { origin, d, du, p0, p1 })
     }
 
     /// Number of switches with (relative) time < x.
@@ -595,11 +625,17 @@ pub fn terms<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>, want_w: 
 }
 
 /// The posterior at fixed (beta, rho): w = A' Sigma1^-1 y and the posterior mean of s, s_hat = K2 w
-/// (both lam-free: Sigma = lam Sigma1, Cov(s) = lam K2).
+/// (both lam-free: Sigma = lam Sigma1, Cov(s) = lam K2), and E[S(a) | y] beyond the horizon.
 #[derive(Clone, Debug)]
 pub struct Posterior {
     pub w: Vec<f64>,
     pub s_hat: Vec<f64>,
+    /// E[S(a) | y] = sum_j w_j K2(a, k_j) for a >= L (every k_j <= a):
+    /// c0 + sum_h c_h e^(-beta m_h a) by the split form of K2, so a sweep sums it over switches.
+    pub tail_c0: f64,
+    pub tail_c: Vec<f64>,
+    /// beta m_h, h = 0..q-1.
+    pub tail_rate: Vec<f64>,
 }
 
 pub fn posterior(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Posterior> {
@@ -607,21 +643,27 @@ pub fn posterior(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Posterio
     let w = w.ok_or_else(|| Error::Numerical("w was not computed".into()))?;
     let p = st.grid.p();
     let k2 = knot_kernel(k, &st.grid.knots);
-    let s_hat = (0..p)
-        .map(|j| (0..p).map(|l| k2[j * p + l] * w[l]).sum())
-        .collect();
-    Ok(Posterior { w, s_hat })
+    let s_hat = (0..p).map(|j| (0..p).map(|l| k2[j * p + l] * w[l]).sum()).collect();
+    let q = k.q;
+    let (mut tail_c0, mut tail_c) = (0.0, vec![0.0; q]);
+    let (mut g, mut e) = ([0.0; MAX_ORDER], [0.0; MAX_ORDER]);
+    for (&b, wj) in st.grid.knots[1..].iter().zip(&w) {
+        tail_c0 += wj * k.step_split(b, &mut g[..q], &mut e[..q]);
+        for h in 0..q {
+            tail_c[h] += wj * g[h];
+        }
+    }
+    let tail_rate = k.m.iter().map(|m| k.beta * m).collect();
+    Ok(Posterior { w, s_hat, tail_c0, tail_c, tail_rate })
 }
 
-/// y_hat = A_new s_hat for any step input at any times, O((n_new + m) p), rows never stored
-/// beyond a block.
-pub fn predict(grid: &LagGrid, s_hat: &[f64], input: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
-    if s_hat.len() != grid.p() {
-        return Err(Error::Input(format!(
-            "{} step-response values for a grid of {} knots",
-            s_hat.len(),
-            grid.p()
-        )));
+/// Predicted output for any step input at any times, O((n_new + m) p), rows never stored
+/// beyond a block: A_new s_hat for lags up to L (the likelihood's model), and beyond L the
+/// exact E[S(a) | y] of [`Posterior`] (continuous at L), summed by one sweep in time.
+pub fn predict(grid: &LagGrid, post: &Posterior, input: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
+    let s_hat = &post.s_hat;
+    if s_hat.len() != grid.p() || post.tail_c.len() != post.tail_rate.len() {
+        return Err(Error::Input(format!("{} step-response values for a grid of {} knots", s_hat.len(), grid.p())));
     }
     let sw = Switches::new(input)?;
     let (order, sorted) = sorted_times(at)?;
@@ -631,14 +673,32 @@ pub fn predict(grid: &LagGrid, s_hat: &[f64], input: &Excitation, at: &[f64]) ->
         .map(|ts| {
             let mut rows = Mat::<f64>::zeros(ts.len(), p);
             fill_rows(&sw, &grid.knots, ts, rows.as_mut());
-            (0..ts.len())
-                .map(|i| (0..p).map(|j| rows[(i, j)] * s_hat[j]).sum())
-                .collect()
+            (0..ts.len()).map(|i| (0..p).map(|j| rows[(i, j)] * s_hat[j]).sum()).collect()
         })
         .collect();
+    // Switches with lag > L entered A as s_hat_p each; replace by the tail. acc_h carries
+    // sum du_k e^(-rate_h (t - d_k)) over them from sample to sample (times relative to origin).
+    let (l, q) = (grid.horizon(), post.tail_rate.len());
+    let (mut acc, mut entered, mut now, mut k) = (vec![0.0; q], 0usize, f64::NEG_INFINITY, 0usize);
     let mut out = vec![0.0; at.len()];
-    for (&i, v) in order.iter().zip(vals.into_iter().flatten()) {
-        out[i] = v;
+    for ((&i, v), &t) in order.iter().zip(vals.into_iter().flatten()).zip(&sorted) {
+        let t = t - sw.origin;
+        if now.is_finite() {
+            for (a, r) in acc.iter_mut().zip(&post.tail_rate) {
+                *a *= (-r * (t - now)).exp();
+            }
+        }
+        now = t;
+        while k < sw.d.len() && sw.d[k] < t - l {
+            for (a, r) in acc.iter_mut().zip(&post.tail_rate) {
+                *a += sw.du[k] * (-r * (t - sw.d[k])).exp();
+            }
+            entered = k + 1;
+            k += 1;
+        }
+        let level = sw.p0[entered];
+        let tail: f64 = post.tail_c0 * level + post.tail_c.iter().zip(&acc).map(|(c, a)| c * a).sum::<f64>();
+        out[i] = v - s_hat[p - 1] * level + tail;
     }
     Ok(out)
 }

@@ -38,6 +38,9 @@ pub const AUTO_DENSE_BELOW: usize = 64;
 /// the dense optimum and FIT within 0.02 points at every n.
 pub const AUTO_GRID_FROM: usize = 200;
 
+/// From this many switches `auto` prefers the grid whatever its size (see [`AUTO_GRID_FROM`]).
+pub const AUTO_GRID_SWITCHES: usize = 10;
+
 impl Method {
     /// Parse "dense" | "structured" | "grid" | "auto" (auto resolved for `n` samples and this
     /// input: structured for a single step or impulse, grid for step trains from
@@ -55,7 +58,7 @@ impl Method {
             }
             "auto" => Ok(if n >= AUTO_DENSE_BELOW && structured::supports(&rec.input).is_ok() {
                 Method::Structured
-            } else if n >= AUTO_GRID_FROM && grid::supports(&rec.input).is_ok() {
+            } else if n >= AUTO_GRID_FROM && grid_pays(n, rec) {
                 Method::Grid
             } else {
                 Method::Dense
@@ -65,6 +68,17 @@ impl Method {
             ))),
         }
     }
+}
+
+/// Whether the lag grid beats the dense path for this record (with n >= AUTO_GRID_FROM): a step
+/// input whose default grid has at most n / 2 knots (an evaluation costs ~5 p^3 against
+/// ~(4/3) n^3 + the O build), or with AUTO_GRID_SWITCHES switches or more (the dense O build
+/// grows with them). Measured on DaISy (n = 500, 5 switches, exact lattice p = 500): dense
+/// 5 s, grid 75 s; see AUTO_GRID_FROM for the others.
+fn grid_pays(n: usize, rec: &Record) -> bool {
+    grid::supports(&rec.input).is_ok()
+        && (rec.input.len() >= AUTO_GRID_SWITCHES
+            || grid::GridSpec::default().build(rec).is_ok_and(|g| 2 * g.p() <= n))
 }
 
 /// How the noise-to-scale ratio rho is given.

@@ -122,14 +122,15 @@ pub struct Fit {
 pub struct GridFit {
     /// The knots used, 0 = k_0 < ... < k_p = L.
     pub grid: LagGrid,
-    /// Posterior mean of the step response at k_1..k_p (s_hat = K2 A' Sigma1^-1 y).
-    pub s_hat: Vec<f64>,
+    /// Posterior mean of the step response at k_1..k_p (`posterior.s_hat`) and beyond L.
+    pub posterior: grid::Posterior,
 }
 
 impl GridFit {
-    /// Predicted output (without baseline) for a step input at `at`: A(at) s_hat, O((n' + m) p).
+    /// Predicted output (without baseline) for a step input at `at`, O((n' + m) p): the
+    /// interpolated step response up to L, its exact posterior mean beyond (grid::predict).
     pub fn predict(&self, input: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
-        grid::predict(&self.grid, &self.s_hat, input, at)
+        grid::predict(&self.grid, &self.posterior, input, at)
     }
 }
 
@@ -460,7 +461,7 @@ fn finish(
             r_bounds,
             per_order,
             method,
-            grid: Some(GridFit { grid: st.grid.clone(), s_hat: post.s_hat }),
+            grid: Some(GridFit { grid: st.grid.clone(), posterior: post }),
         });
     }
     let t = terms(method, &k, rec, Noise::Relative(best.r), true)?;

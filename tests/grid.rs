@@ -260,7 +260,7 @@ fn exact_posterior_predictions_and_impulse_response() {
             .collect();
         let (pd, pg) = (
             dense.predict(&v, &at).unwrap(),
-            grid::predict(&grid_, &post.s_hat, &v, &at).unwrap(),
+            grid::predict(&grid_, &post, &v, &at).unwrap(),
         );
         let peak = pd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         for i in 0..at.len() {
@@ -554,7 +554,7 @@ fn grid_fit_matches_dense_fit_on_the_multistep_scenario() {
     let at: Vec<f64> = gf.grid.knots()[1..].to_vec();
     let unit = Excitation::step(0.0, 1.0).unwrap();
     let sm = mg.predict(&unit, &at).unwrap();
-    for (a, b) in sm.iter().zip(&gf.s_hat) {
+    for (a, b) in sm.iter().zip(&gf.posterior.s_hat) {
         assert!((a - b).abs() <= 1e-9 * 40.0, "{a} vs {b}");
     }
 }
@@ -652,20 +652,98 @@ fn bad_input_is_refused_with_a_message() {
             other => panic!("impulse input accepted: {other:?}"),
         }
     }
-    // auto: a single step stays structured, an impulse train goes dense, a staircase goes grid
-    let stair = Record::new(&t, &y, Excitation::new(Kind::Step, vec![0.0, 1.0], vec![1.0, -0.5]).unwrap()).unwrap();
+    // auto: a single step stays structured; a step train goes to the grid from 200 samples when
+    // it has AUTO_GRID_SWITCHES switches or a grid of at most n / 2 knots
+    let d12: Vec<f64> = (0..12).map(|k| 0.2 * k as f64).collect();
+    let train = Excitation::new(Kind::Step, d12, vec![1.0; 12]).unwrap();
+    let stair = Record::new(&t, &y, train).unwrap();
     assert_eq!(Method::parse("auto", stair.len(), &stair).unwrap(), Method::Grid);
-    let short = Record::new(&t[..100], &y[..100], stair.input.clone()).unwrap();
+    let short = Record::new(&t[..150], &y[..150], stair.input.clone()).unwrap();
     assert_eq!(Method::parse("auto", short.len(), &short).unwrap(), Method::Dense);
+    let two = Excitation::new(Kind::Step, vec![0.0, 1.0], vec![1.0, -0.5]).unwrap();
+    // on the 0.01 lattice: the exact grid has 298 knots for 299 samples
+    let lattice = Record::new(&t, &y, two.clone()).unwrap();
+    assert_eq!(Method::parse("auto", lattice.len(), &lattice).unwrap(), Method::Dense);
+    let mut s = 3u64;
+    let mut tr: Vec<f64> = (0..1000).map(|_| 3.0 * lcg(&mut s)).collect();
+    tr.sort_by(f64::total_cmp);
+    let yr: Vec<f64> = tr.iter().map(|x| x.sin()).collect();
+    let random = Record::new(&tr, &yr, two).unwrap();
+    assert_eq!(Method::parse("auto", random.len(), &random).unwrap(), Method::Grid);
     let step = Record::new(&t, &y, Excitation::step(0.0, 1.0).unwrap()).unwrap();
     assert_eq!(Method::parse("auto", step.len(), &step).unwrap(), Method::Structured);
     let g = uniform_knots(0.01, 10);
-    assert!(matches!(grid::predict(&g, &[1.0; 3], &stair.input, &t), Err(ctkrs::Error::Input(_))));
-    assert!(matches!(grid::predict(&g, &[1.0; 10], &stair.input, &[f64::NAN]), Err(ctkrs::Error::Input(_))));
+    let post = |p: usize| grid::Posterior { w: vec![1.0; p], s_hat: vec![1.0; p], tail_c0: 0.0, tail_c: vec![], tail_rate: vec![] };
+    assert!(matches!(grid::predict(&g, &post(3), &stair.input, &t), Err(ctkrs::Error::Input(_))));
+    assert!(matches!(grid::predict(&g, &post(10), &stair.input, &[f64::NAN]), Err(ctkrs::Error::Input(_))));
     // the dense path's size refusal sends step trains to the grid
     let n = ctkrs::dense::DENSE_MAX_SAMPLES + 1;
     match ctkrs::dense::check_size(n, &stair.input) {
         Err(ctkrs::Error::TooLarge(m)) => assert!(m.contains("method \"grid\""), "{m}"),
         other => panic!("{other:?}"),
     }
+}
+
+/// Issue 14 acceptance on DaISy 99-001 (python/ctkrs/data, as examples/daisy_heating.py):
+/// identify on t <= 1000 s, predict t > 1000 s from the whole input (lags beyond the horizon:
+/// the exact posterior tail); the grid against the dense path: validation FIT (>= 79 %, within
+/// 0.3 points), DC gain, cost.
+#[test]
+fn daisy_validation_matches_the_dense_path() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/python/ctkrs/data/daisy_heating/heating_system.dat");
+    let text = std::fs::read_to_string(path).unwrap();
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('%') && !l.starts_with('#'))
+        .map(|l| l.split_whitespace().map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let (t, u, y): (Vec<f64>, Vec<f64>, Vec<f64>) =
+        (rows.iter().map(|r| r[0]).collect(), rows.iter().map(|r| r[1]).collect(), rows.iter().map(|r| r[2]).collect());
+    // level changes (6 V before t = 0), baseline y(0): the Python layer's "auto"
+    let (mut d, mut du, mut level) = (Vec::new(), Vec::new(), 6.0);
+    for (ti, ui) in t.iter().zip(&u) {
+        if *ui != level {
+            d.push(*ti);
+            du.push(ui - level);
+            level = *ui;
+        }
+    }
+    let base = y[0];
+    let split = 1000.0;
+    let early: Vec<usize> = (0..d.len()).filter(|&k| d[k] < split).collect();
+    let u_fit = Excitation::new(Kind::Step, early.iter().map(|&k| d[k]).collect(), early.iter().map(|&k| du[k]).collect()).unwrap();
+    let u_all = Excitation::new(Kind::Step, d.clone(), du.clone()).unwrap();
+    let ident: Vec<usize> = (0..t.len()).filter(|&i| t[i] <= split).collect();
+    let ti: Vec<f64> = ident.iter().map(|&i| t[i]).collect();
+    let yi: Vec<f64> = ident.iter().map(|&i| y[i] - base).collect();
+    let rec = Record::new(&ti, &yi, u_fit).unwrap();
+    let val: Vec<usize> = (0..t.len()).filter(|&i| t[i] > split).collect();
+    let tv: Vec<f64> = val.iter().map(|&i| t[i]).collect();
+    let yv: Vec<f64> = val.iter().map(|&i| y[i] - base).collect();
+    let mut res = Vec::new();
+    // the exact lattice grid (2 s, p = 500 = n): auto keeps the dense path here
+    assert_eq!(Method::parse("auto", rec.len(), &rec).unwrap(), Method::Dense);
+    // order 1, the one both paths choose from 1-3 (the grid's q = 2 search alone takes ~60 s at p = 500)
+    for method in [Method::Dense, Method::Grid] {
+        let f = fit(&rec, &Options::new(vec![1], method)).unwrap();
+        if let Some(g) = &f.grid {
+            assert_eq!(g.grid.p(), 500);
+        }
+        let support = f.model_support(&rec).unwrap();
+        let m = model(&f, &support);
+        let pred = match &f.grid {
+            Some(g) => g.predict(&u_all, &tv).unwrap(),
+            None => m.predict(&u_all, &tv).unwrap(),
+        };
+        res.push((fit_index(&pred, &yv), m.dc_gain().unwrap(), f.neg_log_likelihood, f.q));
+    }
+    println!(
+        "DaISy: dense q={} validation FIT {:.3} DC {:.4} cost {:.3}; grid q={} FIT {:.3} DC {:.4} cost {:.3}",
+        res[0].3, res[0].0, res[0].1, res[0].2, res[1].3, res[1].0, res[1].1, res[1].2
+    );
+    assert!(res[1].0 >= 79.0, "grid validation FIT {}", res[1].0);
+    assert!((res[1].0 - res[0].0).abs() <= 0.3, "validation FIT {} vs {}", res[1].0, res[0].0);
+    assert!(rel(res[1].1, res[0].1) < 0.01, "DC gain {} vs {}", res[1].1, res[0].1);
+    assert!((res[1].2 - res[0].2).abs() < 0.5, "cost {} vs {}", res[1].2, res[0].2);
 }
