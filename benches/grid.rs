@@ -65,7 +65,7 @@ fn evaluation(c: &mut Criterion) {
     let mut g = c.benchmark_group("grid_eval");
     g.sample_size(20);
     let rec = record(100_000, 10_000);
-    let grid = LagGrid::geometric(0.01, 64, 1.03, rec.span()).unwrap();
+    let grid = LagGrid::geometric(0.005, 64, 1.03, rec.span()).unwrap();
     let st = Stats::new(&rec, &grid).unwrap();
     let p = grid.p();
     let k = StableSpline::new(2, 0.8).unwrap();

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::grid::{self, GridSpec, LagGrid};
 use crate::input::Excitation;
 use crate::kernel::StableSpline;
-use crate::likelihood::{grid_terms, profiled, terms, Method, Noise};
+use crate::likelihood::{grid_terms, profiled, terms, Method, Noise, Terms};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
 
@@ -151,17 +151,26 @@ impl Fit {
 
 type D2 = Dual<2>;
 
+/// The likelihood terms on the grid statistics when given (built once per record), else by
+/// `method` on the record.
+fn eval_terms<T: Real>(
+    method: Method,
+    k: &StableSpline<T>,
+    rec: &Record,
+    st: Option<&grid::Stats>,
+    noise: Noise<T>,
+) -> Result<Terms<T>> {
+    match st {
+        Some(st) => grid_terms(k, st, noise, false).map(|(t, _)| t),
+        None => terms(method, k, rec, noise, false),
+    }
+}
+
 /// Profiled cost and gradient in (ln beta, ln r); +inf where the matrix is
 /// numerically not positive definite (never NaN). `st`: the grid statistics of `rec`
-/// (built once) for [`Method::Grid`].
+/// for [`Method::Grid`].
 fn objective(method: Method, q: usize, rec: &Record, st: Option<&grid::Stats>, x: [f64; 2], grad: bool) -> (f64, [f64; 2]) {
     let (beta, r) = (x[0].exp(), x[1].exp());
-    fn eval_terms<T: Real>(method: Method, k: &StableSpline<T>, rec: &Record, st: Option<&grid::Stats>, noise: Noise<T>) -> Result<crate::likelihood::Terms<T>> {
-        match st {
-            Some(st) => grid_terms(k, st, noise, false).map(|(t, _)| t),
-            None => terms(method, k, rec, noise, false),
-        }
-    }
     let eval = || -> Result<(f64, [f64; 2])> {
         if grad {
             let k = StableSpline::new(q, D2::var(beta, 0, beta))?;
@@ -316,7 +325,13 @@ pub const COARSE_SAMPLES: usize = 20_000;
 pub const COARSE_SAMPLES_DENSE: usize = 500;
 
 /// Starting points: the best distinct points of a log grid, per order.
-fn starts(rec: &Record, st: Option<&grid::Stats>, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Vec<(usize, [f64; 2])>> {
+fn starts(
+    rec: &Record,
+    st: Option<&grid::Stats>,
+    opts: &Options,
+    lo: [f64; 2],
+    hi: [f64; 2],
+) -> Result<Vec<(usize, [f64; 2])>> {
     let bgrid = grid(lo[0], hi[0], opts.grid.0);
     let rgrid = grid(lo[1], hi[1], opts.grid.1);
     let mut points: Vec<(usize, [f64; 2])> = Vec::new();

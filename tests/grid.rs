@@ -747,3 +747,56 @@ fn daisy_validation_matches_the_dense_path() {
     assert!(rel(res[1].1, res[0].1) < 0.01, "DC gain {} vs {}", res[1].1, res[0].1);
     assert!((res[1].2 - res[0].2).abs() < 0.5, "cost {} vs {}", res[1].2, res[0].2);
 }
+
+/// Issue 14 benchmarks, identify-equivalent (optimize::fit, orders 1-3, method grid) on G0:
+/// a 1024-sample multisine (one level per sample) and 1e6 random samples with 1e5 level changes.
+/// Run: `cargo test --release --test grid identify_timings -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn identify_timings() {
+    let mut s = 43u64;
+    // multisine: 1024 samples at 0.01 s, the input held between samples
+    let ts = 0.01;
+    let t: Vec<f64> = (1..=1024).map(|i| i as f64 * ts).collect();
+    let u: Vec<f64> = (0..1024)
+        .map(|i| (1..=20).map(|k| (2.0 * std::f64::consts::PI * k as f64 * i as f64 / 1024.0 + k as f64).sin()).sum::<f64>() / 4.0)
+        .collect();
+    let du: Vec<f64> = (0..1024).map(|i| if i == 0 { u[0] } else { u[i] - u[i - 1] }).collect();
+    let d: Vec<f64> = (0..1024).map(|i| i as f64 * ts).collect();
+    let (rec, y0) = g0_record(&mut s, &t, &d, &du, 0.02);
+    let start = std::time::Instant::now();
+    let f = fit(&rec, &Options::new(vec![1, 2, 3], Method::Grid)).unwrap();
+    let wall = start.elapsed().as_secs_f64();
+    let pg = f.grid.as_ref().unwrap().predict(&rec.input, &rec.t).unwrap();
+    println!(
+        "multisine n={} m={} p={}: fit {wall:.2} s, FIT {:.3}",
+        rec.len(),
+        rec.input.len(),
+        f.grid.as_ref().unwrap().grid.p(),
+        fit_index(&pg, &y0[t.len() - rec.len()..])
+    );
+    // 1e6 random samples over 1000 s, 1e5 level changes (random times)
+    let n = 1_000_000;
+    let mut t: Vec<f64> = (0..n).map(|_| 1000.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    let mut d: Vec<f64> = (0..100_000).map(|k| if k == 0 { 0.0 } else { 1000.0 * lcg(&mut s) }).collect();
+    d.sort_by(f64::total_cmp);
+    let du: Vec<f64> = (0..100_000).map(|k| if k == 0 { 1.0 } else if k % 2 == 0 { 2.0 } else { -2.0 }).collect();
+    let (rec, y0) = g0_record(&mut s, &t, &d, &du, 0.02);
+    let start = std::time::Instant::now();
+    let g = GridSpec::default().build(&rec).unwrap();
+    let st = Stats::new(&rec, &g).unwrap();
+    let stats_wall = start.elapsed().as_secs_f64();
+    let start = std::time::Instant::now();
+    let f = fit(&rec, &Options::new(vec![1, 2, 3], Method::Grid)).unwrap();
+    let wall = start.elapsed().as_secs_f64();
+    let pg = f.grid.as_ref().unwrap().predict(&rec.input, &rec.t).unwrap();
+    println!(
+        "n={} m={} p={} (rank {}): statistics {stats_wall:.2} s, fit {wall:.2} s, FIT {:.3}",
+        rec.len(),
+        rec.input.len(),
+        g.p(),
+        st.rank,
+        fit_index(&pg, &y0[t.len() - rec.len()..])
+    );
+}
