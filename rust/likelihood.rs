@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
 use crate::record::Record;
 use crate::scalar::Real;
-use crate::{dense, structured};
+use crate::{dense, grid, structured};
 
 /// Which linear algebra evaluates the likelihood.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -23,6 +23,9 @@ pub enum Method {
     Dense,
     /// The transported semiseparable sweep: O(n p^2) time, O(n p) memory.
     Structured,
+    /// The step response on a lag grid (rust/grid.rs): one O(n p^2) pass over the data, then
+    /// O(p^3) per evaluation (p knots), for step and piecewise-constant inputs.
+    Grid,
 }
 
 /// Below this many samples `auto` uses the dense reference path. Measured
@@ -31,8 +34,21 @@ pub enum Method {
 /// microseconds, so the exact dense path costs nothing there.
 pub const AUTO_DENSE_BELOW: usize = 64;
 
+/// From this many samples `auto` uses the lag grid for step trains (below it, dense).
+/// Measured (tests/grid.rs auto_threshold_timing, identify with orders 1-3, G0, random
+/// samples over 10 s): for the 4-level staircase dense takes 0.05 / 0.09 / 0.24 / 1.0 / 3.6 s
+/// at n = 50 / 100 / 200 / 400 / 800 and the grid 0.16 / 0.25 / 0.24 / 0.29 / 0.27 s; with 40
+/// switches the grid wins from n = 50 (0.14 s against 1.3 s). Likelihood within 0.21 nats of
+/// the dense optimum and FIT within 0.02 points at every n.
+pub const AUTO_GRID_FROM: usize = 200;
+
+/// From this many switches `auto` prefers the grid whatever its size (see [`AUTO_GRID_FROM`]).
+pub const AUTO_GRID_SWITCHES: usize = 10;
+
 impl Method {
-    /// Parse "dense" | "structured" | "auto" (auto resolved for `n` samples and this input).
+    /// Parse "dense" | "structured" | "grid" | "auto" (auto resolved for `n` samples and this
+    /// input: structured for a single step or impulse, grid for step trains from
+    /// [`AUTO_GRID_FROM`] samples on, dense otherwise).
     pub fn parse(s: &str, n: usize, rec: &Record) -> Result<Self> {
         match s {
             "dense" => Ok(Method::Dense),
@@ -40,16 +56,33 @@ impl Method {
                 structured::supports(&rec.input)?;
                 Ok(Method::Structured)
             }
+            "grid" => {
+                grid::supports(&rec.input)?;
+                Ok(Method::Grid)
+            }
             "auto" => Ok(if n >= AUTO_DENSE_BELOW && structured::supports(&rec.input).is_ok() {
                 Method::Structured
+            } else if n >= AUTO_GRID_FROM && grid_pays(n, rec) {
+                Method::Grid
             } else {
                 Method::Dense
             }),
             other => Err(Error::Input(format!(
-                "method must be \"dense\", \"structured\" or \"auto\", got {other:?}"
+                "method must be \"dense\", \"structured\", \"grid\" or \"auto\", got {other:?}"
             ))),
         }
     }
+}
+
+/// Whether the lag grid beats the dense path for this record (with n >= AUTO_GRID_FROM): a step
+/// input whose default grid has at most n / 2 knots (an evaluation costs ~5 p^3 against
+/// ~(4/3) n^3 + the O build), or with AUTO_GRID_SWITCHES switches or more (the dense O build
+/// grows with them). Measured on DaISy (n = 500, 5 switches, exact lattice p = 500): dense
+/// 5 s, grid 75 s; see AUTO_GRID_FROM for the others.
+fn grid_pays(n: usize, rec: &Record) -> bool {
+    grid::supports(&rec.input).is_ok()
+        && (rec.input.len() >= AUTO_GRID_SWITCHES
+            || grid::GridSpec::default().build(rec).is_ok_and(|g| 2 * g.p() <= n))
 }
 
 /// How the noise-to-scale ratio rho is given.
@@ -148,7 +181,9 @@ pub struct Want {
     pub loo: bool,
 }
 
-/// Q, log det and (if `want_alpha`) alpha1 by the chosen method, white noise.
+/// Q, log det and (if `want_alpha`) alpha1 by the chosen method, white noise. For [`Method::Grid`]
+/// this builds the grid statistics of the record on the default grid (one O(n p^2) pass) and
+/// alpha is None; repeated evaluations should build [`grid::Stats`] once and call [`grid_terms`].
 pub fn terms<T: Real>(
     method: Method,
     k: &StableSpline<T>,
@@ -171,7 +206,34 @@ pub fn terms_with<T: Real>(
     let out = match method {
         Method::Dense => dense::terms(k, rec, noise, ou, want.loo),
         Method::Structured => structured::terms(k, rec, noise, ou, want),
+        Method::Grid => {
+            if ou.is_some() || want.alpha || want.loo {
+                return Err(Error::Input(
+                    "the lag-grid path (method grid) has white noise only and no per-sample alpha or leave-one-out \
+                     residuals; use method dense or structured for them"
+                        .into(),
+                ));
+            }
+            let st = grid::Stats::new(rec, &grid::GridSpec::default().build(rec)?)?;
+            grid::terms(k, &st, noise, false).map(|(t, _)| t)
+        }
     }?;
+    checked(out)
+}
+
+/// Q, log det and (if `want_w`) w = A'(A K2 A' + rho I)^-1 y on the grid statistics.
+pub fn grid_terms<T: Real>(
+    k: &StableSpline<T>,
+    st: &grid::Stats,
+    noise: Noise<T>,
+    want_w: bool,
+) -> Result<(Terms<T>, Option<Vec<f64>>)> {
+    let (t, w) = grid::terms(k, st, noise, want_w)?;
+    Ok((checked(t)?, w))
+}
+
+/// Terms that can enter the profiled cost (Q > 0, both finite), or a numerical error.
+fn checked<T: Real>(out: Terms<T>) -> Result<Terms<T>> {
     if !(out.quad.val() > 0.0 && out.quad.val().is_finite() && out.logdet.val().is_finite()) {
         return Err(Error::Numerical(format!(
             "likelihood terms not finite (Q = {:e}, log det = {:e}); the data or hyperparameters are degenerate",

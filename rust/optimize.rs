@@ -15,8 +15,10 @@
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
+use crate::grid::{self, GridSpec, LagGrid};
+use crate::input::Excitation;
 use crate::kernel::StableSpline;
-use crate::likelihood::{loo_residuals, profiled, terms_with, Method, Noise, Ou, Want};
+use crate::likelihood::{grid_terms, loo_residuals, profiled, terms_with, Method, Noise, Ou, Terms, Want};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
 
@@ -90,6 +92,8 @@ pub struct Options {
     pub r_ou_bounds: (f64, f64),
     /// (lo, hi) for ell; `None`: from the record (ELL_LO_SPACING, ELL_HI_SPAN).
     pub ell_bounds: Option<(f64, f64)>,
+    /// The lag grid of [`Method::Grid`] (default: from the record, see [`GridSpec`]).
+    pub lag_grid: GridSpec,
 }
 
 impl Options {
@@ -105,6 +109,7 @@ impl Options {
             noise: NoiseModel::White,
             r_ou_bounds: R_OU_BOUNDS,
             ell_bounds: None,
+            lag_grid: GridSpec::default(),
         }
     }
 }
@@ -155,7 +160,8 @@ pub struct Fit {
     pub rho: f64,
     /// eq. 7 at the optimum.
     pub neg_log_likelihood: f64,
-    /// c* = (O + tau I)^-1 y (eq. 5), in the record's (sorted) order.
+    /// c* = (O + tau I)^-1 y (eq. 5), in the record's (sorted) order. For [`Method::Grid`]: the
+    /// coefficients of the knot model, one per knot k_1..k_p (see [`Fit::model_support`]).
     pub c: Vec<f64>,
     pub beta_bounds: (f64, f64),
     pub r_bounds: (f64, f64),
@@ -172,6 +178,27 @@ pub struct Fit {
     pub ell: f64,
     /// The best white-noise cost over the orders (`best().cost` when white is chosen).
     pub cost_white: f64,
+    /// The lag-grid estimate, for [`Method::Grid`].
+    pub grid: Option<GridFit>,
+}
+
+/// What the lag-grid path adds to a fit. The model is the paper's continuous-time model with the
+/// structure of a unit step at 0 "sampled" at the knots: E[g(t) | y] = lam sum_j c_j K1(t, k_j)
+/// (c = Fit::c), so every response of `response::Model` applies unchanged.
+#[derive(Clone, Debug)]
+pub struct GridFit {
+    /// The knots used, 0 = k_0 < ... < k_p = L.
+    pub grid: LagGrid,
+    /// Posterior mean of the step response at k_1..k_p (`posterior.s_hat`) and beyond L.
+    pub posterior: grid::Posterior,
+}
+
+impl GridFit {
+    /// Predicted output (without baseline) for a step input at `at`, O((n' + m) p): the
+    /// interpolated step response up to L, its exact posterior mean beyond (grid::predict).
+    pub fn predict(&self, input: &Excitation, at: &[f64]) -> Result<Vec<f64>> {
+        grid::predict(&self.grid, &self.posterior, input, at)
+    }
 }
 
 impl Fit {
@@ -186,25 +213,63 @@ impl Fit {
         let ou = (self.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Rho(self.rho_ou), ell: self.ell });
         loo_residuals(self.method, &k, rec, Noise::Rho(self.rho), ou)
     }
+
+    /// The sample times and input that `response::Model` takes with `c`: the record's, or for
+    /// the grid path the knots k_1..k_p and a unit step at 0.
+    pub fn model_support(&self, rec: &Record) -> Result<(Vec<f64>, Excitation)> {
+        Ok(match &self.grid {
+            Some(g) => (g.grid.knots()[1..].to_vec(), Excitation::step(0.0, 1.0)?),
+            None => (rec.t.clone(), rec.input.clone()),
+        })
+    }
 }
+
+/// The likelihood terms on the grid statistics when given (built once per record), else by
+/// `method` on the record; the grid path has no OU term (see [`fit`]).
+fn eval_terms<T: Real>(
+    method: Method,
+    k: &StableSpline<T>,
+    rec: &Record,
+    st: Option<&grid::Stats>,
+    noise: Noise<T>,
+    ou: Option<Ou<T>>,
+) -> Result<Terms<T>> {
+    match (st, ou) {
+        (Some(st), None) => grid_terms(k, st, noise, false).map(|(t, _)| t),
+        (Some(_), Some(_)) => Err(Error::Input(OU_ON_GRID.into())),
+        (None, ou) => terms_with(method, k, rec, noise, ou, Want::default()),
+    }
+}
+
+/// Why the lag-grid path has no coloured-noise term: its statistics fold the noise in as rho I.
+const OU_ON_GRID: &str = "the coloured (OU) noise term is not available on the lag-grid path (method grid): its \
+     statistics A'A, A'y, y'y assume white noise; use noise white, or method dense for a short record";
 
 /// Profiled cost and gradient in x = (ln beta, ln r) for white noise (N = 2) or
 /// (ln beta, ln r, ln r_ou, ln ell) with the OU term (N = 4); +inf where the matrix is
-/// numerically not positive definite (never NaN).
-fn objective<const N: usize>(method: Method, q: usize, rec: &Record, x: [f64; N], grad: bool) -> (f64, [f64; N]) {
+/// numerically not positive definite (never NaN). `st`: the grid statistics of `rec`
+/// for [`Method::Grid`].
+fn objective<const N: usize>(
+    method: Method,
+    q: usize,
+    rec: &Record,
+    st: Option<&grid::Stats>,
+    x: [f64; N],
+    grad: bool,
+) -> (f64, [f64; N]) {
     let p = x.map(f64::exp);
     let eval = || -> Result<(f64, [f64; N])> {
         if grad {
             let v = |i: usize| Dual::<N>::var(p[i], i, p[i]);
             let k = StableSpline::new(q, v(0))?;
             let ou = (N == 4).then(|| Ou { var: Noise::Relative(v(2)), ell: v(3) });
-            let t = terms_with(method, &k, rec, Noise::Relative(v(1)), ou, Want::default())?;
+            let t = eval_terms(method, &k, rec, st, Noise::Relative(v(1)), ou)?;
             let l = profiled(rec.len(), &t);
             Ok((l.v, l.d))
         } else {
             let k = StableSpline::new(q, p[0])?;
             let ou = (N == 4).then(|| Ou { var: Noise::Relative(p[2]), ell: p[3] });
-            let t = terms_with(method, &k, rec, Noise::Relative(p[1]), ou, Want::default())?;
+            let t = eval_terms(method, &k, rec, st, Noise::Relative(p[1]), ou)?;
             Ok((profiled(rec.len(), &t), [0.0; N]))
         }
     };
@@ -377,7 +442,13 @@ pub const COARSE_SAMPLES: usize = 20_000;
 pub const COARSE_SAMPLES_DENSE: usize = 500;
 
 /// Starting points: the best distinct points of a log grid, per order.
-fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Vec<(usize, [f64; 2])>> {
+fn starts(
+    rec: &Record,
+    st: Option<&grid::Stats>,
+    opts: &Options,
+    lo: [f64; 2],
+    hi: [f64; 2],
+) -> Result<Vec<(usize, [f64; 2])>> {
     let bgrid = grid(lo[0], hi[0], opts.grid.0);
     let rgrid = grid(lo[1], hi[1], opts.grid.1);
     let mut points: Vec<(usize, [f64; 2])> = Vec::new();
@@ -386,7 +457,7 @@ fn starts(rec: &Record, opts: &Options, lo: [f64; 2], hi: [f64; 2]) -> Result<Ve
             points.extend(rgrid.iter().map(|&r| (q, [b, r])));
         }
     }
-    best_points(rec, opts, &points)
+    best_points(rec, st, opts, &points)
 }
 
 /// r_ou of the OU starting grid: noise-to-signal variance ratios from 1e-4 to 1.
@@ -405,12 +476,17 @@ fn starts_ou(rec: &Record, opts: &Options, white: &[OrderFit], lo: [f64; 4], hi:
         }
         points.push((w.q, [w.beta.ln(), w.r.ln(), lo[2], egrid[egrid.len() / 2]]));
     }
-    best_points(rec, opts, &points)
+    best_points(rec, None, opts, &points)
 }
 
 /// The best `opts.starts` finite points of each order.
-fn best_points<const N: usize>(rec: &Record, opts: &Options, points: &[(usize, [f64; N])]) -> Result<Vec<(usize, [f64; N])>> {
-    let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, x, false).0).collect();
+fn best_points<const N: usize>(
+    rec: &Record,
+    st: Option<&grid::Stats>,
+    opts: &Options,
+    points: &[(usize, [f64; N])],
+) -> Result<Vec<(usize, [f64; N])>> {
+    let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, st, x, false).0).collect();
     let mut runs = Vec::new();
     for &q in &opts.orders {
         let mut cand: Vec<(f64, [f64; N])> = points
@@ -435,13 +511,14 @@ fn best_points<const N: usize>(rec: &Record, opts: &Options, points: &[(usize, [
 /// Quasi-Newton from each start, in parallel.
 fn descend<const N: usize>(
     rec: &Record,
+    st: Option<&grid::Stats>,
     opts: &Options,
     runs: &[(usize, [f64; N])],
     lo: [f64; N],
     hi: [f64; N],
 ) -> Vec<(usize, Minimum<N>)> {
     runs.par_iter()
-        .map(|&(q, x0)| (q, minimize(|x, grad| objective(opts.method, q, rec, x, grad), x0, lo, hi, opts.max_iter)))
+        .map(|&(q, x0)| (q, minimize(|x, grad| objective(opts.method, q, rec, st, x, grad), x0, lo, hi, opts.max_iter)))
         .collect()
 }
 
@@ -458,27 +535,39 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     if opts.method == Method::Dense {
         crate::dense::check_size(rec.len(), &rec.input)?;
     }
+    if opts.method == Method::Grid && opts.noise == NoiseModel::Ou {
+        return Err(Error::Input(OU_ON_GRID.into()));
+    }
     let lo = [beta_bounds.0.ln(), r_bounds.0.ln()];
     let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];
+    // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the
+    // grid path needs no subsample stage.
+    let st = match opts.method {
+        Method::Grid => Some(grid::Stats::new(rec, &opts.lag_grid.build(rec)?)?),
+        _ => None,
+    };
+    let st = st.as_ref();
     let coarse_n = match opts.method {
         Method::Structured => COARSE_SAMPLES,
         Method::Dense => COARSE_SAMPLES_DENSE,
+        Method::Grid => usize::MAX,
     };
     let minima = if rec.len() > coarse_n {
         // Long record: search on an evenly spaced subsample, then descend on the full
         // record from each order's coarse optimum (a few full-data evaluations).
         let coarse = rec.subsample(coarse_n);
-        let runs = starts(&coarse, opts, lo, hi)?;
-        let coarse_minima = descend(&coarse, opts, &runs, lo, hi);
+        let runs = starts(&coarse, None, opts, lo, hi)?;
+        let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
         refine(rec, opts, &coarse_minima, lo, hi)
     } else {
-        let runs = starts(rec, opts, lo, hi)?;
-        descend(rec, opts, &runs, lo, hi)
+        let runs = starts(rec, st, opts, lo, hi)?;
+        descend(rec, st, opts, &runs, lo, hi)
     };
     let mut per_order = order_fits(opts, &minima, lo, hi);
     let mut best = best_order(&per_order)?;
     let cost_white = best.cost;
-    if opts.noise != NoiseModel::White {
+    // The grid path has white noise only: "auto" keeps it, "ou" was refused above.
+    if opts.noise != NoiseModel::White && st.is_none() {
         let (lo4, hi4) = ou_box(opts, rec, lo, hi)?;
         let ou = fit_ou(rec, opts, &per_order, lo4, hi4, coarse_n).and_then(|p| best_order(&p).map(|b| (p, b)));
         match ou {
@@ -491,7 +580,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
             _ => {}
         }
     }
-    finish(rec, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)
+    finish(rec, st, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)
 }
 
 /// The OU search, from each order's white optimum, on the same (sub)sample as the white one.
@@ -506,10 +595,10 @@ fn fit_ou(
     let minima = if rec.len() > coarse_n {
         let coarse = rec.subsample(coarse_n);
         let runs = starts_ou(&coarse, opts, white, lo, hi)?;
-        refine(rec, opts, &descend(&coarse, opts, &runs, lo, hi), lo, hi)
+        refine(rec, opts, &descend(&coarse, None, opts, &runs, lo, hi), lo, hi)
     } else {
         let runs = starts_ou(rec, opts, white, lo, hi)?;
-        descend(rec, opts, &runs, lo, hi)
+        descend(rec, None, opts, &runs, lo, hi)
     };
     Ok(order_fits(opts, &minima, lo, hi))
 }
@@ -524,7 +613,7 @@ fn refine<const N: usize>(
 ) -> Vec<(usize, Minimum<N>)> {
     let refined: Vec<(usize, [f64; N])> =
         opts.orders.iter().filter_map(|&q| best_of(coarse_minima, q).map(|m| (q, m.x))).collect();
-    descend(rec, opts, &refined, lo, hi)
+    descend(rec, None, opts, &refined, lo, hi)
 }
 
 /// The best minimum of each order, as an [`OrderFit`] (N = 4: with the OU term).
@@ -575,6 +664,7 @@ fn best_order(per_order: &[OrderFit]) -> Result<OrderFit> {
 /// lam_hat, tau_hat (and tau_ou) and c* at the chosen optimum.
 fn finish(
     rec: &Record,
+    st: Option<&grid::Stats>,
     method: Method,
     best: &OrderFit,
     per_order: Vec<OrderFit>,
@@ -584,6 +674,33 @@ fn finish(
 ) -> Result<Fit> {
     let k = StableSpline::new(best.q, best.beta)?;
     let n = rec.len();
+    if let Some(st) = st {
+        let noise = Noise::Relative(best.r);
+        let (t, _) = grid_terms(&k, st, noise, false)?;
+        let lam = t.quad.val() / n as f64;
+        let rho = grid::rho(&k, st, noise);
+        let post = grid::posterior(&k, st, rho)?;
+        return Ok(Fit {
+            q: best.q,
+            lam,
+            beta: best.beta,
+            tau: rho * lam,
+            rho,
+            neg_log_likelihood: profiled(n, &t),
+            c: post.w.iter().map(|w| w / lam).collect(),
+            beta_bounds,
+            r_bounds,
+            per_order,
+            method,
+            noise: NoiseModel::White,
+            r_ou: 0.0,
+            rho_ou: 0.0,
+            tau_ou: 0.0,
+            ell: 0.0,
+            cost_white,
+            grid: Some(GridFit { grid: st.grid.clone(), posterior: post }),
+        });
+    }
     let ou = (best.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
     let t = terms_with(method, &k, rec, Noise::Relative(best.r), ou, Want { alpha: true, loo: false })?;
     let lam = t.quad.val() / n as f64;
@@ -609,5 +726,6 @@ fn finish(
         tau_ou: rho_ou * lam,
         ell: best.ell,
         cost_white,
+        grid: None,
     })
 }

@@ -60,8 +60,9 @@ def _stub_api(tree: ast.Module):
             members: dict[str, object] = {}
             for m in node.body:
                 if isinstance(m, ast.FunctionDef):
-                    prop = any(isinstance(d, ast.Name) and d.id == "property" for d in m.decorator_list)
-                    members[m.name] = "property" if prop else _params(m.args, drop_first=True)
+                    names = {d.id for d in m.decorator_list if isinstance(d, ast.Name)}
+                    members[m.name] = "property" if "property" in names else _params(
+                        m.args, drop_first="staticmethod" not in names)
             classes[node.name] = members
         elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
             name = node.target.id

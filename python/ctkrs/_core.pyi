@@ -42,7 +42,7 @@ _F64 = NDArray[np.float64]
 #: ``(kind, times, weights)``: kind "step" (steps of height weights[k] at times[k]) or "impulse".
 _InputSpec = tuple[Literal["step", "impulse"], Sequence[float], Sequence[float]]
 #: The likelihood paths (``"auto"`` picks one for the record).
-_Method = Literal["auto", "dense", "structured"]
+_Method = Literal["auto", "dense", "structured", "grid"]
 #: The noise models: white (paper eq. 2), white plus an OU term, or the better by BIC.
 _Noise = Literal["white", "ou", "auto"]
 
@@ -188,7 +188,10 @@ class Fit:
     @property
     def r_bounds(self) -> tuple[float, float]: ...
     @property
-    def method(self) -> Literal["dense", "structured"]: ...
+    def method(self) -> Literal["dense", "structured", "grid"]: ...
+    @property
+    def knots(self) -> _F64 | None:
+        """The lag grid k_0 = 0 < ... < k_p of method "grid" (None on the other paths)."""
     @property
     def noise(self) -> Literal["white", "ou"]: ...
     @property
@@ -217,6 +220,9 @@ class CoreModel:
     response of :class:`ctkrs.KernelModel` is one of its methods."""
 
     def __new__(cls, t: _F64, c: _F64, input: _InputSpec, order: int, lam: float, beta: float) -> CoreModel: ...
+    @staticmethod
+    def on_grid(knots: _F64, c: _F64, order: int, lam: float, beta: float) -> CoreModel:
+        """The model of a lag-grid fit: knots k_0 = 0 < ... < k_p and c of k_1..k_p."""
     @property
     def order(self) -> int: ...
     @property

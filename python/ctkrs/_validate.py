@@ -68,8 +68,8 @@ def bounds(name: str, b: Any) -> tuple[float, float]:
 
 
 def method(m: Any) -> str:
-    if m not in ("auto", "dense", "structured"):
-        raise InputError(f"method must be 'auto', 'dense' or 'structured', got {m!r}")
+    if m not in ("auto", "dense", "structured", "grid"):
+        raise InputError(f"method must be 'auto', 'dense', 'structured' or 'grid', got {m!r}")
     return str(m)
 
 

@@ -78,7 +78,7 @@ def identify(
     *,
     orders: Iterable[int] = (1, 2, 3),
     baseline: Any = "auto",
-    method: Literal["auto", "dense", "structured"] = "auto",
+    method: Literal["auto", "dense", "structured", "grid"] = "auto",
     noise: Literal["auto", "white", "ou"] = "auto",
     progress: bool = False,
     beta_bounds: Sequence[float] | None = None,
@@ -95,7 +95,10 @@ def identify(
     orders : kernel orders q to try; the one with the best marginal likelihood wins.
     baseline : ``"auto"`` (mean of y before the input starts, else y at the
         input time), a number, or None (0).
-    method : ``"dense"`` (faer Cholesky), ``"structured"`` (O(n) sweep) or ``"auto"``.
+    method : ``"dense"`` (faer Cholesky, O(n^3)), ``"structured"`` (O(n) sweep, a single step or
+        impulse), ``"grid"`` (the step response on a lag grid: one O(n p) pass over the record, then
+        O(p^3) per evaluation whatever n; piecewise-constant and sampled inputs, white noise only,
+        docs/method.md section 10) or ``"auto"`` (by measured cost).
     noise : ``"white"`` (paper eq. 2), ``"ou"`` (white plus an exponential, Ornstein-Uhlenbeck,
         term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell)) or ``"auto"``: the OU term is kept
         when it improves the marginal likelihood by more than BIC asks for two extra

@@ -76,7 +76,8 @@ class KernelModel:
     ``input``, the noise model ``noise`` ("white" or "ou") with the OU term's variance
     ``tau_ou`` and correlation time ``ell`` (docs/method.md section 9), and the search
     diagnostics ``at_bound``, ``converged``, ``beta_bounds``, ``per_order``, ``method``.
-    Responses and predictions are of the noise-free posterior.
+    Responses and predictions are of the noise-free posterior. With ``method="grid"`` the
+    model is the step response on the lag grid ``knots`` (docs/method.md section 10).
     """
 
     order: int
@@ -104,14 +105,22 @@ class KernelModel:
     """Variance of the OU noise term (0 for white noise)."""
     ell: float = 0.0
     """Correlation time of the OU noise term, in the units of t (0 for white noise)."""
+    knots: np.ndarray | None = field(default=None, repr=False)
+    """The lag grid k_0 = 0 < ... < k_p of ``method="grid"`` (docs/method.md section 10), None
+    otherwise; ``c`` then has one entry per knot k_1..k_p: g_hat(t) = lam sum_j c_j K1(t, k_j)."""
 
     _core_model: "_core.CoreModel" = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
     """The Rust model every response is computed by: built once, here or by ``_core.fit``."""
 
     def __post_init__(self) -> None:
         if self._core_model is None:
-            core = _core.CoreModel(self.t, self.c, self.input.components(), self.order, self.lam, self.beta)
-            object.__setattr__(self, "_core_model", core)
+            object.__setattr__(self, "_core_model", self._core_for(self.c))
+
+    def _core_for(self, c: np.ndarray) -> "_core.CoreModel":
+        """The Rust model of this model's support with coefficients ``c``."""
+        if self.knots is not None:
+            return _core.CoreModel.on_grid(self.knots, c, self.order, self.lam, self.beta)
+        return _core.CoreModel(self.t, c, self.input.components(), self.order, self.lam, self.beta)
 
     @classmethod
     def _from_fit(
@@ -139,6 +148,7 @@ class KernelModel:
             noise=str(f.noise),
             tau_ou=float(f.tau_ou),
             ell=float(f.ell),
+            knots=None if f.knots is None else _frozen(f.knots),
             _core_model=f.model,
         )
 
@@ -178,15 +188,15 @@ class KernelModel:
         from .inputs import Impulse
 
         c = self.coefficients(coefficients)
-        core = self._core_model if c is self.c else _core.CoreModel(
-            self.t, c, self.input.components(), self.order, self.lam, self.beta
-        )
+        core = self._core_model if c is self.c else self._core_for(c)
         u = self.input
-        kw: dict[str, Any] = (
-            {"impulse": (u.time, u.area)} if isinstance(u, Impulse) else {"steps": list(u.steps())}
-        )
+        if self.knots is not None:  # the lag-grid model: a unit step at 0 "sampled" at the knots
+            t_sup, kw = self.knots[1:], {"steps": [(0.0, 1.0)]}
+        else:
+            t_sup = self.t
+            kw = {"impulse": (u.time, u.area)} if isinstance(u, Impulse) else {"steps": list(u.steps())}
         return rational_model(
-            c, self.t, lam=self.lam, beta=self.beta, order=self.order, pade_order=pade_order,
+            c, t_sup, lam=self.lam, beta=self.beta, order=self.order, pade_order=pade_order,
             exact=lambda w: core.frequency_response(np.asarray(w, dtype=float)), **kw,
         )
 
@@ -217,6 +227,11 @@ class KernelModel:
             return self.c
         if norm != "l1":
             raise InputError(f"norm must be 'l2' or 'l1', got {norm!r}")
+        if self.knots is not None:
+            raise InputError(
+                "least-L1 coefficients (paper section 3.4) are per sample; this model's coefficients are per "
+                "lag-grid knot (method 'grid'): identify with method='dense' for them"
+            )
         c, _rank, _residual, _status = _core.least_l1(
             self.t, self.y, self.input.components(), self.order, self.lam, self.beta, self.tau
         )
@@ -232,7 +247,7 @@ class KernelModel:
     def fitted(self) -> np.ndarray:
         """Fitted output at the identification times (baseline included): the noise-free posterior
         mean O c* (eq. 5), which is y - tau c* for white noise."""
-        if self.noise == "white":
+        if self.noise == "white" and self.knots is None:
             return self.baseline + self.y - self.tau * self.c
         return self.predict(self.t)
 
@@ -247,6 +262,11 @@ class KernelModel:
     def _residuals(self) -> "Residuals":
         from .residuals import analyse
 
+        if self.knots is not None:
+            # Lag grid: Sigma is never formed; the ordinary residuals of the fit (p << n effective
+            # parameters) stand in for both, scaled by the noise std.
+            e = _frozen(self.y + self.baseline - self.fitted)
+            return analyse(self.t, e, e / math.sqrt(self.tau), self.input, self.noise)
         rho_ou = self.tau_ou / self.lam if self.noise == "ou" else 0.0
         r = _core.residuals(
             self.t, self.y, self.input.components(), self.order, self.beta, self.tau / self.lam,
@@ -284,6 +304,7 @@ class KernelModel:
             "at_bound": dict(self.at_bound),
             "per_order": [dict(o) for o in self.per_order],
             "noise": {"model": self.noise, "tau_ou": self.tau_ou, "ell": self.ell},
+            **({"grid": {"knots": self.knots.tolist()}} if self.knots is not None else {}),
             "t": self.t.tolist(),
             "y": self.y.tolist(),
             "c": self.c.tolist(),
@@ -302,9 +323,11 @@ class KernelModel:
             )
         try:
             t, y, c = (_frozen(d[k]) for k in ("t", "y", "c"))
-            if not (t.ndim == y.ndim == c.ndim == 1 and t.size == y.size == c.size and t.size > 0):
-                raise ValueError("t, y and c must be 1-D arrays of one length")
-            if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y)) and np.all(np.isfinite(c))):
+            knots = _frozen(dict(d["grid"])["knots"]) if ver >= 2 and "grid" in d else None
+            support = t.size if knots is None else knots.size - 1
+            if not (t.ndim == y.ndim == c.ndim == 1 and t.size == y.size > 0 and c.size == support):
+                raise ValueError("t and y must be 1-D arrays of one length, c one entry per sample (or per knot)")
+            if not all(np.all(np.isfinite(a)) for a in (t, y, c) + (() if knots is None else (knots,))):
                 raise ValueError("non-finite samples")
             scalars = {k: float(d[k]) for k in ("lam", "beta", "tau", "neg_log_likelihood", "baseline")}
             if not all(math.isfinite(x) for x in scalars.values()):
@@ -334,6 +357,7 @@ class KernelModel:
                 t=t,
                 y=y,
                 c=c,
+                knots=knots,
                 noise=str(noise["model"]),
                 tau_ou=tau_ou if noise["model"] == "ou" else 0.0,
                 ell=ell if noise["model"] == "ou" else 0.0,

@@ -8,7 +8,8 @@ use super::convert::{excitation, vec1, InputSpec};
 use crate::input::Excitation;
 use crate::kernel::StableSpline;
 use crate::likelihood::Method;
-use crate::optimize::{self, NoiseModel};
+use crate::grid::LagGrid;
+use crate::optimize::{self, GridFit, NoiseModel};
 use crate::record::Record;
 use crate::response::Model;
 
@@ -168,6 +169,7 @@ pub struct Fit {
     best: OrderFit,
     t: Vec<f64>,
     y: Vec<f64>,
+    knots: Option<Vec<f64>>,
     model: Py<CoreModel>,
 }
 
@@ -183,6 +185,7 @@ fn method_name(m: Method) -> &'static str {
     match m {
         Method::Dense => "dense",
         Method::Structured => "structured",
+        Method::Grid => "grid",
     }
 }
 
@@ -191,7 +194,9 @@ impl Fit {
         let best = OrderFit::from(fit.best());
         let per_order = fit.per_order.iter().map(OrderFit::from).collect();
         let kernel = StableSpline::new(fit.q, fit.beta).map_err(|e| super::errors::to_pyerr(py, e))?;
-        let model = CoreModel { kernel, lam: fit.lam, t: rec.t.clone(), input: rec.input, c: fit.c };
+        let (t, input) = fit.model_support(&rec).map_err(|e| super::errors::to_pyerr(py, e))?;
+        let knots = fit.grid.as_ref().map(|g| g.grid.knots().to_vec());
+        let model = CoreModel { kernel, lam: fit.lam, t, input, c: fit.c, grid: fit.grid };
         Ok(Self {
             order: fit.q,
             lam: fit.lam,
@@ -210,6 +215,7 @@ impl Fit {
             best,
             t: rec.t,
             y: rec.y,
+            knots,
             model: Py::new(py, model)?,
         })
     }
@@ -229,10 +235,17 @@ impl Fit {
         self.y.clone().into_pyarray(py)
     }
 
-    /// c* = (O + tau I)^-1 y (eq. 5).
+    /// c* = Sigma^-1 y (eq. 5), one per sample; on the lag-grid path one per knot k_1..k_p
+    /// (g_hat(t) = lam sum_j c_j K1(t, k_j)).
     #[getter]
     fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         self.model.get().c.clone().into_pyarray(py)
+    }
+
+    /// The lag grid k_0 = 0 < ... < k_p of method "grid" (None on the other paths).
+    #[getter]
+    fn knots<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.knots.clone().map(|k| k.into_pyarray(py))
     }
 
     /// The identified model.
@@ -263,6 +276,9 @@ pub struct CoreModel {
     t: Vec<f64>,
     input: Excitation,
     c: Vec<f64>,
+    /// The lag grid and its posterior (method "grid"): predictions interpolate the step response
+    /// on it, as the likelihood did; t and input are then the knots and a unit step at 0.
+    grid: Option<GridFit>,
 }
 
 impl CoreModel {
@@ -288,7 +304,29 @@ impl CoreModel {
         run(py, || {
             let input = excitation(input)?;
             let kernel = Model::new(order, lam, beta, &t, &input, &c)?.kernel;
-            Ok(Self { kernel, lam, t, input, c })
+            Ok(Self { kernel, lam, t, input, c, grid: None })
+        })
+    }
+
+    /// The model of a lag-grid fit from its knots k_0 = 0 < ... < k_p and the c of k_1..k_p.
+    #[staticmethod]
+    #[pyo3(signature = (knots, c, order, lam, beta))]
+    fn on_grid(
+        py: Python<'_>,
+        knots: PyReadonlyArray1<'_, f64>,
+        c: PyReadonlyArray1<'_, f64>,
+        order: usize,
+        lam: f64,
+        beta: f64,
+    ) -> PyResult<Self> {
+        let (knots, c) = (vec1(&knots), vec1(&c));
+        run(py, || {
+            let grid = LagGrid::new(knots)?;
+            let t = grid.knots()[1..].to_vec();
+            let input = Excitation::step(0.0, 1.0)?;
+            let kernel = Model::new(order, lam, beta, &t, &input, &c)?.kernel;
+            let posterior = crate::grid::Posterior::from_weights(&kernel, &grid, c.iter().map(|x| x * lam).collect())?;
+            Ok(Self { kernel, lam, t, input, c, grid: Some(GridFit { grid, posterior }) })
         })
     }
 
@@ -316,7 +354,13 @@ impl CoreModel {
         input: InputSpec,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let at = vec1(&at);
-        let out = run(py, || self.view().predict(&excitation(input)?, &at))?;
+        let out = run(py, || {
+            let input = excitation(input)?;
+            match &self.grid {
+                Some(g) => g.predict(&input, &at),
+                None => self.view().predict(&input, &at),
+            }
+        })?;
         Ok(out.into_pyarray(py))
     }
 
