@@ -14,7 +14,8 @@
 //!   log det (A K2 A' + rho I_n) = (n - r) ln rho + log det M   (Sylvester),
 //!   y' (A K2 A' + rho I_n)^-1 y = (y'y - z'z) / rho + z' M^-1 z (push-through identity),
 //!   A' (A K2 A' + rho I_n)^-1 y = R' M^-1 z.
-//! Each evaluation is O(p^3).
+//! Each evaluation is O(p^3). Several inputs (MISO) stack their blocks, A = [A_1 ... A_r],
+//! with the prior blockdiag(scale_i K2_i(beta_i)) ([`Stats::multi`], [`terms_multi`]).
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
@@ -335,6 +336,15 @@ fn sorted_times(at: &[f64]) -> Result<(Vec<usize>, Vec<f64>)> {
     Ok((order, sorted))
 }
 
+/// Rows of A = [A_1 ... A_r] (one column block per input) for ascending times `t`.
+fn fill_blocks(inputs: &[(Switches, &LagGrid)], t: &[f64], mut out: faer::MatMut<'_, f64>) {
+    let mut off = 0;
+    for (sw, g) in inputs {
+        fill_rows(sw, &g.knots, t, out.as_mut().subcols_mut(off, g.p()));
+        off += g.p();
+    }
+}
+
 /// Rows of A for any times (any order), as a dense matrix: for small problems and tests.
 pub fn design(input: &Excitation, grid: &LagGrid, at: &[f64]) -> Result<Mat<f64>> {
     let sw = Switches::new(input)?;
@@ -352,8 +362,8 @@ pub fn design(input: &Excitation, grid: &LagGrid, at: &[f64]) -> Result<Mat<f64>
 /// TASK_BLOCKS row blocks each fold their blocks into one lower triangle, TASKS_PER_ROUND tasks
 /// run in parallel, their sums are added in task order. Fixed split and order: the result does
 /// not depend on the thread count.
-fn gram(sw: &Switches, knots: &[f64], t: &[f64], y: &[f64]) -> Mat<f64> {
-    let (n, p) = (t.len(), knots.len() - 1);
+fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64]) -> Mat<f64> {
+    let (n, p) = (t.len(), inputs.iter().map(|(_, g)| g.p()).sum::<usize>());
     let task_rows = TASK_BLOCKS * BLOCK_ROWS;
     let tasks: Vec<(usize, usize)> =
         (0..n.div_ceil(task_rows)).map(|k| (k * task_rows, ((k + 1) * task_rows).min(n))).collect();
@@ -366,7 +376,7 @@ fn gram(sw: &Switches, knots: &[f64], t: &[f64], y: &[f64]) -> Mat<f64> {
                 for b0 in (i0..i1).step_by(BLOCK_ROWS) {
                     let b1 = (b0 + BLOCK_ROWS).min(i1);
                     let mut rows = Mat::<f64>::zeros(b1 - b0, p + 1);
-                    fill_rows(sw, knots, &t[b0..b1], rows.as_mut().subcols_mut(0, p));
+                    fill_blocks(inputs, &t[b0..b1], rows.as_mut().subcols_mut(0, p));
                     for i in b0..b1 {
                         rows[(i - b0, p)] = y[i];
                     }
@@ -405,7 +415,8 @@ fn gram(sw: &Switches, knots: &[f64], t: &[f64], y: &[f64]) -> Mat<f64> {
 /// (R'z = A'y), |y - P_A y|^2 = y'y - z'z, the kernel-scale Gram, the knots.
 #[derive(Clone, Debug)]
 pub struct Stats {
-    pub grid: LagGrid,
+    /// One lag grid per input (A = [A_1 ... A_r], s = [s_1; ...; s_r]).
+    pub grids: Vec<LagGrid>,
     pub n: usize,
     /// Rank r of A kept (see [`RANK_TOL`]).
     pub rank: usize,
@@ -421,10 +432,26 @@ impl Stats {
     /// The record's statistics on `grid`: one pass over the data, O(n p^2), A never stored;
     /// then an O(p^3) eigendecomposition of A'A.
     pub fn new(rec: &Record, grid: &LagGrid) -> Result<Self> {
-        let sw = Switches::new(&rec.input)?;
-        let (n, p) = (rec.len(), grid.p());
-        let knots = &grid.knots;
-        let g = gram(&sw, knots, &rec.t, &rec.y);
+        Self::multi(&rec.t, &rec.y, std::slice::from_ref(&rec.input), std::slice::from_ref(grid))
+    }
+
+    /// Several step inputs (MISO), y = sum_i A_i s_i + e, each on its own grid; `t` ascending.
+    pub fn multi(t: &[f64], y: &[f64], inputs: &[Excitation], grids: &[LagGrid]) -> Result<Self> {
+        crate::record::check_samples(t, y)?;
+        if inputs.is_empty() || inputs.len() != grids.len() {
+            return Err(Error::Input(format!(
+                "{} inputs but {} lag grids; give one grid per input (at least one)",
+                inputs.len(),
+                grids.len()
+            )));
+        }
+        if let Some(i) = t.windows(2).position(|w| w[1] < w[0]) {
+            return Err(Error::Input(format!("t must be sorted ascending: t[{}] = {} < t[{i}] = {}", i + 1, t[i + 1], t[i])));
+        }
+        let blocks: Vec<(Switches, &LagGrid)> =
+            inputs.iter().zip(grids).map(|(e, g)| Switches::new(e).map(|sw| (sw, g))).collect::<Result<_>>()?;
+        let (n, p) = (t.len(), grids.iter().map(LagGrid::p).sum::<usize>());
+        let g = gram(&blocks, t, y);
         // D A'A D with unit diagonal (D = diag(A'A)^(-1/2); 0 for columns no lag reaches), so
         // the rank cut does not depend on the column scales: A'A = D^-1 V L V' D^-1,
         // R = L^(1/2) V' D^-1, z = L^(-1/2) V' D A'y.
@@ -449,12 +476,22 @@ impl Stats {
             .collect();
         let resid = (g[(p, p)] - z.iter().map(|v| v * v).sum::<f64>()).max(0.0);
         let m = n.min(SCALE_SAMPLES);
-        let ts: Vec<f64> = (0..m).map(|j| rec.t[if m == 1 { 0 } else { j * (n - 1) / (m - 1) }]).collect();
+        let ts: Vec<f64> = (0..m).map(|j| t[if m == 1 { 0 } else { j * (n - 1) / (m - 1) }]).collect();
         let mut rows = Mat::<f64>::zeros(m, p);
-        fill_rows(&sw, knots, &ts, rows.as_mut());
+        fill_blocks(&blocks, &ts, rows.as_mut());
         let mut scale_gram = Mat::<f64>::zeros(p, p);
         matmul(scale_gram.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0 / m as f64, Par::Seq);
-        Ok(Self { grid: grid.clone(), n, rank, r, z, resid, scale_gram })
+        Ok(Self { grids: grids.to_vec(), n, rank, r, z, resid, scale_gram })
+    }
+
+    /// The lag grid of the first (for a single input, the only) input.
+    pub fn grid(&self) -> &LagGrid {
+        &self.grids[0]
+    }
+
+    /// Total number of step-response values, sum of the grids' p.
+    pub fn p(&self) -> usize {
+        self.grids.iter().map(LagGrid::p).sum()
     }
 
     /// R (r x p) with R'R = A'A (to RANK_TOL).
@@ -474,7 +511,7 @@ impl Stats {
 
     /// Kernel scale: the mean diagonal of A K2 A' at the samples of likelihood::kernel_scale.
     fn scale<T: Real>(&self, k2: &[T]) -> T {
-        let p = self.grid.p();
+        let p = self.p();
         let mut s = T::cst(0.0);
         for j in 0..p {
             for l in 0..p {
@@ -536,12 +573,42 @@ fn knot_kernel<T: Real>(k: &StableSpline<T>, knots: &[f64]) -> Vec<T> {
     out
 }
 
-/// rho for this kernel on the grid (the scale of [`Stats`] for relative noise).
-pub fn rho<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>) -> T {
-    match noise {
-        Noise::Rho(r) => r,
-        Noise::Relative(_) => rho_with(&knot_kernel(k, &st.grid.knots), st, noise),
+/// The prior covariance of s = [s_1; ...; s_r] at lam = 1: blockdiag(scale_i K2_i) (row-major,
+/// p x p), one kernel and scale per input of `st`.
+fn prior<T: Real>(ks: &[StableSpline<T>], scales: &[T], st: &Stats) -> Result<Vec<T>> {
+    if ks.len() != st.grids.len() || scales.len() != st.grids.len() {
+        return Err(Error::Input(format!(
+            "{} kernels and {} scales for {} inputs; give one of each per input",
+            ks.len(),
+            scales.len(),
+            st.grids.len()
+        )));
     }
+    if let Some(i) = scales.iter().position(|s| !(s.val() > 0.0 && s.val().is_finite())) {
+        return Err(Error::Input(format!("input scales must be positive and finite, got {:?} for input {i}", scales[i].val())));
+    }
+    let p = st.p();
+    let mut out = vec![T::cst(0.0); p * p];
+    let mut off = 0;
+    for ((k, &sc), g) in ks.iter().zip(scales).zip(&st.grids) {
+        let pi = g.p();
+        let block = knot_kernel(k, &g.knots);
+        for j in 0..pi {
+            for l in 0..pi {
+                out[(off + j) * p + off + l] = block[j * pi + l] * sc;
+            }
+        }
+        off += pi;
+    }
+    Ok(out)
+}
+
+/// rho for this kernel on the grid (the scale of [`Stats`] for relative noise).
+pub fn rho<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>) -> Result<T> {
+    Ok(match noise {
+        Noise::Rho(r) => r,
+        Noise::Relative(_) => rho_with(&prior(std::slice::from_ref(k), &[T::cst(1.0)], st)?, st, noise),
+    })
 }
 
 fn rho_with<T: Real>(k2: &[T], st: &Stats, noise: Noise<T>) -> T {
@@ -554,8 +621,21 @@ fn rho_with<T: Real>(k2: &[T], st: &Stats, noise: Noise<T>) -> T {
 /// Q, log det with tangents, and (if `want_w`) w = A'(A K2 A' + rho I)^-1 y.
 /// `Terms::alpha` is None: the n-vector is never formed.
 pub fn terms<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>, want_w: bool) -> Result<(Terms<T>, Option<Vec<f64>>)> {
-    let (p, rk) = (st.grid.p(), st.rank);
-    let k2 = knot_kernel(k, &st.grid.knots);
+    terms_multi(std::slice::from_ref(k), &[T::cst(1.0)], st, noise, want_w)
+}
+
+/// [`terms`] for several inputs (MISO): prior blockdiag(scale_i K2_i(beta_i)), one kernel and
+/// scale per input (lam profiled out as for one input; fix one scale, e.g. the first, to 1).
+/// Tangents flow from the kernels' beta, the scales and the noise.
+pub fn terms_multi<T: Real>(
+    ks: &[StableSpline<T>],
+    scales: &[T],
+    st: &Stats,
+    noise: Noise<T>,
+    want_w: bool,
+) -> Result<(Terms<T>, Option<Vec<f64>>)> {
+    let (p, rk) = (st.p(), st.rank);
+    let k2 = prior(ks, scales, st)?;
     let rho = rho_with(&k2, st, noise);
     let rv = rho.val();
     if !(rv > 0.0 && rv.is_finite()) {
@@ -639,22 +719,35 @@ pub struct Posterior {
 }
 
 pub fn posterior(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Posterior> {
-    let (_, w) = terms(k, st, Noise::Rho(rho), true)?;
+    Ok(posterior_multi(std::slice::from_ref(k), &[1.0], st, rho)?.remove(0))
+}
+
+/// One [`Posterior`] per input, with the scale folded in (w_i := scale_i w_i, so that
+/// E[g_i(t) | y] = sum_j w_ij K1(t, k_ij) and s_hat_i = K2_i w_i as for one input).
+pub fn posterior_multi(ks: &[StableSpline<f64>], scales: &[f64], st: &Stats, rho: f64) -> Result<Vec<Posterior>> {
+    let (_, w) = terms_multi(ks, scales, st, Noise::Rho(rho), true)?;
     let w = w.ok_or_else(|| Error::Numerical("w was not computed".into()))?;
-    let p = st.grid.p();
-    let k2 = knot_kernel(k, &st.grid.knots);
-    let s_hat = (0..p).map(|j| (0..p).map(|l| k2[j * p + l] * w[l]).sum()).collect();
-    let q = k.q;
-    let (mut tail_c0, mut tail_c) = (0.0, vec![0.0; q]);
-    let (mut g, mut e) = ([0.0; MAX_ORDER], [0.0; MAX_ORDER]);
-    for (&b, wj) in st.grid.knots[1..].iter().zip(&w) {
-        tail_c0 += wj * k.step_split(b, &mut g[..q], &mut e[..q]);
-        for h in 0..q {
-            tail_c[h] += wj * g[h];
+    let mut off = 0;
+    let mut out = Vec::with_capacity(ks.len());
+    for ((k, sc), g) in ks.iter().zip(scales).zip(&st.grids) {
+        let p = g.p();
+        let w: Vec<f64> = w[off..off + p].iter().map(|x| x * sc).collect();
+        off += p;
+        let k2 = knot_kernel(k, &g.knots);
+        let s_hat = (0..p).map(|j| (0..p).map(|l| k2[j * p + l] * w[l]).sum()).collect();
+        let q = k.q;
+        let (mut tail_c0, mut tail_c) = (0.0, vec![0.0; q]);
+        let (mut gg, mut e) = ([0.0; MAX_ORDER], [0.0; MAX_ORDER]);
+        for (&b, wj) in g.knots[1..].iter().zip(&w) {
+            tail_c0 += wj * k.step_split(b, &mut gg[..q], &mut e[..q]);
+            for h in 0..q {
+                tail_c[h] += wj * gg[h];
+            }
         }
+        let tail_rate = k.m.iter().map(|m| k.beta * m).collect();
+        out.push(Posterior { w, s_hat, tail_c0, tail_c, tail_rate });
     }
-    let tail_rate = k.m.iter().map(|m| k.beta * m).collect();
-    Ok(Posterior { w, s_hat, tail_c0, tail_c, tail_rate })
+    Ok(out)
 }
 
 /// Predicted output for any step input at any times, O((n_new + m) p), rows never stored

@@ -462,7 +462,7 @@ fn finish(
         let noise = Noise::Relative(best.r);
         let (t, _) = grid_terms(&k, st, noise, false)?;
         let lam = t.quad.val() / n as f64;
-        let rho = grid::rho(&k, st, noise);
+        let rho = grid::rho(&k, st, noise)?;
         let post = grid::posterior(&k, st, rho)?;
         return Ok(Fit {
             q: best.q,
@@ -476,7 +476,7 @@ fn finish(
             r_bounds,
             per_order,
             method,
-            grid: Some(GridFit { grid: st.grid.clone(), posterior: post }),
+            grid: Some(GridFit { grid: st.grid().clone(), posterior: post }),
         });
     }
     let t = terms(method, &k, rec, Noise::Relative(best.r), true)?;

@@ -800,3 +800,111 @@ fn identify_timings() {
         fit_index(&pg, &y0[t.len() - rec.len()..])
     );
 }
+
+/// Dense reference for several inputs: Sigma1 = sum_i scale_i O_i(beta_i) + rho I (lam = 1):
+/// Q, log det and alpha = Sigma1^-1 y.
+fn dense_multi(ks: &[StableSpline<f64>], scales: &[f64], inputs: &[Excitation], t: &[f64], y: &[f64], rho: f64) -> (f64, f64, Vec<f64>) {
+    use faer::linalg::solvers::Solve;
+    let n = t.len();
+    let mut sigma = faer::Mat::<f64>::zeros(n, n);
+    for ((k, sc), e) in ks.iter().zip(scales).zip(inputs) {
+        let o = ctkrs::okernel::output_kernel(k, e, t);
+        sigma += o * faer::Scale(*sc);
+    }
+    for i in 0..n {
+        sigma[(i, i)] += rho;
+    }
+    let llt = sigma.llt(faer::Side::Lower).unwrap();
+    let logdet: f64 = (0..n).map(|i| 2.0 * llt.L()[(i, i)].ln()).sum();
+    let alpha = llt.solve(faer::Mat::from_fn(n, 1, |i, _| y[i]));
+    let alpha: Vec<f64> = (0..n).map(|i| alpha[(i, 0)]).collect();
+    (y.iter().zip(&alpha).map(|(a, b)| a * b).sum(), logdet, alpha)
+}
+
+/// MISO (issue 14, item 3): two step inputs with their own kernels and scales, on one lattice:
+/// likelihood, tangents (beta_1, beta_2, scale_2, rho), per-input impulse responses and summed
+/// predictions against the dense sum of output kernels.
+#[test]
+fn miso_matches_the_dense_sum_of_kernels() {
+    let mut s = 47u64;
+    let (step, cells) = (0.05, 200);
+    let mut idx: Vec<usize> = (0..220).map(|_| 1 + (lcg(&mut s) * cells as f64) as usize % cells).collect();
+    idx.sort();
+    let t: Vec<f64> = idx.iter().map(|&i| i as f64 * step).collect();
+    let e1 = Excitation::new(Kind::Step, vec![0.0, 2.5, 6.0], vec![1.0, -0.6, 0.8]).unwrap();
+    let d2: Vec<f64> = (0..15).map(|k| (10 + 12 * k) as f64 * step).collect();
+    let du2: Vec<f64> = (0..15).map(|k| if k % 2 == 0 { 1.0 } else { -1.0 }).collect();
+    let e2 = Excitation::new(Kind::Step, d2.clone(), du2.clone()).unwrap();
+    let y0: Vec<f64> = g0_output(&t, &e1.times, &e1.weights)
+        .iter()
+        .zip(g0_output(&t, &d2, &du2))
+        .map(|(a, b)| a + 0.3 * b)
+        .collect();
+    let y: Vec<f64> = y0.iter().map(|v| v + 0.5 * normal(&mut s)).collect();
+    let tmax = t[t.len() - 1];
+    let g1 = uniform_knots(step, (tmax / step).round() as usize);
+    let g2 = uniform_knots(step, ((tmax - d2[0]) / step).round() as usize);
+    let inputs = [e1.clone(), e2.clone()];
+    let st = Stats::multi(&t, &y, &inputs, &[g1.clone(), g2.clone()]).unwrap();
+    assert_eq!(st.p(), g1.p() + g2.p());
+    for q in 1..=2 {
+        for &(b1, b2, sc2, rho) in &[(3.0, 8.0, 0.2, 1e-2), (1.0, 20.0, 3.0, 1e-3)] {
+            let ks = [StableSpline::new(q, b1).unwrap(), StableSpline::new(q, b2).unwrap()];
+            let (g, _) = grid::terms_multi(&ks, &[1.0, sc2], &st, Noise::Rho(rho), false).unwrap();
+            let (dq, dl, alpha) = dense_multi(&ks, &[1.0, sc2], &inputs, &t, &y, rho);
+            assert!(rel(g.quad, dq) < 1e-9 && rel(g.logdet, dl) < 1e-9, "q={q}: Q {} vs {dq}, logdet {} vs {dl}", g.quad, g.logdet);
+            // tangents in (ln beta_1, ln beta_2, ln scale_2, ln rho) against central differences
+            let cost = |x: [f64; 4]| {
+                let ks = [StableSpline::new(q, x[0].exp()).unwrap(), StableSpline::new(q, x[1].exp()).unwrap()];
+                profiled(t.len(), &grid::terms_multi(&ks, &[1.0, x[2].exp()], &st, Noise::Rho(x[3].exp()), false).unwrap().0)
+            };
+            let x = [b1.ln(), b2.ln(), sc2.ln(), rho.ln()];
+            let v = |i: usize| Dual::<4>::var(x[i].exp(), i, x[i].exp());
+            let kd = [StableSpline::new(q, v(0)).unwrap(), StableSpline::new(q, v(1)).unwrap()];
+            let l = profiled(t.len(), &grid::terms_multi(&kd, &[Dual::<4>::var(1.0, 0, 0.0), v(2)], &st, Noise::Rho(v(3)), false).unwrap().0);
+            for i in 0..4 {
+                let h = 1e-4;
+                let (mut xp, mut xm) = (x, x);
+                xp[i] += h;
+                xm[i] -= h;
+                let fd = (cost(xp) - cost(xm)) / (2.0 * h);
+                assert!((l.d[i] - fd).abs() <= 1e-5 * (1.0 + fd.abs()), "q={q} tangent {i}: {} vs {fd}", l.d[i]);
+            }
+            // per-input impulse responses: sum_j w_ij K1(tau, k_ij) against scale_i Cov(g_i(tau), y) alpha
+            let post = grid::posterior_multi(&ks, &[1.0, sc2], &st, rho).unwrap();
+            let unit = Excitation::step(0.0, 1.0).unwrap();
+            let imp = Excitation::impulse(0.0, 1.0).unwrap();
+            let tau: Vec<f64> = (0..40).map(|i| 0.031 * i as f64).collect();
+            for (i, (sc, g)) in [1.0, sc2].iter().zip([&g1, &g2]).enumerate() {
+                let m = Model::new(q, 1.0, ks[i].beta, &g.knots()[1..], &unit, &post[i].w).unwrap();
+                let gi = m.impulse_response(&tau).unwrap();
+                for (ta, gv) in tau.iter().zip(&gi) {
+                    let r: f64 = sc * t.iter().zip(&alpha).map(|(tj, a)| ctkrs::okernel::cross(&ks[i], &imp, *ta, &inputs[i], *tj) * a).sum::<f64>();
+                    assert!((gv - r).abs() <= 1e-9 * (1.0 + r.abs()), "q={q} input {i} g({ta}): {gv} vs {r}");
+                }
+            }
+            // predictions sum the inputs (lags within each horizon)
+            let at: Vec<f64> = (0..30).map(|i| (1 + 6 * i) as f64 * step).collect();
+            let mut pg = vec![0.0; at.len()];
+            for (i, g) in [&g1, &g2].iter().enumerate() {
+                for (a, b) in pg.iter_mut().zip(grid::predict(g, &post[i], &inputs[i], &at).unwrap()) {
+                    *a += b;
+                }
+            }
+            for (ta, pv) in at.iter().zip(&pg) {
+                let r: f64 = [1.0, sc2]
+                    .iter()
+                    .enumerate()
+                    .map(|(i, sc)| sc * t.iter().zip(&alpha).map(|(tj, a)| ctkrs::okernel::cross(&ks[i], &inputs[i], *ta, &inputs[i], *tj) * a).sum::<f64>())
+                    .sum();
+                assert!((pv - r).abs() <= 1e-9 * (1.0 + r.abs()), "q={q} y({ta}): {pv} vs {r}");
+            }
+        }
+    }
+    // refusals: mismatched counts, unsorted times
+    assert!(matches!(grid::terms_multi(&[StableSpline::new(1, 1.0).unwrap()], &[1.0], &st, Noise::Rho(1e-2), false), Err(ctkrs::Error::Input(_))));
+    assert!(matches!(Stats::multi(&t, &y, &inputs, std::slice::from_ref(&g1)), Err(ctkrs::Error::Input(_))));
+    let mut tu = t.clone();
+    tu.swap(3, 40);
+    assert!(matches!(Stats::multi(&tu, &y, &inputs, &[g1.clone(), g2.clone()]), Err(ctkrs::Error::Input(_))));
+}
