@@ -51,7 +51,7 @@ const BLOCK_ROWS: usize = 4096;
 pub const RANK_TOL: f64 = 1e-13;
 /// Row blocks folded serially into one Gram matrix by each parallel task.
 const TASK_BLOCKS: usize = 8;
-/// Tasks run in parallel per round before their factors are merged (bounded memory).
+/// Tasks run in parallel per round before their sums are added (bounded memory).
 const TASKS_PER_ROUND: usize = 8;
 /// Samples in the subsample that defines the kernel scale (as likelihood::kernel_scale).
 const SCALE_SAMPLES: usize = 64;
