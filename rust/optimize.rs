@@ -678,7 +678,7 @@ fn finish(
         let noise = Noise::Relative(best.r);
         let (t, _) = grid_terms(&k, st, noise, false)?;
         let lam = t.quad.val() / n as f64;
-        let rho = grid::rho(&k, st, noise);
+        let rho = grid::rho(&k, st, noise)?;
         let post = grid::posterior(&k, st, rho)?;
         return Ok(Fit {
             q: best.q,
@@ -698,7 +698,7 @@ fn finish(
             tau_ou: 0.0,
             ell: 0.0,
             cost_white,
-            grid: Some(GridFit { grid: st.grid.clone(), posterior: post }),
+            grid: Some(GridFit { grid: st.grid().clone(), posterior: post }),
         });
     }
     let ou = (best.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
