@@ -217,7 +217,11 @@ def test_too_large_multistep_advice_is_consistent():
     t = np.linspace(0.001, 10.0, n)
     u = ctkrs.PiecewiseConstant([0.0, 5.0], [1.0, 2.0])
     try:
-        ctkrs.identify(t, 1 - np.exp(-t), u, orders=(1,), method="auto")
+        with warnings.catch_warnings():
+            # y = 1 - exp(-t) is not this input's response: the residuals are rightly not white
+            warnings.simplefilter("ignore", ctkrs.NoiseWarning)
+            m = ctkrs.identify(t, 1 - np.exp(-t), u, orders=(1,), method="auto")
+        assert m.method == "grid"  # the lag grid takes step trains of any length
     except ctkrs.TooLargeError as e:
         msg = str(e)
         # The advice must not send the user to a method that refuses this input, nor back to "auto".

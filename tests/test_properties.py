@@ -43,6 +43,10 @@ EXAMPLES = int(os.environ.get("CTKRS_PROPERTY_EXAMPLES", "30"))
 SETTINGS = settings(max_examples=EXAMPLES, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 KERNEL_SETTINGS = settings(max_examples=4 * EXAMPLES, deadline=None, database=None)
 
+# Synthetic records: at 1 % a white record fails the whiteness test once in a hundred, and
+# hypothesis finds those; the properties here are not about the noise.
+pytestmark = pytest.mark.filterwarnings("ignore::ctkrs.NoiseWarning")
+
 
 def identify(t, y, u, **kw):
     """identify with the bound/convergence warnings silenced (they are diagnostics, not failures here)."""
@@ -185,7 +189,6 @@ def test_scaling_y_scales_the_gains(seed, n, k, order, method, pre):
     assert b.neg_log_likelihood == pytest.approx(a.neg_log_likelihood + t[t > u.start].size * np.log(k * k), rel=1e-7, abs=1e-6)
 
 
-@pytest.mark.filterwarnings("ignore::ctkrs.NoiseWarning")  # synthetic records, not necessarily white
 @SETTINGS
 @given(
     seed=st.integers(0, 2**31 - 1),
@@ -291,7 +294,6 @@ def test_permuting_tied_samples_is_bit_identical(method):
         assert (b.beta, b.lam) == (a.beta, a.lam)  # ... but not bit-identical
 
 
-@pytest.mark.filterwarnings("ignore::ctkrs.NoiseWarning")  # synthetic records, not necessarily white
 @SETTINGS
 @given(
     seed=st.integers(0, 2**31 - 1),

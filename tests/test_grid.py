@@ -1,0 +1,119 @@
+"""The lag-grid path (method "grid", issue 14) through the Python layer: accuracy against the
+noise-free response and the dense path, persistence, refusals and the responses it feeds."""
+
+import warnings
+
+import control
+import numpy as np
+import pytest
+
+import ctkrs
+from ctkrs import datasets
+
+G0 = datasets.paper_system()
+
+
+def simulate(t, u):
+    """G0's noise-free response to a zero-order-hold input from rest (fine-grid ZOH simulation)."""
+    fine = np.linspace(0.0, t.max(), 40001)
+    _, yf = control.forced_response(G0, T=fine, U=u(fine))
+    return np.interp(t, fine, yf)
+
+
+@pytest.fixture(scope="module")
+def prbs():
+    rng = np.random.default_rng(11)
+    t = np.sort(rng.uniform(0.0, 10.0, 5000))
+    switch = np.arange(0.0, 10.0, 0.05)
+    levels = rng.choice([0.0, 1.0], switch.size)
+    levels[0], levels[1] = 0.0, 1.0
+    u = ctkrs.PiecewiseConstant(switch[1:], levels[1:], initial=0.0)
+    y0 = simulate(t, u)
+    y = y0 + 0.02 * np.abs(y0).max() * rng.standard_normal(t.size)
+    return t, y, y0, u
+
+
+@pytest.fixture(scope="module")
+def prbs_model(prbs):
+    t, y, _, u = prbs
+    return ctkrs.identify(t, y, u)
+
+
+def test_auto_takes_the_grid_and_recovers_g0(prbs, prbs_model):
+    t, _, y0, _ = prbs
+    m = prbs_model
+    assert m.method == "grid" and m.knots is not None and m.knots[0] == 0.0
+    assert m.c.size == m.knots.size - 1
+    assert ctkrs.fit_index(m.predict(t), y0) >= 99.0
+    # 5000 samples: within 2 % (the 1 % of issue 14 is at 10^5 samples, benches/bench_grid.py)
+    assert m.dc_gain == pytest.approx(float(control.dcgain(G0)), rel=0.02)
+    # predictions for a fresh input (a staircase) against the simulation
+    stairs = ctkrs.PiecewiseConstant([1.0, 3.0, 6.0], [1.0, -0.5, 0.7])
+    tt = np.linspace(0.0, 10.0, 400)
+    assert ctkrs.fit_index(m.predict(tt, stairs) - m.baseline, simulate(tt, stairs)) >= 98.0
+
+
+def test_grid_matches_dense_on_the_multistep_scenario():
+    rng = np.random.default_rng(3)
+    t = np.sort(rng.uniform(0.0, 10.0, 600))
+    u = ctkrs.PiecewiseConstant([0.5, 3.0, 5.5, 8.0], [1.25, -0.5, 0.75, 0.0])
+    y0 = simulate(t, u)
+    y = y0 + 0.02 * np.abs(y0).max() * rng.standard_normal(t.size)
+    grid = ctkrs.identify(t, y, u, method="grid")
+    dense = ctkrs.identify(t, y, u, method="dense", noise="white")
+    fits = [ctkrs.fit_index(m.predict(t), y0) for m in (grid, dense)]
+    assert abs(fits[0] - fits[1]) <= 0.3, fits
+    assert grid.dc_gain == pytest.approx(dense.dc_gain, rel=0.005)
+    # the two likelihoods are of the same model (the grid interpolates S): within a few nats
+    assert abs(grid.neg_log_likelihood - dense.neg_log_likelihood) <= 4.0
+
+
+def test_saved_grid_model_predicts_the_same(prbs, prbs_model, tmp_path):
+    t, *_ = prbs
+    prbs_model.save(tmp_path / "g.json")
+    back = ctkrs.load(tmp_path / "g.json")
+    np.testing.assert_array_equal(back.knots, prbs_model.knots)
+    # the saved c re-derive the step-response posterior: round-off only
+    pred = prbs_model.predict(t)
+    np.testing.assert_allclose(back.predict(t), pred, rtol=0, atol=1e-9 * np.abs(pred).max())
+    assert back.dc_gain == prbs_model.dc_gain
+    assert back.to_dict() == prbs_model.to_dict()
+
+
+def test_rational_model_of_a_grid_fit(prbs_model):
+    rm = prbs_model.rational_model()
+    assert np.all(np.linalg.eigvals(rm.ss.A).real < 0)
+    assert rm.hinf_error < 0.02
+
+
+def test_residuals_of_a_grid_fit_are_white_on_white_noise(prbs_model):
+    w = prbs_model.residuals().whiteness
+    assert w.tested and w.white, w.describe()
+
+
+def test_grid_refusals(prbs, prbs_model):
+    t, y, _, u = prbs
+    with pytest.raises(ctkrs.InputError, match="lag-grid path"):
+        ctkrs.identify(t, y, u, method="grid", noise="ou")
+    with pytest.raises(ctkrs.InputError, match="per lag-grid knot"):
+        prbs_model.coefficients("l1")
+    with pytest.raises(ctkrs.InputError, match="needs a step or piecewise-constant input"):
+        ctkrs.identify(t, y, ctkrs.Impulse(0.0, 1.0), method="grid")
+
+
+def test_sampled_input_on_the_grid():
+    """A logged input with its own timestamps (every 0.01 s, random levels) on 3000 random output times."""
+    rng = np.random.default_rng(5)
+    t_u = np.arange(0.0, 10.0001, 0.01)
+    u_log = np.repeat(rng.normal(size=t_u.size // 10 + 1), 10)[: t_u.size]
+    u_log[0] = 0.0
+    u = ctkrs.Sampled(t_u, u_log)
+    t = np.sort(rng.uniform(0.0, 10.0, 3000))
+    y0 = simulate(t, u)
+    y = y0 + 0.02 * np.abs(y0).max() * rng.standard_normal(t.size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = ctkrs.identify(t, y, u)
+    assert m.method == "grid"
+    assert ctkrs.fit_index(m.predict(t), y0) >= 98.5
+    assert m.dc_gain == pytest.approx(float(control.dcgain(G0)), rel=0.02)
