@@ -215,24 +215,6 @@ impl GridSpec {
         .then_some(step)
     }
 
-    /// The spec of a twice finer grid than the one [`build`](Self::build) gives for `rec`: half
-    /// its first spacing, twice the uniform intervals, half the growth rate. None when that grid
-    /// is exact (the record's lattice), where refining cannot change the likelihood.
-    pub fn refined(&self, rec: &Record) -> Result<Option<GridSpec>> {
-        let horizon = self.horizon.unwrap_or_else(|| rec.span());
-        if self.h0.is_none() && Self::lattice(rec, horizon).is_some() {
-            return Ok(None);
-        }
-        let built = self.build(rec)?;
-        Ok(Some(GridSpec {
-            h0: Some(0.5 * (built.knots[1] - built.knots[0])),
-            finest: self.finest,
-            uniform: 2 * self.uniform,
-            ratio: 1.0 + 0.5 * (self.ratio - 1.0),
-            horizon: Some(horizon),
-        }))
-    }
-
     pub fn build(&self, rec: &Record) -> Result<LagGrid> {
         let horizon = self.horizon.unwrap_or_else(|| rec.span());
         if self.h0.is_none() {

@@ -542,10 +542,11 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];
     // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the
     // grid path needs no subsample stage.
-    let mut st = match opts.method {
+    let st = match opts.method {
         Method::Grid => Some(grid::Stats::new(rec, &opts.lag_grid.build(rec)?)?),
         _ => None,
     };
+    let st = st.as_ref();
     let coarse_n = match opts.method {
         Method::Structured => COARSE_SAMPLES,
         Method::Dense => COARSE_SAMPLES_DENSE,
@@ -559,14 +560,9 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
         refine(rec, opts, &coarse_minima, lo, hi)
     } else {
-        let runs = starts(rec, st.as_ref(), opts, lo, hi)?;
-        let minima = descend(rec, st.as_ref(), opts, &runs, lo, hi);
-        match st.as_mut() {
-            Some(s) => refine_grid(rec, s, opts, minima, lo, hi)?,
-            None => minima,
-        }
+        let runs = starts(rec, st, opts, lo, hi)?;
+        descend(rec, st, opts, &runs, lo, hi)
     };
-    let st = st.as_ref();
     let mut per_order = order_fits(opts, &minima, lo, hi);
     let mut best = best_order(&per_order)?;
     let cost_white = best.cost;
@@ -585,66 +581,6 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         }
     }
     finish(rec, st, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)
-}
-
-/// Largest change of the profiled cost (eq. 7 units, -2 log ML) at the optimum when the lag grid
-/// is refined that is accepted as converged: 0.2, i.e. 0.1 nats.
-pub const GRID_REFINE_TOL: f64 = 0.2;
-/// Most refinements of the default lag grid.
-pub const GRID_REFINE_MAX: usize = 3;
-
-/// Samples of the subsample on which a grid refinement is first tried.
-const GRID_REFINE_PROBE: usize = 20_000;
-
-/// Refine the lag grid until the likelihood stops moving (docs/method.md section 10): evaluate
-/// the cost at each order's optimum on a twice finer grid ([`GridSpec::refined`]); if it moves
-/// by more than [`GRID_REFINE_TOL`], descend again there from those optima, up to
-/// [`GRID_REFINE_MAX`] times. On records above GRID_REFINE_PROBE samples the change is first
-/// measured on an evenly spaced subsample of that size and scaled by n / n_sub (the cost is a
-/// sum over samples), so that a grid that is fine enough costs no extra full pass. An exact grid
-/// (the record's lattice), or a finer one above grid::MAX_KNOTS, is not refined. Why: the
-/// interpolation error of a geometric tail can exceed the noise on slow, nearly noise-free
-/// records (measured on DaISy off its lattice: 254 nats, DC gain 5.47 against 22.4 dense).
-fn refine_grid(
-    rec: &Record,
-    st: &mut grid::Stats,
-    opts: &Options,
-    mut minima: Vec<(usize, Minimum<2>)>,
-    lo: [f64; 2],
-    hi: [f64; 2],
-) -> Result<Vec<(usize, Minimum<2>)>> {
-    let mut spec = opts.lag_grid.clone();
-    let probe = (rec.len() > GRID_REFINE_PROBE).then(|| rec.subsample(GRID_REFINE_PROBE));
-    for _ in 0..GRID_REFINE_MAX {
-        let Some(finer) = spec.refined(rec)? else { break };
-        let (Ok(coarse_grid), Ok(fine_grid)) = (spec.build(rec), finer.build(rec)) else { break };
-        let best: Vec<(usize, [f64; 2], f64)> =
-            opts.orders.iter().filter_map(|&q| best_of(&minima, q).map(|m| (q, m.x, m.f))).collect();
-        let cost = |r: &Record, s: &grid::Stats, q: usize, x: [f64; 2]| objective(opts.method, q, r, Some(s), x, false).0;
-        let moved = match &probe {
-            Some(sub) => {
-                let (a, b) = (grid::Stats::new(sub, &coarse_grid)?, grid::Stats::new(sub, &fine_grid)?);
-                let scale = rec.len() as f64 / sub.len() as f64;
-                best.iter().any(|&(q, x, _)| !((cost(sub, &b, q, x) - cost(sub, &a, q, x)).abs() * scale <= GRID_REFINE_TOL))
-            }
-            None => {
-                let next = grid::Stats::new(rec, &fine_grid)?;
-                let moved = best.iter().any(|&(q, x, f)| !((cost(rec, &next, q, x) - f).abs() <= GRID_REFINE_TOL));
-                *st = next;
-                moved
-            }
-        };
-        if !moved {
-            break;
-        }
-        if probe.is_some() {
-            *st = grid::Stats::new(rec, &fine_grid)?;
-        }
-        spec = finer;
-        let runs: Vec<(usize, [f64; 2])> = best.iter().map(|&(q, x, _)| (q, x)).collect();
-        minima = descend(rec, Some(&*st), opts, &runs, lo, hi);
-    }
-    Ok(minima)
 }
 
 /// The OU search, from each order's white optimum, on the same (sub)sample as the white one.

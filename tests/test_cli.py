@@ -173,8 +173,11 @@ def test_input_from_column():
     assert got == ctkrs.PiecewiseConstant([1.0, 3.0], [2.0, -1.0], initial=0.0)
     with pytest.raises(ctkrs.InputError, match="constant"):
         cli.input_from_column([0, 1, 2], [1, 1, 1])
-    with pytest.raises(ctkrs.InputError, match="noisy"):
-        cli.input_from_column(np.arange(500.0), np.random.default_rng(0).standard_normal(500))
+    # no cap on the level changes (issue 14): a logged signal changing at every sample is a ZOH input
+    noisy = np.random.default_rng(0).standard_normal(500)
+    got = cli.input_from_column(np.arange(500.0), noisy)
+    assert isinstance(got, ctkrs.PiecewiseConstant) and len(got.steps()) == 499
+    np.testing.assert_array_equal(got(np.arange(500.0)), noisy)
 
 
 def test_progress_on_a_terminal(tmp_path, tclab_csv):
@@ -236,7 +239,6 @@ def _bad_files(tmp: str) -> dict[str, str]:
         "two_rows": w("two.csv", "t,y\n0,1\n1,2\n"),
         "constant_y": w("const.csv", "t,y\n" + "".join(f"{i},1\n" for i in range(6))),
         "constant_u": w("constu.csv", "t,y,u\n" + "".join(f"{i},{i},1\n" for i in range(6))),
-        "noisy_u": w("noisyu.csv", "t,y,u\n" + "".join(f"{i},{i},{np.sin(i * 1.3):.6f}\n" for i in range(400))),
     }
 
 
@@ -259,7 +261,6 @@ ERROR_CASES = {
     "zero amplitude": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "0"],
     "constant output": ["identify", "{constant_y}", "--time", "t", "--output", "y", "--step-time", "0.5", "--amplitude", "1"],
     "constant input column": ["identify", "{constant_u}", "--time", "t", "--output", "y", "--input", "u"],
-    "noisy input column": ["identify", "{noisy_u}", "--time", "t", "--output", "y", "--input", "u"],
     "structured multi-step": ["identify", "{ok}", "--time", "t", "--output", "y", "--input", "u", "--initial", "-1",
                               "--method", "structured"],
     "amplitude missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0"],
@@ -445,3 +446,27 @@ def test_record_fit_impulse_and_defective():
     assert plotting.record_fit(m, double) == pytest.approx(ctkrs.fit_index(0.5 * g0[live][-m.t.size:], m.y), abs=1e-9)
     assert plotting.record_fit(m, control.tf([1.0], [1.0, 2.0, 1.0])) == pytest.approx(
         plotting.record_fit(m, double), abs=1e-9)  # a TransferFunction is converted
+
+
+def test_logged_input_changing_at_every_sample(tmp_path, capsys):
+    """No cap on the level changes (issue 14): a 500-sample log whose input changes at every sample
+    (a first-order lag driven by it from rest, 1 % noise) is identified on the lag grid (3 s; the
+    dense path took 178 s)."""
+    rng = np.random.default_rng(2)
+    n, dt = 500, 0.01
+    u = rng.standard_normal(n)
+    u[0] = 0.0
+    y = np.zeros(n)
+    a = np.exp(-dt / 0.2)
+    for i in range(1, n):  # exact ZOH discretisation of 1 / (0.2 s + 1)
+        y[i] = a * y[i - 1] + (1 - a) * u[i - 1]
+    y += 0.01 * rng.standard_normal(n)
+    path = tmp_path / "log.csv"
+    path.write_text("t,y,u\n" + "".join(f"{i * dt:.4f},{y[i]:.6f},{u[i]:.6f}\n" for i in range(n)))
+    code, out, err = run(["identify", str(path), "--time", "t", "--output", "y", "--input", "u",
+                          "--json", str(tmp_path / "m.json")], capsys)
+    assert code == 0, err
+    assert f"read as {n - 1} level changes" in out
+    m = ctkrs.load(tmp_path / "m.json")
+    assert m.method == "grid"
+    assert m.dc_gain == pytest.approx(1.0, rel=0.03)  # measured 1.0105

@@ -117,3 +117,14 @@ def test_sampled_input_on_the_grid():
     assert m.method == "grid"
     assert ctkrs.fit_index(m.predict(t), y0) >= 98.5
     assert m.dc_gain == pytest.approx(float(control.dcgain(G0)), rel=0.02)
+
+
+def test_memory_is_checked_before_work(prbs, monkeypatch):
+    from ctkrs import _validate
+
+    t, y, _, u = prbs
+    monkeypatch.setattr(_validate, "available_memory", lambda: 10**6)  # 1 MB left
+    with pytest.raises(ctkrs.TooLargeError, match=r"need about .* GiB, but .* GiB are available"):
+        ctkrs.identify(t, y, u)
+    monkeypatch.setattr(_validate, "available_memory", lambda: None)  # unknown: no refusal
+    assert ctkrs.identify(t[:400], y[:400], u, orders=(1,)).n_samples > 0

@@ -79,6 +79,37 @@ def noise(m: Any) -> str:
     return str(m)
 
 
+#: Bytes held per sample and per input level change while identifying (the arrays in Python,
+#: their copies in Rust, the sorted record and the lag-grid row blocks): the Rust fit of
+#: n = 10^6 samples with m = 10^5 changes peaked at 278 MB (253 bytes per point, tests/grid.rs
+#: identify_timings); 300 leaves room for the Python copies.
+BYTES_PER_POINT = 300
+
+
+def available_memory() -> int | None:
+    """Bytes of physical memory available now (Linux /proc/meminfo), None where unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_memory(n: int, m: int) -> None:
+    """TooLargeError before any work when n samples and m level changes will not fit in memory."""
+    from .errors import TooLargeError
+
+    need, have = BYTES_PER_POINT * (n + m), available_memory()
+    if have is not None and need > have:
+        raise TooLargeError(
+            f"{n} samples and {m} input level changes need about {need / 2**30:.1f} GiB, but {have / 2**30:.1f} GiB "
+            "are available: decimate the record or split it"
+        )
+
+
 def positive(name: str, x: Any) -> float:
     try:
         v = float(x)

@@ -119,6 +119,7 @@ def identify(
     u = v.as_input(input)
     if isinstance(u, Sampled):
         u.check_covers(t)
+    v.check_memory(t.size, len(u.components()[1]))
     qs = v.orders(orders)
     meth = v.method(method)
     noise_model = v.noise(noise)

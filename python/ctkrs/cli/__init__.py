@@ -33,14 +33,14 @@ import numpy as np
 
 from ..analysis import ACCURATE_HINF
 from ..errors import CtkrsError, InputError
-from .csvlog import MAX_SWITCHES, input_from_column, read_csv
+from .csvlog import input_from_column, read_csv
 from .options import add_record_arguments, input_maker, parse_orders
 
 if TYPE_CHECKING:
     from ..analysis import RationalCheck
     from ..model import KernelModel
 
-__all__ = ["main", "report", "input_from_column", "input_maker", "add_record_arguments", "parse_orders", "read_csv", "MAX_SWITCHES"]
+__all__ = ["main", "report", "input_from_column", "input_maker", "add_record_arguments", "parse_orders", "read_csv"]
 
 #: Multi-step inputs are identified on the dense O(n^3) path; above this many
 #: samples the CLI says that it may take minutes.

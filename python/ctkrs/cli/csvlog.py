@@ -12,14 +12,8 @@ import numpy as np
 from ..errors import InputError
 from ..inputs import Input, PiecewiseConstant, Step
 
-__all__ = ["read_csv", "input_from_column", "MAX_SWITCHES"]
+__all__ = ["read_csv", "input_from_column"]
 
-#: Most level changes accepted from a logged input column. Every output-kernel
-#: entry (eq. 6) sums over the switching times (O(m) per entry, rust/okernel.rs),
-#: so a noisy measured signal (a change at every sample) makes the dense path
-#: O(n^3) per evaluation and identification take hours; such a column needs
-#: cleaning (quantising) first.
-MAX_SWITCHES = 200
 
 
 def _sniff(sample: str) -> type[csv.Dialect] | str:
@@ -89,6 +83,8 @@ def input_from_column(t: Any, u: Any, initial: float | None = None, *, name: str
     One change gives a :class:`ctkrs.Step` of the level difference, several a
     :class:`ctkrs.PiecewiseConstant` (``initial`` = the level before the first
     switch). Only level changes matter: the output baseline absorbs the level.
+    Any number of changes: the lag-grid path (method "grid") costs one O((n + m) p)
+    pass over the record; memory is checked by :func:`ctkrs.identify`.
     """
     t = np.asarray(t, dtype=float).ravel()
     u = np.asarray(u, dtype=float).ravel()
@@ -112,11 +108,6 @@ def input_from_column(t: Any, u: Any, initial: float | None = None, *, name: str
     # several rows at one time stamp: the last value logged at that time holds
     last = np.flatnonzero(np.append(np.diff(times) > 0, True))
     times, values = times[last], values[last]
-    if times.size > MAX_SWITCHES:
-        raise InputError(
-            f"the {name} column changes level {times.size} times (more than {MAX_SWITCHES}): it looks like a measured, "
-            "noisy signal rather than a piecewise-constant command; quantise it or give --step-time/--amplitude"
-        )
     if times.size == 1:
         return Step(float(times[0]), float(values[0] - init))
     return PiecewiseConstant(times, values, initial=init)
