@@ -5,7 +5,7 @@ use faer::{Mat, Side};
 
 use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
-use crate::likelihood::{Noise, Ou, Terms};
+use crate::noise::{Noise, Ou, Terms};
 use crate::okernel::output_kernel_with;
 use crate::record::Record;
 use crate::scalar::Real;

@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernel::{StableSpline, MAX_ORDER};
-use crate::likelihood::{Noise, Terms};
+use crate::noise::{Noise, Terms};
 use crate::record::Record;
 use crate::scalar::{KahanSum, Real};
 
@@ -53,7 +53,7 @@ pub const RANK_TOL: f64 = 1e-13;
 const TASK_BLOCKS: usize = 8;
 /// Tasks run in parallel per round before their sums are added (bounded memory).
 const TASKS_PER_ROUND: usize = 8;
-/// Samples in the subsample that defines the kernel scale (as likelihood::kernel_scale).
+/// Samples in the subsample that defines the kernel scale (as noise::kernel_scale).
 const SCALE_SAMPLES: usize = 64;
 
 /// Knots 0 = k_0 < k_1 < ... < k_p = L of the step response.
@@ -424,7 +424,7 @@ pub struct Stats {
     z: Vec<f64>,
     resid: f64,
     /// (1/m) sum a_i a_i' over the (at most) 64 evenly spaced samples of
-    /// likelihood::kernel_scale, so that <S, K2> is the mean diagonal of A K2 A' there.
+    /// noise::kernel_scale, so that <S, K2> is the mean diagonal of A K2 A' there.
     scale_gram: Mat<f64>,
 }
 
@@ -509,7 +509,7 @@ impl Stats {
         self.resid
     }
 
-    /// Kernel scale: the mean diagonal of A K2 A' at the samples of likelihood::kernel_scale.
+    /// Kernel scale: the mean diagonal of A K2 A' at the samples of noise::kernel_scale.
     fn scale<T: Real>(&self, k2: &[T]) -> T {
         let p = self.p();
         let mut s = T::cst(0.0);

@@ -15,7 +15,7 @@
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernel::StableSpline;
-use crate::likelihood::{Noise, Ou, Terms, Want};
+use crate::noise::{Noise, Ou, Terms, Want};
 use crate::record::Record;
 use crate::scalar::{KahanSum, LogSum, Real};
 
