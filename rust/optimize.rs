@@ -674,40 +674,25 @@ fn finish(
 ) -> Result<Fit> {
     let k = StableSpline::new(best.q, best.beta)?;
     let n = rec.len();
-    if let Some(st) = st {
-        let noise = Noise::Relative(best.r);
-        let (t, _) = grid_terms(&k, st, noise, false)?;
-        let lam = t.quad.val() / n as f64;
-        let rho = grid::rho(&k, st, noise)?;
-        let post = grid::posterior(&k, st, rho)?;
-        return Ok(Fit {
-            q: best.q,
-            lam,
-            beta: best.beta,
-            tau: rho * lam,
-            rho,
-            neg_log_likelihood: profiled(n, &t),
-            c: post.w.iter().map(|w| w / lam).collect(),
-            beta_bounds,
-            r_bounds,
-            per_order,
-            method,
-            noise: NoiseModel::White,
-            r_ou: 0.0,
-            rho_ou: 0.0,
-            tau_ou: 0.0,
-            ell: 0.0,
-            cost_white,
-            grid: Some(GridFit { grid: st.grid().clone(), posterior: post }),
-        });
-    }
-    let ou = (best.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
-    let t = terms_with(method, &k, rec, Noise::Relative(best.r), ou, Want { alpha: true, loo: false })?;
+    let (t, rho, rho_ou, w, grid) = match st {
+        Some(st) => {
+            // The grid path: white noise only, coefficients per knot (GridFit).
+            let noise = Noise::Relative(best.r);
+            let (t, _) = grid_terms(&k, st, noise, false)?;
+            let rho = grid::rho(&k, st, noise)?;
+            let post = grid::posterior(&k, st, rho)?;
+            let w = post.w.clone();
+            (t, rho, 0.0, w, Some(GridFit { grid: st.grid().clone(), posterior: post }))
+        }
+        None => {
+            let ou = (best.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
+            let mut t = terms_with(method, &k, rec, Noise::Relative(best.r), ou, Want { alpha: true, loo: false })?;
+            let alpha = t.alpha.take().ok_or_else(|| Error::Numerical("alpha was not computed".into()))?;
+            let rho_ou = if ou.is_some() { Noise::Relative(best.r_ou).rho(&k, rec) } else { 0.0 };
+            (t, Noise::Relative(best.r).rho(&k, rec), rho_ou, alpha, None)
+        }
+    };
     let lam = t.quad.val() / n as f64;
-    let rho = Noise::Relative(best.r).rho(&k, rec);
-    let rho_ou = Noise::Relative(best.r_ou).rho(&k, rec);
-    let alpha = t.alpha.as_ref().ok_or_else(|| Error::Numerical("alpha was not computed".into()))?;
-    let c: Vec<f64> = alpha.iter().map(|a| a / lam).collect();
     Ok(Fit {
         q: best.q,
         lam,
@@ -715,7 +700,7 @@ fn finish(
         tau: rho * lam,
         rho,
         neg_log_likelihood: profiled(n, &t),
-        c,
+        c: w.iter().map(|a| a / lam).collect(),
         beta_bounds,
         r_bounds,
         per_order,
@@ -726,6 +711,6 @@ fn finish(
         tau_ou: rho_ou * lam,
         ell: best.ell,
         cost_white,
-        grid: None,
+        grid,
     })
 }

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from .errors import InputError
-from .inputs import Components, Impulse, Input, PiecewiseConstant, Sampled, Step
+from .inputs import Components, Impulse, Input, PiecewiseConstant, Sampled, Step, _finite
 
 
 def array1(name: str, x: Any, *, allow_empty: bool = False) -> np.ndarray:
@@ -108,6 +109,11 @@ def check_memory(n: int, m: int) -> None:
             f"{n} samples and {m} input level changes need about {need / 2**30:.1f} GiB, but {have / 2**30:.1f} GiB "
             "are available: decimate the record or split it"
         )
+
+
+def finite(name: str, value: Any) -> float:
+    """A finite real number, or InputError naming ``name`` (the inputs' own check)."""
+    return _finite(name, value)
 
 
 def positive(name: str, x: Any) -> float:

@@ -62,13 +62,7 @@ def _baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> floa
         ts, first = np.unique(t[order], return_index=True)
         ys = np.array([math.fsum(g) / g.size for g in np.split(y[order], first[1:])])
         return float(np.interp(start, ts, ys))
-    try:
-        b = float(baseline)
-    except (TypeError, ValueError):
-        raise InputError(f"baseline must be 'auto', a number or None, got {baseline!r}") from None
-    if not np.isfinite(b):
-        raise InputError(f"baseline must be finite, got {b}")
-    return b
+    return v.finite("baseline ('auto', a number or None)", baseline)
 
 
 def identify(
