@@ -271,10 +271,10 @@ ERROR_CASES = {
                               "--initial", "0"],
     "bad plot suffix": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
                         "--plot", "{tmp}/m.xyz"],
-    "plot folder missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
-                            "--plot", "{tmp}/no/m.png"],
-    "json folder missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
-                            "--json", "{tmp}/no/m.json"],
+    "plot folder under a file": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                                 "--plot", "{ok}/no/m.png"],
+    "json folder under a file": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                                 "--json", "{ok}/no/m.json"],
     "json is a folder": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
                          "--json", "{tmp}"],
     "bad orders": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
@@ -470,3 +470,13 @@ def test_logged_input_changing_at_every_sample(tmp_path, capsys):
     m = ctkrs.load(tmp_path / "m.json")
     assert m.method == "grid"
     assert m.dc_gain == pytest.approx(1.0, rel=0.03)  # measured 1.0105
+
+
+def test_missing_output_folders_are_created(tmp_path, tclab_csv, capsys):
+    """--json and --plot into folders that do not exist yet create them (issue 17 H)."""
+    js, png = tmp_path / "a" / "b" / "m.json", tmp_path / "c" / "m.png"
+    code, out, err = run(["identify", tclab_csv, "--time", "time", "--output", "T1", "--step-time", "0",
+                          "--amplitude", "100", "--noise", "white", "--json", str(js), "--plot", str(png)], capsys)
+    assert code == 0, err
+    assert ctkrs.load(js).noise == "white"
+    assert png.read_bytes()[:4] == b"\x89PNG"

@@ -42,8 +42,7 @@ if TYPE_CHECKING:
 
 __all__ = ["main", "report", "input_from_column", "input_maker", "add_record_arguments", "parse_orders", "read_csv"]
 
-#: Multi-step inputs are identified on the dense O(n^3) path; above this many
-#: samples the CLI says that it may take minutes.
+#: Above this many samples the dense O(n^3) path may take minutes; the CLI says so.
 _SLOW_DENSE = 1500
 
 
@@ -133,11 +132,14 @@ def _check_plot_path(path: str) -> None:
 
 
 def _check_out_path(flag: str, path: str) -> None:
+    """Before any work: ``path`` can be written (a missing folder is created, as ``--out`` does)."""
     if os.path.isdir(path):
         raise InputError(f"{flag} {path} is a directory; give a file name")
     folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise InputError(f"{flag} {path}: the folder {folder} does not exist")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{flag} {path}: cannot create the folder {folder} ({e.strerror})") from None
     if not os.access(folder, os.W_OK):
         raise InputError(f"{flag} {path}: the folder {folder} is not writable")
 
@@ -189,9 +191,10 @@ def _identify(args: argparse.Namespace) -> int:
     if isinstance(u, PiecewiseConstant):
         n_live = int(np.sum(t > u.start))
         print(f"{args.file}: input {args.input!r} read as {len(u.steps())} level changes (zero-order hold)", flush=True)
-        if n_live > _SLOW_DENSE and args.method != "structured":
-            print(f"  note: multi-step inputs use the dense O(n^3) path; {n_live} samples may take minutes", flush=True)
-    model = identify(t, y, u, orders=orders, method=args.method, progress=_progress())
+        if n_live > _SLOW_DENSE and args.method == "dense":
+            print(f"  note: the dense O(n^3) path with {n_live} samples may take minutes; --method grid does not",
+                  flush=True)
+    model = identify(t, y, u, orders=orders, method=args.method, noise=args.noise, progress=_progress())
     chk = rational_check(model, build=not args.no_rational)
     src = f" (from column {args.input!r})" if args.input else ""
     kind = (f"step of {u.amplitude:g} at t = {u.time:g}{src}" if isinstance(u, Step)

@@ -36,7 +36,10 @@ def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = F
     parser.add_argument("--step-time", type=float, metavar="X", help=f"time of the input step{each}")
     parser.add_argument("--amplitude", type=float, metavar="A", help=f"size of the input step{each}")
     parser.add_argument("--orders", default="1,2,3", metavar="Q,...", help="kernel orders to try (default 1,2,3)")
-    parser.add_argument("--method", default="auto", choices=("auto", "dense", "structured"), help="likelihood path")
+    parser.add_argument("--method", default="auto", choices=("auto", "dense", "structured", "grid"),
+                        help="likelihood path (default auto: by measured cost)")
+    parser.add_argument("--noise", default="auto", choices=("auto", "white", "ou"),
+                        help="noise model: white, white plus an exponentially correlated (OU) term, or auto (by BIC)")
 
 
 def input_maker(args: argparse.Namespace) -> Any:
