@@ -107,6 +107,7 @@ def batch_main(args: argparse.Namespace) -> int:
     files = _logs(folder, out)
     orders = parse_orders(getattr(args, "orders", None))
     method = getattr(args, "method", "auto")
+    noise = getattr(args, "noise", "auto")
     make_input = input_maker(args)
     columns = [args.time, args.output] + ([args.input] if getattr(args, "input", None) else [])
     try:
@@ -127,7 +128,7 @@ def batch_main(args: argparse.Namespace) -> int:
                 continue
             where.append(k)
         models = _identify_many(
-            records, client, "return", _isatty(sys.stderr), None, 2, {"orders": orders, "method": method}
+            records, client, "return", _isatty(sys.stderr), None, 2, {"orders": orders, "method": method, "noise": noise}
         )
     finally:
         if client is not None:
