@@ -16,7 +16,7 @@ pub const DENSE_MAX_SAMPLES: usize = 20_000;
 pub fn check_size(n: usize, input: &crate::input::Excitation) -> Result<()> {
     if n > DENSE_MAX_SAMPLES {
         let advice = if input.len() == 1 {
-            "use method=\"structured\" or method=\"auto\"".to_string()
+            "use method \"structured\" or \"auto\"".to_string()
         } else if input.kind == crate::input::Kind::Step {
             format!(
                 "this input has {} switches: use method \"grid\" (step and piecewise-constant inputs, cost independent of n)",

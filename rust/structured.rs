@@ -27,8 +27,8 @@ pub fn supports(input: &Excitation) -> Result<(f64, f64)> {
     match input.single() {
         Some(one) => Ok(one),
         None => Err(Error::Input(format!(
-            "method=\"structured\" supports a single step or impulse; this input has {} switches: use method=\"dense\" \
-             (or \"auto\")",
+            "method \"structured\" supports a single step or impulse; this input has {} switches: use method \"grid\" \
+             or \"dense\" (or \"auto\")",
             input.len()
         ))),
     }

@@ -44,7 +44,7 @@ def test_dense_refuses_large_n():
 
     n = _core.DENSE_MAX_SAMPLES + 1
     t = np.linspace(0.001, 1, n)
-    with pytest.raises(ctkrs.TooLargeError, match='method="structured"'):
+    with pytest.raises(ctkrs.TooLargeError, match='method "structured"'):
         ctkrs.identify(t, np.sin(t), method="dense")
 
 

@@ -203,10 +203,10 @@ def test_too_large_for_dense_names_structured():
     t = np.linspace(0.001, 10.0, n)
     y = 1 - np.exp(-t)
     start = time.perf_counter()
-    with pytest.raises(ctkrs.TooLargeError, match=r'method="structured"') as err:
+    with pytest.raises(ctkrs.TooLargeError, match=r'method "structured"') as err:
         ctkrs.identify(t, y, method="dense")
     assert str(n) in str(err.value)
-    with pytest.raises(ctkrs.TooLargeError, match=r'method="structured"'):
+    with pytest.raises(ctkrs.TooLargeError, match=r'method "structured"'):
         ctkrs.neg_log_likelihood(t, y, ctkrs.Step(), order=1, lam=1.0, beta=1.0, tau=0.1, method="dense")
     assert time.perf_counter() - start < 5.0  # refused up front, before any O(n^2) allocation
     assert isinstance(err.value, ValueError)  # TooLargeError is an InputError
@@ -228,7 +228,7 @@ def test_too_large_multistep_advice_is_consistent():
         with pytest.raises(ctkrs.InputError) as refused:
             ctkrs.identify(t, 1 - np.exp(-t), u, orders=(1,), method="structured")
         assert not isinstance(refused.value, ctkrs.TooLargeError)
-        assert 'method="structured"' not in msg and 'method="auto"' not in msg, msg
+        assert 'method "structured"' not in msg and '"auto"' not in msg, msg
 
 
 # ------------------------------------------------------------------ non-convergence
