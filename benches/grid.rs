@@ -13,16 +13,13 @@ use ctkrs::likelihood::{grid_terms, profiled, Noise};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
 
+#[path = "xorshift.rs"]
+mod xorshift;
+
 /// n random non-uniform samples over [0, 100] of a first-order response to m alternating
 /// level changes at random times.
 fn record(n: usize, m: usize) -> Record {
-    let mut state = 0x9E3779B97F4A7C15u64;
-    let mut uniform = || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut uniform = xorshift::uniform();
     let mut t: Vec<f64> = (0..n).map(|_| 100.0 * uniform()).collect();
     t.sort_by(f64::total_cmp);
     let mut d: Vec<f64> = (0..m).map(|k| if k == 0 { 0.0 } else { 100.0 * uniform() }).collect();

@@ -14,15 +14,12 @@ use ctkrs::okernel::{output_kernel, output_kernel_pairwise};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
 
+#[path = "xorshift.rs"]
+mod xorshift;
+
 /// Random non-uniform record of a first-order step response, span 10.
 fn record(n: usize) -> Record {
-    let mut state = 0x9E3779B97F4A7C15u64;
-    let mut uniform = || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut uniform = xorshift::uniform();
     let t: Vec<f64> = (0..n).map(|_| 10.0 * uniform()).collect();
     let y: Vec<f64> = t.iter().map(|&t| 1.0 - (-t / 2.0f64).exp() + 0.01 * (uniform() - 0.5)).collect();
     Record::new(&t, &y, Excitation::step(0.0, 1.0).unwrap()).unwrap()

@@ -6,7 +6,7 @@ coloured-noise record and on the two bundled real records. Prints markdown table
 g0: the paper's G0 (ctkrs.datasets.paper_system), a step of 1.25 at t = 0.5 s, n samples
     uniformly random on [0, 10] s (paper_scenario(uniform=False, seed=0)), plus white noise
     smoothed by a moving average ten samples wide, scaled to a standard deviation of 2 % of the
-    peak output (the recipe of benches/noise_g0_data.py). DC gain against the true 40; FIT
+    peak output. DC gain against the true 40; FIT
     (eq. 27) of model.predict(t) against the noise-free output on the samples after the step.
 real: the bundled TCLab step (dropout removed) and DaISy heating (identified on t <= 1000 s,
     validated on t > 1000 s from the whole input, as examples/daisy_heating.py). TV is the total
