@@ -50,8 +50,20 @@ fn cross_kernel<'py>(
     Ok(m.into_pyarray(py))
 }
 
-fn record(t: Vec<f64>, y: Vec<f64>, input: InputSpec) -> Result<Record> {
-    Record::new(&t, &y, excitation(input)?)
+/// Run `f` without the GIL on the validated record of (t, y, input) and its resolved `method`.
+fn on_record<T: Send>(
+    py: Python<'_>,
+    (t, y): (PyReadonlyArray1<'_, f64>, PyReadonlyArray1<'_, f64>),
+    input: InputSpec,
+    method: &str,
+    f: impl FnOnce(&Record, Method) -> Result<T> + Send,
+) -> PyResult<T> {
+    let (t, y) = (vec1(&t), vec1(&y));
+    run(py, || {
+        let rec = Record::new(&t, &y, excitation(input)?)?;
+        let method = Method::parse(method, rec.len(), &rec)?;
+        f(&rec, method)
+    })
 }
 
 /// Negative log marginal likelihood, eq. 7 (not profiled).
@@ -69,12 +81,7 @@ fn neg_log_likelihood(
     tau: f64,
     method: String,
 ) -> PyResult<f64> {
-    let (t, y) = (vec1(&t), vec1(&y));
-    run(py, || {
-        let rec = record(t, y, input)?;
-        let method = Method::parse(&method, rec.len(), &rec)?;
-        likelihood::neg_log_likelihood(method, order, lam, beta, tau, &rec)
-    })
+    on_record(py, (t, y), input, &method, |rec, method| likelihood::neg_log_likelihood(method, order, lam, beta, tau, rec))
 }
 
 /// Profiled cost l_p(beta, r) and its gradient in (ln beta, ln r), r = rho / scale(O1) (likelihood::kernel_scale).
@@ -91,12 +98,9 @@ fn profiled_cost(
     r: f64,
     method: String,
 ) -> PyResult<(f64, (f64, f64))> {
-    let (t, y) = (vec1(&t), vec1(&y));
-    run(py, || {
-        let rec = record(t, y, input)?;
-        let method = Method::parse(&method, rec.len(), &rec)?;
+    on_record(py, (t, y), input, &method, |rec, method| {
         let k = StableSpline::new(order, Dual::<2>::var(beta, 0, beta))?;
-        let terms = likelihood::terms(method, &k, &rec, Noise::Relative(Dual::<2>::var(r, 1, r)), false)?;
+        let terms = likelihood::terms(method, &k, rec, Noise::Relative(Dual::<2>::var(r, 1, r)), false)?;
         let l = profiled(rec.len(), &terms);
         Ok((l.val(), (l.d[0], l.d[1])))
     })
@@ -118,10 +122,8 @@ fn fit(
     r_bounds: Option<(f64, f64)>,
     max_iter: Option<usize>,
 ) -> PyResult<Fit> {
-    let (t, y) = (vec1(&t), vec1(&y));
-    let (rec, fit) = run(py, || {
-        let rec = record(t, y, input)?;
-        let mut opts = Options::new(orders, Method::parse(&method, rec.len(), &rec)?);
+    let (rec, fit) = on_record(py, (t, y), input, &method, |rec, method| {
+        let mut opts = Options::new(orders, method);
         opts.noise = NoiseModel::parse(noise)?;
         opts.beta_bounds = beta_bounds;
         if let Some(r) = r_bounds {
@@ -130,8 +132,7 @@ fn fit(
         if let Some(m) = max_iter {
             opts.max_iter = m;
         }
-        let fit = optimize::fit(&rec, &opts)?;
-        Ok((rec, fit))
+        Ok((rec.clone(), optimize::fit(rec, &opts)?))
     })?;
     Fit::new(py, rec, fit)
 }
@@ -176,13 +177,10 @@ fn residuals(
     rho_ou: f64,
     ell: f64,
 ) -> PyResult<ResidualSeries> {
-    let (t, y) = (vec1(&t), vec1(&y));
-    let r = run(py, || {
-        let rec = record(t, y, input)?;
-        let method = Method::parse(&method, rec.len(), &rec)?;
+    let r = on_record(py, (t, y), input, &method, |rec, method| {
         let k = StableSpline::new(order, beta)?;
         let ou = (rho_ou > 0.0).then_some(Ou { var: Noise::Rho(rho_ou), ell });
-        likelihood::residuals(method, &k, &rec, Noise::Rho(rho), ou)
+        likelihood::residuals(method, &k, rec, Noise::Rho(rho), ou)
     })?;
     Ok(ResidualSeries::from(r))
 }
