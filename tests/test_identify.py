@@ -289,3 +289,20 @@ def test_multistep_paper_scenario():
     assert ctkrs.fit_index(m.predict(t, input=v), _staircase_response(t, vt, vd)) >= 97.0
     # the superposed eq. 19: one Pade block per switch (measured 0.2 %)
     assert m.rational_model().hinf_error <= 1e-2
+
+
+def test_version_1_model_files_still_load(paper_uniform, tmp_path):
+    """Format 2 added the noise model; a file written before it (version 1, no "noise") loads as
+    white noise and gives the same responses."""
+    t, y, _ = paper_uniform
+    m = ctkrs.identify(t[::4], y[::4], STEP, orders=(2,), noise="white")
+    d = m.to_dict()
+    assert d["version"] == 2 and d["noise"]["model"] == "white"
+    d["version"] = 1
+    del d["noise"]
+    path = tmp_path / "v1.json"
+    path.write_text(json.dumps(d))
+    old = ctkrs.load(path)
+    assert old.noise == "white" and old.tau_ou == 0.0
+    assert old.dc_gain == m.dc_gain
+    np.testing.assert_array_equal(old.predict(t), m.predict(t))
