@@ -480,3 +480,21 @@ def test_missing_output_folders_are_created(tmp_path, tclab_csv, capsys):
     assert code == 0, err
     assert ctkrs.load(js).noise == "white"
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_orders_messages_name_the_range(capsys):
+    """--orders 9 and 0,9 say the allowed range (issue 17 H), not a tuple or only '>= 1'."""
+    from ctkrs._core import MAX_ORDER
+
+    for bad in ("9", "0,9", "1,x"):
+        with pytest.raises(ctkrs.InputError, match=rf"integers from 1 to {MAX_ORDER}, got '{bad}'"):
+            cli.parse_orders(bad)
+    assert cli.parse_orders("3,1") == (3, 1)
+
+
+def test_help_texts(capsys):
+    for argv in (["--help"], ["batch", "--help"]):
+        with pytest.raises(SystemExit):
+            cli.main(argv)
+    out = " ".join(capsys.readouterr().out.split())  # argparse wraps the lines
+    assert "logged inputs" in out and "one JSON model per log" in out

@@ -306,3 +306,12 @@ def test_version_1_model_files_still_load(paper_uniform, tmp_path):
     assert old.noise == "white" and old.tau_ou == 0.0
     assert old.dc_gain == m.dc_gain
     np.testing.assert_array_equal(old.predict(t), m.predict(t))
+
+
+def test_datetime_times_are_refused_with_the_fix():
+    """Issue 17 A: datetime64 times gave nonsense; now an InputError that says how to convert."""
+    t = np.datetime64("2026-01-01T00:00:00") + (np.linspace(0, 10, 50) * 1e3).astype("timedelta64[ms]")
+    with pytest.raises(ctkrs.InputError, match=r"holds datetimes: pass seconds, e.g. \(t - t\[0\]\)"):
+        ctkrs.identify(t, np.linspace(0, 1, 50), STEP)
+    with pytest.raises(ctkrs.InputError, match="holds time deltas"):
+        ctkrs.identify(t - t[0], np.linspace(0, 1, 50), STEP)

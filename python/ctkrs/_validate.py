@@ -15,6 +15,12 @@ def array1(name: str, x: Any, *, allow_empty: bool = False) -> np.ndarray:
     """A finite, 1-D float64 array (contiguous copy)."""
     if np.ma.isMaskedArray(x):
         raise InputError(f"{name} is a masked array: drop the masked samples first (e.g. use .compressed() on t and y)")
+    kind = getattr(getattr(x, "dtype", None), "kind", None)
+    if kind in ("m", "M"):  # before the float conversion, which would give nanoseconds since 1970
+        raise InputError(
+            f"{name} holds {'datetimes' if kind == 'M' else 'time deltas'}: pass seconds, e.g. "
+            f"({name} - {name}[0]) / np.timedelta64(1, 's')"
+        )
     try:
         raw = np.asarray(x)
         if np.iscomplexobj(raw):

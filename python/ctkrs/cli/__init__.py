@@ -214,7 +214,8 @@ def _identify(args: argparse.Namespace) -> int:
 def _parser() -> _Parser:
     from .._core import __version__
 
-    parser = _Parser(prog="ctkrs", description="Continuous-time identification of step tests with stable-spline kernels.")
+    parser = _Parser(prog="ctkrs", description="Continuous-time identification of linear systems from step tests and logged inputs "
+                     "(stable-spline kernels, any sampling).")
     parser.add_argument("--version", action="version", version=f"ctkrs {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{demo,identify,batch}")
     demo = sub.add_parser("demo", help="identify the bundled TCLab heater step test",
@@ -237,7 +238,10 @@ def _parser() -> _Parser:
     ident.add_argument("--input-unit", default="", metavar="U", help="input unit for the plot labels")
     from .batch import add_batch_arguments
 
-    add_batch_arguments(sub.add_parser("batch", help="identify a folder of CSV logs (locally or on a Dask cluster)"))
+    add_batch_arguments(sub.add_parser(
+        "batch", help="identify a folder of CSV logs (locally or on a Dask cluster)",
+        description="Identify every CSV log of a folder with the same columns and input, locally or on a Dask "
+                    "cluster (--scheduler); writes one JSON model per log and summary.csv to --out."))
     return parser
 
 

@@ -16,12 +16,15 @@ def parse_orders(text: Any) -> tuple[int, ...]:
     """``--orders Q,...`` as a tuple (None: the default 1, 2, 3)."""
     if text is None:
         return (1, 2, 3)
+    from .._core import MAX_ORDER
+
+    what = f"--orders must be a comma-separated list of integers from 1 to {MAX_ORDER}, got {str(text)!r}"
     try:
         qs = tuple(int(q) for q in str(text).split(",") if q.strip())
     except ValueError:
-        raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}") from None
-    if not qs or min(qs) < 1:
-        raise InputError(f"--orders must be a comma-separated list of integers >= 1, got {text!r}")
+        raise InputError(what) from None
+    if not qs or min(qs) < 1 or max(qs) > MAX_ORDER:
+        raise InputError(what)
     return qs
 
 
