@@ -315,3 +315,15 @@ def test_datetime_times_are_refused_with_the_fix():
         ctkrs.identify(t, np.linspace(0, 1, 50), STEP)
     with pytest.raises(ctkrs.InputError, match="holds time deltas"):
         ctkrs.identify(t - t[0], np.linspace(0, 1, 50), STEP)
+
+
+def test_summary_of_a_noise_free_static_gain():
+    """Issue 17 B: y = 1.5 * step is a valid model whose FIT is undefined (y constant after the
+    step); summary() says so instead of raising."""
+    t = np.linspace(-1.0, 10.0, 300)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = ctkrs.identify(t, np.where(t > STEP.time, 1.5, 0.0), STEP, noise="white")
+    text = m.summary()
+    assert "FIT on the record = n/a (y is constant" in text
+    assert m.dc_gain == pytest.approx(1.5 / STEP.amplitude, rel=1e-3)

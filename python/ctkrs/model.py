@@ -384,15 +384,22 @@ class KernelModel:
 
         return model_figure(self, t, y, units=units)
 
+    def _fit_text(self) -> str:
+        """FIT for display: a summary never fails, an undefined FIT says why (issue 17 B)."""
+        try:
+            return f"{self.fit_percent:.2f} %"
+        except InputError as e:
+            return f"n/a ({e})"
+
     def summary(self) -> str:
-        """A short human-readable description."""
+        """A short human-readable description (never raises)."""
         lines = [
             f"KernelModel: stable-spline order q = {self.order}, {self.n_samples} samples ({self.method} path)",
             f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}, tau = {self.tau:.6g} (noise std {math.sqrt(self.tau):.4g})",
             *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}"]
               if self.noise == "ou" else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
-            f"  FIT on the record = {self.fit_percent:.2f} %, DC gain = {self.dc_gain:.6g}",
+            f"  FIT on the record = {self._fit_text()}, DC gain = {self.dc_gain:.6g}",
         ]
         from .diagnostics import search_notes
 
