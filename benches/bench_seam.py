@@ -11,22 +11,13 @@ from __future__ import annotations
 
 import argparse
 import inspect
-import time
 import warnings
 
 import numpy as np
+from bench_ratio import best_time as best  # benches/ is on the path when run as a script
 
 import ctkrs
 from ctkrs import datasets
-
-
-def best(f, reps):
-    out = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        f()
-        out.append(time.perf_counter() - t0)
-    return min(out)
 
 
 def main() -> None:
