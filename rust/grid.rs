@@ -642,18 +642,7 @@ pub fn terms_multi<T: Real>(
         return Err(Error::Numerical(format!("noise ratio rho = {rv:e} is not positive and finite")));
     }
     let kv = Mat::from_fn(p, p, |i, j| k2[i * p + j].val());
-    // M = rho I + R K2 R'
-    let mut rkm = Mat::<f64>::zeros(rk, p);
-    matmul(rkm.as_mut(), Accum::Replace, st.r.as_ref(), kv.as_ref(), 1.0, Par::Seq);
-    let mut m = Mat::<f64>::zeros(rk, rk);
-    matmul(m.as_mut(), Accum::Replace, rkm.as_ref(), st.r.transpose(), 1.0, Par::Seq);
-    for i in 0..rk {
-        m[(i, i)] += rv;
-    }
-    // the factorisation reads the lower triangle only
-    let mut buf = MemBuffer::new(cholesky_in_place_scratch::<f64>(rk, Par::Seq, Default::default()));
-    cholesky_in_place(m.as_mut(), Default::default(), Par::Seq, MemStack::new(&mut buf), Default::default())
-        .map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
+    let m = m_factor(st, &kv, rv)?;
     let l = m.as_ref();
     let free = st.n as f64 - rk as f64;
     let mut logdet = free * rv.ln();
@@ -702,6 +691,40 @@ pub fn terms_multi<T: Real>(
         dl[t] = tr + drho * tr_minv + free * drho / rv;
     }
     Ok((Terms { quad: T::with_tangents(quad, &dq), logdet: T::with_tangents(logdet, &dl), alpha: None, loo: None, innovations: None }, want_w.then_some(u)))
+}
+
+/// L with L L' = M = rho I + R K2 R' (K2 at lam = 1 in `kv`): the factor every evaluation
+/// solves with; it reads the lower triangle only.
+fn m_factor(st: &Stats, kv: &Mat<f64>, rv: f64) -> Result<Mat<f64>> {
+    let (p, rk) = (st.p(), st.rank);
+    let mut rkm = Mat::<f64>::zeros(rk, p);
+    matmul(rkm.as_mut(), Accum::Replace, st.r.as_ref(), kv.as_ref(), 1.0, Par::Seq);
+    let mut m = Mat::<f64>::zeros(rk, rk);
+    matmul(m.as_mut(), Accum::Replace, rkm.as_ref(), st.r.transpose(), 1.0, Par::Seq);
+    for i in 0..rk {
+        m[(i, i)] += rv;
+    }
+    let mut buf = MemBuffer::new(cholesky_in_place_scratch::<f64>(rk, Par::Seq, Default::default()));
+    cholesky_in_place(m.as_mut(), Default::default(), Par::Seq, MemStack::new(&mut buf), Default::default())
+        .map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
+    Ok(m)
+}
+
+/// X = L^-1 R (rk x p), so that A' Sigma1^-1 A = X'X at lam = 1 (Sigma1 = A K2 A' + rho I,
+/// A = Q R): what the posterior covariances on the grid need (rust/bands.rs).
+pub fn covariance_factor(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Mat<f64>> {
+    let kv = knot_kernel_mat(k, st.grid());
+    let m = m_factor(st, &kv, rho)?;
+    let mut x = st.r.clone();
+    solve_lower_triangular_in_place(m.as_ref(), x.as_mut(), Par::Seq);
+    Ok(x)
+}
+
+/// K2 at the knots k_1..k_p as a matrix (lam = 1).
+pub fn knot_kernel_mat(k: &StableSpline<f64>, grid: &LagGrid) -> Mat<f64> {
+    let p = grid.p();
+    let k2 = knot_kernel(k, &grid.knots);
+    Mat::from_fn(p, p, |i, j| k2[i * p + j])
 }
 
 /// The posterior at fixed (beta, rho): w = A' Sigma1^-1 y and the posterior mean of s, s_hat = K2 w

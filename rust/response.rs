@@ -177,22 +177,29 @@ impl<'a> Model<'a> {
     /// G(s) as the sum over samples and input components of closed-form
     /// Laplace transforms of k(., a) (impulse) or K1(., a) (step).
     fn laplace(&self, s: C64) -> C64 {
-        let k = &self.kernel;
         let mut acc = C64::new(0.0, 0.0);
-        for (tj, cj) in self.t.iter().zip(self.c) {
-            for (d, w) in self.input.times.iter().zip(&self.input.weights) {
-                let a = tj - d;
-                if crate::okernel::active(self.input.kind, a) {
-                    let l = match self.input.kind {
-                        Kind::Step => laplace_k1(k, s, a),
-                        Kind::Impulse => laplace_k(k, s, a),
-                    };
-                    acc += l * (cj * w);
-                }
-            }
+        for (&tj, cj) in self.t.iter().zip(self.c) {
+            acc += laplace_data(&self.kernel, self.input, tj, s) * *cj;
         }
         acc * self.lam
     }
+}
+
+/// int_0^inf exp(-s tau) Cov1(g(tau), y(t)) dtau for the output y(t) driven by `input`: the
+/// Laplace transform of one sample's kernel section (lam = 1).
+pub fn laplace_data(k: &StableSpline<f64>, input: &Excitation, t: f64, s: C64) -> C64 {
+    let mut acc = C64::new(0.0, 0.0);
+    for (d, w) in input.times.iter().zip(&input.weights) {
+        let a = t - d;
+        if crate::okernel::active(input.kind, a) {
+            let l = match input.kind {
+                Kind::Step => laplace_k1(k, s, a),
+                Kind::Impulse => laplace_k(k, s, a),
+            };
+            acc += l * *w;
+        }
+    }
+    acc
 }
 
 /// f_k(z) = int_0^1 u^(k-1) exp(-z u) du for complex z (Re z >= 0), k = 1, 2.

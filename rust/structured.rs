@@ -70,6 +70,48 @@ fn generators<T: Real>(k: &StableSpline<T>, kind: Kind, a: f64, e: T, row: &mut 
 /// by the transported sweep, with generators computed on the fly: O(n p^2) time, O(1) extra
 /// memory for the value (O(n p) when alpha or the residuals are wanted).
 pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want: Want) -> Result<Terms<T>> {
+    Ok(run(k, rec, noise, ou, want, false)?.0)
+}
+
+/// The factors Sigma1 = L D L' of the sweep (y is not used): d_i and the right generators w_i
+/// of L's columns, with what transports them. The posterior covariances (rust/bands.rs) solve
+/// against them in O(n p) per right-hand side.
+pub struct Factors {
+    pub d: Vec<f64>,
+    /// n x p, row-major.
+    pub w: Vec<f64>,
+    pub p: usize,
+    kappa: Vec<u32>,
+    beta: f64,
+    /// 1 / ell of the coloured-noise state (the last one), if any.
+    inv_ell: Option<f64>,
+}
+
+impl Factors {
+    /// Transport factors of the p states from sample i - 1 to i into `out[..p]`.
+    #[inline]
+    pub fn transport(&self, t: &[f64], i: usize, out: &mut [f64]) {
+        let dt = t[i] - t[i - 1];
+        let phi = transport::<f64, 10>((-self.beta * dt).exp(), &self.kappa);
+        out[..self.kappa.len()].copy_from_slice(&phi[..self.kappa.len()]);
+        if let Some(inv_ell) = self.inv_ell {
+            out[self.p - 1] = (-inv_ell * dt).exp();
+        }
+    }
+}
+
+pub fn factors(k: &StableSpline<f64>, rec: &Record, noise: Noise<f64>, ou: Option<Ou<f64>>) -> Result<Factors> {
+    run(k, rec, noise, ou, Want::default(), true)?.1.ok_or_else(|| Error::Numerical("the sweep kept no factors".into()))
+}
+
+fn run<T: Real>(
+    k: &StableSpline<T>,
+    rec: &Record,
+    noise: Noise<T>,
+    ou: Option<Ou<T>>,
+    want: Want,
+    keep: bool,
+) -> Result<(Terms<T>, Option<Factors>)> {
     let (d0, w) = supports(&rec.input)?;
     let kind = rec.input.kind;
     let w2 = w * w;
@@ -77,16 +119,27 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
     let rho = noise.rho(k, rec);
     let ou = ou.map(|o| o.resolve(k, rec)).transpose()?;
     let none = (T::cst(0.0), T::cst(0.0));
-    macro_rules! dispatch {
-        ($($p:literal)*) => {
-            match (kap.len(), ou) {
-                $(($p, None) => sweep::<T, $p, false>(k, kind, &kap, w2, rho, none, d0, rec, want),)*
-                $(($p, Some(o)) => sweep::<T, { $p + 1 }, true>(k, kind, &kap, w2, rho, o, d0, rec, want),)*
-                (p, _) => Err(Error::Input(format!("unsupported generator rank {p}"))),
-            }
-        };
-    }
-    dispatch!(1 2 3 4 5 6 7 8 9)
+    let (terms, kept) = {
+        macro_rules! dispatch {
+            ($($p:literal)*) => {
+                match (kap.len(), ou) {
+                    $(($p, None) => sweep::<T, $p, false>(k, kind, &kap, w2, rho, none, d0, rec, want, keep),)*
+                    $(($p, Some(o)) => sweep::<T, { $p + 1 }, true>(k, kind, &kap, w2, rho, o, d0, rec, want, keep),)*
+                    (p, _) => Err(Error::Input(format!("unsupported generator rank {p}"))),
+                }
+            };
+        }
+        dispatch!(1 2 3 4 5 6 7 8 9)
+    }?;
+    let factors = kept.map(|(d, w)| Factors {
+        p: kap.len() + ou.is_some() as usize,
+        d,
+        w,
+        beta: k.beta.val(),
+        inv_ell: ou.map(|o| o.1.val()),
+        kappa: kap,
+    });
+    Ok((terms, factors))
 }
 
 /// The carried e^(-beta a_i) is recomputed exactly every this many samples (in
@@ -133,7 +186,8 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     d0: f64,
     rec: &Record,
     want: Want,
-) -> Result<Terms<T>> {
+    keep: bool,
+) -> Result<(Terms<T>, Option<(Vec<f64>, Vec<f64>)>)> {
     let (t, y) = (&rec.t, &rec.y);
     let n = t.len();
     let beta = k.beta;
@@ -146,8 +200,9 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     let mut v = [T::cst(0.0); 9];
     let (mut d_prev, mut z_prev) = (T::cst(0.0), T::cst(0.0));
     // d, z and w of every row, kept only for the backward sweeps.
-    let keep = if want_alpha { n } else { 0 };
-    let (mut dv, mut zv, mut wv) = (vec![0.0; keep], vec![0.0; keep], vec![0.0; keep * P]);
+    let stored = want_alpha || keep;
+    let rows = if stored { n } else { 0 };
+    let (mut dv, mut zv, mut wv) = (vec![0.0; rows], vec![0.0; rows], vec![0.0; rows * P]);
     // Values by compensated sums; tangents (d ln d = d'/d) by plain sums.
     let (mut quad, mut dlog) = (T::cst(0.0), T::cst(0.0));
     let (mut quad_c, mut logdet_c) = (KahanSum::default(), LogSum::default());
@@ -207,7 +262,7 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
             dlog += d * inv_d.val();
         }
         logdet_c.add(d.val());
-        if want_alpha {
+        if stored {
             dv[i] = d.val();
             zv[i] = z.val();
             for r in 0..P {
@@ -245,13 +300,14 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     // The sweep's z_i / sqrt(d_i) are the standardised one-step-ahead prediction errors.
     let innovations = want.loo.then(|| zv.iter().zip(&dv).map(|(z, d)| z / d.sqrt()).collect());
     let tangents = |x: T| (0..T::NT).map(|i| x.tan(i)).collect::<Vec<_>>();
-    Ok(Terms {
+    let terms = Terms {
         quad: T::with_tangents(quad_c.value(), &tangents(quad)),
         logdet: T::with_tangents(logdet_c.value(), &tangents(dlog)),
         alpha,
         loo,
         innovations,
-    })
+    };
+    Ok((terms, keep.then_some((dv, wv))))
 }
 
 /// diag(Sigma^-1) from the factors Sigma = L D L' of the sweep, L_ki = sum_r e_r(k, i) w_ir

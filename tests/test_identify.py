@@ -292,20 +292,27 @@ def test_multistep_paper_scenario():
 
 
 def test_version_1_model_files_still_load(paper_uniform, tmp_path):
-    """Format 2 added the noise model; a file written before it (version 1, no "noise") loads as
-    white noise and gives the same responses."""
+    """Format 2 added the noise model, format 3 the baseline's std (issue 15); a file written
+    before them (version 1, no "noise", no "baseline_std") loads as white noise, gives the same
+    responses, and its bands (recomputed from the saved record) omit the baseline's unknown error."""
     t, y, _ = paper_uniform
     m = ctkrs.identify(t[::4], y[::4], STEP, orders=(2,), noise="white")
     d = m.to_dict()
-    assert d["version"] == 2 and d["noise"]["model"] == "white"
+    assert d["version"] == 3 and d["noise"]["model"] == "white" and d["baseline_std"] > 0
     d["version"] = 1
-    del d["noise"]
+    del d["noise"], d["baseline_std"]
     path = tmp_path / "v1.json"
     path.write_text(json.dumps(d))
     old = ctkrs.load(path)
-    assert old.noise == "white" and old.tau_ou == 0.0
+    assert old.noise == "white" and old.tau_ou == 0.0 and old.baseline_std is None
     assert old.dc_gain == m.dc_gain
     np.testing.assert_array_equal(old.predict(t), m.predict(t))
+    tt = np.linspace(0.5, 5.0, 4)
+    _, s_old = old.step_response(tt, std=True)
+    _, s_new = m.step_response(tt, std=True)
+    assert np.all(s_old < s_new)
+    without = ctkrs.KernelModel.from_dict({**m.to_dict(), "baseline_std": 0.0})
+    np.testing.assert_allclose(s_old, without.step_response(tt, std=True)[1], rtol=1e-12)
 
 
 def test_datetime_times_are_refused_with_the_fix():

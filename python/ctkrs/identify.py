@@ -8,6 +8,7 @@ is kept.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, Iterable, Literal, Sequence
 
@@ -63,6 +64,27 @@ def _baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> floa
         ys = np.array([math.fsum(g) / g.size for g in np.split(y[order], first[1:])])
         return float(np.interp(start, ts, ys))
     return v.finite("baseline ('auto', a number or None)", baseline)
+
+
+def _baseline_std(t: np.ndarray, start: float, baseline: Any, model: KernelModel) -> float:
+    """Std of the "auto" baseline's error under the identified noise model (0 when the baseline
+    is given): the mean of the n0 samples before the input, or the first sample time's mean."""
+    if not (isinstance(baseline, str) and baseline == "auto"):
+        return 0.0
+    before = np.sort(t[t < start])
+    if before.size == 0:
+        before = t[t == t.min()]
+    n0 = before.size
+    var = model.tau / n0
+    if model.noise == "ou":
+        # sum_ij exp(-|t_i - t_j| / ell) by its recursion over sorted times: O(n0)
+        decay = np.exp(-np.diff(before) / model.ell)
+        acc, total = 0.0, float(n0)
+        for e in decay:
+            acc = e * (acc + 1.0)
+            total += 2.0 * acc
+        var += model.tau_ou * total / n0**2
+    return math.sqrt(var)
 
 
 def identify(
@@ -142,6 +164,7 @@ def identify(
         model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits])
     else:
         model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, noise_model, **kw), input=u, baseline=base)
+    model = dataclasses.replace(model, baseline_std=_baseline_std(t, u.start, baseline, model), _core_model=model._core_model)
     _warn(model)
     return model
 

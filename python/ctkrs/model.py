@@ -14,7 +14,7 @@ import numpy as np
 from . import _core
 from . import _validate as v
 from .errors import CtkrsError, InputError, ModelFileError
-from .inputs import Input, input_from_dict
+from .inputs import Impulse, Input, Step, input_from_dict
 
 if TYPE_CHECKING:
     import control
@@ -26,7 +26,7 @@ __all__ = ["KernelModel", "load", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "ctkrs.KernelModel"
 #: 2 adds the noise model ("noise": {"model", "tau_ou", "ell"}); version-1 files load as white noise.
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 
 def _frozen(a: Any) -> np.ndarray:
@@ -105,6 +105,10 @@ class KernelModel:
     """Variance of the OU noise term (0 for white noise)."""
     ell: float = 0.0
     """Correlation time of the OU noise term, in the units of t (0 for white noise)."""
+    baseline_std: float | None = 0.0
+    """Std of the baseline's error: the "auto" baseline is a mean of noisy samples, and its error
+    moves every response; the bands include it (docs/method.md section 11). 0 for a given
+    baseline, None when unknown (a model saved by ctkrs before format 3)."""
     knots: np.ndarray | None = field(default=None, repr=False)
     """The lag grid k_0 = 0 < ... < k_p of ``method="grid"`` (docs/method.md section 10), None
     otherwise; ``c`` then has one entry per knot k_1..k_p: g_hat(t) = lam sum_j c_j K1(t, k_j)."""
@@ -159,24 +163,126 @@ class KernelModel:
         """Number of samples used (those after the input starts)."""
         return int(self.t.size)
 
-    def predict(self, t: Any, input: Input | None = None) -> np.ndarray:
+    def predict(
+        self, t: Any, input: Input | None = None, *, std: bool = False, include_noise: bool = False
+    ) -> Any:
         """Predicted output at times ``t`` (baseline included) for ``input``
-        (default: the identification input): y_hat(t') = O(t', t) c (docs/method.md section 4)."""
+        (default: the identification input): y_hat(t') = O(t', t) c (docs/method.md section 4).
+
+        ``std=True`` returns ``(mean, std)``: the posterior standard deviation of the noise-free
+        output, conditioned on the identified hyperparameters (empirical Bayes; section 11), and
+        with ``include_noise=True`` that of a new measurement (tau, plus tau_ou with OU noise,
+        added as the variance of a new record's noise). On the lag grid the band is that of the
+        grid's model (the step response interpolated on the knots, as the likelihood used)."""
         t = v.array1("t", t, allow_empty=True)
         u = self.input if input is None else v.as_input(input)
-        return self.baseline + self._core_model.predict(t, u.components())
+        mean = self.baseline + self._core_model.predict(t, u.components())
+        if not std:
+            if include_noise:
+                raise InputError("include_noise only applies with std=True")
+            return mean
+        var = self._posterior.predict_variance(t, u.components())
+        off = self._offset_model
+        if off is not None:
+            # y_hat = b_hat + f(y - b_hat): the baseline error d enters as d (1 - f(1))
+            var = var + self.baseline_std**2 * (1.0 - off.predict(t, u.components())) ** 2
+        if include_noise:
+            var = var + self.tau + (self.tau_ou if self.noise == "ou" else 0.0)
+        return mean, _frozen(np.sqrt(var))
 
-    def impulse_response(self, t: Any) -> np.ndarray:
-        """Estimated impulse response g_hat(t) (docs/method.md section 4)."""
-        return self._core_model.impulse_response(v.array1("t", t, allow_empty=True))
+    def impulse_response(self, t: Any, std: bool = False) -> Any:
+        """Estimated impulse response g_hat(t) (docs/method.md section 4); with ``std=True``
+        ``(mean, std)``: the exact posterior std given the identified hyperparameters (empirical
+        Bayes) and the baseline's error (:attr:`baseline_std`; section 11)."""
+        return self._response(t, Impulse(0.0, 1.0), "impulse_response", std)
 
-    def step_response(self, t: Any) -> np.ndarray:
-        """Response to a unit step at t = 0, without baseline."""
-        return self._core_model.step_response(v.array1("t", t, allow_empty=True))
+    def step_response(self, t: Any, std: bool = False) -> Any:
+        """Response to a unit step at t = 0, without baseline; with ``std=True`` ``(mean, std)``."""
+        return self._response(t, Step(0.0, 1.0), "step_response", std)
 
-    def frequency_response(self, omega: Any) -> np.ndarray:
-        """Exact G(j omega), omega in rad/s (eq. 19, no rational approximation)."""
-        return self._core_model.frequency_response(v.array1("omega", omega, allow_empty=True))
+    def _response(self, t: Any, u: Input, name: str, std: bool) -> Any:
+        t = v.array1("t", t, allow_empty=True)
+        mean = getattr(self._core_model, name)(t)
+        if not std:
+            return mean
+        var = self._posterior.output_variance(t, u.components())
+        off = self._offset_model
+        if off is not None:
+            var = var + self.baseline_std**2 * getattr(off, name)(t) ** 2
+        return mean, _frozen(np.sqrt(var))
+
+    def frequency_response(self, omega: Any, std: bool = False) -> Any:
+        """Exact G(j omega), omega in rad/s (eq. 19, no rational approximation).
+
+        With ``std=True``: ``(G, std)``, ``std[:, 0]`` the std of |G| and ``std[:, 1]`` that of
+        arg G in radians, propagated to first order from the exact posterior covariance of
+        (Re G, Im G) (:meth:`frequency_covariance`); they hold where the std is small against |G|."""
+        omega = v.array1("omega", omega, allow_empty=True)
+        g = self._core_model.frequency_response(omega)
+        if not std:
+            return g
+        cov = self.frequency_covariance(omega)
+        mag = np.abs(g)
+        safe = np.where(mag > 0, mag, 1.0)
+        # d|G| = (Re dRe + Im dIm) / |G|; d arg G = (Re dIm - Im dRe) / |G|^2
+        jm = np.stack([g.real, g.imag], axis=1) / safe[:, None]
+        jp = np.stack([-g.imag, g.real], axis=1) / (safe**2)[:, None]
+        var_m = np.einsum("ni,nij,nj->n", jm, cov, jm)
+        var_p = np.einsum("ni,nij,nj->n", jp, cov, jp)
+        return g, _frozen(np.sqrt(np.maximum(np.stack([var_m, var_p], axis=1), 0.0)))
+
+    def frequency_covariance(self, omega: Any) -> np.ndarray:
+        """The posterior covariance of (Re G(j omega), Im G(j omega)), shape (len(omega), 2, 2):
+        exact given the identified hyperparameters, with the baseline's error (section 11)."""
+        omega = v.array1("omega", omega, allow_empty=True)
+        cov = self._posterior.frequency_covariance(omega)
+        off = self._offset_model
+        if off is not None:
+            h = off.frequency_response(omega)
+            hv = np.stack([h.real, h.imag], axis=1)
+            cov = cov + self.baseline_std**2 * hv[:, :, None] * hv[:, None, :]
+        return _frozen(cov)
+
+    @property
+    def dc_gain_std(self) -> float:
+        """Posterior std of G(0) (given the identified hyperparameters, with the baseline's error)."""
+        return float(math.sqrt(self.frequency_covariance(np.zeros(1))[0, 0, 0]))
+
+    def sample_impulse_responses(self, t: Any, n: int, seed: int | None = None) -> np.ndarray:
+        """``n`` draws of g at times ``t`` from the posterior (given the identified hyperparameters,
+        with the baseline's error), shape (n, len(t)): for users who propagate the uncertainty
+        themselves. The full covariance at ``t`` costs O(N len(t)^2) on the structured path
+        (N samples)."""
+        t = v.array1("t", t, allow_empty=True)
+        if isinstance(n, bool) or not (isinstance(n, (int, np.integer)) and n >= 1):
+            raise InputError(f"n must be a positive integer, got {n!r}")
+        cov = self._posterior.output_covariance(t, Impulse(0.0, 1.0).components())
+        off = self._offset_model
+        if off is not None:
+            h = off.impulse_response(t)
+            cov = cov + self.baseline_std**2 * np.outer(h, h)
+        w, vec = np.linalg.eigh(cov)
+        # The covariance is PSD up to rounding: clip its negative rounding eigenvalues.
+        root = vec * np.sqrt(np.clip(w, 0.0, None))
+        z = np.random.default_rng(seed).standard_normal((int(n), t.size))
+        return _frozen(self._core_model.impulse_response(t)[None, :] + z @ root.T)
+
+    @cached_property
+    def _posterior(self) -> "_core.PosteriorCovariance":
+        """Sigma of the record, factored once for every band (docs/method.md section 11)."""
+        ou = self.noise == "ou"
+        return _core.PosteriorCovariance(
+            self.t, self.input.components(), self.order, self.lam, self.beta, self.tau / self.lam, self.method,
+            rho_ou=self.tau_ou / self.lam if ou else None, ell=self.ell if ou else None, knots=self.knots,
+        )
+
+    @cached_property
+    def _offset_model(self) -> "_core.CoreModel | None":
+        """The estimator's response to a unit offset of the data, f(1), None without baseline error:
+        an "auto" baseline off by d moves every response by -d f(1) (section 11)."""
+        if not self.baseline_std:
+            return None
+        return self._core_for(_frozen(self._posterior.offset_weights() / self.lam))
 
     def rational_model(self, pade_order: int = 25, coefficients: Literal["l2", "l1"] = "l2") -> Any:
         """The stable rational model of eq. 19 (Proposition 3, Pade of the delay sum by Theorem 2,
@@ -296,6 +402,7 @@ class KernelModel:
             "tau": self.tau,
             "neg_log_likelihood": self.neg_log_likelihood,
             "baseline": self.baseline,
+            "baseline_std": self.baseline_std,
             "input": self.input.to_dict(),
             "method": self.method,
             "beta_bounds": list(self.beta_bounds),
@@ -361,6 +468,7 @@ class KernelModel:
                 noise=str(noise["model"]),
                 tau_ou=tau_ou if noise["model"] == "ou" else 0.0,
                 ell=ell if noise["model"] == "ou" else 0.0,
+                baseline_std=_baseline_std_of(d, ver),
                 **scalars,
             )
         except CtkrsError as e:
@@ -412,6 +520,16 @@ class KernelModel:
             f"KernelModel(order={self.order}, lam={self.lam:.6g}, beta={self.beta:.6g}, tau={self.tau:.6g}, "
             f"n_samples={self.n_samples}, dc_gain={self.dc_gain:.6g})"
         )
+
+
+def _baseline_std_of(d: Mapping[str, Any], ver: int) -> float | None:
+    """The saved baseline std (format 3 on); None (unknown) for older files."""
+    if ver < 3:
+        return None
+    x = float(d["baseline_std"])
+    if not (math.isfinite(x) and x >= 0):
+        raise ValueError(f"baseline_std must be finite and >= 0, got {x!r}")
+    return x
 
 
 def load(path: str | os.PathLike[str]) -> KernelModel:

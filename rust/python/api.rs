@@ -221,6 +221,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Fit>()?;
     m.add_class::<CoreModel>()?;
     m.add_class::<ResidualSeries>()?;
+    m.add_class::<super::bands::PosteriorCovariance>()?;
     m.add("L1_MAX_SAMPLES", crate::l1::L1_MAX_SAMPLES)?;
     m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;

@@ -1,6 +1,7 @@
 //! The binding wing: the only place with PyO3 code. `ctkrs._core`.
 
 mod api;
+mod bands;
 mod convert;
 mod errors;
 mod types;

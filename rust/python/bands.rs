@@ -1,0 +1,102 @@
+//! The posterior covariance of a model's responses (rust/bands.rs) as a frozen pyclass.
+
+use numpy::ndarray::{Array2, Array3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1};
+use pyo3::prelude::*;
+
+use super::api::run;
+use super::convert::{excitation, vec1, InputSpec};
+use crate::bands::{Covariance, Query};
+use crate::error::Error;
+use crate::kernel::StableSpline;
+use crate::likelihood::Method;
+
+/// Sigma1 of an identified model, factored once (dense, structured or grid path); every band
+/// is a query against it. Conditioned on the identified hyperparameters.
+#[pyclass(frozen, module = "ctkrs._core")]
+pub struct PosteriorCovariance {
+    inner: Covariance,
+}
+
+#[pymethods]
+impl PosteriorCovariance {
+    #[new]
+    #[pyo3(signature = (t, input, order, lam, beta, rho, method, rho_ou=None, ell=None, knots=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn py_new(
+        py: Python<'_>,
+        t: PyReadonlyArray1<'_, f64>,
+        input: InputSpec,
+        order: usize,
+        lam: f64,
+        beta: f64,
+        rho: f64,
+        method: &str,
+        rho_ou: Option<f64>,
+        ell: Option<f64>,
+        knots: Option<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Self> {
+        let (t, knots) = (vec1(&t), knots.map(|k| vec1(&k)));
+        let method = method.to_owned();
+        run(py, || {
+            let method = match method.as_str() {
+                "dense" => Method::Dense,
+                "structured" => Method::Structured,
+                "grid" => Method::Grid,
+                other => return Err(Error::Input(format!("method must be dense, structured or grid, got {other:?}"))),
+            };
+            let ou = match (rho_ou, ell) {
+                (Some(r), Some(l)) => Some((r, l)),
+                (None, None) => None,
+                _ => return Err(Error::Input("give both the coloured-noise variance ratio and ell, or neither".into())),
+            };
+            let k = StableSpline::new(order, beta)?;
+            let inner = Covariance::new(method, k, lam, &t, &excitation(input)?, rho, ou, knots.as_deref())?;
+            Ok(Self { inner })
+        })
+    }
+
+    /// Posterior variances of the outputs for `input` at `at` (the exact GP functional; an
+    /// impulse at 0 gives g, a unit step at 0 the step response).
+    fn output_variance<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>, input: InputSpec) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let at = vec1(&at);
+        let v = run(py, || self.inner.variances(&Query::Output(&excitation(input)?, &at)))?;
+        Ok(v.into_pyarray(py))
+    }
+
+    /// Posterior variances of predicted outputs, as the likelihood models them (on the lag
+    /// grid: the interpolated step response).
+    fn predict_variance<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>, input: InputSpec) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let at = vec1(&at);
+        let v = run(py, || self.inner.variances(&Query::Predict(&excitation(input)?, &at)))?;
+        Ok(v.into_pyarray(py))
+    }
+
+    /// The full posterior covariance of the outputs for `input` at `at` (len(at) square).
+    fn output_covariance<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>, input: InputSpec) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let at = vec1(&at);
+        let n = at.len();
+        let v = run(py, || {
+            let c = self.inner.covariance(&Query::Output(&excitation(input)?, &at))?;
+            Array2::from_shape_vec((n, n), c).map_err(|e| Error::Numerical(e.to_string()))
+        })?;
+        Ok(v.into_pyarray(py))
+    }
+
+    /// Sigma1^-1 1 at lam = 1 (knot weights on the grid): how a constant offset of the data (the
+    /// baseline's error) moves the estimate.
+    fn offset_weights<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(run(py, || self.inner.offset_weights())?.into_pyarray(py))
+    }
+
+    /// Posterior covariance of (Re G(j omega), Im G(j omega)): shape (len(omega), 2, 2).
+    fn frequency_covariance<'py>(&self, py: Python<'py>, omega: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let omega = vec1(&omega);
+        let n = omega.len();
+        let v = run(py, || {
+            let c = self.inner.variances(&Query::Frequency(&omega))?;
+            Array3::from_shape_vec((n, 2, 2), c).map_err(|e| Error::Numerical(e.to_string()))
+        })?;
+        Ok(v.into_pyarray(py))
+    }
+}
