@@ -31,6 +31,7 @@ __all__ = [
     "Fit",
     "CoreModel",
     "ResidualSeries",
+    "PosteriorCovariance",
     "L1_MAX_SAMPLES",
     "DENSE_MAX_SAMPLES",
     "AUTO_DENSE_BELOW",
@@ -243,6 +244,39 @@ class CoreModel:
         """G_hat(0) of eq. 19: the steady-state output change per unit input change."""
     def tail(self) -> tuple[_F64, _F64]:
         """(coef, rate) with g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag."""
+
+@final
+class PosteriorCovariance:
+    """Sigma of an identified model's record, factored once on its path (dense Cholesky, the
+    structured sweep's L D L', or the lag grid's (p + 1)-square algebra): every posterior band
+    is a query against it, conditioned on the identified hyperparameters (method.md section 11)."""
+
+    def __new__(
+        cls,
+        t: _F64,
+        input: _InputSpec,
+        order: int,
+        lam: float,
+        beta: float,
+        rho: float,
+        method: Literal["dense", "structured", "grid"],
+        rho_ou: float | None = None,
+        ell: float | None = None,
+        knots: _F64 | None = None,
+    ) -> PosteriorCovariance: ...
+    def output_variance(self, at: _F64, input: _InputSpec) -> _F64:
+        """Posterior variances of the outputs for ``input`` at ``at`` (an impulse at 0 gives g,
+        a unit step at 0 the step response)."""
+    def predict_variance(self, at: _F64, input: _InputSpec) -> _F64:
+        """Posterior variances of predicted outputs as the likelihood models them (on the lag
+        grid, the step response interpolated on the knots)."""
+    def output_covariance(self, at: _F64, input: _InputSpec) -> NDArray[np.float64]:
+        """The full posterior covariance of the outputs at ``at``, len(at) square."""
+    def frequency_covariance(self, omega: _F64) -> NDArray[np.float64]:
+        """Posterior covariance of (Re G(j omega), Im G(j omega)), shape (len(omega), 2, 2)."""
+    def offset_weights(self) -> _F64:
+        """Sigma1^-1 1 at lam = 1 (knot weights on the grid): the estimator's response to a
+        constant offset of the data, which carries the baseline's error."""
 
 @final
 class ResidualSeries:
