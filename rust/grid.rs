@@ -511,15 +511,38 @@ impl Stats {
 
     /// Kernel scale: the mean diagonal of A K2 A' at the samples of noise::kernel_scale.
     fn scale<T: Real>(&self, k2: &[T]) -> T {
-        let p = self.p();
+        self.scale_block(k2, 0, self.p())
+    }
+
+    /// The mean diagonal of A_b K2 A_b' for the columns off..off + p of A and a p x p `k2`.
+    fn scale_block<T: Real>(&self, k2: &[T], off: usize, p: usize) -> T {
         let mut s = T::cst(0.0);
         for j in 0..p {
             for l in 0..p {
-                s += k2[j * p + l] * self.scale_gram[(j, l)];
+                s += k2[j * p + l] * self.scale_gram[(off + j, off + l)];
             }
         }
         s
     }
+}
+
+/// Each input's kernel scale alone at unit scale: the mean diagonal of A_i K2_i A_i' at the
+/// samples of noise::kernel_scale (MISO searches each input's scale relative to it, so the
+/// search box does not depend on the units of the inputs; rust/miso.rs).
+pub fn input_scales<T: Real>(ks: &[StableSpline<T>], st: &Stats) -> Result<Vec<T>> {
+    if ks.len() != st.grids.len() {
+        return Err(Error::Input(format!("{} kernels for {} inputs; give one per input", ks.len(), st.grids.len())));
+    }
+    let mut off = 0;
+    Ok(ks
+        .iter()
+        .zip(&st.grids)
+        .map(|(k, g)| {
+            let s = st.scale_block(&knot_kernel(k, &g.knots), off, g.p());
+            off += g.p();
+            s
+        })
+        .collect())
 }
 
 /// From this beta * (shorter lag) on, K2 pairs use the split form of

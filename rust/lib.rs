@@ -5,7 +5,7 @@
 //! Layers, each depending only on those above it: [`scalar`] (forward-mode
 //! tangents), [`kernel`] (eq. 10 and its integrals), [`input`], [`record`],
 //! [`okernel`] (dense O), [`dense`] and [`structured`] (eq. 7),
-//! [`likelihood`], [`grid`] (the lag-grid path), [`optimize`], [`response`], [`l1`]. The PyO3 bindings live
+//! [`likelihood`], [`grid`] (the lag-grid path), [`optimize`], [`miso`] (several inputs), [`response`], [`l1`]. The PyO3 bindings live
 //! in `python/` behind the `python` feature.
 
 pub mod error;
@@ -20,6 +20,7 @@ pub mod structured;
 pub mod grid;
 pub mod likelihood;
 pub mod optimize;
+pub mod miso;
 pub mod response;
 pub mod cod;
 pub mod l1;

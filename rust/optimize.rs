@@ -279,13 +279,13 @@ fn objective<const N: usize>(
     }
 }
 
-struct Minimum<const N: usize> {
-    x: [f64; N],
-    f: f64,
-    converged: bool,
-    iterations: usize,
-    evaluations: usize,
-    grad_norm: f64,
+pub(crate) struct Minimum<const N: usize> {
+    pub(crate) x: [f64; N],
+    pub(crate) f: f64,
+    pub(crate) converged: bool,
+    pub(crate) iterations: usize,
+    pub(crate) evaluations: usize,
+    pub(crate) grad_norm: f64,
 }
 
 fn project<const N: usize>(x: [f64; N], lo: [f64; N], hi: [f64; N]) -> [f64; N] {
@@ -314,7 +314,7 @@ fn identity<const N: usize>() -> [[f64; N]; N] {
 /// Projected BFGS on an N-D box. `f(x, true)` returns value and gradient,
 /// `f(x, false)` the value only: line-search trials skip the gradient, which
 /// on the dense path costs an O(n^3) inverse.
-fn minimize<const N: usize>(
+pub(crate) fn minimize<const N: usize>(
     f: impl Fn([f64; N], bool) -> (f64, [f64; N]),
     x0: [f64; N],
     lo: [f64; N],
@@ -398,7 +398,7 @@ fn minimize<const N: usize>(
 }
 
 /// Geometric grid of `k` points on [lo, hi] in log space.
-fn grid(lo: f64, hi: f64, k: usize) -> Vec<f64> {
+pub(crate) fn grid(lo: f64, hi: f64, k: usize) -> Vec<f64> {
     if k <= 1 {
         return vec![0.5 * (lo + hi)];
     }

@@ -22,6 +22,7 @@ from .batch import identify_many
 from .identify import fit_index, identify, neg_log_likelihood
 from .inputs import Impulse, PiecewiseConstant, Sampled, Step
 from .model import KernelModel, load
+from .miso import MisoModel
 
 __all__ = [
     "__version__",
@@ -34,6 +35,7 @@ __all__ = [
     "neg_log_likelihood",
     "fit_index",
     "KernelModel",
+    "MisoModel",
     "load",
     "CtkrsError",
     "InputError",

@@ -22,6 +22,7 @@ __all__ = [
     "neg_log_likelihood",
     "profiled_cost",
     "fit",
+    "fit_miso",
     "least_l1",
     "kernel_weights",
     "residuals",
@@ -31,6 +32,9 @@ __all__ = [
     "Fit",
     "CoreModel",
     "ResidualSeries",
+    "MisoChannel",
+    "MisoFit",
+    "MISO_MAX_INPUTS",
     "L1_MAX_SAMPLES",
     "DENSE_MAX_SAMPLES",
     "AUTO_DENSE_BELOW",
@@ -60,6 +64,9 @@ AUTO_DENSE_BELOW: Final[int]
 
 MAX_ORDER: Final[int]
 """Largest stable-spline kernel order q accepted (eq. 10)."""
+
+MISO_MAX_INPUTS: Final[int]
+"""Most inputs :func:`fit_miso` accepts."""
 
 def cross_kernel(
     t1: _F64, input1: _InputSpec, t2: _F64, input2: _InputSpec, order: int, lam: float, beta: float
@@ -92,6 +99,20 @@ def fit(
 ) -> Fit:
     """Hyperparameter search (eq. 7 minimised over beta and tau/lambda for each kernel order q of
     eqs. 9-10) and the coefficients c* = (O + tau I)^-1 y solving eq. 5."""
+
+def fit_miso(
+    t: _F64,
+    y: _F64,
+    inputs: Sequence[_InputSpec],
+    orders: Sequence[int],
+    beta_bounds: Sequence[tuple[float, float]] | None = None,
+    r_bounds: tuple[float, float] | None = None,
+    scale_bounds: tuple[float, float] | None = None,
+    max_iter: int | None = None,
+) -> MisoFit:
+    """Several step inputs at once (MISO) on the lag grid: per input (beta_i, prior scale), one
+    shared kernel order and white noise, by the marginal likelihood (eq. 7, lambda profiled out).
+    ``beta_bounds``: one pair for all inputs or one per input (default: each input's own record)."""
 
 def least_l1(
     t: _F64, y: _F64, input: _InputSpec, order: int, lam: float, beta: float, tau: float
@@ -254,3 +275,60 @@ class ResidualSeries:
     @property
     def innovations(self) -> _F64:
         """L^-1 y with Sigma = lam L L'; divided by sqrt(lam) they are i.i.d. N(0, 1) under the model."""
+
+@final
+class MisoChannel:
+    """One input's channel of a :class:`MisoFit`: g_hat_i(t) = lam sum_j c_j K1(t, k_j) on its lag grid."""
+
+    @property
+    def beta(self) -> float: ...
+    @property
+    def lam(self) -> float:
+        """The channel's prior scale (the fit's lambda times its scale)."""
+    @property
+    def scale(self) -> float:
+        """The channel's prior output variance relative to the first channel's."""
+    @property
+    def beta_bounds(self) -> tuple[float, float]: ...
+    @property
+    def scale_lower(self) -> bool: ...
+    @property
+    def scale_upper(self) -> bool: ...
+    @property
+    def per_order(self) -> list[OrderFit]:
+        """The search of each order as this channel sees it (its beta, the shared r and cost)."""
+    @property
+    def best(self) -> OrderFit: ...
+    @property
+    def knots(self) -> _F64: ...
+    @property
+    def c(self) -> _F64: ...
+    @property
+    def model(self) -> CoreModel: ...
+
+@final
+class MisoFit:
+    """A MISO fit: the shared order, scale and noise, and one :class:`MisoChannel` per input."""
+
+    @property
+    def order(self) -> int: ...
+    @property
+    def lam(self) -> float: ...
+    @property
+    def tau(self) -> float: ...
+    @property
+    def rho(self) -> float: ...
+    @property
+    def r(self) -> float: ...
+    @property
+    def neg_log_likelihood(self) -> float: ...
+    @property
+    def r_bounds(self) -> tuple[float, float]: ...
+    @property
+    def scale_bounds(self) -> tuple[float, float]: ...
+    @property
+    def t(self) -> _F64: ...
+    @property
+    def y(self) -> _F64: ...
+    @property
+    def channels(self) -> list[MisoChannel]: ...

@@ -139,3 +139,23 @@ def as_input(u: Any) -> Input:
             f"input must be ctkrs.Step, ctkrs.Impulse, ctkrs.PiecewiseConstant or ctkrs.Sampled, got {type(u).__name__}"
         )
     return u
+
+
+def baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> float:
+    """The output baseline of :func:`ctkrs.identify`: "auto" (mean of y before ``start``, else y
+    interpolated at it), a number, or None (0)."""
+    if baseline is None:
+        return 0.0
+    if isinstance(baseline, str):
+        if baseline != "auto":
+            raise InputError(f"baseline must be 'auto', a number or None, got {baseline!r}")
+        before = t < start
+        if before.any():
+            # fsum is exactly rounded, so the baseline does not depend on the sample order.
+            return math.fsum(y[before]) / int(before.sum())
+        # Tied times averaged (sorted on (t, y) so the sums are order independent), then interpolated.
+        order = np.lexsort((y, t))
+        ts, first = np.unique(t[order], return_index=True)
+        ys = np.array([math.fsum(g) / g.size for g in np.split(y[order], first[1:])])
+        return float(np.interp(start, ts, ys))
+    return finite("baseline ('auto', a number or None)", baseline)

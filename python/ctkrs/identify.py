@@ -8,8 +8,7 @@ is kept.
 
 from __future__ import annotations
 
-import math
-from typing import Any, Iterable, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence
 
 import numpy as np
 
@@ -20,6 +19,9 @@ from .errors import InputError
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
 from .model import KernelModel
+
+if TYPE_CHECKING:
+    from .miso import MisoModel
 
 __all__ = ["identify", "neg_log_likelihood", "fit_index"]
 
@@ -47,28 +49,10 @@ def neg_log_likelihood(
     )
 
 
-def _baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> float:
-    if baseline is None:
-        return 0.0
-    if isinstance(baseline, str):
-        if baseline != "auto":
-            raise InputError(f"baseline must be 'auto', a number or None, got {baseline!r}")
-        before = t < start
-        if before.any():
-            # fsum is exactly rounded, so the baseline does not depend on the sample order.
-            return math.fsum(y[before]) / int(before.sum())
-        # Tied times averaged (sorted on (t, y) so the sums are order independent), then interpolated.
-        order = np.lexsort((y, t))
-        ts, first = np.unique(t[order], return_index=True)
-        ys = np.array([math.fsum(g) / g.size for g in np.split(y[order], first[1:])])
-        return float(np.interp(start, ts, ys))
-    return v.finite("baseline ('auto', a number or None)", baseline)
-
-
 def identify(
     t: Any,
     y: Any,
-    input: Input = Step(),
+    input: "Input | Sequence[Input]" = Step(),
     *,
     orders: Iterable[int] = (1, 2, 3),
     baseline: Any = "auto",
@@ -78,14 +62,16 @@ def identify(
     beta_bounds: Sequence[float] | None = None,
     r_bounds: Sequence[float] | None = None,
     max_iter: int | None = None,
-) -> KernelModel:
+) -> "KernelModel | MisoModel":
     """Identify a continuous-time model from one record (paper sections 2-3).
 
     Parameters
     ----------
     t, y : 1-D array-likes of equal length; any sampling (non-uniform,
         unsorted, repeated times), sorted internally.
-    input : :class:`Step`, :class:`Impulse` or :class:`PiecewiseConstant`.
+    input : :class:`Step`, :class:`Impulse`, :class:`PiecewiseConstant` or :class:`Sampled`; a list
+        of Step, PiecewiseConstant or Sampled inputs identifies one channel per input (MISO, on the
+        lag grid, white noise) and returns a :class:`ctkrs.miso.MisoModel` (``progress`` is ignored).
     orders : kernel orders q to try; the one with the best marginal likelihood wins.
     baseline : ``"auto"`` (mean of y before the input starts, else y at the
         input time), a number, or None (0).
@@ -109,6 +95,11 @@ def identify(
     (:class:`NoiseWarning`) when the residuals fail the whiteness test at 1 %
     (``model.residuals()``).
     """
+    if isinstance(input, (list, tuple)):
+        from .miso import identify_miso
+
+        return identify_miso(t, y, input, orders=orders, baseline=baseline, method=method, noise=noise,
+                             beta_bounds=beta_bounds, r_bounds=r_bounds, max_iter=max_iter)
     t, y = v.samples(t, y)
     u = v.as_input(input)
     if isinstance(u, Sampled):
@@ -117,7 +108,7 @@ def identify(
     qs = v.orders(orders)
     meth = v.method(method)
     noise_model = v.noise(noise)
-    base = _baseline(t, y, u.start, baseline)
+    base = v.baseline(t, y, u.start, baseline)
     kw: dict[str, Any] = {}
     for name, b in (("beta_bounds", beta_bounds), ("r_bounds", r_bounds)):
         if b is not None:

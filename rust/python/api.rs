@@ -6,10 +6,11 @@ use pyo3::prelude::*;
 
 use super::convert::{excitation, vec1, InputSpec};
 use super::errors::{panic_to_pyerr, to_pyerr};
-use super::types::{AtBound, CoreModel, Fit, OrderFit, ResidualSeries};
+use super::types::{AtBound, CoreModel, Fit, MisoChannel, MisoFit, OrderFit, ResidualSeries};
 use crate::error::Result;
 use crate::kernel::StableSpline;
 use crate::likelihood::{self, profiled, Method, Noise, Ou};
+use crate::miso::{self, MisoOptions};
 use crate::okernel::cross_matrix;
 use crate::optimize::{self, NoiseModel, Options};
 use crate::record::{check_finite, Record};
@@ -137,6 +138,41 @@ fn fit(
     Fit::new(py, rec, fit)
 }
 
+/// Identify several step inputs at once (MISO) on the lag grid (rust/miso.rs): per input (beta,
+/// scale), a shared order and white noise. `beta_bounds`: one pair for all inputs or one per input.
+#[pyfunction]
+#[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None))]
+#[allow(clippy::too_many_arguments)]
+fn fit_miso(
+    py: Python<'_>,
+    t: PyReadonlyArray1<'_, f64>,
+    y: PyReadonlyArray1<'_, f64>,
+    inputs: Vec<InputSpec>,
+    orders: Vec<usize>,
+    beta_bounds: Option<Vec<(f64, f64)>>,
+    r_bounds: Option<(f64, f64)>,
+    scale_bounds: Option<(f64, f64)>,
+    max_iter: Option<usize>,
+) -> PyResult<MisoFit> {
+    let (t, y) = (vec1(&t), vec1(&y));
+    let fit = run(py, || {
+        let inputs = inputs.into_iter().map(excitation).collect::<Result<Vec<_>>>()?;
+        let mut opts = MisoOptions::new(orders);
+        opts.beta_bounds = beta_bounds;
+        if let Some(r) = r_bounds {
+            opts.r_bounds = r;
+        }
+        if let Some(s) = scale_bounds {
+            opts.scale_bounds = s;
+        }
+        if let Some(m) = max_iter {
+            opts.max_iter = m;
+        }
+        miso::fit(&t, &y, &inputs, &opts)
+    })?;
+    MisoFit::new(py, fit)
+}
+
 /// Least-L1 coefficients (paper section 3.4): min ||c||_1 s.t. O (O + tau I) c = O y.
 /// Returns (c, rank, constraint_residual, status).
 #[pyfunction]
@@ -212,6 +248,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(neg_log_likelihood, m)?)?;
     m.add_function(wrap_pyfunction!(profiled_cost, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
+    m.add_function(wrap_pyfunction!(fit_miso, m)?)?;
     m.add_function(wrap_pyfunction!(least_l1, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_weights, m)?)?;
     m.add_function(wrap_pyfunction!(residuals, m)?)?;
@@ -221,6 +258,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Fit>()?;
     m.add_class::<CoreModel>()?;
     m.add_class::<ResidualSeries>()?;
+    m.add_class::<MisoChannel>()?;
+    m.add_class::<MisoFit>()?;
+    m.add("MISO_MAX_INPUTS", crate::miso::MAX_INPUTS)?;
     m.add("L1_MAX_SAMPLES", crate::l1::L1_MAX_SAMPLES)?;
     m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;

@@ -429,3 +429,183 @@ impl ResidualSeries {
         self.innovations.clone().into_pyarray(py)
     }
 }
+
+/// One input's channel of a MISO fit (rust/miso.rs): its kernel, prior scale, lag grid, the
+/// search per order as seen by this channel, and its model (the paper's model of a unit step
+/// at 0 "sampled" at the knots, as a one-input grid fit's).
+#[pyclass(frozen, module = "ctkrs._core")]
+pub struct MisoChannel {
+    #[pyo3(get)]
+    beta: f64,
+    #[pyo3(get)]
+    lam: f64,
+    #[pyo3(get)]
+    scale: f64,
+    #[pyo3(get)]
+    beta_bounds: (f64, f64),
+    #[pyo3(get)]
+    scale_lower: bool,
+    #[pyo3(get)]
+    scale_upper: bool,
+    #[pyo3(get)]
+    per_order: Vec<OrderFit>,
+    #[pyo3(get)]
+    best: OrderFit,
+    knots: Vec<f64>,
+    c: Vec<f64>,
+    model: Py<CoreModel>,
+}
+
+#[pymethods]
+impl MisoChannel {
+    /// The lag grid k_0 = 0 < ... < k_p of this input.
+    #[getter]
+    fn knots<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.knots.clone().into_pyarray(py)
+    }
+
+    /// c of the knots k_1..k_p: g_hat(t) = lam sum_j c_j K1(t, k_j).
+    #[getter]
+    fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.c.clone().into_pyarray(py)
+    }
+
+    #[getter]
+    fn model(&self, py: Python<'_>) -> Py<CoreModel> {
+        self.model.clone_ref(py)
+    }
+
+    fn __repr__(&self) -> String {
+        format!("MisoChannel(beta={:e}, lam={:e}, scale={:e}, p={})", self.beta, self.lam, self.scale, self.c.len())
+    }
+}
+
+/// A MISO fit: the shared order and noise, the profiled scale, one channel per input.
+#[pyclass(frozen, module = "ctkrs._core")]
+pub struct MisoFit {
+    #[pyo3(get)]
+    order: usize,
+    #[pyo3(get)]
+    lam: f64,
+    #[pyo3(get)]
+    tau: f64,
+    #[pyo3(get)]
+    rho: f64,
+    #[pyo3(get)]
+    r: f64,
+    #[pyo3(get)]
+    neg_log_likelihood: f64,
+    #[pyo3(get)]
+    r_bounds: (f64, f64),
+    #[pyo3(get)]
+    scale_bounds: (f64, f64),
+    t: Vec<f64>,
+    y: Vec<f64>,
+    channels: Vec<Py<MisoChannel>>,
+}
+
+impl MisoFit {
+    pub fn new(py: Python<'_>, fit: crate::miso::MisoFit) -> PyResult<Self> {
+        let err = |e| super::errors::to_pyerr(py, e);
+        let best = fit.best().clone();
+        // The search of each order as channel i sees it: its beta, the shared r and cost.
+        let order_fit = |o: &crate::miso::MisoOrderFit, i: usize| OrderFit {
+            order: o.q,
+            beta: o.betas[i],
+            r: o.r,
+            noise: noise_name(NoiseModel::White),
+            r_ou: 0.0,
+            ell: 0.0,
+            neg_log_likelihood: o.cost,
+            converged: o.converged,
+            iterations: o.iterations,
+            evaluations: o.evaluations,
+            grad_norm: o.grad_norm,
+            at_bound: AtBound {
+                beta_lower: o.beta_at_bound[i].lower,
+                beta_upper: o.beta_at_bound[i].upper,
+                r_lower: o.r_at_bound.lower,
+                r_upper: o.r_at_bound.upper,
+                r_ou_lower: false,
+                r_ou_upper: false,
+                ell_lower: false,
+                ell_upper: false,
+            },
+        };
+        let mut channels = Vec::with_capacity(fit.channels.len());
+        for (i, ch) in fit.channels.iter().enumerate() {
+            let kernel = StableSpline::new(fit.q, ch.beta).map_err(err)?;
+            let c = ch.c();
+            let knots = ch.grid.knots().to_vec();
+            let model = CoreModel {
+                kernel,
+                lam: ch.lam,
+                t: knots[1..].to_vec(),
+                input: Excitation::step(0.0, 1.0).map_err(err)?,
+                c: c.clone(),
+                grid: Some(GridFit { grid: ch.grid.clone(), posterior: ch.posterior.clone() }),
+            };
+            channels.push(Py::new(
+                py,
+                MisoChannel {
+                    beta: ch.beta,
+                    lam: ch.lam,
+                    scale: ch.scale,
+                    beta_bounds: ch.beta_bounds,
+                    scale_lower: best.scale_at_bound[i].lower,
+                    scale_upper: best.scale_at_bound[i].upper,
+                    per_order: fit.per_order.iter().map(|o| order_fit(o, i)).collect(),
+                    best: order_fit(&best, i),
+                    knots,
+                    c,
+                    model: Py::new(py, model)?,
+                },
+            )?);
+        }
+        Ok(Self {
+            order: fit.q,
+            lam: fit.lam,
+            tau: fit.tau,
+            rho: fit.rho,
+            r: fit.r,
+            neg_log_likelihood: fit.neg_log_likelihood,
+            r_bounds: fit.r_bounds,
+            scale_bounds: fit.scale_bounds,
+            t: fit.t,
+            y: fit.y,
+            channels,
+        })
+    }
+}
+
+#[pymethods]
+impl MisoFit {
+    /// Sample times used (sorted, after the earliest input start).
+    #[getter]
+    fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.t.clone().into_pyarray(py)
+    }
+
+    /// Outputs at `t` (baseline removed).
+    #[getter]
+    fn y<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.y.clone().into_pyarray(py)
+    }
+
+    /// One channel per input, in the order of the inputs.
+    #[getter]
+    fn channels(&self, py: Python<'_>) -> Vec<Py<MisoChannel>> {
+        self.channels.iter().map(|c| c.clone_ref(py)).collect()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "MisoFit(order={}, inputs={}, lam={:e}, tau={:e}, n={})",
+            self.order,
+            self.channels.len(),
+            self.lam,
+            self.tau,
+            self.t.len()
+        )
+    }
+}

@@ -1,0 +1,342 @@
+"""Several inputs at once (MISO, issue 14): ``ctkrs.identify(t, y, [u1, u2, ...])``.
+
+The output is the sum of one channel per input, y = sum_i g_i * u_i + e, each channel the
+stable-spline model of its step response on its own lag grid (method "grid",
+docs/method.md section 10) with its own (beta_i, prior scale); one kernel order q for all
+channels and white noise, all by the marginal likelihood (rust/miso.rs). Each channel is a
+:class:`~ctkrs.KernelModel` of that input, so every response of one applies to it
+(impulse, step and frequency responses, DC gain, the rational model and transfer function).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
+
+import numpy as np
+
+from . import _core
+from . import _validate as v
+from .diagnostics import bound_hits, search_notes, warn_noise, warn_search
+from .errors import InputError
+from .inputs import Impulse, Input, Sampled
+from .model import KernelModel, _at_bound, _frozen, _order_dict
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from .residuals import Residuals
+
+__all__ = ["MisoModel", "identify_miso", "COLLINEAR_ERROR", "COLLINEAR_WARN"]
+
+#: Inputs whose levels at the sample times correlate beyond 1 - COLLINEAR_ERROR are refused:
+#: their channels are not separately identifiable.
+COLLINEAR_ERROR = 1e-9
+#: Beyond this correlation the split between the channels is poorly determined: a warning.
+COLLINEAR_WARN = 0.99
+
+
+@dataclass(frozen=True, eq=False)
+class MisoModel:
+    """A model of several inputs: ``channels[i]`` is input i's :class:`KernelModel` (its ``y`` the
+    output less the other channels' fitted contributions, so its residuals are the model's).
+
+    Attributes: ``order`` (shared q), ``tau`` (white-noise variance), ``neg_log_likelihood``
+    (eq. 7 at the optimum), ``baseline``, ``inputs``, ``t``, ``y`` (baseline removed), ``scales``
+    (each channel's prior output variance relative to channel 0's), the search diagnostics
+    ``converged``, ``at_bound`` (per channel and shared), ``per_order``; ``method`` is "grid"."""
+
+    channels: tuple[KernelModel, ...]
+    inputs: tuple[Input, ...]
+    order: int
+    tau: float
+    neg_log_likelihood: float
+    baseline: float
+    scales: tuple[float, ...]
+    converged: bool
+    at_bound: Mapping[str, bool]
+    per_order: tuple[Mapping[str, Any], ...]
+    t: np.ndarray = field(repr=False)
+    y: np.ndarray = field(repr=False)
+    method: str = "grid"
+    noise: str = "white"
+
+    @classmethod
+    def _from_fit(cls, f: "_core.MisoFit", inputs: Sequence[Input], baseline: float) -> "MisoModel":
+        t, y = _frozen(f.t), _frozen(f.y)
+        chans = f.channels
+        parts = [ch.model.predict(t, u.components()) for ch, u in zip(chans, inputs)]
+        total = np.sum(parts, axis=0)
+        models = tuple(
+            KernelModel(
+                order=int(f.order), lam=float(ch.lam), beta=float(ch.beta), tau=float(f.tau),
+                neg_log_likelihood=float(f.neg_log_likelihood), baseline=0.0, input=u, method="grid",
+                beta_bounds=tuple(map(float, ch.beta_bounds)),  # type: ignore[arg-type]
+                r_bounds=tuple(map(float, f.r_bounds)),  # type: ignore[arg-type]
+                converged=bool(ch.best.converged), at_bound=_at_bound(ch.best.at_bound, "white"),
+                per_order=tuple(_order_dict(o) for o in ch.per_order),
+                t=t, y=_frozen(y - (total - part)), c=_frozen(ch.c), knots=_frozen(ch.knots), _core_model=ch.model,
+            )
+            for ch, u, part in zip(chans, inputs, parts)
+        )
+        at_bound: dict[str, bool] = {}
+        for i, (ch, m) in enumerate(zip(chans, models)):
+            at_bound[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
+            at_bound[f"beta_upper[{i}]"] = m.at_bound["beta_upper"]
+            if i:
+                at_bound[f"scale_lower[{i}]"] = bool(ch.scale_lower)
+                at_bound[f"scale_upper[{i}]"] = bool(ch.scale_upper)
+        at_bound["r_lower"], at_bound["r_upper"] = models[0].at_bound["r_lower"], models[0].at_bound["r_upper"]
+        per_order = tuple(
+            {**{k: d[k] for k in ("order", "r", "neg_log_likelihood", "converged", "iterations", "evaluations")},
+             "betas": [m.per_order[k]["beta"] for m in models]}
+            for k, d in enumerate(models[0].per_order)
+        )
+        return cls(
+            channels=models, inputs=tuple(inputs), order=int(f.order), tau=float(f.tau),
+            neg_log_likelihood=float(f.neg_log_likelihood), baseline=float(baseline),
+            scales=tuple(float(ch.scale) for ch in chans), converged=all(m.converged for m in models),
+            at_bound=at_bound, per_order=per_order, t=t, y=y,
+        )
+
+    # -- responses -------------------------------------------------------------------------
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.channels)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t.size)
+
+    def predict(self, t: Any, inputs: Sequence[Input] | None = None) -> np.ndarray:
+        """Predicted output at times ``t`` (baseline included): the sum of the channels' outputs
+        to ``inputs`` (default: the identification inputs), one per channel in their order."""
+        t = v.array1("t", t, allow_empty=True)
+        us = self.inputs if inputs is None else _inputs(inputs, self.n_inputs)
+        return self.baseline + np.sum([m.predict(t, u) for m, u in zip(self.channels, us)], axis=0)
+
+    def impulse_response(self, t: Any) -> np.ndarray:
+        """Each channel's impulse response g_i(t): shape (n_inputs, len(t))."""
+        return np.array([m.impulse_response(t) for m in self.channels])
+
+    def step_response(self, t: Any) -> np.ndarray:
+        """Each channel's unit step response: shape (n_inputs, len(t))."""
+        return np.array([m.step_response(t) for m in self.channels])
+
+    def frequency_response(self, omega: Any) -> np.ndarray:
+        """Each channel's exact G_i(j omega) (eq. 19): shape (n_inputs, len(omega))."""
+        return np.array([m.frequency_response(omega) for m in self.channels])
+
+    @property
+    def dc_gains(self) -> tuple[float, ...]:
+        """G_i(0) of each channel: the steady-state output change per unit change of input i."""
+        return tuple(m.dc_gain for m in self.channels)
+
+    def transfer_functions(self, pade_order: int = 25, reduce: int | float | None = None) -> list[Any]:
+        """Each channel's stable transfer function (:meth:`KernelModel.transfer_function`)."""
+        return [m.transfer_function(pade_order, reduce) for m in self.channels]
+
+    @property
+    def fitted(self) -> np.ndarray:
+        """Fitted output at the identification times (baseline included)."""
+        return self.predict(self.t)
+
+    @property
+    def fit_percent(self) -> float:
+        """FIT (eq. 27) of the fitted output on the identification data, in percent."""
+        from .metrics import fit_index
+
+        return fit_index(self.fitted - self.baseline, self.y)
+
+    def residuals(self) -> "Residuals":
+        """Residual analysis of the fit (the channels' residuals are these, see the class note); the
+        cross-correlation is with the first input. As a grid fit's: the ordinary residuals scaled by
+        the noise std stand in for the innovations."""
+        return self.channels[0].residuals()
+
+    # -- display ---------------------------------------------------------------------------
+
+    def summary(self) -> str:
+        """A short human-readable description (never raises)."""
+        try:
+            fit = f"{self.fit_percent:.2f} %"
+        except InputError as e:
+            fit = f"n/a ({e})"
+        lines = [
+            f"MisoModel: {self.n_inputs} inputs, stable-spline order q = {self.order}, {self.n_samples} samples (grid path)",
+            f"  tau = {self.tau:.6g} (noise std {math.sqrt(self.tau):.4g}), -log marginal likelihood (eq. 7) = "
+            f"{self.neg_log_likelihood:.6g}",
+            f"  FIT on the record = {fit}",
+        ]
+        for i, (m, s) in enumerate(zip(self.channels, self.scales)):
+            lines.append(
+                f"  channel {i}: beta = {m.beta:.6g}, lam = {m.lam:.6g}, relative prior scale {s:.4g}, "
+                f"DC gain = {m.dc_gain:.6g}, {m.knots.size - 1} knots"
+            )
+        lines.append(f"  residuals (white noise model): {self.residuals().whiteness.describe()}")
+        lines += [f"  WARNING: {note}" for note in search_notes(self.at_bound, self.converged)]
+        return "\n".join(lines)
+
+    def plot(self, *, units: tuple[str, str] = ("s", "")) -> "Figure":
+        """Data and fit, residuals, each channel's step response and exact Bode magnitude."""
+        from matplotlib.figure import Figure
+
+        from .analysis import frequency_grid
+
+        t_unit, y_unit = units
+        fig = Figure(figsize=(12, 8), layout="constrained")
+        ax = fig.subplots(2, 2)
+        y_data = self.y + self.baseline
+        ax[0, 0].plot(self.t, y_data, ".", ms=1.5, color="0.55", label="data")
+        ax[0, 0].plot(self.t, self.fitted, "C0", lw=1.2, label=f"ctkrs fit (q = {self.order}), FIT {self.fit_percent:.2f} %")
+        ax[0, 0].set(xlabel=f"time [{t_unit}]", ylabel=f"output {y_unit}".strip(), title="data and model output")
+        ax[0, 0].legend(fontsize="small", markerscale=4)
+        ax[0, 1].plot(self.t, y_data - self.fitted, ".", ms=1.5, color="C3")
+        ax[0, 1].axhline(0.0, color="k", lw=0.8)
+        ax[0, 1].set(xlabel=f"time [{t_unit}]", title=f"residuals (noise std {math.sqrt(self.tau):.3g})")
+        span = float(self.t.max() - min(u.start for u in self.inputs))
+        tg = np.linspace(0.0, span, 1000)
+        w = frequency_grid(self.channels[0])
+        for i, m in enumerate(self.channels):
+            ax[1, 0].plot(tg, m.step_response(tg), f"C{i}", label=f"channel {i}: DC gain {m.dc_gain:.4g}")
+            ax[1, 1].semilogx(w, 20 * np.log10(np.maximum(np.abs(m.frequency_response(w)), 1e-300)), f"C{i}", label=f"channel {i}")
+        ax[1, 0].set(xlabel=f"time [{t_unit}]", title="step response of each channel")
+        ax[1, 1].set(xlabel=f"frequency [rad/{t_unit}]", ylabel="|G| [dB]", title="exact frequency response (eq. 19)")
+        for a in ax.flat:
+            a.grid(True, alpha=0.3)
+        ax[1, 0].legend(fontsize="small")
+        ax[1, 1].legend(fontsize="small")
+        return fig
+
+    def __repr__(self) -> str:
+        gains = ", ".join(f"{g:.6g}" for g in self.dc_gains)
+        return f"MisoModel(n_inputs={self.n_inputs}, order={self.order}, tau={self.tau:.6g}, n_samples={self.n_samples}, dc_gains=({gains}))"
+
+
+def _inputs(inputs: Any, n: int | None = None) -> tuple[Input, ...]:
+    """The inputs of a MISO call: ctkrs step-type inputs, ``n`` of them if given."""
+    us = tuple(inputs)
+    if not us:
+        raise InputError("the list of inputs is empty; pass one ctkrs input per input channel")
+    if n is not None and len(us) != n:
+        raise InputError(f"{len(us)} inputs for a model of {n} inputs; pass one per channel, in the order of identification")
+    out = []
+    for i, u in enumerate(us):
+        if isinstance(u, np.ndarray) or (np.iterable(u) and not isinstance(u, str)):
+            raise InputError(
+                f"inputs[{i}] is an array: wrap each logged input with its timestamps, ctkrs.Sampled(t_u, u)"
+            )
+        u = v.as_input(u)
+        if isinstance(u, Impulse):
+            raise InputError(
+                f"inputs[{i}] is an Impulse: several inputs are identified on the lag grid, which takes Step, "
+                "PiecewiseConstant or Sampled inputs"
+            )
+        out.append(u)
+    return tuple(out)
+
+
+def _levels(u: Input, t: np.ndarray) -> np.ndarray:
+    """The input's level at the times ``t`` from its level changes (switches strictly before t act)."""
+    _, times, du = u.components()
+    order = np.argsort(times)
+    csum = np.concatenate([[0.0], np.cumsum(np.asarray(du, dtype=float)[order])])
+    return csum[np.searchsorted(np.asarray(times, dtype=float)[order], t, side="left")]
+
+
+def _check_collinear(us: Sequence[Input], t: np.ndarray) -> None:
+    """InputError when two inputs' levels at the samples are collinear (the channels are then not
+    separately identifiable from these samples), a warning when nearly so."""
+    levels = [_levels(u, t) for u in us]
+    for i in range(len(us)):
+        for j in range(i + 1, len(us)):
+            a, b = levels[i] - levels[i].mean(), levels[j] - levels[j].mean()
+            na, nb = np.linalg.norm(a), np.linalg.norm(b)
+            if not (na > 0 and nb > 0):
+                which = i if not na > 0 else j
+                raise InputError(f"inputs[{which}] is constant over the samples: it carries no information about its channel")
+            corr = abs(float(a @ b) / (na * nb))
+            if corr >= 1.0 - COLLINEAR_ERROR:
+                raise InputError(
+                    f"inputs[{i}] and inputs[{j}] are collinear at the sample times (correlation {corr:.12f}): their channels are "
+                    "not separately identifiable; drop one of them or identify with their sum"
+                )
+            if corr > COLLINEAR_WARN:
+                warnings.warn(
+                    f"inputs[{i}] and inputs[{j}] are nearly collinear at the sample times (correlation {corr:.6f}): the split of "
+                    "the output between their channels is poorly determined (check model.channels[i].dc_gain against "
+                    "prior knowledge, or excite the inputs independently)",
+                    UserWarning,
+                    stacklevel=4,
+                )
+
+
+def identify_miso(
+    t: Any,
+    y: Any,
+    inputs: Any,
+    *,
+    orders: Any = (1, 2, 3),
+    baseline: Any = "auto",
+    method: str = "auto",
+    noise: str = "auto",
+    beta_bounds: Any = None,
+    r_bounds: Any = None,
+    max_iter: int | None = None,
+) -> MisoModel:
+    """:func:`ctkrs.identify` with a list of inputs (see there and :class:`MisoModel`).
+
+    ``beta_bounds``: one (lo, hi) pair for every input or a list of one pair per input. Methods
+    other than "grid" ("auto" takes it) and the OU noise term are not available for several inputs.
+    """
+    t, y = v.samples(t, y)
+    us = _inputs(inputs)
+    if v.method(method) not in ("auto", "grid"):
+        raise InputError(f"several inputs are identified on the lag grid only: use method 'grid' or 'auto', got {method!r}")
+    if v.noise(noise) == "ou":
+        raise InputError("several inputs have white noise only (the lag-grid path): use noise 'white' or 'auto'")
+    for u in us:
+        if isinstance(u, Sampled):
+            u.check_covers(t)
+    v.check_memory(t.size, sum(len(u.components()[1]) for u in us))
+    qs = v.orders(orders)
+    start = min(u.start for u in us)
+    base = v.baseline(t, y, start, baseline)
+    yb = y - base
+    after = t > start
+    if after.any() and np.all(yb[after] == 0.0):
+        raise InputError(
+            f"y is constant, equal to the baseline ({base:g}), at every sample after the inputs start: the record "
+            "carries no response to identify (check the output column and the baseline)"
+        )
+    _check_collinear(us, t[after])
+    kw: dict[str, Any] = {}
+    if beta_bounds is not None:
+        pairs = beta_bounds if np.iterable(beta_bounds) and len(beta_bounds) and np.iterable(beta_bounds[0]) else [beta_bounds]
+        kw["beta_bounds"] = [v.bounds("beta_bounds", b) for b in pairs]
+    if r_bounds is not None:
+        kw["r_bounds"] = v.bounds("r_bounds", r_bounds)
+    if max_iter is not None:
+        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
+            raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+        kw["max_iter"] = int(max_iter)
+    f = _core.fit_miso(t, yb, [u.components() for u in us], qs, **kw)
+    model = MisoModel._from_fit(f, us, base)
+    _warn(model)
+    return model
+
+
+def _warn(model: MisoModel) -> None:
+    hit = bound_hits(model.at_bound)
+    warn_search(
+        stuck=None if model.converged else f"order {model.order} (several inputs)",
+        bound=f"the optimum sits on the search bound ({', '.join(hit)})" if hit else None,
+        hits=[h.split("[")[0] for h in hit],
+        stacklevel=4,
+    )
+    white = model.residuals().whiteness
+    if not white.white:
+        warn_noise(f"the residuals are not white ({white.describe()})", ou=False, stacklevel=4)

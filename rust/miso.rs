@@ -1,0 +1,410 @@
+//! Several inputs (MISO, issue 14 item 3) on the lag grid: y = sum_i A_i s_i + e with the
+//! block-diagonal prior blockdiag(lam scale_i K2_i(beta_i)) ([`grid::Stats::multi`],
+//! [`grid::terms_multi`]), hyperparameters by the marginal likelihood.
+//!
+//! lam is profiled out as for one input. The search runs in x = (ln beta_1 .. ln beta_m,
+//! ln s_2 .. ln s_m, ln r) (N = 2m): scale_i = s_i / c_i(beta_i) with c_i the kernel scale of
+//! input i alone ([`grid::input_scales`]) and s_1 = 1, so s_i is the prior output variance of
+//! channel i relative to channel 1's (unit-free: the box does not depend on the inputs' units),
+//! and r = rho / sum_i s_i is the noise ratio of the single-input search (optimize.rs). With one
+//! input the cost is the single-input grid cost in the same (beta, r), hence the same fit.
+//! One kernel order q is shared by the inputs and chosen among the candidates by the likelihood
+//! (per-input orders would multiply the searches by the number of order combinations).
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::grid::{self, GridSpec, LagGrid, Posterior, Stats};
+use crate::input::Excitation;
+use crate::kernel::StableSpline;
+use crate::likelihood::{profiled, Noise};
+use crate::optimize::{self, minimize, Minimum, BETA_HI_SPACING, BETA_LO_SPAN};
+use crate::record::Record;
+use crate::scalar::{Dual, Real};
+
+/// Most inputs: the optimiser's dimension N = 2m is a compile-time constant, one build per m.
+pub const MAX_INPUTS: usize = 4;
+/// Default search box of s_i, the prior output variance of channel i relative to channel 1's.
+pub const SCALE_BOUNDS: (f64, f64) = (1e-6, 1e6);
+
+#[derive(Clone, Debug)]
+pub struct MisoOptions {
+    pub orders: Vec<usize>,
+    /// (lo, hi) of beta, one pair for every input or one per input; `None`: per input from its
+    /// own record, as for one input (BETA_LO_SPAN / span after its start, BETA_HI_SPACING /
+    /// median spacing).
+    pub beta_bounds: Option<Vec<(f64, f64)>>,
+    pub r_bounds: (f64, f64),
+    pub scale_bounds: (f64, f64),
+    /// Grid points in beta (the same fraction of every input's log box) and in r for the starts;
+    /// every s_i starts at 1.
+    pub grid: (usize, usize),
+    /// Quasi-Newton runs per order, from the best grid points.
+    pub starts: usize,
+    pub max_iter: usize,
+    /// Each input's lag grid is built by this from the record after that input starts.
+    pub lag_grid: GridSpec,
+}
+
+impl MisoOptions {
+    /// The single-input defaults of [`optimize::Options`].
+    pub fn new(orders: Vec<usize>) -> Self {
+        let o = optimize::Options::new(orders, crate::likelihood::Method::Grid);
+        Self {
+            orders: o.orders,
+            beta_bounds: None,
+            r_bounds: o.r_bounds,
+            scale_bounds: SCALE_BOUNDS,
+            grid: o.grid,
+            starts: o.starts,
+            max_iter: o.max_iter,
+            lag_grid: o.lag_grid,
+        }
+    }
+}
+
+/// Which end of its box a parameter sits on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Ends {
+    pub lower: bool,
+    pub upper: bool,
+}
+
+/// The optimum for one kernel order.
+#[derive(Clone, Debug)]
+pub struct MisoOrderFit {
+    pub q: usize,
+    pub betas: Vec<f64>,
+    /// s_i (s_1 = 1).
+    pub scales: Vec<f64>,
+    pub r: f64,
+    /// Profiled cost l_p (eq. 7 at lam_hat).
+    pub cost: f64,
+    pub converged: bool,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub grad_norm: f64,
+    pub beta_at_bound: Vec<Ends>,
+    /// s_1 is fixed: never at a bound.
+    pub scale_at_bound: Vec<Ends>,
+    pub r_at_bound: Ends,
+}
+
+/// One input's channel: the paper's model of a unit step at 0 "sampled" at the knots,
+/// E[g_i(t) | y] = lam sum_j c_j K1_i(t, k_j), lam the channel's own prior scale.
+#[derive(Clone, Debug)]
+pub struct Channel {
+    pub beta: f64,
+    /// lam_hat scale_i: the prior scale of this channel's kernel (the lam of a one-input fit).
+    pub lam: f64,
+    /// s_i.
+    pub scale: f64,
+    pub beta_bounds: (f64, f64),
+    pub grid: LagGrid,
+    /// w_i = lam c (lam-free weights of the knots) and the step-response posterior.
+    pub posterior: Posterior,
+}
+
+impl Channel {
+    /// The coefficients c of the knots k_1..k_p.
+    pub fn c(&self) -> Vec<f64> {
+        self.posterior.w.iter().map(|w| w / self.lam).collect()
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct MisoFit {
+    pub q: usize,
+    pub lam: f64,
+    /// White-noise variance.
+    pub tau: f64,
+    /// tau / lam.
+    pub rho: f64,
+    pub r: f64,
+    /// eq. 7 at the optimum (lam profiled).
+    pub neg_log_likelihood: f64,
+    pub r_bounds: (f64, f64),
+    pub scale_bounds: (f64, f64),
+    pub channels: Vec<Channel>,
+    pub per_order: Vec<MisoOrderFit>,
+    /// The samples used (sorted, after the earliest input start).
+    pub t: Vec<f64>,
+    pub y: Vec<f64>,
+}
+
+impl MisoFit {
+    pub fn best(&self) -> &MisoOrderFit {
+        self.per_order.iter().find(|o| o.q == self.q).expect("best order is among the candidates")
+    }
+
+    /// Predicted output (without baseline) for new inputs, one per channel: the sum of the channels'
+    /// grid predictions, O((n' + m) p).
+    pub fn predict(&self, inputs: &[Excitation], at: &[f64]) -> Result<Vec<f64>> {
+        if inputs.len() != self.channels.len() {
+            return Err(Error::Input(format!(
+                "{} inputs for a model of {} inputs; give one input per channel, in the order of identification",
+                inputs.len(),
+                self.channels.len()
+            )));
+        }
+        let mut out = vec![0.0; at.len()];
+        for (ch, e) in self.channels.iter().zip(inputs) {
+            for (o, v) in out.iter_mut().zip(grid::predict(&ch.grid, &ch.posterior, e, at)?) {
+                *o += v;
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// What the search works on: the grid statistics of all inputs and the boxes.
+struct Problem {
+    st: Stats,
+    beta_bounds: Vec<(f64, f64)>,
+    t: Vec<f64>,
+    y: Vec<f64>,
+}
+
+fn check_box(name: &str, (lo, hi): (f64, f64)) -> Result<()> {
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+        return Err(Error::Input(format!("{name} must satisfy 0 < lo < hi < inf, got ({lo}, {hi})")));
+    }
+    Ok(())
+}
+
+fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<Problem> {
+    let m = inputs.len();
+    if opts.orders.is_empty() {
+        return Err(Error::Input("orders is empty; pass at least one kernel order, e.g. orders=(1, 2, 3)".into()));
+    }
+    for &q in &opts.orders {
+        StableSpline::new(q, 1.0)?;
+    }
+    check_box("r_bounds", opts.r_bounds)?;
+    check_box("scale_bounds", opts.scale_bounds)?;
+    let given = match &opts.beta_bounds {
+        Some(b) if b.len() != 1 && b.len() != m => {
+            return Err(Error::Input(format!(
+                "{} beta_bounds pairs for {m} inputs; give one pair for all inputs or one per input",
+                b.len()
+            )))
+        }
+        b => b.clone(),
+    };
+    let (mut grids, mut beta_bounds) = (Vec::with_capacity(m), Vec::with_capacity(m));
+    for (i, e) in inputs.iter().enumerate() {
+        let tag = |err: Error| match err {
+            Error::Input(msg) => Error::Input(format!("inputs[{i}]: {msg}")),
+            other => other,
+        };
+        grid::supports(e).map_err(|_| {
+            Error::Input(format!(
+                "inputs[{i}]: several inputs take steps, piecewise-constant or sampled inputs (the lag-grid path); \
+                 an impulse is not supported"
+            ))
+        })?;
+        // Each input's record from its own start: its lag grid and beta box as for one input.
+        let rec = Record::new(t, y, e.clone()).map_err(tag)?;
+        let b = match &given {
+            Some(b) => b[if b.len() == 1 { 0 } else { i }],
+            None => (BETA_LO_SPAN / rec.span(), BETA_HI_SPACING / rec.median_spacing()),
+        };
+        check_box(&format!("beta_bounds of inputs[{i}]"), b)?;
+        beta_bounds.push(b);
+        grids.push(opts.lag_grid.build(&rec).map_err(tag)?);
+    }
+    for i in 0..m {
+        if let Some(j) = (i + 1..m).find(|&j| proportional(&inputs[i], &inputs[j])) {
+            return Err(Error::Input(format!(
+                "inputs[{i}] and inputs[{j}] change level at the same times in the same proportions: their channels \
+                 are not separately identifiable; drop one of them or identify with their sum"
+            )));
+        }
+    }
+    let first = inputs.iter().min_by(|a, b| a.start().total_cmp(&b.start())).expect("at least one input");
+    let rec = Record::new(t, y, first.clone())?;
+    let st = Stats::multi(&rec.t, &rec.y, inputs, &grids)?;
+    Ok(Problem { st, beta_bounds, t: rec.t, y: rec.y })
+}
+
+/// Whether b = c a for a constant c: the same switch times, proportional level changes.
+fn proportional(a: &Excitation, b: &Excitation) -> bool {
+    let sorted = |e: &Excitation| {
+        let mut v: Vec<(f64, f64)> = e.times.iter().copied().zip(e.weights.iter().copied()).collect();
+        v.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.total_cmp(&y.1)));
+        v
+    };
+    let (a, b) = (sorted(a), sorted(b));
+    let c = b[0].1 / a[0].1;
+    a.len() == b.len() && a.iter().zip(&b).all(|(x, y)| x.0 == y.0 && (y.1 - c * x.1).abs() <= 1e-12 * y.1.abs())
+}
+
+/// Profiled cost at the parameter values `p` = (beta_1.., s_2.., r) (not their logs).
+fn cost<T: Real, const N: usize>(q: usize, st: &Stats, p: [T; N]) -> Result<T> {
+    let m = N / 2;
+    let ks = (0..m).map(|i| StableSpline::new(q, p[i])).collect::<Result<Vec<_>>>()?;
+    let c = grid::input_scales(&ks, st)?;
+    let scales: Vec<T> = (0..m).map(|i| (if i == 0 { T::cst(1.0) } else { p[m + i - 1] }) / c[i]).collect();
+    let (terms, _) = grid::terms_multi(&ks, &scales, st, Noise::Relative(p[N - 1]), false)?;
+    let (qv, lv) = (terms.quad.val(), terms.logdet.val());
+    if !(qv > 0.0 && qv.is_finite() && lv.is_finite()) {
+        return Err(Error::Numerical(format!("likelihood terms not finite (Q = {qv:e}, log det = {lv:e})")));
+    }
+    Ok(profiled(st.n, &terms))
+}
+
+/// Cost and gradient in x (logs); +inf where not finite (never NaN), as optimize.rs's objective.
+fn objective<const N: usize>(q: usize, st: &Stats, x: [f64; N], grad: bool) -> (f64, [f64; N]) {
+    let p = x.map(f64::exp);
+    let out = if grad {
+        cost(q, st, std::array::from_fn::<_, N, _>(|i| Dual::<N>::var(p[i], i, p[i]))).map(|l| (l.v, l.d))
+    } else {
+        cost(q, st, p).map(|l| (l, [0.0; N]))
+    };
+    match out {
+        Ok((v, g)) if v.is_finite() && g.iter().all(|x| x.is_finite()) => (v, g),
+        _ => (f64::INFINITY, [0.0; N]),
+    }
+}
+
+/// Identify a MISO model: one channel per input (all step inputs), in their order.
+pub fn fit(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<MisoFit> {
+    match inputs.len() {
+        0 => Err(Error::Input("no inputs: pass at least one".into())),
+        1 => fit_n::<2>(t, y, inputs, opts),
+        2 => fit_n::<4>(t, y, inputs, opts),
+        3 => fit_n::<6>(t, y, inputs, opts),
+        4 => fit_n::<8>(t, y, inputs, opts),
+        m => Err(Error::Input(format!("{m} inputs; at most {MAX_INPUTS} are supported"))),
+    }
+}
+
+fn fit_n<const N: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<MisoFit> {
+    let m = N / 2;
+    let pb = problem(t, y, inputs, opts)?;
+    let st = &pb.st;
+    let (sb, rb) = (opts.scale_bounds, opts.r_bounds);
+    let lo: [f64; N] = std::array::from_fn(|i| match i {
+        i if i < m => pb.beta_bounds[i].0.ln(),
+        i if i < N - 1 => sb.0.ln(),
+        _ => rb.0.ln(),
+    });
+    let hi: [f64; N] = std::array::from_fn(|i| match i {
+        i if i < m => pb.beta_bounds[i].1.ln(),
+        i if i < N - 1 => sb.1.ln(),
+        _ => rb.1.ln(),
+    });
+    // Starts: beta_i at the same point of each input's log grid, s_i = 1, r on its grid (with one
+    // input, exactly the single-input starting grid).
+    let bgrids: Vec<Vec<f64>> = (0..m).map(|i| optimize::grid(lo[i], hi[i], opts.grid.0)).collect();
+    let rgrid = optimize::grid(lo[N - 1], hi[N - 1], opts.grid.1);
+    let mut points: Vec<(usize, [f64; N])> = Vec::new();
+    for &q in &opts.orders {
+        for j in 0..opts.grid.0.max(1) {
+            for &r in &rgrid {
+                let x = std::array::from_fn(|i| match i {
+                    i if i < m => bgrids[i][j.min(bgrids[i].len() - 1)],
+                    i if i < N - 1 => 0.0f64.clamp(lo[i], hi[i]),
+                    _ => r,
+                });
+                points.push((q, x));
+            }
+        }
+    }
+    let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(q, st, x, false).0).collect();
+    let mut runs = Vec::new();
+    for &q in &opts.orders {
+        let mut cand: Vec<(f64, [f64; N])> =
+            points.iter().zip(&values).filter(|((pq, _), v)| *pq == q && v.is_finite()).map(|((_, x), &v)| (v, *x)).collect();
+        cand.sort_by(|a, b| a.0.total_cmp(&b.0));
+        runs.extend(cand.into_iter().take(opts.starts.max(1)).map(|(_, x)| (q, x)));
+    }
+    if runs.is_empty() {
+        return Err(Error::Numerical(
+            "the likelihood is not finite anywhere on the search grid: the stacked output kernel is numerically \
+             singular for every hyperparameter tried (check for a constant or degenerate record)"
+                .into(),
+        ));
+    }
+    let minima: Vec<(usize, Minimum<N>)> = runs
+        .par_iter()
+        .map(|&(q, x0)| (q, minimize(|x, grad| objective(q, st, x, grad), x0, lo, hi, opts.max_iter)))
+        .collect();
+    let per_order: Vec<MisoOrderFit> = opts
+        .orders
+        .iter()
+        .filter_map(|&q| {
+            let best = minima.iter().filter(|(mq, mm)| *mq == q && mm.f.is_finite()).map(|(_, mm)| mm);
+            best.min_by(|a, b| a.f.total_cmp(&b.f)).map(|mm| order_fit(q, mm, lo, hi))
+        })
+        .collect();
+    let best = per_order
+        .iter()
+        .min_by(|a, b| a.cost.total_cmp(&b.cost))
+        .cloned()
+        .ok_or_else(|| Error::Convergence("no kernel order reached a finite likelihood".into()))?;
+    finish(pb, best, per_order, opts)
+}
+
+fn order_fit<const N: usize>(q: usize, mm: &Minimum<N>, lo: [f64; N], hi: [f64; N]) -> MisoOrderFit {
+    let m = N / 2;
+    let tol = 1e-6;
+    let ends = |i: usize| Ends { lower: mm.x[i] <= lo[i] + tol, upper: mm.x[i] >= hi[i] - tol };
+    MisoOrderFit {
+        q,
+        betas: (0..m).map(|i| mm.x[i].exp()).collect(),
+        scales: (0..m).map(|i| if i == 0 { 1.0 } else { mm.x[m + i - 1].exp() }).collect(),
+        r: mm.x[N - 1].exp(),
+        cost: mm.f,
+        converged: mm.converged,
+        iterations: mm.iterations,
+        evaluations: mm.evaluations,
+        grad_norm: mm.grad_norm,
+        beta_at_bound: (0..m).map(ends).collect(),
+        scale_at_bound: (0..m).map(|i| if i == 0 { Ends::default() } else { ends(m + i - 1) }).collect(),
+        r_at_bound: ends(N - 1),
+    }
+}
+
+/// lam_hat, tau_hat and the channels' posteriors at the chosen optimum.
+fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &MisoOptions) -> Result<MisoFit> {
+    let st = &pb.st;
+    let ks = best.betas.iter().map(|&b| StableSpline::new(best.q, b)).collect::<Result<Vec<_>>>()?;
+    let c = grid::input_scales(&ks, st)?;
+    let scales: Vec<f64> = best.scales.iter().zip(&c).map(|(s, ci)| s / ci).collect();
+    // rho = r x (the kernel scale of the stacked prior) = r sum_i s_i.
+    let rho = best.r * best.scales.iter().sum::<f64>();
+    let (terms, _) = grid::terms_multi(&ks, &scales, st, Noise::Rho(rho), false)?;
+    let n = st.n;
+    let lam = terms.quad / n as f64;
+    if !(lam > 0.0 && lam.is_finite()) {
+        return Err(Error::Numerical(format!("the profiled scale lam = {lam:e} is not positive and finite")));
+    }
+    let posts = grid::posterior_multi(&ks, &scales, st, rho)?;
+    let channels = posts
+        .into_iter()
+        .enumerate()
+        .map(|(i, posterior)| Channel {
+            beta: best.betas[i],
+            lam: lam * scales[i],
+            scale: best.scales[i],
+            beta_bounds: pb.beta_bounds[i],
+            grid: st.grids[i].clone(),
+            posterior,
+        })
+        .collect();
+    Ok(MisoFit {
+        q: best.q,
+        lam,
+        tau: rho * lam,
+        rho,
+        r: best.r,
+        neg_log_likelihood: profiled(n, &terms),
+        r_bounds: opts.r_bounds,
+        scale_bounds: opts.scale_bounds,
+        channels,
+        per_order,
+        t: pb.t,
+        y: pb.y,
+    })
+}

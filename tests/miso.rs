@@ -1,0 +1,148 @@
+//! The MISO search (rust/miso.rs): with one input it is the single-input grid fit; with two
+//! inputs of known first- and second-order plants it recovers each channel's DC gain; refusals.
+
+use ctkrs::input::{Excitation, Kind};
+use ctkrs::likelihood::Method;
+use ctkrs::miso::{self, MisoOptions};
+use ctkrs::optimize::{fit, Options};
+use ctkrs::record::Record;
+use ctkrs::response::Model;
+
+fn lcg(state: &mut u64) -> f64 {
+    *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    (*state >> 11) as f64 / (1u64 << 53) as f64
+}
+
+fn normal(s: &mut u64) -> f64 {
+    let (u1, u2) = (lcg(s).max(1e-300), lcg(s));
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// Unit step responses in closed form: K (1 - e^(-a/T)) and K (1 - (T1 e^(-a/T1) - T2 e^(-a/T2)) / (T1 - T2)).
+fn first_order(k: f64, tc: f64) -> impl Fn(f64) -> f64 {
+    move |a| if a > 0.0 { k * (1.0 - (-a / tc).exp()) } else { 0.0 }
+}
+
+fn second_order(k: f64, t1: f64, t2: f64) -> impl Fn(f64) -> f64 {
+    move |a| if a > 0.0 { k * (1.0 - (t1 * (-a / t1).exp() - t2 * (-a / t2).exp()) / (t1 - t2)) } else { 0.0 }
+}
+
+/// The output of a plant with unit step response `s` to the steps of `e` at times `t`.
+fn response(s: &impl Fn(f64) -> f64, e: &Excitation, t: &[f64]) -> Vec<f64> {
+    t.iter().map(|&ti| e.times.iter().zip(&e.weights).map(|(d, w)| w * s(ti - d)).sum()).collect()
+}
+
+/// A PRBS of levels 0/1 switching with probability 1/2 every `dt` on [t0, t1).
+fn prbs(s: &mut u64, t0: f64, t1: f64, dt: f64) -> Excitation {
+    let (mut times, mut du, mut level) = (vec![t0], vec![1.0], 1.0);
+    let mut t = t0 + dt;
+    while t < t1 {
+        if lcg(s) < 0.5 {
+            times.push(t);
+            du.push(if level > 0.5 { -1.0 } else { 1.0 });
+            level = 1.0 - level;
+        }
+        t += dt;
+    }
+    Excitation::new(Kind::Step, times, du).unwrap()
+}
+
+fn random_times(s: &mut u64, n: usize, span: f64) -> Vec<f64> {
+    let mut t: Vec<f64> = (0..n).map(|_| span * lcg(s)).collect();
+    t.sort_by(f64::total_cmp);
+    t
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1e-300)
+}
+
+#[test]
+fn one_input_is_the_single_input_grid_fit() {
+    let mut s = 5u64;
+    let t = random_times(&mut s, 1500, 60.0);
+    let e = prbs(&mut s, 0.5, 50.0, 1.0);
+    let y: Vec<f64> = response(&second_order(2.0, 4.0, 1.0), &e, &t).iter().map(|v| v + 0.02 * normal(&mut s)).collect();
+    let rec = Record::new(&t, &y, e.clone()).unwrap();
+    let siso = fit(&rec, &Options::new(vec![1, 2], Method::Grid)).unwrap();
+    let m = miso::fit(&t, &y, std::slice::from_ref(&e), &MisoOptions::new(vec![1, 2])).unwrap();
+    let ch = &m.channels[0];
+    let g = siso.grid.as_ref().unwrap();
+    assert_eq!(m.q, siso.q);
+    assert_eq!(ch.grid, g.grid);
+    assert_eq!(m.t, rec.t);
+    assert!(rel(m.neg_log_likelihood, siso.neg_log_likelihood) < 1e-10, "{} vs {}", m.neg_log_likelihood, siso.neg_log_likelihood);
+    for (a, b, what) in [(ch.beta, siso.beta, "beta"), (m.r, siso.best().r, "r"), (ch.lam, siso.lam, "lam"), (m.tau, siso.tau, "tau")] {
+        assert!(rel(a, b) < 1e-6, "{what}: {a} vs {b}");
+    }
+    let c = ch.c();
+    let cmax = siso.c.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    assert!(c.iter().zip(&siso.c).all(|(a, b)| (a - b).abs() <= 1e-5 * cmax));
+    let dc = |lam: f64, beta: f64, c: &[f64]| {
+        let knots = &g.grid.knots()[1..];
+        Model::new(m.q, lam, beta, knots, &Excitation::step(0.0, 1.0).unwrap(), c).unwrap().dc_gain().unwrap()
+    };
+    let (dm, ds) = (dc(ch.lam, ch.beta, &c), dc(siso.lam, siso.beta, &siso.c));
+    assert!(rel(dm, ds) < 1e-6, "DC gain {dm} vs {ds}");
+    assert!(rel(dm, 2.0) < 0.02, "DC gain {dm} vs the true 2");
+    // the predictions agree
+    let pm = m.predict(std::slice::from_ref(&e), &t).unwrap();
+    let ps = g.predict(&e, &t).unwrap();
+    assert!(pm.iter().zip(&ps).all(|(a, b)| (a - b).abs() <= 1e-6 * 2.0));
+}
+
+#[test]
+fn two_inputs_recover_each_channels_dc_gain() {
+    let mut s = 17u64;
+    let t = random_times(&mut s, 4000, 200.0);
+    let (e1, e2) = (prbs(&mut s, 1.0, 190.0, 2.0), prbs(&mut s, 3.0, 190.0, 3.0));
+    let (g1, g2) = (first_order(1.5, 5.0), second_order(-0.8, 8.0, 2.0));
+    let y0: Vec<f64> = response(&g1, &e1, &t).iter().zip(response(&g2, &e2, &t)).map(|(a, b)| a + b).collect();
+    let y: Vec<f64> = y0.iter().map(|v| v + 0.02 * normal(&mut s)).collect();
+    let start = std::time::Instant::now();
+    let m = miso::fit(&t, &y, &[e1.clone(), e2.clone()], &MisoOptions::new(vec![1, 2, 3])).unwrap();
+    let wall = start.elapsed().as_secs_f64();
+    let dc: Vec<f64> = m
+        .channels
+        .iter()
+        .map(|ch| Model::new(m.q, ch.lam, ch.beta, &ch.grid.knots()[1..], &Excitation::step(0.0, 1.0).unwrap(), &ch.c()).unwrap().dc_gain().unwrap())
+        .collect();
+    println!("two inputs, n = {}: q = {}, DC gains {dc:?} (true 1.5, -0.8), {wall:.2} s", t.len(), m.q);
+    assert!(rel(dc[0], 1.5) < 0.02 && rel(dc[1], -0.8) < 0.02, "{dc:?}");
+    // noise std 0.02
+    assert!((m.tau.sqrt() - 0.02).abs() < 0.002, "noise std {}", m.tau.sqrt());
+    // a fresh pair of inputs: the summed prediction against the truth
+    let (f1, f2) = (prbs(&mut s, 0.0, 200.0, 4.0), prbs(&mut s, 0.0, 200.0, 1.5));
+    let tt: Vec<f64> = (0..2000).map(|i| 0.1 * i as f64).collect();
+    let truth: Vec<f64> = response(&g1, &f1, &tt).iter().zip(response(&g2, &f2, &tt)).map(|(a, b)| a + b).collect();
+    let pred = m.predict(&[f1, f2], &tt).unwrap();
+    let mean = truth.iter().sum::<f64>() / truth.len() as f64;
+    let num: f64 = pred.iter().zip(&truth).map(|(a, b)| (a - b).powi(2)).sum();
+    let den: f64 = truth.iter().map(|b| (b - mean).powi(2)).sum();
+    let fitp = 100.0 * (1.0 - (num / den).sqrt());
+    assert!(fitp >= 98.0, "FIT on a fresh input {fitp}");
+}
+
+#[test]
+fn miso_refusals() {
+    let mut s = 3u64;
+    let t = random_times(&mut s, 200, 20.0);
+    let y: Vec<f64> = (0..t.len()).map(|_| normal(&mut s)).collect();
+    let e = prbs(&mut s, 0.0, 20.0, 1.0);
+    let is_input = |r: ctkrs::Result<miso::MisoFit>, needle: &str| match r {
+        Err(ctkrs::Error::Input(msg)) => assert!(msg.contains(needle), "{msg}"),
+        other => panic!("expected an input error with {needle:?}, got {other:?}"),
+    };
+    let opts = MisoOptions::new(vec![1]);
+    is_input(miso::fit(&t, &y, &[], &opts), "at least one");
+    is_input(miso::fit(&t, &y, &vec![e.clone(); 5], &opts), "at most 4");
+    is_input(miso::fit(&t, &y, &[e.clone(), Excitation::impulse(1.0, 1.0).unwrap()], &opts), "inputs[1]: several inputs take steps");
+    is_input(miso::fit(&t, &y, &[e.clone(), Excitation::step(19.99, 1.0).unwrap()], &opts), "inputs[1]: only");
+    let half = Excitation::new(Kind::Step, e.times.clone(), e.weights.iter().map(|w| -0.5 * w).collect()).unwrap();
+    is_input(miso::fit(&t, &y, &[e.clone(), half], &opts), "inputs[0] and inputs[1] change level at the same times");
+    let mut bad = MisoOptions::new(vec![1]);
+    bad.beta_bounds = Some(vec![(0.1, 1.0); 3]);
+    is_input(miso::fit(&t, &y, &[e.clone(), e.clone()], &bad), "3 beta_bounds pairs for 2 inputs");
+    bad.beta_bounds = Some(vec![(1.0, 0.1)]);
+    is_input(miso::fit(&t, &y, &[e.clone(), e], &bad), "beta_bounds of inputs[0]");
+}

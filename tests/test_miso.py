@@ -1,0 +1,190 @@
+"""Several inputs (MISO, issue 14 item 3): a simulated two-input plant (a first- and a
+second-order channel, independent PRBS and staircase inputs, random sample times), the
+likelihood against the dense stacked output kernel, one input against the single-input fit,
+and the refusals."""
+
+import time
+
+import numpy as np
+import pytest
+
+import ctkrs
+from ctkrs import _core
+
+K1, T1 = 1.5, 5.0  # 1.5 / (5 s + 1)
+K2, T2A, T2B = -0.8, 8.0, 2.0  # -0.8 / ((8 s + 1)(2 s + 1))
+
+
+def step1(a):
+    a = np.asarray(a, dtype=float)
+    return np.where(a > 0, K1 * (1 - np.exp(-np.maximum(a, 0) / T1)), 0.0)
+
+
+def step2(a):
+    a = np.maximum(np.asarray(a, dtype=float), 0.0)
+    return np.where(a > 0, K2 * (1 - (T2A * np.exp(-a / T2A) - T2B * np.exp(-a / T2B)) / (T2A - T2B)), 0.0)
+
+
+def response(step, u, t):
+    """The exact output to a step-type input: sum_k du_k S(t - d_k)."""
+    _, d, du = u.components()
+    return np.sum([w * step(t - dk) for dk, w in zip(d, du)], axis=0)
+
+
+def prbs(rng, t0, t1, dt):
+    switch = np.arange(t0, t1, dt)
+    levels = rng.choice([0.0, 1.0], switch.size)
+    levels[0] = 1.0
+    return ctkrs.PiecewiseConstant(switch, levels)
+
+
+def staircase(rng, t0, t1, dt):
+    t_u = np.arange(0.0, t1 + dt, dt)
+    u = np.where(t_u < t0, 0.0, np.repeat(rng.normal(size=t_u.size // 4 + 1), 4)[: t_u.size])
+    return ctkrs.Sampled(t_u, u)
+
+
+@pytest.fixture(scope="module")
+def plant():
+    rng = np.random.default_rng(2024)
+    t = np.sort(rng.uniform(0.0, 200.0, 3000))
+    u1, u2 = prbs(rng, 1.0, 190.0, 2.0), staircase(rng, 3.0, 200.0, 0.5)
+    y0 = response(step1, u1, t) + response(step2, u2, t)
+    y = 3.0 + y0 + 0.02 * rng.standard_normal(t.size)
+    start = time.perf_counter()
+    m = ctkrs.identify(t, y, [u1, u2])
+    wall = time.perf_counter() - start
+    print(f"two-input identify, n = {t.size}: {wall:.2f} s, DC gains {m.dc_gains} (true {K1}, {K2}), q = {m.order}")
+    return t, y, y0, (u1, u2), m
+
+
+def test_each_channels_dc_gain_and_response(plant):
+    t, y, y0, us, m = plant
+    assert isinstance(m, ctkrs.MisoModel) and m.n_inputs == 2 and m.method == "grid"
+    assert m.dc_gains[0] == pytest.approx(K1, rel=0.02)
+    assert m.dc_gains[1] == pytest.approx(K2, rel=0.02)
+    assert m.baseline == pytest.approx(3.0, abs=0.05)
+    assert np.sqrt(m.tau) == pytest.approx(0.02, rel=0.1)
+    tg = np.linspace(0.0, 60.0, 300)
+    for ch, step in zip(m.channels, (step1, step2)):
+        assert isinstance(ch, ctkrs.KernelModel) and ch.knots is not None
+        assert ctkrs.fit_index(ch.step_response(tg), step(tg)) >= 97.0
+        # G(0) of the exact frequency response is the DC gain
+        assert ch.frequency_response([0.0])[0].real == pytest.approx(ch.dc_gain, rel=1e-9)
+    np.testing.assert_allclose(m.step_response(tg)[1], m.channels[1].step_response(tg))
+    # the output is the sum of the channels, and the fit is near the noise-free output
+    assert ctkrs.fit_index(m.fitted - m.baseline, y0[t > min(u.start for u in us)]) >= 99.0
+
+
+def test_prediction_on_fresh_inputs(plant):
+    *_, m = plant
+    rng = np.random.default_rng(7)
+    f1, f2 = prbs(rng, 0.0, 200.0, 4.0), staircase(rng, 0.0, 200.0, 1.5)
+    tt = np.linspace(0.0, 200.0, 2001)
+    truth = response(step1, f1, tt) + response(step2, f2, tt)
+    assert ctkrs.fit_index(m.predict(tt, [f1, f2]) - m.baseline, truth) >= 98.0
+    with pytest.raises(ctkrs.InputError, match="1 inputs for a model of 2 inputs"):
+        m.predict(tt, [f1])
+
+
+def test_rational_models_summary_and_plot(plant):
+    *_, m = plant
+    for ch in m.channels:
+        rm = ch.rational_model()
+        assert np.all(np.linalg.eigvals(rm.ss.A).real < 0)
+        assert rm.hinf_error < 0.05
+    tfs = m.transfer_functions(reduce=4)
+    import control
+
+    for tf, g in zip(tfs, (K1, K2)):
+        assert float(np.real(control.dcgain(tf))) == pytest.approx(g, rel=0.03)
+    s = m.summary()
+    assert "2 inputs" in s and "channel 1" in s and "DC gain" in s
+    fig = m.plot()
+    assert len(fig.axes) == 4
+    assert m.residuals().whiteness.white
+
+
+def dense_cost(t, y, us, m):
+    """-log L (eq. 7) with Sigma = sum_i lam_i O_i(beta_i) + tau I, formed densely, and the
+    posterior-mean output sum_i lam_i O_i Sigma^-1 y."""
+    o = [_core.cross_kernel(t, u.components(), t, u.components(), m.order, ch.lam, ch.beta) for u, ch in zip(us, m.channels)]
+    sigma = np.sum(o, axis=0) + m.tau * np.eye(t.size)
+    chol = np.linalg.cholesky(sigma)
+    z = np.linalg.solve(chol, y)
+    alpha = np.linalg.solve(sigma, y)
+    return float(z @ z + 2 * np.sum(np.log(np.diag(chol)))), np.sum(o, axis=0) @ alpha
+
+
+def test_likelihood_equals_the_dense_stacked_kernel_on_a_lattice():
+    """Samples and switches on multiples of T: the default grids are the lattices, so the lag-grid
+    likelihood is exact (issue 14) and must equal the dense one at the fitted hyperparameters."""
+    rng = np.random.default_rng(5)
+    step = 0.5
+    t = np.sort(rng.choice(np.arange(1, 401), 260, replace=False)) * step
+    s1 = np.arange(0, 390, 6) * step
+    s2 = np.arange(7, 390, 9) * step
+    u1 = ctkrs.PiecewiseConstant(s1, rng.choice([0.0, 1.0], s1.size))
+    u2 = ctkrs.PiecewiseConstant(s2, rng.normal(size=s2.size))
+    y = response(step1, u1, t) + response(step2, u2, t) + 0.05 * rng.standard_normal(t.size)
+    m = ctkrs.identify(t, y, [u1, u2], orders=(1, 2), baseline=None)
+    for ch, u in zip(m.channels, (u1, u2)):
+        np.testing.assert_allclose(np.diff(ch.knots), step, rtol=1e-12)
+        assert ch.knots[-1] == pytest.approx(t.max() - min(u.components()[1]), rel=1e-12)
+    nll, fitted = dense_cost(m.t, m.y, (u1, u2), m)
+    assert m.neg_log_likelihood == pytest.approx(nll, rel=1e-8)
+    np.testing.assert_allclose(m.fitted, fitted, rtol=0, atol=1e-8 * np.abs(fitted).max())
+
+
+def test_one_input_is_the_single_input_grid_fit(plant):
+    t, y, _, (u1, _), _ = plant
+    y1 = response(step1, u1, t) + 0.02 * np.random.default_rng(3).standard_normal(t.size)
+    mi = ctkrs.identify(t, y1, [u1], orders=(1, 2))
+    si = ctkrs.identify(t, y1, u1, orders=(1, 2), method="grid", noise="white")
+    ch = mi.channels[0]
+    assert mi.order == si.order
+    assert mi.neg_log_likelihood == pytest.approx(si.neg_log_likelihood, rel=1e-10)
+    for a, b in ((ch.beta, si.beta), (ch.lam, si.lam), (mi.tau, si.tau), (ch.dc_gain, si.dc_gain)):
+        assert a == pytest.approx(b, rel=1e-6)
+    np.testing.assert_array_equal(ch.knots, si.knots)
+    tt = np.linspace(0.0, 200.0, 500)
+    np.testing.assert_allclose(mi.predict(tt), si.predict(tt), rtol=0, atol=1e-6 * np.abs(si.predict(tt)).max())
+
+
+def test_collinear_inputs_are_refused(plant):
+    t, y, _, (u1, u2), _ = plant
+    twice = ctkrs.PiecewiseConstant(u1.times, 2.0 * np.asarray(u1.values))
+    for pair in ([u1, u1], [u1, twice]):
+        with pytest.raises(ctkrs.InputError, match="not separately identifiable"):
+            ctkrs.identify(t, y, pair)
+    # nearly collinear: a warning that the split is poorly determined
+    rng = np.random.default_rng(1)
+    t_u = np.arange(0.0, 200.5, 0.5)
+    near = ctkrs.Sampled(t_u, u1(t_u) + 0.05 * rng.standard_normal(t_u.size))
+    with pytest.warns(UserWarning, match="nearly collinear"):
+        ctkrs.miso._check_collinear([u1, near], t[t > 1.0])
+
+
+def test_bad_inputs(plant):
+    t, y, _, (u1, u2), _ = plant
+    with pytest.raises(ctkrs.InputError, match="t has 3000 samples but y has 2999"):
+        ctkrs.identify(t, y[:-1], [u1, u2])
+    with pytest.raises(ctkrs.InputError, match="the input log covers"):
+        ctkrs.identify(t, y, [u1, ctkrs.Sampled([50.0, 60.0, 250.0], [0.0, 1.0, 0.0])])
+    with pytest.raises(ctkrs.InputError, match=r"inputs\[1\] is an Impulse"):
+        ctkrs.identify(t, y, [u1, ctkrs.Impulse(1.0)])
+    with pytest.raises(ctkrs.InputError, match=r"ctkrs.Sampled\(t_u, u\)"):
+        ctkrs.identify(t, y, [u1, u1(t)])
+    with pytest.raises(ctkrs.InputError, match="list of inputs is empty"):
+        ctkrs.identify(t, y, [])
+    with pytest.raises(ctkrs.InputError, match="lag grid only"):
+        ctkrs.identify(t, y, [u1, u2], method="dense")
+    with pytest.raises(ctkrs.InputError, match="white noise only"):
+        ctkrs.identify(t, y, [u1, u2], noise="ou")
+    with pytest.raises(ctkrs.InputError, match=r"inputs\[2\] is constant over the samples"):
+        ctkrs.identify(t, y, [u1, u2, ctkrs.Step(250.0)], orders=(1,))
+    many = [prbs(np.random.default_rng(k), 1.0, 190.0, 2.0) for k in range(_core.MISO_MAX_INPUTS + 1)]
+    with pytest.raises(ctkrs.InputError, match="at most"):
+        ctkrs.identify(t, y, many, orders=(1,))
+    with pytest.raises(ctkrs.InputError, match="3 beta_bounds pairs for 2 inputs"):
+        ctkrs.identify(t, y, [u1, u2], beta_bounds=[(0.01, 1.0)] * 3)
