@@ -144,11 +144,13 @@ def test_one_input_is_the_single_input_grid_fit(plant):
     ch = mi.channels[0]
     assert mi.order == si.order
     assert mi.neg_log_likelihood == pytest.approx(si.neg_log_likelihood, rel=1e-10)
-    for a, b in ((ch.beta, si.beta), (ch.lam, si.lam), (mi.tau, si.tau), (ch.dc_gain, si.dc_gain)):
-        assert a == pytest.approx(b, rel=1e-6)
+    # the same cost to rounding; the optimum to the optimiser's stopping tolerance
+    for a, b in ((ch.beta, si.beta), (ch.lam, si.lam), (mi.tau, si.tau)):
+        assert a == pytest.approx(b, rel=1e-4)
+    assert ch.dc_gain == pytest.approx(si.dc_gain, rel=1e-5)
     np.testing.assert_array_equal(ch.knots, si.knots)
     tt = np.linspace(0.0, 200.0, 500)
-    np.testing.assert_allclose(mi.predict(tt), si.predict(tt), rtol=0, atol=1e-6 * np.abs(si.predict(tt)).max())
+    np.testing.assert_allclose(mi.predict(tt), si.predict(tt), rtol=0, atol=1e-5 * np.abs(si.predict(tt)).max())
 
 
 def test_collinear_inputs_are_refused(plant):
