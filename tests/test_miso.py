@@ -190,3 +190,43 @@ def test_bad_inputs(plant):
         ctkrs.identify(t, y, many, orders=(1,))
     with pytest.raises(ctkrs.InputError, match="3 beta_bounds pairs for 2 inputs"):
         ctkrs.identify(t, y, [u1, u2], beta_bounds=[(0.01, 1.0)] * 3)
+
+
+def two_pole(k, ta, tb):
+    """The unit step response of k / ((ta s + 1)(tb s + 1))."""
+
+    def s(a):
+        a = np.maximum(np.asarray(a, dtype=float), 0.0)
+        return np.where(a > 0, k * (1 - (ta * np.exp(-a / ta) - tb * np.exp(-a / tb)) / (ta - tb)), 0.0)
+
+    return s
+
+
+def heater(rng, t1, hold):
+    """A heater command: 0, 50 or 100 % held for `hold` s, switching at jittered times."""
+    switch = np.arange(0.0, t1, hold) + rng.uniform(0.0, hold / 2)
+    levels = rng.choice([0.0, 50.0, 100.0], switch.size)
+    levels[0] = 100.0
+    return ctkrs.PiecewiseConstant(switch, levels)
+
+
+def test_simulated_two_heater_plant():
+    """A TCLab-like two-heater record (the bundled TCLab data has one heater only): T1 driven by
+    heater 1 through the published model of the bundled step test, 0.31 / ((135 s + 1)(16 s + 1)),
+    and by heater 2 through a weaker, slower coupling, 0.12 / ((180 s + 1)(40 s + 1)); two hours at
+    about 1 Hz (jittered), 0.1 C sensor noise."""
+    g11, g12 = two_pole(0.31, 135.0, 16.0), two_pole(0.12, 180.0, 40.0)
+    rng = np.random.default_rng(11)
+    span = 7200.0
+    t = np.sort(np.arange(0.0, span, 1.0) + rng.normal(0.0, 0.01, int(span)))
+    q1, q2 = heater(rng, span, 120.0), heater(rng, span, 200.0)
+    y = 23.4 + response(g11, q1, t) + response(g12, q2, t) + 0.1 * rng.standard_normal(t.size)
+    start = time.perf_counter()
+    m = ctkrs.identify(t, y, [q1, q2])
+    print(f"two heaters, n = {t.size}: {time.perf_counter() - start:.2f} s, DC gains {m.dc_gains} (true 0.31, 0.12)")
+    assert m.dc_gains[0] == pytest.approx(0.31, rel=0.02)
+    assert m.dc_gains[1] == pytest.approx(0.12, rel=0.02)
+    f1, f2 = heater(rng, span, 90.0), heater(rng, span, 150.0)
+    tt = np.arange(0.0, span, 2.0)
+    truth = response(g11, f1, tt) + response(g12, f2, tt)
+    assert ctkrs.fit_index(m.predict(tt, [f1, f2]) - m.baseline, truth) >= 98.0
