@@ -72,6 +72,13 @@ def test_each_channels_dc_gain_and_response(plant):
         # G(0) of the exact frequency response is the DC gain
         assert ch.frequency_response([0.0])[0].real == pytest.approx(ch.dc_gain, rel=1e-9)
     np.testing.assert_allclose(m.step_response(tg)[1], m.channels[1].step_response(tg))
+    # immutable, like KernelModel
+    import dataclasses
+
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.order = 1  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        m.t[0] = 0.0
     # the output is the sum of the channels, and the fit is near the noise-free output
     assert ctkrs.fit_index(m.fitted - m.baseline, y0[t > min(u.start for u in us)]) >= 99.0
 
