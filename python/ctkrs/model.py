@@ -113,6 +113,8 @@ class KernelModel:
     """The lag grid k_0 = 0 < ... < k_p of ``method="grid"`` (docs/method.md section 10), None
     otherwise; ``c`` then has one entry per knot k_1..k_p: g_hat(t) = lam sum_j c_j K1(t, k_j)."""
 
+    _no_bands: str | None = field(default=None, repr=False, compare=False)
+    """Why this model has no posterior bands (a MISO channel: they need the joint posterior), or None."""
     _core_model: "_core.CoreModel" = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
     """The Rust model every response is computed by: built once, here or by ``_core.fit``."""
 
@@ -270,6 +272,8 @@ class KernelModel:
     @cached_property
     def _posterior(self) -> "_core.PosteriorCovariance":
         """Sigma of the record, factored once for every band (docs/method.md section 11)."""
+        if self._no_bands is not None:
+            raise InputError(self._no_bands)
         ou = self.noise == "ou"
         return _core.PosteriorCovariance(
             self.t, self.input.components(), self.order, self.lam, self.beta, self.tau / self.lam, self.method,
