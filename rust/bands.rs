@@ -30,7 +30,7 @@ use crate::response::laplace_data;
 use crate::structured::{self, Factors};
 
 /// Columns solved together in one pass of the structured sweep (and one rayon task).
-const CHUNK: usize = 64;
+const CHUNK: usize = 128;
 
 /// A posterior variance below -NEG_TOL of its prior is not rounding: Sigma1 is too
 /// ill-conditioned for the bands.
@@ -406,20 +406,19 @@ const SPLIT_MIN_BETA_LAG: f64 = 0.1;
 /// split forms (method.md sections 2 and 11): with data lag a and query lag tau,
 /// v = alpha . [F(a), G_h(a)] for a <= tau and beta . [1, e^(-beta m_h a)] for a > tau, so a
 /// column costs O(q) per sample once the per-sample parts are computed (in parallel, once).
+/// Coefficients are stored by term then column (weights folded in), so the column loop is a
+/// branch-free select that vectorises.
 struct SplitBasis {
     q: usize,
-    /// Per sample: lag a, F(a), G_h(a), e^(-beta m_h a) (1 + 1 + 2q entries).
+    /// Per sample: lag a, F(a), G_h(a), e^(-beta m_h a) (2 + 2q entries).
     rows: Vec<f64>,
-    /// Per column: query lag tau, its kind, weight, alpha (q + 1), beta (q + 1).
-    cols: Vec<SplitColumn>,
-}
-
-struct SplitColumn {
-    tau: f64,
     kind: Kind,
-    weight: f64,
-    alpha: [f64; MAX_ORDER + 1],
-    beta: [f64; MAX_ORDER + 1],
+    tau: Vec<f64>,
+    /// Per column: the weight w0 w_query (0 for a column the input does not reach).
+    weight: Vec<f64>,
+    /// (q + 1) x ncol each.
+    alpha: Vec<f64>,
+    beta: Vec<f64>,
 }
 
 impl SplitBasis {
@@ -444,54 +443,80 @@ impl SplitBasis {
                 r
             })
             .collect();
-        let (b, bigb) = (k.beta, k.big_b());
-        let cols = at
-            .iter()
-            .map(|&tq| {
-                let tau = tq - dq;
-                let (mut alpha, mut beta) = ([0.0; MAX_ORDER + 1], [0.0; MAX_ORDER + 1]);
-                if active(e.kind, tau) {
-                    match e.kind {
-                        Kind::Step => {
-                            alpha[0] = 1.0;
-                            let (mut g, mut ex) = ([0.0; MAX_ORDER], [0.0; MAX_ORDER]);
-                            beta[0] = k.step_split(tau, &mut g[..qo], &mut ex[..qo]);
-                            for h in 0..qo {
-                                alpha[h + 1] = ex[h];
-                                beta[h + 1] = g[h];
-                            }
-                        }
-                        Kind::Impulse => {
-                            for h in 0..qo {
-                                let bm = b * k.m[h];
-                                let em = (-bm * tau).exp();
-                                alpha[h + 1] = -bm * em;
-                                beta[0] += k.gam[h] * (em * k.phi(h, tau) + (-bigb * tau).exp() / bm);
-                                beta[h + 1] = -k.gam[h] * (-b * h as f64 * tau).exp() / bm;
-                            }
-                        }
+        let (b, bigb, ncol) = (k.beta, k.big_b(), at.len());
+        let (mut alpha, mut beta) = (vec![0.0; (qo + 1) * ncol], vec![0.0; (qo + 1) * ncol]);
+        let tau: Vec<f64> = at.iter().map(|&tq| tq - dq).collect();
+        let weight: Vec<f64> = tau.iter().map(|&x| if active(e.kind, x) { w0 * wq } else { 0.0 }).collect();
+        for (c, &tau) in tau.iter().enumerate() {
+            let w = weight[c];
+            if w == 0.0 {
+                continue; // a zero column
+            }
+            let mut set = |h: usize, a: f64, bt: f64| {
+                alpha[h * ncol + c] = w * a;
+                beta[h * ncol + c] = w * bt;
+            };
+            match e.kind {
+                Kind::Step => {
+                    let (mut g, mut ex) = ([0.0; MAX_ORDER], [0.0; MAX_ORDER]);
+                    let f = k.step_split(tau, &mut g[..qo], &mut ex[..qo]);
+                    set(0, 1.0, f);
+                    for h in 0..qo {
+                        set(h + 1, ex[h], g[h]);
                     }
                 }
-                SplitColumn { tau, kind: e.kind, weight: w0 * wq, alpha, beta }
-            })
-            .collect();
-        Some(Self { q: qo, rows, cols })
+                Kind::Impulse => {
+                    let mut c0 = 0.0;
+                    for h in 0..qo {
+                        let bm = b * k.m[h];
+                        let em = (-bm * tau).exp();
+                        c0 += k.gam[h] * (em * k.phi(h, tau) + (-bigb * tau).exp() / bm);
+                        set(h + 1, -bm * em, -k.gam[h] * (-b * h as f64 * tau).exp() / bm);
+                    }
+                    set(0, 0.0, c0);
+                }
+            }
+        }
+        Some(Self { q: qo, rows, kind: e.kind, tau, weight, alpha, beta })
     }
 
     fn fill(&self, k: &StableSpline<f64>, i: usize, c0: usize, out: &mut [f64]) {
-        let q = self.q;
+        let (q, ncol) = (self.q, self.tau.len());
         let r = &self.rows[i * (2 + 2 * q)..(i + 1) * (2 + 2 * q)];
-        let (a, f, g, ex) = (r[0], r[1], &r[2..2 + q], &r[2 + q..]);
-        for (o, c) in out.iter_mut().zip(&self.cols[c0..]) {
-            *o = if a <= 0.0 || !active(c.kind, c.tau) {
-                0.0
-            } else if k.beta * a.max(c.tau) < SPLIT_MIN_BETA_LAG {
-                c.weight * crate::okernel::pair_kernel(k, c.kind, c.tau, Kind::Step, a)
-            } else if a <= c.tau {
-                c.weight * (c.alpha[0] * f + (0..q).map(|h| c.alpha[h + 1] * g[h]).sum::<f64>())
-            } else {
-                c.weight * (c.beta[0] + (0..q).map(|h| c.beta[h + 1] * ex[h]).sum::<f64>())
-            };
+        let a = r[0];
+        if a <= 0.0 {
+            out.fill(0.0);
+            return;
+        }
+        // prefix form alpha . [F, G_h], suffix form beta . [1, E_h], then a select; in pieces of
+        // 64 columns so the two partial sums live on the stack
+        for (piece, out) in out.chunks_mut(64).enumerate() {
+            let b0 = c0 + 64 * piece;
+            let m = out.len();
+            let (mut pre, mut suf) = ([0.0f64; 64], [0.0f64; 64]);
+            let (pre, suf) = (&mut pre[..m], &mut suf[..m]);
+            for h in 0..=q {
+                let (x, y) = if h == 0 { (r[1], 1.0) } else { (r[1 + h], r[1 + q + h]) };
+                let (ca, cb) = (&self.alpha[h * ncol + b0..h * ncol + b0 + m], &self.beta[h * ncol + b0..h * ncol + b0 + m]);
+                for (p, c) in pre.iter_mut().zip(ca) {
+                    *p += c * x;
+                }
+                for (s, c) in suf.iter_mut().zip(cb) {
+                    *s += c * y;
+                }
+            }
+            for ((o, t), (p, s)) in out.iter_mut().zip(&self.tau[b0..b0 + m]).zip(pre.iter().zip(suf.iter())) {
+                *o = if a <= *t { *p } else { *s };
+            }
+        }
+        if k.beta * a < SPLIT_MIN_BETA_LAG {
+            // both lags small: the closed form (few samples, at the start of the record)
+            for (c, o) in (c0..).zip(out.iter_mut()) {
+                let t = self.tau[c];
+                if self.weight[c] != 0.0 && k.beta * t < SPLIT_MIN_BETA_LAG {
+                    *o = self.weight[c] * crate::okernel::pair_kernel(k, self.kind, t, Kind::Step, a);
+                }
+            }
         }
     }
 }

@@ -503,6 +503,17 @@ class KernelModel:
         except InputError as e:
             return f"n/a ({e})"
 
+    def _dc_band_text(self) -> str:
+        """" +- 2 std (posterior)" for the summary, or why there is none (a summary never fails)."""
+        if self._no_bands is not None:
+            return ""
+        try:
+            sd = self.dc_gain_std
+        except CtkrsError as e:
+            return f" (no band: {e})"
+        note = "" if self.baseline_std is not None else "; without the baseline's error, unknown in this older file"
+        return f" +- {2 * sd:.2g} (2 std, posterior{note})"
+
     def summary(self) -> str:
         """A short human-readable description (never raises)."""
         lines = [
@@ -511,7 +522,7 @@ class KernelModel:
             *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}"]
               if self.noise == "ou" else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
-            f"  FIT on the record = {self._fit_text()}, DC gain = {self.dc_gain:.6g}",
+            f"  FIT on the record = {self._fit_text()}, DC gain = {self.dc_gain:.6g}{self._dc_band_text()}",
         ]
         from .diagnostics import search_notes
 

@@ -169,6 +169,12 @@ def model_figure(
         for a in (ax_fit, ax_res):
             a.axvspan(split, t_hi, color="C3", alpha=0.06, lw=0)
         ax_fit.axvline(split, color="C3", lw=0.8, ls="--")
+    bands = _bands_note(model)
+    if bands is None:
+        tb = np.linspace(t_lo, t_hi, BAND_POINTS)
+        mb, sb = model.predict(tb, input=u, std=True)
+        ax_fit.fill_between(tb, mb - 2 * sb, mb + 2 * sb, color="C0", alpha=0.25, lw=0, zorder=2.5,
+                            label="$\\pm 2\\sigma$ posterior band (noise-free output)")
     _draw_input(ax_fit, u, t_lo, t_hi, u_unit, t_unit)
     ax_fit.set(ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and model output, {fit_txt} (eq. 27)".replace(", \n", "\n"))
     ax_fit.legend(loc="best", fontsize="small", markerscale=4)
@@ -193,15 +199,20 @@ def model_figure(
     # impulse response -----------------------------------------------------------------------
     tg = np.linspace(0.0, span, 1500)
     g = model.impulse_response(tg)
-    ax_imp.plot(tg, g, "C2", lw=1.5)
+    ax_imp.plot(tg, g, "C2", lw=1.5, label="estimate")
     big = np.flatnonzero(np.abs(g) > 1e-3 * float(np.max(np.abs(g)))) if np.any(g) else np.array([tg.size - 1])
     t_end = min(span, max(1.3 * float(tg[big[-1]]), 20 * float(tg[1])))
     ax_imp.set_xlim(-0.01 * t_end, t_end)
+    if bands is None:
+        tb = np.linspace(0.0, t_end, BAND_POINTS)
+        gb, sg = model.impulse_response(tb, std=True)
+        ax_imp.fill_between(tb, gb - 2 * sg, gb + 2 * sg, color="C2", alpha=0.25, lw=0, label="$\\pm 2\\sigma$ posterior band")
+        ax_imp.legend(loc="upper right", fontsize="small")
     ax_imp.axhline(0.0, color="k", lw=0.8)
     ax_imp.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
     g_unit = f"{y_unit or 'output'}/({u_unit or 'input'} {t_unit})"
     ax_imp.set(xlabel=f"time since the input starts [{t_unit}]", ylabel=f"g(t) [{g_unit}]",
-               title="estimated impulse response (eq. 4a)")
+               title="estimated impulse response (eq. 4a)" + ("" if bands is None else f" ({bands})"))
 
     # Bode -----------------------------------------------------------------------------------
     _bode(ax_mag, ax_ph, model, chk, t_unit, reference)
@@ -308,6 +319,14 @@ def _bode(
         phases.append(ph)
         ax_mag.semilogx(w, _db(g), label=label, **style)
         ax_ph.semilogx(w, ph, **style)
+    band = _bode_band(model, w)
+    if band is not None:
+        wb, gb, sb = band
+        mag = np.abs(gb)
+        ax_mag.fill_between(wb, _db(np.maximum(mag - 2 * sb[:, 0], mag * 1e-3)), _db(mag + 2 * sb[:, 0]),
+                            color="C0", alpha=0.2, lw=0, label="$\\pm 2\\sigma$ posterior band of |G|")
+        ph = np.interp(np.log(wb), np.log(w), _phase(chk.exact))
+        ax_ph.fill_between(wb, ph - 2 * np.degrees(sb[:, 1]), ph + 2 * np.degrees(sb[:, 1]), color="C0", alpha=0.2, lw=0)
     ax_mag.set_ylim(bottom - 0.25 * (top - bottom) - 5.0, top + 10.0)  # room for the legend below the curves
     # Phase axis: everything, unless the exact phase runs away (a rough kernel estimate at
     # frequencies where |G| is down at the noise level unwraps into thousands of degrees);
@@ -329,11 +348,34 @@ def _bode(
     ax_ph.set_ylim(lo_ph - pad, hi_ph + pad)
     ax_ph.yaxis.set_major_locator(_phase_locator(hi_ph - lo_ph + 2 * pad))
     dc = model.dc_gain
-    ax_mag.axhline(_db(np.array([dc]))[0], color="0.5", lw=0.8, ls="-.", label=f"DC gain {dc:.4g} ({_db(np.array([dc]))[0]:.1f} dB)")
+    pm = "" if band is None else f" $\\pm$ {2 * model.dc_gain_std:.2g}"
+    ax_mag.axhline(_db(np.array([dc]))[0], color="0.5", lw=0.8, ls="-.", label=f"DC gain {dc:.4g}{pm} ({_db(np.array([dc]))[0]:.1f} dB)")
     ax_mag.set(ylabel="magnitude [dB]", title="Bode diagram: exact transfer function and rational models")
     ax_ph.set(xlabel=f"frequency [rad/{t_unit}]", ylabel="phase [deg]")
     ax_mag.legend(loc="lower left", fontsize="small")
     ax_mag.set_xlim(w[0], w[-1])
+
+
+#: Points of the time-domain bands (each is one column of the band solve, O(n) per point).
+BAND_POINTS = 300
+#: Frequencies of the Bode band, and the most (samples x frequencies) it is drawn for: the exact
+#: frequency band costs about 1.4 us per pair (docs/method.md section 11).
+BODE_BAND_POINTS = 60
+BODE_BAND_MAX_WORK = 2e7
+
+
+def _bands_note(model: "KernelModel") -> str | None:
+    """None when the model has bands, else why not (shown in the figure)."""
+    return None if model._no_bands is None else "no bands for a channel of a several-input model"
+
+
+def _bode_band(model: "KernelModel", w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(omega, G, std of |G| and arg G) on a subset of ``w``, or None when too costly or unavailable."""
+    if _bands_note(model) is not None or model.n_samples * BODE_BAND_POINTS > BODE_BAND_MAX_WORK:
+        return None
+    wb = np.geomspace(w[0], w[-1], BODE_BAND_POINTS)
+    g, sd = model.frequency_response(wb, std=True)
+    return wb, g, sd
 
 
 def _phase_locator(extent: float) -> Any:
