@@ -603,7 +603,7 @@ fn fit_ou(
     Ok(order_fits(opts, &minima, lo, hi))
 }
 
-/// Descend on the full record from each order's optimum on the subsample.
+/// Newton on the full record from each order's optimum on the subsample, orders in parallel.
 fn refine<const N: usize>(
     rec: &Record,
     opts: &Options,
@@ -613,7 +613,221 @@ fn refine<const N: usize>(
 ) -> Vec<(usize, Minimum<N>)> {
     let refined: Vec<(usize, [f64; N])> =
         opts.orders.iter().filter_map(|&q| best_of(coarse_minima, q).map(|m| (q, m.x))).collect();
-    descend(rec, None, opts, &refined, lo, hi)
+    refined
+        .par_iter()
+        .map(|&(q, x0)| {
+            let f = |x: [f64; N], grad: bool| objective(opts.method, q, rec, None, x, grad);
+            (q, newton(f, x0, lo, hi, rec.len(), opts.max_iter))
+        })
+        .collect()
+}
+
+/// The full-record refinement stops at this relative gradient, max |projected gradient| /
+/// max(|l_p|, n): l_p sums over the n samples, so its gradient grows with n and an absolute
+/// tolerance would ask for ever more digits as the record grows.
+pub const REFINE_REL_GRAD: f64 = 1e-7;
+/// A refinement that can make no more progress (its predicted decrease is below the resolution
+/// of l_p and the gradient no longer falls) counts as converged up to this relative gradient.
+pub const REFINE_REL_GRAD_STALL: f64 = 1e-6;
+/// Below this predicted decrease relative to max(|l_p|, n), l_p cannot tell a better point from a
+/// worse one (its sums carry ~1e-16 relative error per term), so steps are judged by the gradient.
+const FLAT_DECREASE: f64 = 1e-12;
+/// Forward-difference step in the log-parameters for the Hessian from the exact gradient: its
+/// O(h) error makes Newton converge at rate ~1e-4 per step, and the gradient's rounding error
+/// (~1e-12 relative) stays far below h times the curvature.
+const HESSIAN_STEP: f64 = 1e-4;
+
+/// The relative gradient of the refinement: `pg_norm / max(|f|, n)`.
+fn relative_gradient(pg_norm: f64, f: f64, n: usize) -> f64 {
+    pg_norm / f.abs().max(n as f64)
+}
+
+/// The Hessian of `f` at `x` on the `free` variables by forward differences of the exact gradient
+/// `g` (N evaluations, in parallel; into the box), symmetrised; pinned rows and columns hold the
+/// identity. None if a difference is not finite. Nested duals would give it in one sweep, but the
+/// sweep's log-det tangent (d / d) and `Real::chain` carry first derivatives only.
+fn hessian<const N: usize>(
+    f: &(impl Fn([f64; N], bool) -> (f64, [f64; N]) + Sync),
+    x: [f64; N],
+    g: [f64; N],
+    free: [bool; N],
+    hi: [f64; N],
+) -> Option<[[f64; N]; N]> {
+    let cols: Vec<Option<[f64; N]>> = (0..N)
+        .into_par_iter()
+        .map(|j| {
+            if !free[j] {
+                return Some(std::array::from_fn(|i| if i == j { 1.0 } else { 0.0 }));
+            }
+            let h = if x[j] + HESSIAN_STEP <= hi[j] { HESSIAN_STEP } else { -HESSIAN_STEP };
+            let mut xh = x;
+            xh[j] += h;
+            let (fh, gh) = f(xh, true);
+            fh.is_finite().then(|| std::array::from_fn(|i| if free[i] { (gh[i] - g[i]) / h } else { 0.0 }))
+        })
+        .collect();
+    let mut b = [[0.0; N]; N];
+    for (j, c) in cols.iter().enumerate() {
+        let c = (*c)?;
+        for i in 0..N {
+            b[i][j] = c[i];
+        }
+    }
+    Some(std::array::from_fn(|i| std::array::from_fn(|j| 0.5 * (b[i][j] + b[j][i]))))
+}
+
+/// The Newton step -B^-1 g on the free variables by Cholesky; where B is not positive definite
+/// there, shifted by mu I (Levenberg), mu growing from 1e-8 of the largest diagonal.
+fn newton_step<const N: usize>(b: &[[f64; N]; N], g: &[f64; N], free: [bool; N]) -> [f64; N] {
+    let scale = (0..N).filter(|&i| free[i]).fold(0.0f64, |m, i| m.max(b[i][i].abs())).max(f64::MIN_POSITIVE);
+    let mut mu = 0.0;
+    for _ in 0..60 {
+        let mut l = [[0.0; N]; N];
+        let mut ok = true;
+        'chol: for i in (0..N).filter(|&i| free[i]) {
+            for j in (0..=i).filter(|&j| free[j]) {
+                let mut s = b[i][j] + if i == j { mu } else { 0.0 };
+                for k in (0..j).filter(|&k| free[k]) {
+                    s -= l[i][k] * l[j][k];
+                }
+                if i == j {
+                    if !(s > 0.0) {
+                        ok = false;
+                        break 'chol;
+                    }
+                    l[i][i] = s.sqrt();
+                } else {
+                    l[i][j] = s / l[j][j];
+                }
+            }
+        }
+        if ok {
+            let mut z = [0.0; N];
+            for i in (0..N).filter(|&i| free[i]) {
+                z[i] = ((0..i).filter(|&k| free[k]).fold(-g[i], |s, k| s - l[i][k] * z[k])) / l[i][i];
+            }
+            let mut d = [0.0; N];
+            for i in (0..N).rev().filter(|&i| free[i]) {
+                d[i] = ((i + 1..N).filter(|&k| free[k]).fold(z[i], |s, k| s - l[k][i] * d[k])) / l[i][i];
+            }
+            return d;
+        }
+        mu = if mu == 0.0 { 1e-8 * scale } else { mu * 10.0 };
+    }
+    // Not reached for a finite B (mu ends far above its entries); steepest descent otherwise.
+    std::array::from_fn(|i| if free[i] { -g[i] / scale } else { 0.0 })
+}
+
+/// Projected Newton on an N-D box, for the full record from the subsample's optimum: the Hessian
+/// from differences of the exact gradient, refreshed after a step the line search had to
+/// shorten and when a pinned variable comes free, BFGS-updated in between; an Armijo
+/// backtracking safeguard, judged by the projected gradient where the decrease is below the
+/// resolution of l_p. Stops at relative gradient [`REFINE_REL_GRAD`]; `n` sets its scale.
+fn newton<const N: usize>(
+    f: impl Fn([f64; N], bool) -> (f64, [f64; N]) + Sync,
+    x0: [f64; N],
+    lo: [f64; N],
+    hi: [f64; N],
+    n: usize,
+    max_iter: usize,
+) -> Minimum<N> {
+    let mut x = project(x0, lo, hi);
+    let (mut fx, mut g) = f(x, true);
+    let mut evals = 1;
+    let mut b: Option<([[f64; N]; N], [bool; N])> = None;
+    let mut converged = false;
+    let mut pg_norm = f64::INFINITY;
+    let mut it = 0;
+    while it < max_iter && fx.is_finite() {
+        it += 1;
+        let (free, pg) = projected_gradient(x, g, lo, hi);
+        pg_norm = max_abs(&pg);
+        let rel = relative_gradient(pg_norm, fx, n);
+        if rel <= REFINE_REL_GRAD {
+            converged = true;
+            break;
+        }
+        let hess = match b {
+            Some((h, was_free)) if (0..N).all(|i| was_free[i] || !free[i]) => h,
+            _ => {
+                evals += free.iter().filter(|&&v| v).count();
+                // A curvature of 1 per sample where the differences fail: the line search scales it.
+                let h = hessian(&f, x, g, free, hi).unwrap_or_else(|| identity::<N>().map(|r| r.map(|v| v * n as f64)));
+                b = Some((h, free));
+                h
+            }
+        };
+        let mut d = newton_step(&hess, &pg, free);
+        // Cap the step at a factor e^3 in any hyperparameter.
+        let dn = max_abs(&d);
+        if dn > 3.0 {
+            d = d.map(|v| v * 3.0 / dn);
+        }
+        let flat = -dot(&pg, &d) <= FLAT_DECREASE * fx.abs().max(n as f64);
+        let mut t = 1.0;
+        let mut accepted = None;
+        for k in 0..30 {
+            let xn = project(std::array::from_fn(|i| x[i] + t * d[i]), lo, hi);
+            // The full step is taken nearly always: evaluate its gradient at once.
+            let (fn_, gn) = f(xn, k == 0);
+            evals += 1;
+            let ok = if flat {
+                k == 0 && fn_.is_finite() && max_abs(&projected_gradient(xn, gn, lo, hi).1) < pg_norm
+            } else {
+                fn_.is_finite() && fn_ <= fx + 1e-4 * dot(&g, &std::array::from_fn(|i| xn[i] - x[i]))
+            };
+            if ok {
+                let gn = if k == 0 {
+                    gn
+                } else {
+                    evals += 1;
+                    f(xn, true).1
+                };
+                accepted = Some((xn, fn_, gn, k == 0));
+                break;
+            }
+            if flat {
+                break;
+            }
+            t *= 0.5;
+        }
+        let Some((xn, fn_, gn, full)) = accepted else {
+            converged = rel <= REFINE_REL_GRAD_STALL;
+            break;
+        };
+        let s: [f64; N] = std::array::from_fn(|i| xn[i] - x[i]);
+        let yv: [f64; N] = std::array::from_fn(|i| gn[i] - g[i]);
+        x = xn;
+        fx = fn_;
+        g = gn;
+        if max_abs(&s) < 1e-12 {
+            let (_, pg) = projected_gradient(x, g, lo, hi);
+            pg_norm = max_abs(&pg);
+            converged = relative_gradient(pg_norm, fx, n) <= REFINE_REL_GRAD_STALL;
+            break;
+        }
+        match (&mut b, full) {
+            // BFGS update of the Hessian: B <- B - B s s' B / (s' B s) + y y' / (y' s).
+            (Some((h, _)), true) if dot(&s, &yv) > 1e-12 * dot(&s, &s).sqrt() * dot(&yv, &yv).sqrt() => {
+                let bs: [f64; N] = std::array::from_fn(|i| dot(&h[i], &s));
+                let (sbs, sy) = (dot(&s, &bs), dot(&s, &yv));
+                if sbs > 0.0 {
+                    for i in 0..N {
+                        for j in 0..N {
+                            h[i][j] += yv[i] * yv[j] / sy - bs[i] * bs[j] / sbs;
+                        }
+                    }
+                }
+            }
+            _ => b = None,
+        }
+    }
+    if it == max_iter && !converged && fx.is_finite() {
+        // max_iter reached: judge the last point.
+        pg_norm = max_abs(&projected_gradient(x, g, lo, hi).1);
+        converged = it > 0 && relative_gradient(pg_norm, fx, n) <= REFINE_REL_GRAD;
+    }
+    Minimum { x, f: fx, converged, iterations: it, evaluations: evals, grad_norm: pg_norm }
 }
 
 /// The best minimum of each order, as an [`OrderFit`] (N = 4: with the OU term).

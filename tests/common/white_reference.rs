@@ -10,7 +10,8 @@ use ctkrs::optimize::{fit, Options};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
 
-fn lcg(state: &mut u64) -> f64 {
+/// A 64-bit LCG, uniform on [0, 1).
+pub fn lcg(state: &mut u64) -> f64 {
     *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
     (*state >> 11) as f64 / (1u64 << 53) as f64
 }
