@@ -553,12 +553,14 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         Method::Grid => usize::MAX,
     };
     let minima = if rec.len() > coarse_n {
-        // Long record: search on an evenly spaced subsample, then descend on the full
+        // Long record: search on an evenly spaced subsample, then Newton on the full
         // record from each order's coarse optimum (a few full-data evaluations).
         let coarse = rec.subsample(coarse_n);
         let runs = starts(&coarse, None, opts, lo, hi)?;
         let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
-        refine(rec, opts, &coarse_minima, lo, hi)
+        let starts: Vec<(usize, [f64; 2])> =
+            opts.orders.iter().filter_map(|&q| best_of(&coarse_minima, q).map(|m| (q, m.x))).collect();
+        refine(rec, opts, &starts, lo, hi)
     } else {
         let runs = starts(rec, st, opts, lo, hi)?;
         descend(rec, st, opts, &runs, lo, hi)
@@ -595,7 +597,27 @@ fn fit_ou(
     let minima = if rec.len() > coarse_n {
         let coarse = rec.subsample(coarse_n);
         let runs = starts_ou(&coarse, opts, white, lo, hi)?;
-        refine(rec, opts, &descend(&coarse, None, opts, &runs, lo, hi), lo, hi)
+        let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
+        // The subsample cannot resolve an OU term shorter than its own spacing, and its optimum can
+        // start the full record far off (measured: l_p 2.2x the white optimum's at n = 2e5): start
+        // each order from the better, on the full record, of it and the full-record white optimum
+        // with the OU term at its lower bound.
+        let cand: Vec<(usize, [f64; 4])> = white
+            .iter()
+            .flat_map(|w| {
+                let off = [w.beta.ln(), w.r.ln(), lo[2], best_of(&coarse_minima, w.q).map_or(lo[3], |m| m.x[3])];
+                best_of(&coarse_minima, w.q).map(|m| (w.q, m.x)).into_iter().chain([(w.q, off)])
+            })
+            .collect();
+        let values: Vec<f64> = cand.par_iter().map(|&(q, x)| objective(opts.method, q, rec, None, x, false).0).collect();
+        let starts: Vec<(usize, [f64; 4])> = white
+            .iter()
+            .filter_map(|w| {
+                cand.iter().zip(&values).filter(|((q, _), v)| *q == w.q && v.is_finite()).min_by(|a, b| a.1.total_cmp(b.1))
+                    .map(|(c, _)| *c)
+            })
+            .collect();
+        refine(rec, opts, &starts, lo, hi)
     } else {
         let runs = starts_ou(rec, opts, white, lo, hi)?;
         descend(rec, None, opts, &runs, lo, hi)
@@ -603,17 +625,15 @@ fn fit_ou(
     Ok(order_fits(opts, &minima, lo, hi))
 }
 
-/// Newton on the full record from each order's optimum on the subsample, orders in parallel.
+/// Newton on the full record from each (order, start), orders in parallel.
 fn refine<const N: usize>(
     rec: &Record,
     opts: &Options,
-    coarse_minima: &[(usize, Minimum<N>)],
+    starts: &[(usize, [f64; N])],
     lo: [f64; N],
     hi: [f64; N],
 ) -> Vec<(usize, Minimum<N>)> {
-    let refined: Vec<(usize, [f64; N])> =
-        opts.orders.iter().filter_map(|&q| best_of(coarse_minima, q).map(|m| (q, m.x))).collect();
-    refined
+    starts
         .par_iter()
         .map(|&(q, x0)| {
             let f = |x: [f64; N], grad: bool| objective(opts.method, q, rec, None, x, grad);
@@ -774,7 +794,8 @@ fn newton<const N: usize>(
             let ok = if flat {
                 k == 0 && fn_.is_finite() && max_abs(&projected_gradient(xn, gn, lo, hi).1) < pg_norm
             } else {
-                fn_.is_finite() && fn_ <= fx + 1e-4 * dot(&g, &std::array::from_fn(|i| xn[i] - x[i]))
+                // min(0, .): the projection can turn the step uphill; never accept an increase.
+                fn_.is_finite() && fn_ <= fx + 1e-4 * dot(&g, &std::array::from_fn(|i| xn[i] - x[i])).min(0.0)
             };
             if ok {
                 let gn = if k == 0 {
