@@ -711,7 +711,7 @@ fn newton_step<const N: usize>(b: &[[f64; N]; N], g: &[f64; N], free: [bool; N])
                     s -= l[i][k] * l[j][k];
                 }
                 if i == j {
-                    if !(s > 0.0) {
+                    if s.is_nan() || s <= 0.0 {
                         ok = false;
                         break 'chol;
                     }

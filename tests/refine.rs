@@ -77,7 +77,7 @@ fn white_fit(rec: &Record) -> Fit {
 
 #[test]
 fn refinement_ends_at_a_stationary_point_in_few_evaluations() {
-    assert!(N > COARSE_SAMPLES);
+    const { assert!(N > COARSE_SAMPLES) };
     let rec = tail_record(16);
     let f = white_fit(&rec);
     for o in &f.per_order {

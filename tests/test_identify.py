@@ -242,7 +242,8 @@ def test_long_record_coarse_then_full_search():
     from ctkrs import _core
 
     f, g = _core.profiled_cost(m.t, m.y, ("step", [0.5], [1.25]), m.order, m.beta, m.tau / m.lam / _scale(m), "structured")
-    assert abs(g[0]) <= 1e-3 * abs(f) and abs(g[1]) <= 1e-3 * abs(f)
+    # relative gradient (issue 16): the refinement stops at 1e-7
+    assert max(abs(g[0]), abs(g[1])) <= 1e-6 * max(abs(f), t.size)
     assert f == pytest.approx(m.neg_log_likelihood, rel=1e-9)
 
 
