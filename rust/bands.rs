@@ -319,14 +319,16 @@ impl Covariance {
             Factor::Structured(f) => {
                 let chunk = if block >= ncol { ncol.max(1) } else { CHUNK - CHUNK % block };
                 let starts: Vec<usize> = (0..ncol).step_by(chunk).collect();
-                let fast = SplitBasis::new(k, input, t, q);
+                let split = SplitBasis::new(k, input, t, q);
+                let freq = FrequencyBasis::new(k, input, t, q);
                 let parts: Vec<Vec<f64>> = starts
                     .par_iter()
                     .map(|&c0| {
                         let c1 = (c0 + chunk).min(ncol);
-                        let fill = |i: usize, out: &mut [f64]| match &fast {
-                            Some(sb) => sb.fill(k, i, c0, out),
-                            None => q.cross_into(k, input, t[i], c0, out),
+                        let fill = |i: usize, out: &mut [f64]| match (&split, &freq) {
+                            (Some(sb), _) => sb.fill(k, i, c0, out),
+                            (_, Some(fb)) => fb.fill(k, input, t[i], i, c0, out),
+                            _ => q.cross_into(k, input, t[i], c0, out),
                         };
                         forward_grams(f, t, c1 - c0, block, fill)
                     })
@@ -521,6 +523,104 @@ impl SplitBasis {
     }
 }
 
+/// Right-hand sides of G(j omega) for a single-step record: the Laplace transform of K1(., a)
+/// (response.rs) rewritten so that a pair (sample, frequency) costs one sincos and O(q) complex
+/// products, with E_x = e^(-x a) per sample and Z = e^(-j omega a) (method.md section 11):
+///   near_h = [1 - Z E_(beta m_h) (1 + phi_h(a) (s + beta m_h))] / ((s + beta m_h)(s + B)),
+///   far_h  = [(1 - Z E_B) / (s + B) - E_(beta m_h) (1 - Z E_(beta h)) / (s + beta h)] / (beta m_h),
+///   tail_h = Z E_(beta m_h) phi_h(a) / (s + beta m_h),
+/// with (1 - Z) / s = a e^(-j omega a / 2) sinc(omega a / 2) for h = 0. Where |s + B| a < 1 these
+/// cancel, and the closed form with its series (response.rs) is used.
+struct FrequencyBasis {
+    q: usize,
+    w0: f64,
+    d0: f64,
+    omega: Vec<f64>,
+    /// Per frequency: 1/(s + B), then 1/(s + beta m_h) and 1/(s + beta h) (h >= 1) for each h.
+    inv: Vec<C64>,
+    /// Per sample: E_(beta m_h), E_(beta h), phi_h (3q entries) and E_B.
+    rows: Vec<f64>,
+}
+
+impl FrequencyBasis {
+    fn new(k: &StableSpline<f64>, input: &Excitation, t: &[f64], q: &Query) -> Option<Self> {
+        let Query::Frequency(omega) = q else { return None };
+        let (d0, w0) = input.single()?;
+        if input.kind != Kind::Step {
+            return None;
+        }
+        let qo = k.q;
+        let bigb = k.big_b();
+        let rows = t
+            .par_iter()
+            .flat_map_iter(|&ti| {
+                let a = (ti - d0).max(0.0);
+                let mut r = vec![0.0; 3 * qo + 1];
+                for h in 0..qo {
+                    r[h] = (-k.beta * k.m[h] * a).exp();
+                    r[qo + h] = (-k.beta * h as f64 * a).exp();
+                    r[2 * qo + h] = k.phi(h, a);
+                }
+                r[3 * qo] = (-bigb * a).exp();
+                r
+            })
+            .collect();
+        let one = C64::new(1.0, 0.0);
+        let inv = omega
+            .iter()
+            .flat_map(|&w| {
+                let s = C64::new(0.0, w);
+                std::iter::once(one / (s + bigb)).chain((0..qo).flat_map(move |h| {
+                    let bh = if h == 0 { C64::new(0.0, 0.0) } else { one / (s + k.beta * h as f64) };
+                    [one / (s + k.beta * k.m[h]), bh]
+                }))
+            })
+            .collect();
+        Some(Self { q: qo, w0, d0, omega: omega.to_vec(), inv, rows })
+    }
+
+    fn fill(&self, k: &StableSpline<f64>, input: &Excitation, t: f64, i: usize, c0: usize, out: &mut [f64]) {
+        let a = t - self.d0;
+        if a <= 0.0 {
+            out.fill(0.0);
+            return;
+        }
+        let q = self.q;
+        let r = &self.rows[i * (3 * q + 1)..(i + 1) * (3 * q + 1)];
+        let (em, eh, phi, eb) = (&r[..q], &r[q..2 * q], &r[2 * q..3 * q], r[3 * q]);
+        let bigb = k.big_b();
+        let one = C64::new(1.0, 0.0);
+        for (j, (pair, &w)) in out.chunks_mut(2).zip(&self.omega[c0 / 2..]).enumerate() {
+            let s = C64::new(0.0, w);
+            let inv = &self.inv[(c0 / 2 + j) * (1 + 2 * q)..(c0 / 2 + j + 1) * (1 + 2 * q)];
+            let l = if (s + bigb).norm() * a < 1.0 {
+                laplace_data(k, input, t, s) * (1.0 / self.w0)
+            } else {
+                let x = 0.5 * w * a;
+                let (sin, cos) = x.sin_cos();
+                let zh = C64::new(cos, -sin);
+                let z = zh * zh;
+                let sinc = if x.abs() < 1e-8 { 1.0 } else { sin / x };
+                let ib = inv[0];
+                let mut acc = C64::new(0.0, 0.0);
+                for h in 0..q {
+                    let bm = k.beta * k.m[h];
+                    let ism = inv[1 + 2 * h];
+                    let near = (one - z * em[h] * (one + (s + bm) * phi[h])) * ism * ib;
+                    // (1 - Z E_(beta h)) / (s + beta h); for h = 0 the sinc form of (1 - Z) / s
+                    let second = if h == 0 { zh * (a * sinc) } else { (one - z * eh[h]) * inv[2 + 2 * h] };
+                    let far = ((one - z * eb) * ib - second * em[h]) * (1.0 / bm);
+                    let tail = z * (em[h] * phi[h]) * ism;
+                    acc += (near + far + tail) * k.gam[h];
+                }
+                acc
+            };
+            pair[0] = self.w0 * l.re;
+            pair[1] = self.w0 * l.im;
+        }
+    }
+}
+
 /// Prior and reduced blocks of predicted outputs on the lag grid: the output is a' s with a
 /// the design row (grid::design), so Cov1 = a'K2a' and v = K2 a against s.
 fn grid_predict(
@@ -546,4 +646,33 @@ fn grid_predict(
     let mut y = Mat::<f64>::zeros(x.nrows(), at.len());
     matmul(y.as_mut(), Accum::Replace, x.as_ref(), c.as_ref(), 1.0, Par::Seq);
     Ok((prior, grams(&y, block)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rewritten transform against response.rs's closed form (with its series) per pair,
+    /// over 6 decades of frequency and 5 of lag.
+    #[test]
+    fn frequency_basis_is_the_closed_form() {
+        let input = Excitation::step(0.0, 1.0).unwrap();
+        let lags: Vec<f64> = (0..=50).map(|i| 10f64.powf(-3.0 + 5.0 * i as f64 / 50.0)).collect();
+        let omega: Vec<f64> = (0..=60).map(|i| 10f64.powf(-3.0 + 6.0 * i as f64 / 60.0)).collect();
+        for q in 1..=4 {
+            for beta in [0.1, 1.0, 10.0] {
+                let k = StableSpline::new(q, beta).unwrap();
+                let fb = FrequencyBasis::new(&k, &input, &lags, &Query::Frequency(&omega)).unwrap();
+                let mut out = vec![0.0; 2 * omega.len()];
+                for (i, &a) in lags.iter().enumerate() {
+                    fb.fill(&k, &input, a, i, 0, &mut out);
+                    for (j, &w) in omega.iter().enumerate() {
+                        let exact = laplace_data(&k, &input, a, C64::new(0.0, w));
+                        let err = (C64::new(out[2 * j], out[2 * j + 1]) - exact).norm();
+                        assert!(err <= 1e-11 * exact.norm(), "q={q} beta={beta} a={a} w={w}: {err:e} of {:e}", exact.norm());
+                    }
+                }
+            }
+        }
+    }
 }

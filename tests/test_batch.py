@@ -290,6 +290,7 @@ def _check_outputs(out: Path, data, capsys_text):
         assert row["error"] == "" and int(row["order"]) == expect.order
         assert (float(row["beta"]), float(row["lam"]), float(row["tau"])) == (expect.beta, expect.lam, expect.tau)
         assert float(row["dc_gain"]) == expect.dc_gain
+        assert float(row["dc_gain_std"]) == expect.dc_gain_std
         assert float(row["fit_percent"]) == pytest.approx(expect.fit_percent, abs=1e-8)
         assert 0.25 < expect.dc_gain < 0.35  # the published 0.31
     assert not (out / "broken.json").exists() and not (out / "notes.json").exists()

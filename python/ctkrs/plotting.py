@@ -327,6 +327,10 @@ def _bode(
                             color="C0", alpha=0.2, lw=0, label="$\\pm 2\\sigma$ posterior band of |G|")
         ph = np.interp(np.log(wb), np.log(w), _phase(chk.exact))
         ax_ph.fill_between(wb, ph - 2 * np.degrees(sb[:, 1]), ph + 2 * np.degrees(sb[:, 1]), color="C0", alpha=0.2, lw=0)
+    elif _bands_note(model) is None:
+        ax_mag.text(0.98, 0.98, f"no band: {model.n_samples} samples x {BODE_BAND_POINTS} frequencies is beyond the\n"
+                    "plot's budget; model.frequency_response(omega, std=True) computes it",
+                    transform=ax_mag.transAxes, fontsize="small", ha="right", va="top")
     ax_mag.set_ylim(bottom - 0.25 * (top - bottom) - 5.0, top + 10.0)  # room for the legend below the curves
     # Phase axis: everything, unless the exact phase runs away (a rough kernel estimate at
     # frequencies where |G| is down at the noise level unwraps into thousands of degrees);

@@ -23,7 +23,7 @@ from .options import add_record_arguments, input_maker, parse_orders
 __all__ = ["SUMMARY_COLUMNS", "SUMMARY_FILE", "add_batch_arguments", "batch_main"]
 
 #: Columns of the ``ctkrs batch`` summary table.
-SUMMARY_COLUMNS = ("file", "order", "beta", "lam", "tau", "fit_percent", "dc_gain", "error", "warning")
+SUMMARY_COLUMNS = ("file", "order", "beta", "lam", "tau", "fit_percent", "dc_gain", "dc_gain_std", "error", "warning")
 #: Name of the summary table written into ``--out``.
 SUMMARY_FILE = "summary.csv"
 
@@ -76,6 +76,7 @@ def _row(name: str, r: Any) -> dict[str, Any]:
         "tau": repr(r.tau),
         "fit_percent": _fit_percent(r),
         "dc_gain": repr(r.dc_gain),
+        "dc_gain_std": _dc_gain_std(r),
         "error": "",
         "warning": "; ".join(search_notes(r.at_bound, r.converged)),
     }
@@ -85,6 +86,14 @@ def _fit_percent(m: KernelModel) -> str:
     """:attr:`KernelModel.fit_percent` (FIT, eq. 27, on the record), empty for a constant record (FIT undefined)."""
     try:
         return repr(m.fit_percent)
+    except CtkrsError:
+        return ""
+
+
+def _dc_gain_std(m: KernelModel) -> str:
+    """:attr:`KernelModel.dc_gain_std` (posterior, docs/method.md section 11), empty when it cannot be computed."""
+    try:
+        return repr(m.dc_gain_std)
     except CtkrsError:
         return ""
 
