@@ -73,11 +73,11 @@ def test_demo_console_entry(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr
     text = p.stdout
-    for field in ("q = ", "lam = ", "beta = ", "tau = ", "FIT on the record = ", "DC gain = ",
+    for field in ("q = ", "lam = ", "beta = ", "tau = ", "FIT on the whole record (MATLAB compare convention) = ", "DC gain = ",
                   "dominant time constants:", "reduced transfer function", "G_r(s) = "):
         assert field in text, field
     # measured 97.49 with the OU noise term the default picks (98.78 white, which fitted the sensor noise)
-    assert number(r"FIT on the record = ([\d.]+) %", text) > 97.0
+    assert number(r"FIT on the whole record \(MATLAB compare convention\) = ([\d.]+) %", text) > 97.0
     assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)  # published 0.31
     taus = re.search(r"dominant time constants: ([\d.e+-]+) s(?:, ([\d.e+-]+) s)?", text)
     assert taus, text
@@ -419,7 +419,8 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     fine = np.linspace(0.0, float(tclab_model.t.max() - tclab_model.input.start), 40001)
     _, s = control.step_response(chk.reduced, T=fine)
     y = tclab_model.input.amplitude * np.interp(tclab_model.t - tclab_model.input.start, fine, s)
-    want = ctkrs.fit_index(y, tclab_model.y)
+    # the whole record (MATLAB compare): the sample at the step time is at rest, predicted 0
+    want = ctkrs.fit_index(np.concatenate([0 * tclab_model.y_pre, y]), np.concatenate([tclab_model.y_pre, tclab_model.y]))
     assert chk.reduced_fit == pytest.approx(want, abs=0.02)  # measured 96.22 %
     assert 90.0 < chk.reduced_fit < tclab_model.fit_percent
     assert f"its output fits the record {chk.reduced_fit:.2f} %" in cli.report(tclab_model, check=chk)
@@ -430,7 +431,7 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     y = y0 + 0.01 * np.random.default_rng(3).standard_normal(t.size)
     m = ctkrs.identify(t, y, u, orders=(1,))
     one_pole = control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
-    assert plotting.record_fit(m, one_pole) == pytest.approx(ctkrs.fit_index(y0[t > 0.5], m.y), abs=1e-9)
+    assert plotting.record_fit(m, one_pole) == pytest.approx(ctkrs.fit_index(y0, y - m.baseline), abs=1e-9)
 
 
 def test_record_fit_impulse_and_defective():
@@ -443,7 +444,9 @@ def test_record_fit_impulse_and_defective():
     m = ctkrs.identify(t, y, ctkrs.Impulse(0.0, 0.5), orders=(2,), baseline=None)
     double = control.ss([[-1.0, 1.0], [0.0, -1.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]])  # 1 / (s + 1)^2
     live = t >= 0.0
-    assert plotting.record_fit(m, double) == pytest.approx(ctkrs.fit_index(0.5 * g0[live][-m.t.size:], m.y), abs=1e-9)
+    # the sample at the impulse itself is not modelled (the lags start after it): predicted at rest
+    sim = np.where(t > 0.0, 0.5 * g0, 0.0)
+    assert plotting.record_fit(m, double) == pytest.approx(ctkrs.fit_index(sim, y), abs=1e-9)
     assert plotting.record_fit(m, control.tf([1.0], [1.0, 2.0, 1.0])) == pytest.approx(
         plotting.record_fit(m, double), abs=1e-9)  # a TransferFunction is converted
 

@@ -308,6 +308,31 @@ def test_version_1_model_files_still_load(paper_uniform, tmp_path):
     np.testing.assert_array_equal(old.predict(t), m.predict(t))
 
 
+def test_fit_over_the_whole_record():
+    """Issue 17 C: a noisy static gain stepped mid-record. MATLAB compare's FIT counts every
+    sample (the model predicts the baseline before the step): about 1 - 0.02 / 0.75; the samples
+    after the step alone are noise around a constant, FIT near 0, and labelled as that variant."""
+    t = np.linspace(0.0, 10.0, 400)
+    y = np.where(t > 5.0, 1.5, 0.0) + 0.02 * np.random.default_rng(1).standard_normal(t.size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a static gain puts beta on its upper bound
+        m = ctkrs.identify(t, y, ctkrs.Step(5.0, 1.0), noise="white")
+    y_hat = m.predict(t)  # the core's prediction, independent of fitted = y - tau c
+    want = 100.0 * (1.0 - np.linalg.norm(y - y_hat) / np.linalg.norm(y - y.mean()))
+    assert m.fit_percent == pytest.approx(want, abs=1e-6)
+    assert 95.0 < m.fit_percent < 98.5  # 1 - 0.02 / 0.75 = 97.3 % for the exact model
+    assert m.t_pre.size + m.n_samples == t.size and np.all(m.t_pre <= 5.0)
+    assert f"FIT on the whole record (MATLAB compare convention) = {m.fit_percent:.2f} %" in m.summary()
+    same = ctkrs.KernelModel.from_dict(json.loads(json.dumps(m.to_dict())))
+    assert same.fit_percent == m.fit_percent
+    d = m.to_dict()
+    del d["pre"]
+    old = ctkrs.KernelModel.from_dict(d)
+    after = ctkrs.fit_index(m.fitted - m.baseline, m.y)
+    assert old.fit_percent == after and abs(after) < 20.0
+    assert f"FIT on the samples after the input starts = {after:.2f} %" in old.summary()
+
+
 def test_datetime_times_are_refused_with_the_fix():
     """Issue 17 A: datetime64 times gave nonsense; now an InputError that says how to convert."""
     t = np.datetime64("2026-01-01T00:00:00") + (np.linspace(0, 10, 50) * 1e3).astype("timedelta64[ms]")
@@ -325,5 +350,11 @@ def test_summary_of_a_noise_free_static_gain():
         warnings.simplefilter("ignore")
         m = ctkrs.identify(t, np.where(t > STEP.time, 1.5, 0.0), STEP, noise="white")
     text = m.summary()
-    assert "FIT on the record = n/a (y is constant" in text
+    # with the samples before the step, the whole record is not constant: FIT defined, noise-free ~100 %
+    assert m.fit_percent > 99.9
+    assert "FIT on the whole record (MATLAB compare convention) = " in text
+    d = m.to_dict()
+    del d["pre"]  # a model file of an older ctkrs: the samples after the step only, constant
+    text = ctkrs.KernelModel.from_dict(d).summary()
+    assert "FIT on the samples after the input starts = n/a (y is constant" in text
     assert m.dc_gain == pytest.approx(1.5 / STEP.amplitude, rel=1e-3)

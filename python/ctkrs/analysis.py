@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .metrics import fit_from_residual, fit_index, relative_hinf, span_and_spacing
+from .metrics import fit_from_residual, relative_hinf, span_and_spacing, whole_record_fit
 
 if TYPE_CHECKING:
     from .model import KernelModel
@@ -214,7 +214,8 @@ def rational_check(
 
 def record_fit(model: "KernelModel", sys: Any) -> float | None:
     """FIT (eq. 27) of a stable model's output to the model's own input, on its identification
-    record (``model.t``, ``model.y``); None if the output is not finite.
+    record in the convention of :attr:`KernelModel.fit_percent` (the whole record, the system at
+    rest before the input: :func:`ctkrs.metrics.whole_record_fit`); None if the output is not finite.
 
     Exact at any sample times: the state is carried from one sorted lag to the next with
     expm([[A, B], [0, 0]] delta) = [[Phi, Gamma], [0, 1]] (a step: x <- Phi x + Gamma, y = C x + D;
@@ -247,7 +248,7 @@ def record_fit(model: "KernelModel", sys: Any) -> float | None:
             out[i] = C[0] @ x + (0.0 if impulse else D[0, 0])
             last = lag
         y[np.flatnonzero(live)] += w * out[back]
-    return float(fit_index(y, model.y)) if np.all(np.isfinite(y)) else None
+    return float(whole_record_fit(y, model.y, model.y_pre)) if np.all(np.isfinite(y)) else None
 
 
 @dataclass(frozen=True)

@@ -134,14 +134,18 @@ def identify(
             f"y is constant, equal to the baseline ({base:g}), at every sample after the input starts: the record "
             "carries no response to identify (check the output column and the baseline)"
         )
+    at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
+    pre = (t[at_rest], yb[at_rest])  # for the FIT over the whole record
     if progress:
         from tqdm.auto import tqdm
 
         fits = [_core.fit(t, yb, spec, [q], meth, noise_model, **kw) for q in tqdm(qs, desc="ctkrs identify", unit="order")]
         best = min(fits, key=lambda f: f.neg_log_likelihood)
-        model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits])
+        model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits],
+                                     pre=pre)
     else:
-        model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, noise_model, **kw), input=u, baseline=base)
+        model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, noise_model, **kw), input=u, baseline=base,
+                                      pre=pre)
     _warn(model)
     return model
 

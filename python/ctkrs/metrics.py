@@ -1,8 +1,10 @@
 """The measures of a model against data or against eq. 19: FIT, relative H-infinity error, span and spacing.
 
 Every other module measures through these (one definition each): the FIT of
-:attr:`KernelModel.fit_percent`, of the figure and of the reduced model's
-output is :func:`fit_index` / :func:`fit_from_residual`; every relative
+:attr:`KernelModel.fit_percent`, of the figure, of the reduced model's output and
+of :func:`ctkrs.compare` is :func:`whole_record_fit` / :func:`fit_index` over every
+sample of the record (MATLAB ``compare``'s convention, :data:`WHOLE_RECORD`; the one
+other variant is labelled :data:`AFTER_START`); every relative
 H-infinity error is :func:`relative_hinf`; the record length and sample
 spacing that frequency grids and fits are scaled by is :func:`span_and_spacing`.
 """
@@ -17,7 +19,14 @@ import numpy as np
 from ._validate import array1
 from .errors import InputError
 
-__all__ = ["fit_index", "fit_from_residual", "relative_hinf", "span_and_spacing"]
+__all__ = ["fit_index", "fit_from_residual", "whole_record_fit", "WHOLE_RECORD", "AFTER_START", "relative_hinf",
+           "span_and_spacing"]
+
+#: The label of the FIT over every sample of a record (MATLAB ``compare``'s convention), which the
+#: summary, the CLI, the figure and :func:`ctkrs.compare` report.
+WHOLE_RECORD = "on the whole record (MATLAB compare convention)"
+#: The label of the one other variant: the samples after the input starts only.
+AFTER_START = "on the samples after the input starts"
 
 
 def fit_from_residual(residual: np.ndarray, y: np.ndarray) -> float:
@@ -34,6 +43,17 @@ def fit_index(y_hat: Any, y: Any) -> float:
     if not np.linalg.norm(y - y.mean()) > 0:
         raise InputError("y is constant: FIT (eq. 27) is undefined")
     return fit_from_residual(y_hat - y, y)
+
+
+def whole_record_fit(y_hat: Any, y: Any, y_pre: Any = None) -> float:
+    """FIT (eq. 27) over the whole record, MATLAB ``compare``'s convention: ``y_hat`` and ``y`` at
+    the samples after the input starts (baseline removed), ``y_pre`` the samples at or before it
+    (baseline removed), where a model at rest predicts the baseline: their residual is ``y_pre``
+    itself, and they count in the spread ||y - mean(y)|| too. ``y_pre`` None: the samples after
+    the start only (:data:`AFTER_START`). InputError when the whole record is constant."""
+    pre = np.zeros(0) if y_pre is None else array1("y_pre", y_pre, allow_empty=True)
+    y_hat, y = array1("y_hat", y_hat), array1("y", y)
+    return fit_index(np.concatenate([np.zeros(pre.size), y_hat]), np.concatenate([pre, y]))
 
 
 def relative_hinf(g: np.ndarray, exact: np.ndarray) -> float:

@@ -109,6 +109,13 @@ class KernelModel:
     """The lag grid k_0 = 0 < ... < k_p of ``method="grid"`` (docs/method.md section 10), None
     otherwise; ``c`` then has one entry per knot k_1..k_p: g_hat(t) = lam sum_j c_j K1(t, k_j)."""
 
+    t_pre: np.ndarray | None = field(default=None, repr=False)
+    """Sample times at or before the input start (sorted), where the model predicts the baseline; they
+    enter the FIT over the whole record (:attr:`fit_percent`). None for a model read from a file
+    written before they were kept."""
+    y_pre: np.ndarray | None = field(default=None, repr=False)
+    """Outputs at ``t_pre`` with the baseline removed (None with ``t_pre``)."""
+
     _core_model: "_core.CoreModel" = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
     """The Rust model every response is computed by: built once, here or by ``_core.fit``."""
 
@@ -124,9 +131,11 @@ class KernelModel:
 
     @classmethod
     def _from_fit(
-        cls, f: "_core.Fit", *, input: Input, baseline: float, per_order: "Sequence[_core.OrderFit] | None" = None
+        cls, f: "_core.Fit", *, input: Input, baseline: float, per_order: "Sequence[_core.OrderFit] | None" = None,
+        pre: "tuple[np.ndarray, np.ndarray] | None" = None,
     ) -> "KernelModel":
-        """The model of a core fit; ``per_order`` replaces ``f.per_order`` (orders fitted one at a time)."""
+        """The model of a core fit; ``per_order`` replaces ``f.per_order`` (orders fitted one at a time);
+        ``pre``: the record's (t, y - baseline) at or before the input start (:attr:`t_pre`)."""
         orders = tuple(f.per_order if per_order is None else per_order)
         return cls(
             order=int(f.order),
@@ -149,6 +158,8 @@ class KernelModel:
             tau_ou=float(f.tau_ou),
             ell=float(f.ell),
             knots=None if f.knots is None else _frozen(f.knots),
+            t_pre=None if pre is None else _frozen(pre[0]),
+            y_pre=None if pre is None else _frozen(pre[1]),
             _core_model=f.model,
         )
 
@@ -253,10 +264,21 @@ class KernelModel:
 
     @property
     def fit_percent(self) -> float:
-        """FIT (eq. 27) of the fitted output on the identification data, in percent."""
-        from .metrics import fit_index
+        """FIT (eq. 27) of the fitted output over the whole identification record, in percent: MATLAB
+        ``compare``'s convention, every sample passed to :func:`ctkrs.identify`, the model predicting
+        the baseline at or before the input start (:func:`ctkrs.metrics.whole_record_fit`). A model
+        without those samples (:attr:`t_pre` None: a file from an older ctkrs) measures the samples
+        after the input start only; :attr:`fit_scope` says which. InputError when the record is constant."""
+        from .metrics import whole_record_fit
 
-        return fit_index(self.fitted - self.baseline, self.y)
+        return whole_record_fit(self.fitted - self.baseline, self.y, self.y_pre)
+
+    @property
+    def fit_scope(self) -> str:
+        """What :attr:`fit_percent` is measured over, in words (the label the summary prints)."""
+        from .metrics import WHOLE_RECORD, AFTER_START
+
+        return WHOLE_RECORD if self.y_pre is not None else AFTER_START
 
     @cached_property
     def _residuals(self) -> "Residuals":
@@ -305,6 +327,8 @@ class KernelModel:
             "per_order": [dict(o) for o in self.per_order],
             "noise": {"model": self.noise, "tau_ou": self.tau_ou, "ell": self.ell},
             **({"grid": {"knots": self.knots.tolist()}} if self.knots is not None else {}),
+            **({"pre": {"t": self.t_pre.tolist(), "y": self.y_pre.tolist()}}
+               if self.t_pre is not None and self.y_pre is not None else {}),
             "t": self.t.tolist(),
             "y": self.y.tolist(),
             "c": self.c.tolist(),
@@ -324,6 +348,11 @@ class KernelModel:
         try:
             t, y, c = (_frozen(d[k]) for k in ("t", "y", "c"))
             knots = _frozen(dict(d["grid"])["knots"]) if ver >= 2 and "grid" in d else None
+            pre = dict(d["pre"]) if "pre" in d else None
+            t_pre, y_pre = (None, None) if pre is None else (_frozen(pre["t"]), _frozen(pre["y"]))
+            if t_pre is not None and not (t_pre.ndim == y_pre.ndim == 1 and t_pre.size == y_pre.size  # type: ignore[union-attr]
+                                          and np.all(np.isfinite(t_pre)) and np.all(np.isfinite(y_pre))):
+                raise ValueError("pre: t and y must be finite 1-D arrays of one length")
             support = t.size if knots is None else knots.size - 1
             if not (t.ndim == y.ndim == c.ndim == 1 and t.size == y.size > 0 and c.size == support):
                 raise ValueError("t and y must be 1-D arrays of one length, c one entry per sample (or per knot)")
@@ -358,6 +387,8 @@ class KernelModel:
                 y=y,
                 c=c,
                 knots=knots,
+                t_pre=t_pre,
+                y_pre=y_pre,
                 noise=str(noise["model"]),
                 tau_ou=tau_ou if noise["model"] == "ou" else 0.0,
                 ell=ell if noise["model"] == "ou" else 0.0,
@@ -399,7 +430,7 @@ class KernelModel:
             *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}"]
               if self.noise == "ou" else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
-            f"  FIT on the record = {self._fit_text()}, DC gain = {self.dc_gain:.6g}",
+            f"  FIT {self.fit_scope} = {self._fit_text()}, DC gain = {self.dc_gain:.6g}",
         ]
         from .diagnostics import search_notes
 

@@ -123,9 +123,10 @@ def model_figure(
 
     t_unit, y_unit, u_unit = _units(units)
     u = model.input if input is None else input
-    if t is None:
-        t_data = np.asarray(model.t, dtype=float)
-        y_data = np.asarray(model.y, dtype=float) + model.baseline
+    if t is None:  # the whole identification record, as model.fit_percent measures it
+        pre_t, pre_y = (np.zeros(0), np.zeros(0)) if model.t_pre is None else (model.t_pre, model.y_pre)
+        t_data = np.concatenate([pre_t, model.t]).astype(float)
+        y_data = np.concatenate([pre_y, model.y]).astype(float) + model.baseline
     else:
         t_data = np.asarray(t, dtype=float).ravel()
         y_data = np.asarray(y, dtype=float).ravel()
@@ -155,10 +156,10 @@ def model_figure(
     ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
     ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
     if split is None:
-        fit_txt = f"FIT {fit_from_residual(y_hat[live] - y_data[live], y_data[live]):.2f} %" if live.sum() > 1 else ""
+        fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % on the whole record" if n > 1 else ""
         ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
     else:
-        ident = live & (t_data <= split)
+        ident = t_data <= split
         val = t_data > split
         f_id = fit_from_residual(y_hat[ident] - y_data[ident], y_data[ident]) if ident.sum() > 1 else float("nan")
         f_val = fit_from_residual(y_hat[val] - y_data[val], y_data[val]) if val.sum() > 1 else float("nan")

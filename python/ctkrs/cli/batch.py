@@ -82,7 +82,7 @@ def _row(name: str, r: Any) -> dict[str, Any]:
 
 
 def _fit_percent(m: KernelModel) -> str:
-    """:attr:`KernelModel.fit_percent` (FIT, eq. 27, on the record), empty for a constant record (FIT undefined)."""
+    """:attr:`KernelModel.fit_percent` (FIT, eq. 27, on the whole record, MATLAB compare convention), empty for a constant record (FIT undefined)."""
     try:
         return repr(m.fit_percent)
     except CtkrsError:
