@@ -74,16 +74,18 @@ def test_demo_console_entry(tmp_path):
     assert "Traceback" not in p.stderr
     text = p.stdout
     for field in ("q = ", "lam = ", "beta = ", "tau = ", "FIT on the whole record (MATLAB compare convention) = ", "DC gain = ",
-                  "dominant time constants:", "reduced transfer function", "G_r(s) = "):
+                  "dominant poles:", "reduced transfer function", "G_r(s) = "):
         assert field in text, field
     # measured 97.49 with the OU noise term the default picks (98.78 white, which fitted the sensor noise)
     assert number(r"FIT on the whole record \(MATLAB compare convention\) = ([\d.]+) %", text) > 97.0
     assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)  # published 0.31
-    taus = re.search(r"dominant time constants: ([\d.e+-]+) s(?:, ([\d.e+-]+) s)?", text)
+    taus = re.search(r"dominant poles: tau ([\d.e+-]+) s, tau ([\d.e+-]+) s\n", text)
     assert taus, text
-    # the slow thermal mode of the published model is 135 s (16 s the fast one), whatever the source
-    assert 80.0 < float(taus.group(1)) < 250.0
-    assert re.search(r"\((reduced model poles|two-pole fit): ", text), "the time constants must say where they come from"
+    # the published model's thermal modes are 135 s and 16 s: measured 134.7 s and 15.47 s
+    assert float(taus.group(1)) == pytest.approx(135.0, rel=0.05)
+    assert float(taus.group(2)) == pytest.approx(16.0, rel=0.1)
+    assert re.search(r"\(second-order fit: .*FIT [\d.]+ % to it, FIT [\d.]+ % on the whole record\)", text), \
+        "the poles must say where they come from and how well that model fits"
     png = out_dir / "tclab_demo.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
 
@@ -133,7 +135,7 @@ def test_identify_input_column_equals_the_step(tmp_path, tclab_csv, capsys):
     assert a.input == b.input == ctkrs.Step(0.0, 100.0)
     assert a.dc_gain == pytest.approx(b.dc_gain, rel=1e-9)
     assert "reduced transfer function: not requested (--no-rational)" in out
-    assert "(two-pole fit: " in out
+    assert "(second-order fit: " in out
 
 
 def test_identify_input_column_switching_later(tmp_path, tclab, capsys):
@@ -385,7 +387,7 @@ def test_plot_survives_a_failing_rational_model(tclab_model, monkeypatch):
     assert "reduced" not in legend
     text = cli.report(tclab_model)
     assert "not available (NumericalError: no stable Pade approximant)" in text
-    assert "two-pole fit" in text  # the time constants do not depend on the rational model
+    assert "second-order fit" in text  # the dominant poles do not depend on the rational model
 
 
 def test_time_constants_from_an_accurate_reduced_model(paper_uniform):
@@ -397,6 +399,45 @@ def test_time_constants_from_an_accurate_reduced_model(paper_uniform):
     assert tc.source == "reduced model poles"
     # G0's dominant real pole is at 1 Hz: tau = 1 / (2 pi) = 0.159 s
     assert tc.values[0] == pytest.approx(1 / (2 * np.pi), rel=0.15)
+
+
+def test_poles_of_a_resonance_are_reported_as_a_pair():
+    """Issue 17 D: a lightly damped plant 4 / (s^2 + 0.4 s + 4) (wn 2 rad/s, zeta 0.1). The
+    summary gives the pair's wn and zeta (not two time constants), says what it comes from and
+    how well that fits, and the headline line is the same with and without the rational model."""
+    import control
+
+    t = np.linspace(0.0, 30.0, 600)
+    _, y0 = control.step_response(control.tf([4.0], [1.0, 0.4, 4.0]), T=t)
+    y = y0 + 0.01 * np.random.default_rng(0).standard_normal(t.size)
+    m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0))
+    tc = plotting.fit_time_constants(m)
+    assert tc.values == () and len(tc.pairs) == 1
+    wn, zeta = tc.pairs[0]
+    assert wn == pytest.approx(2.0, rel=0.03) and zeta == pytest.approx(0.1, abs=0.03)
+    assert tc.fit > 95.0 and tc.record_fit == pytest.approx(
+        plotting.record_fit(m, control.tf([4.0], [1.0, 0.4, 4.0])), abs=1.0)
+    with_rational = cli.report(m, check=plotting.rational_check(m))
+    without = cli.report(m, check=plotting.rational_check(m, build=False))
+    line = re.search(r"  dominant poles: .*\n.*\n", with_rational).group(0)
+    assert line in without and "complex pair wn 2" in line and "tau" not in line.split("\n")[0]
+    chk = plotting.rational_check(m)
+    red = plotting.pole_time_constants(chk)
+    assert red is not None and red.record_fit == chk.reduced_fit
+    assert any(w == pytest.approx(2.0, rel=0.03) and z == pytest.approx(0.1, abs=0.03) for w, z in red.pairs)
+    assert len(red.values) == len([p for p in red.poles if p.imag == 0])  # no time constant for a pair
+
+
+@pytest.mark.parametrize("zeta", [0.3, 1.0, 1.0 + 1e-9, 2.5, 40.0])
+def test_second_order_step_against_python_control(zeta):
+    import control
+
+    from ctkrs.analysis import _second_order_step
+
+    t = np.linspace(0.0, 40.0, 2001)
+    wn = 0.7
+    _, want = control.step_response(control.tf([1.5], [1.0 / wn**2, 2.0 * zeta / wn, 1.0]), T=t)
+    np.testing.assert_allclose(_second_order_step(t, 1.5, wn, zeta), want, atol=1e-9)
 
 
 def test_format_transfer_function():
@@ -423,7 +464,7 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     want = ctkrs.fit_index(np.concatenate([0 * tclab_model.y_pre, y]), np.concatenate([tclab_model.y_pre, tclab_model.y]))
     assert chk.reduced_fit == pytest.approx(want, abs=0.02)  # measured 96.22 %
     assert 90.0 < chk.reduced_fit < tclab_model.fit_percent
-    assert f"its output fits the record {chk.reduced_fit:.2f} %" in cli.report(tclab_model, check=chk)
+    assert f"its output fits the whole record {chk.reduced_fit:.2f} %" in cli.report(tclab_model, check=chk)
     # a multi-step model: superposed step responses
     t = np.linspace(0.0, 10.0, 400)
     u = ctkrs.PiecewiseConstant([0.5, 4.0], [1.0, -0.5])

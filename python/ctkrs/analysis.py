@@ -4,10 +4,11 @@
 approximant of Theorem 2, or the Hankel fit of :mod:`ctkrs.realization`) and
 its balanced reduction (section 3.5) once, and measures both against the exact
 frequency response (eq. 19) in a typed :class:`RationalCheck`;
-:func:`dominant_time_constants` turns the reduced model's poles into time
-constants only when the reduced model is accurate, and otherwise falls back on
-a least-squares two-pole fit to the estimated step response, saying which it
-did; :func:`format_transfer_function` renders a transfer function on one line.
+:func:`fit_time_constants` gives the poles of a least-squares second-order
+fit to the estimated step response (the summary's headline, the same with or
+without the rational model), :func:`pole_time_constants` those of the reduced
+model when it is accurate, :func:`dominant_time_constants` the latter, else the
+former, saying which; each with the FIT of the model they come from; :func:`format_transfer_function` renders a transfer function on one line.
 No figures here (:mod:`ctkrs.plotting`), no matplotlib.
 """
 
@@ -39,7 +40,7 @@ __all__ = [
     "dominant_time_constants",
     "pole_time_constants",
     "fit_time_constants",
-    "two_pole_fit",
+    "second_order_fit",
     "modal_weights",
     "format_transfer_function",
     "format_percent",
@@ -253,15 +254,17 @@ def record_fit(model: "KernelModel", sys: Any) -> float | None:
 
 @dataclass(frozen=True)
 class TimeConstants:
-    """Dominant time constants [time unit], slowest first, and where they come from.
+    """The dominant poles of the identified system [time unit], slowest first, and where they come from.
 
-    ``source`` is ``"reduced model poles"`` (tau = -1 / Re p of the reduced
-    model's poles, used only when that model is accurate) or
-    ``"two-pole fit"`` (least squares fit of K / ((T1 s + 1)(T2 s + 1)) to the
-    estimated step response over the record); ``note`` says why, ``poles``
-    are the poles used (the fit's, -1/T, for the fallback) and ``fit`` is the
-    FIT (eq. 27) of the two-pole step response to the estimate's, in percent,
-    for the fallback.
+    ``poles`` are the poles (one per conjugate pair, Im p > 0); ``values`` the time constants
+    tau = -1 / p of the real ones only: a complex pair has no time constant and is described by
+    its natural frequency and damping (:attr:`pairs`, :meth:`describe`). ``source`` is
+    ``"second-order fit"`` (least squares K / (s^2 / wn^2 + 2 zeta s / wn + 1), complex or real
+    poles, to the estimated step response over the record: :func:`second_order_fit`, independent
+    of the rational model) or ``"reduced model poles"`` (the balanced reduction, used only when
+    it is accurate); ``note`` says how; ``fit`` is the FIT (eq. 27) of the second-order step response
+    to the estimate's, and ``record_fit`` the FIT of the model the poles come from on the whole
+    identification record (:func:`record_fit`), in percent (None when not measured).
     """
 
     values: tuple[float, ...]
@@ -269,10 +272,17 @@ class TimeConstants:
     note: str
     poles: tuple[complex, ...] = ()
     fit: float | None = None
+    record_fit: float | None = None
+
+    @property
+    def pairs(self) -> tuple[tuple[float, float], ...]:
+        """(natural frequency wn = |p|, damping zeta = -Re p / |p|) of each complex pair."""
+        return tuple((abs(p), -p.real / abs(p)) for p in self.poles if p.imag != 0)
 
     def describe(self, unit: str = "s") -> str:
-        """The values, then their provenance on an indented second line."""
-        vals = ", ".join(f"{v:.4g} {unit}".rstrip() for v in self.values) or "none"
+        """The modes (a time constant per real pole, wn and zeta per complex pair), then their
+        provenance and fit quality on an indented second line."""
+        vals = ", ".join(_describe_mode(p, unit, digits=4) for p in self.poles) or "none"
         return f"{vals}\n    ({self.source}: {self.note})"
 
 
@@ -323,50 +333,76 @@ def _dominant_modes(sys: Any) -> tuple[list[complex], list[tuple[complex, float]
     return strong, weak
 
 
-def _describe_mode(p: complex, t_unit: str = "") -> str:
+def _describe_mode(p: complex, t_unit: str = "", digits: int = 3) -> str:
+    """A real pole as its time constant, a complex pair as its natural frequency and damping."""
     if p.imag == 0:
-        return f"tau {-1.0 / p.real:.3g}"
+        return f"tau {-1.0 / p.real:.{digits}g} {t_unit}".rstrip()
     wn = abs(p)
-    return f"pair at {wn:.3g} rad/{t_unit or 'time'}, zeta {-p.real / wn:.2g}"
+    return f"complex pair wn {wn:.{digits}g} rad/{t_unit or 'time'}, zeta {-p.real / wn:.{max(2, digits - 1)}g}"
 
 
-def _two_pole_step(t: np.ndarray, k: float, t1: float, t2: float) -> np.ndarray:
-    """Step response of k / ((t1 s + 1)(t2 s + 1)), t >= 0 (the repeated-pole limit included)."""
-    if abs(t1 - t2) <= 1e-9 * max(t1, t2):
-        return k * (1.0 - (1.0 + t / t1) * np.exp(-t / t1))
-    return k * (1.0 - (t1 * np.exp(-t / t1) - t2 * np.exp(-t / t2)) / (t1 - t2))
+def _second_order_step(t: np.ndarray, k: float, wn: float, zeta: float) -> np.ndarray:
+    """Step response of k / (s^2 / wn^2 + 2 zeta s / wn + 1), t >= 0, for any zeta > 0: with a = zeta wn and
+    q = wn sqrt(|zeta^2 - 1|), k (1 - e^(-a t) (C(t) + a S(t))) where C, S = cos, sin(q t) / q
+    (under-damped) or cosh, sinh(q t) / q (over-damped), written so that neither overflows and the
+    critically damped limit (S -> t) is continuous."""
+    a = zeta * wn
+    q2 = wn * wn * (zeta * zeta - 1.0)
+    q = math.sqrt(abs(q2))
+    decay = np.exp(-a * t)
+    if q2 < 0:
+        c, sn = decay * np.cos(q * t), decay * np.sin(q * t) / q
+    elif q * float(np.max(t, initial=0.0)) < 1e-6:
+        c, sn = decay, decay * t
+    else:  # e^(-a t) cosh(q t) = (e^((q - a) t) + e^(-(q + a) t)) / 2, likewise sinh
+        up, down = np.exp((q - a) * t), np.exp(-(q + a) * t)
+        c, sn = 0.5 * (up + down), 0.5 * (up - down) / q
+    return k * (1.0 - c - a * sn)
 
 
-def two_pole_fit(model: "KernelModel") -> tuple[float, float, float, float]:
-    """Least-squares K / ((T1 s + 1)(T2 s + 1)) to the estimated unit-step response on
-    [0, T] (T = record length after the input starts); returns (K, T1, T2, FIT %), T1 >= T2."""
+def second_order_fit(model: "KernelModel") -> tuple[float, float, float, float]:
+    """Least-squares K / (s^2 / wn^2 + 2 zeta s / wn + 1) to the estimated unit-step response on
+    [0, T] (T = record length after the input starts), from several dampings (0.2 to 3) so that
+    both a resonance and two real poles are found; returns (K, wn, zeta, FIT %), the FIT (eq. 27)
+    of the fitted step response to the estimate's. zeta >= 1: two real poles; a very large zeta
+    is a first-order response (the fast pole collapses)."""
     from scipy.optimize import least_squares
 
     span, dt = _span_and_spacing(model)
     tg = np.linspace(0.0, span, 800)
     s = np.asarray(model.step_response(tg), dtype=float)
     k0 = float(s[-1]) if s[-1] != 0 else float(model.dc_gain)
-    # start: the 63 % rise time split between a slow and a fast pole
-    target = 0.632 * k0
+    target = 0.632 * k0  # the 63 % rise time sets the starting natural frequency
     idx = np.flatnonzero(np.abs(s) >= abs(target))
-    t63 = float(tg[idx[0]]) if idx.size else span
-    t63 = max(t63, dt)
-    x0 = np.array([k0, math.log(0.8 * t63), math.log(0.2 * t63)])
+    t63 = max(float(tg[idx[0]]) if idx.size else span, dt)
 
     def resid(x: np.ndarray) -> np.ndarray:
-        return _two_pole_step(tg, x[0], math.exp(x[1]), math.exp(x[2])) - s
+        return _second_order_step(tg, x[0], math.exp(x[1]), math.exp(x[2])) - s
 
-    lo, hi = math.log(dt / 100.0), math.log(span * 100.0)
-    x0[1:] = np.clip(x0[1:], lo + 1e-6, hi - 1e-6)
-    sol = least_squares(resid, x0, bounds=([-np.inf, lo, lo], [np.inf, hi, hi]), x_scale="jac")
-    k, t1, t2 = float(sol.x[0]), math.exp(sol.x[1]), math.exp(sol.x[2])
-    t1, t2 = max(t1, t2), min(t1, t2)
-    fit = fit_from_residual(sol.fun, s)
-    return k, t1, t2, fit
+    lo = [-np.inf, math.log(1e-2 / span), math.log(1e-3)]
+    hi = [np.inf, math.log(1e2 / dt), math.log(1e3)]
+    best = None
+    for zeta0 in (0.2, 0.6, 1.25, 3.0):
+        # t63 ~ (1 + 1.4 zeta) / wn over these dampings: the start lands near the rise
+        x0 = np.clip([k0, math.log((1.0 + 1.4 * zeta0) / t63), math.log(zeta0)], np.add(lo, 1e-6), np.subtract(hi, 1e-6))
+        sol = least_squares(resid, x0, bounds=(lo, hi), x_scale="jac")
+        if best is None or sol.cost < best.cost:
+            best = sol
+    assert best is not None
+    k, wn, zeta = float(best.x[0]), math.exp(best.x[1]), math.exp(best.x[2])
+    return k, wn, zeta, fit_from_residual(best.fun, s)
+
+
+def _second_order_poles(wn: float, zeta: float) -> tuple[complex, ...]:
+    """The poles of 1 / (s^2 / wn^2 + 2 zeta s / wn + 1), slowest first; one per complex pair."""
+    if zeta < 1.0:
+        return (complex(-zeta * wn, wn * math.sqrt(1.0 - zeta * zeta)),)
+    r = wn * math.sqrt(zeta * zeta - 1.0)
+    return (complex(-zeta * wn + r), complex(-zeta * wn - r))
 
 
 def pole_time_constants(check: RationalCheck, time_unit: str = "s") -> TimeConstants | None:
-    """Time constants tau = -1 / Re(p) of the reduced model's dominant poles, slowest first, or
+    """The reduced model's dominant poles (time constants of the real ones), slowest first, or
     None when the reduced model is missing or not within :data:`ACCURATE_HINF` of eq. 19.
 
     Dominant: the modes that carry at least :data:`WEAK_MODE` of the unit-step
@@ -376,35 +412,49 @@ def pole_time_constants(check: RationalCheck, time_unit: str = "s") -> TimeConst
         return None
     strong, weak = _dominant_modes(check.reduced)
     note = f"{check.reduced_order}-state balanced reduction, relative H-inf error {format_percent(check.reduced_error)} vs eq. 19"
+    if check.reduced_fit is not None:
+        note += f", FIT {check.reduced_fit:.1f} % on the whole record"
     if weak:
         note += "; weak modes left out (share of the step response): " + ", ".join(
             f"{_describe_mode(p, time_unit)} ({100 * w:.2g} %)" for p, w in weak
         )
     return TimeConstants(
-        values=tuple(-1.0 / p.real for p in strong[:4]),
+        values=tuple(-1.0 / p.real for p in strong[:4] if p.imag == 0),
         source="reduced model poles",
         note=note,
         poles=tuple(strong[:4]),
+        record_fit=check.reduced_fit,
     )
 
 
 def fit_time_constants(model: "KernelModel", why: str = "") -> TimeConstants:
-    """Time constants of a least-squares K / ((T1 s + 1)(T2 s + 1)) fit to the model's estimated
-    step response over the record (:func:`two_pole_fit`): independent of the rational model.
-    A T2 below half the sample spacing is dropped (a first-order fit)."""
-    _, t1, t2, fit = two_pole_fit(model)
+    """The poles of a least-squares second-order fit to the model's estimated step response over
+    the record (:func:`second_order_fit`): independent of the rational model, so the same with or
+    without it. Real poles give time constants, a complex pair wn and zeta; a real pole faster
+    than half the sample spacing is dropped (a first-order fit). Its quality: the FIT to the
+    estimated step response (``fit``) and the FIT of the second-order model on the whole record
+    (``record_fit``)."""
+    import control
+
+    k, wn, zeta, fit = second_order_fit(model)
     _, dt = _span_and_spacing(model)
-    what = "K/((T1 s+1)(T2 s+1)) least-squares fit to the estimated step response"
-    values: tuple[float, ...] = (t1, t2)
-    if t2 < 0.5 * dt:  # the second pole collapsed below the sampling: a first-order fit
-        values = (t1,)
-        what += f" (T2 = {t2:.2g} is below the sample spacing: dropped)"
+    poles = _second_order_poles(wn, zeta)
+    what = "K/(s^2/wn^2 + 2 zeta s/wn + 1) least-squares fit to the estimated step response"
+    if len(poles) == 2 and -1.0 / poles[1].real < 0.5 * dt:  # below the sampling: a first-order fit
+        what += f" (a real pole at tau {-1.0 / poles[1].real:.2g} is below the sample spacing: dropped)"
+        poles = poles[:1]
+    try:
+        on_record = record_fit(model, control.tf([k], [1.0 / wn**2, 2.0 * zeta / wn, 1.0]))
+    except Exception:  # a guard: the summary must not die with a side figure
+        on_record = None
+    rec = f", FIT {on_record:.1f} % on the whole record" if on_record is not None else ""
     return TimeConstants(
-        values=values,
-        source="two-pole fit",
-        note=f"{what}, FIT {fit:.1f} %" + (f"; {why}" if why else ""),
-        poles=tuple(complex(-1.0 / v) for v in values),
+        values=tuple(-1.0 / p.real for p in poles if p.imag == 0),
+        source="second-order fit",
+        note=f"{what}, FIT {fit:.1f} % to it{rec}" + (f"; {why}" if why else ""),
+        poles=poles,
         fit=fit,
+        record_fit=on_record,
     )
 
 
@@ -417,7 +467,7 @@ def dominant_time_constants(
     (relative H-infinity) of the exact transfer function (eq. 19), the
     dominant poles give them (:func:`pole_time_constants`). Otherwise (or if it
     cannot be built) the poles of an inaccurate rational model would mislead,
-    and a two-pole fit to the estimated step response gives them
+    and a second-order fit to the estimated step response gives them
     (:func:`fit_time_constants`); ``source`` and ``note`` say which.
     """
     chk = rational_check(model) if check is None else check

@@ -40,7 +40,7 @@ from .analysis import (  # noqa: F401
     pole_time_constants,
     rational_check,
     record_fit,
-    two_pole_fit,
+    second_order_fit,
 )
 from .metrics import fit_from_residual, span_and_spacing
 

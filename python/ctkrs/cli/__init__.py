@@ -2,7 +2,7 @@
 
 ``ctkrs demo [--out DIR]`` identifies the bundled TCLab heater step test,
 prints the summary (q, lambda, beta, tau of eqs. 7-10, FIT of eq. 27, DC gain,
-dominant time constants, the reduced transfer function of section 3.5) and
+dominant poles, the reduced transfer function of section 3.5) and
 writes ``DIR/tclab_demo.png``.
 
 ``ctkrs identify FILE.csv --time COL --output COL (--input COL | --step-time X
@@ -61,39 +61,44 @@ def report(
     model: "KernelModel", title: str | None = None, *, time_unit: str = "s", check: "RationalCheck | None" = None
 ) -> str:
     """The CLI summary of a model: :meth:`KernelModel.summary` (q, lambda, beta, tau,
-    eq. 7, FIT of eq. 27, DC gain), the dominant time constants with their
-    provenance (:func:`ctkrs.analysis.dominant_time_constants`; when they come
-    from the reduced model's poles, the two-pole step-response fit as a
-    cross-check) and the reduced
+    eq. 7, FIT on the whole record, DC gain); the dominant poles of a second-order fit to the
+    estimated step response (:func:`ctkrs.analysis.fit_time_constants`: time constants for
+    real poles, natural frequency and damping for a complex pair, with the fit's FIT to the
+    step response and on the record), which do not depend on the rational model and so stay
+    the same with ``--no-rational``; the reduced model's dominant poles when it is accurate
+    (:func:`ctkrs.analysis.pole_time_constants`, with its H-inf error and record FIT); and the reduced
     transfer function (balanced reduction, section 3.5) with its accuracy
     against the exact one (eq. 19)."""
     from ..analysis import (
-        dominant_time_constants,
         fit_time_constants,
         format_percent,
         format_transfer_function,
+        pole_time_constants,
         rational_check,
     )
 
     chk = rational_check(model) if check is None else check
     lines = [title] if title else []
     lines.append(model.summary())
-    tc = dominant_time_constants(model, chk, time_unit)
-    lines.append(f"  dominant time constants: {tc.describe(time_unit)}")
-    if tc.source != "two-pole fit":  # the cross-check that does not depend on the rational model
-        lines.append(f"  cross-check: {fit_time_constants(model).describe(time_unit)}")
+    lines.append(f"  dominant poles: {fit_time_constants(model).describe(time_unit)}")
+    from_poles = pole_time_constants(chk, time_unit)
+    if from_poles is not None:
+        lines.append(f"  reduced model poles: {from_poles.describe(time_unit)}")
+    elif chk.requested and chk.reduced_error is not None:
+        lines.append(f"  reduced model poles: not used (the reduced model is off by {format_percent(chk.reduced_error)}"
+                     " relative H-inf vs eq. 19)")
     if not chk.requested:
         lines.append("  reduced transfer function: not requested (--no-rational)")
     elif chk.full_response is None or chk.reduced_tf is None:
         lines.append(f"  reduced transfer function: not available ({chk.failure})")
     else:
         if chk.accurate:
-            verdict = f"within the {ACCURATE_HINF:.0%} used for the time constants"
+            verdict = f"within the {ACCURATE_HINF:.0%} for its poles to be shown"
         elif chk.reduced_fit is not None:
-            verdict = (f"beyond the {ACCURATE_HINF:.0%} used for the time constants; its output fits the record"
-                       f" {chk.reduced_fit:.2f} % (the kernel model {model.fit_percent:.2f} %)")
+            verdict = (f"beyond the {ACCURATE_HINF:.0%} for its poles to be shown; its output fits the whole record"
+                       f" {chk.reduced_fit:.2f} % (the kernel model {model._fit_text()})")
         else:
-            verdict = f"beyond the {ACCURATE_HINF:.0%} used for the time constants"
+            verdict = f"beyond the {ACCURATE_HINF:.0%} for its poles to be shown"
         lines.append(
             f"  reduced transfer function ({chk.reduced_order} states, balanced residualisation, section 3.5,"
             f" {chk.reduce_note}; relative H-inf error {format_percent(chk.reduced_error)} vs the exact eq. 19: {verdict}):"
@@ -230,7 +235,7 @@ def _parser() -> _Parser:
     add_record_arguments(ident)
     ident.add_argument("--no-rational", action="store_true",
                        help="skip the rational and reduced transfer functions (faster on long records); "
-                            "the time constants then come from a two-pole fit to the step response")
+                            "the dominant poles come from a second-order fit to the step response either way")
     ident.add_argument("--json", metavar="OUT.json", help="write the model (ctkrs.load reads it)")
     ident.add_argument("--plot", metavar="OUT.png", help="write the figure")
     ident.add_argument("--time-unit", default="s", metavar="U", help="time unit for the labels (default s)")
