@@ -333,6 +333,30 @@ def test_fit_over_the_whole_record():
     assert f"FIT on the samples after the input starts = {after:.2f} %" in old.summary()
 
 
+def test_input_before_the_first_sample_warns():
+    """Issue 17 F: a step 50 s before the record (tau 20 s, gain 1). baseline 'auto' then takes the
+    first sample, 1 - e^-2.5 = 0.918 of the response: the warning says so and the gain comes out
+    small, as it implies; a baseline given by the user is taken at rest and gives the gain."""
+    t = np.linspace(0.0, 100.0, 300)
+    y = 1.0 - np.exp(-(t + 50.0) / 20.0) + 0.002 * np.random.default_rng(5).standard_normal(t.size)
+    u = ctkrs.Step(-50.0, 1.0)
+    with pytest.warns(ctkrs.InputWarning, match=r"the input starts at t = -50, 50 time units before the first sample "
+                      r"\(t = 0\): baseline 'auto' has no sample at rest and takes the output at the first sample") as rec:
+        warnings.simplefilter("ignore", ctkrs.BoundWarning)
+        m = ctkrs.identify(t, y, u, noise="white")
+    assert m.baseline == y[0] and f"({y[0]:g})" in str(rec[0].message)
+    assert m.dc_gain < 0.2  # only the last 8 % of the response is left above that baseline
+    with pytest.warns(ctkrs.InputWarning, match="the baseline 0 you gave is taken as the output at rest"):
+        warnings.simplefilter("ignore", ctkrs.BoundWarning)
+        m0 = ctkrs.identify(t, y, u, baseline=0.0, noise="white")
+    assert m0.dc_gain == pytest.approx(1.0, abs=0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        warnings.simplefilter("error", ctkrs.InputWarning)  # a step at the first sample is no mistake
+        ctkrs.identify(t, np.where(t > 0, 1.0 - np.exp(-t / 20.0), 0.0) + y - y, ctkrs.Step(0.0, 1.0), noise="white")
+    assert issubclass(ctkrs.InputWarning, UserWarning)
+
+
 def test_datetime_times_are_refused_with_the_fix():
     """Issue 17 A: datetime64 times gave nonsense; now an InputError that says how to convert."""
     t = np.datetime64("2026-01-01T00:00:00") + (np.linspace(0, 10, 50) * 1e3).astype("timedelta64[ms]")

@@ -13,6 +13,7 @@ from .errors import (
     ConvergenceWarning,
     CtkrsError,
     InputError,
+    InputWarning,
     ModelFileError,
     NoiseWarning,
     NumericalError,
@@ -44,4 +45,5 @@ __all__ = [
     "ConvergenceWarning",
     "BoundWarning",
     "NoiseWarning",
+    "InputWarning",
 ]

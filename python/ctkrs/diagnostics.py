@@ -10,9 +10,10 @@ from __future__ import annotations
 import warnings
 from typing import Mapping, Sequence
 
-from .errors import BoundWarning, ConvergenceWarning, NoiseWarning
+from .errors import BoundWarning, ConvergenceWarning, InputWarning, NoiseWarning
 
-__all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise"]
+__all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise",
+           "warn_input_before_record"]
 
 
 def bound_hits(at_bound: Mapping[str, bool]) -> list[str]:
@@ -83,3 +84,18 @@ def warn_noise(subject: str, *, ou: bool, stacklevel: int = 2) -> None:
         NoiseWarning,
         stacklevel=stacklevel + 1,
     )
+
+
+def warn_input_before_record(start: float, first: float, baseline: object, level: float, *, stacklevel: int = 2) -> None:
+    """An :class:`InputWarning`: the input starts at ``start``, before the first sample at ``first``.
+    ``baseline`` is what the caller passed ("auto", a number or None), ``level`` the baseline used."""
+    gap = f"the input starts at t = {start:g}, {first - start:g} time units before the first sample (t = {first:g})"
+    if isinstance(baseline, str):
+        what = (f"baseline 'auto' has no sample at rest and takes the output at the first sample ({level:g}), which "
+                "already holds that much of the response: the baseline is biased towards the response and the "
+                "gain is underestimated. Pass baseline= the output level before the input, or check the step "
+                "time (a different time origin?)")
+    else:
+        what = (f"the baseline {level:g} you gave is taken as the output at rest before the input; the response "
+                "before the first sample is not observed. Check the step time (a different time origin?)")
+    warnings.warn(f"{gap}: {what}", InputWarning, stacklevel=stacklevel + 1)

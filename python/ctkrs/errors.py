@@ -19,6 +19,7 @@ __all__ = [
     "ModelFileError",
     "InternalError",
     "NoiseWarning",
+    "InputWarning",
 ]
 
 
@@ -65,3 +66,9 @@ class NoiseWarning(UserWarning):
     """The model's residuals are not white (Ljung-Box test rejected at the 1 % level): the noise
     is coloured (or the model is wrong), and the likelihood may have explained noise with the
     impulse response. See ``model.residuals()``; try ``noise="ou"`` or decimate the record."""
+
+
+class InputWarning(UserWarning):
+    """The data and the input are usable but disagree in a way that biases the model (e.g. the
+    input starts before the first sample, so the baseline cannot be measured at rest); the
+    message says what it implies and what to pass instead."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
-from .diagnostics import bound_hits, warn_noise, warn_search
+from .diagnostics import bound_hits, warn_input_before_record, warn_noise, warn_search
 from .errors import InputError
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
@@ -118,6 +118,8 @@ def identify(
     meth = v.method(method)
     noise_model = v.noise(noise)
     base = _baseline(t, y, u.start, baseline)
+    if u.start < t.min():
+        warn_input_before_record(u.start, float(t.min()), baseline, base)
     kw: dict[str, Any] = {}
     for name, b in (("beta_bounds", beta_bounds), ("r_bounds", r_bounds)):
         if b is not None:
