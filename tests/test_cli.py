@@ -8,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -555,3 +556,45 @@ def test_step_time_before_the_log_warns(tmp_path, capsys):
     assert code == 0, err
     assert (f"ctkrs: warning: the input starts at t = -50, 50 time units before the first sample (t = 0): baseline "
             f"'auto' has no sample at rest and takes the output at the first sample ({y[0]:g})") in err
+
+
+@pytest.mark.parametrize("sep", [";", ","])
+def test_decimal_comma_file_gets_a_hint(tmp_path, capsys, sep):
+    """Issue 17 H: a decimal-comma export, ';'-separated (cells like '21,5') or ','-separated
+    (every row splits into twice the header's fields), fails with the hint."""
+    path = tmp_path / "comma.csv"
+    path.write_text(f"t{sep}y\n" + "".join(f"{i},0{sep}{20 + i},5\n" for i in range(20)), encoding="utf-8")
+    code, _, err = run(["identify", str(path), "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+                       capsys)
+    assert code == 2 and err.count("\n") == 1
+    where = "column 't', line 2 is not a number: '0,0'" if sep == ";" else "line 2 has 4 fields but the header has 2"
+    assert f"{path}: {where}; the file looks like it uses a decimal comma (21,5 for 21.5)" in err
+
+
+def test_plot_predicts_with_the_given_input(monkeypatch):
+    """Issue 17 H: model.plot(t_val, y_val, input=u_val) predicts with u_val (the figure's FIT is that
+    of model.predict(t_val, input=u_val)); without input= on a new time base it says which input it uses."""
+    from matplotlib.figure import Figure
+
+    def lag(t, u):  # a first-order lag (tau 1) driven by the steps of u from rest
+        return sum(d * np.where(t > s, 1.0 - np.exp(-(t - s)), 0.0) for s, d in u.steps())
+
+    rng = np.random.default_rng(8)
+    t = np.linspace(0.0, 10.0, 300)
+    u_id = ctkrs.PiecewiseConstant([0.5, 5.0], [1.0, -0.5])
+    m = ctkrs.identify(t, lag(t, u_id) + 0.01 * rng.standard_normal(t.size), u_id, orders=(1,), noise="white")
+    t_val = np.linspace(0.0, 12.0, 250)
+    u_val = ctkrs.PiecewiseConstant([1.0, 3.0, 8.0], [2.0, 0.5, 1.5])
+    y_val = lag(t_val, u_val) + 0.01 * rng.standard_normal(t_val.size)
+    real = plotting.rational_check
+    monkeypatch.setattr(plotting, "rational_check", lambda mm, *a, **k: real(mm, build=False))  # slow otherwise
+    fig = m.plot(t_val, y_val, input=u_val)
+    want = ctkrs.fit_index(m.predict(t_val, input=u_val), y_val)
+    assert isinstance(fig, Figure) and want > 95.0
+    assert f"FIT {want:.2f} % on the whole record" in fig.axes[0].get_title()
+    with pytest.warns(ctkrs.InputWarning, match=r"predicts with the identification input \(PiecewiseConstant "
+                      r"with 2 level changes from t = 0.5\); pass input="):
+        m.plot(t_val, y_val)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m.plot(t, lag(t, u_id))  # the identification times: no warning

@@ -13,7 +13,7 @@ from typing import Mapping, Sequence
 from .errors import BoundWarning, ConvergenceWarning, InputWarning, NoiseWarning
 
 __all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise",
-           "warn_input_before_record"]
+           "warn_input_before_record", "warn_default_input"]
 
 
 def bound_hits(at_bound: Mapping[str, bool]) -> list[str]:
@@ -99,3 +99,22 @@ def warn_input_before_record(start: float, first: float, baseline: object, level
         what = (f"the baseline {level:g} you gave is taken as the output at rest before the input; the response "
                 "before the first sample is not observed. Check the step time (a different time origin?)")
     warnings.warn(f"{gap}: {what}", InputWarning, stacklevel=stacklevel + 1)
+
+
+def warn_default_input(u: object, *, stacklevel: int = 2) -> None:
+    """An :class:`InputWarning`: a plot of other times than the identification record's predicts
+    with the identification input ``u``, as no input was given."""
+    warnings.warn(
+        f"model.plot(t, y) on other times than the identification record predicts with the identification input "
+        f"({_input_text(u)}); pass input= the input that produced y",
+        InputWarning,
+        stacklevel=stacklevel + 1,
+    )
+
+
+def _input_text(u: object) -> str:
+    """A short description of an input (a Sampled log's repr would print its arrays)."""
+    steps = getattr(u, "steps", None)
+    if callable(steps) and not hasattr(u, "amplitude"):
+        return f"{type(u).__name__} with {len(steps())} level changes from t = {getattr(u, 'start'):g}"
+    return repr(u)

@@ -409,11 +409,25 @@ class KernelModel:
 
     # -- display ---------------------------------------------------------------------------
 
-    def plot(self, t: Any = None, y: Any = None, *, units: tuple[str, str] = ("s", "")) -> "Figure":
-        """Data and fit, residuals, impulse response, exact Bode magnitude; returns the Figure."""
+    def plot(
+        self, t: Any = None, y: Any = None, *, units: tuple[str, ...] = ("s", ""), input: Input | None = None
+    ) -> "Figure":
+        """Data and fit, residuals, impulse response, exact Bode magnitude; returns the Figure.
+
+        ``t``, ``y``: the record to show (default: the identification record); ``input``: the input
+        that produced ``y``, which the model predicts with (default: the identification input; on
+        other times than the identification record's, an :class:`ctkrs.InputWarning` names the
+        input used, since a validation record usually has its own)."""
         from .plotting import model_figure
 
-        return model_figure(self, t, y, units=units)
+        if input is None and t is not None:
+            known = self.t if self.t_pre is None else np.concatenate([self.t_pre, self.t])
+            shown = np.sort(v.array1("t", t))
+            if not np.array_equal(shown, np.sort(known)):
+                from .diagnostics import warn_default_input
+
+                warn_default_input(self.input)
+        return model_figure(self, t, y, units=units, input=None if input is None else v.as_input(input))
 
     def _fit_text(self) -> str:
         """FIT for display: a summary never fails, an undefined FIT says why (issue 17 B)."""

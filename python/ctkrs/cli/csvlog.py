@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from typing import Any, Sequence
 
 import numpy as np
@@ -14,6 +15,9 @@ from ..inputs import Input, PiecewiseConstant, Step
 
 __all__ = ["read_csv", "input_from_column"]
 
+_DECIMAL_COMMA = re.compile(r"[+-]?\d+,\d+([eE][+-]?\d+)?")
+_COMMA_HINT = ("; the file looks like it uses a decimal comma (21,5 for 21.5): export it with a decimal point, "
+               "or replace the decimal commas with points (keeping ';' or tabs between the columns)")
 
 
 def _sniff(sample: str) -> type[csv.Dialect] | str:
@@ -56,6 +60,11 @@ def read_csv(path: str, columns: Sequence[str]) -> dict[str, np.ndarray]:
     body = rows[1:]
     if not body:
         raise InputError(f"{path} has a header but no data rows")
+    for i, r in enumerate(body):
+        if len(r) > len(header) and any(cell.strip() for cell in r[len(header):]):
+            # "0,5,21,3" under the header "t,y": a decimal comma in a comma-separated file splits each number
+            hint = _COMMA_HINT if len(r) >= 2 * len(header) else ""
+            raise InputError(f"{path}: line {i + 2} has {len(r)} fields but the header has {len(header)}{hint}")
     out = {}
     for c in dict.fromkeys(columns):
         j = header.index(c)
@@ -66,6 +75,8 @@ def read_csv(path: str, columns: Sequence[str]) -> dict[str, np.ndarray]:
                 x = float(cell)
             except ValueError:
                 what = "is empty" if cell == "" else f"is not a number: {cell!r}"
+                if _DECIMAL_COMMA.fullmatch(cell):
+                    what += _COMMA_HINT
                 raise InputError(f"{path}: column {c!r}, line {i + 2} {what}") from None
             if not math.isfinite(x):
                 raise InputError(f"{path}: column {c!r}, line {i + 2} is {cell!r}; remove or fill the non-finite samples")
