@@ -20,9 +20,12 @@ from .errors import (
     TooLargeError,
 )
 from .batch import identify_many
+from .compare import Comparison, compare
 from .identify import fit_index, identify, neg_log_likelihood
 from .inputs import Impulse, PiecewiseConstant, Sampled, Step
 from .model import KernelModel, load
+from .record import Record
+from .report import ModelReport
 
 __all__ = [
     "__version__",
@@ -36,6 +39,10 @@ __all__ = [
     "fit_index",
     "KernelModel",
     "load",
+    "compare",
+    "Comparison",
+    "Record",
+    "ModelReport",
     "CtkrsError",
     "InputError",
     "NumericalError",

@@ -217,38 +217,10 @@ def record_fit(model: "KernelModel", sys: Any) -> float | None:
     """FIT (eq. 27) of a stable model's output to the model's own input, on its identification
     record in the convention of :attr:`KernelModel.fit_percent` (the whole record, the system at
     rest before the input: :func:`ctkrs.metrics.whole_record_fit`); None if the output is not finite.
+    The output is exact at any sample times (:func:`ctkrs.compare.simulate`)."""
+    from .compare import simulate
 
-    Exact at any sample times: the state is carried from one sorted lag to the next with
-    expm([[A, B], [0, 0]] delta) = [[Phi, Gamma], [0, 1]] (a step: x <- Phi x + Gamma, y = C x + D;
-    an impulse: x(0) = B, x <- Phi x, y = C x: D only acts at the lag 0 itself)."""
-    import control
-    from scipy.linalg import expm
-
-    from ._validate import input_spec
-
-    ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
-    A, B, C, D = (np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C, ss.D))
-    n = A.shape[0]
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n] = A, B[:, 0]
-    steps: dict[float, np.ndarray] = {}  # uniform sampling: one exponential for all gaps
-    kind, times, weights = input_spec(model.input)
-    impulse = kind == "impulse"
-    y = np.zeros(model.t.size)
-    for d, w in zip(times, weights):
-        a = model.t - d
-        live = a >= 0 if impulse else a > 0
-        lags, back = np.unique(a[live], return_inverse=True)
-        x, last, out = (B[:, 0].copy() if impulse else np.zeros(n)), 0.0, np.empty(lags.size)
-        for i, lag in enumerate(lags):
-            gap = float(lag - last)
-            if gap not in steps:
-                steps[gap] = expm(M * gap)
-            E = steps[gap]
-            x = E[:n, :n] @ x + (0.0 if impulse else E[:n, n])
-            out[i] = C[0] @ x + (0.0 if impulse else D[0, 0])
-            last = lag
-        y[np.flatnonzero(live)] += w * out[back]
+    y = simulate(sys, model.t, model.input)
     return float(whole_record_fit(y, model.y, model.y_pre)) if np.all(np.isfinite(y)) else None
 
 

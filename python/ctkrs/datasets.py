@@ -2,28 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
 
-from .inputs import Input, PiecewiseConstant, Step
+from .inputs import PiecewiseConstant, Step
+from .record import Record  # the record type (ctkrs.Record), defined with its constructors there
 
 __all__ = ["Record", "tclab_step", "daisy_heating", "paper_system", "paper_scenario"]
-
-
-@dataclass(frozen=True)
-class Record:
-    """A measured record: times, output, the input that produced it, and provenance."""
-
-    name: str
-    t: np.ndarray
-    y: np.ndarray
-    input: Input
-    time_unit: str
-    output_unit: str
-    input_unit: str
-    source: str
 
 
 def _text(*parts: str) -> str:
@@ -60,6 +46,9 @@ def tclab_step(remove_dropout: bool = True) -> Record:
         output_unit="degC",
         input_unit="% heater (Q1)",
         source="github.com/jckantor/TCLab notebooks/step_test_data.csv (MIT licence, (c) 2018 Jeffrey Kantor)",
+        time_name="Time",
+        output_name="T1",
+        input_name="Q1",
     )
 
 
@@ -82,6 +71,8 @@ def daisy_heating() -> Record:
         output_unit="degC",
         input_unit="V",
         source="DaISy 99-001 (KU Leuven), contributed by R. Smith; research use with attribution",
+        output_name="plate temperature",
+        input_name="lamp voltage",
     )
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import warnings
 from typing import Mapping, Sequence
 
+import numpy as np
+
 from .errors import BoundWarning, ConvergenceWarning, InputWarning, NoiseWarning
 
 __all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise",
@@ -86,9 +88,16 @@ def warn_noise(subject: str, *, ou: bool, stacklevel: int = 2) -> None:
     )
 
 
-def warn_input_before_record(start: float, first: float, baseline: object, level: float, *, stacklevel: int = 2) -> None:
-    """An :class:`InputWarning`: the input starts at ``start``, before the first sample at ``first``.
-    ``baseline`` is what the caller passed ("auto", a number or None), ``level`` the baseline used."""
+def warn_input_before_record(start: float, t: np.ndarray, baseline: object, level: float, *, stacklevel: int = 2) -> None:
+    """An :class:`InputWarning` when the input starts at ``start`` well before the first sample of ``t``:
+    by more than 10 median sample spacings or half the record's span (randomly sampled records
+    starting just after a step at 0 are no mistake). ``baseline`` is what the caller passed
+    ("auto", a number or None), ``level`` the baseline used."""
+    first = float(t.min())
+    spacing = np.diff(np.unique(t))
+    tol = min(10.0 * float(np.median(spacing)), 0.5 * float(t.max() - first)) if spacing.size else 0.0
+    if not first - start > tol:
+        return
     gap = f"the input starts at t = {start:g}, {first - start:g} time units before the first sample (t = {first:g})"
     if isinstance(baseline, str):
         what = (f"baseline 'auto' has no sample at rest and takes the output at the first sample ({level:g}), which "

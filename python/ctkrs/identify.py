@@ -118,8 +118,7 @@ def identify(
     meth = v.method(method)
     noise_model = v.noise(noise)
     base = _baseline(t, y, u.start, baseline)
-    if u.start < t.min():
-        warn_input_before_record(u.start, float(t.min()), baseline, base)
+    warn_input_before_record(u.start, t, baseline, base)
     kw: dict[str, Any] = {}
     for name, b in (("beta_bounds", beta_bounds), ("r_bounds", r_bounds)):
         if b is not None:

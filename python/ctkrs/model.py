@@ -19,6 +19,7 @@ from .inputs import Input, input_from_dict
 if TYPE_CHECKING:
     import control
 
+    from .report import ModelReport
     from .residuals import Residuals
     from matplotlib.figure import Figure
 
@@ -436,21 +437,31 @@ class KernelModel:
         except InputError as e:
             return f"n/a ({e})"
 
-    def summary(self) -> str:
-        """A short human-readable description (never raises)."""
-        lines = [
-            f"KernelModel: stable-spline order q = {self.order}, {self.n_samples} samples ({self.method} path)",
-            f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}, tau = {self.tau:.6g} (noise std {math.sqrt(self.tau):.4g})",
-            *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}"]
-              if self.noise == "ou" else []),
-            f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
-            f"  FIT {self.fit_scope} = {self._fit_text()}, DC gain = {self.dc_gain:.6g}",
-        ]
-        from .diagnostics import search_notes
+    def report(self) -> "ModelReport":
+        """The model's figures as a typed, frozen record (:class:`ctkrs.report.ModelReport`, ``.to_dict()``):
+        FIT over the whole record (MATLAB compare) and MSE over the same samples, the noise std,
+        -log marginal likelihood, the per-order search table and the bound flags, the DC gain and
+        the dead time. The dead time is the first lag after the input start where the estimated
+        response to the input's largest change (A s(lag), or w g(lag) for an impulse) leaves the
+        band +-2 x the output noise std (sqrt(tau + tau_ou)), the crossing interpolated between
+        4000 even lags over the record; None when it never leaves (:func:`ctkrs.report.dead_time`)."""
+        from .report import model_report
 
-        lines.append(f"  residuals ({self.noise} noise model): {self.residuals().whiteness.describe()}")
-        lines += [f"  WARNING: {note}" for note in search_notes(self.at_bound, self.converged)]
-        return "\n".join(lines)
+        return model_report(self)
+
+    def summary(self) -> str:
+        """A short human-readable description (never raises): :meth:`report` as text."""
+        return self.report().text()
+
+    def frd(self, omega: Any) -> "control.FrequencyResponseData":
+        """The exact frequency response (eq. 19, :meth:`frequency_response`) at ``omega`` [rad per
+        time unit] as a python-control ``FrequencyResponseData``."""
+        import control
+
+        w = v.array1("omega", omega)
+        if np.any(w < 0):
+            raise InputError("omega must be non-negative frequencies in rad per time unit")
+        return control.frd(self.frequency_response(w), w)
 
     def __repr__(self) -> str:
         return (

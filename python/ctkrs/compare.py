@@ -1,0 +1,192 @@
+"""Models side by side on one record: :func:`compare` (MATLAB ``compare``'s FIT) and the exact LTI simulation it uses.
+
+:func:`compare` predicts a record's output with each model, ctkrs
+:class:`~ctkrs.KernelModel` or python-control LTI system (a ``tfest``-style parametric
+fit), from the record's own input, and measures each with the FIT over every sample
+(:func:`ctkrs.metrics.fit_index`, MATLAB ``compare``'s convention); :class:`Comparison`
+holds the result and draws it. :func:`simulate` is the LTI output for a ctkrs input at
+any sample times, exact for steps and impulses: ``control.forced_response`` takes
+only evenly spaced times, and interpolating an input onto a grid is not exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from . import _validate as v
+from .errors import InputError
+from .inputs import Input
+from .metrics import fit_index
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["compare", "Comparison", "simulate"]
+
+
+def simulate(sys: Any, t: Any, input: Input) -> np.ndarray:
+    """Output of a continuous-time SISO python-control system (``StateSpace`` or ``TransferFunction``)
+    at the times ``t`` (any order and spacing) for a ctkrs ``input``, from rest before it.
+
+    Exact for the input's components: between consecutive event times (samples and switches) the
+    input is constant, so the state moves by the zero-order hold of the state space,
+    expm([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, 1]]: x <- Phi x + Gamma u (one matrix exponential
+    per distinct gap). An impulse of area w adds B w to the state. A sample at a switching
+    instant sees the level before the switch (as ``KernelModel.predict``, whose step response is 0 at
+    lag 0), a sample at an impulse instant its right limit. The input's level before its first change
+    is 0 here: the record's baseline carries it (:func:`compare`)."""
+    import control
+    from scipy.linalg import expm
+
+    if not isinstance(sys, control.LTI) or isinstance(sys, control.FrequencyResponseData):
+        raise InputError(f"expected a python-control StateSpace or TransferFunction, got {type(sys).__name__}")
+    if sys.dt not in (0, None):
+        raise InputError(f"the system is discrete-time (dt = {sys.dt}): give a continuous-time model")
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise InputError(f"the system has {sys.ninputs} inputs and {sys.noutputs} outputs; give a SISO model")
+    ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C, ss.D))
+    t = v.array1("t", t, allow_empty=True)
+    kind, times, weights = v.as_input(input).components()
+    impulse = kind == "impulse"
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = A, B[:, 0]
+    # events in time order; at a tie a step switches after the sample, an impulse before it
+    ev_t = np.concatenate([np.asarray(times, dtype=float), t])
+    ev_kind = np.concatenate([np.full(len(times), 0 if impulse else 1), np.full(t.size, 1 if impulse else 0)])
+    is_switch = np.concatenate([np.ones(len(times), bool), np.zeros(t.size, bool)])
+    ev_idx = np.concatenate([np.arange(len(times)), np.arange(t.size)])
+    order = np.lexsort((ev_kind, ev_t))
+    steps: dict[float, np.ndarray] = {}
+    x, u, now = np.zeros(n), 0.0, float(ev_t[order[0]]) if order.size else 0.0
+    out = np.zeros(t.size)
+    for k in order:
+        at = float(ev_t[k])
+        gap = at - now
+        if gap > 0 and (u != 0.0 or x.any()):
+            E = steps.get(gap)
+            if E is None:
+                E = steps[gap] = expm(M * gap)
+            x = E[:n, :n] @ x + E[:n, n] * u
+        now = at
+        if is_switch[k]:
+            if impulse:
+                x = x + B[:, 0] * weights[ev_idx[k]]
+            else:
+                u += weights[ev_idx[k]]
+        else:
+            out[ev_idx[k]] = C[0] @ x + D[0, 0] * u
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Comparison:
+    """Measured and predicted outputs of one record, per model (:func:`compare`).
+
+    ``fit``: the FIT (eq. 27) of each model over every sample of the record, in percent, MATLAB
+    ``compare``'s convention (NaN for a model whose output is not finite); ``predictions``: each
+    model's output at ``t`` (baseline included); ``names`` label them; ``baseline`` is the
+    output level at rest the predictions start from."""
+
+    t: np.ndarray = field(repr=False)
+    y: np.ndarray = field(repr=False)
+    input: Input
+    names: tuple[str, ...]
+    fit: tuple[float, ...]
+    predictions: tuple[np.ndarray, ...] = field(repr=False)
+    baseline: float
+    title: str = ""
+    time_unit: str = "s"
+    output_unit: str = ""
+    output_name: str = "output"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The FIT per model, JSON-safe ({name: FIT or None})."""
+        return {"fit": {n: (f if np.isfinite(f) else None) for n, f in zip(self.names, self.fit)},
+                "baseline": self.baseline, "n_samples": int(self.t.size)}
+
+    def plot(self) -> "Figure":
+        """The measured output and each model's prediction over time, FIT per model in the legend
+        (a matplotlib Figure, no pyplot state)."""
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(10, 4.8), layout="constrained")
+        ax = fig.add_subplot(1, 1, 1)
+        order = np.argsort(self.t, kind="stable")
+        t = self.t[order]
+        ms = 3.0 if t.size < 300 else (2.0 if t.size < 3000 else 1.0)
+        ax.plot(t, self.y[order], ".", ms=ms, color="0.55", label="measured", zorder=2)
+        for i, (name, f, p) in enumerate(zip(self.names, self.fit, self.predictions)):
+            ax.plot(t, p[order], color=f"C{i}", lw=1.5, label=f"{name}: FIT {f:.2f} %", zorder=3)
+        unit = f" [{self.output_unit}]" if self.output_unit else ""
+        ax.set(xlabel=f"time [{self.time_unit}]", ylabel=f"{self.output_name}{unit}",
+               title=f"{self.title + ': ' if self.title else ''}measured and simulated output, FIT over the whole "
+                     "record (MATLAB compare)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small", markerscale=4)
+        return fig
+
+
+def _name(m: Any, i: int) -> str:
+    from .model import KernelModel
+
+    if isinstance(m, KernelModel):
+        return f"ctkrs (q = {m.order})"
+    own = getattr(m, "name", None)
+    return f"{type(m).__name__} {own}" if own else f"model {i + 1}"
+
+
+def compare(
+    data: Any, *models: Any, baseline: Any = "auto", names: Sequence[str] | None = None
+) -> Comparison:
+    """Each model's output on one record and its FIT there, MATLAB ``compare``'s convention.
+
+    ``data``: a :class:`ctkrs.Record` or ``(t, y, input)``. ``models``: :class:`ctkrs.KernelModel`
+    and continuous-time SISO python-control systems (``StateSpace``, ``TransferFunction``), each
+    simulated with the record's input from rest (:func:`simulate`; a KernelModel by
+    :meth:`~ctkrs.KernelModel.predict`). All start from the same output level at rest,
+    ``baseline``: ``"auto"`` (the rule of :func:`ctkrs.identify`: the mean output before the input
+    starts, else the output at the input start), a number, or None (0). The FIT is over every
+    sample: 100 (1 - ||y - y_hat|| / ||y - mean(y)||). On the record a KernelModel was identified on,
+    with the default baseline, it equals ``model.fit_percent``."""
+    from .identify import _baseline
+    from .model import KernelModel
+    from .record import Record
+
+    if isinstance(data, Record):
+        t, y, u = data.t, data.y, data.input
+        meta = dict(title=data.name, time_unit=data.time_unit, output_unit=data.output_unit,
+                    output_name=data.output_name)
+    else:
+        try:
+            t, y, u = data
+        except (TypeError, ValueError):
+            raise InputError("data must be a ctkrs.Record or a tuple (t, y, input)") from None
+        meta = {}
+    t, y = v.samples(t, y)
+    u = v.as_input(u)
+    if not models:
+        raise InputError("compare needs at least one model")
+    if names is not None and len(names) != len(models):
+        raise InputError(f"{len(names)} names for {len(models)} models; give one name per model")
+    base = _baseline(t, y, u.start, baseline)
+    preds = []
+    for i, m in enumerate(models):
+        if isinstance(m, KernelModel):
+            preds.append(m.predict(t, input=u) - m.baseline + base)
+        else:
+            try:
+                preds.append(simulate(m, t, u) + base)
+            except InputError as e:
+                raise InputError(f"model {i + 1}: {e}") from None
+    fits = tuple(fit_index(p, y) if np.all(np.isfinite(p)) else float("nan") for p in preds)
+    for p in preds:
+        p.setflags(write=False)
+    return Comparison(
+        t=t, y=y, input=u, names=tuple(names) if names is not None else tuple(_name(m, i) for i, m in enumerate(models)),
+        fit=fits, predictions=tuple(preds), baseline=float(base), **meta,
+    )

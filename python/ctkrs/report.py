@@ -1,0 +1,182 @@
+"""The typed record of one model's figures: :class:`ModelReport` (``model.report()``), which ``model.summary()`` prints.
+
+Every number comes from its owner: the FIT from :mod:`ctkrs.metrics` (over the whole
+record, MATLAB ``compare``'s convention), the hyperparameters and the search's
+per-order results and bound flags from the model, the whiteness test from
+:mod:`ctkrs.residuals`; the dead time is measured here (:func:`dead_time`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any, Mapping
+
+import numpy as np
+
+from .errors import InputError
+from .metrics import span_and_spacing
+
+if TYPE_CHECKING:
+    from .model import KernelModel
+
+__all__ = ["ModelReport", "OrderRow", "dead_time"]
+
+
+@dataclass(frozen=True)
+class OrderRow:
+    """One kernel order's search result (a row of ``ModelReport.per_order``)."""
+
+    order: int
+    neg_log_likelihood: float | None
+    beta: float | None
+    r: float | None
+    converged: bool
+    at_bound: tuple[str, ...]
+    chosen: bool
+
+
+@dataclass(frozen=True)
+class ModelReport:
+    """A model's figures (``model.report()``), exportable with :meth:`to_dict`.
+
+    ``fit_percent`` (None when undefined, ``fit_note`` says why) is the FIT over ``fit_scope``
+    (the whole identification record, MATLAB ``compare``'s convention); ``mse`` the mean squared
+    difference between the data and the fitted output over the same samples; ``noise_std`` the
+    white-noise std sqrt(tau) and ``output_noise_std`` the std of all the output noise,
+    sqrt(tau + tau_ou) with the OU term; ``neg_log_likelihood`` eq. 7 at the optimum; ``per_order``
+    the search per kernel order; ``at_bound`` the bound flags of the chosen order; ``dc_gain`` G(0);
+    ``dead_time`` the lag after the input start where the estimated response first leaves its noise
+    band (:func:`dead_time`; None when it never does), with the band ``dead_time_band``."""
+
+    order: int
+    n_samples: int
+    method: str
+    lam: float
+    beta: float
+    tau: float
+    noise: str
+    tau_ou: float
+    ell: float
+    fit_percent: float | None
+    fit_scope: str
+    fit_note: str
+    mse: float
+    noise_std: float
+    output_noise_std: float
+    neg_log_likelihood: float
+    per_order: tuple[OrderRow, ...]
+    at_bound: Mapping[str, bool]
+    converged: bool
+    dc_gain: float
+    dead_time: float | None
+    dead_time_band: float
+    whiteness: str
+    notes: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-safe dict (non-finite numbers as None)."""
+
+        def safe(x: Any) -> Any:
+            if isinstance(x, float):
+                return x if math.isfinite(x) else None
+            if isinstance(x, dict):
+                return {k: safe(val) for k, val in x.items()}
+            if isinstance(x, (list, tuple)):
+                return [safe(val) for val in x]
+            return x
+
+        d = asdict(self)
+        d["at_bound"] = dict(self.at_bound)
+        return safe(d)
+
+    def text(self) -> str:
+        """The human-readable summary (``model.summary()``)."""
+        fit = f"{self.fit_percent:.2f} %" if self.fit_percent is not None else f"n/a ({self.fit_note})"
+        dead = (f"{self.dead_time:.4g}" if self.dead_time is not None else "n/a (the response stays in the band)")
+        lines = [
+            f"KernelModel: stable-spline order q = {self.order}, {self.n_samples} samples ({self.method} path)",
+            f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}, tau = {self.tau:.6g} (noise std {self.noise_std:.4g})",
+            *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}"]
+              if self.noise == "ou" else []),
+            f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
+            f"  FIT {self.fit_scope} = {fit}, DC gain = {self.dc_gain:.6g}",
+            f"  MSE = {self.mse:.4g}; dead time = {dead} (first lag where the estimated response leaves"
+            f" +-{self.dead_time_band:.3g}, twice the output noise std)",
+        ]
+        if len(self.per_order) > 1:
+            rows = "; ".join(
+                f"q = {r.order}{' (chosen)' if r.chosen else ''}: "
+                + (f"{r.neg_log_likelihood:.6g}" if r.neg_log_likelihood is not None else "n/a")
+                + (f", on bound {', '.join(r.at_bound)}" if r.at_bound else "")
+                + ("" if r.converged else ", not converged")
+                for r in self.per_order
+            )
+            lines.append(f"  -log marginal likelihood per order: {rows}")
+        lines.append(f"  residuals ({self.noise} noise model): {self.whiteness}")
+        lines += [f"  WARNING: {note}" for note in self.notes]
+        return "\n".join(lines)
+
+
+def dead_time(model: "KernelModel", band: float, n: int = 4000) -> float | None:
+    """The lag after the input start where the estimated response to the identification input's
+    largest change first leaves +-``band``, or None when it never does within the record.
+
+    The response is ``A s(lag)`` for a step of size A (the largest level change of a piecewise-
+    constant or sampled input), ``w g(lag)`` for an impulse of area w, with s and g the estimated
+    unit step and impulse responses, on ``n`` even lags over the record span after the input
+    start; the crossing is interpolated linearly between the two lags around it."""
+    from .inputs import Impulse
+
+    span, _ = span_and_spacing(model.t, [float(model.input.start)])
+    lags = np.linspace(0.0, span, int(n))
+    u = model.input
+    if isinstance(u, Impulse):
+        r = np.abs(u.area * model.impulse_response(lags))
+    else:
+        amp = max((abs(d) for _, d in u.steps()), default=0.0)
+        r = np.abs(amp * model.step_response(lags))
+    out = np.flatnonzero(r > band)
+    if out.size == 0:
+        return None
+    k = int(out[0])
+    if k == 0:
+        return 0.0
+    lo, hi = r[k - 1], r[k]
+    return float(lags[k - 1] + (band - lo) / (hi - lo) * (lags[k] - lags[k - 1]))
+
+
+def model_report(model: "KernelModel") -> ModelReport:
+    """The :class:`ModelReport` of ``model`` (``model.report()``)."""
+    from .diagnostics import bound_hits, search_notes
+
+    try:
+        fit: float | None = model.fit_percent
+        note = ""
+    except InputError as e:
+        fit, note = None, str(e)
+    resid = model.y - (model.fitted - model.baseline)
+    pre = np.zeros(0) if model.y_pre is None else model.y_pre
+    mse = float(np.mean(np.concatenate([pre, resid]) ** 2))
+    out_std = math.sqrt(model.tau + model.tau_ou)
+    rows = tuple(
+        OrderRow(
+            order=int(o["order"]),
+            neg_log_likelihood=o.get("neg_log_likelihood"),
+            beta=o.get("beta"),
+            r=o.get("r"),
+            converged=bool(o.get("converged", True)),
+            at_bound=tuple(bound_hits(o.get("at_bound", {}))),
+            chosen=int(o["order"]) == model.order,
+        )
+        for o in model.per_order
+    )
+    return ModelReport(
+        order=model.order, n_samples=model.n_samples, method=model.method, lam=model.lam, beta=model.beta,
+        tau=model.tau, noise=model.noise, tau_ou=model.tau_ou, ell=model.ell,
+        fit_percent=fit, fit_scope=model.fit_scope, fit_note=note, mse=mse, noise_std=math.sqrt(model.tau),
+        output_noise_std=out_std, neg_log_likelihood=model.neg_log_likelihood, per_order=rows,
+        at_bound=dict(model.at_bound), converged=model.converged, dc_gain=model.dc_gain,
+        dead_time=dead_time(model, 2.0 * out_std), dead_time_band=2.0 * out_std,
+        whiteness=model.residuals().whiteness.describe(), notes=tuple(search_notes(model.at_bound, model.converged)),
+    )
