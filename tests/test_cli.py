@@ -77,7 +77,7 @@ def test_demo_console_entry(tmp_path):
     for field in ("q = ", "lam = ", "beta = ", "tau = ", "FIT on the whole record (MATLAB compare convention) = ", "DC gain = ",
                   "dominant poles:", "reduced transfer function", "G_r(s) = "):
         assert field in text, field
-    # measured 97.49 with the OU noise term the default picks (98.78 white, which fitted the sensor noise)
+    # measured 97.50 with the OU noise term the default picks (98.79 white, which fitted the sensor noise)
     assert number(r"FIT on the whole record \(MATLAB compare convention\) = ([\d.]+) %", text) > 97.0
     assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)  # published 0.31
     taus = re.search(r"dominant poles: tau ([\d.e+-]+) s, tau ([\d.e+-]+) s\n", text)
@@ -116,7 +116,7 @@ def test_identify_step_json_plot(tmp_path, tclab_csv, capsys):
     assert isinstance(model.input, ctkrs.Step) and model.input.amplitude == 100.0
     assert number(r"DC gain = ([\d.]+)", out) == pytest.approx(model.dc_gain, rel=1e-5)
     assert model.dc_gain == pytest.approx(0.309, abs=0.01)
-    assert model.fit_percent > 97.0  # 97.49: noise="auto" picks the OU term (98.78 white)
+    assert model.fit_percent > 97.0  # 97.50: noise="auto" picks the OU term (98.79 white)
     assert model.noise == "ou" and not any(model.at_bound.values())
     assert png.read_bytes()[:4] == b"\x89PNG"
     # the JSON is the model's own format

@@ -12,7 +12,7 @@ import pytest
 
 import ctkrs
 from ctkrs import datasets
-from ctkrs.compare import simulate
+from ctkrs.simulate import simulate
 
 
 def _first_order(t, u, tau=1.0, k=1.0):

@@ -354,6 +354,8 @@ def test_input_before_the_first_sample_warns():
         warnings.simplefilter("ignore")
         warnings.simplefilter("error", ctkrs.InputWarning)  # a step at the first sample is no mistake
         ctkrs.identify(t, np.where(t > 0, 1.0 - np.exp(-t / 20.0), 0.0) + y - y, ctkrs.Step(0.0, 1.0), noise="white")
+        tr = np.random.default_rng(3).uniform(0.0, 100.0, 300)  # random samples: the first is 0.11 s after the step, half a spacing
+        ctkrs.identify(tr, 1.0 - np.exp(-tr / 20.0), ctkrs.Step(0.0, 1.0), noise="white")
     assert issubclass(ctkrs.InputWarning, UserWarning)
 
 

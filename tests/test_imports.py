@@ -14,7 +14,10 @@ runs). It is shown to fail on a cycle, so it cannot pass vacuously.
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
+
+import pytest
 
 import ctkrs
 
@@ -161,3 +164,32 @@ def test_a_cycle_is_found():
     assert find_cycle(g) is None
     toy["ctkrs.cli"] = ("from .run import f\n", True)
     assert find_cycle(import_graph(toy)) == ["ctkrs.a", "ctkrs.cli", "ctkrs.cli.run", "ctkrs.a"]
+
+
+def test_without_the_optional_extras(monkeypatch):
+    """Issue 17 feature 5: without matplotlib and slycot (a headless worker's numpy + scipy + control),
+    identify, predict and frequency_response work; a plot raises MissingDependencyError naming
+    ctkrs[plot], balanced reduction one naming ctkrs[reduce], and the demo exits 2 before any work."""
+    import control  # noqa: F401  (python-control itself requires matplotlib: imported while it is there)
+    import numpy as np
+
+    import ctkrs
+    from ctkrs import cli
+
+    for name in [m for m in sys.modules if m.split(".")[0] in ("matplotlib", "slycot")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib now raises ImportError
+    monkeypatch.setitem(sys.modules, "slycot", None)
+    t = np.linspace(0.0, 8.0, 200)
+    y = np.where(t > 0.5, 1.0 - np.exp(-(t - 0.5)), 0.0) + 0.01 * np.random.default_rng(0).standard_normal(t.size)
+    m = ctkrs.identify(t, y, ctkrs.Step(0.5), noise="white")
+    assert m.predict([5.0])[0] == pytest.approx(1.0 - np.exp(-4.5), abs=0.03)
+    assert abs(m.frequency_response([0.0])[0] - m.dc_gain) < 1e-9
+    with pytest.raises(ctkrs.MissingDependencyError, match=r'a figure needs matplotlib, which is not installed: '
+                       r'pip install "ctkrs\[plot\]"'):
+        m.plot()
+    with pytest.raises(ImportError, match=r"ctkrs\[plot\]"):  # also an ImportError
+        m.residuals().plot()
+    with pytest.raises(ctkrs.MissingDependencyError, match=r'balanced reduction .* needs slycot.*"ctkrs\[reduce\]"'):
+        m.transfer_function(reduce=2)
+    assert cli.main(["demo", "--out", "unused"]) == 2

@@ -217,8 +217,8 @@ def record_fit(model: "KernelModel", sys: Any) -> float | None:
     """FIT (eq. 27) of a stable model's output to the model's own input, on its identification
     record in the convention of :attr:`KernelModel.fit_percent` (the whole record, the system at
     rest before the input: :func:`ctkrs.metrics.whole_record_fit`); None if the output is not finite.
-    The output is exact at any sample times (:func:`ctkrs.compare.simulate`)."""
-    from .compare import simulate
+    The output is exact at any sample times (:func:`ctkrs.simulate.simulate`)."""
+    from .simulate import simulate
 
     y = simulate(sys, model.t, model.input)
     return float(whole_record_fit(y, model.y, model.y_pre)) if np.all(np.isfinite(y)) else None

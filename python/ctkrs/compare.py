@@ -4,9 +4,8 @@
 :class:`~ctkrs.KernelModel` or python-control LTI system (a ``tfest``-style parametric
 fit), from the record's own input, and measures each with the FIT over every sample
 (:func:`ctkrs.metrics.fit_index`, MATLAB ``compare``'s convention); :class:`Comparison`
-holds the result and draws it. :func:`simulate` is the LTI output for a ctkrs input at
-any sample times, exact for steps and impulses: ``control.forced_response`` takes
-only evenly spaced times, and interpolating an input onto a grid is not exact.
+holds the result and draws it. The LTI systems are simulated by :func:`ctkrs.simulate.simulate`,
+exact at any sample times.
 """
 
 from __future__ import annotations
@@ -17,70 +16,16 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 from . import _validate as v
+from ._optional import require
 from .errors import InputError
 from .inputs import Input
 from .metrics import fit_index
+from .simulate import simulate
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["compare", "Comparison", "simulate"]
-
-
-def simulate(sys: Any, t: Any, input: Input) -> np.ndarray:
-    """Output of a continuous-time SISO python-control system (``StateSpace`` or ``TransferFunction``)
-    at the times ``t`` (any order and spacing) for a ctkrs ``input``, from rest before it.
-
-    Exact for the input's components: between consecutive event times (samples and switches) the
-    input is constant, so the state moves by the zero-order hold of the state space,
-    expm([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, 1]]: x <- Phi x + Gamma u (one matrix exponential
-    per distinct gap). An impulse of area w adds B w to the state. A sample at a switching
-    instant sees the level before the switch (as ``KernelModel.predict``, whose step response is 0 at
-    lag 0), a sample at an impulse instant its right limit. The input's level before its first change
-    is 0 here: the record's baseline carries it (:func:`compare`)."""
-    import control
-    from scipy.linalg import expm
-
-    if not isinstance(sys, control.LTI) or isinstance(sys, control.FrequencyResponseData):
-        raise InputError(f"expected a python-control StateSpace or TransferFunction, got {type(sys).__name__}")
-    if sys.dt not in (0, None):
-        raise InputError(f"the system is discrete-time (dt = {sys.dt}): give a continuous-time model")
-    if sys.ninputs != 1 or sys.noutputs != 1:
-        raise InputError(f"the system has {sys.ninputs} inputs and {sys.noutputs} outputs; give a SISO model")
-    ss = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
-    A, B, C, D = (np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C, ss.D))
-    t = v.array1("t", t, allow_empty=True)
-    kind, times, weights = v.as_input(input).components()
-    impulse = kind == "impulse"
-    n = A.shape[0]
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n] = A, B[:, 0]
-    # events in time order; at a tie a step switches after the sample, an impulse before it
-    ev_t = np.concatenate([np.asarray(times, dtype=float), t])
-    ev_kind = np.concatenate([np.full(len(times), 0 if impulse else 1), np.full(t.size, 1 if impulse else 0)])
-    is_switch = np.concatenate([np.ones(len(times), bool), np.zeros(t.size, bool)])
-    ev_idx = np.concatenate([np.arange(len(times)), np.arange(t.size)])
-    order = np.lexsort((ev_kind, ev_t))
-    steps: dict[float, np.ndarray] = {}
-    x, u, now = np.zeros(n), 0.0, float(ev_t[order[0]]) if order.size else 0.0
-    out = np.zeros(t.size)
-    for k in order:
-        at = float(ev_t[k])
-        gap = at - now
-        if gap > 0 and (u != 0.0 or x.any()):
-            E = steps.get(gap)
-            if E is None:
-                E = steps[gap] = expm(M * gap)
-            x = E[:n, :n] @ x + E[:n, n] * u
-        now = at
-        if is_switch[k]:
-            if impulse:
-                x = x + B[:, 0] * weights[ev_idx[k]]
-            else:
-                u += weights[ev_idx[k]]
-        else:
-            out[ev_idx[k]] = C[0] @ x + D[0, 0] * u
-    return out
+__all__ = ["compare", "Comparison", "simulate"]  # simulate: re-exported from ctkrs.simulate
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,7 +57,7 @@ class Comparison:
     def plot(self) -> "Figure":
         """The measured output and each model's prediction over time, FIT per model in the legend
         (a matplotlib Figure, no pyplot state)."""
-        from matplotlib.figure import Figure
+        Figure = require("matplotlib.figure", "a figure").Figure  # the ctkrs[plot] extra
 
         fig = Figure(figsize=(10, 4.8), layout="constrained")
         ax = fig.add_subplot(1, 1, 1)

@@ -20,6 +20,7 @@ __all__ = [
     "InternalError",
     "NoiseWarning",
     "InputWarning",
+    "MissingDependencyError",
 ]
 
 
@@ -41,6 +42,11 @@ class ConvergenceError(NumericalError):
 
 class TooLargeError(InputError):
     """The problem is too large for the requested algorithm; the message names the one to use."""
+
+
+class MissingDependencyError(CtkrsError, ImportError):
+    """An optional dependency is not installed; the message names the extra that brings it
+    (``pip install "ctkrs[plot]"`` for figures, ``"ctkrs[reduce]"`` for balanced reduction)."""
 
 
 class ModelFileError(CtkrsError, OSError):

@@ -43,6 +43,7 @@ from .analysis import (  # noqa: F401
     second_order_fit,
 )
 from .metrics import fit_from_residual, span_and_spacing
+from ._optional import require
 
 if TYPE_CHECKING:
     from .residuals import Residuals
@@ -119,7 +120,7 @@ def model_figure(
     a python-control system or a callable omega -> G(j omega), drawn on the
     Bode diagram (e.g. the true system of a simulation).
     """
-    from matplotlib.figure import Figure
+    Figure = require("matplotlib.figure", "a figure").Figure  # the ctkrs[plot] extra
 
     t_unit, y_unit, u_unit = _units(units)
     u = model.input if input is None else input
@@ -219,7 +220,7 @@ def residuals_figure(res: "Residuals") -> "Figure":
     over time, their autocorrelation against the lag with the 99 % band of white noise and the
     Ljung-Box test in the title, and, for a piecewise-constant or sampled input, the
     cross-correlation with the input (99 % band)."""
-    from matplotlib.figure import Figure
+    Figure = require("matplotlib.figure", "a figure").Figure  # the ctkrs[plot] extra
 
     rows = 3 if res.xcorr is not None else 2
     fig = Figure(figsize=(8, 2.6 * rows), layout="constrained")

@@ -89,7 +89,7 @@ class Record:
     ) -> "Record":
         """The record of a CSV log (header row; ``,``, ``;`` or tab), read as ``ctkrs identify`` reads
         it; the arguments as :meth:`from_dataframe` (``time`` is required here)."""
-        from .cli.csvlog import read_csv
+        from .csvlog import read_csv
 
         if time is None or output is None or input is None:
             raise InputError("Record.from_csv needs time= and output= (columns) and input= (a column or a ctkrs input)")
@@ -103,7 +103,7 @@ class Record:
         cls, t: np.ndarray, cols: Mapping[str, np.ndarray], time: str, output: str, input: Any,
         initial: float | None, units: Mapping[str, str] | None, name: str | None, source: str,
     ) -> "Record":
-        from .cli.csvlog import input_from_column
+        from .csvlog import input_from_column
 
         t = array1(f"column {time!r}", t)
         y = cols[output]

@@ -24,9 +24,8 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-from slycot import ab09ad, ab09nd
-from slycot.exceptions import SlycotArithmeticError, SlycotResultWarning
 
+from ._optional import require
 from .errors import InputError, NumericalError
 
 __all__ = ["Reduction", "hankel_singular_values", "balanced_reduction", "reduction_order"]
@@ -72,6 +71,10 @@ def _slicot_reduce(ss: control.StateSpace, nr: int, method: str):
     A request above the minimal order is lowered to it; SLICOT warns about
     that (SlycotResultWarning), which is expected here and silenced narrowly.
     """
+    slycot = require("slycot", "balanced reduction (SLICOT AB09AD/AB09ND)")  # the ctkrs[reduce] extra
+    ab09ad, ab09nd = slycot.ab09ad, slycot.ab09nd
+    SlycotArithmeticError = slycot.exceptions.SlycotArithmeticError
+    SlycotResultWarning = slycot.exceptions.SlycotResultWarning
     n = ss.nstates
     # Fortran-ordered copies: f2py would otherwise overwrite the caller's B and C in place.
     A, B, C, D = (np.array(M, dtype=float, order="F") for M in (ss.A, ss.B, ss.C, ss.D))

@@ -13,7 +13,7 @@ where the logged value changes, and before the first sample it is
 :class:`ctkrs.Step`, several a :class:`ctkrs.PiecewiseConstant`.
 
 ``ctkrs batch DIR ...`` identifies every log of a folder (:mod:`ctkrs.cli.batch`);
-the logs are read by :mod:`ctkrs.cli.csvlog`, the options the commands share
+the logs are read by :mod:`ctkrs.csvlog` (also behind :class:`ctkrs.Record`), the options the commands share
 are :mod:`ctkrs.cli.options`.
 
 Exit status: 0 on success, 2 on a bad file, column, argument or data (one line
@@ -33,7 +33,7 @@ import numpy as np
 
 from ..analysis import ACCURATE_HINF
 from ..errors import CtkrsError, InputError
-from .csvlog import input_from_column, read_csv
+from ..csvlog import input_from_column, read_csv
 from .options import add_record_arguments, input_maker, parse_orders
 
 if TYPE_CHECKING:
@@ -125,8 +125,9 @@ def _progress() -> bool:
 
 
 def _check_plot_path(path: str) -> None:
-    from matplotlib.backend_bases import FigureCanvasBase
+    from .._optional import require
 
+    FigureCanvasBase = require("matplotlib.backend_bases", "--plot").FigureCanvasBase  # the ctkrs[plot] extra
     ext = os.path.splitext(path)[1].lower().lstrip(".")
     kinds = FigureCanvasBase.get_supported_filetypes()
     if ext not in kinds:
@@ -156,6 +157,9 @@ def _demo(args: argparse.Namespace) -> int:
     from ..analysis import rational_check
     from ..plotting import model_figure
 
+    from .._optional import require
+
+    require("matplotlib.figure", "ctkrs demo (it writes a figure)")  # before any work
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise InputError(f"--out {args.out} exists and is not a folder")
     os.makedirs(args.out, exist_ok=True)

@@ -17,7 +17,7 @@ from ..batch import _identify_many, _reissue_warnings
 from ..diagnostics import search_notes
 from ..errors import CtkrsError, InputError
 from ..model import KernelModel
-from .csvlog import read_csv
+from ..csvlog import read_csv
 from .options import add_record_arguments, input_maker, parse_orders
 
 __all__ = ["SUMMARY_COLUMNS", "SUMMARY_FILE", "add_batch_arguments", "batch_main"]

@@ -7,7 +7,7 @@ from typing import Any
 
 from ..errors import InputError
 from ..inputs import Step
-from .csvlog import input_from_column
+from ..csvlog import input_from_column
 
 __all__ = ["add_record_arguments", "input_maker", "parse_orders"]
 

@@ -10,8 +10,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..errors import InputError
-from ..inputs import Input, PiecewiseConstant, Step
+from .errors import InputError
+from .inputs import Input, PiecewiseConstant, Step
 
 __all__ = ["read_csv", "input_from_column"]
 
