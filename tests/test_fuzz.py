@@ -49,6 +49,7 @@ def call(f, *args, **kw):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
         warnings.simplefilter("ignore", ctkrs.ConvergenceWarning)
+        warnings.simplefilter("ignore", ctkrs.InputWarning)  # an input long before the record: a fair warning
         try:
             return f(*args, **kw)
         except ctkrs.CtkrsError as e:

@@ -90,13 +90,13 @@ def warn_noise(subject: str, *, ou: bool, stacklevel: int = 2) -> None:
 
 def warn_input_before_record(start: float, t: np.ndarray, baseline: object, level: float, *, stacklevel: int = 2) -> None:
     """An :class:`InputWarning` when the input starts at ``start`` well before the first sample of ``t``:
-    by more than 10 median sample spacings or half the record's span (randomly sampled records
-    starting just after a step at 0 are no mistake). ``baseline`` is what the caller passed
-    ("auto", a number or None), ``level`` the baseline used."""
+    by more than 20 median sample spacings and 5 % of the time from the input to the last sample (a
+    randomly sampled record whose first sample falls a little after a step at 0 is no mistake, nor
+    a logger started a moment late). ``baseline`` is what the caller passed ("auto", a number or
+    None), ``level`` the baseline used."""
     first = float(t.min())
     spacing = np.diff(np.unique(t))
-    tol = min(10.0 * float(np.median(spacing)), 0.5 * float(t.max() - first)) if spacing.size else 0.0
-    if not first - start > tol:
+    if spacing.size == 0 or not first - start > max(20.0 * float(np.median(spacing)), 0.05 * (float(t.max()) - start)):
         return
     gap = f"the input starts at t = {start:g}, {first - start:g} time units before the first sample (t = {first:g})"
     if isinstance(baseline, str):
