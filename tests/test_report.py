@@ -67,3 +67,4 @@ def test_summary_prints_the_report(delayed):
     assert f"FIT on the whole record (MATLAB compare convention) = {r.fit_percent:.2f} %" in text
     assert f"dead time = {r.dead_time:.4g} (first lag where the estimated response leaves +-{r.dead_time_band:.3g}" in text
     assert f"q = {m.order} (chosen): {m.neg_log_likelihood:.6g}" in text
+    assert f"dead time = {r.dead_time:.4g} s (first lag" in r.text("s")

@@ -157,14 +157,14 @@ def model_figure(
     ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
     ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
     if split is None:
-        fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % on the whole record" if n > 1 else ""
+        fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % (whole record, eq. 27)" if n > 1 else ""
         ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
     else:
         ident = t_data <= split
         val = t_data > split
         f_id = fit_from_residual(y_hat[ident] - y_data[ident], y_data[ident]) if ident.sum() > 1 else float("nan")
         f_val = fit_from_residual(y_hat[val] - y_data[val], y_data[val]) if val.sum() > 1 else float("nan")
-        fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit})"
+        fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit}; eq. 27)"
         g_id = grid <= split
         ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
         ax_fit.plot(grid[~g_id], y_hat_grid[~g_id], "C3", lw=1.5, label="ctkrs prediction", zorder=3)
@@ -172,7 +172,7 @@ def model_figure(
             a.axvspan(split, t_hi, color="C3", alpha=0.06, lw=0)
         ax_fit.axvline(split, color="C3", lw=0.8, ls="--")
     _draw_input(ax_fit, u, t_lo, t_hi, u_unit, t_unit)
-    ax_fit.set(ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and model output, {fit_txt} (eq. 27)".replace(", \n", "\n"))
+    ax_fit.set(ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and fit{', ' + fit_txt if fit_txt else ''}".replace(", \n", "\n"))
     ax_fit.legend(loc="best", fontsize="small", markerscale=4)
 
     # residuals ------------------------------------------------------------------------------

@@ -90,14 +90,15 @@ class ModelReport:
         d["at_bound"] = dict(self.at_bound)
         return safe(d)
 
-    def text(self) -> str:
-        """The human-readable summary (``model.summary()``)."""
+    def text(self, time_unit: str = "") -> str:
+        """The human-readable summary (``model.summary()``); ``time_unit`` labels the times."""
+        unit = f" {time_unit}" if time_unit else ""
         fit = f"{self.fit_percent:.2f} %" if self.fit_percent is not None else f"n/a ({self.fit_note})"
-        dead = (f"{self.dead_time:.4g}" if self.dead_time is not None else "n/a (the response stays in the band)")
+        dead = (f"{self.dead_time:.4g}{unit}" if self.dead_time is not None else "n/a (the response stays in the band)")
         lines = [
             f"KernelModel: stable-spline order q = {self.order}, {self.n_samples} samples ({self.method} path)",
             f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}, tau = {self.tau:.6g} (noise std {self.noise_std:.4g})",
-            *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}"]
+            *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}{unit}"]
               if self.noise == "ou" else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
             f"  FIT {self.fit_scope} = {fit}, DC gain = {self.dc_gain:.6g}",

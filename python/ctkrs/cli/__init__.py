@@ -79,7 +79,7 @@ def report(
 
     chk = rational_check(model) if check is None else check
     lines = [title] if title else []
-    lines.append(model.summary())
+    lines.append(model.report().text(time_unit))  # model.summary() with the time unit
     lines.append(f"  dominant poles: {fit_time_constants(model).describe(time_unit)}")
     from_poles = pole_time_constants(chk, time_unit)
     if from_poles is not None:
