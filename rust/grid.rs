@@ -511,15 +511,38 @@ impl Stats {
 
     /// Kernel scale: the mean diagonal of A K2 A' at the samples of noise::kernel_scale.
     fn scale<T: Real>(&self, k2: &[T]) -> T {
-        let p = self.p();
+        self.scale_block(k2, 0, self.p())
+    }
+
+    /// The mean diagonal of A_b K2 A_b' for the columns off..off + p of A and a p x p `k2`.
+    fn scale_block<T: Real>(&self, k2: &[T], off: usize, p: usize) -> T {
         let mut s = T::cst(0.0);
         for j in 0..p {
             for l in 0..p {
-                s += k2[j * p + l] * self.scale_gram[(j, l)];
+                s += k2[j * p + l] * self.scale_gram[(off + j, off + l)];
             }
         }
         s
     }
+}
+
+/// Each input's kernel scale alone at unit scale: the mean diagonal of A_i K2_i A_i' at the
+/// samples of noise::kernel_scale (MISO searches each input's scale relative to it, so the
+/// search box does not depend on the units of the inputs; rust/miso.rs).
+pub fn input_scales<T: Real>(ks: &[StableSpline<T>], st: &Stats) -> Result<Vec<T>> {
+    if ks.len() != st.grids.len() {
+        return Err(Error::Input(format!("{} kernels for {} inputs; give one per input", ks.len(), st.grids.len())));
+    }
+    let mut off = 0;
+    Ok(ks
+        .iter()
+        .zip(&st.grids)
+        .map(|(k, g)| {
+            let s = st.scale_block(&knot_kernel(k, &g.knots), off, g.p());
+            off += g.p();
+            s
+        })
+        .collect())
 }
 
 /// From this beta * (shorter lag) on, K2 pairs use the split form of
@@ -642,18 +665,7 @@ pub fn terms_multi<T: Real>(
         return Err(Error::Numerical(format!("noise ratio rho = {rv:e} is not positive and finite")));
     }
     let kv = Mat::from_fn(p, p, |i, j| k2[i * p + j].val());
-    // M = rho I + R K2 R'
-    let mut rkm = Mat::<f64>::zeros(rk, p);
-    matmul(rkm.as_mut(), Accum::Replace, st.r.as_ref(), kv.as_ref(), 1.0, Par::Seq);
-    let mut m = Mat::<f64>::zeros(rk, rk);
-    matmul(m.as_mut(), Accum::Replace, rkm.as_ref(), st.r.transpose(), 1.0, Par::Seq);
-    for i in 0..rk {
-        m[(i, i)] += rv;
-    }
-    // the factorisation reads the lower triangle only
-    let mut buf = MemBuffer::new(cholesky_in_place_scratch::<f64>(rk, Par::Seq, Default::default()));
-    cholesky_in_place(m.as_mut(), Default::default(), Par::Seq, MemStack::new(&mut buf), Default::default())
-        .map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
+    let m = m_factor(st, &kv, rv)?;
     let l = m.as_ref();
     let free = st.n as f64 - rk as f64;
     let mut logdet = free * rv.ln();
@@ -702,6 +714,40 @@ pub fn terms_multi<T: Real>(
         dl[t] = tr + drho * tr_minv + free * drho / rv;
     }
     Ok((Terms { quad: T::with_tangents(quad, &dq), logdet: T::with_tangents(logdet, &dl), alpha: None, loo: None, innovations: None }, want_w.then_some(u)))
+}
+
+/// L with L L' = M = rho I + R K2 R' (K2 at lam = 1 in `kv`): the factor every evaluation
+/// solves with; it reads the lower triangle only.
+fn m_factor(st: &Stats, kv: &Mat<f64>, rv: f64) -> Result<Mat<f64>> {
+    let (p, rk) = (st.p(), st.rank);
+    let mut rkm = Mat::<f64>::zeros(rk, p);
+    matmul(rkm.as_mut(), Accum::Replace, st.r.as_ref(), kv.as_ref(), 1.0, Par::Seq);
+    let mut m = Mat::<f64>::zeros(rk, rk);
+    matmul(m.as_mut(), Accum::Replace, rkm.as_ref(), st.r.transpose(), 1.0, Par::Seq);
+    for i in 0..rk {
+        m[(i, i)] += rv;
+    }
+    let mut buf = MemBuffer::new(cholesky_in_place_scratch::<f64>(rk, Par::Seq, Default::default()));
+    cholesky_in_place(m.as_mut(), Default::default(), Par::Seq, MemStack::new(&mut buf), Default::default())
+        .map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
+    Ok(m)
+}
+
+/// X = L^-1 R (rk x p), so that A' Sigma1^-1 A = X'X at lam = 1 (Sigma1 = A K2 A' + rho I,
+/// A = Q R): what the posterior covariances on the grid need (rust/bands.rs).
+pub fn covariance_factor(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Mat<f64>> {
+    let kv = knot_kernel_mat(k, st.grid());
+    let m = m_factor(st, &kv, rho)?;
+    let mut x = st.r.clone();
+    solve_lower_triangular_in_place(m.as_ref(), x.as_mut(), Par::Seq);
+    Ok(x)
+}
+
+/// K2 at the knots k_1..k_p as a matrix (lam = 1).
+pub fn knot_kernel_mat(k: &StableSpline<f64>, grid: &LagGrid) -> Mat<f64> {
+    let p = grid.p();
+    let k2 = knot_kernel(k, &grid.knots);
+    Mat::from_fn(p, p, |i, j| k2[i * p + j])
 }
 
 /// The posterior at fixed (beta, rho): w = A' Sigma1^-1 y and the posterior mean of s, s_hat = K2 w

@@ -48,15 +48,21 @@ def test_report_figures(delayed):
 
 
 def test_dead_time_of_a_delayed_lag(delayed):
-    """The true response 2 (1 - e^(-(t - 2) / 5)) leaves the band b at 2 - 5 ln(1 - b / 2)."""
+    """A constant band b: the true response 2 (1 - e^(-(t - 2) / 5)) leaves it at 2 - 5 ln(1 - b / 2).
+    The report's band is 2 posterior std of the response: the estimate is significantly nonzero
+    from a little after the true delay of 2 s."""
     _, _, m = delayed
-    r = m.report()
-    assert r.dead_time_band == pytest.approx(2.0 * r.output_noise_std)
-    want = 2.0 - 5.0 * math.log(1.0 - r.dead_time_band / 2.0)
-    assert r.dead_time == pytest.approx(want, abs=0.1)  # measured 2.019 against 2.051
-    # a band above the whole response is never left; a zero band is left at once
-    assert dead_time(m, 10.0) is None
+    band = 2.0 * math.sqrt(m.tau)
+    want = 2.0 - 5.0 * math.log(1.0 - band / 2.0)
+    assert dead_time(m, band) == pytest.approx(want, abs=0.1)  # the kernel estimate rounds the corner a little
+    assert dead_time(m, 10.0) is None  # a band above the whole response is never left
     assert dead_time(m, 0.0) < 1.0
+    r = m.report()
+    lags = np.linspace(0.0, 35.0, 4000)
+    mean, sd = m.step_response(lags, std=True)
+    assert r.dead_time_band is None and 1.8 < r.dead_time < 2.6
+    assert np.all(np.abs(mean[lags < r.dead_time - 0.01]) <= 2.0 * sd[lags < r.dead_time - 0.01])
+    assert np.abs(mean[lags > r.dead_time + 0.01][0]) > 2.0 * sd[lags > r.dead_time + 0.01][0]
 
 
 def test_summary_prints_the_report(delayed):
@@ -65,6 +71,6 @@ def test_summary_prints_the_report(delayed):
     text = m.summary()
     assert text == r.text()
     assert f"FIT on the whole record (MATLAB compare convention) = {r.fit_percent:.2f} %" in text
-    assert f"dead time = {r.dead_time:.4g} (first lag where the estimated response leaves +-{r.dead_time_band:.3g}" in text
+    assert f"dead time = {r.dead_time:.4g} (first lag where the estimated response leaves +-2 posterior std of it)" in text
     assert f"q = {m.order} (chosen): {m.neg_log_likelihood:.6g}" in text
     assert f"dead time = {r.dead_time:.4g} s (first lag" in r.text("s")

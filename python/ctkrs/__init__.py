@@ -27,6 +27,7 @@ from .inputs import Impulse, PiecewiseConstant, Sampled, Step
 from .model import KernelModel, load
 from .record import Record
 from .report import ModelReport
+from .miso import MisoModel
 
 __all__ = [
     "__version__",
@@ -39,6 +40,7 @@ __all__ = [
     "neg_log_likelihood",
     "fit_index",
     "KernelModel",
+    "MisoModel",
     "load",
     "compare",
     "Comparison",

@@ -98,7 +98,6 @@ def compare(
     starts, else the output at the input start), a number, or None (0). The FIT is over every
     sample: 100 (1 - ||y - y_hat|| / ||y - mean(y)||). On the record a KernelModel was identified on,
     with the default baseline, it equals ``model.fit_percent``."""
-    from .identify import _baseline
     from .model import KernelModel
     from .record import Record
 
@@ -118,7 +117,7 @@ def compare(
         raise InputError("compare needs at least one model")
     if names is not None and len(names) != len(models):
         raise InputError(f"{len(names)} names for {len(models)} models; give one name per model")
-    base = _baseline(t, y, u.start, baseline)
+    base = v.baseline(t, y, u.start, baseline)
     preds = []
     for i, m in enumerate(models):
         if isinstance(m, KernelModel):

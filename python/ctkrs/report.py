@@ -46,8 +46,10 @@ class ModelReport:
     white-noise std sqrt(tau) and ``output_noise_std`` the std of all the output noise,
     sqrt(tau + tau_ou) with the OU term; ``neg_log_likelihood`` eq. 7 at the optimum; ``per_order``
     the search per kernel order; ``at_bound`` the bound flags of the chosen order; ``dc_gain`` G(0);
-    ``dead_time`` the lag after the input start where the estimated response first leaves its noise
-    band (:func:`dead_time`; None when it never does), with the band ``dead_time_band``."""
+    ``dead_time`` the lag after the input start where the estimated response first leaves its band
+    (:func:`dead_time`; None when it never does): +-2 posterior std of the response, or, for a
+    model without posterior bands, the constant ``dead_time_band`` = 2 x the output noise std
+    (None when the posterior band was used)."""
 
     order: int
     n_samples: int
@@ -70,7 +72,7 @@ class ModelReport:
     converged: bool
     dc_gain: float
     dead_time: float | None
-    dead_time_band: float
+    dead_time_band: float | None
     whiteness: str
     notes: tuple[str, ...]
 
@@ -103,7 +105,8 @@ class ModelReport:
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
             f"  FIT {self.fit_scope} = {fit}, DC gain = {self.dc_gain:.6g}",
             f"  MSE = {self.mse:.4g}; dead time = {dead} (first lag where the estimated response leaves"
-            f" +-{self.dead_time_band:.3g}, twice the output noise std)",
+            + (f" +-{self.dead_time_band:.3g}, twice the output noise std)" if self.dead_time_band is not None
+               else " +-2 posterior std of it)"),
         ]
         if len(self.per_order) > 1:
             rows = "; ".join(
@@ -119,32 +122,42 @@ class ModelReport:
         return "\n".join(lines)
 
 
-def dead_time(model: "KernelModel", band: float, n: int = 4000) -> float | None:
+def dead_time(model: "KernelModel", band: float | None = None, n: int = 4000) -> float | None:
     """The lag after the input start where the estimated response to the identification input's
-    largest change first leaves +-``band``, or None when it never does within the record.
+    largest change first leaves its band, or None when it never does within the record.
 
     The response is ``A s(lag)`` for a step of size A (the largest level change of a piecewise-
     constant or sampled input), ``w g(lag)`` for an impulse of area w, with s and g the estimated
     unit step and impulse responses, on ``n`` even lags over the record span after the input
-    start; the crossing is interpolated linearly between the two lags around it."""
+    start. ``band`` None: +-2 posterior std of that response at each lag (``step_response(std=True)``:
+    where the response is significantly nonzero), or, for a model without posterior bands (a MISO
+    channel), +-2 x the output noise std sqrt(tau + tau_ou); a number: that constant band. The
+    crossing is interpolated linearly between the two lags around it."""
     from .inputs import Impulse
 
     span, _ = span_and_spacing(model.t, [float(model.input.start)])
     lags = np.linspace(0.0, span, int(n))
     u = model.input
-    if isinstance(u, Impulse):
-        r = np.abs(u.area * model.impulse_response(lags))
+    impulse = isinstance(u, Impulse)
+    amp = abs(u.area) if isinstance(u, Impulse) else max((abs(d) for _, d in u.steps()), default=0.0)
+    response = model.impulse_response if impulse else model.step_response
+    if band is None:
+        try:
+            mean, sd = response(lags, std=True)
+            r, b = np.abs(amp * mean), 2.0 * amp * np.asarray(sd)
+        except InputError:  # no posterior bands for this model: the output noise band
+            r, b = np.abs(amp * response(lags)), np.full(lags.size, 2.0 * math.sqrt(model.tau + model.tau_ou))
     else:
-        amp = max((abs(d) for _, d in u.steps()), default=0.0)
-        r = np.abs(amp * model.step_response(lags))
-    out = np.flatnonzero(r > band)
+        r, b = np.abs(amp * response(lags)), np.full(lags.size, float(band))
+    excess = r - b
+    out = np.flatnonzero(excess > 0)
     if out.size == 0:
         return None
     k = int(out[0])
     if k == 0:
         return 0.0
-    lo, hi = r[k - 1], r[k]
-    return float(lags[k - 1] + (band - lo) / (hi - lo) * (lags[k] - lags[k - 1]))
+    lo, hi = excess[k - 1], excess[k]
+    return float(lags[k - 1] + (0.0 - lo) / (hi - lo) * (lags[k] - lags[k - 1]))
 
 
 def model_report(model: "KernelModel") -> ModelReport:
@@ -178,6 +191,6 @@ def model_report(model: "KernelModel") -> ModelReport:
         fit_percent=fit, fit_scope=model.fit_scope, fit_note=note, mse=mse, noise_std=math.sqrt(model.tau),
         output_noise_std=out_std, neg_log_likelihood=model.neg_log_likelihood, per_order=rows,
         at_bound=dict(model.at_bound), converged=model.converged, dc_gain=model.dc_gain,
-        dead_time=dead_time(model, 2.0 * out_std), dead_time_band=2.0 * out_std,
+        dead_time=dead_time(model), dead_time_band=2.0 * out_std if model._no_bands is not None else None,
         whiteness=model.residuals().whiteness.describe(), notes=tuple(search_notes(model.at_bound, model.converged)),
     )
