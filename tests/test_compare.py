@@ -104,7 +104,12 @@ def test_compare_daisy_ctkrs_beside_a_two_pole_model():
     ax = fig.axes[0]
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels[0] == "measured" and labels[1] == f"ctkrs (q = {m.order}): FIT {c.fit[0]:.2f} %"
-    assert labels[2].endswith(f": FIT {c.fit[1]:.2f} %")
+    assert labels[2] == f"ctkrs (q = {m.order}): +-2 posterior std" and labels[3].endswith(f": FIT {c.fit[1]:.2f} %")
+    # the band is the model's own predict(std=True), around the compared prediction
+    (band,) = ax.collections
+    _, sd = m.predict(rec.t, input=u_all, std=True)
+    top = band.get_paths()[0].vertices[:, 1].max()
+    assert top == pytest.approx(float(np.max(c.predictions[0] + 2 * sd)), rel=1e-12)
     assert ax.get_ylabel() == "plate temperature [degC]" and ax.get_xlabel() == "time [s]"
     assert c.to_dict()["fit"][c.names[1]] == c.fit[1]
 

@@ -48,15 +48,19 @@ class Comparison:
     time_unit: str = "s"
     output_unit: str = ""
     output_name: str = "output"
+    models: tuple[Any, ...] = field(default=(), repr=False)
+    """The models compared, in order (the bands of :meth:`plot` come from them)."""
 
     def to_dict(self) -> dict[str, Any]:
         """The FIT per model, JSON-safe ({name: FIT or None})."""
         return {"fit": {n: (f if np.isfinite(f) else None) for n, f in zip(self.names, self.fit)},
                 "baseline": self.baseline, "n_samples": int(self.t.size)}
 
-    def plot(self) -> "Figure":
+    def plot(self, bands: bool = True) -> "Figure":
         """The measured output and each model's prediction over time, FIT per model in the legend
-        (a matplotlib Figure, no pyplot state)."""
+        (a matplotlib Figure, no pyplot state). ``bands``: shade +-2 posterior std of each
+        KernelModel's prediction (``predict(std=True)``: the noise-free output given the identified
+        hyperparameters), where the model has bands."""
         Figure = require("matplotlib.figure", "a figure").Figure  # the ctkrs[plot] extra
 
         fig = Figure(figsize=(10, 4.8), layout="constrained")
@@ -65,8 +69,23 @@ class Comparison:
         t = self.t[order]
         ms = 3.0 if t.size < 300 else (2.0 if t.size < 3000 else 1.0)
         ax.plot(t, self.y[order], ".", ms=ms, color="0.55", label="measured", zorder=2)
+        from .model import KernelModel
+
         for i, (name, f, p) in enumerate(zip(self.names, self.fit, self.predictions)):
             ax.plot(t, p[order], color=f"C{i}", lw=1.5, label=f"{name}: FIT {f:.2f} %", zorder=3)
+            m = self.models[i] if i < len(self.models) else None
+            if bands and isinstance(m, KernelModel):
+                try:
+                    _, sd = m.predict(t, input=self.input, std=True)
+                except InputError:  # a model without posterior bands (a MISO channel)
+                    continue
+                ax.fill_between(t, p[order] - 2 * sd, p[order] + 2 * sd, color=f"C{i}", alpha=0.2, lw=0,
+                                label=f"{name}: +-2 posterior std", zorder=1)
+        # the axis follows the data and the predictions; a wide band may leave it (it is shaded to the edge)
+        seen = np.concatenate([self.y, *[p for p in self.predictions if np.all(np.isfinite(p))]])
+        lo, hi = float(seen.min()), float(seen.max())
+        pad = 0.08 * (hi - lo or 1.0)
+        ax.set_ylim(lo - pad, hi + pad)
         unit = f" [{self.output_unit}]" if self.output_unit else ""
         ax.set(xlabel=f"time [{self.time_unit}]", ylabel=f"{self.output_name}{unit}",
                title=f"{self.title + ': ' if self.title else ''}measured and simulated output, FIT over the whole "
@@ -132,5 +151,5 @@ def compare(
         p.setflags(write=False)
     return Comparison(
         t=t, y=y, input=u, names=tuple(names) if names is not None else tuple(_name(m, i) for i, m in enumerate(models)),
-        fit=fits, predictions=tuple(preds), baseline=float(base), **meta,
+        fit=fits, predictions=tuple(preds), baseline=float(base), models=tuple(models), **meta,
     )
