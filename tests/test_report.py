@@ -38,6 +38,8 @@ def test_report_figures(delayed):
     assert r.noise_std == pytest.approx(0.01, rel=0.1) and r.noise_std == math.sqrt(m.tau)
     assert r.output_noise_std == math.sqrt(m.tau + m.tau_ou)
     assert r.neg_log_likelihood == m.neg_log_likelihood and r.dc_gain == pytest.approx(2.0, rel=0.02)
+    assert r.dc_gain_std == m.dc_gain_std and abs(r.dc_gain - 2.0) < 4 * r.dc_gain_std
+    assert f"DC gain = {r.dc_gain:.6g} +- {2 * r.dc_gain_std:.2g} (2 std, posterior)" in r.text()
     assert [row.order for row in r.per_order] == [1, 2, 3]
     chosen = [row for row in r.per_order if row.chosen]
     assert len(chosen) == 1 and chosen[0].order == m.order

@@ -549,6 +549,17 @@ class KernelModel:
         except InputError as e:
             return f"n/a ({e})"
 
+    def _dc_band_text(self) -> str:
+        """" +- 2 std (posterior)" for the summary, or why there is none (a summary never fails)."""
+        if self._no_bands is not None:
+            return ""
+        try:
+            sd = self.dc_gain_std
+        except CtkrsError as e:
+            return f" (no band: {e})"
+        note = "" if self.baseline_std is not None else "; without the baseline's error, unknown in this older file"
+        return f" +- {2 * sd:.2g} (2 std, posterior{note})"
+
     def report(self) -> "ModelReport":
         """The model's figures as a typed, frozen record (:class:`ctkrs.report.ModelReport`, ``.to_dict()``):
         FIT over the whole record (MATLAB compare) and MSE over the same samples, the noise std,

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
-from .errors import InputError
+from .errors import CtkrsError, InputError
 from .metrics import span_and_spacing
 
 if TYPE_CHECKING:
@@ -45,7 +45,8 @@ class ModelReport:
     difference between the data and the fitted output over the same samples; ``noise_std`` the
     white-noise std sqrt(tau) and ``output_noise_std`` the std of all the output noise,
     sqrt(tau + tau_ou) with the OU term; ``neg_log_likelihood`` eq. 7 at the optimum; ``per_order``
-    the search per kernel order; ``at_bound`` the bound flags of the chosen order; ``dc_gain`` G(0);
+    the search per kernel order; ``at_bound`` the bound flags of the chosen order; ``dc_gain`` G(0)
+    and ``dc_gain_std`` its posterior std (None without bands; ``dc_band_text`` says it for display);
     ``dead_time`` the lag after the input start where the estimated response first leaves its band
     (:func:`dead_time`; None when it never does): +-2 posterior std of the response, or, for a
     model without posterior bands, the constant ``dead_time_band`` = 2 x the output noise std
@@ -71,6 +72,8 @@ class ModelReport:
     at_bound: Mapping[str, bool]
     converged: bool
     dc_gain: float
+    dc_gain_std: float | None
+    dc_band_text: str
     dead_time: float | None
     dead_time_band: float | None
     whiteness: str
@@ -103,7 +106,7 @@ class ModelReport:
             *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}{unit}"]
               if self.noise == "ou" else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
-            f"  FIT {self.fit_scope} = {fit}, DC gain = {self.dc_gain:.6g}",
+            f"  FIT {self.fit_scope} = {fit}, DC gain = {self.dc_gain:.6g}{self.dc_band_text}",
             f"  MSE = {self.mse:.4g}; dead time = {dead} (first lag where the estimated response leaves"
             + (f" +-{self.dead_time_band:.3g}, twice the output noise std)" if self.dead_time_band is not None
                else " +-2 posterior std of it)"),
@@ -173,6 +176,10 @@ def model_report(model: "KernelModel") -> ModelReport:
     pre = np.zeros(0) if model.y_pre is None else model.y_pre
     mse = float(np.mean(np.concatenate([pre, resid]) ** 2))
     out_std = math.sqrt(model.tau + model.tau_ou)
+    try:
+        dc_std: float | None = None if model._no_bands is not None else model.dc_gain_std
+    except CtkrsError:  # the band's reason is in dc_band_text
+        dc_std = None
     rows = tuple(
         OrderRow(
             order=int(o["order"]),
@@ -190,7 +197,8 @@ def model_report(model: "KernelModel") -> ModelReport:
         tau=model.tau, noise=model.noise, tau_ou=model.tau_ou, ell=model.ell,
         fit_percent=fit, fit_scope=model.fit_scope, fit_note=note, mse=mse, noise_std=math.sqrt(model.tau),
         output_noise_std=out_std, neg_log_likelihood=model.neg_log_likelihood, per_order=rows,
-        at_bound=dict(model.at_bound), converged=model.converged, dc_gain=model.dc_gain,
+        at_bound=dict(model.at_bound), converged=model.converged, dc_gain=model.dc_gain, dc_gain_std=dc_std,
+        dc_band_text=model._dc_band_text(),
         dead_time=dead_time(model), dead_time_band=2.0 * out_std if model._no_bands is not None else None,
         whiteness=model.residuals().whiteness.describe(), notes=tuple(search_notes(model.at_bound, model.converged)),
     )
