@@ -63,6 +63,8 @@ def test_dead_time_of_a_delayed_lag(delayed):
     lags = np.linspace(0.0, 35.0, 4000)
     mean, sd = m.step_response(lags, std=True)
     assert r.dead_time_band is None and 1.8 < r.dead_time < 2.6
+    assert r.noise_band == 2.0 * r.output_noise_std
+    assert r.dead_time_noise == pytest.approx(2.0 - 5.0 * math.log(1.0 - r.noise_band / 2.0), abs=0.1)
     assert np.all(np.abs(mean[lags < r.dead_time - 0.01]) <= 2.0 * sd[lags < r.dead_time - 0.01])
     assert np.abs(mean[lags > r.dead_time + 0.01][0]) > 2.0 * sd[lags > r.dead_time + 0.01][0]
 
@@ -73,6 +75,7 @@ def test_summary_prints_the_report(delayed):
     text = m.summary()
     assert text == r.text()
     assert f"FIT on the whole record (MATLAB compare convention) = {r.fit_percent:.2f} %" in text
-    assert f"dead time = {r.dead_time:.4g} (first lag where the estimated response leaves +-2 posterior std of it)" in text
+    assert (f"dead time = {r.dead_time:.4g} (first lag where the estimated response leaves +-2 posterior std of it; "
+            f"{r.dead_time_noise:.4g} above +-{r.noise_band:.3g}, twice the output noise std)") in text
     assert f"q = {m.order} (chosen): {m.neg_log_likelihood:.6g}" in text
     assert f"dead time = {r.dead_time:.4g} s (first lag" in r.text("s")

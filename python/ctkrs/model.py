@@ -569,7 +569,9 @@ class KernelModel:
         band +-2 posterior std of itself (``step_response(std=True)``; for a model without bands, a
         MISO channel, +-2 x the output noise std sqrt(tau + tau_ou)), the crossing interpolated
         between 4000 even lags over the record; None when it never leaves
-        (:func:`ctkrs.report.dead_time`)."""
+        (:func:`ctkrs.report.dead_time`). ``dead_time_noise`` is the lag where it leaves +-2 x the
+        output noise std (visible above the noise): the posterior band is left at once when the
+        estimate's g(0) is significantly nonzero (TCLab: 0 s, against 5.85 s above the noise)."""
         from .report import model_report
 
         return model_report(self)

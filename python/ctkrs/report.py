@@ -50,7 +50,10 @@ class ModelReport:
     ``dead_time`` the lag after the input start where the estimated response first leaves its band
     (:func:`dead_time`; None when it never does): +-2 posterior std of the response, or, for a
     model without posterior bands, the constant ``dead_time_band`` = 2 x the output noise std
-    (None when the posterior band was used)."""
+    (None when the posterior band was used); ``dead_time_noise`` the lag where it leaves the constant
+    band ``noise_band`` = +-2 x the output noise std, where it becomes visible above the noise.
+    Both are given because they differ when the estimate's g(0) is significantly nonzero: the
+    posterior band is then left at once (TCLab: 0 s, against 5.85 s above the noise)."""
 
     order: int
     n_samples: int
@@ -76,6 +79,8 @@ class ModelReport:
     dc_band_text: str
     dead_time: float | None
     dead_time_band: float | None
+    dead_time_noise: float | None
+    noise_band: float
     whiteness: str
     notes: tuple[str, ...]
 
@@ -100,6 +105,7 @@ class ModelReport:
         unit = f" {time_unit}" if time_unit else ""
         fit = f"{self.fit_percent:.2f} %" if self.fit_percent is not None else f"n/a ({self.fit_note})"
         dead = (f"{self.dead_time:.4g}{unit}" if self.dead_time is not None else "n/a (the response stays in the band)")
+        seen = (f"{self.dead_time_noise:.4g}{unit}" if self.dead_time_noise is not None else "never")
         lines = [
             f"KernelModel: stable-spline order q = {self.order}, {self.n_samples} samples ({self.method} path)",
             f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}, tau = {self.tau:.6g} (noise std {self.noise_std:.4g})",
@@ -109,7 +115,7 @@ class ModelReport:
             f"  FIT {self.fit_scope} = {fit}, DC gain = {self.dc_gain:.6g}{self.dc_band_text}",
             f"  MSE = {self.mse:.4g}; dead time = {dead} (first lag where the estimated response leaves"
             + (f" +-{self.dead_time_band:.3g}, twice the output noise std)" if self.dead_time_band is not None
-               else " +-2 posterior std of it)"),
+               else f" +-2 posterior std of it; {seen} above +-{self.noise_band:.3g}, twice the output noise std)"),
         ]
         if len(self.per_order) > 1:
             rows = "; ".join(
@@ -200,5 +206,6 @@ def model_report(model: "KernelModel") -> ModelReport:
         at_bound=dict(model.at_bound), converged=model.converged, dc_gain=model.dc_gain, dc_gain_std=dc_std,
         dc_band_text=model._dc_band_text(),
         dead_time=dead_time(model), dead_time_band=2.0 * out_std if model._no_bands is not None else None,
+        dead_time_noise=dead_time(model, 2.0 * out_std), noise_band=2.0 * out_std,
         whiteness=model.residuals().whiteness.describe(), notes=tuple(search_notes(model.at_bound, model.converged)),
     )
