@@ -8,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -73,17 +74,19 @@ def test_demo_console_entry(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr
     text = p.stdout
-    for field in ("q = ", "lam = ", "beta = ", "tau = ", "FIT on the record = ", "DC gain = ",
-                  "dominant time constants:", "reduced transfer function", "G_r(s) = "):
+    for field in ("q = ", "lam = ", "beta = ", "tau = ", "FIT on the whole record (MATLAB compare convention) = ", "DC gain = ",
+                  "dominant poles:", "reduced transfer function", "G_r(s) = "):
         assert field in text, field
-    # measured 97.49 with the OU noise term the default picks (98.78 white, which fitted the sensor noise)
-    assert number(r"FIT on the record = ([\d.]+) %", text) > 97.0
+    # measured 97.50 with the OU noise term the default picks (98.79 white, which fitted the sensor noise)
+    assert number(r"FIT on the whole record \(MATLAB compare convention\) = ([\d.]+) %", text) > 97.0
     assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)  # published 0.31
-    taus = re.search(r"dominant time constants: ([\d.e+-]+) s(?:, ([\d.e+-]+) s)?", text)
+    taus = re.search(r"dominant poles: tau ([\d.e+-]+) s, tau ([\d.e+-]+) s\n", text)
     assert taus, text
-    # the slow thermal mode of the published model is 135 s (16 s the fast one), whatever the source
-    assert 80.0 < float(taus.group(1)) < 250.0
-    assert re.search(r"\((reduced model poles|two-pole fit): ", text), "the time constants must say where they come from"
+    # the published model's thermal modes are 135 s and 16 s: measured 134.7 s and 15.47 s
+    assert float(taus.group(1)) == pytest.approx(135.0, rel=0.05)
+    assert float(taus.group(2)) == pytest.approx(16.0, rel=0.1)
+    assert re.search(r"\(second-order fit: .*FIT [\d.]+ % to it, FIT [\d.]+ % on the whole record\)", text), \
+        "the poles must say where they come from and how well that model fits"
     png = out_dir / "tclab_demo.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
 
@@ -113,7 +116,7 @@ def test_identify_step_json_plot(tmp_path, tclab_csv, capsys):
     assert isinstance(model.input, ctkrs.Step) and model.input.amplitude == 100.0
     assert number(r"DC gain = ([\d.]+)", out) == pytest.approx(model.dc_gain, rel=1e-5)
     assert model.dc_gain == pytest.approx(0.309, abs=0.01)
-    assert model.fit_percent > 97.0  # 97.49: noise="auto" picks the OU term (98.78 white)
+    assert model.fit_percent > 97.0  # 97.50: noise="auto" picks the OU term (98.79 white)
     assert model.noise == "ou" and not any(model.at_bound.values())
     assert png.read_bytes()[:4] == b"\x89PNG"
     # the JSON is the model's own format
@@ -133,7 +136,7 @@ def test_identify_input_column_equals_the_step(tmp_path, tclab_csv, capsys):
     assert a.input == b.input == ctkrs.Step(0.0, 100.0)
     assert a.dc_gain == pytest.approx(b.dc_gain, rel=1e-9)
     assert "reduced transfer function: not requested (--no-rational)" in out
-    assert "(two-pole fit: " in out
+    assert "(second-order fit: " in out
 
 
 def test_identify_input_column_switching_later(tmp_path, tclab, capsys):
@@ -353,7 +356,7 @@ def test_plot_returns_a_figure_without_pyplot(tclab_model, tclab_check, tmp_path
     # no pyplot state (python-control imports pyplot, so check its figure registry, not the import)
     assert plt.get_fignums() == before
     titles = " | ".join(ax.get_title() for ax in fig.axes)
-    for what in ("data and model output", "residuals", "impulse response", "Bode"):
+    for what in ("data and fit", "residuals", "impulse response", "Bode"):
         assert what in titles
     labels = [ax.get_ylabel() for ax in fig.axes]
     assert "magnitude [dB]" in labels and "phase [deg]" in labels and "output [degC]" in labels
@@ -385,7 +388,7 @@ def test_plot_survives_a_failing_rational_model(tclab_model, monkeypatch):
     assert "reduced" not in legend
     text = cli.report(tclab_model)
     assert "not available (NumericalError: no stable Pade approximant)" in text
-    assert "two-pole fit" in text  # the time constants do not depend on the rational model
+    assert "second-order fit" in text  # the dominant poles do not depend on the rational model
 
 
 def test_time_constants_from_an_accurate_reduced_model(paper_uniform):
@@ -397,6 +400,45 @@ def test_time_constants_from_an_accurate_reduced_model(paper_uniform):
     assert tc.source == "reduced model poles"
     # G0's dominant real pole is at 1 Hz: tau = 1 / (2 pi) = 0.159 s
     assert tc.values[0] == pytest.approx(1 / (2 * np.pi), rel=0.15)
+
+
+def test_poles_of_a_resonance_are_reported_as_a_pair():
+    """Issue 17 D: a lightly damped plant 4 / (s^2 + 0.4 s + 4) (wn 2 rad/s, zeta 0.1). The
+    summary gives the pair's wn and zeta (not two time constants), says what it comes from and
+    how well that fits, and the headline line is the same with and without the rational model."""
+    import control
+
+    t = np.linspace(0.0, 30.0, 600)
+    _, y0 = control.step_response(control.tf([4.0], [1.0, 0.4, 4.0]), T=t)
+    y = y0 + 0.01 * np.random.default_rng(0).standard_normal(t.size)
+    m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0))
+    tc = plotting.fit_time_constants(m)
+    assert tc.values == () and len(tc.pairs) == 1
+    wn, zeta = tc.pairs[0]
+    assert wn == pytest.approx(2.0, rel=0.03) and zeta == pytest.approx(0.1, abs=0.03)
+    assert tc.fit > 95.0 and tc.record_fit == pytest.approx(
+        plotting.record_fit(m, control.tf([4.0], [1.0, 0.4, 4.0])), abs=1.0)
+    with_rational = cli.report(m, check=plotting.rational_check(m))
+    without = cli.report(m, check=plotting.rational_check(m, build=False))
+    line = re.search(r"  dominant poles: .*\n.*\n", with_rational).group(0)
+    assert line in without and "complex pair wn 2" in line and "tau" not in line.split("\n")[0]
+    chk = plotting.rational_check(m)
+    red = plotting.pole_time_constants(chk)
+    assert red is not None and red.record_fit == chk.reduced_fit
+    assert any(w == pytest.approx(2.0, rel=0.03) and z == pytest.approx(0.1, abs=0.03) for w, z in red.pairs)
+    assert len(red.values) == len([p for p in red.poles if p.imag == 0])  # no time constant for a pair
+
+
+@pytest.mark.parametrize("zeta", [0.3, 1.0, 1.0 + 1e-9, 2.5, 40.0])
+def test_second_order_step_against_python_control(zeta):
+    import control
+
+    from ctkrs.analysis import _second_order_step
+
+    t = np.linspace(0.0, 40.0, 2001)
+    wn = 0.7
+    _, want = control.step_response(control.tf([1.5], [1.0 / wn**2, 2.0 * zeta / wn, 1.0]), T=t)
+    np.testing.assert_allclose(_second_order_step(t, 1.5, wn, zeta), want, atol=1e-9)
 
 
 def test_format_transfer_function():
@@ -419,10 +461,11 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     fine = np.linspace(0.0, float(tclab_model.t.max() - tclab_model.input.start), 40001)
     _, s = control.step_response(chk.reduced, T=fine)
     y = tclab_model.input.amplitude * np.interp(tclab_model.t - tclab_model.input.start, fine, s)
-    want = ctkrs.fit_index(y, tclab_model.y)
+    # the whole record (MATLAB compare): the sample at the step time is at rest, predicted 0
+    want = ctkrs.fit_index(np.concatenate([0 * tclab_model.y_pre, y]), np.concatenate([tclab_model.y_pre, tclab_model.y]))
     assert chk.reduced_fit == pytest.approx(want, abs=0.02)  # measured 96.22 %
     assert 90.0 < chk.reduced_fit < tclab_model.fit_percent
-    assert f"its output fits the record {chk.reduced_fit:.2f} %" in cli.report(tclab_model, check=chk)
+    assert f"its output fits the whole record {chk.reduced_fit:.2f} %" in cli.report(tclab_model, check=chk)
     # a multi-step model: superposed step responses
     t = np.linspace(0.0, 10.0, 400)
     u = ctkrs.PiecewiseConstant([0.5, 4.0], [1.0, -0.5])
@@ -430,7 +473,7 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     y = y0 + 0.01 * np.random.default_rng(3).standard_normal(t.size)
     m = ctkrs.identify(t, y, u, orders=(1,))
     one_pole = control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
-    assert plotting.record_fit(m, one_pole) == pytest.approx(ctkrs.fit_index(y0[t > 0.5], m.y), abs=1e-9)
+    assert plotting.record_fit(m, one_pole) == pytest.approx(ctkrs.fit_index(y0, y - m.baseline), abs=1e-9)
 
 
 def test_record_fit_impulse_and_defective():
@@ -443,7 +486,9 @@ def test_record_fit_impulse_and_defective():
     m = ctkrs.identify(t, y, ctkrs.Impulse(0.0, 0.5), orders=(2,), baseline=None)
     double = control.ss([[-1.0, 1.0], [0.0, -1.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]])  # 1 / (s + 1)^2
     live = t >= 0.0
-    assert plotting.record_fit(m, double) == pytest.approx(ctkrs.fit_index(0.5 * g0[live][-m.t.size:], m.y), abs=1e-9)
+    # the sample at the impulse itself is not modelled (the lags start after it): predicted at rest
+    sim = np.where(t > 0.0, 0.5 * g0, 0.0)
+    assert plotting.record_fit(m, double) == pytest.approx(ctkrs.fit_index(sim, y), abs=1e-9)
     assert plotting.record_fit(m, control.tf([1.0], [1.0, 2.0, 1.0])) == pytest.approx(
         plotting.record_fit(m, double), abs=1e-9)  # a TransferFunction is converted
 
@@ -498,3 +543,58 @@ def test_help_texts(capsys):
             cli.main(argv)
     out = " ".join(capsys.readouterr().out.split())  # argparse wraps the lines
     assert "logged inputs" in out and "one JSON model per log" in out
+
+
+def test_step_time_before_the_log_warns(tmp_path, capsys):
+    """Issue 17 F from the shell: --step-time -50 on a log starting at 0 warns on stderr, with the
+    baseline it implies, and still identifies."""
+    t = np.linspace(0.0, 100.0, 200)
+    y = 1.0 - np.exp(-(t + 50.0) / 20.0) + 0.002 * np.random.default_rng(6).standard_normal(t.size)
+    path = write_csv(tmp_path / "late.csv", {"t": t, "y": y})
+    code, out, err = run(["identify", path, "--time", "t", "--output", "y", "--step-time", "-50", "--amplitude", "1",
+                          "--noise", "white", "--no-rational"], capsys)
+    assert code == 0, err
+    assert (f"ctkrs: warning: the input starts at t = -50, 50 time units before the first sample (t = 0): baseline "
+            f"'auto' has no sample at rest and takes the output at the first sample ({y[0]:g})") in err
+
+
+@pytest.mark.parametrize("sep", [";", ","])
+def test_decimal_comma_file_gets_a_hint(tmp_path, capsys, sep):
+    """Issue 17 H: a decimal-comma export, ';'-separated (cells like '21,5') or ','-separated
+    (every row splits into twice the header's fields), fails with the hint."""
+    path = tmp_path / "comma.csv"
+    path.write_text(f"t{sep}y\n" + "".join(f"{i},0{sep}{20 + i},5\n" for i in range(20)), encoding="utf-8")
+    code, _, err = run(["identify", str(path), "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1"],
+                       capsys)
+    assert code == 2 and err.count("\n") == 1
+    where = "column 't', line 2 is not a number: '0,0'" if sep == ";" else "line 2 has 4 fields but the header has 2"
+    assert f"{path}: {where}; the file looks like it uses a decimal comma (21,5 for 21.5)" in err
+
+
+def test_plot_predicts_with_the_given_input(monkeypatch):
+    """Issue 17 H: model.plot(t_val, y_val, input=u_val) predicts with u_val (the figure's FIT is that
+    of model.predict(t_val, input=u_val)); without input= on a new time base it says which input it uses."""
+    from matplotlib.figure import Figure
+
+    def lag(t, u):  # a first-order lag (tau 1) driven by the steps of u from rest
+        return sum(d * np.where(t > s, 1.0 - np.exp(-(t - s)), 0.0) for s, d in u.steps())
+
+    rng = np.random.default_rng(8)
+    t = np.linspace(0.0, 10.0, 300)
+    u_id = ctkrs.PiecewiseConstant([0.5, 5.0], [1.0, -0.5])
+    m = ctkrs.identify(t, lag(t, u_id) + 0.01 * rng.standard_normal(t.size), u_id, orders=(1,), noise="white")
+    t_val = np.linspace(0.0, 12.0, 250)
+    u_val = ctkrs.PiecewiseConstant([1.0, 3.0, 8.0], [2.0, 0.5, 1.5])
+    y_val = lag(t_val, u_val) + 0.01 * rng.standard_normal(t_val.size)
+    real = plotting.rational_check
+    monkeypatch.setattr(plotting, "rational_check", lambda mm, *a, **k: real(mm, build=False))  # slow otherwise
+    fig = m.plot(t_val, y_val, input=u_val)
+    want = ctkrs.fit_index(m.predict(t_val, input=u_val), y_val)
+    assert isinstance(fig, Figure) and want > 95.0
+    assert f"FIT {want:.2f} % (whole record, eq. 27)" in fig.axes[0].get_title()
+    with pytest.warns(ctkrs.InputWarning, match=r"predicts with the identification input \(PiecewiseConstant "
+                      r"with 2 level changes from t = 0.5\); pass input="):
+        m.plot(t_val, y_val)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m.plot(t, lag(t, u_id))  # the identification times: no warning

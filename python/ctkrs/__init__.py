@@ -13,15 +13,20 @@ from .errors import (
     ConvergenceWarning,
     CtkrsError,
     InputError,
+    InputWarning,
+    MissingDependencyError,
     ModelFileError,
     NoiseWarning,
     NumericalError,
     TooLargeError,
 )
 from .batch import identify_many
+from .compare import Comparison, compare
 from .identify import fit_index, identify, neg_log_likelihood
 from .inputs import Impulse, PiecewiseConstant, Sampled, Step
 from .model import KernelModel, load
+from .record import Record
+from .report import ModelReport
 from .miso import MisoModel
 
 __all__ = [
@@ -37,13 +42,19 @@ __all__ = [
     "KernelModel",
     "MisoModel",
     "load",
+    "compare",
+    "Comparison",
+    "Record",
+    "ModelReport",
     "CtkrsError",
     "InputError",
     "NumericalError",
     "ConvergenceError",
     "TooLargeError",
     "ModelFileError",
+    "MissingDependencyError",
     "ConvergenceWarning",
     "BoundWarning",
     "NoiseWarning",
+    "InputWarning",
 ]

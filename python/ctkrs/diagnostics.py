@@ -10,9 +10,12 @@ from __future__ import annotations
 import warnings
 from typing import Mapping, Sequence
 
-from .errors import BoundWarning, ConvergenceWarning, NoiseWarning
+import numpy as np
 
-__all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise"]
+from .errors import BoundWarning, ConvergenceWarning, InputWarning, NoiseWarning
+
+__all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise",
+           "warn_input_before_record", "warn_default_input"]
 
 
 def bound_hits(at_bound: Mapping[str, bool]) -> list[str]:
@@ -83,3 +86,44 @@ def warn_noise(subject: str, *, ou: bool, stacklevel: int = 2) -> None:
         NoiseWarning,
         stacklevel=stacklevel + 1,
     )
+
+
+def warn_input_before_record(start: float, t: np.ndarray, baseline: object, level: float, *, stacklevel: int = 2) -> None:
+    """An :class:`InputWarning` when the input starts at ``start`` well before the first sample of ``t``:
+    by more than 20 median sample spacings and 5 % of the time from the input to the last sample (a
+    randomly sampled record whose first sample falls a little after a step at 0 is no mistake, nor
+    a logger started a moment late). ``baseline`` is what the caller passed ("auto", a number or
+    None), ``level`` the baseline used."""
+    first = float(t.min())
+    spacing = np.diff(np.unique(t))
+    if spacing.size == 0 or not first - start > max(20.0 * float(np.median(spacing)), 0.05 * (float(t.max()) - start)):
+        return
+    gap = f"the input starts at t = {start:g}, {first - start:g} time units before the first sample (t = {first:g})"
+    if isinstance(baseline, str):
+        what = (f"baseline 'auto' has no sample at rest and takes the output at the first sample ({level:g}), which "
+                "already holds that much of the response: the baseline is biased towards the response and the "
+                "gain is underestimated. Pass baseline= the output level before the input, or check the step "
+                "time (a different time origin?)")
+    else:
+        what = (f"the baseline {level:g} you gave is taken as the output at rest before the input; the response "
+                "before the first sample is not observed. Check the step time (a different time origin?)")
+    warnings.warn(f"{gap}: {what}", InputWarning, stacklevel=stacklevel + 1)
+
+
+def warn_default_input(u: object, *, stacklevel: int = 2) -> None:
+    """An :class:`InputWarning`: a plot of other times than the identification record's predicts
+    with the identification input ``u``, as no input was given."""
+    warnings.warn(
+        f"model.plot(t, y) on other times than the identification record predicts with the identification input "
+        f"({_input_text(u)}); pass input= the input that produced y",
+        InputWarning,
+        stacklevel=stacklevel + 1,
+    )
+
+
+def _input_text(u: object) -> str:
+    """A short description of an input (a Sampled log's repr would print its arrays)."""
+    steps = getattr(u, "steps", None)
+    if callable(steps) and not hasattr(u, "amplitude"):
+        return f"{type(u).__name__} with {len(steps())} level changes from t = {getattr(u, 'start'):g}"
+    return repr(u)

@@ -19,6 +19,8 @@ __all__ = [
     "ModelFileError",
     "InternalError",
     "NoiseWarning",
+    "InputWarning",
+    "MissingDependencyError",
 ]
 
 
@@ -40,6 +42,11 @@ class ConvergenceError(NumericalError):
 
 class TooLargeError(InputError):
     """The problem is too large for the requested algorithm; the message names the one to use."""
+
+
+class MissingDependencyError(CtkrsError, ImportError):
+    """An optional dependency is not installed; the message names the extra that brings it
+    (``pip install "ctkrs[plot]"`` for figures, ``"ctkrs[reduce]"`` for balanced reduction)."""
 
 
 class ModelFileError(CtkrsError, OSError):
@@ -65,3 +72,9 @@ class NoiseWarning(UserWarning):
     """The model's residuals are not white (Ljung-Box test rejected at the 1 % level): the noise
     is coloured (or the model is wrong), and the likelihood may have explained noise with the
     impulse response. See ``model.residuals()``; try ``noise="ou"`` or decimate the record."""
+
+
+class InputWarning(UserWarning):
+    """The data and the input are usable but disagree in a way that biases the model (e.g. the
+    input starts before the first sample, so the baseline cannot be measured at rest); the
+    message says what it implies and what to pass instead."""

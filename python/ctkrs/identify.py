@@ -16,7 +16,7 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
-from .diagnostics import bound_hits, warn_noise, warn_search
+from .diagnostics import bound_hits, warn_input_before_record, warn_noise, warn_search
 from .errors import InputError
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
@@ -132,6 +132,7 @@ def identify(
     meth = v.method(method)
     noise_model = v.noise(noise)
     base = v.baseline(t, y, u.start, baseline)
+    warn_input_before_record(u.start, t, baseline, base)
     kw: dict[str, Any] = {}
     for name, b in (("beta_bounds", beta_bounds), ("r_bounds", r_bounds)):
         if b is not None:
@@ -148,14 +149,18 @@ def identify(
             f"y is constant, equal to the baseline ({base:g}), at every sample after the input starts: the record "
             "carries no response to identify (check the output column and the baseline)"
         )
+    at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
+    pre = (t[at_rest], yb[at_rest])  # for the FIT over the whole record
     if progress:
         from tqdm.auto import tqdm
 
         fits = [_core.fit(t, yb, spec, [q], meth, noise_model, **kw) for q in tqdm(qs, desc="ctkrs identify", unit="order")]
         best = min(fits, key=lambda f: f.neg_log_likelihood)
-        model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits])
+        model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits],
+                                     pre=pre)
     else:
-        model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, noise_model, **kw), input=u, baseline=base)
+        model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, noise_model, **kw), input=u, baseline=base,
+                                      pre=pre)
     model = dataclasses.replace(model, baseline_std=_baseline_std(t, u.start, baseline, model), _core_model=model._core_model)
     _warn(model)
     return model

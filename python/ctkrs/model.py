@@ -19,6 +19,7 @@ from .inputs import Impulse, Input, Step, input_from_dict
 if TYPE_CHECKING:
     import control
 
+    from .report import ModelReport
     from .residuals import Residuals
     from matplotlib.figure import Figure
 
@@ -113,6 +114,13 @@ class KernelModel:
     """The lag grid k_0 = 0 < ... < k_p of ``method="grid"`` (docs/method.md section 10), None
     otherwise; ``c`` then has one entry per knot k_1..k_p: g_hat(t) = lam sum_j c_j K1(t, k_j)."""
 
+    t_pre: np.ndarray | None = field(default=None, repr=False)
+    """Sample times at or before the input start (sorted), where the model predicts the baseline; they
+    enter the FIT over the whole record (:attr:`fit_percent`). None for a model read from a file
+    written before they were kept."""
+    y_pre: np.ndarray | None = field(default=None, repr=False)
+    """Outputs at ``t_pre`` with the baseline removed (None with ``t_pre``)."""
+
     _no_bands: str | None = field(default=None, repr=False, compare=False)
     """Why this model has no posterior bands (a MISO channel: they need the joint posterior), or None."""
     _core_model: "_core.CoreModel" = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
@@ -130,9 +138,11 @@ class KernelModel:
 
     @classmethod
     def _from_fit(
-        cls, f: "_core.Fit", *, input: Input, baseline: float, per_order: "Sequence[_core.OrderFit] | None" = None
+        cls, f: "_core.Fit", *, input: Input, baseline: float, per_order: "Sequence[_core.OrderFit] | None" = None,
+        pre: "tuple[np.ndarray, np.ndarray] | None" = None,
     ) -> "KernelModel":
-        """The model of a core fit; ``per_order`` replaces ``f.per_order`` (orders fitted one at a time)."""
+        """The model of a core fit; ``per_order`` replaces ``f.per_order`` (orders fitted one at a time);
+        ``pre``: the record's (t, y - baseline) at or before the input start (:attr:`t_pre`)."""
         orders = tuple(f.per_order if per_order is None else per_order)
         return cls(
             order=int(f.order),
@@ -155,6 +165,8 @@ class KernelModel:
             tau_ou=float(f.tau_ou),
             ell=float(f.ell),
             knots=None if f.knots is None else _frozen(f.knots),
+            t_pre=None if pre is None else _frozen(pre[0]),
+            y_pre=None if pre is None else _frozen(pre[1]),
             _core_model=f.model,
         )
 
@@ -363,10 +375,21 @@ class KernelModel:
 
     @property
     def fit_percent(self) -> float:
-        """FIT (eq. 27) of the fitted output on the identification data, in percent."""
-        from .metrics import fit_index
+        """FIT (eq. 27) of the fitted output over the whole identification record, in percent: MATLAB
+        ``compare``'s convention, every sample passed to :func:`ctkrs.identify`, the model predicting
+        the baseline at or before the input start (:func:`ctkrs.metrics.whole_record_fit`). A model
+        without those samples (:attr:`t_pre` None: a file from an older ctkrs) measures the samples
+        after the input start only; :attr:`fit_scope` says which. InputError when the record is constant."""
+        from .metrics import whole_record_fit
 
-        return fit_index(self.fitted - self.baseline, self.y)
+        return whole_record_fit(self.fitted - self.baseline, self.y, self.y_pre)
+
+    @property
+    def fit_scope(self) -> str:
+        """What :attr:`fit_percent` is measured over, in words (the label the summary prints)."""
+        from .metrics import WHOLE_RECORD, AFTER_START
+
+        return WHOLE_RECORD if self.y_pre is not None else AFTER_START
 
     @cached_property
     def _residuals(self) -> "Residuals":
@@ -416,6 +439,8 @@ class KernelModel:
             "per_order": [dict(o) for o in self.per_order],
             "noise": {"model": self.noise, "tau_ou": self.tau_ou, "ell": self.ell},
             **({"grid": {"knots": self.knots.tolist()}} if self.knots is not None else {}),
+            **({"pre": {"t": self.t_pre.tolist(), "y": self.y_pre.tolist()}}
+               if self.t_pre is not None and self.y_pre is not None else {}),
             "t": self.t.tolist(),
             "y": self.y.tolist(),
             "c": self.c.tolist(),
@@ -435,6 +460,11 @@ class KernelModel:
         try:
             t, y, c = (_frozen(d[k]) for k in ("t", "y", "c"))
             knots = _frozen(dict(d["grid"])["knots"]) if ver >= 2 and "grid" in d else None
+            pre = dict(d["pre"]) if "pre" in d else None
+            t_pre, y_pre = (None, None) if pre is None else (_frozen(pre["t"]), _frozen(pre["y"]))
+            if t_pre is not None and not (t_pre.ndim == y_pre.ndim == 1 and t_pre.size == y_pre.size  # type: ignore[union-attr]
+                                          and np.all(np.isfinite(t_pre)) and np.all(np.isfinite(y_pre))):
+                raise ValueError("pre: t and y must be finite 1-D arrays of one length")
             support = t.size if knots is None else knots.size - 1
             if not (t.ndim == y.ndim == c.ndim == 1 and t.size == y.size > 0 and c.size == support):
                 raise ValueError("t and y must be 1-D arrays of one length, c one entry per sample (or per knot)")
@@ -469,6 +499,8 @@ class KernelModel:
                 y=y,
                 c=c,
                 knots=knots,
+                t_pre=t_pre,
+                y_pre=y_pre,
                 noise=str(noise["model"]),
                 tau_ou=tau_ou if noise["model"] == "ou" else 0.0,
                 ell=ell if noise["model"] == "ou" else 0.0,
@@ -490,11 +522,25 @@ class KernelModel:
 
     # -- display ---------------------------------------------------------------------------
 
-    def plot(self, t: Any = None, y: Any = None, *, units: tuple[str, str] = ("s", "")) -> "Figure":
-        """Data and fit, residuals, impulse response, exact Bode magnitude; returns the Figure."""
+    def plot(
+        self, t: Any = None, y: Any = None, *, units: tuple[str, ...] = ("s", ""), input: Input | None = None
+    ) -> "Figure":
+        """Data and fit, residuals, impulse response, exact Bode magnitude; returns the Figure.
+
+        ``t``, ``y``: the record to show (default: the identification record); ``input``: the input
+        that produced ``y``, which the model predicts with (default: the identification input; on
+        other times than the identification record's, an :class:`ctkrs.InputWarning` names the
+        input used, since a validation record usually has its own)."""
         from .plotting import model_figure
 
-        return model_figure(self, t, y, units=units)
+        if input is None and t is not None:
+            known = self.t if self.t_pre is None else np.concatenate([self.t_pre, self.t])
+            shown = np.sort(v.array1("t", t))
+            if not np.array_equal(shown, np.sort(known)):
+                from .diagnostics import warn_default_input
+
+                warn_default_input(self.input)
+        return model_figure(self, t, y, units=units, input=None if input is None else v.as_input(input))
 
     def _fit_text(self) -> str:
         """FIT for display: a summary never fails, an undefined FIT says why (issue 17 B)."""
@@ -514,21 +560,35 @@ class KernelModel:
         note = "" if self.baseline_std is not None else "; without the baseline's error, unknown in this older file"
         return f" +- {2 * sd:.2g} (2 std, posterior{note})"
 
-    def summary(self) -> str:
-        """A short human-readable description (never raises)."""
-        lines = [
-            f"KernelModel: stable-spline order q = {self.order}, {self.n_samples} samples ({self.method} path)",
-            f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}, tau = {self.tau:.6g} (noise std {math.sqrt(self.tau):.4g})",
-            *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}"]
-              if self.noise == "ou" else []),
-            f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
-            f"  FIT on the record = {self._fit_text()}, DC gain = {self.dc_gain:.6g}{self._dc_band_text()}",
-        ]
-        from .diagnostics import search_notes
+    def report(self) -> "ModelReport":
+        """The model's figures as a typed, frozen record (:class:`ctkrs.report.ModelReport`, ``.to_dict()``):
+        FIT over the whole record (MATLAB compare) and MSE over the same samples, the noise std,
+        -log marginal likelihood, the per-order search table and the bound flags, the DC gain and
+        the dead time. The dead time is the first lag after the input start where the estimated
+        response to the input's largest change (A s(lag), or w g(lag) for an impulse) leaves the
+        band +-2 posterior std of itself (``step_response(std=True)``; for a model without bands, a
+        MISO channel, +-2 x the output noise std sqrt(tau + tau_ou)), the crossing interpolated
+        between 4000 even lags over the record; None when it never leaves
+        (:func:`ctkrs.report.dead_time`). ``dead_time_noise`` is the lag where it leaves +-2 x the
+        output noise std (visible above the noise): the posterior band is left at once when the
+        estimate's g(0) is significantly nonzero (TCLab: 0 s, against 5.85 s above the noise)."""
+        from .report import model_report
 
-        lines.append(f"  residuals ({self.noise} noise model): {self.residuals().whiteness.describe()}")
-        lines += [f"  WARNING: {note}" for note in search_notes(self.at_bound, self.converged)]
-        return "\n".join(lines)
+        return model_report(self)
+
+    def summary(self) -> str:
+        """A short human-readable description (never raises): :meth:`report` as text."""
+        return self.report().text()
+
+    def frd(self, omega: Any) -> "control.FrequencyResponseData":
+        """The exact frequency response (eq. 19, :meth:`frequency_response`) at ``omega`` [rad per
+        time unit] as a python-control ``FrequencyResponseData``."""
+        import control
+
+        w = v.array1("omega", omega)
+        if np.any(w < 0):
+            raise InputError("omega must be non-negative frequencies in rad per time unit")
+        return control.frd(self.frequency_response(w), w)
 
     def __repr__(self) -> str:
         return (

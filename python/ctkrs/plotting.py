@@ -40,9 +40,10 @@ from .analysis import (  # noqa: F401
     pole_time_constants,
     rational_check,
     record_fit,
-    two_pole_fit,
+    second_order_fit,
 )
 from .metrics import fit_from_residual, span_and_spacing
+from ._optional import require
 
 if TYPE_CHECKING:
     from .residuals import Residuals
@@ -119,13 +120,14 @@ def model_figure(
     a python-control system or a callable omega -> G(j omega), drawn on the
     Bode diagram (e.g. the true system of a simulation).
     """
-    from matplotlib.figure import Figure
+    Figure = require("matplotlib.figure", "a figure").Figure  # the ctkrs[plot] extra
 
     t_unit, y_unit, u_unit = _units(units)
     u = model.input if input is None else input
-    if t is None:
-        t_data = np.asarray(model.t, dtype=float)
-        y_data = np.asarray(model.y, dtype=float) + model.baseline
+    if t is None:  # the whole identification record, as model.fit_percent measures it
+        pre_t, pre_y = (np.zeros(0), np.zeros(0)) if model.t_pre is None else (model.t_pre, model.y_pre)
+        t_data = np.concatenate([pre_t, model.t]).astype(float)
+        y_data = np.concatenate([pre_y, model.y]).astype(float) + model.baseline
     else:
         t_data = np.asarray(t, dtype=float).ravel()
         y_data = np.asarray(y, dtype=float).ravel()
@@ -155,14 +157,14 @@ def model_figure(
     ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
     ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
     if split is None:
-        fit_txt = f"FIT {fit_from_residual(y_hat[live] - y_data[live], y_data[live]):.2f} %" if live.sum() > 1 else ""
+        fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % (whole record, eq. 27)" if n > 1 else ""
         ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
     else:
-        ident = live & (t_data <= split)
+        ident = t_data <= split
         val = t_data > split
         f_id = fit_from_residual(y_hat[ident] - y_data[ident], y_data[ident]) if ident.sum() > 1 else float("nan")
         f_val = fit_from_residual(y_hat[val] - y_data[val], y_data[val]) if val.sum() > 1 else float("nan")
-        fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit})"
+        fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit}; eq. 27)"
         g_id = grid <= split
         ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
         ax_fit.plot(grid[~g_id], y_hat_grid[~g_id], "C3", lw=1.5, label="ctkrs prediction", zorder=3)
@@ -176,7 +178,7 @@ def model_figure(
         ax_fit.fill_between(tb, mb - 2 * sb, mb + 2 * sb, color="C0", alpha=0.25, lw=0, zorder=2.5,
                             label="$\\pm 2\\sigma$ posterior band (noise-free output)")
     _draw_input(ax_fit, u, t_lo, t_hi, u_unit, t_unit)
-    ax_fit.set(ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and model output, {fit_txt} (eq. 27)".replace(", \n", "\n"))
+    ax_fit.set(ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and fit{', ' + fit_txt if fit_txt else ''}".replace(", \n", "\n"))
     ax_fit.legend(loc="best", fontsize="small", markerscale=4)
 
     # residuals ------------------------------------------------------------------------------
@@ -229,7 +231,7 @@ def residuals_figure(res: "Residuals") -> "Figure":
     over time, their autocorrelation against the lag with the 99 % band of white noise and the
     Ljung-Box test in the title, and, for a piecewise-constant or sampled input, the
     cross-correlation with the input (99 % band)."""
-    from matplotlib.figure import Figure
+    Figure = require("matplotlib.figure", "a figure").Figure  # the ctkrs[plot] extra
 
     rows = 3 if res.xcorr is not None else 2
     fig = Figure(figsize=(8, 2.6 * rows), layout="constrained")

@@ -17,7 +17,7 @@ from ..batch import _identify_many, _reissue_warnings
 from ..diagnostics import search_notes
 from ..errors import CtkrsError, InputError
 from ..model import KernelModel
-from .csvlog import read_csv
+from ..csvlog import read_csv
 from .options import add_record_arguments, input_maker, parse_orders
 
 __all__ = ["SUMMARY_COLUMNS", "SUMMARY_FILE", "add_batch_arguments", "batch_main"]
@@ -83,7 +83,7 @@ def _row(name: str, r: Any) -> dict[str, Any]:
 
 
 def _fit_percent(m: KernelModel) -> str:
-    """:attr:`KernelModel.fit_percent` (FIT, eq. 27, on the record), empty for a constant record (FIT undefined)."""
+    """:attr:`KernelModel.fit_percent` (FIT, eq. 27, on the whole record, MATLAB compare convention), empty for a constant record (FIT undefined)."""
     try:
         return repr(m.fit_percent)
     except CtkrsError:
