@@ -591,7 +591,7 @@ def test_plot_predicts_with_the_given_input(monkeypatch):
     fig = m.plot(t_val, y_val, input=u_val)
     want = ctkrs.fit_index(m.predict(t_val, input=u_val), y_val)
     assert isinstance(fig, Figure) and want > 95.0
-    assert f"FIT {want:.2f} % (whole record, eq. 27)" in fig.axes[0].get_title()
+    assert f"FIT {want:.2f} % (whole record)" in fig.axes[0].get_title()
     with pytest.warns(ctkrs.InputWarning, match=r"predicts with the identification input \(PiecewiseConstant "
                       r"with 2 level changes from t = 0.5\); pass input="):
         m.plot(t_val, y_val)

@@ -75,8 +75,8 @@ def _draw_input(ax: "Axes", u: "Input", t0: float, t1: float, u_unit: str, t_uni
     from .inputs import PiecewiseConstant
 
     if not isinstance(u, PiecewiseConstant):
-        kind = "impulse" if not hasattr(u, "amplitude") else "step"
-        ax.axvline(u.start, color="0.3", ls=":", lw=1.0, label=f"input {kind} at t = {u.start:g} {t_unit}".rstrip())
+        size = f"step of {u.amplitude:g}{' ' + u_unit if u_unit else ''}" if hasattr(u, "amplitude") else f"impulse of area {u.area:g}"
+        ax.axvline(u.start, color="0.3", ls=":", lw=1.0, label=f"input {size} at t = {u.start:g} {t_unit}".rstrip())
         return
     tw = ax.twinx()
     times = np.array([t0, *[x for x in u.times if t0 < x < t1], t1])
@@ -157,14 +157,14 @@ def model_figure(
     ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
     ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
     if split is None:
-        fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % (whole record, eq. 27)" if n > 1 else ""
+        fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % (whole record)" if n > 1 else ""
         ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
     else:
         ident = t_data <= split
         val = t_data > split
         f_id = fit_from_residual(y_hat[ident] - y_data[ident], y_data[ident]) if ident.sum() > 1 else float("nan")
         f_val = fit_from_residual(y_hat[val] - y_data[val], y_data[val]) if val.sum() > 1 else float("nan")
-        fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit}; eq. 27)"
+        fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit})"
         g_id = grid <= split
         ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
         ax_fit.plot(grid[~g_id], y_hat_grid[~g_id], "C3", lw=1.5, label="ctkrs prediction", zorder=3)
@@ -178,7 +178,7 @@ def model_figure(
         ax_fit.fill_between(tb, mb - 2 * sb, mb + 2 * sb, color="C0", alpha=0.25, lw=0, zorder=2.5,
                             label="$\\pm 2\\sigma$ posterior band (noise-free output)")
     _draw_input(ax_fit, u, t_lo, t_hi, u_unit, t_unit)
-    ax_fit.set(ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and fit{', ' + fit_txt if fit_txt else ''}".replace(", \n", "\n"))
+    ax_fit.set(xlabel=f"time [{t_unit}]", ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and fit{', ' + fit_txt if fit_txt else ''}".replace(", \n", "\n"))
     ax_fit.legend(loc="best", fontsize="small", markerscale=4)
 
     # residuals ------------------------------------------------------------------------------
@@ -214,10 +214,10 @@ def model_figure(
     ax_imp.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
     g_unit = f"{y_unit or 'output'}/({u_unit or 'input'} {t_unit})"
     ax_imp.set(xlabel=f"time since the input starts [{t_unit}]", ylabel=f"g(t) [{g_unit}]",
-               title="estimated impulse response (eq. 4a)" + ("" if bands is None else f" ({bands})"))
+               title="estimated impulse response g(t)" + ("" if bands is None else f" ({bands})"))
 
     # Bode -----------------------------------------------------------------------------------
-    _bode(ax_mag, ax_ph, model, chk, t_unit, reference)
+    _bode(ax_mag, ax_ph, model, chk, t_unit, reference, gain_unit=f"{y_unit}/{u_unit}" if y_unit and u_unit else y_unit)
     for a in (ax_fit, ax_res, ax_imp):
         a.grid(True, alpha=0.3)
     for a in (ax_mag, ax_ph):
@@ -289,17 +289,18 @@ def _reference_response(g: Any, w: np.ndarray) -> np.ndarray:
 def _bode(
     ax_mag: "Axes", ax_ph: "Axes", model: "KernelModel", chk: RationalCheck, t_unit: str,
     reference: tuple[str, Any] | None = None,
+    gain_unit: str = "",
 ) -> None:
     w = chk.omega
     exact_db = _db(chk.exact)
     top = float(np.nanmax(exact_db[np.isfinite(exact_db)])) if np.isfinite(exact_db).any() else 0.0
     bottom = max(float(np.nanmin(exact_db[np.isfinite(exact_db)])), top - 100.0)
     curves: list[tuple[str, np.ndarray | None, dict[str, Any]]] = [
-        ("exact G(j$\\omega$) (eq. 19)", chk.exact, dict(color="C0", lw=2.2))
+        ("exact G(j$\\omega$) of the estimate", chk.exact, dict(color="C0", lw=2.2))
     ]
     if chk.full_response is None:
         why = "not available" if chk.requested else "not requested"
-        curves[0] = (f"exact G(j$\\omega$) (eq. 19); rational model {why}", chk.exact, dict(color="C0", lw=2.2))
+        curves[0] = (f"exact G(j$\\omega$) of the estimate; rational model {why}", chk.exact, dict(color="C0", lw=2.2))
     else:
         how = "Hankel fit" if chk.full_method == "fit" else "Pade, Th. 2"
         curves.append((f"rational, {chk.full_order} states ({how}): H$_\\infty$ err {format_percent(chk.full_error)}",
@@ -356,7 +357,8 @@ def _bode(
     dc = model.dc_gain
     pm = "" if band is None else f" $\\pm$ {2 * model.dc_gain_std:.2g}"
     ax_mag.axhline(_db(np.array([dc]))[0], color="0.5", lw=0.8, ls="-.", label=f"DC gain {dc:.4g}{pm} ({_db(np.array([dc]))[0]:.1f} dB)")
-    ax_mag.set(ylabel="magnitude [dB]", title="Bode diagram: exact transfer function and rational models")
+    ax_mag.set(ylabel=f"magnitude [dB{' re 1 ' + gain_unit if gain_unit else ''}]",
+               title="Bode diagram: exact transfer function and rational models")
     ax_ph.set(xlabel=f"frequency [rad/{t_unit}]", ylabel="phase [deg]")
     ax_mag.legend(loc="lower left", fontsize="small")
     ax_mag.set_xlim(w[0], w[-1])

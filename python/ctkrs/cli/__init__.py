@@ -176,10 +176,19 @@ def _demo(args: argparse.Namespace) -> int:
     )
     print(report(model, head, time_unit=rec.time_unit, check=chk))
     print("  published model (TCLab notebook): G(s) = 0.31 / ((135 s + 1)(16 s + 1)), DC gain 0.31")
-    fig = model_figure(model, units=(rec.time_unit, rec.output_unit, "%"), check=chk, title="TCLab heater step test")
+    fig = model_figure(model, units=(rec.time_unit, rec.output_unit, "%"), check=chk, title="TCLab heater step test",
+                       reference=("published model 0.31 / ((135 s + 1)(16 s + 1))", _published_tclab()))
     fig.savefig(png, dpi=100)
     print(f"  plot written to {png}")
     return 0
+
+
+def _published_tclab() -> Any:
+    """The TCLab notebook's model of this step test, as a python-control system."""
+    import control
+
+    s = control.tf("s")
+    return 0.31 / ((135 * s + 1) * (16 * s + 1))
 
 
 def _identify(args: argparse.Namespace) -> int:
