@@ -230,14 +230,7 @@ impl Covariance {
         }
         let ncol = q.columns();
         let mut out = self.blocks(q, ncol.max(1))?;
-        // The two triangles round differently.
-        for i in 0..ncol {
-            for j in 0..i {
-                let m = 0.5 * (out[i * ncol + j] + out[j * ncol + i]);
-                out[i * ncol + j] = m;
-                out[j * ncol + i] = m;
-            }
-        }
+        symmetrise(&mut out, ncol);
         Ok(out)
     }
 
@@ -252,29 +245,7 @@ impl Covariance {
             (Factor::Grid(x, grid), Query::Predict(e, at)) => grid_predict(&self.k, x, grid, e, at, block)?,
             _ => (q.prior(&self.k, block), self.reduced(q, block)?),
         };
-        let mut out: Vec<f64> = prior.iter().zip(&reduced).map(|(p, r)| self.lam * (p - r)).collect();
-        if let Some(i) = out.iter().position(|x| !x.is_finite()) {
-            return Err(Error::Numerical(format!("posterior covariance entry {i} is not finite")));
-        }
-        // Column c is entry (j, j), j = c % block, of block c / block; rounding is judged
-        // against the largest prior variance of its block (Im G(0) has prior 0).
-        let diag = |c: usize| (c / block) * block * block + (c % block) * (block + 1);
-        for b0 in (0..ncol).step_by(block) {
-            let scale = (b0..b0 + block).map(|c| (self.lam * prior[diag(c)]).abs()).fold(0.0, f64::max);
-            for c in b0..b0 + block {
-                let x = &mut out[diag(c)];
-                if *x < 0.0 {
-                    if *x < -NEG_TOL * scale {
-                        return Err(Error::Numerical(format!(
-                            "posterior variance {x:e} < 0 (prior {:e}): Sigma is too ill-conditioned for the bands",
-                            self.lam * prior[diag(c)]
-                        )));
-                    }
-                    *x = 0.0;
-                }
-            }
-        }
-        Ok(out)
+        finish(prior, reduced, self.lam, ncol, block)
     }
 
     /// v' Sigma1^-1 v within blocks of `block` columns, per path.
@@ -337,6 +308,181 @@ impl Covariance {
             }
         }
     }
+}
+
+/// The joint posterior of a several-input model on its stacked lag grid (docs/method.md
+/// section 11): Sigma = sum_i lam_i A_i K2_i A_i' + tau I, s = [s_1; ...; s_r]. A functional of
+/// channel i has c nonzero on block i only; a predicted output of all channels stacks their
+/// design rows.
+pub struct JointCovariance {
+    ks: Vec<StableSpline<f64>>,
+    lams: Vec<f64>,
+    tau: f64,
+    t: Vec<f64>,
+    inputs: Vec<Excitation>,
+    grids: Vec<LagGrid>,
+    /// X = L_M^-1 R of the stacked statistics (lam = 1, scales lam_i), rk x P.
+    x: Mat<f64>,
+    offsets: Vec<usize>,
+}
+
+impl JointCovariance {
+    pub fn new(
+        ks: Vec<StableSpline<f64>>,
+        lams: Vec<f64>,
+        tau: f64,
+        t: &[f64],
+        inputs: Vec<Excitation>,
+        knots: Vec<Vec<f64>>,
+    ) -> Result<Self> {
+        if ks.len() != lams.len() || ks.len() != inputs.len() || ks.len() != knots.len() || ks.is_empty() {
+            return Err(Error::Input(format!(
+                "{} kernels, {} scales, {} inputs and {} lag grids: give one of each per input",
+                ks.len(),
+                lams.len(),
+                inputs.len(),
+                knots.len()
+            )));
+        }
+        if !(tau.is_finite() && tau > 0.0) || lams.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
+            return Err(Error::Input(format!("tau and every channel's lam must be positive and finite, got {tau:e} and {lams:?}")));
+        }
+        let grids = knots.into_iter().map(LagGrid::new).collect::<Result<Vec<_>>>()?;
+        let st = Stats::multi(t, &vec![0.0; t.len()], &inputs, &grids)?;
+        let x = grid::covariance_factor_multi(&ks, &lams, &st, tau)?;
+        let mut offsets = vec![0];
+        for g in &grids {
+            offsets.push(offsets.last().copied().unwrap_or(0) + g.p());
+        }
+        Ok(Self { ks, lams, tau, t: t.to_vec(), inputs, grids, x, offsets })
+    }
+
+    fn channel(&self, i: usize) -> Result<()> {
+        if i >= self.ks.len() {
+            return Err(Error::Input(format!("channel {i} of a model with {} inputs", self.ks.len())));
+        }
+        Ok(())
+    }
+
+    /// Variances (or (Re, Im) blocks for frequencies) of channel i's responses and predicted
+    /// outputs (that channel's part alone, on its grid's model).
+    pub fn variances(&self, i: usize, q: &Query) -> Result<Vec<f64>> {
+        self.blocks(i, q, q.block())
+    }
+
+    /// The full covariance of channel i's output query (row-major), to draw samples.
+    pub fn covariance(&self, i: usize, q: &Query) -> Result<Vec<f64>> {
+        if matches!(q, Query::Frequency(_)) {
+            return Err(Error::Input("the full covariance is for outputs (impulse, step, predicted output)".into()));
+        }
+        let n = q.columns();
+        let mut out = self.blocks(i, q, n.max(1))?;
+        symmetrise(&mut out, n);
+        Ok(out)
+    }
+
+    fn blocks(&self, i: usize, q: &Query, block: usize) -> Result<Vec<f64>> {
+        self.channel(i)?;
+        match q {
+            Query::Output(_, at) | Query::Predict(_, at) => check_finite("t", at)?,
+            Query::Frequency(w) => check_finite("omega", w)?,
+        }
+        let (k, lam, g) = (&self.ks[i], self.lams[i], &self.grids[i]);
+        let (ncol, o) = (q.columns(), self.offsets[i]);
+        let mut c = Mat::<f64>::zeros(self.x.ncols(), ncol);
+        let prior = if let Query::Predict(e, at) = q {
+            let (prior, ci) = grid_rows(k, g, e, at, block)?;
+            c.as_mut().subrows_mut(o, g.p()).copy_from(ci.as_ref());
+            prior
+        } else {
+            let step = Excitation::step(0.0, 1.0)?;
+            let mut r = vec![0.0; ncol];
+            for (j, &kj) in g.knots()[1..].iter().enumerate() {
+                q.cross_into(k, &step, kj, 0, &mut r);
+                for (l, v) in r.iter().enumerate() {
+                    c[(o + j, l)] = *v;
+                }
+            }
+            q.prior(k, block)
+        };
+        // at lam = lam_i: Sigma = lam_i (A blockdiag(K2_j lam_j / lam_i) A' + tau / lam_i I)
+        let mut y = Mat::<f64>::zeros(self.x.nrows(), ncol);
+        matmul(y.as_mut(), Accum::Replace, self.x.as_ref(), c.as_ref(), lam, Par::Seq);
+        let reduced: Vec<f64> = grams(&y, block).iter().map(|r| r / lam).collect();
+        finish(prior, reduced, lam, ncol, block)
+    }
+
+    /// Variances of the predicted output (all channels) for `inputs` at `at`, as the likelihood
+    /// models it (each channel's step response interpolated on its knots).
+    pub fn predict_variances(&self, inputs: &[Excitation], at: &[f64]) -> Result<Vec<f64>> {
+        check_finite("t", at)?;
+        if inputs.len() != self.ks.len() {
+            return Err(Error::Input(format!("{} inputs for a model of {}", inputs.len(), self.ks.len())));
+        }
+        let p = self.x.ncols();
+        let mut a = Mat::<f64>::zeros(at.len(), p);
+        let mut c = Mat::<f64>::zeros(p, at.len());
+        for (i, ((k, g), e)) in self.ks.iter().zip(&self.grids).zip(inputs).enumerate() {
+            let ai = grid::design(e, g, at)?;
+            let k2 = grid::knot_kernel_mat(k, g);
+            let mut ci = Mat::<f64>::zeros(g.p(), at.len());
+            matmul(ci.as_mut(), Accum::Replace, k2.as_ref(), ai.transpose(), self.lams[i], Par::Seq);
+            let o = self.offsets[i];
+            a.as_mut().subcols_mut(o, g.p()).copy_from(ai.as_ref());
+            c.as_mut().subrows_mut(o, g.p()).copy_from(ci.as_ref());
+        }
+        let prior: Vec<f64> = (0..at.len()).map(|j| a.row(j).iter().zip(c.col(j).iter()).map(|(u, v)| u * v).sum()).collect();
+        let mut y = Mat::<f64>::zeros(self.x.nrows(), at.len());
+        matmul(y.as_mut(), Accum::Replace, self.x.as_ref(), c.as_ref(), 1.0, Par::Seq);
+        finish(prior, grams(&y, 1), 1.0, at.len(), 1)
+    }
+
+    /// lam_i A_i' Sigma^-1 1: channel i's knot weights for a record of ones (the baseline's effect).
+    pub fn offset_weights(&self, i: usize) -> Result<Vec<f64>> {
+        self.channel(i)?;
+        let st = Stats::multi(&self.t, &vec![1.0; self.t.len()], &self.inputs, &self.grids)?;
+        let (_, w) = grid::terms_multi(&self.ks, &self.lams, &st, Noise::Rho(self.tau), true)?;
+        let w = w.ok_or_else(|| Error::Numerical("the grid weights were not computed".into()))?;
+        Ok(w[self.offsets[i]..self.offsets[i + 1]].iter().map(|x| x * self.lams[i]).collect())
+    }
+}
+
+/// The two triangles of a covariance round differently: average them.
+fn symmetrise(out: &mut [f64], n: usize) {
+    for i in 0..n {
+        for j in 0..i {
+            let m = 0.5 * (out[i * n + j] + out[j * n + i]);
+            out[i * n + j] = m;
+            out[j * n + i] = m;
+        }
+    }
+}
+
+/// lam (prior - reduced), with the diagonal's rounding below zero set to 0 and a numerical error
+/// when it is more than rounding (judged against the largest prior variance of the block).
+fn finish(prior: Vec<f64>, reduced: Vec<f64>, lam: f64, ncol: usize, block: usize) -> Result<Vec<f64>> {
+    let mut out: Vec<f64> = prior.iter().zip(&reduced).map(|(p, r)| lam * (p - r)).collect();
+    if let Some(i) = out.iter().position(|x| !x.is_finite()) {
+        return Err(Error::Numerical(format!("posterior covariance entry {i} is not finite")));
+    }
+    // Column c is entry (j, j), j = c % block, of block c / block (Im G(0) has prior 0).
+    let diag = |c: usize| (c / block) * block * block + (c % block) * (block + 1);
+    for b0 in (0..ncol).step_by(block) {
+        let scale = (b0..b0 + block).map(|c| (lam * prior[diag(c)]).abs()).fold(0.0, f64::max);
+        for c in b0..b0 + block {
+            let x = &mut out[diag(c)];
+            if *x < 0.0 {
+                if *x < -NEG_TOL * scale {
+                    return Err(Error::Numerical(format!(
+                        "posterior variance {x:e} < 0 (prior {:e}): Sigma is too ill-conditioned for the bands",
+                        lam * prior[diag(c)]
+                    )));
+                }
+                *x = 0.0;
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// V_b' V_b for consecutive blocks of `block` columns of `v` (row-major per block).
@@ -621,16 +767,9 @@ impl FrequencyBasis {
     }
 }
 
-/// Prior and reduced blocks of predicted outputs on the lag grid: the output is a' s with a
-/// the design row (grid::design), so Cov1 = a'K2a' and v = K2 a against s.
-fn grid_predict(
-    k: &StableSpline<f64>,
-    x: &Mat<f64>,
-    grid: &LagGrid,
-    e: &Excitation,
-    at: &[f64],
-    block: usize,
-) -> Result<(Vec<f64>, Vec<f64>)> {
+/// Prior (within blocks) and c = K2 a' of predicted outputs on one lag grid: the output is a' s
+/// with a the design row (grid::design), so Cov1 = a' K2 a and v = K2 a against s.
+fn grid_rows(k: &StableSpline<f64>, grid: &LagGrid, e: &Excitation, at: &[f64], block: usize) -> Result<(Vec<f64>, Mat<f64>)> {
     let a = grid::design(e, grid, at)?;
     let k2 = grid::knot_kernel_mat(k, grid);
     let mut c = Mat::<f64>::zeros(grid.p(), at.len());
@@ -643,6 +782,19 @@ fn grid_predict(
             }
         }
     }
+    Ok((prior, c))
+}
+
+/// Prior and reduced blocks of predicted outputs on the lag grid of a single-input model.
+fn grid_predict(
+    k: &StableSpline<f64>,
+    x: &Mat<f64>,
+    grid: &LagGrid,
+    e: &Excitation,
+    at: &[f64],
+    block: usize,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let (prior, c) = grid_rows(k, grid, e, at, block)?;
     let mut y = Mat::<f64>::zeros(x.nrows(), at.len());
     matmul(y.as_mut(), Accum::Replace, x.as_ref(), c.as_ref(), 1.0, Par::Seq);
     Ok((prior, grams(&y, block)))

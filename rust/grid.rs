@@ -736,7 +736,14 @@ fn m_factor(st: &Stats, kv: &Mat<f64>, rv: f64) -> Result<Mat<f64>> {
 /// X = L^-1 R (rk x p), so that A' Sigma1^-1 A = X'X at lam = 1 (Sigma1 = A K2 A' + rho I,
 /// A = Q R): what the posterior covariances on the grid need (rust/bands.rs).
 pub fn covariance_factor(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Mat<f64>> {
-    let kv = knot_kernel_mat(k, st.grid());
+    covariance_factor_multi(std::slice::from_ref(k), &[1.0], st, rho)
+}
+
+/// [`covariance_factor`] for several inputs: prior blockdiag(scale_i K2_i) on s = [s_1; ...].
+pub fn covariance_factor_multi(ks: &[StableSpline<f64>], scales: &[f64], st: &Stats, rho: f64) -> Result<Mat<f64>> {
+    let p = st.p();
+    let k2 = prior(ks, scales, st)?;
+    let kv = Mat::from_fn(p, p, |i, j| k2[i * p + j]);
     let m = m_factor(st, &kv, rho)?;
     let mut x = st.r.clone();
     solve_lower_triangular_in_place(m.as_ref(), x.as_mut(), Par::Seq);

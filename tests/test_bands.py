@@ -9,7 +9,6 @@ cancellation whatever the algorithm (numpy's own double solve included), so each
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import warnings
 
@@ -209,22 +208,19 @@ def test_the_auto_baseline_error_widens_every_band_by_its_exact_effect(method):
 
 
 def test_the_ou_baseline_std_sums_the_correlated_noise():
-    from ctkrs.identify import _baseline_std
+    from ctkrs._validate import baseline_std
 
     rng = np.random.default_rng(9)
     tb = np.sort(rng.uniform(-5.0, 0.0, 40))
-    m = dataclasses.replace(_model_for_baseline(), noise="ou", tau_ou=0.3, ell=0.8)
+    tau, tau_ou, ell = 0.01, 0.3, 0.8
     t = np.concatenate([tb, [1.0, 2.0]])
-    E = np.exp(-np.abs(tb[:, None] - tb[None, :]) / m.ell)
-    ref = (m.tau * tb.size + m.tau_ou * E.sum()) / tb.size**2
-    assert _baseline_std(t, 0.0, "auto", m) ** 2 == pytest.approx(ref, rel=1e-12)
-    assert _baseline_std(t, 0.0, 0.5, m) == 0.0
-
-
-def _model_for_baseline():
-    t = record(60, 1)
-    y = 1 - np.exp(-t) + 0.02 * np.random.default_rng(1).standard_normal(t.size)
-    return ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), orders=(1,), noise="white", baseline=None)
+    E = np.exp(-np.abs(tb[:, None] - tb[None, :]) / ell)
+    ref = (tau * tb.size + tau_ou * E.sum()) / tb.size**2
+    assert baseline_std(t, 0.0, "auto", tau, tau_ou, ell) ** 2 == pytest.approx(ref, rel=1e-12)
+    assert baseline_std(t, 0.0, 0.5, tau, tau_ou, ell) == 0.0
+    # without samples before the input: the first sample time's (two tied samples here)
+    t2 = np.array([0.5, 0.5, 1.0, 2.0])
+    assert baseline_std(t2, 0.0, "auto", tau) == pytest.approx(math.sqrt(tau / 2), rel=1e-15)
 
 
 def test_samples_have_the_posterior_mean_and_covariance():

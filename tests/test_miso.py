@@ -239,9 +239,49 @@ def test_simulated_two_heater_plant():
     assert ctkrs.fit_index(m.predict(tt, [f1, f2]) - m.baseline, truth) >= 98.0
 
 
-def test_channel_bands_are_refused_not_wrong(plant):
-    """A channel's SISO posterior would ignore the other channels: refused with the reason."""
-    ch = plant[-1].channels[0]
-    with pytest.raises(ctkrs.InputError, match="joint posterior"):
-        ch.impulse_response([0.0, 1.0], std=True)
-    assert ch.impulse_response([0.0, 1.0]).shape == (2,)
+def test_channel_bands_are_the_joint_posterior(plant):
+    """Channel i's band against the dense numpy reference of the stacked grid model,
+    Sigma = sum_j lam_j A_j K2_j A_j' + tau I (the other channel's uncertainty included), and the
+    whole output's predicted band against a' Cov(s | y) a over both channels."""
+    import _dense_reference as R
+
+    t, y, y0, us, m = plant
+    ms = m.channels
+    tm = m.t
+
+    def design(u, kn, at):
+        p = kn.size - 1
+        A = np.zeros((at.size, p))
+        _, times, weights = u.components()
+        for d, wd in zip(times, weights):
+            a = at - d
+            for j in range(p):
+                e = np.zeros(p + 1)
+                e[j + 1] = 1.0
+                A[:, j] += wd * np.where(a > 0, np.interp(a, kn, e), 0.0)
+        return A
+
+    A = [design(u, ch.knots, tm) for u, ch in zip(us, ms)]
+    K2 = [R.step_kernel(ch.knots[1:], ch.knots[1:], q=ch.order, lam=ch.lam, beta=ch.beta) for ch in ms]
+    S = sum(a @ k @ a.T for a, k in zip(A, K2)) + m.tau * np.eye(tm.size)
+    tt = np.array([0.5, 2.0, 6.0, 15.0])
+    for i, ch in enumerate(ms):
+        C = A[i] @ R.cross_kernel(tt, ch.knots[1:], q=ch.order, lam=ch.lam, beta=ch.beta).T
+        prior = np.diag(R.kernel(tt, tt, q=ch.order, lam=ch.lam, beta=ch.beta))
+        ref = prior - np.einsum("ij,ji->i", C.T, np.linalg.solve(S, C))
+        var = ch._posterior.output_variance(tt, ctkrs.Impulse(0.0, 1.0).components())
+        np.testing.assert_allclose(var, ref, rtol=1e-7)
+        # the band a user gets adds the baseline's error
+        _, sd = ch.impulse_response(tt, std=True)
+        assert np.all(sd**2 >= var * (1 - 1e-12))
+    tp = np.linspace(20.0, 180.0, 5)
+    Ap = [design(u, ch.knots, tp) for u, ch in zip(us, ms)]
+    Cp = [k @ a.T for a, k in zip(Ap, K2)]
+    prior = sum(np.einsum("ij,ji->i", a, c) for a, c in zip(Ap, Cp))
+    V = sum(a @ c for a, c in zip(A, Cp))
+    ref = prior - np.einsum("ij,ji->i", V.T, np.linalg.solve(S, V))
+    h = sum(ch._offset_model.predict(tp, u.components()) for ch, u in zip(ms, us))
+    mean, sd = m.predict(tp, std=True)
+    np.testing.assert_array_equal(mean, m.predict(tp))
+    np.testing.assert_allclose(sd**2, ref + m.baseline_std**2 * (1 - h) ** 2, rtol=1e-7)
+    assert m.baseline_std > 0

@@ -33,6 +33,7 @@ __all__ = [
     "CoreModel",
     "ResidualSeries",
     "PosteriorCovariance",
+    "MisoPosterior",
     "MisoChannel",
     "MisoFit",
     "MISO_MAX_INPUTS",
@@ -298,6 +299,34 @@ class PosteriorCovariance:
     def offset_weights(self) -> _F64:
         """Sigma1^-1 1 at lam = 1 (knot weights on the grid): the estimator's response to a
         constant offset of the data, which carries the baseline's error."""
+
+@final
+class MisoPosterior:
+    """The joint posterior of a several-input model on its stacked lag grid: channel ``i``'s bands
+    carry every channel's uncertainty (method.md section 11)."""
+
+    def __new__(
+        cls,
+        t: _F64,
+        inputs: Sequence[_InputSpec],
+        order: int,
+        lams: Sequence[float],
+        betas: Sequence[float],
+        tau: float,
+        knots: Sequence[_F64],
+    ) -> MisoPosterior: ...
+    def output_variance(self, i: int, at: _F64, input: _InputSpec) -> _F64:
+        """Posterior variances of channel ``i``'s outputs (g or S of the channel)."""
+    def predict_variance(self, i: int, at: _F64, input: _InputSpec) -> _F64:
+        """Posterior variances of channel ``i``'s part of the output for ``input``."""
+    def predict_variance_all(self, at: _F64, inputs: Sequence[_InputSpec]) -> _F64:
+        """Posterior variances of the whole predicted output, one input per channel."""
+    def output_covariance(self, i: int, at: _F64, input: _InputSpec) -> NDArray[np.float64]:
+        """The full posterior covariance of channel ``i``'s outputs at ``at``."""
+    def frequency_covariance(self, i: int, omega: _F64) -> NDArray[np.float64]:
+        """Covariance of (Re, Im) of channel ``i``'s G(j omega), shape (len(omega), 2, 2)."""
+    def offset_weights(self, i: int) -> _F64:
+        """lam_i A_i' Sigma^-1 1: channel ``i``'s knot weights for a record of ones."""
 
 @final
 class ResidualSeries:

@@ -159,3 +159,25 @@ def baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> float
         ys = np.array([math.fsum(g) / g.size for g in np.split(y[order], first[1:])])
         return float(np.interp(start, ts, ys))
     return finite("baseline ('auto', a number or None)", baseline)
+
+
+def baseline_std(t: np.ndarray, start: float, baseline: Any, tau: float, tau_ou: float = 0.0, ell: float = 0.0) -> float:
+    """Std of the "auto" baseline's error under the identified noise model (0 when the baseline is
+    given): the mean of the n0 samples before ``start``, else of the first sample time's samples
+    (white variance tau, plus the OU term tau_ou exp(-|dt| / ell) when tau_ou > 0)."""
+    if not (isinstance(baseline, str) and baseline == "auto"):
+        return 0.0
+    before = np.sort(t[t < start])
+    if before.size == 0:
+        before = t[t == t.min()]
+    n0 = before.size
+    var = tau / n0
+    if tau_ou > 0:
+        # sum_ij exp(-|t_i - t_j| / ell) by its recursion over sorted times: O(n0)
+        decay = np.exp(-np.diff(before) / ell)
+        acc, total = 0.0, float(n0)
+        for e in decay:
+            acc = e * (acc + 1.0)
+            total += 2.0 * acc
+        var += tau_ou * total / n0**2
+    return math.sqrt(var)

@@ -51,27 +51,6 @@ def neg_log_likelihood(
     )
 
 
-def _baseline_std(t: np.ndarray, start: float, baseline: Any, model: KernelModel) -> float:
-    """Std of the "auto" baseline's error under the identified noise model (0 when the baseline
-    is given): the mean of the n0 samples before the input, or the first sample time's mean."""
-    if not (isinstance(baseline, str) and baseline == "auto"):
-        return 0.0
-    before = np.sort(t[t < start])
-    if before.size == 0:
-        before = t[t == t.min()]
-    n0 = before.size
-    var = model.tau / n0
-    if model.noise == "ou":
-        # sum_ij exp(-|t_i - t_j| / ell) by its recursion over sorted times: O(n0)
-        decay = np.exp(-np.diff(before) / model.ell)
-        acc, total = 0.0, float(n0)
-        for e in decay:
-            acc = e * (acc + 1.0)
-            total += 2.0 * acc
-        var += model.tau_ou * total / n0**2
-    return math.sqrt(var)
-
-
 def identify(
     t: Any,
     y: Any,
@@ -161,7 +140,8 @@ def identify(
     else:
         model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, noise_model, **kw), input=u, baseline=base,
                                       pre=pre)
-    model = dataclasses.replace(model, baseline_std=_baseline_std(t, u.start, baseline, model), _core_model=model._core_model)
+    bstd = v.baseline_std(t, u.start, baseline, model.tau, model.tau_ou if model.noise == "ou" else 0.0, model.ell)
+    model = dataclasses.replace(model, baseline_std=bstd, _core_model=model._core_model)
     _warn(model)
     return model
 

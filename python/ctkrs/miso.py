@@ -38,10 +38,43 @@ COLLINEAR_ERROR = 1e-9
 COLLINEAR_WARN = 0.99
 
 
-NO_BANDS = (
-    "posterior bands of a channel of a several-input model need the joint posterior of all channels, "
-    "which ctkrs does not compute yet; identify each input alone for single-input bands"
-)
+class _JointPosterior:
+    """The joint posterior of all channels (``_core.MisoPosterior``), built on first use."""
+
+    def __init__(self, f: "_core.MisoFit", inputs: Sequence[Input]) -> None:
+        self._args = (
+            _frozen(f.t), [u.components() for u in inputs], int(f.order), [float(ch.lam) for ch in f.channels],
+            [float(ch.beta) for ch in f.channels], float(f.tau), [_frozen(ch.knots) for ch in f.channels],
+        )
+        self._core: "_core.MisoPosterior | None" = None
+
+    def get(self) -> "_core.MisoPosterior":
+        if self._core is None:
+            self._core = _core.MisoPosterior(*self._args)
+        return self._core
+
+
+class _ChannelPosterior:
+    """Channel i's view of the joint posterior, with the interface of ``_core.PosteriorCovariance``
+    that :class:`KernelModel`'s bands call: each channel's bands carry every channel's uncertainty."""
+
+    def __init__(self, joint: _JointPosterior, i: int) -> None:
+        self._joint, self._i = joint, i
+
+    def output_variance(self, at: np.ndarray, input: Any) -> np.ndarray:
+        return self._joint.get().output_variance(self._i, at, input)
+
+    def predict_variance(self, at: np.ndarray, input: Any) -> np.ndarray:
+        return self._joint.get().predict_variance(self._i, at, input)
+
+    def output_covariance(self, at: np.ndarray, input: Any) -> np.ndarray:
+        return self._joint.get().output_covariance(self._i, at, input)
+
+    def frequency_covariance(self, omega: np.ndarray) -> np.ndarray:
+        return self._joint.get().frequency_covariance(self._i, omega)
+
+    def offset_weights(self) -> np.ndarray:
+        return self._joint.get().offset_weights(self._i)
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,9 +101,12 @@ class MisoModel:
     y: np.ndarray = field(repr=False)
     method: str = "grid"
     noise: str = "white"
+    baseline_std: float = 0.0
+    """Std of the "auto" baseline's error (0 for a given baseline): it enters every band."""
+    _joint: "_JointPosterior | None" = field(default=None, repr=False, compare=False)
 
     @classmethod
-    def _from_fit(cls, f: "_core.MisoFit", inputs: Sequence[Input], baseline: float) -> "MisoModel":
+    def _from_fit(cls, f: "_core.MisoFit", inputs: Sequence[Input], baseline: float, baseline_std: float = 0.0) -> "MisoModel":
         t, y = _frozen(f.t), _frozen(f.y)
         chans = f.channels
         parts = [ch.model.predict(t, u.components()) for ch, u in zip(chans, inputs)]
@@ -84,10 +120,15 @@ class MisoModel:
                 converged=bool(ch.best.converged), at_bound=_at_bound(ch.best.at_bound, "white"),
                 per_order=tuple(_order_dict(o) for o in ch.per_order),
                 t=t, y=_frozen(y - (total - part)), c=_frozen(ch.c), knots=_frozen(ch.knots), _core_model=ch.model,
-                _no_bands=NO_BANDS,
+                baseline_std=baseline_std, _baseline_share=0.0,
             )
             for ch, u, part in zip(chans, inputs, parts)
         )
+        joint = _JointPosterior(f, inputs)
+        for i, m in enumerate(models):
+            # the channel's bands come from the joint posterior (KernelModel._posterior is a
+            # cached_property: its cache slot is the instance dict)
+            m.__dict__["_posterior"] = _ChannelPosterior(joint, i)
         at_bound: dict[str, bool] = {}
         for i, (ch, m) in enumerate(zip(chans, models)):
             at_bound[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
@@ -101,12 +142,13 @@ class MisoModel:
              "betas": [m.per_order[k]["beta"] for m in models]}
             for k, d in enumerate(models[0].per_order)
         )
-        return cls(
+        model = cls(
             channels=models, inputs=tuple(inputs), order=int(f.order), tau=float(f.tau),
             neg_log_likelihood=float(f.neg_log_likelihood), baseline=float(baseline),
             scales=tuple(float(ch.scale) for ch in chans), converged=all(m.converged for m in models),
-            at_bound=at_bound, per_order=per_order, t=t, y=y,
+            at_bound=at_bound, per_order=per_order, t=t, y=y, baseline_std=float(baseline_std), _joint=joint,
         )
+        return model
 
     # -- responses -------------------------------------------------------------------------
 
@@ -118,12 +160,29 @@ class MisoModel:
     def n_samples(self) -> int:
         return int(self.t.size)
 
-    def predict(self, t: Any, inputs: Sequence[Input] | None = None) -> np.ndarray:
+    def predict(self, t: Any, inputs: Sequence[Input] | None = None, *, std: bool = False, include_noise: bool = False) -> Any:
         """Predicted output at times ``t`` (baseline included): the sum of the channels' outputs
-        to ``inputs`` (default: the identification inputs), one per channel in their order."""
+        to ``inputs`` (default: the identification inputs), one per channel in their order.
+
+        ``std=True`` returns ``(mean, std)`` from the joint posterior of all channels (given the
+        identified hyperparameters, with the baseline's error; docs/method.md section 11), of the
+        noise-free output, or with ``include_noise=True`` of a new measurement (+ tau)."""
         t = v.array1("t", t, allow_empty=True)
         us = self.inputs if inputs is None else _inputs(inputs, self.n_inputs)
-        return self.baseline + np.sum([m.predict(t, u) for m, u in zip(self.channels, us)], axis=0)
+        mean = self.baseline + np.sum([m.predict(t, u) for m, u in zip(self.channels, us)], axis=0)
+        if not std:
+            if include_noise:
+                raise InputError("include_noise only applies with std=True")
+            return mean
+        if self._joint is None:
+            raise InputError("this several-input model has no joint posterior (it was not built by identify)")
+        var = self._joint.get().predict_variance_all(t, [u.components() for u in us])
+        if self.baseline_std:
+            h = np.sum([m._offset_model.predict(t, u.components()) for m, u in zip(self.channels, us)], axis=0)
+            var = var + self.baseline_std**2 * (1.0 - h) ** 2
+        if include_noise:
+            var = var + self.tau
+        return mean, _frozen(np.sqrt(var))
 
     def impulse_response(self, t: Any) -> np.ndarray:
         """Each channel's impulse response g_i(t): shape (n_inputs, len(t))."""
@@ -331,7 +390,7 @@ def identify_miso(
             raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
         kw["max_iter"] = int(max_iter)
     f = _core.fit_miso(t, yb, [u.components() for u in us], qs, **kw)
-    model = MisoModel._from_fit(f, us, base)
+    model = MisoModel._from_fit(f, us, base, v.baseline_std(t, start, baseline, float(f.tau)))
     _warn(model)
     return model
 

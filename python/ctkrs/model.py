@@ -121,8 +121,9 @@ class KernelModel:
     y_pre: np.ndarray | None = field(default=None, repr=False)
     """Outputs at ``t_pre`` with the baseline removed (None with ``t_pre``)."""
 
-    _no_bands: str | None = field(default=None, repr=False, compare=False)
-    """Why this model has no posterior bands (a MISO channel: they need the joint posterior), or None."""
+    _baseline_share: float = field(default=1.0, repr=False, compare=False)
+    """1 when predict includes the baseline; 0 for a channel of a several-input model, whose part
+    of the output does not (the baseline's error d then moves it by -d f(1), not d (1 - f(1)))."""
     _core_model: "_core.CoreModel" = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
     """The Rust model every response is computed by: built once, here or by ``_core.fit``."""
 
@@ -199,7 +200,7 @@ class KernelModel:
         off = self._offset_model
         if off is not None:
             # y_hat = b_hat + f(y - b_hat): the baseline error d enters as d (1 - f(1))
-            var = var + self.baseline_std**2 * (1.0 - off.predict(t, u.components())) ** 2
+            var = var + self.baseline_std**2 * (self._baseline_share - off.predict(t, u.components())) ** 2
         if include_noise:
             var = var + self.tau + (self.tau_ou if self.noise == "ou" else 0.0)
         return mean, _frozen(np.sqrt(var))
@@ -284,8 +285,6 @@ class KernelModel:
     @cached_property
     def _posterior(self) -> "_core.PosteriorCovariance":
         """Sigma of the record, factored once for every band (docs/method.md section 11)."""
-        if self._no_bands is not None:
-            raise InputError(self._no_bands)
         ou = self.noise == "ou"
         return _core.PosteriorCovariance(
             self.t, self.input.components(), self.order, self.lam, self.beta, self.tau / self.lam, self.method,
@@ -551,8 +550,6 @@ class KernelModel:
 
     def _dc_band_text(self) -> str:
         """" +- 2 std (posterior)" for the summary, or why there is none (a summary never fails)."""
-        if self._no_bands is not None:
-            return ""
         try:
             sd = self.dc_gain_std
         except CtkrsError as e:

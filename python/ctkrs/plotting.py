@@ -171,12 +171,10 @@ def model_figure(
         for a in (ax_fit, ax_res):
             a.axvspan(split, t_hi, color="C3", alpha=0.06, lw=0)
         ax_fit.axvline(split, color="C3", lw=0.8, ls="--")
-    bands = _bands_note(model)
-    if bands is None:
-        tb = np.linspace(t_lo, t_hi, BAND_POINTS)
-        mb, sb = model.predict(tb, input=u, std=True)
-        ax_fit.fill_between(tb, mb - 2 * sb, mb + 2 * sb, color="C0", alpha=0.25, lw=0, zorder=2.5,
-                            label="$\\pm 2\\sigma$ posterior band (noise-free output)")
+    tb = np.linspace(t_lo, t_hi, BAND_POINTS)
+    mb, sb = model.predict(tb, input=u, std=True)
+    ax_fit.fill_between(tb, mb - 2 * sb, mb + 2 * sb, color="C0", alpha=0.25, lw=0, zorder=2.5,
+                        label="$\\pm 2\\sigma$ posterior band (noise-free output)")
     _draw_input(ax_fit, u, t_lo, t_hi, u_unit, t_unit)
     ax_fit.set(xlabel=f"time [{t_unit}]", ylabel=f"output{yl}", title=f"{title + ': ' if title else ''}data and fit{', ' + fit_txt if fit_txt else ''}".replace(", \n", "\n"))
     ax_fit.legend(loc="best", fontsize="small", markerscale=4)
@@ -205,16 +203,15 @@ def model_figure(
     big = np.flatnonzero(np.abs(g) > 1e-3 * float(np.max(np.abs(g)))) if np.any(g) else np.array([tg.size - 1])
     t_end = min(span, max(1.3 * float(tg[big[-1]]), 20 * float(tg[1])))
     ax_imp.set_xlim(-0.01 * t_end, t_end)
-    if bands is None:
-        tb = np.linspace(0.0, t_end, BAND_POINTS)
-        gb, sg = model.impulse_response(tb, std=True)
-        ax_imp.fill_between(tb, gb - 2 * sg, gb + 2 * sg, color="C2", alpha=0.25, lw=0, label="$\\pm 2\\sigma$ posterior band")
-        ax_imp.legend(loc="upper right", fontsize="small")
+    tb = np.linspace(0.0, t_end, BAND_POINTS)
+    gb, sg = model.impulse_response(tb, std=True)
+    ax_imp.fill_between(tb, gb - 2 * sg, gb + 2 * sg, color="C2", alpha=0.25, lw=0, label="$\\pm 2\\sigma$ posterior band")
+    ax_imp.legend(loc="upper right", fontsize="small")
     ax_imp.axhline(0.0, color="k", lw=0.8)
     ax_imp.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
     g_unit = f"{y_unit or 'output'}/({u_unit or 'input'} {t_unit})"
     ax_imp.set(xlabel=f"time since the input starts [{t_unit}]", ylabel=f"g(t) [{g_unit}]",
-               title="estimated impulse response g(t)" + ("" if bands is None else f" ({bands})"))
+               title="estimated impulse response g(t)")
 
     # Bode -----------------------------------------------------------------------------------
     _bode(ax_mag, ax_ph, model, chk, t_unit, reference, gain_unit=f"{y_unit}/{u_unit}" if y_unit and u_unit else y_unit)
@@ -330,7 +327,7 @@ def _bode(
                             color="C0", alpha=0.2, lw=0, label="$\\pm 2\\sigma$ posterior band of |G|")
         ph = np.interp(np.log(wb), np.log(w), _phase(chk.exact))
         ax_ph.fill_between(wb, ph - 2 * np.degrees(sb[:, 1]), ph + 2 * np.degrees(sb[:, 1]), color="C0", alpha=0.2, lw=0)
-    elif _bands_note(model) is None:
+    else:
         ax_mag.text(0.98, 0.98, f"no band: {model.n_samples} samples x {BODE_BAND_POINTS} frequencies is beyond the\n"
                     "plot's budget; model.frequency_response(omega, std=True) computes it",
                     transform=ax_mag.transAxes, fontsize="small", ha="right", va="top")
@@ -372,14 +369,12 @@ BODE_BAND_POINTS = 60
 BODE_BAND_MAX_WORK = 2e7
 
 
-def _bands_note(model: "KernelModel") -> str | None:
-    """None when the model has bands, else why not (shown in the figure)."""
-    return None if model._no_bands is None else "no bands for a channel of a several-input model"
+
 
 
 def _bode_band(model: "KernelModel", w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(omega, G, std of |G| and arg G) on a subset of ``w``, or None when too costly or unavailable."""
-    if _bands_note(model) is not None or model.n_samples * BODE_BAND_POINTS > BODE_BAND_MAX_WORK:
+    if model.n_samples * BODE_BAND_POINTS > BODE_BAND_MAX_WORK:
         return None
     wb = np.geomspace(w[0], w[-1], BODE_BAND_POINTS)
     g, sd = model.frequency_response(wb, std=True)

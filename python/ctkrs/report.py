@@ -139,8 +139,7 @@ def dead_time(model: "KernelModel", band: float | None = None, n: int = 4000) ->
     constant or sampled input), ``w g(lag)`` for an impulse of area w, with s and g the estimated
     unit step and impulse responses, on ``n`` even lags over the record span after the input
     start. ``band`` None: +-2 posterior std of that response at each lag (``step_response(std=True)``:
-    where the response is significantly nonzero), or, for a model without posterior bands (a MISO
-    channel), +-2 x the output noise std sqrt(tau + tau_ou); a number: that constant band. The
+    where the response is significantly nonzero); a number: that constant band. The
     crossing is interpolated linearly between the two lags around it."""
     from .inputs import Impulse
 
@@ -151,11 +150,8 @@ def dead_time(model: "KernelModel", band: float | None = None, n: int = 4000) ->
     amp = abs(u.area) if isinstance(u, Impulse) else max((abs(d) for _, d in u.steps()), default=0.0)
     response = model.impulse_response if impulse else model.step_response
     if band is None:
-        try:
-            mean, sd = response(lags, std=True)
-            r, b = np.abs(amp * mean), 2.0 * amp * np.asarray(sd)
-        except InputError:  # no posterior bands for this model: the output noise band
-            r, b = np.abs(amp * response(lags)), np.full(lags.size, 2.0 * math.sqrt(model.tau + model.tau_ou))
+        mean, sd = response(lags, std=True)
+        r, b = np.abs(amp * mean), 2.0 * amp * np.asarray(sd)
     else:
         r, b = np.abs(amp * response(lags)), np.full(lags.size, float(band))
     excess = r - b
@@ -183,7 +179,7 @@ def model_report(model: "KernelModel") -> ModelReport:
     mse = float(np.mean(np.concatenate([pre, resid]) ** 2))
     out_std = math.sqrt(model.tau + model.tau_ou)
     try:
-        dc_std: float | None = None if model._no_bands is not None else model.dc_gain_std
+        dc_std: float | None = model.dc_gain_std
     except CtkrsError:  # the band's reason is in dc_band_text
         dc_std = None
     rows = tuple(
@@ -205,7 +201,7 @@ def model_report(model: "KernelModel") -> ModelReport:
         output_noise_std=out_std, neg_log_likelihood=model.neg_log_likelihood, per_order=rows,
         at_bound=dict(model.at_bound), converged=model.converged, dc_gain=model.dc_gain, dc_gain_std=dc_std,
         dc_band_text=model._dc_band_text(),
-        dead_time=dead_time(model), dead_time_band=2.0 * out_std if model._no_bands is not None else None,
+        dead_time=dead_time(model), dead_time_band=None,
         dead_time_noise=dead_time(model, 2.0 * out_std), noise_band=2.0 * out_std,
         whiteness=model.residuals().whiteness.describe(), notes=tuple(search_notes(model.at_bound, model.converged)),
     )

@@ -259,6 +259,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreModel>()?;
     m.add_class::<ResidualSeries>()?;
     m.add_class::<super::bands::PosteriorCovariance>()?;
+    m.add_class::<super::bands::MisoPosterior>()?;
     m.add_class::<MisoChannel>()?;
     m.add_class::<MisoFit>()?;
     m.add("MISO_MAX_INPUTS", crate::miso::MAX_INPUTS)?;

@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 
 use super::api::run;
 use super::convert::{excitation, vec1, InputSpec};
-use crate::bands::{Covariance, Query};
+use crate::bands::{Covariance, JointCovariance, Query};
 use crate::error::Error;
 use crate::kernel::StableSpline;
 use crate::likelihood::Method;
@@ -98,5 +98,85 @@ impl PosteriorCovariance {
             Array3::from_shape_vec((n, 2, 2), c).map_err(|e| Error::Numerical(e.to_string()))
         })?;
         Ok(v.into_pyarray(py))
+    }
+}
+
+/// The joint posterior of a several-input model (rust/bands.rs `JointCovariance`): channel i's
+/// bands account for every channel's uncertainty.
+#[pyclass(frozen, module = "ctkrs._core")]
+pub struct MisoPosterior {
+    inner: JointCovariance,
+}
+
+#[pymethods]
+impl MisoPosterior {
+    #[new]
+    #[pyo3(signature = (t, inputs, order, lams, betas, tau, knots))]
+    fn py_new(
+        py: Python<'_>,
+        t: PyReadonlyArray1<'_, f64>,
+        inputs: Vec<InputSpec>,
+        order: usize,
+        lams: Vec<f64>,
+        betas: Vec<f64>,
+        tau: f64,
+        knots: Vec<PyReadonlyArray1<'_, f64>>,
+    ) -> PyResult<Self> {
+        let t = vec1(&t);
+        let knots: Vec<Vec<f64>> = knots.iter().map(vec1).collect();
+        run(py, || {
+            let ks = betas.iter().map(|&b| StableSpline::new(order, b)).collect::<crate::error::Result<Vec<_>>>()?;
+            let inputs = inputs.into_iter().map(excitation).collect::<crate::error::Result<Vec<_>>>()?;
+            Ok(Self { inner: JointCovariance::new(ks, lams, tau, &t, inputs, knots)? })
+        })
+    }
+
+    /// Posterior variances of channel `i`'s outputs for `input` at `at` (g or S of the channel).
+    fn output_variance<'py>(&self, py: Python<'py>, i: usize, at: PyReadonlyArray1<'py, f64>, input: InputSpec) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let at = vec1(&at);
+        Ok(run(py, || self.inner.variances(i, &Query::Output(&excitation(input)?, &at)))?.into_pyarray(py))
+    }
+
+    /// Posterior variances of channel `i`'s part of the output for `input` (on its grid's model).
+    fn predict_variance<'py>(&self, py: Python<'py>, i: usize, at: PyReadonlyArray1<'py, f64>, input: InputSpec) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let at = vec1(&at);
+        Ok(run(py, || self.inner.variances(i, &Query::Predict(&excitation(input)?, &at)))?.into_pyarray(py))
+    }
+
+    /// Posterior variances of the whole predicted output for one input per channel.
+    fn predict_variance_all<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>, inputs: Vec<InputSpec>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let at = vec1(&at);
+        let v = run(py, || {
+            let inputs = inputs.into_iter().map(excitation).collect::<crate::error::Result<Vec<_>>>()?;
+            self.inner.predict_variances(&inputs, &at)
+        })?;
+        Ok(v.into_pyarray(py))
+    }
+
+    /// The full posterior covariance of channel `i`'s outputs at `at`.
+    fn output_covariance<'py>(&self, py: Python<'py>, i: usize, at: PyReadonlyArray1<'py, f64>, input: InputSpec) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let at = vec1(&at);
+        let n = at.len();
+        let v = run(py, || {
+            let c = self.inner.covariance(i, &Query::Output(&excitation(input)?, &at))?;
+            Array2::from_shape_vec((n, n), c).map_err(|e| Error::Numerical(e.to_string()))
+        })?;
+        Ok(v.into_pyarray(py))
+    }
+
+    /// Posterior covariance of (Re, Im) of channel `i`'s G(j omega): shape (len(omega), 2, 2).
+    fn frequency_covariance<'py>(&self, py: Python<'py>, i: usize, omega: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let omega = vec1(&omega);
+        let n = omega.len();
+        let v = run(py, || {
+            let c = self.inner.variances(i, &Query::Frequency(&omega))?;
+            Array3::from_shape_vec((n, 2, 2), c).map_err(|e| Error::Numerical(e.to_string()))
+        })?;
+        Ok(v.into_pyarray(py))
+    }
+
+    /// lam_i A_i' Sigma^-1 1: channel `i`'s knot weights for a record of ones (the baseline's effect).
+    fn offset_weights<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(run(py, || self.inner.offset_weights(i))?.into_pyarray(py))
     }
 }
