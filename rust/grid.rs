@@ -168,6 +168,8 @@ pub struct GridSpec {
     pub ratio: f64,
     /// L; `None`: the record span from the first switch (no lag is longer).
     pub horizon: Option<f64>,
+    /// Explicit knots (0 = k_0 < ... < k_p = L): used as given, the other fields unused.
+    pub knots: Option<Vec<f64>>,
 }
 
 impl Default for GridSpec {
@@ -178,6 +180,7 @@ impl Default for GridSpec {
             uniform: DEFAULT_UNIFORM,
             ratio: DEFAULT_RATIO,
             horizon: None,
+            knots: None,
         }
     }
 }
@@ -216,6 +219,9 @@ impl GridSpec {
     }
 
     pub fn build(&self, rec: &Record) -> Result<LagGrid> {
+        if let Some(k) = &self.knots {
+            return LagGrid::new(k.clone());
+        }
         let horizon = self.horizon.unwrap_or_else(|| rec.span());
         if self.h0.is_none() {
             if let Some(step) = Self::lattice(rec, horizon) {

@@ -643,6 +643,14 @@ fn bad_input_is_refused_with_a_message() {
     assert!(input_err(LagGrid::geometric(0.0, 4, 1.1, 1.0)).contains("positive"));
     assert!(input_err(LagGrid::geometric(0.1, 4, 0.9, 1.0)).contains(">= 1"));
     assert!(input_err(LagGrid::geometric(1e-9, 4, 1.0, 1.0)).contains("more than"));
+    // explicit knots in a GridSpec are used as given (the other fields unused), and checked
+    let t: Vec<f64> = (1..300).map(|i| 0.01 * i as f64).collect();
+    let y: Vec<f64> = t.iter().map(|x| x.sin()).collect();
+    let rec = Record::new(&t, &y, Excitation::step(0.0, 1.0).unwrap()).unwrap();
+    let knots = vec![0.0, 0.05, 0.3, 1.7];
+    let spec = GridSpec { knots: Some(knots.clone()), h0: Some(0.5), ..GridSpec::default() };
+    assert_eq!(spec.build(&rec).unwrap().knots(), &knots[..]);
+    assert!(input_err(GridSpec { knots: Some(vec![0.0, 0.3, 0.2]), ..GridSpec::default() }.build(&rec)).contains("strictly increasing"));
     let t: Vec<f64> = (1..300).map(|i| 0.01 * i as f64).collect();
     let y: Vec<f64> = t.iter().map(|x| x.sin()).collect();
     let imp = Record::new(&t, &y, Excitation::impulse(0.0, 1.0).unwrap()).unwrap();

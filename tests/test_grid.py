@@ -128,3 +128,79 @@ def test_memory_is_checked_before_work(prbs, monkeypatch):
         ctkrs.identify(t, y, u)
     monkeypatch.setattr(_validate, "available_memory", lambda: None)  # unknown: no refusal
     assert ctkrs.identify(t[:400], y[:400], u, orders=(1,)).n_samples > 0
+
+
+def _staircase_on_a_lattice():
+    """721 samples every 0.01 s and 6 switches on the same lattice: 710 lag cells, more than the
+    600 of the default exact grid, so the default grid is geometric there."""
+    rng = np.random.default_rng(8)
+    t = 0.01 * np.arange(721)
+    u = ctkrs.PiecewiseConstant([0.1, 1.2, 2.5, 3.3, 5.0, 6.1], [1.0, -0.5, 0.8, 0.2, -1.0, 0.4], initial=0.0)
+    y0 = simulate(t, u)
+    return t, y0 + 0.02 * np.abs(y0).max() * rng.standard_normal(t.size), y0, u
+
+
+def test_explicit_lattice_knots_match_the_dense_path():
+    t, y, _, u = _staircase_on_a_lattice()
+    knots = 0.01 * np.arange(711)  # every lag t_i - d_k is a knot: the grid is exact
+    kw = dict(orders=(2,), noise="white", baseline=0.0)
+    grid = ctkrs.identify(t, y, u, lag_grid={"knots": knots}, **kw)
+    dense = ctkrs.identify(t, y, u, method="dense", **kw)
+    default = ctkrs.identify(t, y, u, method="grid", **kw)
+    assert grid.method == "grid"
+    np.testing.assert_array_equal(grid.knots, knots)
+    assert default.knots.size - 1 < 700  # geometric, not the lattice
+    assert abs(grid.neg_log_likelihood - dense.neg_log_likelihood) <= 1e-4
+    assert grid.dc_gain == pytest.approx(dense.dc_gain, rel=1e-4)
+    # the default grid against the dense path on this record (measured: see README, the lag grid)
+    assert abs(default.neg_log_likelihood - dense.neg_log_likelihood) <= 1.0
+    assert default.dc_gain == pytest.approx(dense.dc_gain, rel=0.005)
+
+
+def test_lag_grid_options_build_the_grid_asked_for():
+    t, y, _, u = _staircase_on_a_lattice()
+    m = ctkrs.identify(t, y, u, orders=(1,), lag_grid={"h0": 0.01, "uniform": 32, "ratio": 1.05, "horizon": 5.0})
+    h = np.diff(m.knots)
+    np.testing.assert_allclose(h[:32], 0.01, rtol=1e-12)
+    np.testing.assert_allclose(h[33:-2] / h[32:-3], 1.05, rtol=1e-9)
+    assert m.knots[-1] == 5.0 and m.knots[0] == 0.0
+    # an object with the same attributes works as the dict does
+    spec = type("Spec", (), {"h0": 0.01, "uniform": 32, "ratio": 1.05, "horizon": 5.0})()
+    np.testing.assert_array_equal(ctkrs.identify(t, y, u, orders=(1,), lag_grid=spec).knots, m.knots)
+
+
+def test_candidate_horizons_are_chosen_by_the_likelihood():
+    t, y, _, u = _staircase_on_a_lattice()
+    kw = dict(orders=(2,), noise="white")
+    single = [ctkrs.identify(t, y, u, lag_grid={"horizon": h}, **kw) for h in (2.0, 7.1)]
+    both = ctkrs.identify(t, y, u, lag_grid={"horizon": [2.0, 7.1]}, **kw)
+    best = min(single, key=lambda m: m.neg_log_likelihood)
+    assert both.neg_log_likelihood == best.neg_log_likelihood
+    np.testing.assert_array_equal(both.knots, best.knots)
+
+
+@pytest.mark.parametrize("spec, match", [
+    ({"spacing": 0.1}, "unknown keys"),
+    ({"knots": [0.0, 1.0], "h0": 0.1}, "knots alone"),
+    ({"knots": [0.1, 1.0]}, "starting at 0"),
+    ({"knots": [0.0, 1.0, 1.0]}, "strictly increasing"),
+    ({"ratio": 0.9}, ">= 1"),
+    ({"uniform": -1}, "non-negative integer"),
+    ({"h0": 0.0}, "positive"),
+    ({"horizon": [1.0, 2.0, 3.0, 4.0, 5.0]}, "1 to 4"),
+    ("fine", "must be a dict"),
+])
+def test_bad_lag_grids_are_input_errors(spec, match):
+    t, y, _, u = _staircase_on_a_lattice()
+    with pytest.raises(ctkrs.InputError, match=match):
+        ctkrs.identify(t, y, u, lag_grid=spec)
+
+
+def test_lag_grid_needs_the_grid_method():
+    t, y, _, u = _staircase_on_a_lattice()
+    for method in ("dense", "structured"):
+        with pytest.raises(ctkrs.InputError, match="lag_grid is for method 'grid'"):
+            ctkrs.identify(t, y, u, method=method, lag_grid={"ratio": 1.02})
+    # a horizon beyond the span is the core's to refuse or accept: too many knots is refused
+    with pytest.raises(ctkrs.InputError, match="more than 4000"):
+        ctkrs.identify(t, y, u, lag_grid={"h0": 1e-5, "ratio": 1.0})

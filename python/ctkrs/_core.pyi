@@ -97,6 +97,11 @@ def fit(
     beta_bounds: tuple[float, float] | None = None,
     r_bounds: tuple[float, float] | None = None,
     max_iter: int | None = None,
+    grid_h0: float | None = None,
+    grid_uniform: int | None = None,
+    grid_ratio: float | None = None,
+    grid_horizon: float | None = None,
+    grid_knots: Sequence[float] | None = None,
 ) -> Fit:
     """Hyperparameter search (eq. 7 minimised over beta and tau/lambda for each kernel order q of
     eqs. 9-10) and the coefficients c* = (O + tau I)^-1 y solving eq. 5."""
@@ -110,6 +115,11 @@ def fit_miso(
     r_bounds: tuple[float, float] | None = None,
     scale_bounds: tuple[float, float] | None = None,
     max_iter: int | None = None,
+    grid_h0: float | None = None,
+    grid_uniform: int | None = None,
+    grid_ratio: float | None = None,
+    grid_horizon: float | None = None,
+    grid_knots: Sequence[float] | None = None,
 ) -> MisoFit:
     """Several step inputs at once (MISO) on the lag grid: per input (beta_i, prior scale), one
     shared kernel order and white noise, by the marginal likelihood (eq. 7, lambda profiled out).

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -78,6 +78,69 @@ def method(m: Any) -> str:
     if m not in ("auto", "dense", "structured", "grid"):
         raise InputError(f"method must be 'auto', 'dense', 'structured' or 'grid', got {m!r}")
     return str(m)
+
+
+#: The keys of ``lag_grid=`` (rust/grid.rs GridSpec; docs/method.md section 10).
+LAG_GRID_KEYS = ("h0", "uniform", "ratio", "horizon", "knots")
+#: Most candidate horizons (each one is a whole search).
+MAX_HORIZONS = 4
+
+
+def lag_grid(spec: Any) -> dict[str, Any]:
+    """``lag_grid=`` as the core's keywords: a mapping (or an object with these attributes) with
+    any of h0, uniform, ratio, horizon, or explicit knots alone (0 = k_0 < ... < k_p = L)."""
+    if spec is None:
+        return {}
+    if isinstance(spec, Mapping):
+        given = dict(spec)
+    else:
+        given = {k: getattr(spec, k) for k in LAG_GRID_KEYS if getattr(spec, k, None) is not None}
+        if not given:
+            raise InputError(f"lag_grid must be a dict with keys among {', '.join(LAG_GRID_KEYS)}, got {spec!r}")
+    unknown = sorted(set(given) - set(LAG_GRID_KEYS))
+    if unknown:
+        raise InputError(f"lag_grid has unknown keys {unknown}; use {', '.join(LAG_GRID_KEYS)}")
+    given = {k: x for k, x in given.items() if x is not None}
+    out: dict[str, Any] = {}
+    if "knots" in given:
+        if len(given) > 1:
+            raise InputError(f"lag_grid: give explicit knots alone, or h0/uniform/ratio/horizon, not both (got {sorted(given)})")
+        k = np.asarray(given["knots"], dtype=float)
+        if k.ndim != 1 or k.size < 2 or not np.all(np.isfinite(k)) or k[0] != 0.0 or not np.all(np.diff(k) > 0):
+            raise InputError("lag_grid knots must be a 1-D array starting at 0, finite and strictly increasing, with at "
+                             f"least 2 knots, got {given['knots']!r}")
+        return {"grid_knots": k.tolist()}
+    if "h0" in given:
+        out["grid_h0"] = positive("lag_grid h0", given["h0"])
+    if "horizon" in given:
+        h = given["horizon"]
+        if isinstance(h, (str, bytes)) or not np.iterable(h):
+            out["grid_horizon"] = positive("lag_grid horizon", h)
+        else:
+            hs = tuple(positive(f"lag_grid horizon[{i}]", x) for i, x in enumerate(h))
+            if not 1 <= len(hs) <= MAX_HORIZONS:
+                raise InputError(f"lag_grid horizon: give one horizon or a list of 1 to {MAX_HORIZONS} candidates, got {len(hs)}")
+            out["grid_horizon"] = hs
+    if "ratio" in given:
+        r = given["ratio"]
+        if isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)) or not (math.isfinite(r) and r >= 1.0):
+            raise InputError(f"lag_grid ratio must be a finite number >= 1, got {r!r}")
+        out["grid_ratio"] = float(r)
+    if "uniform" in given:
+        u = given["uniform"]
+        if isinstance(u, bool) or not isinstance(u, (int, np.integer)) or u < 0:
+            raise InputError(f"lag_grid uniform must be a non-negative integer (intervals of width h0), got {u!r}")
+        out["grid_uniform"] = int(u)
+    return out
+
+
+def grid_method(meth: str, grid: dict[str, Any]) -> str:
+    """A lag grid asks for method "grid": "auto" takes it, "dense" and "structured" are refused."""
+    if not grid:
+        return meth
+    if meth in ("dense", "structured"):
+        raise InputError(f"lag_grid is for method 'grid' (or 'auto'), got method {meth!r}")
+    return "grid"
 
 
 def noise(m: Any) -> str:

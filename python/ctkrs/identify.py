@@ -85,6 +85,7 @@ def identify(
     beta_bounds: Sequence[float] | None = None,
     r_bounds: Sequence[float] | None = None,
     max_iter: int | None = None,
+    lag_grid: Any = None,
 ) -> "KernelModel | MisoModel":
     """Identify a continuous-time model from one record (paper sections 2-3).
 
@@ -111,6 +112,12 @@ def identify(
         (README, "Choice of the beta bound").
     max_iter : quasi-Newton iterations per start (default 200).
     r_bounds : search box for r = (tau/lam) / scale, scale = mean diagonal of O at lam = 1 over 64 evenly spaced samples; default (1e-10, 1e2).
+    lag_grid : the knots of method "grid" (docs/method.md section 10), None for the default from
+        the record; a dict with any of ``h0`` (spacing near lag 0), ``uniform`` (intervals of width
+        h0, default 64), ``ratio`` (growth of the spacing beyond them, default 1.04) and ``horizon``
+        (L, default the record span; a list of at most 4 candidates: the marginal likelihood chooses),
+        or ``{"knots": k}`` with explicit knots 0 = k_0 < ... < k_p = L.
+        Implies method "grid" ("dense" and "structured" are refused); the model keeps the knots.
 
     Returns an immutable :class:`KernelModel`. Warns (:class:`BoundWarning`)
     when the optimum sits on a search bound, (:class:`ConvergenceWarning`)
@@ -122,17 +129,18 @@ def identify(
         from .miso import identify_miso
 
         return identify_miso(t, y, input, orders=orders, baseline=baseline, method=method, noise=noise,
-                             beta_bounds=beta_bounds, r_bounds=r_bounds, max_iter=max_iter)
+                             beta_bounds=beta_bounds, r_bounds=r_bounds, max_iter=max_iter, lag_grid=lag_grid)
     t, y = v.samples(t, y)
     u = v.as_input(input)
     if isinstance(u, Sampled):
         u.check_covers(t)
     v.check_memory(t.size, len(u.components()[1]))
     qs = v.orders(orders)
-    meth = v.method(method)
+    grid = v.lag_grid(lag_grid)
+    meth = v.grid_method(v.method(method), grid)
     noise_model = v.noise(noise)
     base = v.baseline(t, y, u.start, baseline)
-    kw: dict[str, Any] = {}
+    kw: dict[str, Any] = dict(grid)
     for name, b in (("beta_bounds", beta_bounds), ("r_bounds", r_bounds)):
         if b is not None:
             kw[name] = v.bounds(name, b)
@@ -151,14 +159,25 @@ def identify(
     if progress:
         from tqdm.auto import tqdm
 
-        fits = [_core.fit(t, yb, spec, [q], meth, noise_model, **kw) for q in tqdm(qs, desc="ctkrs identify", unit="order")]
+        fits = [_by_horizon(lambda **k: _core.fit(t, yb, spec, [q], meth, noise_model, **k), kw)
+                for q in tqdm(qs, desc="ctkrs identify", unit="order")]
         best = min(fits, key=lambda f: f.neg_log_likelihood)
         model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits])
     else:
-        model = KernelModel._from_fit(_core.fit(t, yb, spec, qs, meth, noise_model, **kw), input=u, baseline=base)
+        model = KernelModel._from_fit(_by_horizon(lambda **k: _core.fit(t, yb, spec, qs, meth, noise_model, **k), kw),
+                                      input=u, baseline=base)
     model = dataclasses.replace(model, baseline_std=_baseline_std(t, u.start, baseline, model), _core_model=model._core_model)
     _warn(model)
     return model
+
+
+def _by_horizon(fit: Any, kw: dict[str, Any]) -> Any:
+    """``fit(**kw)``; with candidate horizons (lag_grid horizon a list), one fit per horizon and the
+    one of lowest cost (eq. 7 on the same y, so the costs compare; docs/method.md section 10)."""
+    hs = kw.get("grid_horizon")
+    if not isinstance(hs, tuple):
+        return fit(**kw)
+    return min((fit(**{**kw, "grid_horizon": h}) for h in hs), key=lambda f: f.neg_log_likelihood)
 
 
 def _warn(model: KernelModel) -> None:

@@ -293,6 +293,7 @@ def identify_miso(
     beta_bounds: Any = None,
     r_bounds: Any = None,
     max_iter: int | None = None,
+    lag_grid: Any = None,
 ) -> MisoModel:
     """:func:`ctkrs.identify` with a list of inputs (see there and :class:`MisoModel`).
 
@@ -320,7 +321,9 @@ def identify_miso(
             "carries no response to identify (check the output column and the baseline)"
         )
     _check_collinear(us, t[after])
-    kw: dict[str, Any] = {}
+    kw: dict[str, Any] = v.lag_grid(lag_grid)
+    if isinstance(kw.get("grid_horizon"), tuple):
+        raise InputError("several inputs take one lag_grid horizon, not a list of candidates")
     if beta_bounds is not None:
         pairs = beta_bounds if np.iterable(beta_bounds) and len(beta_bounds) and np.iterable(beta_bounds[0]) else [beta_bounds]
         kw["beta_bounds"] = [v.bounds("beta_bounds", b) for b in pairs]

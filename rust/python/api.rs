@@ -8,6 +8,7 @@ use super::convert::{excitation, vec1, InputSpec};
 use super::errors::{panic_to_pyerr, to_pyerr};
 use super::types::{AtBound, CoreModel, Fit, MisoChannel, MisoFit, OrderFit, ResidualSeries};
 use crate::error::Result;
+use crate::grid::GridSpec;
 use crate::kernel::StableSpline;
 use crate::likelihood::{self, profiled, Method, Noise, Ou};
 use crate::miso::{self, MisoOptions};
@@ -107,9 +108,17 @@ fn profiled_cost(
     })
 }
 
+/// The lag grid of method "grid" from its optional parts (rust/grid.rs GridSpec): explicit
+/// knots, or the defaults with any of h0, uniform, ratio, horizon replaced.
+fn lag_grid(h0: Option<f64>, uniform: Option<usize>, ratio: Option<f64>, horizon: Option<f64>, knots: Option<Vec<f64>>) -> GridSpec {
+    let d = GridSpec::default();
+    GridSpec { h0, uniform: uniform.unwrap_or(d.uniform), ratio: ratio.unwrap_or(d.ratio), horizon, knots, ..d }
+}
+
 /// Identify (q, lam, beta, tau) and c (docs/method.md section 3).
 #[pyfunction]
-#[pyo3(signature = (t, y, input, orders, method, noise="white", beta_bounds=None, r_bounds=None, max_iter=None))]
+#[pyo3(signature = (t, y, input, orders, method, noise="white", beta_bounds=None, r_bounds=None, max_iter=None,
+                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None))]
 #[allow(clippy::too_many_arguments)]
 fn fit(
     py: Python<'_>,
@@ -122,9 +131,15 @@ fn fit(
     beta_bounds: Option<(f64, f64)>,
     r_bounds: Option<(f64, f64)>,
     max_iter: Option<usize>,
+    grid_h0: Option<f64>,
+    grid_uniform: Option<usize>,
+    grid_ratio: Option<f64>,
+    grid_horizon: Option<f64>,
+    grid_knots: Option<Vec<f64>>,
 ) -> PyResult<Fit> {
     let (rec, fit) = on_record(py, (t, y), input, &method, |rec, method| {
         let mut opts = Options::new(orders, method);
+        opts.lag_grid = lag_grid(grid_h0, grid_uniform, grid_ratio, grid_horizon, grid_knots);
         opts.noise = NoiseModel::parse(noise)?;
         opts.beta_bounds = beta_bounds;
         if let Some(r) = r_bounds {
@@ -141,7 +156,8 @@ fn fit(
 /// Identify several step inputs at once (MISO) on the lag grid (rust/miso.rs): per input (beta,
 /// scale), a shared order and white noise. `beta_bounds`: one pair for all inputs or one per input.
 #[pyfunction]
-#[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None))]
+#[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None,
+                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None))]
 #[allow(clippy::too_many_arguments)]
 fn fit_miso(
     py: Python<'_>,
@@ -153,11 +169,17 @@ fn fit_miso(
     r_bounds: Option<(f64, f64)>,
     scale_bounds: Option<(f64, f64)>,
     max_iter: Option<usize>,
+    grid_h0: Option<f64>,
+    grid_uniform: Option<usize>,
+    grid_ratio: Option<f64>,
+    grid_horizon: Option<f64>,
+    grid_knots: Option<Vec<f64>>,
 ) -> PyResult<MisoFit> {
     let (t, y) = (vec1(&t), vec1(&y));
     let fit = run(py, || {
         let inputs = inputs.into_iter().map(excitation).collect::<Result<Vec<_>>>()?;
         let mut opts = MisoOptions::new(orders);
+        opts.lag_grid = lag_grid(grid_h0, grid_uniform, grid_ratio, grid_horizon, grid_knots);
         opts.beta_bounds = beta_bounds;
         if let Some(r) = r_bounds {
             opts.r_bounds = r;
