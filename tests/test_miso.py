@@ -245,3 +245,15 @@ def test_channel_bands_are_refused_not_wrong(plant):
     with pytest.raises(ctkrs.InputError, match="joint posterior"):
         ch.impulse_response([0.0, 1.0], std=True)
     assert ch.impulse_response([0.0, 1.0]).shape == (2,)
+
+
+def test_lag_grid_reaches_every_channel(plant):
+    t, y, _, (u1, u2), _ = plant
+    m = ctkrs.identify(t, y, [u1, u2], orders=(1,), lag_grid={"h0": 0.5, "uniform": 16, "ratio": 1.08, "horizon": 150.0})
+    for ch in m.channels:
+        h = np.diff(ch.knots)
+        np.testing.assert_allclose(h[:16], 0.5, rtol=1e-12)
+        np.testing.assert_allclose(h[17:-2] / h[16:-3], 1.08, rtol=1e-9)
+        assert ch.knots[-1] == 150.0
+    with pytest.raises(ctkrs.InputError, match="one lag_grid horizon"):
+        ctkrs.identify(t, y, [u1, u2], lag_grid={"horizon": [50.0, 150.0]})
