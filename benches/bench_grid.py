@@ -17,7 +17,6 @@ import resource
 import time
 import warnings
 
-import control
 import numpy as np
 
 import ctkrs

@@ -201,6 +201,6 @@ def test_lag_grid_needs_the_grid_method():
     for method in ("dense", "structured"):
         with pytest.raises(ctkrs.InputError, match="lag_grid is for method 'grid'"):
             ctkrs.identify(t, y, u, method=method, lag_grid={"ratio": 1.02})
-    # a horizon beyond the span is the core's to refuse or accept: too many knots is refused
+    # a grid of more than MAX_KNOTS intervals is refused by the core, with the reason
     with pytest.raises(ctkrs.InputError, match="more than 4000"):
         ctkrs.identify(t, y, u, lag_grid={"h0": 1e-5, "ratio": 1.0})
