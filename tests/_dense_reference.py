@@ -196,3 +196,20 @@ def frequency_response(s, c, t, *, steps=None, impulse=None, q: int, lam: float,
             Dh = -phi1(np.outer(s + beta * h, a)) @ (ci * np.exp(-bm * a) * a)
             out += Dk * gam[h] / bm * (Dh + E * (s + 2 * bm) / (s + bm))
     return lam * out
+
+
+def grid_design(steps, knots, at) -> np.ndarray:
+    """Rows of the lag-grid model (method.md section 10): the step response interpolated linearly
+    between knots k_0 = 0 < ... < k_p, S(a) = s_p beyond k_p, summed over the input's steps
+    (d_k, Delta_k); one column per knot k_1..k_p."""
+    knots = np.asarray(knots, dtype=float)
+    at = np.asarray(at, dtype=float)
+    p = knots.size - 1
+    A = np.zeros((at.size, p))
+    for d, wd in steps:
+        a = at - d
+        for j in range(p):
+            e = np.zeros(p + 1)
+            e[j + 1] = 1.0
+            A[:, j] += wd * np.where(a > 0, np.interp(a, knots, e), 0.0)
+    return A

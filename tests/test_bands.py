@@ -147,19 +147,11 @@ def test_grid_bands_match_the_grid_model():
     y = y + 0.02 * rng.standard_normal(t.size)
     m = ctkrs.identify(t, y, u, orders=(2,), method="grid", noise="white", baseline=None)
     assert m.method == "grid"
-    kn, p = m.knots, m.knots.size - 1
+    kn = m.knots
     _, times, weights = u.components()
 
     def design(at):
-        # linear interpolation of S between knots, S(a) = s_p beyond the last (the grid's model)
-        A = np.zeros((at.size, p))
-        for d, wd in zip(times, weights):
-            a = at - d
-            for j in range(p):
-                e = np.zeros(p + 1)
-                e[j + 1] = 1.0
-                A[:, j] += wd * np.where(a > 0, np.interp(a, kn, e), 0.0)
-        return A
+        return R.grid_design(list(zip(times, weights)), kn, at)
 
     q, lam, beta = m.order, m.lam, m.beta
     A = design(m.t)

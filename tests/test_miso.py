@@ -250,16 +250,8 @@ def test_channel_bands_are_the_joint_posterior(plant):
     tm = m.t
 
     def design(u, kn, at):
-        p = kn.size - 1
-        A = np.zeros((at.size, p))
         _, times, weights = u.components()
-        for d, wd in zip(times, weights):
-            a = at - d
-            for j in range(p):
-                e = np.zeros(p + 1)
-                e[j + 1] = 1.0
-                A[:, j] += wd * np.where(a > 0, np.interp(a, kn, e), 0.0)
-        return A
+        return R.grid_design(list(zip(times, weights)), kn, at)
 
     A = [design(u, ch.knots, tm) for u, ch in zip(us, ms)]
     K2 = [R.step_kernel(ch.knots[1:], ch.knots[1:], q=ch.order, lam=ch.lam, beta=ch.beta) for ch in ms]
