@@ -272,3 +272,24 @@ def test_bands_cover_the_truth_at_the_stated_rate():
     rate = hits / (reps * lags.size)
     assert 0.85 <= rate <= 0.99, rate
     assert 0.85 <= dc_hits / reps <= 1.0, dc_hits
+
+
+def test_time_responses_for_python_control():
+    """Issue 17 item 4: step_response and predict as control.TimeResponseData."""
+    import control
+
+    t = record(120, 4)
+    y = 1 - np.exp(-t) + 0.01 * np.random.default_rng(4).standard_normal(t.size)
+    m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), orders=(1,), noise="white")
+    tt = np.linspace(0.0, 8.0, 50)
+    r = m.step_response(tt, as_control=True)
+    assert isinstance(r, control.TimeResponseData)
+    np.testing.assert_array_equal(r.time, tt)
+    np.testing.assert_array_equal(r.outputs, m.step_response(tt))
+    np.testing.assert_array_equal(r.inputs, np.ones(tt.size))
+    u = ctkrs.PiecewiseConstant((1.0, 3.0), (2.0, -1.0), initial=0.0)
+    p = m.predict(tt, u, as_control=True)
+    np.testing.assert_array_equal(p.outputs, m.predict(tt, u))
+    np.testing.assert_array_equal(p.inputs, u(tt))
+    with pytest.raises(ctkrs.InputError, match="mean only"):
+        m.predict(tt, std=True, as_control=True)

@@ -179,7 +179,8 @@ class KernelModel:
         return int(self.t.size)
 
     def predict(
-        self, t: Any, input: Input | None = None, *, std: bool = False, include_noise: bool = False
+        self, t: Any, input: Input | None = None, *, std: bool = False, include_noise: bool = False,
+        as_control: bool = False,
     ) -> Any:
         """Predicted output at times ``t`` (baseline included) for ``input``
         (default: the identification input): y_hat(t') = O(t', t) c (docs/method.md section 4).
@@ -188,10 +189,16 @@ class KernelModel:
         output, conditioned on the identified hyperparameters (empirical Bayes; section 11), and
         with ``include_noise=True`` that of a new measurement (tau, plus tau_ou with OU noise,
         added as the variance of a new record's noise). On the lag grid the band is that of the
-        grid's model (the step response interpolated on the knots, as the likelihood used)."""
+        grid's model (the step response interpolated on the knots, as the likelihood used).
+
+        ``as_control=True`` returns a python-control ``TimeResponseData`` (time, output, input)."""
         t = v.array1("t", t, allow_empty=True)
         u = self.input if input is None else v.as_input(input)
         mean = self.baseline + self._core_model.predict(t, u.components())
+        if as_control:
+            if std or include_noise:
+                raise InputError("as_control returns the mean only: call predict(t, std=True) for the band")
+            return _time_response(t, mean, u)
         if not std:
             if include_noise:
                 raise InputError("include_noise only applies with std=True")
@@ -211,8 +218,14 @@ class KernelModel:
         Bayes) and the baseline's error (:attr:`baseline_std`; section 11)."""
         return self._response(t, Impulse(0.0, 1.0), "impulse_response", std)
 
-    def step_response(self, t: Any, std: bool = False) -> Any:
-        """Response to a unit step at t = 0, without baseline; with ``std=True`` ``(mean, std)``."""
+    def step_response(self, t: Any, std: bool = False, *, as_control: bool = False) -> Any:
+        """Response to a unit step at t = 0, without baseline; with ``std=True`` ``(mean, std)``;
+        ``as_control=True``: a python-control ``TimeResponseData`` (time, output, input)."""
+        if as_control:
+            if std:
+                raise InputError("as_control returns the mean only: call step_response(t, std=True) for the band")
+            t = v.array1("t", t, allow_empty=True)
+            return _time_response(t, self._core_model.step_response(t), Step(0.0, 1.0))
         return self._response(t, Step(0.0, 1.0), "step_response", std)
 
     def _response(self, t: Any, u: Input, name: str, std: bool) -> Any:
@@ -592,6 +605,20 @@ class KernelModel:
             f"KernelModel(order={self.order}, lam={self.lam:.6g}, beta={self.beta:.6g}, tau={self.tau:.6g}, "
             f"n_samples={self.n_samples}, dc_gain={self.dc_gain:.6g})"
         )
+
+
+def _time_response(t: np.ndarray, y: np.ndarray, u: Input) -> "control.TimeResponseData":
+    """A python-control TimeResponseData of output ``y`` at ``t`` driven by ``u`` (its values at
+    ``t``; none for an impulse)."""
+    import control
+
+    if isinstance(u, Step):
+        uv: np.ndarray | None = np.where(t >= u.time, u.amplitude, 0.0)
+    elif isinstance(u, Impulse):
+        uv = None
+    else:
+        uv = np.asarray(u(t), dtype=float)
+    return control.TimeResponseData(t, y, inputs=uv, issiso=True, sysname="ctkrs", plot_inputs=uv is not None)
 
 
 def _baseline_std_of(d: Mapping[str, Any], ver: int) -> float | None:
