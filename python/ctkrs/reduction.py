@@ -10,6 +10,13 @@ or residualise it (singular perturbation approximation, "matchdc": the DC gain
 is kept exactly; ``balred``'s default, hence what the paper's reduced model
 is). Both obey ||G - G_r||_inf <= 2 * (sum of the discarded singular values).
 
+Why not ``control.hsvd`` / ``control.balred`` (issue 17, measured on the TCLab demo's 24-state Pade
+model): ``hsvd`` takes sqrt(eig(Wo Wc)), and its smallest values come out imaginary (up to
+4.7e-4 j) where AB09AD's are real and non-negative (down to 3e-20), so the threshold rule would
+see complex numbers; ``balred`` calls the same AB09AD/AB09ND with JOB = 'B' but without
+equilibration (EQUIL = 'N' fixed), and gives the same 4-state model here (0.258 % relative
+H-infinity error either way). One SLICOT path serves both the values and the reduction.
+
 The square-root method (JOB = 'B') is used, not the balancing-free one
 (JOB = 'N'): with JOB = 'N' slycot's wrappers corrupt the heap for some orders
 (measured here for AB09AD; python-control/Slycot#245 reports it for AB09ND).
