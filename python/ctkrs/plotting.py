@@ -214,7 +214,7 @@ def model_figure(
                title="estimated impulse response g(t)")
 
     # Bode -----------------------------------------------------------------------------------
-    _bode(ax_mag, ax_ph, model, chk, t_unit, reference, gain_unit=f"{y_unit}/{u_unit}" if y_unit and u_unit else y_unit)
+    _bode(ax_mag, ax_ph, model, chk, t_unit, reference, gain_unit=f"{y_unit}/{u_unit}" if y_unit and u_unit else "")
     for a in (ax_fit, ax_res, ax_imp):
         a.grid(True, alpha=0.3)
     for a in (ax_mag, ax_ph):
