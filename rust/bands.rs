@@ -220,7 +220,12 @@ impl Covariance {
     /// Posterior variances of the columns of `q`; for frequencies the covariance of (Re, Im),
     /// [var Re, cov, cov, var Im] per frequency.
     pub fn variances(&self, q: &Query) -> Result<Vec<f64>> {
-        self.blocks(q, q.block())
+        let lag = self.rec.t.last().copied().unwrap_or(0.0) - self.rec.input.start();
+        let lag = match &self.factor {
+            Factor::Grid(_, g) => lag.max(g.horizon()),
+            _ => lag,
+        };
+        resolvable(q, lag, |q| self.blocks(q, q.block()))
     }
 
     /// The full posterior covariance (row-major) of the columns of an output query, to draw samples.
@@ -367,7 +372,8 @@ impl JointCovariance {
     /// Variances (or (Re, Im) blocks for frequencies) of channel i's responses and predicted
     /// outputs (that channel's part alone, on its grid's model).
     pub fn variances(&self, i: usize, q: &Query) -> Result<Vec<f64>> {
-        self.blocks(i, q, q.block())
+        self.channel(i)?;
+        resolvable(q, self.grids[i].horizon(), |q| self.blocks(i, q, q.block()))
     }
 
     /// The full covariance of channel i's output query (row-major), to draw samples.
@@ -445,6 +451,26 @@ impl JointCovariance {
         let w = w.ok_or_else(|| Error::Numerical("the grid weights were not computed".into()))?;
         Ok(w[self.offsets[i]..self.offsets[i + 1]].iter().map(|x| x * self.lams[i]).collect())
     }
+}
+
+/// Above this omega * lag the phase omega * t of the data's terms carries less than 1e-4 rad of
+/// precision in double arithmetic (rounding eps * omega t), and v' Sigma^-1 v with it.
+const MAX_PHASE: f64 = 1e12;
+
+/// `run(q)`, after refusing frequencies whose band double precision cannot resolve.
+fn resolvable(q: &Query, lag: f64, run: impl Fn(&Query) -> Result<Vec<f64>>) -> Result<Vec<f64>> {
+    if let Query::Frequency(omega) = q {
+        check_finite("omega", omega)?;
+        let top = MAX_PHASE / lag.max(f64::MIN_POSITIVE);
+        if let Some(w) = omega.iter().find(|w| w.abs() > top) {
+            return Err(Error::Input(format!(
+                "omega = {w:e} is beyond the frequencies whose band double precision resolves (|omega| <= {top:e} \
+                 for this record: omega times its longest lag <= {MAX_PHASE:e}); ask for the band at lower frequencies \
+                 (G there is below 1e-12 of its low-frequency size)"
+            )));
+        }
+    }
+    run(q)
 }
 
 /// The two triangles of a covariance round differently: average them.

@@ -130,3 +130,25 @@ fn bad_arguments_are_input_errors() {
     let cov = Covariance::new(Method::Structured, k, 1.0, &t, &step, 1e-3, None, None).unwrap();
     assert!(matches!(cov.variances(&Query::Frequency(&[f64::INFINITY])), Err(ctkrs::Error::Input(_))));
 }
+
+#[test]
+fn frequencies_beyond_double_precision_are_refused() {
+    // omega * lag > 1e12: the phase of the data's terms has lost its digits; an InputError that
+    // says where the band ends, never a wrong band or a misleading ill-conditioning error
+    let mut s = 3u64;
+    let t = sorted_times(&mut s, 120, 10.0);
+    let step = Excitation::step(0.0, 1.0).unwrap();
+    let k = StableSpline::new(2, 0.8).unwrap();
+    for m in [Method::Dense, Method::Structured] {
+        let cov = Covariance::new(m, k.clone(), 1.0, &t, &step, 1e-3, None, None).unwrap();
+        for w in [1e300, 1e100, 2e11] {
+            match cov.variances(&Query::Frequency(&[0.5, w])) {
+                Err(ctkrs::Error::Input(msg)) => assert!(msg.contains("lower frequencies"), "{msg}"),
+                other => panic!("omega {w:e}: {:?}", other.map(|v| v.len())),
+            }
+        }
+        // just below the limit: a finite band, within the prior
+        let v = cov.variances(&Query::Frequency(&[5e10])).unwrap();
+        assert!(v.iter().all(|x| x.is_finite()) && v[0] >= 0.0 && v[3] >= 0.0);
+    }
+}
