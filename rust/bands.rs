@@ -37,11 +37,16 @@ const CHUNK: usize = 128;
 const NEG_TOL: f64 = 1e-8;
 
 enum Factor {
+    /// A factor of Sigma1 over the samples.
+    Samples(SampleFactor),
+    /// The lag grid: a several-input model with one channel (lam_0 = lam, tau = rho lam).
+    Grid(JointCovariance),
+}
+
+enum SampleFactor {
     /// Lower Cholesky factor of Sigma1.
     Dense(Mat<f64>),
     Structured(Factors),
-    /// X = L_M^-1 R, and the grid.
-    Grid(Mat<f64>, LagGrid),
 }
 
 /// The posterior covariance of the model identified on (t, input) with kernel `k`, lam and
@@ -161,30 +166,21 @@ impl Covariance {
             Method::Dense => {
                 crate::dense::check_size(rec.len(), &rec.input)?;
                 let mut s = output_kernel(&k, &rec.input, &rec.t);
-                let n = rec.len();
-                for j in 0..n {
-                    s[(j, j)] += rho;
-                    if let Some((r, ell)) = ou {
-                        for i in 0..n {
-                            s[(i, j)] += r * (-(rec.t[i] - rec.t[j]).abs() / ell).exp();
-                        }
-                    }
-                }
+                crate::dense::add_noise(&mut s, &rec.t, rho, ou.map(|(r, ell)| (r, 1.0 / ell)));
                 let llt = s.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
-                Factor::Dense(llt.L().to_owned())
+                Factor::Samples(SampleFactor::Dense(llt.L().to_owned()))
             }
             Method::Structured => {
                 let ou = ou.map(|(r, ell)| Ou { var: Noise::Rho(r), ell });
-                Factor::Structured(structured::factors(&k, &rec, Noise::Rho(rho), ou)?)
+                Factor::Samples(SampleFactor::Structured(structured::factors(&k, &rec, Noise::Rho(rho), ou)?))
             }
             Method::Grid => {
                 if ou.is_some() {
                     return Err(Error::Input("the lag-grid path has white noise only".into()));
                 }
                 let knots = knots.ok_or_else(|| Error::Input("method grid needs the model's lag grid".into()))?;
-                let grid = LagGrid::new(knots.to_vec())?;
-                let st = Stats::new(&rec, &grid)?;
-                Factor::Grid(grid::covariance_factor(&k, &st, rho)?, grid)
+                let joint = JointCovariance::new(vec![k.clone()], vec![lam], rho * lam, &rec.t, vec![rec.input.clone()], vec![knots.to_vec()])?;
+                Factor::Grid(joint)
             }
         };
         Ok(Self { k, lam, rho, ou, rec, factor })
@@ -197,18 +193,15 @@ impl Covariance {
         let ones = Record { y: vec![1.0; self.rec.len()], ..self.rec.clone() };
         let ou = self.ou.map(|(r, ell)| Ou { var: Noise::Rho(r), ell });
         match &self.factor {
-            Factor::Grid(_, grid) => {
-                let st = Stats::new(&ones, grid)?;
-                let (_, w) = grid::terms(&self.k, &st, Noise::Rho(self.rho), true)?;
-                w.ok_or_else(|| Error::Numerical("the grid weights were not computed".into()))
-            }
-            Factor::Dense(l) => {
+            // lam A' Sigma^-1 1 = A' Sigma1^-1 1
+            Factor::Grid(joint) => joint.offset_weights(0),
+            Factor::Samples(SampleFactor::Dense(l)) => {
                 let mut x = Mat::<f64>::from_fn(ones.len(), 1, |_, _| 1.0);
                 solve_lower_triangular_in_place(l.as_ref(), x.as_mut(), Par::rayon(0));
                 faer::linalg::triangular_solve::solve_upper_triangular_in_place(l.transpose(), x.as_mut(), Par::rayon(0));
                 Ok(x.col(0).iter().copied().collect())
             }
-            Factor::Structured(_) => {
+            Factor::Samples(SampleFactor::Structured(_)) => {
                 let want = crate::noise::Want { alpha: true, loo: false };
                 structured::terms(&self.k, &ones, Noise::Rho(self.rho), ou, want)?
                     .alpha
@@ -220,12 +213,13 @@ impl Covariance {
     /// Posterior variances of the columns of `q`; for frequencies the covariance of (Re, Im),
     /// [var Re, cov, cov, var Im] per frequency.
     pub fn variances(&self, q: &Query) -> Result<Vec<f64>> {
-        let lag = self.rec.t.last().copied().unwrap_or(0.0) - self.rec.input.start();
-        let lag = match &self.factor {
-            Factor::Grid(_, g) => lag.max(g.horizon()),
-            _ => lag,
-        };
-        resolvable(q, lag, |q| self.blocks(q, q.block()))
+        match &self.factor {
+            Factor::Grid(joint) => joint.variances(0, q),
+            Factor::Samples(f) => {
+                let lag = self.rec.t.last().copied().unwrap_or(0.0) - self.rec.input.start();
+                resolvable(q, lag, |q| self.blocks(f, q, q.block()))
+            }
+        }
     }
 
     /// The full posterior covariance (row-major) of the columns of an output query, to draw samples.
@@ -233,32 +227,32 @@ impl Covariance {
         if matches!(q, Query::Frequency(_)) {
             return Err(Error::Input("the full covariance is for outputs (impulse, step, predicted output)".into()));
         }
+        let f = match &self.factor {
+            Factor::Grid(joint) => return joint.covariance(0, q),
+            Factor::Samples(f) => f,
+        };
         let ncol = q.columns();
-        let mut out = self.blocks(q, ncol.max(1))?;
+        let mut out = self.blocks(f, q, ncol.max(1))?;
         symmetrise(&mut out, ncol);
         Ok(out)
     }
 
     /// lam (prior - v' Sigma1^-1 v) within blocks of `block` columns.
-    fn blocks(&self, q: &Query, block: usize) -> Result<Vec<f64>> {
+    fn blocks(&self, f: &SampleFactor, q: &Query, block: usize) -> Result<Vec<f64>> {
         match q {
             Query::Output(_, at) | Query::Predict(_, at) => check_finite("t", at)?,
             Query::Frequency(w) => check_finite("omega", w)?,
         }
-        let ncol = q.columns();
-        let (prior, reduced) = match (&self.factor, q) {
-            (Factor::Grid(x, grid), Query::Predict(e, at)) => grid_predict(&self.k, x, grid, e, at, block)?,
-            _ => (q.prior(&self.k, block), self.reduced(q, block)?),
-        };
-        finish(prior, reduced, self.lam, ncol, block)
+        let reduced = self.reduced(f, q, block)?;
+        finish(q.prior(&self.k, block), reduced, self.lam, q.columns(), block)
     }
 
     /// v' Sigma1^-1 v within blocks of `block` columns, per path.
-    fn reduced(&self, q: &Query, block: usize) -> Result<Vec<f64>> {
+    fn reduced(&self, f: &SampleFactor, q: &Query, block: usize) -> Result<Vec<f64>> {
         let ncol = q.columns();
         let (k, input, t) = (&self.k, &self.rec.input, &self.rec.t);
-        match &self.factor {
-            Factor::Dense(l) => {
+        match f {
+            SampleFactor::Dense(l) => {
                 let n = t.len();
                 let mut v = Mat::<f64>::zeros(n, ncol);
                 let rows: Vec<Vec<f64>> = t
@@ -277,22 +271,7 @@ impl Covariance {
                 solve_lower_triangular_in_place(l.as_ref(), v.as_mut(), Par::rayon(0));
                 Ok(grams(&v, block))
             }
-            Factor::Grid(x, grid) => {
-                let step = Excitation::step(0.0, 1.0)?;
-                let kn = &grid.knots()[1..];
-                let mut c = Mat::<f64>::zeros(kn.len(), ncol);
-                let mut r = vec![0.0; ncol];
-                for (j, &kj) in kn.iter().enumerate() {
-                    q.cross_into(k, &step, kj, 0, &mut r);
-                    for (l, v) in r.iter().enumerate() {
-                        c[(j, l)] = *v;
-                    }
-                }
-                let mut y = Mat::<f64>::zeros(x.nrows(), ncol);
-                matmul(y.as_mut(), Accum::Replace, x.as_ref(), c.as_ref(), 1.0, Par::Seq);
-                Ok(grams(&y, block))
-            }
-            Factor::Structured(f) => {
+            SampleFactor::Structured(f) => {
                 let chunk = if block >= ncol { ncol.max(1) } else { CHUNK - CHUNK % block };
                 let starts: Vec<usize> = (0..ncol).step_by(chunk).collect();
                 let split = SplitBasis::new(k, input, t, q);
@@ -811,20 +790,6 @@ fn grid_rows(k: &StableSpline<f64>, grid: &LagGrid, e: &Excitation, at: &[f64], 
     Ok((prior, c))
 }
 
-/// Prior and reduced blocks of predicted outputs on the lag grid of a single-input model.
-fn grid_predict(
-    k: &StableSpline<f64>,
-    x: &Mat<f64>,
-    grid: &LagGrid,
-    e: &Excitation,
-    at: &[f64],
-    block: usize,
-) -> Result<(Vec<f64>, Vec<f64>)> {
-    let (prior, c) = grid_rows(k, grid, e, at, block)?;
-    let mut y = Mat::<f64>::zeros(x.nrows(), at.len());
-    matmul(y.as_mut(), Accum::Replace, x.as_ref(), c.as_ref(), 1.0, Par::Seq);
-    Ok((prior, grams(&y, block)))
-}
 
 #[cfg(test)]
 mod tests {

@@ -36,6 +36,21 @@ pub fn check_size(n: usize, input: &crate::input::Excitation) -> Result<()> {
     Ok(())
 }
 
+/// Sigma1 = O1 + rho I + rho_ou E from O1 in `sigma`: `ou` = (rho_ou, 1 / ell), E_ij = exp(-|t_i - t_j| / ell).
+pub fn add_noise(sigma: &mut Mat<f64>, t: &[f64], rho: f64, ou: Option<(f64, f64)>) {
+    let n = t.len();
+    for i in 0..n {
+        sigma[(i, i)] += rho;
+    }
+    if let Some((rho_ou, inv_ell)) = ou {
+        for j in 0..n {
+            for i in 0..n {
+                sigma[(i, j)] += rho_ou * (inv_ell * -(t[i] - t[j]).abs()).exp();
+            }
+        }
+    }
+}
+
 /// Q = y' (O1 + rho I + rho_ou E)^-1 y and its log det, with tangents; the leave-one-out
 /// residuals from the inverse if `want_loo`.
 pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want_loo: bool) -> Result<Terms<T>> {
@@ -43,19 +58,10 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
     check_size(n, &rec.input)?;
     let (mut sigma, dos) = output_kernel_with(k, &rec.input, &rec.t);
     let rho = noise.rho(k, rec);
-    for i in 0..n {
-        sigma[(i, i)] += rho.val();
-    }
     let ou = ou.map(|o| o.resolve(k, rec)).transpose()?;
+    add_noise(&mut sigma, &rec.t, rho.val(), ou.map(|(r, ie)| (r.val(), ie.val())));
     // The OU entry rho_ou exp(-|t_i - t_j| / ell) with its tangents.
     let ou_entry = |(rho_ou, inv_ell): (T, T), i: usize, j: usize| rho_ou * (inv_ell * -(rec.t[i] - rec.t[j]).abs()).exp();
-    if let Some(o) = ou {
-        for j in 0..n {
-            for i in 0..n {
-                sigma[(i, j)] += ou_entry(o, i, j).val();
-            }
-        }
-    }
     let llt = sigma.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
     let l = llt.L();
     let mut logdet = 0.0;
