@@ -8,8 +8,6 @@ is kept.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence
 
 import numpy as np
@@ -138,19 +136,19 @@ def identify(
         )
     at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
     pre = (t[at_rest], yb[at_rest])  # for the FIT over the whole record
+    per_order = None
     if progress:
         from tqdm.auto import tqdm
 
         fits = [_by_horizon(lambda **k: _core.fit(t, yb, spec, [q], meth, noise_model, **k), kw)
                 for q in tqdm(qs, desc="ctkrs identify", unit="order")]
         best = min(fits, key=lambda f: f.neg_log_likelihood)
-        model = KernelModel._from_fit(best, input=u, baseline=base, per_order=[f.per_order[0] for f in fits],
-                                     pre=pre)
+        per_order = [f.per_order[0] for f in fits]
     else:
-        model = KernelModel._from_fit(_by_horizon(lambda **k: _core.fit(t, yb, spec, qs, meth, noise_model, **k), kw),
-                                      input=u, baseline=base, pre=pre)
-    bstd = v.baseline_std(t, u.start, baseline, model.tau, model.tau_ou if model.noise == "ou" else 0.0, model.ell)
-    model = dataclasses.replace(model, baseline_std=bstd, _core_model=model._core_model)
+        best = _by_horizon(lambda **k: _core.fit(t, yb, spec, qs, meth, noise_model, **k), kw)
+    # the baseline's error under the identified noise model (it enters every band)
+    bstd = v.baseline_std(t, u.start, baseline, best.tau, best.tau_ou if best.noise == "ou" else 0.0, best.ell)
+    model = KernelModel._from_fit(best, input=u, baseline=base, per_order=per_order, pre=pre, baseline_std=bstd)
     _warn(model)
     return model
 

@@ -140,10 +140,11 @@ class KernelModel:
     @classmethod
     def _from_fit(
         cls, f: "_core.Fit", *, input: Input, baseline: float, per_order: "Sequence[_core.OrderFit] | None" = None,
-        pre: "tuple[np.ndarray, np.ndarray] | None" = None,
+        pre: "tuple[np.ndarray, np.ndarray] | None" = None, baseline_std: float = 0.0,
     ) -> "KernelModel":
         """The model of a core fit; ``per_order`` replaces ``f.per_order`` (orders fitted one at a time);
-        ``pre``: the record's (t, y - baseline) at or before the input start (:attr:`t_pre`)."""
+        ``pre``: the record's (t, y - baseline) at or before the input start (:attr:`t_pre`);
+        ``baseline_std``: :attr:`baseline_std`."""
         orders = tuple(f.per_order if per_order is None else per_order)
         return cls(
             order=int(f.order),
@@ -152,6 +153,7 @@ class KernelModel:
             tau=float(f.tau),
             neg_log_likelihood=float(f.neg_log_likelihood),
             baseline=float(baseline),
+            baseline_std=float(baseline_std),
             input=input,
             method=str(f.method),
             beta_bounds=tuple(map(float, f.beta_bounds)),  # type: ignore[arg-type]
