@@ -5,9 +5,10 @@ can run. FIT against the noise-free response of the paper's G0; DC gain against 
 
 Cases: a 1024-sample multisine with one level per sample, a PRBS on 10^5 random samples, 10^6
 random samples with 10^5 level changes (peak RSS printed), and DaISy (validation FIT). The
-simulated records start from rest, so baseline 0 is the truth; the "auto" baseline (the mean of y
-before the first switch: 1, 200 and ~10 samples here) carries the noise of those few samples as a
-constant offset, which a zero-mean input can only explain by a wrong DC gain (docs/method.md 10).
+simulated records start from rest, so baseline 0 is the truth. Baseline "rest" (the mean of y at
+or before the first switch: 1, 200 and ~10 samples here) carries the noise of those few samples as a
+constant offset, which a zero-mean input can only explain by a wrong DC gain; "auto" estimates the
+offset in the likelihood (docs/method.md section 12).
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ def main() -> None:
     y0 = simulate(t, u)
     y = y0 + 0.02 * np.abs(y0).max() * rng.standard_normal(t.size)
     row("multisine, 1024 samples, 1023 levels", "auto", t, y, y0, u)
+    row("multisine, 1024 samples, 1023 levels", "auto", t, y, y0, u, baseline="rest")
     row("multisine, 1024 samples, 1023 levels", "auto", t, y, y0, u, baseline=0.0)
     if args.dense:
         row("multisine, 1024 samples, 1023 levels", "dense", t, y, y0, u, noise="white")
@@ -87,6 +89,7 @@ def main() -> None:
     y0 = simulate(t, u)
     y = y0 + 0.02 * np.abs(y0).max() * rng.standard_normal(t.size)
     row("PRBS, 10^5 random samples, 499 switches", "auto", t, y, y0, u)
+    row("PRBS, 10^5 random samples, 499 switches", "auto", t, y, y0, u, baseline="rest")
     row("PRBS, 10^5 random samples, 499 switches", "auto", t, y, y0, u, baseline=0.0)
     if not args.skip_long:
         t = np.sort(rng.uniform(0.0, 100.0, 1_000_000))
@@ -96,6 +99,7 @@ def main() -> None:
         y0 = simulate(t, u)
         y = y0 + 0.02 * np.abs(y0).max() * rng.standard_normal(t.size)
         row("10^6 random samples, 10^5 level changes", "auto", t, y, y0, u)
+        row("10^6 random samples, 10^5 level changes", "auto", t, y, y0, u, baseline="rest")
         row("10^6 random samples, 10^5 level changes", "auto", t, y, y0, u, baseline=0.0)
     # DaISy: identify on t <= 1000 s, validation FIT on the rest
     rec = datasets.daisy_heating()

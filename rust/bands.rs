@@ -190,7 +190,7 @@ impl Covariance {
     /// estimator's response to a constant offset of the data, which carries the baseline's
     /// error into every response (docs/method.md section 11).
     pub fn offset_weights(&self) -> Result<Vec<f64>> {
-        let ones = Record { y: vec![1.0; self.rec.len()], ..self.rec.clone() };
+        let ones = Record { y: vec![1.0; self.rec.len()], offset: None, ..self.rec.clone() };
         let ou = self.ou.map(|(r, ell)| Ou { var: Noise::Rho(r), ell });
         match &self.factor {
             // lam A' Sigma^-1 1 = A' Sigma1^-1 1

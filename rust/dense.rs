@@ -5,7 +5,7 @@ use faer::{Mat, Side};
 
 use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
-use crate::noise::{Noise, Ou, Terms};
+use crate::noise::{Noise, OffsetTerms, Ou, Terms};
 use crate::okernel::output_kernel_with;
 use crate::record::Record;
 use crate::scalar::Real;
@@ -52,7 +52,7 @@ pub fn add_noise(sigma: &mut Mat<f64>, t: &[f64], rho: f64, ou: Option<(f64, f64
 }
 
 /// Q = y' (O1 + rho I + rho_ou E)^-1 y and its log det, with tangents; the leave-one-out
-/// residuals from the inverse if `want_loo`.
+/// residuals from the inverse if `want_loo`; the offset's terms when the record has one.
 pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want_loo: bool) -> Result<Terms<T>> {
     let n = rec.len();
     check_size(n, &rec.input)?;
@@ -60,8 +60,6 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
     let rho = noise.rho(k, rec);
     let ou = ou.map(|o| o.resolve(k, rec)).transpose()?;
     add_noise(&mut sigma, &rec.t, rho.val(), ou.map(|(r, ie)| (r.val(), ie.val())));
-    // The OU entry rho_ou exp(-|t_i - t_j| / ell) with its tangents.
-    let ou_entry = |(rho_ou, inv_ell): (T, T), i: usize, j: usize| rho_ou * (inv_ell * -(rec.t[i] - rec.t[j]).abs()).exp();
     let llt = sigma.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
     let l = llt.L();
     let mut logdet = 0.0;
@@ -72,57 +70,85 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
         }
         logdet += 2.0 * d.ln();
     }
-    let y = Mat::from_fn(n, 1, |i, _| rec.y[i]);
-    let alpha = llt.solve(&y);
-    let q: f64 = (0..n).map(|i| rec.y[i] * alpha[(i, 0)]).sum();
-    let alpha_vec = || alpha.col(0).iter().copied().collect::<Vec<f64>>();
+    let solve = |v: &dyn Fn(usize) -> f64| -> Vec<f64> { llt.solve(Mat::from_fn(n, 1, |i, _| v(i))).col(0).iter().copied().collect() };
+    let alpha = solve(&|i| rec.y[i]);
+    // Sigma1^-1 1 when the offset is estimated (docs/method.md section 12).
+    let ones = rec.offset.as_ref().map(|_| solve(&|_| 1.0));
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let q = dot(&rec.y, &alpha);
+    let offset_vals = ones.as_ref().map(|a1| (alpha.iter().sum::<f64>(), a1.iter().sum::<f64>()));
+    let prior = rec.offset.as_ref().and_then(|pre| crate::noise::offset_prior(pre, rho, ou));
+    let offset = |db: &[f64], ds: &[f64]| {
+        offset_vals.map(|(b, s)| OffsetTerms { b: T::with_tangents(b, db), s: T::with_tangents(s, ds), v: prior })
+    };
     if T::NT == 0 && !want_loo {
-        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha_vec()), loo: None, innovations: None });
+        let offset = offset(&[], &[]);
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha), loo: None, innovations: None, offset });
     }
     let inv = llt.inverse();
-    let loo = want_loo.then(|| (0..n).map(|i| alpha[(i, 0)] / inv[(i, i)]).collect());
+    let loo = want_loo.then(|| (0..n).map(|i| alpha[i] / inv[(i, i)]).collect());
     // Standardised innovations L^-1 y = L' alpha (Sigma = L L').
-    let innovations = want_loo.then(|| (0..n).map(|i| (i..n).map(|j| l[(j, i)] * alpha[(j, 0)]).sum()).collect());
+    let innovations = want_loo.then(|| (0..n).map(|i| (i..n).map(|j| l[(j, i)] * alpha[j]).sum()).collect());
     if T::NT == 0 {
-        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha_vec()), loo, innovations });
+        let offset = offset(&[], &[]);
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha), loo, innovations, offset });
     }
-    let tr_inv: f64 = (0..n).map(|i| inv[(i, i)]).sum();
-    let aa: f64 = (0..n).map(|i| alpha[(i, 0)] * alpha[(i, 0)]).sum();
-    let mut dq = vec![0.0; T::NT];
-    let mut dl = vec![0.0; T::NT];
-    for t in 0..T::NT {
-        let (mut quad, mut tr) = (0.0, 0.0);
-        let d = &dos[t];
-        for j in 0..n {
-            let aj = alpha[(j, 0)];
-            for i in 0..n {
-                let dij = d[(i, j)];
-                quad += alpha[(i, 0)] * dij * aj;
-                tr += inv[(i, j)] * dij;
+    // d(x' Sigma1^-1 z) = -(Sigma1^-1 x)' dSigma1 (Sigma1^-1 z); d log det = tr(Sigma1^-1 dSigma1).
+    // Each tangent t of Sigma1 is dO_t + drho_t I + d(OU entry)_t.
+    let ou_entry = |(rho_ou, inv_ell): (T, T), i: usize, j: usize| rho_ou * (inv_ell * -(rec.t[i] - rec.t[j]).abs()).exp();
+    let bilinear = |x: &[f64], z: &[f64]| -> Vec<f64> {
+        let mut out: Vec<f64> = (0..T::NT)
+            .map(|t| {
+                let d = &dos[t];
+                let mut acc = rho.tan(t) * dot(x, z);
+                for j in 0..n {
+                    for i in 0..n {
+                        acc += x[i] * d[(i, j)] * z[j];
+                    }
+                }
+                acc
+            })
+            .collect();
+        if let Some(o) = ou {
+            for j in 0..n {
+                for i in 0..n {
+                    let e = ou_entry(o, i, j);
+                    for (t, v) in out.iter_mut().enumerate() {
+                        *v += x[i] * e.tan(t) * z[j];
+                    }
+                }
             }
         }
-        let drho = rho.tan(t);
-        dq[t] = -(quad + drho * aa);
-        dl[t] = tr + drho * tr_inv;
-    }
+        out
+    };
+    let tr_inv: f64 = (0..n).map(|i| inv[(i, i)]).sum();
+    let mut dl: Vec<f64> = (0..T::NT)
+        .map(|t| {
+            let d = &dos[t];
+            let mut tr = rho.tan(t) * tr_inv;
+            for j in 0..n {
+                for i in 0..n {
+                    tr += inv[(i, j)] * d[(i, j)];
+                }
+            }
+            tr
+        })
+        .collect();
     if let Some(o) = ou {
-        // d Sigma = d(OU entry): one pass, all tangents at once.
         for j in 0..n {
-            let aj = alpha[(j, 0)];
             for i in 0..n {
                 let e = ou_entry(o, i, j);
-                for t in 0..T::NT {
-                    dq[t] -= alpha[(i, 0)] * e.tan(t) * aj;
-                    dl[t] += inv[(i, j)] * e.tan(t);
+                for (t, v) in dl.iter_mut().enumerate() {
+                    *v += inv[(i, j)] * e.tan(t);
                 }
             }
         }
     }
-    Ok(Terms {
-        quad: T::with_tangents(q, &dq),
-        logdet: T::with_tangents(logdet, &dl),
-        alpha: Some(alpha_vec()),
-        loo,
-        innovations,
-    })
+    let neg = |v: Vec<f64>| v.into_iter().map(|x| -x).collect::<Vec<f64>>();
+    let dq = neg(bilinear(&alpha, &alpha));
+    let offset = match &ones {
+        Some(a1) => offset(&neg(bilinear(&alpha, a1)), &neg(bilinear(a1, a1))),
+        None => None,
+    };
+    Ok(Terms { quad: T::with_tangents(q, &dq), logdet: T::with_tangents(logdet, &dl), alpha: Some(alpha), loo, innovations, offset })
 }

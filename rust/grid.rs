@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernel::{StableSpline, MAX_ORDER};
-use crate::noise::{Noise, Terms};
+use crate::noise::{Noise, OffsetTerms, Terms};
 use crate::record::Record;
 use crate::scalar::{KahanSum, Real};
 
@@ -364,7 +364,8 @@ pub fn design(input: &Excitation, grid: &LagGrid, at: &[f64]) -> Result<Mat<f64>
     Ok(out)
 }
 
-/// G = [A y]'[A y] ((p + 1) square, symmetric) in one pass over the samples: tasks of
+/// G = [A y 1]'[A y 1] ((p + 2) square, symmetric; the column of ones for the offset of
+/// docs/method.md section 12) in one pass over the samples: tasks of
 /// TASK_BLOCKS row blocks each fold their blocks into one lower triangle, TASKS_PER_ROUND tasks
 /// run in parallel, their sums are added in task order. Fixed split and order: the result does
 /// not depend on the thread count.
@@ -373,18 +374,19 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64]) -> Mat<f64> {
     let task_rows = TASK_BLOCKS * BLOCK_ROWS;
     let tasks: Vec<(usize, usize)> =
         (0..n.div_ceil(task_rows)).map(|k| (k * task_rows, ((k + 1) * task_rows).min(n))).collect();
-    let mut acc = Mat::<f64>::zeros(p + 1, p + 1);
+    let mut acc = Mat::<f64>::zeros(p + 2, p + 2);
     for round in tasks.chunks(TASKS_PER_ROUND) {
         let parts: Vec<Mat<f64>> = round
             .par_iter()
             .map(|&(i0, i1)| {
-                let mut g = Mat::<f64>::zeros(p + 1, p + 1);
+                let mut g = Mat::<f64>::zeros(p + 2, p + 2);
                 for b0 in (i0..i1).step_by(BLOCK_ROWS) {
                     let b1 = (b0 + BLOCK_ROWS).min(i1);
-                    let mut rows = Mat::<f64>::zeros(b1 - b0, p + 1);
+                    let mut rows = Mat::<f64>::zeros(b1 - b0, p + 2);
                     fill_blocks(inputs, &t[b0..b1], rows.as_mut().subcols_mut(0, p));
                     for i in b0..b1 {
                         rows[(i - b0, p)] = y[i];
+                        rows[(i - b0, p + 1)] = 1.0;
                     }
                     triangular::matmul(
                         g.as_mut(),
@@ -402,14 +404,14 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64]) -> Mat<f64> {
             })
             .collect();
         for g in parts {
-            for j in 0..=p {
-                for i in j..=p {
+            for j in 0..p + 2 {
+                for i in j..p + 2 {
                     acc[(i, j)] += g[(i, j)];
                 }
             }
         }
     }
-    for j in 0..=p {
+    for j in 0..p + 2 {
         for i in 0..j {
             acc[(i, j)] = acc[(j, i)];
         }
@@ -429,6 +431,12 @@ pub struct Stats {
     r: Mat<f64>,
     z: Vec<f64>,
     resid: f64,
+    /// z1 with R'z1 = A'1, y'(I - P_A)1 and 1'(I - P_A)1: the offset's statistics.
+    z1: Vec<f64>,
+    cross: f64,
+    perp: f64,
+    /// The times at rest when the offset is estimated (`Record::offset`).
+    offset: Option<Vec<f64>>,
     /// (1/m) sum a_i a_i' over the (at most) 64 evenly spaced samples of
     /// noise::kernel_scale, so that <S, K2> is the mean diagonal of A K2 A' there.
     scale_gram: Mat<f64>,
@@ -438,7 +446,20 @@ impl Stats {
     /// The record's statistics on `grid`: one pass over the data, O(n p^2), A never stored;
     /// then an O(p^3) eigendecomposition of A'A.
     pub fn new(rec: &Record, grid: &LagGrid) -> Result<Self> {
-        Self::multi(&rec.t, &rec.y, std::slice::from_ref(&rec.input), std::slice::from_ref(grid))
+        Ok(Self::multi(&rec.t, &rec.y, std::slice::from_ref(&rec.input), std::slice::from_ref(grid))?.with_offset(rec.offset.clone()))
+    }
+
+    /// The statistics with the offset estimated from the times at rest `pre` (`Record::offset`).
+    pub fn with_offset(self, pre: Option<Vec<f64>>) -> Stats {
+        Stats { offset: pre, ..self }
+    }
+
+    /// The statistics of y - delta 1 with no offset to estimate (see `Record::shifted`), from the
+    /// stored ones: O(p).
+    pub fn shifted(&self, delta: f64) -> Stats {
+        let z: Vec<f64> = self.z.iter().zip(&self.z1).map(|(a, b)| a - delta * b).collect();
+        let resid = (self.resid - 2.0 * delta * self.cross + delta * delta * self.perp).max(0.0);
+        Stats { z, resid, cross: self.cross - delta * self.perp, offset: None, ..self.clone() }
     }
 
     /// Several step inputs (MISO), y = sum_i A_i s_i + e, each on its own grid; `t` ascending.
@@ -476,18 +497,22 @@ impl Stats {
             let k = keep[i];
             if dsc[j] > 0.0 { eig.eigenvalues[k].sqrt() * eig.eigenvectors[(j, k)] / dsc[j] } else { 0.0 }
         });
-        let z: Vec<f64> = keep
-            .iter()
-            .map(|&k| (0..p).map(|j| eig.eigenvectors[(j, k)] * dsc[j] * g[(j, p)]).sum::<f64>() / eig.eigenvalues[k].sqrt())
-            .collect();
-        let resid = (g[(p, p)] - z.iter().map(|v| v * v).sum::<f64>()).max(0.0);
+        let project = |c: usize| -> Vec<f64> {
+            keep.iter()
+                .map(|&k| (0..p).map(|j| eig.eigenvectors[(j, k)] * dsc[j] * g[(j, c)]).sum::<f64>() / eig.eigenvalues[k].sqrt())
+                .collect()
+        };
+        let (z, z1) = (project(p), project(p + 1));
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let resid = (g[(p, p)] - dot(&z, &z)).max(0.0);
+        let (cross, perp) = (g[(p, p + 1)] - dot(&z, &z1), (g[(p + 1, p + 1)] - dot(&z1, &z1)).max(0.0));
         let m = n.min(SCALE_SAMPLES);
         let ts: Vec<f64> = (0..m).map(|j| t[if m == 1 { 0 } else { j * (n - 1) / (m - 1) }]).collect();
         let mut rows = Mat::<f64>::zeros(m, p);
         fill_blocks(&blocks, &ts, rows.as_mut());
         let mut scale_gram = Mat::<f64>::zeros(p, p);
         matmul(scale_gram.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0 / m as f64, Par::Seq);
-        Ok(Self { grids: grids.to_vec(), n, rank, r, z, resid, scale_gram })
+        Ok(Self { grids: grids.to_vec(), n, rank, r, z, resid, z1, cross, perp, offset: None, scale_gram })
     }
 
     /// The lag grid of the first (for a single input, the only) input.
@@ -682,16 +707,29 @@ pub fn terms_multi<T: Real>(
         }
         logdet += 2.0 * d.ln();
     }
-    // lz = L^-1 z, v = M^-1 z = L^-T lz
-    let mut x = Mat::from_fn(rk, 1, |i, _| st.z[i]);
+    // lz = L^-1 z, v = M^-1 z = L^-T lz; with the offset, the same for z1 (column 2). Sigma1^-1 =
+    // (I - P_A) / rho + Q M^-1 Q', so x' Sigma1^-1 w = x'(I - P_A)w / rho + zx' M^-1 zw.
+    let with_ones = st.offset.is_some();
+    let mut x = Mat::from_fn(rk, 1 + with_ones as usize, |i, c| if c == 0 { st.z[i] } else { st.z1[i] });
     solve_lower_triangular_in_place(l, x.as_mut(), Par::Seq);
-    let quad = st.resid / rv + x.col(0).iter().map(|a| a * a).sum::<f64>();
+    let dotc = |a: usize, b: usize| (0..rk).map(|i| x[(i, a)] * x[(i, b)]).sum::<f64>();
+    let quad = st.resid / rv + dotc(0, 0);
+    let bs = with_ones.then(|| (st.cross / rv + dotc(0, 1), st.perp / rv + dotc(1, 1)));
     solve_upper_triangular_in_place(l.transpose(), x.as_mut(), Par::Seq);
-    let v: Vec<f64> = x.col(0).iter().copied().collect();
-    // u = R' v = A' Sigma1^-1 y
-    let u: Vec<f64> = (0..p).map(|j| (0..rk).map(|i| st.r[(i, j)] * v[i]).sum()).collect();
+    // u = R' v = A' Sigma1^-1 y (and u1 = A' Sigma1^-1 1)
+    let col = |c: usize| -> (Vec<f64>, Vec<f64>) {
+        let v: Vec<f64> = x.col(c).iter().copied().collect();
+        let u = (0..p).map(|j| (0..rk).map(|i| st.r[(i, j)] * v[i]).sum()).collect();
+        (v, u)
+    };
+    let (v, u) = col(0);
+    let prior = st.offset.as_ref().and_then(|pre| crate::noise::offset_prior(pre, rho, None));
+    let offset = |db: &[f64], ds: &[f64]| {
+        bs.map(|(b, s)| OffsetTerms { b: T::with_tangents(b, db), s: T::with_tangents(s, ds), v: prior })
+    };
     if T::NT == 0 {
-        return Ok((Terms { quad: T::cst(quad), logdet: T::cst(logdet), alpha: None, loo: None, innovations: None }, want_w.then_some(u)));
+        let terms = Terms { quad: T::cst(quad), logdet: T::cst(logdet), alpha: None, loo: None, innovations: None, offset: offset(&[], &[]) };
+        return Ok((terms, want_w.then_some(u)));
     }
     // W = R' M^-1 R = X'X with X = L^-1 R; tr M^-1 = |L^-1|_F^2
     let mut xr = st.r.clone();
@@ -701,25 +739,46 @@ pub fn terms_multi<T: Real>(
     let mut linv = Mat::<f64>::identity(rk, rk);
     solve_lower_triangular_in_place(l, linv.as_mut(), Par::Seq);
     let tr_minv: f64 = (0..rk).map(|j| (j..rk).map(|i| linv[(i, j)] * linv[(i, j)]).sum::<f64>()).sum();
-    let vv: f64 = v.iter().map(|a| a * a).sum();
-    let mut dq = vec![0.0; T::NT];
-    let mut dl = vec![0.0; T::NT];
-    for t in 0..T::NT {
-        let (mut tr, mut uku) = (0.0, 0.0);
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    // d(x' Sigma1^-1 w) = -(u_x' dK2 u_w + drho (Sigma1^-1 x)'(Sigma1^-1 w)), where
+    // (Sigma1^-1 x)'(Sigma1^-1 w) = x'(I - P_A)w / rho^2 + v_x'v_w.
+    let bilinear = |t: usize, ux: &[f64], uw: &[f64], vxw: f64, perp_xw: f64| {
+        let mut uku = 0.0;
         for j in 0..p {
             let mut row = 0.0;
             for l2 in 0..p {
-                let d = k2[j * p + l2].tan(t);
-                tr += w[(j, l2)] * d;
-                row += d * u[l2];
+                row += k2[j * p + l2].tan(t) * uw[l2];
             }
-            uku += u[j] * row;
+            uku += ux[j] * row;
+        }
+        -uku - rho.tan(t) * (vxw + perp_xw / (rv * rv))
+    };
+    let ones = with_ones.then(|| col(1));
+    let (mut dq, mut dl, mut db, mut ds) = (vec![0.0; T::NT], vec![0.0; T::NT], vec![0.0; T::NT], vec![0.0; T::NT]);
+    for t in 0..T::NT {
+        let mut tr = 0.0;
+        for j in 0..p {
+            for l2 in 0..p {
+                tr += w[(j, l2)] * k2[j * p + l2].tan(t);
+            }
         }
         let drho = rho.tan(t);
-        dq[t] = -uku - drho * vv - st.resid * drho / (rv * rv);
+        dq[t] = bilinear(t, &u, &u, dot(&v, &v), st.resid);
         dl[t] = tr + drho * tr_minv + free * drho / rv;
+        if let Some((v1, u1)) = &ones {
+            db[t] = bilinear(t, &u, u1, dot(&v, v1), st.cross);
+            ds[t] = bilinear(t, u1, u1, dot(v1, v1), st.perp);
+        }
     }
-    Ok((Terms { quad: T::with_tangents(quad, &dq), logdet: T::with_tangents(logdet, &dl), alpha: None, loo: None, innovations: None }, want_w.then_some(u)))
+    let terms = Terms {
+        quad: T::with_tangents(quad, &dq),
+        logdet: T::with_tangents(logdet, &dl),
+        alpha: None,
+        loo: None,
+        innovations: None,
+        offset: offset(&db, &ds),
+    };
+    Ok((terms, want_w.then_some(u)))
 }
 
 /// L with L L' = M = rho I + R K2 R' (K2 at lam = 1 in `kv`): the factor every evaluation

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::kernel::StableSpline;
 use crate::record::Record;
 use crate::scalar::Real;
-pub use crate::noise::{kernel_scale, Noise, Ou, Residuals, Terms, Want};
+pub use crate::noise::{kernel_scale, offset_prior, Noise, OffsetTerms, Ou, Residuals, Terms, Want};
 use crate::{dense, grid, structured};
 
 /// Which linear algebra evaluates the likelihood.
@@ -140,7 +140,8 @@ pub fn grid_terms<T: Real>(
 
 /// Terms that can enter the profiled cost (Q > 0, both finite), or a numerical error.
 fn checked<T: Real>(out: Terms<T>) -> Result<Terms<T>> {
-    if !(out.quad.val() > 0.0 && out.quad.val().is_finite() && out.logdet.val().is_finite()) {
+    let (quad, logdet, _) = out.marginal(2);
+    if !(quad.val() > 0.0 && quad.val().is_finite() && logdet.val().is_finite()) {
         return Err(Error::Numerical(format!(
             "likelihood terms not finite (Q = {:e}, log det = {:e}); the data or hyperparameters are degenerate",
             out.quad.val(),
@@ -180,10 +181,12 @@ pub fn residuals(method: Method, k: &StableSpline<f64>, rec: &Record, noise: Noi
     Ok(Residuals { loo, innovations })
 }
 
-/// Profiled cost l_p = n + n ln(Q/n) + log det (O1 + rho I).
+/// Profiled cost l_p = n + n ln(Q/n) + log det (O1 + rho I), with the offset integrated out
+/// when the record has one ([`Terms::marginal`]).
 pub fn profiled<T: Real>(n: usize, t: &Terms<T>) -> T {
+    let (quad, logdet, n) = t.marginal(n);
     let nf = n as f64;
-    (t.quad / nf).ln() * nf + t.logdet + nf
+    (quad / nf).ln() * nf + logdet + nf
 }
 
 /// Eq. 7 at given lam (tau = rho lam): Q / lam + n ln lam + log det (O1 + rho I).

@@ -44,6 +44,8 @@ pub struct MisoOptions {
     pub max_iter: usize,
     /// Each input's lag grid is built by this from the record after that input starts.
     pub lag_grid: GridSpec,
+    /// Estimate a constant output offset in the likelihood (`Record::offset`, baseline "auto").
+    pub offset: bool,
 }
 
 impl MisoOptions {
@@ -59,6 +61,7 @@ impl MisoOptions {
             starts: o.starts,
             max_iter: o.max_iter,
             lag_grid: o.lag_grid,
+            offset: false,
         }
     }
 }
@@ -127,9 +130,12 @@ pub struct MisoFit {
     pub scale_bounds: (f64, f64),
     pub channels: Vec<Channel>,
     pub per_order: Vec<MisoOrderFit>,
-    /// The samples used (sorted, after the earliest input start).
+    /// The samples used (sorted, after the earliest input start), y less the offset.
     pub t: Vec<f64>,
     pub y: Vec<f64>,
+    /// The offset's posterior mean and std (units of y; 0 without `MisoOptions::offset`).
+    pub offset: f64,
+    pub offset_std: f64,
 }
 
 impl MisoFit {
@@ -222,8 +228,11 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
         }
     }
     let first = inputs.iter().min_by(|a, b| a.start().total_cmp(&b.start())).expect("at least one input");
-    let rec = Record::new(t, y, first.clone())?;
-    let st = Stats::multi(&rec.t, &rec.y, inputs, &grids)?;
+    let mut rec = Record::new(t, y, first.clone())?;
+    if opts.offset {
+        rec = rec.with_offset(t);
+    }
+    let st = Stats::multi(&rec.t, &rec.y, inputs, &grids)?.with_offset(rec.offset.clone());
     Ok(Problem { st, beta_bounds, t: rec.t, y: rec.y })
 }
 
@@ -246,7 +255,8 @@ fn cost<T: Real, const N: usize>(q: usize, st: &Stats, p: [T; N]) -> Result<T> {
     let c = grid::input_scales(&ks, st)?;
     let scales: Vec<T> = (0..m).map(|i| (if i == 0 { T::cst(1.0) } else { p[m + i - 1] }) / c[i]).collect();
     let (terms, _) = grid::terms_multi(&ks, &scales, st, Noise::Relative(p[N - 1]), false)?;
-    let (qv, lv) = (terms.quad.val(), terms.logdet.val());
+    let (quad, logdet, _) = terms.marginal(st.n);
+    let (qv, lv) = (quad.val(), logdet.val());
     if !(qv > 0.0 && qv.is_finite() && lv.is_finite()) {
         return Err(Error::Numerical(format!("likelihood terms not finite (Q = {qv:e}, log det = {lv:e})")));
     }
@@ -376,11 +386,15 @@ fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &
     let rho = best.r * best.scales.iter().sum::<f64>();
     let (terms, _) = grid::terms_multi(&ks, &scales, st, Noise::Rho(rho), false)?;
     let n = st.n;
-    let lam = terms.quad / n as f64;
+    let (quad, _, n_eff) = terms.marginal(n);
+    let lam = quad / n_eff as f64;
     if !(lam > 0.0 && lam.is_finite()) {
         return Err(Error::Numerical(format!("the profiled scale lam = {lam:e} is not positive and finite")));
     }
-    let posts = grid::posterior_multi(&ks, &scales, st, rho)?;
+    // With the offset: the channels' posteriors on y less its posterior mean (docs/method.md section 12).
+    let (delta, var) = terms.offset.map_or((0.0, 0.0), |o| o.posterior());
+    let shifted = st.shifted(delta);
+    let posts = grid::posterior_multi(&ks, &scales, &shifted, rho)?;
     let channels = posts
         .into_iter()
         .enumerate()
@@ -405,6 +419,8 @@ fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &
         channels,
         per_order,
         t: pb.t,
-        y: pb.y,
+        y: pb.y.iter().map(|v| v - delta).collect(),
+        offset: delta,
+        offset_std: (lam * var).sqrt(),
     })
 }

@@ -85,6 +85,74 @@ pub struct Terms<T: Real> {
     /// With `loo`: L^-1 y for Sigma1 = L L' in time order, the one-step-ahead prediction errors
     /// over their standard deviations (at lam = 1): i.i.d. N(0, 1 / lam) under the model.
     pub innovations: Option<Vec<f64>>,
+    /// With an offset to estimate (`Record::offset`): what the likelihood needs of it.
+    pub offset: Option<OffsetTerms<T>>,
+}
+
+/// The constant output offset c of baseline "auto" (docs/method.md section 12): y = c 1 + O g + e,
+/// c ~ N(0, lam v) from the mean of the samples at rest (subtracted from y beforehand), or flat
+/// when there are none. Integrating c out needs two more numbers from each path.
+#[derive(Clone, Copy, Debug)]
+pub struct OffsetTerms<T: Real> {
+    /// b = 1' Sigma1^-1 y.
+    pub b: T,
+    /// s = 1' Sigma1^-1 1.
+    pub s: T,
+    /// v: the prior variance of c at lam = 1, None for a flat prior (no sample at rest).
+    pub v: Option<T>,
+}
+
+impl<T: Real> OffsetTerms<T> {
+    /// The offset's posterior mean and variance at lam = 1: (v b / (1 + v s), v / (1 + v s)), or
+    /// (b / s, 1 / s) for a flat prior.
+    pub fn posterior(&self) -> (f64, f64) {
+        let (b, s) = (self.b.val(), self.s.val());
+        match self.v {
+            Some(v) => {
+                let v = v.val();
+                (v * b / (1.0 + v * s), v / (1.0 + v * s))
+            }
+            None => (b / s, 1.0 / s),
+        }
+    }
+}
+
+impl<T: Real> Terms<T> {
+    /// Q, log det and the number of samples with the offset integrated out (identity without
+    /// one): Sigma1 + v 1 1' for a prior, Q - v b^2 / (1 + v s) and log det + ln(1 + v s); for a
+    /// flat prior the restricted likelihood, Q - b^2 / s, log det + ln s, over n - 1 samples.
+    pub fn marginal(&self, n: usize) -> (T, T, usize) {
+        match self.offset {
+            None => (self.quad, self.logdet, n),
+            Some(OffsetTerms { b, s, v: Some(v) }) => {
+                let vs = v * s + 1.0;
+                (self.quad - v * b * b / vs, self.logdet + vs.ln(), n)
+            }
+            Some(OffsetTerms { b, s, v: None }) => (self.quad - b * b / s, self.logdet + s.ln(), n - 1),
+        }
+    }
+}
+
+/// The prior variance, at lam = 1, of the mean of the samples at rest at sorted times `pre`
+/// under the noise model (rho, and the OU term (rho_ou, 1 / ell) if any); None when there are
+/// none. With the OU term the samples at rest are correlated with each other (counted here) and
+/// with the first samples after the start (not counted: docs/method.md section 12).
+pub fn offset_prior<T: Real>(pre: &[f64], rho: T, ou: Option<(T, T)>) -> Option<T> {
+    let n0 = pre.len();
+    if n0 == 0 {
+        return None;
+    }
+    let mut var = rho / n0 as f64;
+    if let Some((rho_ou, inv_ell)) = ou {
+        // sum_ij exp(-|t_i - t_j| / ell) by its recursion over the sorted times: O(n0)
+        let (mut acc, mut total) = (T::cst(0.0), T::cst(n0 as f64));
+        for w in pre.windows(2) {
+            acc = (inv_ell * -(w[1] - w[0])).exp() * (acc + 1.0);
+            total += acc * 2.0;
+        }
+        var += rho_ou * total / (n0 * n0) as f64;
+    }
+    Some(var)
 }
 
 /// A model's residuals on its record (docs/method.md section 9).

@@ -180,6 +180,10 @@ pub struct Fit {
     pub cost_white: f64,
     /// The lag-grid estimate, for [`Method::Grid`].
     pub grid: Option<GridFit>,
+    /// With `Record::offset`: the offset's posterior mean (taken off y before `c`) and std, in
+    /// the units of y (docs/method.md section 12); both 0 without.
+    pub offset: f64,
+    pub offset_std: f64,
 }
 
 /// What the lag-grid path adds to a fit. The model is the paper's continuous-time model with the
@@ -909,6 +913,28 @@ fn finish(
 ) -> Result<Fit> {
     let k = StableSpline::new(best.q, best.beta)?;
     let n = rec.len();
+    // With an offset to estimate: its posterior at the optimum, then the posterior of g on y less
+    // the offset's mean (docs/method.md section 12); lam_hat and the cost keep the offset's terms.
+    let ou = (best.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
+    let marginal = match (&rec.offset, st) {
+        (None, _) => None,
+        (Some(_), st) => {
+            let t = eval_terms(method, &k, rec, st, Noise::Relative(best.r), ou)?;
+            let off = t.offset.ok_or_else(|| Error::Numerical("the offset's terms were not computed".into()))?;
+            Some((t.marginal(n), profiled(n, &t), off.posterior()))
+        }
+    };
+    let delta = marginal.map_or(0.0, |(_, _, (d, _))| d);
+    let shifted_rec;
+    let shifted_st;
+    let (rec, st) = match marginal {
+        None => (rec, st),
+        Some(_) => {
+            shifted_rec = rec.shifted(delta);
+            shifted_st = st.map(|s| s.shifted(delta));
+            (&shifted_rec, shifted_st.as_ref())
+        }
+    };
     let (t, rho, rho_ou, w, grid) = match st {
         Some(st) => {
             // The grid path: white noise only, coefficients per knot (GridFit).
@@ -920,21 +946,29 @@ fn finish(
             (t, rho, 0.0, w, Some(GridFit { grid: st.grid().clone(), posterior: post }))
         }
         None => {
-            let ou = (best.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
             let mut t = terms_with(method, &k, rec, Noise::Relative(best.r), ou, Want { alpha: true, loo: false })?;
             let alpha = t.alpha.take().ok_or_else(|| Error::Numerical("alpha was not computed".into()))?;
             let rho_ou = if ou.is_some() { Noise::Relative(best.r_ou).rho(&k, rec) } else { 0.0 };
             (t, Noise::Relative(best.r).rho(&k, rec), rho_ou, alpha, None)
         }
     };
-    let lam = t.quad.val() / n as f64;
+    let (lam, cost, offset_std) = match marginal {
+        Some(((quad, _, n_eff), cost, (_, var))) => {
+            let lam = quad / n_eff as f64;
+            (lam, cost, (lam * var).sqrt())
+        }
+        None => (t.quad.val() / n as f64, profiled(n, &t), 0.0),
+    };
+    if !(lam > 0.0 && lam.is_finite() && offset_std.is_finite()) {
+        return Err(Error::Numerical(format!("lam_hat = {lam:e} at the optimum is not positive and finite")));
+    }
     Ok(Fit {
         q: best.q,
         lam,
         beta: best.beta,
         tau: rho * lam,
         rho,
-        neg_log_likelihood: profiled(n, &t),
+        neg_log_likelihood: cost,
         c: w.iter().map(|a| a / lam).collect(),
         beta_bounds,
         r_bounds,
@@ -947,5 +981,7 @@ fn finish(
         ell: best.ell,
         cost_white,
         grid,
+        offset: delta,
+        offset_std,
     })
 }

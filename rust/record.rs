@@ -14,6 +14,10 @@ pub struct Record {
     /// Outputs (baseline already removed), in the order of `t`.
     pub y: Vec<f64>,
     pub input: Excitation,
+    /// Estimate a constant output offset in the likelihood (baseline "auto", docs/method.md
+    /// section 12): the sorted times of the samples at rest (at or before the input start), whose
+    /// mean the caller has subtracted; None when the baseline is given.
+    pub offset: Option<Vec<f64>>,
 }
 
 impl Record {
@@ -33,7 +37,23 @@ impl Record {
         }
         // Sorted on (t, y): tied samples end up in one order whatever the caller's.
         idx.sort_by(|&i, &j| t[i].total_cmp(&t[j]).then(y[i].total_cmp(&y[j])));
-        Ok(Self { t: idx.iter().map(|&i| t[i]).collect(), y: idx.iter().map(|&i| y[i]).collect(), input })
+        Ok(Self { t: idx.iter().map(|&i| t[i]).collect(), y: idx.iter().map(|&i| y[i]).collect(), input, offset: None })
+    }
+
+    /// The same record with its constant offset estimated in the likelihood (see `offset`): the
+    /// samples of `t` at or before the input start are the ones at rest.
+    pub fn with_offset(mut self, t: &[f64]) -> Self {
+        let start = self.input.start();
+        let mut pre: Vec<f64> = t.iter().copied().filter(|&s| s <= start).collect();
+        pre.sort_by(f64::total_cmp);
+        self.offset = Some(pre);
+        self
+    }
+
+    /// The record with `delta` taken off every output and no offset to estimate: what the
+    /// posterior is computed on once the offset is estimated.
+    pub fn shifted(&self, delta: f64) -> Record {
+        Record { t: self.t.clone(), y: self.y.iter().map(|v| v - delta).collect(), input: self.input.clone(), offset: None }
     }
 
     pub fn len(&self) -> usize {
@@ -50,7 +70,7 @@ impl Record {
         let m = m.clamp(2, n);
         let idx = (0..m).map(|j| j * (n - 1) / (m - 1));
         let (t, y) = idx.map(|i| (self.t[i], self.y[i])).unzip();
-        Record { t, y, input: self.input.clone() }
+        Record { t, y, input: self.input.clone(), offset: self.offset.clone() }
     }
 
     /// Time from the input start to the last sample.

@@ -15,7 +15,7 @@
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernel::StableSpline;
-use crate::noise::{Noise, Ou, Terms, Want};
+use crate::noise::{Noise, OffsetTerms, Ou, Terms, Want};
 use crate::record::Record;
 use crate::scalar::{KahanSum, LogSum, Real};
 
@@ -196,6 +196,12 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     let want_alpha = want.alpha || want.loo;
     let mut s_mat = [[T::cst(0.0); P]; P];
     let mut f = [T::cst(0.0); P];
+    // The same forward solve for the right-hand side 1 when the offset is estimated.
+    let with_ones = rec.offset.is_some();
+    let mut f1 = [T::cst(0.0); P];
+    let mut z1_prev = T::cst(0.0);
+    let (mut b, mut s1) = (T::cst(0.0), T::cst(0.0));
+    let (mut b_c, mut s1_c) = (KahanSum::default(), KahanSum::default());
     let mut w_prev = [T::cst(0.0); P];
     let mut v = [T::cst(0.0); 9];
     let (mut d_prev, mut z_prev) = (T::cst(0.0), T::cst(0.0));
@@ -228,6 +234,9 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
                     s_mat[c][r] = x;
                 }
                 f[r] = phi[r] * (f[r] + w_prev[r] * z_prev);
+                if with_ones {
+                    f1[r] = phi[r] * (f1[r] + w_prev[r] * z1_prev);
+                }
             }
         }
         let mut diag = generators(k, kind, t[i] - d0, e_a, &mut v[..pk]) * w2 + rho;
@@ -258,6 +267,15 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
         let zd = z * z * inv_d;
         quad += zd;
         quad_c.add(zd.val());
+        if with_ones {
+            let z1 = f1.iter().fold(T::cst(1.0), |acc, &x| acc - x);
+            let (bd, sd) = (z * z1 * inv_d, z1 * z1 * inv_d);
+            b += bd;
+            s1 += sd;
+            b_c.add(bd.val());
+            s1_c.add(sd.val());
+            z1_prev = z1;
+        }
         if T::NT > 0 {
             dlog += d * inv_d.val();
         }
@@ -300,12 +318,18 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     // The sweep's z_i / sqrt(d_i) are the standardised one-step-ahead prediction errors.
     let innovations = want.loo.then(|| zv.iter().zip(&dv).map(|(z, d)| z / d.sqrt()).collect());
     let tangents = |x: T| (0..T::NT).map(|i| x.tan(i)).collect::<Vec<_>>();
+    let offset = rec.offset.as_ref().map(|pre| OffsetTerms {
+        b: T::with_tangents(b_c.value(), &tangents(b)),
+        s: T::with_tangents(s1_c.value(), &tangents(s1)),
+        v: crate::noise::offset_prior(pre, rho, OU.then_some((rho_ou, inv_ell))),
+    });
     let terms = Terms {
         quad: T::with_tangents(quad_c.value(), &tangents(quad)),
         logdet: T::with_tangents(logdet_c.value(), &tangents(dlog)),
         alpha,
         loo,
         innovations,
+        offset,
     };
     Ok((terms, keep.then_some((dv, wv))))
 }

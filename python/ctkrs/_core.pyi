@@ -83,10 +83,11 @@ def neg_log_likelihood(
     ``method``: "dense", "structured" or "auto"."""
 
 def profiled_cost(
-    t: _F64, y: _F64, input: _InputSpec, order: int, beta: float, r: float, method: _Method
+    t: _F64, y: _F64, input: _InputSpec, order: int, beta: float, r: float, method: _Method, offset: bool = False
 ) -> tuple[float, tuple[float, float]]:
     """The cost of eq. 7 with lambda profiled out, at (beta, r), r = rho / mean(diag O1), and its
-    gradient in (ln beta, ln r)."""
+    gradient in (ln beta, ln r); with ``offset``, a constant output offset integrated out (prior
+    from the samples at or before the input start, flat without them; docs/method.md section 12)."""
 
 def fit(
     t: _F64,
@@ -103,6 +104,7 @@ def fit(
     grid_ratio: float | None = None,
     grid_horizon: float | None = None,
     grid_knots: Sequence[float] | None = None,
+    offset: bool = False,
 ) -> Fit:
     """Hyperparameter search (eq. 7 minimised over beta and tau/lambda for each kernel order q of
     eqs. 9-10) and the coefficients c* = (O + tau I)^-1 y solving eq. 5."""
@@ -121,6 +123,7 @@ def fit_miso(
     grid_ratio: float | None = None,
     grid_horizon: float | None = None,
     grid_knots: Sequence[float] | None = None,
+    offset: bool = False,
 ) -> MisoFit:
     """Several step inputs at once (MISO) on the lag grid: per input (beta_i, prior scale), one
     shared kernel order and white noise, by the marginal likelihood (eq. 7, lambda profiled out).
@@ -234,6 +237,12 @@ class Fit:
     @property
     def neg_log_likelihood_white(self) -> float:
         """The best white-noise cost over the orders (what noise="auto" compares against)."""
+    @property
+    def offset(self) -> float:
+        """The estimated offset's posterior mean (units of y; ``y`` is less it), 0 when not estimated."""
+    @property
+    def offset_std(self) -> float:
+        """Its posterior std (units of y), 0 when not estimated."""
     @property
     def per_order(self) -> list[OrderFit]: ...
     @property
@@ -399,6 +408,12 @@ class MisoFit:
     def r_bounds(self) -> tuple[float, float]: ...
     @property
     def scale_bounds(self) -> tuple[float, float]: ...
+    @property
+    def offset(self) -> float:
+        """The estimated offset's posterior mean (units of y; ``y`` is less it), 0 when not estimated."""
+    @property
+    def offset_std(self) -> float:
+        """Its posterior std (units of y), 0 when not estimated."""
     @property
     def t(self) -> _F64: ...
     @property

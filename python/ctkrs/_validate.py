@@ -204,15 +204,21 @@ def as_input(u: Any) -> Input:
     return u
 
 
+def estimates_offset(baseline: Any) -> bool:
+    """Whether ``baseline`` asks for the offset to be estimated in the likelihood ("auto")."""
+    return isinstance(baseline, str) and baseline == "auto"
+
+
 def baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> float:
-    """The output baseline of :func:`ctkrs.identify`: "auto" (mean of y before ``start``, else y
-    interpolated at it), a number, or None (0)."""
+    """The output level at rest: for "auto" and "rest" the mean of y at or before ``start`` (the
+    samples the likelihood drops), else y interpolated at it; a number; or None (0). With "auto"
+    the likelihood then estimates what remains of the offset (docs/method.md section 12)."""
     if baseline is None:
         return 0.0
     if isinstance(baseline, str):
-        if baseline != "auto":
-            raise InputError(f"baseline must be 'auto', a number or None, got {baseline!r}")
-        before = t < start
+        if baseline not in ("auto", "rest"):
+            raise InputError(f"baseline must be 'auto', 'rest', a number or None, got {baseline!r}")
+        before = t <= start
         if before.any():
             # fsum is exactly rounded, so the baseline does not depend on the sample order.
             return math.fsum(y[before]) / int(before.sum())
@@ -221,16 +227,17 @@ def baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> float
         ts, first = np.unique(t[order], return_index=True)
         ys = np.array([math.fsum(g) / g.size for g in np.split(y[order], first[1:])])
         return float(np.interp(start, ts, ys))
-    return finite("baseline ('auto', a number or None)", baseline)
+    return finite("baseline ('auto', 'rest', a number or None)", baseline)
 
 
 def baseline_std(t: np.ndarray, start: float, baseline: Any, tau: float, tau_ou: float = 0.0, ell: float = 0.0) -> float:
-    """Std of the "auto" baseline's error under the identified noise model (0 when the baseline is
-    given): the mean of the n0 samples before ``start``, else of the first sample time's samples
-    (white variance tau, plus the OU term tau_ou exp(-|dt| / ell) when tau_ou > 0)."""
-    if not (isinstance(baseline, str) and baseline == "auto"):
+    """Std of the "rest" baseline's error under the identified noise model (0 when the baseline is
+    given; "auto" has its posterior std from the likelihood): the mean of the n0 samples at or
+    before ``start``, else of the first sample time's samples (white variance tau, plus the OU term
+    tau_ou exp(-|dt| / ell) when tau_ou > 0)."""
+    if not (isinstance(baseline, str) and baseline == "rest"):
         return 0.0
-    before = np.sort(t[t < start])
+    before = np.sort(t[t <= start])
     if before.size == 0:
         before = t[t == t.min()]
     n0 = before.size

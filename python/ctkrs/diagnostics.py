@@ -92,15 +92,19 @@ def warn_input_before_record(start: float, t: np.ndarray, baseline: object, leve
     """An :class:`InputWarning` when the input starts at ``start`` well before the first sample of ``t``:
     by more than 20 median sample spacings and 5 % of the time from the input to the last sample (a
     randomly sampled record whose first sample falls a little after a step at 0 is no mistake, nor
-    a logger started a moment late). ``baseline`` is what the caller passed ("auto", a number or
-    None), ``level`` the baseline used."""
+    a logger started a moment late). ``baseline`` is what the caller passed ("auto", "rest", a number
+    or None), ``level`` the baseline used."""
     first = float(t.min())
     spacing = np.diff(np.unique(t))
     if spacing.size == 0 or not first - start > max(20.0 * float(np.median(spacing)), 0.05 * (float(t.max()) - start)):
         return
     gap = f"the input starts at t = {start:g}, {first - start:g} time units before the first sample (t = {first:g})"
-    if isinstance(baseline, str):
-        what = (f"baseline 'auto' has no sample at rest and takes the output at the first sample ({level:g}), which "
+    if isinstance(baseline, str) and baseline == "auto":
+        what = ("baseline 'auto' has no sample at rest, so the offset is estimated with a flat prior from the "
+                "response alone, which is weakly determined where the response is slow. Pass baseline= the output "
+                "level before the input, or check the step time (a different time origin?)")
+    elif isinstance(baseline, str):
+        what = (f"baseline 'rest' has no sample at rest and takes the output at the first sample ({level:g}), which "
                 "already holds that much of the response: the baseline is biased towards the response and the "
                 "gain is underestimated. Pass baseline= the output level before the input, or check the step "
                 "time (a different time origin?)")

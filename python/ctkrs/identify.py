@@ -74,8 +74,10 @@ def identify(
         of Step, PiecewiseConstant or Sampled inputs identifies one channel per input (MISO, on the
         lag grid, white noise) and returns a :class:`ctkrs.miso.MisoModel` (``progress`` is ignored).
     orders : kernel orders q to try; the one with the best marginal likelihood wins.
-    baseline : ``"auto"`` (mean of y before the input starts, else y at the
-        input time), a number, or None (0).
+    baseline : ``"auto"`` (a constant output offset estimated with g in the likelihood: its prior
+        is the mean of the samples at or before the input start, flat when there are none;
+        docs/method.md section 12), ``"rest"`` (that mean, else y at the input time, taken as
+        exact), a number, or None (0).
     method : ``"dense"`` (faer Cholesky, O(n^3)), ``"structured"`` (O(n) sweep, a single step or
         impulse), ``"grid"`` (the step response on a lag grid: one O(n p) pass over the record, then
         O(p^3) per evaluation whatever n; piecewise-constant and sampled inputs, white noise only,
@@ -127,6 +129,7 @@ def identify(
             raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
         kw["max_iter"] = int(max_iter)
     spec = v.input_spec(u)
+    kw["offset"] = v.estimates_offset(baseline)
     yb = y - base
     after = yb[t > u.start]
     if after.size and np.all(after == 0.0):
@@ -135,7 +138,6 @@ def identify(
             "carries no response to identify (check the output column and the baseline)"
         )
     at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
-    pre = (t[at_rest], yb[at_rest])  # for the FIT over the whole record
     per_order = None
     if progress:
         from tqdm.auto import tqdm
@@ -146,8 +148,11 @@ def identify(
         per_order = [f.per_order[0] for f in fits]
     else:
         best = _by_horizon(lambda **k: _core.fit(t, yb, spec, qs, meth, noise_model, **k), kw)
-    # the baseline's error under the identified noise model (it enters every band)
-    bstd = v.baseline_std(t, u.start, baseline, best.tau, best.tau_ou if best.noise == "ou" else 0.0, best.ell)
+    # the baseline's error (it enters every band): the estimated offset's posterior std for "auto"
+    bstd = best.offset_std if kw["offset"] else v.baseline_std(
+        t, u.start, baseline, best.tau, best.tau_ou if best.noise == "ou" else 0.0, best.ell)
+    base += best.offset
+    pre = (t[at_rest], y[at_rest] - base)  # for the FIT over the whole record
     model = KernelModel._from_fit(best, input=u, baseline=base, per_order=per_order, pre=pre, baseline_std=bstd)
     _warn(model)
     return model

@@ -392,8 +392,10 @@ def identify_miso(
         if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
             raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
         kw["max_iter"] = int(max_iter)
-    f = _core.fit_miso(t, yb, [u.components() for u in us], qs, **kw)
-    model = MisoModel._from_fit(f, us, base, v.baseline_std(t, start, baseline, float(f.tau)))
+    offset = v.estimates_offset(baseline)
+    f = _core.fit_miso(t, yb, [u.components() for u in us], qs, offset=offset, **kw)
+    bstd = f.offset_std if offset else v.baseline_std(t, start, baseline, float(f.tau))
+    model = MisoModel._from_fit(f, us, base + f.offset, bstd)
     _warn(model)
     return model
 

@@ -52,17 +52,22 @@ fn cross_kernel<'py>(
     Ok(m.into_pyarray(py))
 }
 
-/// Run `f` without the GIL on the validated record of (t, y, input) and its resolved `method`.
+/// Run `f` without the GIL on the validated record of (t, y, input) and its resolved `method`;
+/// with `offset`, the record estimates its constant offset (`Record::with_offset`).
 fn on_record<T: Send>(
     py: Python<'_>,
     (t, y): (PyReadonlyArray1<'_, f64>, PyReadonlyArray1<'_, f64>),
     input: InputSpec,
     method: &str,
+    offset: bool,
     f: impl FnOnce(&Record, Method) -> Result<T> + Send,
 ) -> PyResult<T> {
     let (t, y) = (vec1(&t), vec1(&y));
     run(py, || {
-        let rec = Record::new(&t, &y, excitation(input)?)?;
+        let mut rec = Record::new(&t, &y, excitation(input)?)?;
+        if offset {
+            rec = rec.with_offset(&t);
+        }
         let method = Method::parse(method, rec.len(), &rec)?;
         f(&rec, method)
     })
@@ -83,12 +88,13 @@ fn neg_log_likelihood(
     tau: f64,
     method: String,
 ) -> PyResult<f64> {
-    on_record(py, (t, y), input, &method, |rec, method| likelihood::neg_log_likelihood(method, order, lam, beta, tau, rec))
+    on_record(py, (t, y), input, &method, false, |rec, method| likelihood::neg_log_likelihood(method, order, lam, beta, tau, rec))
 }
 
-/// Profiled cost l_p(beta, r) and its gradient in (ln beta, ln r), r = rho / scale(O1) (likelihood::kernel_scale).
+/// Profiled cost l_p(beta, r) and its gradient in (ln beta, ln r), r = rho / scale(O1) (likelihood::kernel_scale);
+/// with `offset`, the constant offset integrated out (docs/method.md section 12).
 #[pyfunction]
-#[pyo3(signature = (t, y, input, order, beta, r, method))]
+#[pyo3(signature = (t, y, input, order, beta, r, method, offset=false))]
 #[allow(clippy::too_many_arguments)]
 fn profiled_cost(
     py: Python<'_>,
@@ -99,8 +105,9 @@ fn profiled_cost(
     beta: f64,
     r: f64,
     method: String,
+    offset: bool,
 ) -> PyResult<(f64, (f64, f64))> {
-    on_record(py, (t, y), input, &method, |rec, method| {
+    on_record(py, (t, y), input, &method, offset, |rec, method| {
         let k = StableSpline::new(order, Dual::<2>::var(beta, 0, beta))?;
         let terms = likelihood::terms(method, &k, rec, Noise::Relative(Dual::<2>::var(r, 1, r)), false)?;
         let l = profiled(rec.len(), &terms);
@@ -115,10 +122,11 @@ fn lag_grid(h0: Option<f64>, uniform: Option<usize>, ratio: Option<f64>, horizon
     GridSpec { h0, uniform: uniform.unwrap_or(d.uniform), ratio: ratio.unwrap_or(d.ratio), horizon, knots, ..d }
 }
 
-/// Identify (q, lam, beta, tau) and c (docs/method.md section 3).
+/// Identify (q, lam, beta, tau) and c (docs/method.md section 3); with `offset`, a constant
+/// output offset is estimated in the likelihood (section 12) and `Fit.y` is y less it.
 #[pyfunction]
 #[pyo3(signature = (t, y, input, orders, method, noise="white", beta_bounds=None, r_bounds=None, max_iter=None,
-                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None))]
+                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false))]
 #[allow(clippy::too_many_arguments)]
 fn fit(
     py: Python<'_>,
@@ -136,8 +144,9 @@ fn fit(
     grid_ratio: Option<f64>,
     grid_horizon: Option<f64>,
     grid_knots: Option<Vec<f64>>,
+    offset: bool,
 ) -> PyResult<Fit> {
-    let (rec, fit) = on_record(py, (t, y), input, &method, |rec, method| {
+    let (rec, fit) = on_record(py, (t, y), input, &method, offset, |rec, method| {
         let mut opts = Options::new(orders, method);
         opts.lag_grid = lag_grid(grid_h0, grid_uniform, grid_ratio, grid_horizon, grid_knots);
         opts.noise = NoiseModel::parse(noise)?;
@@ -148,7 +157,8 @@ fn fit(
         if let Some(m) = max_iter {
             opts.max_iter = m;
         }
-        Ok((rec.clone(), optimize::fit(rec, &opts)?))
+        let fit = optimize::fit(rec, &opts)?;
+        Ok((rec.shifted(fit.offset), fit))
     })?;
     Fit::new(py, rec, fit)
 }
@@ -157,7 +167,7 @@ fn fit(
 /// scale), a shared order and white noise. `beta_bounds`: one pair for all inputs or one per input.
 #[pyfunction]
 #[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None,
-                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None))]
+                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false))]
 #[allow(clippy::too_many_arguments)]
 fn fit_miso(
     py: Python<'_>,
@@ -174,6 +184,7 @@ fn fit_miso(
     grid_ratio: Option<f64>,
     grid_horizon: Option<f64>,
     grid_knots: Option<Vec<f64>>,
+    offset: bool,
 ) -> PyResult<MisoFit> {
     let (t, y) = (vec1(&t), vec1(&y));
     let fit = run(py, || {
@@ -181,6 +192,7 @@ fn fit_miso(
         let mut opts = MisoOptions::new(orders);
         opts.lag_grid = lag_grid(grid_h0, grid_uniform, grid_ratio, grid_horizon, grid_knots);
         opts.beta_bounds = beta_bounds;
+        opts.offset = offset;
         if let Some(r) = r_bounds {
             opts.r_bounds = r;
         }
@@ -235,7 +247,7 @@ fn residuals(
     rho_ou: f64,
     ell: f64,
 ) -> PyResult<ResidualSeries> {
-    let r = on_record(py, (t, y), input, &method, |rec, method| {
+    let r = on_record(py, (t, y), input, &method, false, |rec, method| {
         let k = StableSpline::new(order, beta)?;
         let ou = (rho_ou > 0.0).then_some(Ou { var: Noise::Rho(rho_ou), ell });
         likelihood::residuals(method, &k, rec, Noise::Rho(rho), ou)

@@ -163,6 +163,11 @@ pub struct Fit {
     ell: f64,
     #[pyo3(get)]
     neg_log_likelihood_white: f64,
+    /// The estimated offset's posterior mean and std (units of y), 0 when not estimated.
+    #[pyo3(get)]
+    offset: f64,
+    #[pyo3(get)]
+    offset_std: f64,
     #[pyo3(get)]
     per_order: Vec<OrderFit>,
     #[pyo3(get)]
@@ -211,6 +216,8 @@ impl Fit {
             tau_ou: fit.tau_ou,
             ell: fit.ell,
             neg_log_likelihood_white: fit.cost_white,
+            offset: fit.offset,
+            offset_std: fit.offset_std,
             per_order,
             best,
             t: rec.t,
@@ -499,6 +506,11 @@ pub struct MisoFit {
     r_bounds: (f64, f64),
     #[pyo3(get)]
     scale_bounds: (f64, f64),
+    /// The estimated offset's posterior mean and std (units of y), 0 when not estimated.
+    #[pyo3(get)]
+    offset: f64,
+    #[pyo3(get)]
+    offset_std: f64,
     t: Vec<f64>,
     y: Vec<f64>,
     channels: Vec<Py<MisoChannel>>,
@@ -571,6 +583,8 @@ impl MisoFit {
             neg_log_likelihood: fit.neg_log_likelihood,
             r_bounds: fit.r_bounds,
             scale_bounds: fit.scale_bounds,
+            offset: fit.offset,
+            offset_std: fit.offset_std,
             t: fit.t,
             y: fit.y,
             channels,
