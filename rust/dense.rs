@@ -100,13 +100,14 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
         let mut out: Vec<f64> = (0..T::NT)
             .map(|t| {
                 let d = &dos[t];
-                let mut acc = rho.tan(t) * dot(x, z);
+                let mut acc = 0.0;
                 for j in 0..n {
+                    let zj = z[j];
                     for i in 0..n {
-                        acc += x[i] * d[(i, j)] * z[j];
+                        acc += x[i] * d[(i, j)] * zj;
                     }
                 }
-                acc
+                acc + rho.tan(t) * dot(x, z)
             })
             .collect();
         if let Some(o) = ou {
@@ -125,13 +126,13 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
     let mut dl: Vec<f64> = (0..T::NT)
         .map(|t| {
             let d = &dos[t];
-            let mut tr = rho.tan(t) * tr_inv;
+            let mut tr = 0.0;
             for j in 0..n {
                 for i in 0..n {
                     tr += inv[(i, j)] * d[(i, j)];
                 }
             }
-            tr
+            tr + rho.tan(t) * tr_inv
         })
         .collect();
     if let Some(o) = ou {
