@@ -173,17 +173,21 @@ def test_grid_bands_match_the_grid_model():
 
 
 @pytest.mark.parametrize("method", ["dense", "structured"])
-def test_the_auto_baseline_error_widens_every_band_by_its_exact_effect(method):
+@pytest.mark.parametrize("baseline", ["auto", "rest"])
+def test_the_baseline_error_widens_every_band_by_its_exact_effect(method, baseline):
     """y_hat = b_hat + f(y - b_hat): an error d of the baseline moves f by -d f(1), with f(1) the
-    estimate from a record of ones, V Sigma^-1 1 (the numpy reference below)."""
+    estimate from a record of ones, V Sigma^-1 1 (the numpy reference below). The error's variance:
+    tau / n0 for the mean of the n0 samples at rest ("rest"); the offset's posterior variance
+    1 / (n0 / tau + 1' Sigma^-1 1) when it is estimated with g ("auto", docs/method.md section 12)."""
     rng = np.random.default_rng(8)
     t = np.sort(rng.uniform(-3.0, 10.0, 400))
     y = 0.7 + np.where(t > 0, 1 - np.exp(-np.maximum(t, 0) / 1.5), 0.0) + 0.02 * rng.standard_normal(t.size)
-    m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), orders=(2,), method=method, noise="white")
-    n0 = int(np.sum(t < 0))
-    assert m.baseline_std == pytest.approx(math.sqrt(m.tau / n0), rel=1e-12)
+    m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), orders=(2,), method=method, noise="white", baseline=baseline)
+    n0 = int(np.sum(t <= 0))
     q, lam, beta = m.order, m.lam, m.beta
     S = R.output_kernel(m.t, steps=[(0.0, 1.0)], q=q, lam=lam, beta=beta) + m.tau * np.eye(m.t.size)
+    var = m.tau / n0 if baseline == "rest" else 1.0 / (n0 / m.tau + np.sum(solve_refined(S, np.ones(m.t.size))))
+    assert m.baseline_std == pytest.approx(math.sqrt(var), rel=1e-9)
     tt = np.array([0.1, 1.0, 4.0, 9.0])
     V = R.step_kernel(tt, m.t, q=q, lam=lam, beta=beta)
     prior = np.diag(R.step_kernel(tt, tt, q=q, lam=lam, beta=beta))
@@ -208,11 +212,11 @@ def test_the_ou_baseline_std_sums_the_correlated_noise():
     t = np.concatenate([tb, [1.0, 2.0]])
     E = np.exp(-np.abs(tb[:, None] - tb[None, :]) / ell)
     ref = (tau * tb.size + tau_ou * E.sum()) / tb.size**2
-    assert baseline_std(t, 0.0, "auto", tau, tau_ou, ell) ** 2 == pytest.approx(ref, rel=1e-12)
+    assert baseline_std(t, 0.0, "rest", tau, tau_ou, ell) ** 2 == pytest.approx(ref, rel=1e-12)
     assert baseline_std(t, 0.0, 0.5, tau, tau_ou, ell) == 0.0
     # without samples before the input: the first sample time's (two tied samples here)
     t2 = np.array([0.5, 0.5, 1.0, 2.0])
-    assert baseline_std(t2, 0.0, "auto", tau) == pytest.approx(math.sqrt(tau / 2), rel=1e-15)
+    assert baseline_std(t2, 0.0, "rest", tau) == pytest.approx(math.sqrt(tau / 2), rel=1e-15)
 
 
 def test_samples_have_the_posterior_mean_and_covariance():
@@ -280,7 +284,7 @@ def test_time_responses_for_python_control():
 
     t = record(120, 4)
     y = 1 - np.exp(-t) + 0.01 * np.random.default_rng(4).standard_normal(t.size)
-    m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), orders=(1,), noise="white")
+    m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), orders=(1,), noise="white", baseline=None)
     tt = np.linspace(0.0, 8.0, 50)
     r = m.step_response(tt, as_control=True)
     assert isinstance(r, control.TimeResponseData)

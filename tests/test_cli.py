@@ -546,16 +546,16 @@ def test_help_texts(capsys):
 
 
 def test_step_time_before_the_log_warns(tmp_path, capsys):
-    """Issue 17 F from the shell: --step-time -50 on a log starting at 0 warns on stderr, with the
-    baseline it implies, and still identifies."""
+    """Issue 17 F from the shell: --step-time -50 on a log starting at 0 warns on stderr, with what
+    the baseline then is, and still identifies."""
     t = np.linspace(0.0, 100.0, 200)
     y = 1.0 - np.exp(-(t + 50.0) / 20.0) + 0.002 * np.random.default_rng(6).standard_normal(t.size)
     path = write_csv(tmp_path / "late.csv", {"t": t, "y": y})
     code, out, err = run(["identify", path, "--time", "t", "--output", "y", "--step-time", "-50", "--amplitude", "1",
                           "--noise", "white", "--no-rational"], capsys)
     assert code == 0, err
-    assert (f"ctkrs: warning: the input starts at t = -50, 50 time units before the first sample (t = 0): baseline "
-            f"'auto' has no sample at rest and takes the output at the first sample ({y[0]:g})") in err
+    assert ("ctkrs: warning: the input starts at t = -50, 50 time units before the first sample (t = 0): baseline "
+            "'auto' has no sample at rest, so the offset is estimated with a flat prior") in err
 
 
 @pytest.mark.parametrize("sep", [";", ","])

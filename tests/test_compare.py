@@ -52,15 +52,21 @@ def test_simulate_impulse_train():
 
 
 def test_compare_on_the_identification_record_is_fit_percent():
-    """A KernelModel on its own record, default baseline: exactly model.fit_percent (predict vs fitted)."""
+    """A KernelModel on its own record, baseline "rest" on both: exactly model.fit_percent (predict
+    vs fitted). With the offset estimated ("auto") the model sits on its own level, and compare
+    re-bases it on the data's level at rest."""
     rng = np.random.default_rng(2)
     t = np.sort(rng.uniform(-2.0, 10.0, 300))
     u = ctkrs.Step(0.5, 1.0)
     y = 0.7 + _first_order(t, u) + 0.01 * rng.standard_normal(t.size)
-    m = ctkrs.identify(t, y, u, noise="white")
+    m = ctkrs.identify(t, y, u, noise="white", baseline="rest")
     c = ctkrs.compare((t, y, u), m)
     assert c.fit[0] == pytest.approx(m.fit_percent, abs=1e-8)
     assert c.baseline == m.baseline and c.names == (f"ctkrs (q = {m.order})",)
+    ma = ctkrs.identify(t, y, u, noise="white")
+    ca = ctkrs.compare((t, y, u), ma)
+    assert ca.baseline == c.baseline and ma.baseline != m.baseline
+    np.testing.assert_allclose(ca.predictions[0], ma.predict(t) - ma.baseline + c.baseline, rtol=1e-15)
 
 
 def test_compare_daisy_ctkrs_beside_a_two_pole_model():
@@ -92,7 +98,8 @@ def test_compare_daisy_ctkrs_beside_a_two_pole_model():
     tf2 = two_pole(x)
     c = ctkrs.compare(rec, m, tf2)
     assert c.baseline == base  # the input starts at the first sample: the output there
-    assert c.fit[0] == pytest.approx(ctkrs.fit_index(m.predict(rec.t, input=u_all), rec.y), abs=1e-9)
+    # the model re-based on the data's level at rest (its own is the offset estimated with g)
+    assert c.fit[0] == pytest.approx(ctkrs.fit_index(m.predict(rec.t, input=u_all) - m.baseline + base, rec.y), abs=1e-9)
     ts = 2.0
     grid = np.arange(rec.t[0], rec.t[-1] + ts / 2, ts)
     assert np.allclose(grid, rec.t)

@@ -84,7 +84,7 @@ def test_epoch_timestamps_and_large_offsets(reference, method):
     t0 = 1.7e12
     m = identify(t0 + 1e3 * t, 1e6 + y, ctkrs.Step(t0, 1.0), orders=(2,), method=method)
     assert_finite_model(m)
-    assert m.baseline == pytest.approx(1e6 + y[0], rel=1e-15)  # y at the input time: first sample (no earlier ones)
+    assert m.baseline == pytest.approx(1e6 + ref.baseline, rel=1e-12)  # the offset estimated as on the reference
     assert m.dc_gain == pytest.approx(ref.dc_gain, rel=1e-5)
     assert m.beta * 1e3 == pytest.approx(ref.beta, rel=1e-4)
     grid = np.linspace(0.0, 8.0, 30)

@@ -56,9 +56,13 @@ def test_tclab_record(remove_dropout):
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
         warnings.simplefilter("ignore", ctkrs.NoiseWarning)
         model = ctkrs.identify(rec.t, rec.y, rec.input, noise="white")
+        rest = ctkrs.identify(rec.t, rec.y, rec.input, noise="white", baseline="rest")
     assert ctkrs.fit_index(model.predict(rec.t), rec.y) >= 98.0
     assert model.dc_gain == pytest.approx(0.31, rel=0.05)
-    assert model.baseline == pytest.approx(23.48)  # y at the input time (no samples before it)
+    assert rest.baseline == pytest.approx(23.48)  # y at the input time (the one sample at rest)
+    # "auto" estimates the offset with g: within its posterior std of that sample, and no less sure
+    assert abs(model.baseline - 23.48) <= 3 * model.baseline_std
+    assert 0 < model.baseline_std <= rest.baseline_std * (1 + 1e-6)
     assert not model.residuals().whiteness.white
     if not remove_dropout:
         return
@@ -192,8 +196,9 @@ def test_bad_arguments():
 def test_baseline_options():
     t = np.linspace(-1, 5, 120)
     y = 3.0 + np.where(t > 0, 1 - np.exp(-t), 0.0) + 0.01 * np.sin(40 * t)
+    assert ctkrs.identify(t, y, orders=(1,), noise="white", baseline="rest").baseline == pytest.approx(np.mean(y[t <= 0]))
     m = ctkrs.identify(t, y, orders=(1,), noise="white")
-    assert m.baseline == pytest.approx(np.mean(y[t < 0]))
+    assert abs(m.baseline - 3.0) <= 3 * m.baseline_std < 0.01
     assert ctkrs.identify(t, y, baseline=2.5, orders=(1,), noise="white").baseline == 2.5
     assert ctkrs.identify(t, y, baseline=None, orders=(1,), noise="white").baseline == 0.0
 
@@ -241,7 +246,10 @@ def test_long_record_coarse_then_full_search():
     # The returned point is a stationary point of the full-record likelihood.
     from ctkrs import _core
 
-    f, g = _core.profiled_cost(m.t, m.y, ("step", [0.5], [1.25]), m.order, m.beta, m.tau / m.lam / _scale(m), "structured")
+    # on y less the mean at rest, with the offset integrated out (docs/method.md section 12)
+    yr = y - np.mean(y[t <= 0.5])
+    f, g = _core.profiled_cost(t, yr, ("step", [0.5], [1.25]), m.order, m.beta, m.tau / m.lam / _scale(m), "structured",
+                               offset=True)
     # relative gradient (issue 16): the refinement stops at 1e-7
     assert max(abs(g[0]), abs(g[1])) <= 1e-6 * max(abs(f), t.size)
     assert f == pytest.approx(m.neg_log_likelihood, rel=1e-9)
@@ -342,18 +350,27 @@ def test_fit_over_the_whole_record():
 
 
 def test_input_before_the_first_sample_warns():
-    """Issue 17 F: a step 50 s before the record (tau 20 s, gain 1). baseline 'auto' then takes the
+    """Issue 17 F: a step 50 s before the record (tau 20 s, gain 1). baseline 'rest' then takes the
     first sample, 1 - e^-2.5 = 0.918 of the response: the warning says so and the gain comes out
-    small, as it implies; a baseline given by the user is taken at rest and gives the gain."""
+    small, as it implies; 'auto' estimates the offset with a flat prior, weakly determined (the
+    warning says so) and its band says how weakly; a baseline given by the user is taken at rest
+    and gives the gain."""
     t = np.linspace(0.0, 100.0, 300)
     y = 1.0 - np.exp(-(t + 50.0) / 20.0) + 0.002 * np.random.default_rng(5).standard_normal(t.size)
     u = ctkrs.Step(-50.0, 1.0)
     with pytest.warns(ctkrs.InputWarning, match=r"the input starts at t = -50, 50 time units before the first sample "
-                      r"\(t = 0\): baseline 'auto' has no sample at rest and takes the output at the first sample") as rec:
+                      r"\(t = 0\): baseline 'rest' has no sample at rest and takes the output at the first sample") as rec:
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
-        m = ctkrs.identify(t, y, u, noise="white")
+        m = ctkrs.identify(t, y, u, noise="white", baseline="rest")
     assert m.baseline == y[0] and f"({y[0]:g})" in str(rec[0].message)
     assert m.dc_gain < 0.2  # only the last 8 % of the response is left above that baseline
+    with pytest.warns(ctkrs.InputWarning, match="baseline 'auto' has no sample at rest, so the offset is estimated "
+                      "with a flat prior"):
+        warnings.simplefilter("ignore", ctkrs.BoundWarning)
+        ma = ctkrs.identify(t, y, u, noise="white")
+    # the truth (gain 1, baseline 0) inside +-2 std, where 'rest' is off by 460 of its std
+    assert abs(ma.dc_gain - 1.0) <= 2 * ma.dc_gain_std and abs(ma.baseline) <= 2 * ma.baseline_std
+    assert abs(m.dc_gain - 1.0) > 100 * m.dc_gain_std
     with pytest.warns(ctkrs.InputWarning, match="the baseline 0 you gave is taken as the output at rest"):
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
         m0 = ctkrs.identify(t, y, u, baseline=0.0, noise="white")

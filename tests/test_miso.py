@@ -79,8 +79,9 @@ def test_each_channels_dc_gain_and_response(plant):
         m.order = 1  # type: ignore[misc]
     with pytest.raises(ValueError):
         m.t[0] = 0.0
-    # the output is the sum of the channels, and the fit is near the noise-free output
-    assert ctkrs.fit_index(m.fitted - m.baseline, y0[t > min(u.start for u in us)]) >= 99.0
+    # the output is the sum of the channels, and the fit (with its estimated offset) is near the
+    # noise-free output (on its true level 3)
+    assert ctkrs.fit_index(m.fitted - 3.0, y0[t > min(u.start for u in us)]) >= 99.0
 
 
 def test_prediction_on_fresh_inputs(plant):

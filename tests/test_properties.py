@@ -178,7 +178,8 @@ def test_scaling_y_scales_the_gains(seed, n, k, order, method, pre):
     assert b.beta == pytest.approx(a.beta, rel=1e-4)
     assert b.lam == pytest.approx(k * k * a.lam, rel=1e-3)
     assert b.tau == pytest.approx(k * k * a.tau, rel=1e-3)
-    assert b.baseline == pytest.approx(k * a.baseline, rel=1e-12, abs=1e-300)
+    # the estimated offset moves with the optimum (beta to 1e-4): within a thousandth of its std
+    assert b.baseline == pytest.approx(k * a.baseline, rel=1e-12, abs=1e-3 * abs(k) * a.baseline_std)
     assert b.dc_gain == pytest.approx(k * a.dc_gain, rel=1e-5)
     grid = np.linspace(t.min(), t.max() + 3.0, 40)
     pa, pb = a.predict(grid) - a.baseline, b.predict(grid) - b.baseline
@@ -186,7 +187,9 @@ def test_scaling_y_scales_the_gains(seed, n, k, order, method, pre):
     w = np.logspace(-2, 2, 9) * a.beta
     ga, gb = a.frequency_response(w), b.frequency_response(w)
     np.testing.assert_allclose(gb, k * ga, rtol=1e-5, atol=1e-6 * abs(k) * np.abs(ga).max())
-    assert b.neg_log_likelihood == pytest.approx(a.neg_log_likelihood + t[t > u.start].size * np.log(k * k), rel=1e-7, abs=1e-6)
+    # n samples after the start, less one for a flat prior on the offset (none at rest; method.md 12)
+    n_eff = t[t > u.start].size - (not np.any(t <= u.start))
+    assert b.neg_log_likelihood == pytest.approx(a.neg_log_likelihood + n_eff * np.log(k * k), rel=1e-7, abs=1e-6)
 
 
 @SETTINGS
@@ -207,7 +210,7 @@ def test_shifting_time_and_input_changes_nothing(seed, n, shift, kind, order, me
     a = identify(t, y, u, orders=(order,), method=method, noise="white")
     b = identify(t + shift, y, moved, orders=(order,), method=method, noise="white")
     assert b.n_samples == a.n_samples
-    assert b.baseline == a.baseline
+    assert b.baseline == pytest.approx(a.baseline, rel=1e-12, abs=1e-3 * a.baseline_std)
     assert b.beta == pytest.approx(a.beta, rel=1e-4)
     assert b.lam == pytest.approx(a.lam, rel=1e-3)
     assert b.dc_gain == pytest.approx(a.dc_gain, rel=1e-5)

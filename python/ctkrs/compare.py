@@ -113,10 +113,11 @@ def compare(
     and continuous-time SISO python-control systems (``StateSpace``, ``TransferFunction``), each
     simulated with the record's input from rest (:func:`simulate`; a KernelModel by
     :meth:`~ctkrs.KernelModel.predict`). All start from the same output level at rest,
-    ``baseline``: ``"auto"`` (the rule of :func:`ctkrs.identify`: the mean output before the input
-    starts, else the output at the input start), a number, or None (0). The FIT is over every
-    sample: 100 (1 - ||y - y_hat|| / ||y - mean(y)||). On the record a KernelModel was identified on,
-    with the default baseline, it equals ``model.fit_percent``."""
+    ``baseline``: ``"auto"`` or ``"rest"`` (the mean output at or before the input start, else the
+    output at it: the level at rest that :func:`ctkrs.identify`'s baseline "rest" takes, and its
+    "auto" starts from before estimating the offset with the model), a number, or None (0). The FIT
+    is over every sample: 100 (1 - ||y - y_hat|| / ||y - mean(y)||). On the record a KernelModel was
+    identified on with baseline "rest", it equals ``model.fit_percent``."""
     from .model import KernelModel
     from .record import Record
 
