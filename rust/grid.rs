@@ -295,10 +295,17 @@ impl Switches {
     }
 }
 
-/// Rows of A for sample times `t` (ascending) into `out` (t.len() x p, zeroed), O(p) per row
-/// plus the switches passed: for each knot j a pointer c_j = #{d < t - k_j} moves forward with t;
-/// the switches with lag in (k_j, k_{j+1}] are [c_{j+1}, c_j), summed from the prefix sums.
+/// Rows of A for sample times `t` (ascending) into `out` (t.len() x p, zeroed).
 fn fill_rows(sw: &Switches, knots: &[f64], t: &[f64], mut out: faer::MatMut<'_, f64>) {
+    visit_rows(sw, knots, t, |i, j, w| out[(i, j)] += w);
+}
+
+/// The entries of the rows of A for sample times `t` (ascending), as `add(i, j, a_ij)` (an entry
+/// may come in two parts), O(p) per row plus the switches passed: for each knot j a pointer
+/// c_j = #{d < t - k_j} moves forward with t; the switches with lag in (k_j, k_{j+1}] are
+/// [c_{j+1}, c_j), summed from the prefix sums. The callers choose the layout they write.
+#[inline]
+fn visit_rows(sw: &Switches, knots: &[f64], t: &[f64], mut add: impl FnMut(usize, usize, f64)) {
     let p = knots.len() - 1;
     let mut c: Vec<usize> = Vec::new();
     for (i, &ti) in t.iter().enumerate() {
@@ -314,7 +321,7 @@ fn fill_rows(sw: &Switches, knots: &[f64], t: &[f64], mut out: faer::MatMut<'_, 
             }
         }
         // Lags beyond L: S = s_p.
-        out[(i, p - 1)] += sw.p0[c[p]];
+        add(i, p - 1, sw.p0[c[p]]);
         for j in 0..p {
             let (lo, hi) = (c[j + 1], c[j]);
             if lo == hi {
@@ -325,9 +332,9 @@ fn fill_rows(sw: &Switches, knots: &[f64], t: &[f64], mut out: faer::MatMut<'_, 
             let h = knots[j + 1] - knots[j];
             // sum du (a - k_j) / h with a = t - d, and the rest of s0 on the left knot.
             let right = ((ti - knots[j]) * s0 - s1) / h;
-            out[(i, j)] += right;
+            add(i, j, right);
             if j > 0 {
-                out[(i, j - 1)] += s0 - right;
+                add(i, j - 1, s0 - right);
             }
         }
     }
@@ -342,11 +349,12 @@ fn sorted_times(at: &[f64]) -> Result<(Vec<usize>, Vec<f64>)> {
     Ok((order, sorted))
 }
 
-/// Rows of A = [A_1 ... A_r] (one column block per input) for ascending times `t`.
-fn fill_blocks(inputs: &[(Switches, &LagGrid)], t: &[f64], mut out: faer::MatMut<'_, f64>) {
+/// The entries of the rows of A = [A_1 ... A_r] (one column block per input) for ascending times
+/// `t`, as `add(i, j, a_ij)` (see [`visit_rows`]).
+fn visit_blocks(inputs: &[(Switches, &LagGrid)], t: &[f64], mut add: impl FnMut(usize, usize, f64)) {
     let mut off = 0;
     for (sw, g) in inputs {
-        fill_rows(sw, &g.knots, t, out.as_mut().subcols_mut(off, g.p()));
+        visit_rows(sw, &g.knots, t, |i, j, w| add(i, off + j, w));
         off += g.p();
     }
 }
@@ -382,19 +390,20 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64]) -> Mat<f64> {
                 let mut g = Mat::<f64>::zeros(p + 2, p + 2);
                 for b0 in (i0..i1).step_by(BLOCK_ROWS) {
                     let b1 = (b0 + BLOCK_ROWS).min(i1);
-                    let mut rows = Mat::<f64>::zeros(b1 - b0, p + 2);
-                    fill_blocks(inputs, &t[b0..b1], rows.as_mut().subcols_mut(0, p));
+                    // The block's rows as columns: each row's entries are contiguous as they are filled.
+                    let mut cols = Mat::<f64>::zeros(p + 2, b1 - b0);
+                    visit_blocks(inputs, &t[b0..b1], |i, j, w| cols[(j, i)] += w);
                     for i in b0..b1 {
-                        rows[(i - b0, p)] = y[i];
-                        rows[(i - b0, p + 1)] = 1.0;
+                        cols[(p, i - b0)] = y[i];
+                        cols[(p + 1, i - b0)] = 1.0;
                     }
                     triangular::matmul(
                         g.as_mut(),
                         BlockStructure::TriangularLower,
                         Accum::Add,
-                        rows.transpose(),
+                        cols.as_ref(),
                         BlockStructure::Rectangular,
-                        rows.as_ref(),
+                        cols.transpose(),
                         BlockStructure::Rectangular,
                         1.0,
                         Par::Seq,
@@ -509,7 +518,7 @@ impl Stats {
         let m = n.min(SCALE_SAMPLES);
         let ts: Vec<f64> = (0..m).map(|j| t[if m == 1 { 0 } else { j * (n - 1) / (m - 1) }]).collect();
         let mut rows = Mat::<f64>::zeros(m, p);
-        fill_blocks(&blocks, &ts, rows.as_mut());
+        visit_blocks(&blocks, &ts, |i, j, w| rows[(i, j)] += w);
         let mut scale_gram = Mat::<f64>::zeros(p, p);
         matmul(scale_gram.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0 / m as f64, Par::Seq);
         Ok(Self { grids: grids.to_vec(), n, rank, r, z, resid, z1, cross, perp, offset: None, scale_gram })
@@ -894,9 +903,9 @@ pub fn predict(grid: &LagGrid, post: &Posterior, input: &Excitation, at: &[f64])
     let vals: Vec<Vec<f64>> = sorted
         .par_chunks(BLOCK_ROWS)
         .map(|ts| {
-            let mut rows = Mat::<f64>::zeros(ts.len(), p);
-            fill_rows(&sw, &grid.knots, ts, rows.as_mut());
-            (0..ts.len()).map(|i| (0..p).map(|j| rows[(i, j)] * s_hat[j]).sum()).collect()
+            let mut v = vec![0.0; ts.len()];
+            visit_rows(&sw, &grid.knots, ts, |i, j, w| v[i] += w * s_hat[j]);
+            v
         })
         .collect();
     // Switches with lag > L entered A as s_hat_p each; replace by the tail. acc_h carries

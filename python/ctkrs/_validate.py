@@ -211,22 +211,18 @@ def estimates_offset(baseline: Any) -> bool:
 
 def baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> float:
     """The output level at rest: for "auto" and "rest" the mean of y at or before ``start`` (the
-    samples the likelihood drops), else y interpolated at it; a number; or None (0). With "auto"
+    samples the likelihood drops), else of the first sample time's samples; a number; or None (0). With "auto"
     the likelihood then estimates what remains of the offset (docs/method.md section 12)."""
     if baseline is None:
         return 0.0
     if isinstance(baseline, str):
         if baseline not in ("auto", "rest"):
             raise InputError(f"baseline must be 'auto', 'rest', a number or None, got {baseline!r}")
+        # Every sample at rest, else those of the first sample time (the input started before the
+        # record); fsum is exactly rounded, so the mean does not depend on the sample order.
         before = t <= start
-        if before.any():
-            # fsum is exactly rounded, so the baseline does not depend on the sample order.
-            return math.fsum(y[before]) / int(before.sum())
-        # Tied times averaged (sorted on (t, y) so the sums are order independent), then interpolated.
-        order = np.lexsort((y, t))
-        ts, first = np.unique(t[order], return_index=True)
-        ys = np.array([math.fsum(g) / g.size for g in np.split(y[order], first[1:])])
-        return float(np.interp(start, ts, ys))
+        at = before if before.any() else t == t.min()
+        return math.fsum(y[at]) / int(at.sum())
     return finite("baseline ('auto', 'rest', a number or None)", baseline)
 
 
