@@ -94,62 +94,52 @@ pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Op
         return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha), loo, innovations, offset });
     }
     // d(x' Sigma1^-1 z) = -(Sigma1^-1 x)' dSigma1 (Sigma1^-1 z); d log det = tr(Sigma1^-1 dSigma1).
-    // Each tangent t of Sigma1 is dO_t + drho_t I + d(OU entry)_t.
-    let ou_entry = |(rho_ou, inv_ell): (T, T), i: usize, j: usize| rho_ou * (inv_ell * -(rec.t[i] - rec.t[j]).abs()).exp();
-    let bilinear = |x: &[f64], z: &[f64]| -> Vec<f64> {
-        let mut out: Vec<f64> = (0..T::NT)
-            .map(|t| {
-                let d = &dos[t];
-                let mut acc = 0.0;
-                for j in 0..n {
-                    let zj = z[j];
-                    for i in 0..n {
-                        acc += x[i] * d[(i, j)] * zj;
-                    }
-                }
-                acc + rho.tan(t) * dot(x, z)
-            })
-            .collect();
-        if let Some(o) = ou {
-            for j in 0..n {
-                for i in 0..n {
-                    let e = ou_entry(o, i, j);
-                    for (t, v) in out.iter_mut().enumerate() {
-                        *v += x[i] * e.tan(t) * z[j];
-                    }
-                }
-            }
-        }
-        out
-    };
+    // Each tangent t of Sigma1 is dO_t + drho_t I + d(OU entry)_t. One pass over each dO_t (and one
+    // over the OU entries) gives every form: (alpha, alpha), with the offset (alpha, 1~) and
+    // (1~, 1~) (1~ = Sigma1^-1 1), and the trace.
+    let mut forms: Vec<(&[f64], &[f64])> = vec![(&alpha, &alpha)];
+    if let Some(a1) = &ones {
+        forms.extend([(&alpha[..], &a1[..]), (&a1[..], &a1[..])]);
+    }
     let tr_inv: f64 = (0..n).map(|i| inv[(i, i)]).sum();
-    let mut dl: Vec<f64> = (0..T::NT)
+    // tangents[t] = (the forms' x' dSigma1 z, then the trace)
+    let mut tangents: Vec<Vec<f64>> = (0..T::NT)
         .map(|t| {
             let d = &dos[t];
-            let mut tr = 0.0;
+            let mut acc = vec![0.0; forms.len() + 1];
             for j in 0..n {
                 for i in 0..n {
-                    tr += inv[(i, j)] * d[(i, j)];
+                    let dij = d[(i, j)];
+                    for (a, (x, z)) in acc.iter_mut().zip(&forms) {
+                        *a += x[i] * dij * z[j];
+                    }
+                    acc[forms.len()] += inv[(i, j)] * dij;
                 }
             }
-            tr + rho.tan(t) * tr_inv
+            let drho = rho.tan(t);
+            for (a, (x, z)) in acc.iter_mut().zip(&forms) {
+                *a += drho * dot(x, z);
+            }
+            acc[forms.len()] += drho * tr_inv;
+            acc
         })
         .collect();
-    if let Some(o) = ou {
+    if let Some((rho_ou, inv_ell)) = ou {
         for j in 0..n {
             for i in 0..n {
-                let e = ou_entry(o, i, j);
-                for (t, v) in dl.iter_mut().enumerate() {
-                    *v += inv[(i, j)] * e.tan(t);
+                let e = rho_ou * (inv_ell * -(rec.t[i] - rec.t[j]).abs()).exp();
+                for (t, acc) in tangents.iter_mut().enumerate() {
+                    let et = e.tan(t);
+                    for (a, (x, z)) in acc.iter_mut().zip(&forms) {
+                        *a += x[i] * et * z[j];
+                    }
+                    acc[forms.len()] += inv[(i, j)] * et;
                 }
             }
         }
     }
-    let neg = |v: Vec<f64>| v.into_iter().map(|x| -x).collect::<Vec<f64>>();
-    let dq = neg(bilinear(&alpha, &alpha));
-    let offset = match &ones {
-        Some(a1) => offset(&neg(bilinear(&alpha, a1)), &neg(bilinear(a1, a1))),
-        None => None,
-    };
+    let column = |k: usize, sign: f64| tangents.iter().map(|acc| sign * acc[k]).collect::<Vec<f64>>();
+    let (dq, dl) = (column(0, -1.0), column(forms.len(), 1.0));
+    let offset = if ones.is_some() { offset(&column(1, -1.0), &column(2, -1.0)) } else { None };
     Ok(Terms { quad: T::with_tangents(q, &dq), logdet: T::with_tangents(logdet, &dl), alpha: Some(alpha), loo, innovations, offset })
 }
