@@ -19,7 +19,7 @@ import numpy as np
 import ctkrs
 from ctkrs import datasets
 
-from bench_grid import simulate
+from bench_grid import daisy_split, simulate
 
 BASELINES = ("auto", "rest")
 
@@ -98,11 +98,7 @@ def main() -> None:
                 m = ctkrs.identify(rec.t, rec.y, rec.input, baseline=b)
             cells.append(f"DC {m.dc_gain:.4f} (published 0.31), FIT {m.fit_percent:.2f} %, baseline {m.baseline:.3f}")
         print(f"| TCLab step{'' if drop else ', dropout kept'} | auto | {' | '.join(cells)} |", flush=True)
-    rec = datasets.daisy_heating()
-    times, values = np.array(rec.input.times), np.array(rec.input.values)
-    early = times < 1000.0
-    u_fit = ctkrs.PiecewiseConstant(times[early], values[early], initial=rec.input.initial)
-    ident, val = rec.t <= 1000.0, rec.t > 1000.0
+    rec, u_fit, ident, val = daisy_split()
     for noise in ("white", "auto"):
         cells = []
         for b in BASELINES:

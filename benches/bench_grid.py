@@ -46,6 +46,16 @@ def simulate(t: np.ndarray, u: ctkrs.PiecewiseConstant) -> np.ndarray:
     return np.where(k >= 0, 40.0 * np.cumsum(du)[kk] + modal, 0.0)
 
 
+def daisy_split(cut: float = 1000.0):
+    """DaISy split for validation: (record, the input up to ``cut``, identification mask t <= cut,
+    validation mask t > cut)."""
+    rec = datasets.daisy_heating()
+    times, values = np.array(rec.input.times), np.array(rec.input.values)
+    early = times < cut
+    u_fit = ctkrs.PiecewiseConstant(times[early], values[early], initial=rec.input.initial)
+    return rec, u_fit, rec.t <= cut, rec.t > cut
+
+
 def row(name: str, method: str, t, y, y0, u, **kw) -> None:
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
@@ -101,12 +111,7 @@ def main() -> None:
         row("10^6 random samples, 10^5 level changes", "auto", t, y, y0, u)
         row("10^6 random samples, 10^5 level changes", "auto", t, y, y0, u, baseline="rest")
         row("10^6 random samples, 10^5 level changes", "auto", t, y, y0, u, baseline=0.0)
-    # DaISy: identify on t <= 1000 s, validation FIT on the rest
-    rec = datasets.daisy_heating()
-    times, values = np.array(rec.input.times), np.array(rec.input.values)
-    early = times < 1000.0
-    u_fit = ctkrs.PiecewiseConstant(times[early], values[early], initial=rec.input.initial)
-    ident, val = rec.t <= 1000.0, rec.t > 1000.0
+    rec, u_fit, ident, val = daisy_split()
     for method in ("grid", "dense"):
         t0 = time.perf_counter()
         with warnings.catch_warnings():
