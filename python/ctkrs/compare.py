@@ -11,7 +11,7 @@ exact at any sample times.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Literal, Sequence
 
 import numpy as np
 
@@ -105,7 +105,7 @@ def _name(m: Any, i: int) -> str:
 
 
 def compare(
-    data: Any, *models: Any, baseline: Any = "auto", names: Sequence[str] | None = None
+    data: Any, *models: Any, baseline: Literal["auto", "rest"] | float | None = "auto", names: Sequence[str] | None = None
 ) -> Comparison:
     """Each model's output on one record and its FIT there, MATLAB ``compare``'s convention.
 

@@ -55,7 +55,7 @@ def identify(
     input: "Input | Sequence[Input]" = Step(),
     *,
     orders: Iterable[int] = (1, 2, 3),
-    baseline: Any = "auto",
+    baseline: Literal["auto", "rest"] | float | None = "auto",
     method: Literal["auto", "dense", "structured", "grid"] = "auto",
     noise: Literal["auto", "white", "ou"] = "auto",
     progress: bool = False,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Literal, Mapping, Sequence
 
 import numpy as np
 
@@ -346,7 +346,7 @@ def identify_miso(
     inputs: Any,
     *,
     orders: Any = (1, 2, 3),
-    baseline: Any = "auto",
+    baseline: Literal["auto", "rest"] | float | None = "auto",
     method: str = "auto",
     noise: str = "auto",
     beta_bounds: Any = None,
