@@ -107,9 +107,10 @@ class KernelModel:
     ell: float = 0.0
     """Correlation time of the OU noise term, in the units of t (0 for white noise)."""
     baseline_std: float | None = 0.0
-    """Std of the baseline's error: the "auto" baseline is a mean of noisy samples, and its error
-    moves every response; the bands include it (docs/method.md section 11). 0 for a given
-    baseline, None when unknown (a model saved by ctkrs before format 3)."""
+    """Std of the baseline's error: for "auto" the posterior std of the offset estimated with g
+    (docs/method.md section 12), for "rest" that of the mean at rest; its error moves every
+    response, and the bands include it (section 11). 0 for a given baseline, None when unknown (a
+    model saved by ctkrs before format 3)."""
     knots: np.ndarray | None = field(default=None, repr=False)
     """The lag grid k_0 = 0 < ... < k_p of ``method="grid"`` (docs/method.md section 10), None
     otherwise; ``c`` then has one entry per knot k_1..k_p: g_hat(t) = lam sum_j c_j K1(t, k_j)."""
