@@ -204,3 +204,27 @@ def test_lag_grid_needs_the_grid_method():
     # a grid of more than MAX_KNOTS intervals is refused by the core, with the reason
     with pytest.raises(ctkrs.InputError, match="more than 4000"):
         ctkrs.identify(t, y, u, lag_grid={"h0": 1e-5, "ratio": 1.0})
+
+
+@pytest.mark.parametrize("kind", ["prbs", "multisine"])
+def test_issue_14_acceptance_on_10_5_random_samples(kind):
+    """Issue 14: G0 under a PRBS and under a multisine, 10^5 random non-uniform samples, 2 % noise,
+    defaults (the offset estimated with g): FIT >= 99 % against the noise-free output, DC gain within
+    1 %. Simulated exactly (ctkrs.simulate: state-space zero-order hold between events)."""
+    from ctkrs.simulate import simulate as exact
+
+    rng = np.random.default_rng(14)
+    t = np.sort(rng.uniform(0.0, 10.0, 100_000))
+    switch = np.arange(0.01, 10.0, 0.01)
+    if kind == "prbs":
+        levels = rng.choice([-1.0, 1.0], switch.size)
+    else:
+        f = np.array([0.1, 0.4, 1.1, 2.7])
+        levels = np.sin(2 * np.pi * f[:, None] * switch[None, :] + rng.uniform(0, 2 * np.pi, (f.size, 1))).sum(0)
+    u = ctkrs.PiecewiseConstant(switch, levels, initial=0.0)
+    y0 = exact(G0, t, u)
+    y = y0 + 0.02 * np.abs(y0).max() * rng.standard_normal(t.size)
+    m = ctkrs.identify(t, y, u)
+    assert m.method == "grid"
+    assert ctkrs.fit_index(m.predict(t), y0) >= 99.0
+    assert m.dc_gain == pytest.approx(40.0, rel=0.01)

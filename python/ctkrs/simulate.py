@@ -17,6 +17,9 @@ from .inputs import Input
 
 __all__ = ["simulate"]
 
+# Events whose zero-order holds are computed together.
+_CHUNK = 4096
+
 
 def simulate(sys: Any, t: Any, input: Input) -> np.ndarray:
     """Output of a continuous-time SISO python-control system (``StateSpace`` or ``TransferFunction``)
@@ -25,9 +28,9 @@ def simulate(sys: Any, t: Any, input: Input) -> np.ndarray:
     Exact for the input's components: between consecutive event times (samples and switches) the
     input is constant, so the state moves by the zero-order hold of the state space,
     expm([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, 1]]: x <- Phi x + Gamma u (one matrix exponential
-    per distinct gap). An impulse of area w adds B w to the state. A sample at a switching
-    instant sees the level before the switch (as ``KernelModel.predict``, whose step response is 0 at
-    lag 0), a sample at an impulse instant its right limit. The input's level before its first change
+    per distinct gap, a chunk of events at a time). An impulse of area w adds B w to the state. A
+    sample at a switching instant sees the level before the switch (as ``KernelModel.predict``,
+    whose step response is 0 at lag 0), a sample at an impulse instant its right limit. The input's level before its first change
     is 0 here: the record's baseline carries it (:func:`compare`)."""
     import control
     from scipy.linalg import expm
@@ -52,23 +55,27 @@ def simulate(sys: Any, t: Any, input: Input) -> np.ndarray:
     is_switch = np.concatenate([np.ones(len(times), bool), np.zeros(t.size, bool)])
     ev_idx = np.concatenate([np.arange(len(times)), np.arange(t.size)])
     order = np.lexsort((ev_kind, ev_t))
-    steps: dict[float, np.ndarray] = {}
-    x, u, now = np.zeros(n), 0.0, float(ev_t[order[0]]) if order.size else 0.0
+    ts = ev_t[order]
+    gaps = np.diff(ts, prepend=ts[:1])
+    x, u = np.zeros(n), 0.0
     out = np.zeros(t.size)
-    for k in order:
-        at = float(ev_t[k])
-        gap = at - now
-        if gap > 0 and (u != 0.0 or x.any()):
-            E = steps.get(gap)
-            if E is None:
-                E = steps[gap] = expm(M * gap)
-            x = E[:n, :n] @ x + E[:n, n] * u
-        now = at
-        if is_switch[k]:
-            if impulse:
-                x = x + B[:, 0] * weights[ev_idx[k]]
+    # The zero-order holds of a chunk of events at once (scipy's expm takes a stack of matrices),
+    # so memory stays O(CHUNK n^2) however many distinct gaps the times have.
+    for c0 in range(0, order.size, _CHUNK):
+        chunk = order[c0:c0 + _CHUNK]
+        g = gaps[c0:c0 + _CHUNK]
+        uniq, which = np.unique(g, return_inverse=True)
+        E = expm(M[None, :, :] * uniq[:, None, None])
+        phi, gam = E[:, :n, :n], E[:, :n, n]
+        for pos, k in enumerate(chunk):
+            if g[pos] > 0 and (u != 0.0 or x.any()):
+                j = which[pos]
+                x = phi[j] @ x + gam[j] * u
+            if is_switch[k]:
+                if impulse:
+                    x = x + B[:, 0] * weights[ev_idx[k]]
+                else:
+                    u += weights[ev_idx[k]]
             else:
-                u += weights[ev_idx[k]]
-        else:
-            out[ev_idx[k]] = C[0] @ x + D[0, 0] * u
+                out[ev_idx[k]] = C[0] @ x + D[0, 0] * u
     return out
