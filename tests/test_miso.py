@@ -290,3 +290,29 @@ def test_lag_grid_reaches_every_channel(plant):
         assert ch.knots[-1] == 150.0
     with pytest.raises(ctkrs.InputError, match="one lag_grid horizon"):
         ctkrs.identify(t, y, [u1, u2], lag_grid={"horizon": [50.0, 150.0]})
+
+
+def test_a_saved_model_is_the_same_model(plant, tmp_path):
+    """MisoModel.save and ctkrs.load: the same responses, DC gains, prediction and joint bands."""
+    t, _, _, us, m = plant
+    path = tmp_path / "two_heaters.json"
+    m.save(path)
+    back = ctkrs.load(path)
+    assert isinstance(back, ctkrs.MisoModel) and back.n_inputs == 2
+    assert back.dc_gains == m.dc_gains and back.baseline == m.baseline and back.baseline_std == m.baseline_std
+    tt = np.linspace(0.0, 200.0, 101)
+    mean, sd = m.predict(tt, us, std=True)
+    mean2, sd2 = back.predict(tt, us, std=True)
+    # the channels' models are rebuilt from their knot coefficients: equal to rounding
+    np.testing.assert_allclose(mean2, mean, rtol=1e-9)
+    np.testing.assert_allclose(sd2, sd, rtol=1e-9)
+    for a, b in zip(m.channels, back.channels):
+        np.testing.assert_allclose(b.step_response(tt, std=True)[1], a.step_response(tt, std=True)[1], rtol=1e-9)
+    assert back.fit_percent == pytest.approx(m.fit_percent, abs=1e-10)
+    # a several-input file is not a KernelModel file, and a corrupted one says so
+    with pytest.raises(ctkrs.ModelFileError, match="a several-input model: read it with ctkrs.load"):
+        ctkrs.KernelModel.from_dict(m.to_dict())
+    broken = m.to_dict()
+    broken["scales"] = broken["scales"][:1]
+    with pytest.raises(ctkrs.ModelFileError, match="one scale per channel"):
+        ctkrs.MisoModel.from_dict(broken)

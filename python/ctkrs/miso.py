@@ -10,7 +10,9 @@ channels and white noise, all by the marginal likelihood (rust/miso.rs). Each ch
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, Mapping, Sequence
@@ -20,9 +22,9 @@ import numpy as np
 from . import _core
 from . import _validate as v
 from .diagnostics import bound_hits, search_notes, warn_noise, warn_search
-from .errors import InputError
+from .errors import CtkrsError, InputError, ModelFileError
 from .inputs import Impulse, Input, Sampled
-from .model import KernelModel, _at_bound, _frozen, _order_dict
+from .model import FORMAT, FORMAT_VERSION, KernelModel, _at_bound, _frozen, _order_dict, _write_json
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -39,12 +41,13 @@ COLLINEAR_WARN = 0.99
 
 
 class _JointPosterior:
-    """The joint posterior of all channels (``_core.MisoPosterior``), built on first use."""
+    """The joint posterior of all channels (``_core.MisoPosterior``), built on first use from the
+    record's times, the inputs and each channel's (lam, beta, knots)."""
 
-    def __init__(self, f: "_core.MisoFit", inputs: Sequence[Input]) -> None:
+    def __init__(self, t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> None:
         self._args = (
-            _frozen(f.t), [u.components() for u in inputs], int(f.order), [float(ch.lam) for ch in f.channels],
-            [float(ch.beta) for ch in f.channels], float(f.tau), [_frozen(ch.knots) for ch in f.channels],
+            _frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
+            [float(ch.beta) for ch in channels], float(channels[0].tau), [_frozen(ch.knots) for ch in channels],
         )
         self._core: "_core.MisoPosterior | None" = None
 
@@ -124,11 +127,7 @@ class MisoModel:
             )
             for ch, u, part in zip(chans, inputs, parts)
         )
-        joint = _JointPosterior(f, inputs)
-        for i, m in enumerate(models):
-            # the channel's bands come from the joint posterior (KernelModel._posterior is a
-            # cached_property: its cache slot is the instance dict)
-            m.__dict__["_posterior"] = _ChannelPosterior(joint, i)
+        joint = _joined(t, inputs, models)
         at_bound: dict[str, bool] = {}
         for i, (ch, m) in enumerate(zip(chans, models)):
             at_bound[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
@@ -149,6 +148,55 @@ class MisoModel:
             at_bound=at_bound, per_order=per_order, t=t, y=y, baseline_std=float(baseline_std), _joint=joint,
         )
         return model
+
+    # -- persistence -----------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-safe dict (``kind`` "miso", each channel as :meth:`KernelModel.to_dict`);
+        :meth:`from_dict` restores an identical model, its joint bands included."""
+        return {
+            "format": FORMAT, "version": FORMAT_VERSION, "kind": "miso",
+            "channels": [ch.to_dict() for ch in self.channels],
+            "order": self.order, "tau": self.tau, "neg_log_likelihood": self.neg_log_likelihood,
+            "baseline": self.baseline, "baseline_std": self.baseline_std, "scales": list(self.scales),
+            "converged": self.converged, "at_bound": dict(self.at_bound),
+            "per_order": [dict(o) for o in self.per_order], "t": self.t.tolist(), "y": self.y.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "MisoModel":
+        """Inverse of :meth:`to_dict`; a foreign or corrupted dict raises ModelFileError."""
+        if not isinstance(d, Mapping) or d.get("format") != FORMAT or d.get("kind") != "miso":
+            raise ModelFileError(f"not a ctkrs several-input model (expected format {FORMAT!r}, kind 'miso')")
+        try:
+            channels = tuple(
+                dataclasses.replace(KernelModel.from_dict(c), _baseline_share=0.0) for c in d["channels"])
+            t, y = _frozen(d["t"]), _frozen(d["y"])
+            if not channels or any(ch.knots is None or ch.order != d["order"] for ch in channels):
+                raise ValueError("channels must be lag-grid models of the shared order")
+            if not (t.ndim == y.ndim == 1 and t.size == y.size > 0 and np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
+                raise ValueError("t and y must be finite 1-D arrays of one length")
+            scales = tuple(float(x) for x in d["scales"])
+            if len(scales) != len(channels):
+                raise ValueError("one scale per channel")
+            inputs = tuple(ch.input for ch in channels)
+            return cls(
+                channels=channels, inputs=inputs, order=int(d["order"]), tau=float(d["tau"]),
+                neg_log_likelihood=float(d["neg_log_likelihood"]), baseline=float(d["baseline"]), scales=scales,
+                converged=bool(d["converged"]), at_bound={str(k): bool(x) for k, x in dict(d["at_bound"]).items()},
+                per_order=tuple(dict(o) for o in d["per_order"]), t=t, y=y,
+                baseline_std=float(d["baseline_std"]), _joint=_joined(t, inputs, channels),
+            )
+        except ModelFileError:
+            raise
+        except CtkrsError as e:
+            raise ModelFileError(f"corrupted ctkrs several-input model: {e}") from e
+        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as e:
+            raise ModelFileError(f"corrupted ctkrs several-input model: {type(e).__name__}: {e}") from e
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the model as JSON (atomically, as :meth:`KernelModel.save`); :func:`ctkrs.load` reads it."""
+        _write_json(path, self.to_dict())
 
     # -- responses -------------------------------------------------------------------------
 
@@ -280,6 +328,15 @@ class MisoModel:
     def __repr__(self) -> str:
         gains = ", ".join(f"{g:.6g}" for g in self.dc_gains)
         return f"MisoModel(n_inputs={self.n_inputs}, order={self.order}, tau={self.tau:.6g}, n_samples={self.n_samples}, dc_gains=({gains}))"
+
+
+def _joined(t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> _JointPosterior:
+    """The joint posterior, injected as each channel's: its bands carry every channel's uncertainty
+    (KernelModel._posterior is a cached_property, whose cache slot is the instance dict)."""
+    joint = _JointPosterior(t, inputs, channels)
+    for i, m in enumerate(channels):
+        m.__dict__["_posterior"] = _ChannelPosterior(joint, i)
+    return joint
 
 
 def _inputs(inputs: Any, n: int | None = None) -> tuple[Input, ...]:

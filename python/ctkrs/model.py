@@ -19,6 +19,7 @@ from .inputs import Impulse, Input, Step, input_from_dict
 if TYPE_CHECKING:
     import control
 
+    from .miso import MisoModel
     from .report import ModelReport
     from .residuals import Residuals
     from matplotlib.figure import Figure
@@ -466,6 +467,8 @@ class KernelModel:
         """Inverse of :meth:`to_dict`; a foreign or future-format dict raises ModelFileError."""
         if not isinstance(d, Mapping) or d.get("format") != FORMAT:
             raise ModelFileError(f"not a ctkrs model (expected format {FORMAT!r})")
+        if d.get("kind") == "miso":
+            raise ModelFileError("a several-input model: read it with ctkrs.load or ctkrs.MisoModel.from_dict")
         ver = d.get("version")
         if isinstance(ver, bool) or not isinstance(ver, int) or ver > FORMAT_VERSION or ver < 1:
             raise ModelFileError(
@@ -495,6 +498,9 @@ class KernelModel:
                 raise ValueError(f"order must be an integer between 1 and {_core.MAX_ORDER}, got {order!r}")
             if not isinstance(d["input"], Mapping):
                 raise ValueError("input must be a mapping")
+            per_order = tuple(dict(o) for o in d["per_order"])
+            if not all(isinstance(o.get("order"), int) and not isinstance(o["order"], bool) for o in per_order):
+                raise ValueError("each per_order entry needs an integer order")
             noise = dict(d["noise"]) if ver >= 2 else {"model": "white", "tau_ou": 0.0, "ell": 0.0}
             if noise["model"] not in ("white", "ou"):
                 raise ValueError(f"noise model must be 'white' or 'ou', got {noise['model']!r}")
@@ -509,7 +515,7 @@ class KernelModel:
                 r_bounds=tuple(map(float, d["r_bounds"])),  # type: ignore[arg-type]
                 converged=bool(d["converged"]),
                 at_bound={str(k): bool(x) for k, x in dict(d["at_bound"]).items()},
-                per_order=tuple(dict(o) for o in d["per_order"]),
+                per_order=per_order,
                 t=t,
                 y=y,
                 c=c,
@@ -529,11 +535,7 @@ class KernelModel:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON (atomically: an existing file is replaced only on success)."""
-        path = os.fspath(path)
-        tmp = f"{path}.tmp-{os.getpid()}"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(self.to_dict(), fh, allow_nan=False)
-        os.replace(tmp, path)
+        _write_json(path, self.to_dict())
 
     # -- display ---------------------------------------------------------------------------
 
@@ -634,8 +636,17 @@ def _baseline_std_of(d: Mapping[str, Any], ver: int) -> float | None:
     return x
 
 
-def load(path: str | os.PathLike[str]) -> KernelModel:
-    """Read a model written by :meth:`KernelModel.save`."""
+def _write_json(path: str | os.PathLike[str], d: Mapping[str, Any]) -> None:
+    """Write ``d`` as JSON atomically: an existing file is replaced only on success."""
+    path = os.fspath(path)
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(d, fh, allow_nan=False)
+    os.replace(tmp, path)
+
+
+def load(path: str | os.PathLike[str]) -> "KernelModel | MisoModel":
+    """Read a model written by :meth:`KernelModel.save` or :meth:`ctkrs.MisoModel.save`."""
     try:
         with open(path, encoding="utf-8") as fh:
             d = json.load(fh)
@@ -646,6 +657,10 @@ def load(path: str | os.PathLike[str]) -> KernelModel:
     except UnicodeDecodeError as e:
         raise ModelFileError(f"{os.fspath(path)} is not a text JSON file: {e}") from e
     try:
+        if isinstance(d, Mapping) and d.get("kind") == "miso":
+            from .miso import MisoModel
+
+            return MisoModel.from_dict(d)
         return KernelModel.from_dict(d)
     except ModelFileError as e:
         raise ModelFileError(f"{os.fspath(path)}: {e}") from e
