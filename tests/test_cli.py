@@ -598,3 +598,27 @@ def test_plot_predicts_with_the_given_input(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         m.plot(t, lag(t, u_id))  # the identification times: no warning
+
+
+@pytest.mark.parametrize("baseline", ["rest", "0.25"])
+def test_baseline_option_is_identifys(tmp_path, capsys, baseline):
+    """--baseline rest / a number: the model identify gives with that baseline (the saved file shows it)."""
+    rng = np.random.default_rng(8)
+    t = np.sort(rng.uniform(-2.0, 10.0, 300))
+    y = 0.3 + np.where(t > 0, 1 - np.exp(-np.maximum(t, 0) / 2), 0.0) + 0.01 * rng.standard_normal(t.size)
+    path = write_csv(tmp_path / "log.csv", {"t": t, "y": y})
+    out = tmp_path / "m.json"
+    code, _, err = run(["identify", path, "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                        "--noise", "white", "--baseline", baseline, "--no-rational", "--json", str(out)], capsys)
+    assert code == 0, err
+    b = baseline if baseline == "rest" else float(baseline)
+    want = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), noise="white", baseline=b)
+    assert ctkrs.load(out).baseline == pytest.approx(want.baseline, rel=1e-12)
+    assert ctkrs.load(out).baseline != ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), noise="white").baseline
+
+
+def test_a_bad_baseline_option_says_what_it_takes(tmp_path, capsys):
+    path = write_csv(tmp_path / "log.csv", {"t": np.arange(10.0), "y": np.arange(10.0)})
+    code, _, err = run(["identify", path, "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                        "--baseline", "mean"], capsys)
+    assert code == 2 and "expected auto, rest or a number, got 'mean'" in err

@@ -212,7 +212,8 @@ def _identify(args: argparse.Namespace) -> int:
         if n_live > _SLOW_DENSE and args.method == "dense":
             print(f"  note: the dense O(n^3) path with {n_live} samples may take minutes; --method grid does not",
                   flush=True)
-    model = identify(t, y, u, orders=orders, method=args.method, noise=args.noise, progress=_progress())
+    model = identify(t, y, u, orders=orders, method=args.method, noise=args.noise, baseline=args.baseline,
+                     progress=_progress())
     chk = rational_check(model, build=not args.no_rational)
     src = f" (from column {args.input!r})" if args.input else ""
     kind = (f"step of {u.amplitude:g} at t = {u.time:g}{src}" if isinstance(u, Step)

@@ -117,6 +117,7 @@ def batch_main(args: argparse.Namespace) -> int:
     orders = parse_orders(getattr(args, "orders", None))
     method = getattr(args, "method", "auto")
     noise = getattr(args, "noise", "auto")
+    baseline = getattr(args, "baseline", "auto")
     make_input = input_maker(args)
     columns = [args.time, args.output] + ([args.input] if getattr(args, "input", None) else [])
     try:
@@ -137,7 +138,7 @@ def batch_main(args: argparse.Namespace) -> int:
                 continue
             where.append(k)
         models = _identify_many(
-            records, client, "return", _isatty(sys.stderr), None, 2, {"orders": orders, "method": method, "noise": noise}
+            records, client, "return", _isatty(sys.stderr), None, 2, {"orders": orders, "method": method, "noise": noise, "baseline": baseline}
         )
     finally:
         if client is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
 from ..errors import InputError
@@ -43,6 +44,22 @@ def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = F
                         help="likelihood path (default auto: by measured cost)")
     parser.add_argument("--noise", default="auto", choices=("auto", "white", "ou"),
                         help="noise model: white, white plus an exponentially correlated (OU) term, or auto (by BIC)")
+    parser.add_argument("--baseline", default="auto", type=parse_baseline, metavar="auto|rest|VALUE",
+                        help="output level at rest: auto (an offset estimated with the model, default), rest (the "
+                             "mean of the samples at or before the input start, taken as exact) or a number")
+
+
+def parse_baseline(text: str) -> "str | float":
+    """--baseline: "auto", "rest" or a finite number."""
+    if text in ("auto", "rest"):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto, rest or a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
 
 
 def input_maker(args: argparse.Namespace) -> Any:
