@@ -24,7 +24,8 @@ from .batch import identify_many
 from .compare import Comparison, compare
 from .identify import fit_index, identify, neg_log_likelihood
 from .inputs import Impulse, PiecewiseConstant, Sampled, Step
-from .model import KernelModel, load
+from .model import KernelModel
+from .persist import load
 from .record import Record
 from .report import ModelReport
 from .miso import MisoModel

@@ -19,12 +19,11 @@ from .inputs import Impulse, Input, Step, input_from_dict
 if TYPE_CHECKING:
     import control
 
-    from .miso import MisoModel
     from .report import ModelReport
     from .residuals import Residuals
     from matplotlib.figure import Figure
 
-__all__ = ["KernelModel", "load", "FORMAT", "FORMAT_VERSION"]
+__all__ = ["KernelModel", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "ctkrs.KernelModel"
 #: 2 adds the noise model ("noise": {"model", "tau_ou", "ell"}); version-1 files load as white noise.
@@ -643,24 +642,3 @@ def _write_json(path: str | os.PathLike[str], d: Mapping[str, Any]) -> None:
     with open(tmp, "w", encoding="utf-8") as fh:
         json.dump(d, fh, allow_nan=False)
     os.replace(tmp, path)
-
-
-def load(path: str | os.PathLike[str]) -> "KernelModel | MisoModel":
-    """Read a model written by :meth:`KernelModel.save` or :meth:`ctkrs.MisoModel.save`."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            d = json.load(fh)
-    except json.JSONDecodeError as e:
-        raise ModelFileError(f"{os.fspath(path)} is not valid JSON (truncated or corrupted?): {e}") from e
-    except (RecursionError, ValueError) as e:
-        raise ModelFileError(f"{os.fspath(path)} is not a ctkrs model file (unreadable JSON: {type(e).__name__})") from e
-    except UnicodeDecodeError as e:
-        raise ModelFileError(f"{os.fspath(path)} is not a text JSON file: {e}") from e
-    try:
-        if isinstance(d, Mapping) and d.get("kind") == "miso":
-            from .miso import MisoModel
-
-            return MisoModel.from_dict(d)
-        return KernelModel.from_dict(d)
-    except ModelFileError as e:
-        raise ModelFileError(f"{os.fspath(path)}: {e}") from e
