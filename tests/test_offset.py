@@ -139,3 +139,25 @@ def test_baseline_names_are_checked():
     t, y = _record(1, 5)
     with pytest.raises(ctkrs.InputError, match="'auto', 'rest', a number or None"):
         ctkrs.identify(t, y, baseline="mean")
+
+
+def test_samples_at_rest_that_contradict_the_response_are_warned_about():
+    """A log whose input's declared initial level is not the one the system rested at (1 here, it
+    rested at 0): the response implies a level far from the samples at rest, and identify says so.
+    The same log with the right initial level identifies without a warning (filterwarnings=error)."""
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.uniform(-1.0, 10.0, 1500))
+    sw = np.arange(0.0, 10.0, 0.05)
+    lev = np.sin(2 * np.pi * 0.2 * sw) + 0.5 * np.sin(2 * np.pi * 0.9 * sw)
+    right = ctkrs.PiecewiseConstant(sw, lev, initial=0.0)
+    _, d, du = right.components()
+    d, du = np.asarray(d), np.asarray(du)
+    y = 5.0 + np.array([np.sum(du[d < ti] * 2.0 * (1 - np.exp(-(ti - d[d < ti]) / 0.7))) for ti in t])
+    y = y + 0.01 * rng.standard_normal(t.size)
+    m = ctkrs.identify(t, y, right, noise="white")
+    assert abs(m.baseline - 5.0) <= 3 * m.baseline_std
+    wrong = ctkrs.PiecewiseConstant(sw, lev, initial=1.0)
+    with pytest.warns(ctkrs.InputWarning, match=r"the output level the response implies lies .* from the mean of the \d+ "
+                      r"samples at rest .* times their noise std: the system was not at rest at the input's initial level"):
+        warnings.simplefilter("ignore", ctkrs.NoiseWarning)  # the misfit also shows in the residuals
+        ctkrs.identify(t, y, wrong, noise="white")

@@ -114,6 +114,27 @@ def warn_input_before_record(start: float, t: np.ndarray, baseline: object, leve
     warnings.warn(f"{gap}: {what}", InputWarning, stacklevel=stacklevel + 1)
 
 
+#: The estimated offset may sit this many std of the mean at rest away from that mean before
+#: identify warns: under the model the distance is below one std (the posterior shrinks it).
+OFFSET_REST_SIGMAS = 5.0
+
+
+def warn_offset_far_from_rest(delta: float, rest_std: float, n_rest: int, start: float, *, stacklevel: int = 2) -> None:
+    """An :class:`InputWarning` when the offset estimated with g (baseline "auto") lies more than
+    OFFSET_REST_SIGMAS std of the mean of the ``n_rest`` samples at rest away from that mean (by
+    ``delta``): the samples at rest contradict the response."""
+    if n_rest == 0 or not abs(delta) > OFFSET_REST_SIGMAS * rest_std:
+        return
+    warnings.warn(
+        f"the output level the response implies lies {delta:+.4g} from the mean of the {n_rest} samples at rest "
+        f"(at or before t = {start:g}), {abs(delta) / rest_std:.0f} times their noise std: the system was not at rest "
+        "at the input's initial level before the input started (check that level, e.g. --initial), or the output "
+        "drifts. The model takes the estimated level; baseline='rest' would take the samples' mean",
+        InputWarning,
+        stacklevel=stacklevel + 1,
+    )
+
+
 def warn_default_input(u: object, *, stacklevel: int = 2) -> None:
     """An :class:`InputWarning`: a plot of other times than the identification record's predicts
     with the identification input ``u``, as no input was given."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
-from .diagnostics import bound_hits, warn_input_before_record, warn_noise, warn_search
+from .diagnostics import bound_hits, warn_input_before_record, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import InputError
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
@@ -151,6 +151,10 @@ def identify(
     # the baseline's error (it enters every band): the estimated offset's posterior std for "auto"
     bstd = best.offset_std if kw["offset"] else v.baseline_std(
         t, u.start, baseline, best.tau, best.tau_ou if best.noise == "ou" else 0.0, best.ell)
+    if kw["offset"]:
+        ou = (best.tau_ou, best.ell) if best.noise == "ou" else (0.0, 0.0)
+        warn_offset_far_from_rest(best.offset, v.baseline_std(t, u.start, "rest", best.tau, *ou),
+                                  int(np.sum(t <= u.start)), u.start, stacklevel=2)
     base += best.offset
     pre = (t[at_rest], y[at_rest] - base)  # for the FIT over the whole record
     model = KernelModel._from_fit(best, input=u, baseline=base, per_order=per_order, pre=pre, baseline_std=bstd)

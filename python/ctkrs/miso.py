@@ -21,7 +21,7 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
-from .diagnostics import bound_hits, search_notes, warn_noise, warn_search
+from .diagnostics import bound_hits, search_notes, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import CtkrsError, InputError, ModelFileError
 from .inputs import Impulse, Input, Sampled
 from .model import FORMAT, FORMAT_VERSION, KernelModel, _at_bound, _frozen, _order_dict, _write_json
@@ -452,6 +452,9 @@ def identify_miso(
     offset = v.estimates_offset(baseline)
     f = _core.fit_miso(t, yb, [u.components() for u in us], qs, offset=offset, **kw)
     bstd = f.offset_std if offset else v.baseline_std(t, start, baseline, float(f.tau))
+    if offset:
+        warn_offset_far_from_rest(float(f.offset), v.baseline_std(t, start, "rest", float(f.tau)),
+                                  int(np.sum(t <= start)), start, stacklevel=3)
     model = MisoModel._from_fit(f, us, base + f.offset, bstd)
     _warn(model)
     return model
