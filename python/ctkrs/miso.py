@@ -22,9 +22,9 @@ import numpy as np
 from . import _core
 from . import _validate as v
 from .diagnostics import bound_hits, search_notes, warn_noise, warn_offset_far_from_rest, warn_search
-from .errors import CtkrsError, InputError, ModelFileError
+from .errors import InputError, ModelFileError
 from .inputs import Impulse, Input, Sampled
-from .model import FORMAT, FORMAT_VERSION, KernelModel, _at_bound, _frozen, _order_dict, _write_json
+from .model import FORMAT, FORMAT_VERSION, KernelModel, _at_bound, _corrupted, _frozen, _order_dict, _write_json
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -168,7 +168,7 @@ class MisoModel:
         """Inverse of :meth:`to_dict`; a foreign or corrupted dict raises ModelFileError."""
         if not isinstance(d, Mapping) or d.get("format") != FORMAT or d.get("kind") != "miso":
             raise ModelFileError(f"not a ctkrs several-input model (expected format {FORMAT!r}, kind 'miso')")
-        try:
+        with _corrupted("ctkrs several-input model"):
             channels = tuple(
                 dataclasses.replace(KernelModel.from_dict(c), _baseline_share=0.0) for c in d["channels"])
             t, y = _frozen(d["t"]), _frozen(d["y"])
@@ -187,12 +187,6 @@ class MisoModel:
                 per_order=tuple(dict(o) for o in d["per_order"]), t=t, y=y,
                 baseline_std=float(d["baseline_std"]), _joint=_joined(t, inputs, channels),
             )
-        except ModelFileError:
-            raise
-        except CtkrsError as e:
-            raise ModelFileError(f"corrupted ctkrs several-input model: {e}") from e
-        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as e:
-            raise ModelFileError(f"corrupted ctkrs several-input model: {type(e).__name__}: {e}") from e
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON (atomically, as :meth:`KernelModel.save`); :func:`ctkrs.load` reads it."""

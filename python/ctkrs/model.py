@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 import math
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any, Literal, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Literal, Mapping, Sequence
 
 import numpy as np
 
@@ -474,7 +475,7 @@ class KernelModel:
                 f"model format version {ver!r} is not supported by this ctkrs (reads up to {FORMAT_VERSION}); "
                 "upgrade ctkrs"
             )
-        try:
+        with _corrupted("ctkrs model"):
             t, y, c = (_frozen(d[k]) for k in ("t", "y", "c"))
             knots = _frozen(dict(d["grid"])["knots"]) if ver >= 2 and "grid" in d else None
             pre = dict(d["pre"]) if "pre" in d else None
@@ -527,10 +528,6 @@ class KernelModel:
                 baseline_std=_baseline_std_of(d, ver),
                 **scalars,
             )
-        except CtkrsError as e:
-            raise ModelFileError(f"corrupted ctkrs model: {e}") from e
-        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as e:
-            raise ModelFileError(f"corrupted ctkrs model: {type(e).__name__}: {e}") from e
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON (atomically: an existing file is replaced only on success)."""
@@ -633,6 +630,19 @@ def _baseline_std_of(d: Mapping[str, Any], ver: int) -> float | None:
     if not (math.isfinite(x) and x >= 0):
         raise ValueError(f"baseline_std must be finite and >= 0, got {x!r}")
     return x
+
+
+@contextmanager
+def _corrupted(what: str) -> Iterator[None]:
+    """Reading a model dict: what its fields raise becomes ModelFileError("corrupted <what>: ...")."""
+    try:
+        yield
+    except ModelFileError:
+        raise
+    except CtkrsError as e:
+        raise ModelFileError(f"corrupted {what}: {e}") from e
+    except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as e:
+        raise ModelFileError(f"corrupted {what}: {type(e).__name__}: {e}") from e
 
 
 def _write_json(path: str | os.PathLike[str], d: Mapping[str, Any]) -> None:
