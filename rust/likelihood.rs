@@ -138,14 +138,15 @@ pub fn grid_terms<T: Real>(
     Ok((checked(t)?, w))
 }
 
-/// Terms that can enter the profiled cost (Q > 0, both finite), or a numerical error.
-fn checked<T: Real>(out: Terms<T>) -> Result<Terms<T>> {
+/// Terms that can enter the profiled cost (Q > 0, both finite, with the offset integrated out
+/// when there is one), or a numerical error.
+pub(crate) fn checked<T: Real>(out: Terms<T>) -> Result<Terms<T>> {
     let (quad, logdet, _) = out.marginal(2);
     if !(quad.val() > 0.0 && quad.val().is_finite() && logdet.val().is_finite()) {
         return Err(Error::Numerical(format!(
             "likelihood terms not finite (Q = {:e}, log det = {:e}); the data or hyperparameters are degenerate",
-            out.quad.val(),
-            out.logdet.val()
+            quad.val(),
+            logdet.val()
         )));
     }
     Ok(out)

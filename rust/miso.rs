@@ -255,12 +255,7 @@ fn cost<T: Real, const N: usize>(q: usize, st: &Stats, p: [T; N]) -> Result<T> {
     let c = grid::input_scales(&ks, st)?;
     let scales: Vec<T> = (0..m).map(|i| (if i == 0 { T::cst(1.0) } else { p[m + i - 1] }) / c[i]).collect();
     let (terms, _) = grid::terms_multi(&ks, &scales, st, Noise::Relative(p[N - 1]), false)?;
-    let (quad, logdet, _) = terms.marginal(st.n);
-    let (qv, lv) = (quad.val(), logdet.val());
-    if !(qv > 0.0 && qv.is_finite() && lv.is_finite()) {
-        return Err(Error::Numerical(format!("likelihood terms not finite (Q = {qv:e}, log det = {lv:e})")));
-    }
-    Ok(profiled(st.n, &terms))
+    Ok(profiled(st.n, &crate::likelihood::checked(terms)?))
 }
 
 /// Cost and gradient in x (logs); +inf where not finite (never NaN), as optimize.rs's objective.
