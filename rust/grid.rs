@@ -750,33 +750,34 @@ pub fn terms_multi<T: Real>(
     let tr_minv: f64 = (0..rk).map(|j| (j..rk).map(|i| linv[(i, j)] * linv[(i, j)]).sum::<f64>()).sum();
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     // d(x' Sigma1^-1 w) = -(u_x' dK2 u_w + drho (Sigma1^-1 x)'(Sigma1^-1 w)), where
-    // (Sigma1^-1 x)'(Sigma1^-1 w) = x'(I - P_A)w / rho^2 + v_x'v_w.
-    let bilinear = |t: usize, ux: &[f64], uw: &[f64], vxw: f64, perp_xw: f64| {
-        let mut uku = 0.0;
-        for j in 0..p {
-            let mut row = 0.0;
-            for l2 in 0..p {
-                row += k2[j * p + l2].tan(t) * uw[l2];
-            }
-            uku += ux[j] * row;
-        }
-        -uku - rho.tan(t) * (vxw + perp_xw / (rv * rv))
-    };
+    // (Sigma1^-1 x)'(Sigma1^-1 w) = x'(I - P_A)w / rho^2 + v_x'v_w. One pass over each dK2 gives
+    // the trace and every form: (y, y), with the offset (y, 1) and (1, 1).
     let ones = with_ones.then(|| col(1));
+    let mut forms: Vec<(&[f64], &[f64], f64)> = vec![(&u, &u, dot(&v, &v) + st.resid / (rv * rv))];
+    if let Some((v1, u1)) = &ones {
+        forms.push((&u, u1, dot(&v, v1) + st.cross / (rv * rv)));
+        forms.push((u1, u1, dot(v1, v1) + st.perp / (rv * rv)));
+    }
     let (mut dq, mut dl, mut db, mut ds) = (vec![0.0; T::NT], vec![0.0; T::NT], vec![0.0; T::NT], vec![0.0; T::NT]);
     for t in 0..T::NT {
         let mut tr = 0.0;
+        let mut uku = vec![0.0; forms.len()];
         for j in 0..p {
             for l2 in 0..p {
-                tr += w[(j, l2)] * k2[j * p + l2].tan(t);
+                let d = k2[j * p + l2].tan(t);
+                tr += w[(j, l2)] * d;
+                for (acc, (ux, uw, _)) in uku.iter_mut().zip(&forms) {
+                    *acc += ux[j] * d * uw[l2];
+                }
             }
         }
         let drho = rho.tan(t);
-        dq[t] = bilinear(t, &u, &u, dot(&v, &v), st.resid);
+        let form = |k: usize| -uku[k] - drho * forms[k].2;
+        dq[t] = form(0);
         dl[t] = tr + drho * tr_minv + free * drho / rv;
-        if let Some((v1, u1)) = &ones {
-            db[t] = bilinear(t, &u, u1, dot(&v, v1), st.cross);
-            ds[t] = bilinear(t, u1, u1, dot(v1, v1), st.perp);
+        if ones.is_some() {
+            db[t] = form(1);
+            ds[t] = form(2);
         }
     }
     let terms = Terms {
