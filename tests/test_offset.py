@@ -161,3 +161,17 @@ def test_samples_at_rest_that_contradict_the_response_are_warned_about():
                       r"samples at rest .* times their noise std: the system was not at rest at the input's initial level"):
         warnings.simplefilter("ignore", ctkrs.NoiseWarning)  # the misfit also shows in the residuals
         ctkrs.identify(t, y, wrong, noise="white")
+
+
+def test_the_rest_mean_variance_is_the_offsets_prior():
+    """_core.rest_mean_variance (noise::offset_prior, the one owner of the formula): tau / n0 plus
+    tau_ou sum_ij e^(-|t_i - t_j| / ell) / n0^2, in any order of the times; bad arguments refused."""
+    rng = np.random.default_rng(12)
+    t = rng.uniform(-3.0, 0.0, 25)
+    tau, tau_ou, ell = 0.02, 0.5, 0.4
+    e = np.exp(-np.abs(t[:, None] - t[None, :]) / ell).sum()
+    assert _core.rest_mean_variance(t, tau, tau_ou, ell) == pytest.approx(tau / 25 + tau_ou * e / 625, rel=1e-13)
+    assert _core.rest_mean_variance(t, tau, 0.0, 0.0) == pytest.approx(tau / 25, rel=1e-15)
+    for bad in [(np.zeros(0), tau, 0.0, 0.0), (t, -1.0, 0.0, 0.0), (t, tau, 0.5, 0.0), (t, tau, -0.5, 1.0)]:
+        with pytest.raises(ctkrs.InputError):
+            _core.rest_mean_variance(*bad)

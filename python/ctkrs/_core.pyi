@@ -26,6 +26,7 @@ __all__ = [
     "least_l1",
     "kernel_weights",
     "residuals",
+    "rest_mean_variance",
     "_raise_error",
     "AtBound",
     "OrderFit",
@@ -142,6 +143,11 @@ def residuals(
 ) -> ResidualSeries:
     """The leave-one-out residuals and the innovations of a model on its record, Sigma = lam (O1 +
     rho I + rho_ou exp(-|t_i - t_j| / ell)), in the order of the sorted samples after the input starts."""
+
+def rest_mean_variance(t: _F64, tau: float, tau_ou: float, ell: float) -> float:
+    """Variance of the mean of samples at times ``t`` under white noise ``tau`` plus the OU term
+    (``tau_ou``, correlation time ``ell``; ``tau_ou`` = 0 for none): the prior of the estimated
+    offset and the error of the "rest" baseline (docs/method.md section 12)."""
 
 def kernel_weights(order: int) -> list[float]:
     """gam_h, h = 0..q-1, of the stable-spline kernel of order q (eq. 10, sign (-1)^(q+h-1))."""

@@ -218,10 +218,8 @@ def baseline(t: np.ndarray, y: np.ndarray, start: float, baseline: Any) -> float
     if isinstance(baseline, str):
         if baseline not in ("auto", "rest"):
             raise InputError(f"baseline must be 'auto', 'rest', a number or None, got {baseline!r}")
-        # Every sample at rest, else those of the first sample time (the input started before the
-        # record); fsum is exactly rounded, so the mean does not depend on the sample order.
-        before = t <= start
-        at = before if before.any() else t == t.min()
+        # fsum is exactly rounded, so the mean does not depend on the sample order.
+        at = _at_rest(t, start)
         return math.fsum(y[at]) / int(at.sum())
     return finite("baseline ('auto', 'rest', a number or None)", baseline)
 
@@ -233,17 +231,13 @@ def baseline_std(t: np.ndarray, start: float, baseline: Any, tau: float, tau_ou:
     tau_ou exp(-|dt| / ell) when tau_ou > 0)."""
     if not (isinstance(baseline, str) and baseline == "rest"):
         return 0.0
-    before = np.sort(t[t <= start])
-    if before.size == 0:
-        before = t[t == t.min()]
-    n0 = before.size
-    var = tau / n0
-    if tau_ou > 0:
-        # sum_ij exp(-|t_i - t_j| / ell) by its recursion over sorted times: O(n0)
-        decay = np.exp(-np.diff(before) / ell)
-        acc, total = 0.0, float(n0)
-        for e in decay:
-            acc = e * (acc + 1.0)
-            total += 2.0 * acc
-        var += tau_ou * total / n0**2
-    return math.sqrt(var)
+    from . import _core
+
+    return math.sqrt(_core.rest_mean_variance(t[_at_rest(t, start)], tau, tau_ou, ell))
+
+
+def _at_rest(t: np.ndarray, start: float) -> np.ndarray:
+    """The samples at rest: at or before the input start, else those of the first sample time (the
+    input started before the record)."""
+    before = t <= start
+    return before if before.any() else t == t.min()

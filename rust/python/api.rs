@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use super::convert::{excitation, vec1, InputSpec};
 use super::errors::{panic_to_pyerr, to_pyerr};
 use super::types::{AtBound, CoreModel, Fit, MisoChannel, MisoFit, OrderFit, ResidualSeries};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::grid::GridSpec;
 use crate::kernel::StableSpline;
 use crate::likelihood::{self, profiled, Method, Noise, Ou};
@@ -255,6 +255,27 @@ fn residuals(
     Ok(ResidualSeries::from(r))
 }
 
+/// Variance of the mean of samples at times `t` (any order) under white noise of variance `tau`
+/// plus the OU term of variance `tau_ou` and correlation time `ell` (tau_ou = 0: none): the prior
+/// of the estimated offset (noise::offset_prior, docs/method.md section 12), and the error of the
+/// "rest" baseline.
+#[pyfunction]
+fn rest_mean_variance(py: Python<'_>, t: PyReadonlyArray1<'_, f64>, tau: f64, tau_ou: f64, ell: f64) -> PyResult<f64> {
+    let mut t = vec1(&t);
+    run(py, || {
+        check_finite("t", &t)?;
+        let ou_ok = tau_ou == 0.0 || (tau_ou > 0.0 && tau_ou.is_finite() && ell > 0.0 && ell.is_finite());
+        if !(tau >= 0.0 && tau.is_finite() && ou_ok) {
+            return Err(Error::Input(format!(
+                "tau >= 0, and tau_ou = 0 or tau_ou > 0 with ell > 0, all finite; got tau = {tau}, tau_ou = {tau_ou}, ell = {ell}"
+            )));
+        }
+        t.sort_by(f64::total_cmp);
+        crate::noise::offset_prior(&t, tau, (tau_ou > 0.0).then(|| (tau_ou, 1.0 / ell)))
+            .ok_or_else(|| Error::Input("no sample times: the mean of no samples has no variance".into()))
+    })
+}
+
 /// gam_h of eq. 10 for order q (docs/method.md section 1).
 #[pyfunction]
 fn kernel_weights(py: Python<'_>, order: usize) -> PyResult<Vec<f64>> {
@@ -286,6 +307,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(least_l1, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_weights, m)?)?;
     m.add_function(wrap_pyfunction!(residuals, m)?)?;
+    m.add_function(wrap_pyfunction!(rest_mean_variance, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
     m.add_class::<AtBound>()?;
     m.add_class::<OrderFit>()?;
