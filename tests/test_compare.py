@@ -52,21 +52,44 @@ def test_simulate_impulse_train():
 
 
 def test_compare_on_the_identification_record_is_fit_percent():
-    """A KernelModel on its own record, baseline "rest" on both: exactly model.fit_percent (predict
-    vs fitted). With the offset estimated ("auto") the model sits on its own level, and compare
-    re-bases it on the data's level at rest."""
+    """A KernelModel on its own record: compare's FIT is model.fit_percent (predict vs fitted), with
+    the offset estimated ("auto", the model starts from its own baseline) and with the mean at rest
+    ("rest"). An explicit baseline="rest" re-bases the "auto" model on the data's level at rest, as
+    it does every model on a record it was not identified on."""
     rng = np.random.default_rng(2)
     t = np.sort(rng.uniform(-2.0, 10.0, 300))
     u = ctkrs.Step(0.5, 1.0)
     y = 0.7 + _first_order(t, u) + 0.01 * rng.standard_normal(t.size)
     m = ctkrs.identify(t, y, u, noise="white", baseline="rest")
     c = ctkrs.compare((t, y, u), m)
-    assert c.fit[0] == pytest.approx(m.fit_percent, abs=1e-8)
-    assert c.baseline == m.baseline and c.names == (f"ctkrs (q = {m.order})",)
+    assert c.fit[0] == pytest.approx(m.fit_percent, abs=1e-9)
+    assert c.baseline == m.baseline == c.baselines[0] and c.names == (f"ctkrs (q = {m.order})",)
     ma = ctkrs.identify(t, y, u, noise="white")
-    ca = ctkrs.compare((t, y, u), ma)
-    assert ca.baseline == c.baseline and ma.baseline != m.baseline
-    np.testing.assert_allclose(ca.predictions[0], ma.predict(t) - ma.baseline + c.baseline, rtol=1e-15)
+    shuffled = rng.permutation(t.size)  # the same samples in another order are the same record
+    ca = ctkrs.compare((t[shuffled], y[shuffled], u), ma, control.tf([1.0], [1.0, 1.0]))
+    assert ca.fit[0] == pytest.approx(ma.fit_percent, abs=1e-9)
+    assert ca.baselines == (ma.baseline, c.baseline) and ca.baseline == c.baseline and ma.baseline != m.baseline
+    rest = ctkrs.compare((t, y, u), ma, baseline="rest")
+    assert rest.baselines == (c.baseline,)
+    np.testing.assert_allclose(rest.predictions[0], ma.predict(t) - ma.baseline + c.baseline, rtol=1e-15)
+    assert rest.fit[0] == pytest.approx(ctkrs.fit_index(rest.predictions[0], y), abs=1e-12)
+    assert rest.fit[0] != pytest.approx(ma.fit_percent, abs=1e-6)  # the two levels differ: so do the FITs
+    # one sample changed: not the identification record any more, the data's level at rest again
+    y2 = y.copy()
+    y2[-1] += 0.05
+    assert ctkrs.compare((t, y2, u), ma).baselines == (c.baseline,)
+
+
+def test_compare_tclab_is_the_model_fit():
+    """Issue 25: compare on the TCLab identification record printed 97.19 % for the model whose
+    fit_percent is 97.53 % (the mean at rest, 23.48 degC, against the estimated baseline, 23.38)."""
+    rec = datasets.tclab_step()
+    m = ctkrs.identify(rec.t, rec.y, rec.input)
+    c = ctkrs.compare(rec, m)
+    assert c.fit[0] == pytest.approx(m.fit_percent, abs=1e-9)
+    assert c.baselines == (m.baseline,) and c.baseline == float(np.mean(rec.y[rec.t <= rec.input.start]))
+    assert c.to_dict()["baselines"] == {c.names[0]: m.baseline}
+    assert c.plot().axes[0].get_legend().get_texts()[1].get_text() == f"{c.names[0]}: FIT {m.fit_percent:.2f} %"
 
 
 def test_compare_daisy_ctkrs_beside_a_two_pole_model():
@@ -97,7 +120,9 @@ def test_compare_daisy_ctkrs_beside_a_two_pole_model():
     x = least_squares(resid, [20.0, 200.0, 20.0], bounds=([0, 1, 1], [np.inf, 1e4, 1e4])).x
     tf2 = two_pole(x)
     c = ctkrs.compare(rec, m, tf2)
-    assert c.baseline == base  # the input starts at the first sample: the output there
+    # the input starts at the first sample: the output there; the model was identified on part of
+    # the record only, so it starts there too
+    assert c.baseline == base and c.baselines == (base, base)
     # the model re-based on the data's level at rest (its own is the offset estimated with g)
     assert c.fit[0] == pytest.approx(ctkrs.fit_index(m.predict(rec.t, input=u_all) - m.baseline + base, rec.y), abs=1e-9)
     ts = 2.0

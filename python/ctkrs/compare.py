@@ -34,8 +34,12 @@ class Comparison:
 
     ``fit``: the FIT (eq. 27) of each model over every sample of the record, in percent, MATLAB
     ``compare``'s convention (NaN for a model whose output is not finite); ``predictions``: each
-    model's output at ``t`` (baseline included); ``names`` label them; ``baseline`` is the
-    output level at rest the predictions start from."""
+    model's output at ``t`` (baseline included); ``names`` label them; ``baselines`` the output
+    level each prediction starts from, and ``baseline`` the record's level at rest (the
+    ``baseline`` argument), which every model starts from except, with ``baseline="auto"``, a
+    KernelModel on its own identification record: that one starts from its identified baseline
+    (:attr:`KernelModel.baseline`, the offset estimated with g), so that its FIT is its
+    ``fit_percent``."""
 
     t: np.ndarray = field(repr=False)
     y: np.ndarray = field(repr=False)
@@ -44,6 +48,7 @@ class Comparison:
     fit: tuple[float, ...]
     predictions: tuple[np.ndarray, ...] = field(repr=False)
     baseline: float
+    baselines: tuple[float, ...] = ()
     title: str = ""
     time_unit: str = "s"
     output_unit: str = ""
@@ -54,7 +59,8 @@ class Comparison:
     def to_dict(self) -> dict[str, Any]:
         """The FIT per model, JSON-safe ({name: FIT or None})."""
         return {"fit": {n: (f if np.isfinite(f) else None) for n, f in zip(self.names, self.fit)},
-                "baseline": self.baseline, "n_samples": int(self.t.size)}
+                "baseline": self.baseline, "baselines": dict(zip(self.names, self.baselines)),
+                "n_samples": int(self.t.size)}
 
     def plot(self, bands: bool = True) -> "Figure":
         """The measured output and each model's prediction over time, FIT per model in the legend
@@ -104,6 +110,18 @@ def _name(m: Any, i: int) -> str:
     return f"{type(m).__name__} {own}" if own else f"model {i + 1}"
 
 
+def _identified_on(m: Any, t: np.ndarray, y: np.ndarray, u: Input) -> bool:
+    """True when ``m`` was identified on these very samples and input (its samples at rest and after
+    the input start, with its baseline added back: equal to rounding)."""
+    if m.t_pre is None or m.y_pre is None or m.input != u or m.t_pre.size + m.t.size != t.size:
+        return False
+    mt = np.concatenate([m.t_pre, m.t])
+    my = np.concatenate([m.y_pre, m.y]) + m.baseline
+    a, b = np.lexsort((y, t)), np.lexsort((my, mt))  # the same order for both, ties in t included
+    scale = float(np.max(np.abs(y)))
+    return bool(np.array_equal(t[a], mt[b]) and np.allclose(y[a], my[b], rtol=0.0, atol=1e-12 * scale))
+
+
 def compare(
     data: Any, *models: Any, baseline: Literal["auto", "rest"] | float | None = "auto", names: Sequence[str] | None = None
 ) -> Comparison:
@@ -115,9 +133,12 @@ def compare(
     :meth:`~ctkrs.KernelModel.predict`). All start from the same output level at rest,
     ``baseline``: ``"auto"`` or ``"rest"`` (the mean output at or before the input start, else the
     output at it: the level at rest that :func:`ctkrs.identify`'s baseline "rest" takes, and its
-    "auto" starts from before estimating the offset with the model), a number, or None (0). The FIT
-    is over every sample: 100 (1 - ||y - y_hat|| / ||y - mean(y)||). On the record a KernelModel was
-    identified on with baseline "rest", it equals ``model.fit_percent``."""
+    "auto" starts from before estimating the offset with the model), a number, or None (0). With
+    ``"auto"`` a KernelModel compared on its own identification record (the same samples) starts
+    from its identified baseline instead, the one its ``fit_percent`` is measured from: one FIT per
+    model and record, whoever prints it (TCLab: 97.53 % from the estimated 23.38 degC; from the
+    mean at rest, 23.48 degC, 97.19 %). The FIT is over every sample: 100 (1 - ||y - y_hat|| /
+    ||y - mean(y)||)."""
     from .model import KernelModel
     from .record import Record
 
@@ -138,11 +159,14 @@ def compare(
     if names is not None and len(names) != len(models):
         raise InputError(f"{len(names)} names for {len(models)} models; give one name per model")
     base = v.baseline(t, y, u.start, baseline)
-    preds = []
+    preds, bases = [], []
     for i, m in enumerate(models):
         if isinstance(m, KernelModel):
-            preds.append(m.predict(t, input=u) - m.baseline + base)
+            own = baseline == "auto" and _identified_on(m, t, y, u)
+            bases.append(m.baseline if own else base)
+            preds.append(m.predict(t, input=u) - m.baseline + bases[-1])
         else:
+            bases.append(base)
             try:
                 preds.append(simulate(m, t, u) + base)
             except InputError as e:
@@ -152,5 +176,6 @@ def compare(
         p.setflags(write=False)
     return Comparison(
         t=t, y=y, input=u, names=tuple(names) if names is not None else tuple(_name(m, i) for i, m in enumerate(models)),
-        fit=fits, predictions=tuple(preds), baseline=float(base), models=tuple(models), **meta,
+        fit=fits, predictions=tuple(preds), baseline=float(base), baselines=tuple(float(b) for b in bases),
+        models=tuple(models), **meta,
     )
