@@ -1,23 +1,49 @@
-"""Reading CSV logs: the numeric columns (:func:`read_csv`) and a logged input column as a zero-order hold (:func:`input_from_column`)."""
+"""Reading CSV logs: the named columns (:func:`read_csv`; numbers, and ISO 8601 times in the time
+column) and a logged input column as a zero-order hold (:func:`input_from_column`)."""
 
 from __future__ import annotations
 
 import csv
+import datetime
 import io
 import math
 import re
+import warnings
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, InputWarning
 from .inputs import Input, PiecewiseConstant, Step
 
-__all__ = ["read_csv", "input_from_column"]
+__all__ = ["CsvLog", "read_csv", "input_from_column"]
 
 _DECIMAL_COMMA = re.compile(r"[+-]?\d+,\d+([eE][+-]?\d+)?")
 _COMMA_HINT = ("; the file looks like it uses a decimal comma (21,5 for 21.5): export it with a decimal point, "
                "or replace the decimal commas with points (keeping ';' or tabs between the columns)")
+#: ISO 8601 extended format: a date, optionally a time (T or a space), fractional seconds and a UTC offset.
+_ISO = re.compile(r"(\d{4})-(\d{2})-(\d{2})(?:[T ](\d{2}):(\d{2})(?::(\d{2})(?:[.,](\d+))?)?(Z|[+-]\d{2}(?::?\d{2})?)?)?")
+#: Cells read as missing (lower case): empty, NaN in float's spellings, and R's NA.
+_MISSING = frozenset({"", "nan", "+nan", "-nan", "na"})
+#: How many line numbers of dropped rows the warning lists.
+_SHOWN = 5
+
+
+def _option(name: str, cli: bool, value: str = "") -> str:
+    """An option as the caller spells it: ``--name value`` on the command line, ``name='value'`` in Python."""
+    if cli:
+        return f"--{name}" + (f" {value}" if value else "")
+    return f"{name}=" + (repr(value) if value else "")
+
+
+@dataclass(frozen=True)
+class CsvLog:
+    """What :func:`read_csv` read: ``columns`` (name -> float array, all of one length) and, for a time
+    column of ISO 8601 times, ``time_origin``: the earliest time as written (the times are seconds since it)."""
+
+    columns: dict[str, np.ndarray]
+    time_origin: str | None = None
 
 
 def _sniff(sample: str) -> type[csv.Dialect] | str:
@@ -27,12 +53,16 @@ def _sniff(sample: str) -> type[csv.Dialect] | str:
         return "excel"
 
 
-def read_csv(path: str, columns: Sequence[str]) -> dict[str, np.ndarray]:
-    """The named numeric columns of a CSV file (delimiter ``,``, ``;`` or tab; header row first).
+def _delimiter(d: str, cli: bool) -> str:
+    if d in ("tab", "\\t"):  # what a shell passes for a tab
+        return "\t"
+    if len(d) != 1 or d.isalnum() or d in "\"\r\n":
+        raise InputError(f"{_option('delimiter', cli)} must be one character other than a letter, digit, quote or "
+                         f"newline (e.g. ';', ',' or 'tab'), got {d!r}")
+    return d
 
-    Raises :class:`ctkrs.InputError` with the file, column and row for an
-    unreadable file, a missing column or a cell that is not a finite number.
-    """
+
+def _text(path: str) -> str:
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             text = fh.read()
@@ -46,46 +76,156 @@ def read_csv(path: str, columns: Sequence[str]) -> dict[str, np.ndarray]:
         raise InputError(f"{path} is not a text CSV file (binary content)")
     if not text.strip():
         raise InputError(f"{path} is empty")
+    return text
+
+
+def read_csv(
+    path: str, columns: Sequence[str], *, time: str | None = None, missing: str = "error",
+    delimiter: str | None = None, cli: bool = False,
+) -> CsvLog:
+    """The named columns of a CSV file (header row first).
+
+    ``delimiter``: one character (``"tab"`` for a tab); None guesses among ``,``, ``;`` and tab.
+    ``time``: the time column (one of ``columns``), numbers or ISO 8601 times
+    (``2024-05-01T12:00:00.250+02:00``; a space may replace the T): these become seconds since the
+    earliest one, to the nanosecond. Times with a UTC offset (or ``Z``) are instants, so a log across
+    a daylight-saving change stays right; times without one are read as written. A column mixing
+    numbers and ISO times, or times with and without an offset, is refused.
+    ``missing``: a cell that is empty, NaN or NA is an error (``"error"``), or its row is left out
+    (``"drop"``), with an :class:`ctkrs.InputWarning` giving how many rows and their first line numbers.
+    ``cli``: name the command-line flags (``--missing drop``) in the messages instead of the keywords.
+
+    Raises :class:`ctkrs.InputError` with the file, column and line for an unreadable file, a
+    missing column or a cell that is neither a finite number (a time) nor missing.
+    """
+    if missing not in ("error", "drop"):
+        raise InputError(f"{_option('missing', cli)} must be 'error' or 'drop', got {missing!r}")
+    text = _text(path)
+    fmt: dict[str, Any] = ({"dialect": _sniff(text[:8192])} if delimiter is None
+                           else {"delimiter": _delimiter(delimiter, cli)})
     try:
-        reader = csv.reader(io.StringIO(text), _sniff(text[:8192]))
-        rows = [r for r in reader if any(cell.strip() for cell in r)]
+        reader = csv.reader(io.StringIO(text), **fmt)
+        rows = [(reader.line_num, r) for r in reader if any(cell.strip() for cell in r)]
     except csv.Error as e:
         raise InputError(f"{path} is not a readable CSV file: {e}") from None
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in columns if c not in header]
-    if missing:
-        raise InputError(
-            f"{path}: column(s) {', '.join(map(repr, missing))} not found; the header has {', '.join(map(repr, header))}"
-        )
+    header = [h.strip() for h in rows[0][1]]
+    absent = [c for c in columns if c not in header]
+    if absent:
+        hint = ""
+        if len(header) == 1 and any(d in header[0] for d in ",;\t"):
+            hint = f"; the header is one field: give the file's delimiter ({_option('delimiter', cli)})"
+        raise InputError(f"{path}: column(s) {', '.join(map(repr, absent))} not found; the header has "
+                         f"{', '.join(map(repr, header))}{hint}")
     body = rows[1:]
     if not body:
         raise InputError(f"{path} has a header but no data rows")
-    for i, r in enumerate(body):
+    for line, r in body:
         if len(r) > len(header) and any(cell.strip() for cell in r[len(header):]):
             # "0,5,21,3" under the header "t,y": a decimal comma in a comma-separated file splits each number
             hint = _COMMA_HINT if len(r) >= 2 * len(header) else ""
-            raise InputError(f"{path}: line {i + 2} has {len(r)} fields but the header has {len(header)}{hint}")
-    out = {}
-    for c in dict.fromkeys(columns):
-        j = header.index(c)
-        vals = np.empty(len(body))
-        for i, r in enumerate(body):
-            cell = r[j].strip() if j < len(r) else ""
+            raise InputError(f"{path}: line {line} has {len(r)} fields but the header has {len(header)}{hint}")
+    names = list(dict.fromkeys(columns))
+    idx = [header.index(c) for c in names]
+    cells = [[r[j].strip() if j < len(r) else "" for j in idx] for _, r in body]
+    lines = [line for line, _ in body]
+    gone = [k for k, row in enumerate(cells) if any(cell.lower() in _MISSING for cell in row)]
+    if gone and missing == "error":
+        k = gone[0]
+        c = next(c for c, cell in zip(names, cells[k]) if cell.lower() in _MISSING)
+        cell = cells[k][names.index(c)]
+        what = "is empty" if cell == "" else f"is {cell!r}"
+        raise InputError(f"{path}: column {c!r}, line {lines[k]} {what}; fill the missing samples, or give "
+                         f"{_option('missing', cli, 'drop')} to leave their rows out")
+    if gone:
+        if len(gone) == len(cells):
+            raise InputError(f"{path}: every data row has an empty, NaN or NA cell in column(s) "
+                             f"{', '.join(map(repr, names))}")
+        shown = ", ".join(str(lines[k]) for k in gone[:_SHOWN]) + (f" and {len(gone) - _SHOWN} more" if len(gone) > _SHOWN else "")
+        warnings.warn(f"{path}: dropped {len(gone)} of {len(cells)} data rows with an empty, NaN or NA cell in column(s) "
+                      f"{', '.join(map(repr, names))} (line{'s' if len(gone) > 1 else ''} {shown})", InputWarning, stacklevel=3)
+        dropped = set(gone)
+        cells = [row for k, row in enumerate(cells) if k not in dropped]
+        lines = [line for k, line in enumerate(lines) if k not in dropped]
+    out, origin = {}, None
+    for m, c in enumerate(names):
+        col = [row[m] for row in cells]
+        if c == time and col and _ISO.fullmatch(col[0]):
+            out[c], origin = _iso_seconds(path, c, col, lines)
+        else:
+            out[c] = _numbers(path, c, col, lines, time=c == time)
+    return CsvLog(out, origin)
+
+
+def _numbers(path: str, name: str, cells: list[str], lines: list[int], *, time: bool) -> np.ndarray:
+    vals = np.empty(len(cells))
+    for i, cell in enumerate(cells):
+        try:
+            x = float(cell)
+        except ValueError:
+            if time and _ISO.fullmatch(cell):
+                raise InputError(_mixed(path, name, "numbers and ISO 8601 times", (lines[0], cells[0]),
+                                        (lines[i], cell))) from None
+            what = f"is not a number: {cell!r}"
+            if _DECIMAL_COMMA.fullmatch(cell):
+                what += _COMMA_HINT
+            raise InputError(f"{path}: column {name!r}, line {lines[i]} {what}") from None
+        if not math.isfinite(x):
+            raise InputError(f"{path}: column {name!r}, line {lines[i]} is {cell!r}; remove or fill the non-finite samples")
+        vals[i] = x
+    return vals
+
+
+def _mixed(path: str, name: str, what: str, a: tuple[int, str], b: tuple[int, str],
+           fix: str = "write every time in one form") -> str:
+    return f"{path}: column {name!r} mixes {what} (line {a[0]}: {a[1]!r}, line {b[0]}: {b[1]!r}); {fix}"
+
+
+def _iso_seconds(path: str, name: str, cells: list[str], lines: list[int]) -> tuple[np.ndarray, str]:
+    """ISO 8601 times as float seconds since the earliest, and that time as written."""
+    ns, offset = [], None
+    for i, cell in enumerate(cells):
+        m = _ISO.fullmatch(cell)
+        if m is None:
             try:
-                x = float(cell)
+                float(cell)
             except ValueError:
-                what = "is empty" if cell == "" else f"is not a number: {cell!r}"
-                if _DECIMAL_COMMA.fullmatch(cell):
-                    what += _COMMA_HINT
-                raise InputError(f"{path}: column {c!r}, line {i + 2} {what}") from None
-            if not math.isfinite(x):
-                raise InputError(f"{path}: column {c!r}, line {i + 2} is {cell!r}; remove or fill the non-finite samples")
-            vals[i] = x
-        out[c] = vals
-    return out
+                raise InputError(f"{path}: column {name!r}, line {lines[i]} is not an ISO 8601 time "
+                                 f"(2024-05-01T12:00:00.5, optionally with Z or +02:00): {cell!r}") from None
+            raise InputError(_mixed(path, name, "numbers and ISO 8601 times", (lines[0], cells[0]), (lines[i], cell)))
+        if offset is None:
+            offset = (m.group(8) is not None, i)
+        elif offset[0] != (m.group(8) is not None):
+            j = offset[1]
+            raise InputError(_mixed(path, name, "times with and without a UTC offset (Z or +02:00)",
+                                    (lines[j], cells[j]), (lines[i], cell), "give every time an offset, or none"))
+        try:
+            ns.append(_iso_ns(m))
+        except ValueError as e:
+            raise InputError(f"{path}: column {name!r}, line {lines[i]} is not a valid time: {cell!r} ({e})") from None
+    first = min(range(len(ns)), key=ns.__getitem__)
+    t0 = ns[first]
+    # exact integer nanoseconds, one correctly rounded division each: "…12:00:00.5" gives 0.5 as float("0.5") does
+    return np.array([(n - t0) / 10**9 for n in ns]), cells[first]
 
 
-def input_from_column(t: Any, u: Any, initial: float | None = None, *, name: str = "input") -> "Input":
+def _iso_ns(m: re.Match[str]) -> int:
+    """Integer nanoseconds since 0001-01-01 of a matched ISO 8601 time (UTC when it has an offset)."""
+    year, month, day, hour, minute, second, frac, tz = m.groups()
+    days = datetime.date(int(year), int(month), int(day)).toordinal()  # ValueError for a day that does not exist
+    h, mi, s = int(hour or 0), int(minute or 0), int(second or 0)
+    if h > 23 or mi > 59 or s > 59:
+        raise ValueError("hour, minute or second out of range")
+    shift = 0
+    if tz not in (None, "Z"):
+        oh, om = int(tz[1:3]), (int(tz[-2:]) if len(tz) > 3 else 0)
+        if oh > 23 or om > 59:
+            raise ValueError("UTC offset out of range")
+        shift = (1 if tz[0] == "+" else -1) * (oh * 3600 + om * 60)
+    secs = days * 86400 + h * 3600 + mi * 60 + s - shift
+    return secs * 10**9 + int((frac or "")[:9].ljust(9, "0"))
+
+
+def input_from_column(t: Any, u: Any, initial: float | None = None, *, name: str = "input", cli: bool = False) -> "Input":
     """The zero-order-hold input of a logged input column.
 
     The input switches at the sample times where the logged value changes
@@ -95,7 +235,8 @@ def input_from_column(t: Any, u: Any, initial: float | None = None, *, name: str
     :class:`ctkrs.PiecewiseConstant` (``initial`` = the level before the first
     switch). Only level changes matter: the output baseline absorbs the level.
     Any number of changes: the lag-grid path (method "grid") costs one O((n + m) p)
-    pass over the record; memory is checked by :func:`ctkrs.identify`.
+    pass over the record; memory is checked by :func:`ctkrs.identify`. ``cli``: the
+    messages name ``--initial`` instead of ``initial=``.
     """
     t = np.asarray(t, dtype=float).ravel()
     u = np.asarray(u, dtype=float).ravel()
@@ -107,13 +248,13 @@ def input_from_column(t: Any, u: Any, initial: float | None = None, *, name: str
     t, u = t[order], u[order]
     init = float(u[0]) if initial is None else float(initial)
     if not math.isfinite(init):
-        raise InputError(f"--initial must be finite, got {initial!r}")
+        raise InputError(f"{_option('initial', cli)} must be finite, got {initial!r}")
     prev = np.concatenate([[init], u[:-1]])
     change = np.flatnonzero(u != prev)
     if change.size == 0:
         raise InputError(
             f"the {name} column is constant ({init:g}) and equals the level before the log: no excitation. "
-            "If the step happened at the first sample, give --initial (the level before it)"
+            f"If the step happened at the first sample, give {_option('initial', cli)} (the level before it)"
         )
     times, values = t[change], u[change]
     # several rows at one time stamp: the last value logged at that time holds

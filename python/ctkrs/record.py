@@ -86,17 +86,29 @@ class Record:
         initial: float | None = None,
         units: Mapping[str, str] | None = None,
         name: str | None = None,
+        missing: str = "error",
+        delimiter: str | None = None,
     ) -> "Record":
-        """The record of a CSV log (header row; ``,``, ``;`` or tab), read as ``ctkrs identify`` reads
-        it; the arguments as :meth:`from_dataframe` (``time`` is required here)."""
+        """The record of a CSV log (header row), read as ``ctkrs identify`` reads it
+        (:func:`ctkrs.csvlog.read_csv`); the other arguments as :meth:`from_dataframe` (``time`` is
+        required here).
+
+        ``time``: numbers, or ISO 8601 times (``2024-05-01T12:00:00.5``, with or without ``Z`` or
+        ``+02:00`` but the same for every row), which become seconds since the earliest one
+        (``source`` says which). ``missing``: ``"error"`` (default) refuses an empty, NaN or NA
+        cell; ``"drop"`` leaves its row out and warns (:class:`ctkrs.InputWarning`) how many rows
+        and which lines. ``delimiter``: one character (``"tab"`` for a tab), default: guessed
+        among ``,``, ``;`` and tab."""
         from .csvlog import read_csv
 
         if time is None or output is None or input is None:
             raise InputError("Record.from_csv needs time= and output= (columns) and input= (a column or a ctkrs input)")
         path = os.fspath(path)
-        cols = read_csv(path, [time, output] + ([input] if isinstance(input, str) else []))
-        return cls._of_columns(cols[time], cols, time, output, input, initial, units,
-                               name or os.path.basename(path), f"{path}")
+        log = read_csv(path, [time, output] + ([input] if isinstance(input, str) else []), time=time,
+                       missing=missing, delimiter=delimiter)
+        source = path if log.time_origin is None else f"{path}, column {time!r}: seconds since {log.time_origin}"
+        return cls._of_columns(log.columns[time], log.columns, time, output, input, initial, units,
+                               name or os.path.basename(path), source)
 
     @classmethod
     def _of_columns(

@@ -6,11 +6,14 @@ dominant poles, the reduced transfer function of section 3.5) and
 writes ``DIR/tclab_demo.png``.
 
 ``ctkrs identify FILE.csv --time COL --output COL (--input COL | --step-time X
---amplitude A) [--json OUT.json] [--plot OUT.png]`` does the same for a CSV
-log. ``--input COL`` reads the logged input as a zero-order hold: it switches
-where the logged value changes, and before the first sample it is
-``--initial U0`` (default: the first logged value); one change makes a
-:class:`ctkrs.Step`, several a :class:`ctkrs.PiecewiseConstant`.
+--amplitude A | --impulse-time X --area A) [--json OUT.json] [--plot OUT.png]``
+does the same for a CSV log. ``--input COL`` reads the logged input as a
+zero-order hold: it switches where the logged value changes, and before the
+first sample it is ``--initial U0`` (default: the first logged value); one
+change makes a :class:`ctkrs.Step`, several a :class:`ctkrs.PiecewiseConstant`.
+The time column may hold ISO 8601 times (seconds since the earliest);
+``--missing drop`` leaves out the rows with an empty, NaN or NA cell (and says
+which on stderr), ``--delimiter D`` sets the column delimiter.
 
 ``ctkrs batch DIR ...`` identifies every log of a folder (:mod:`ctkrs.cli.batch`);
 the logs are read by :mod:`ctkrs.csvlog` (also behind :class:`ctkrs.Record`), the options the commands share
@@ -18,7 +21,8 @@ are :mod:`ctkrs.cli.options`.
 
 Exit status: 0 on success, 2 on a bad file, column, argument or data (one line
 on stderr starting ``ctkrs: error:``, no traceback), 130 when interrupted.
-Progress bars go to stderr when it is a terminal.
+Progress bars go to stderr when it is a terminal (always with ``--progress``);
+``--quiet`` prints only the files written (warnings and errors still go to stderr).
 """
 
 from __future__ import annotations
@@ -34,7 +38,8 @@ import numpy as np
 from ..analysis import ACCURATE_HINF
 from ..errors import CtkrsError, InputError
 from ..csvlog import input_from_column, read_csv
-from .options import add_record_arguments, input_maker, parse_orders
+from ..inputs import Impulse, Input, PiecewiseConstant, Step
+from .options import add_record_arguments, input_maker, parse_orders, read_log, show_progress
 
 if TYPE_CHECKING:
     from ..analysis import RationalCheck
@@ -66,15 +71,18 @@ def report(
     real poles, natural frequency and damping for a complex pair, with the fit's FIT to the
     step response and on the record), which do not depend on the rational model and so stay
     the same with ``--no-rational``; the reduced model's dominant poles when it is accurate
-    (:func:`ctkrs.analysis.pole_time_constants`, with its H-inf error and record FIT); and the reduced
-    transfer function (balanced reduction, section 3.5) with its accuracy
-    against the exact one (eq. 19)."""
+    (:func:`ctkrs.analysis.pole_time_constants`, with its H-inf error and record FIT); the reduced
+    transfer function (balanced reduction, section 3.5) with its accuracy against the exact one
+    (eq. 19), or why it was rejected (beyond :data:`ACCURATE_HINF`: then no G_r is shown); and
+    last the rational model it was reduced from, for what it is (the Pade realisation, whose
+    states are the approximant's, not the plant's order)."""
     from ..analysis import (
         fit_time_constants,
         format_percent,
         format_transfer_function,
         pole_time_constants,
         rational_check,
+        states,
     )
 
     chk = rational_check(model) if check is None else check
@@ -84,44 +92,34 @@ def report(
     from_poles = pole_time_constants(chk, time_unit)
     if from_poles is not None:
         lines.append(f"  reduced model poles: {from_poles.describe(time_unit)}")
-    elif chk.requested and chk.reduced_error is not None:
-        lines.append(f"  reduced model poles: not used (the reduced model is off by {format_percent(chk.reduced_error)}"
-                     " relative H-inf vs eq. 19)")
     if not chk.requested:
         lines.append("  reduced transfer function: not requested (--no-rational)")
     elif chk.full_response is None or chk.reduced_tf is None:
         lines.append(f"  reduced transfer function: not available ({chk.failure})")
     else:
-        if chk.accurate:
-            verdict = f"within the {ACCURATE_HINF:.0%} for its poles to be shown"
-        elif chk.reduced_fit is not None:
-            verdict = (f"beyond the {ACCURATE_HINF:.0%} for its poles to be shown; its output fits the whole record"
-                       f" {chk.reduced_fit:.2f} % (the kernel model {model._fit_text()})")
+        how = (f"{states(chk.reduced_order)}, {chk.reduced_method} of the rational model below, section 3.5,"
+               f" {chk.reduce_note}; relative H-inf error {format_percent(chk.reduced_error)} vs the exact eq. 19")
+        if chk.rejected:
+            fit = (f"; its output fits the whole record {chk.reduced_fit:.2f} % (the kernel model {model._fit_text()})"
+                   if chk.reduced_fit is not None else "")
+            lines.append(f"  reduced transfer function: rejected ({how}, beyond the {100 * ACCURATE_HINF:.0f} % tolerance{fit});"
+                         " use the kernel model or the rational model below")
         else:
-            verdict = f"beyond the {ACCURATE_HINF:.0%} for its poles to be shown"
-        lines.append(
-            f"  reduced transfer function ({chk.reduced_order} states, balanced residualisation, section 3.5,"
-            f" {chk.reduce_note}; relative H-inf error {format_percent(chk.reduced_error)} vs the exact eq. 19: {verdict}):"
-        )
-        poly, tc_form = format_transfer_function(chk.reduced_tf)
-        lines.append(f"    G_r(s) = {tc_form}")
-        lines.append(f"           = {poly}")
+            lines.append(f"  reduced transfer function ({how}, within the {100 * ACCURATE_HINF:.0f} % tolerance):")
+            poly, tc_form = format_transfer_function(chk.reduced_tf)
+            lines.append(f"    G_r(s) = {tc_form}")
+            lines.append(f"           = {poly}")
     if chk.full_response is not None:
         lines.append(
-            f"  full rational model ({chk.full_label}): {chk.full_order} states,"
-            f" relative H-inf error {format_percent(chk.full_error)}"
+            f"  rational model before reduction ({chk.full_label}): {states(chk.full_order)},"
+            f" relative H-inf error {format_percent(chk.full_error)} vs eq. 19; its states are those of the"
+            + (" realisation" if chk.full_method == "fit" else " Pade approximant of the delay sum")
+            + ", not the plant's order"
         )
     return "\n".join(lines)
 
 
 # -- commands --------------------------------------------------------------------------------
-
-
-def _progress() -> bool:
-    try:
-        return sys.stderr.isatty()
-    except (AttributeError, ValueError):
-        return False
 
 
 def _check_plot_path(path: str) -> None:
@@ -153,7 +151,6 @@ def _check_out_path(flag: str, path: str) -> None:
 def _demo(args: argparse.Namespace) -> int:
     from .. import datasets
     from ..identify import identify
-    from ..inputs import Step
     from ..analysis import rational_check
     from ..plotting import model_figure
 
@@ -168,7 +165,7 @@ def _demo(args: argparse.Namespace) -> int:
     rec = datasets.tclab_step()
     step = rec.input
     assert isinstance(step, Step)
-    model = identify(rec.t, rec.y, step, progress=_progress())
+    model = identify(rec.t, rec.y, step, progress=show_progress(args))
     chk = rational_check(model)
     head = (
         f"{rec.name}: {rec.t.size} samples, step of {step.amplitude:g} {rec.input_unit} at t = {step.time:g} {rec.time_unit}"
@@ -191,9 +188,18 @@ def _published_tclab() -> Any:
     return 0.31 / ((135 * s + 1) * (16 * s + 1))
 
 
+def _describe(u: Input, column: str | None) -> str:
+    src = f" (from column {column!r})" if column else ""
+    if isinstance(u, Step):
+        return f"step of {u.amplitude:g} at t = {u.time:g}{src}"
+    if isinstance(u, Impulse):
+        return f"impulse of area {u.area:g} at t = {u.time:g}"
+    assert isinstance(u, PiecewiseConstant)
+    return f"{len(u.steps())} input level changes from t = {u.start:g}{src}"
+
+
 def _identify(args: argparse.Namespace) -> int:
     from ..identify import identify
-    from ..inputs import PiecewiseConstant, Step
     from ..analysis import rational_check
     from ..plotting import model_figure
 
@@ -203,30 +209,34 @@ def _identify(args: argparse.Namespace) -> int:
         _check_out_path("--json", args.json)
     if args.plot:
         _check_plot_path(args.plot)
-    cols = read_csv(args.file, [args.time, args.output] + ([args.input] if args.input else []))
-    t, y = cols[args.time], cols[args.output]
-    u = make_input(t, cols)
+
+    def say(text: str) -> None:  # what --quiet leaves out
+        if not args.quiet:
+            print(text, flush=True)
+
+    log = read_log(args.file, args)
+    t, y = log.columns[args.time], log.columns[args.output]
+    if log.time_origin is not None:
+        say(f"{args.file}: column {args.time!r} read as ISO 8601 times, seconds since {log.time_origin}")
+    u = make_input(t, log.columns)
     if isinstance(u, PiecewiseConstant):
         n_live = int(np.sum(t > u.start))
-        print(f"{args.file}: input {args.input!r} read as {len(u.steps())} level changes (zero-order hold)", flush=True)
+        say(f"{args.file}: input {args.input!r} read as {len(u.steps())} level changes (zero-order hold)")
         if n_live > _SLOW_DENSE and args.method == "dense":
-            print(f"  note: the dense O(n^3) path with {n_live} samples may take minutes; --method grid does not",
-                  flush=True)
+            say(f"  note: the dense O(n^3) path with {n_live} samples may take minutes; --method grid does not")
     model = identify(t, y, u, orders=orders, method=args.method, noise=args.noise, baseline=args.baseline,
-                     progress=_progress())
+                     progress=show_progress(args))
     chk = rational_check(model, build=not args.no_rational)
-    src = f" (from column {args.input!r})" if args.input else ""
-    kind = (f"step of {u.amplitude:g} at t = {u.time:g}{src}" if isinstance(u, Step)
-            else f"{len(u.steps())} input level changes from t = {u.start:g}{src}")
-    print(report(model, f"{args.file}: {t.size} samples, {kind}", time_unit=args.time_unit, check=chk))
+    say(report(model, f"{args.file}: {t.size} samples, {_describe(u, args.input)}", time_unit=args.time_unit, check=chk))
+    # --quiet: only the files written, one path per line
     if args.json:
         model.save(args.json)
-        print(f"  model written to {args.json}")
+        print(args.json if args.quiet else f"  model written to {args.json}")
     if args.plot:
         units = (args.time_unit, args.output_unit or "", args.input_unit or "")
         fig = model_figure(model, t, y, units=units, check=chk, title=os.path.basename(args.file))
         fig.savefig(args.plot, dpi=100)
-        print(f"  plot written to {args.plot}")
+        print(args.plot if args.quiet else f"  plot written to {args.plot}")
     return 0
 
 
@@ -243,7 +253,8 @@ def _parser() -> _Parser:
     ident = sub.add_parser(
         "identify", help="identify a CSV log",
         description="Identify a continuous-time model from a CSV log (header row, one column per signal).",
-        epilog="Example: ctkrs identify log.csv --time t --output y --step-time 0 --amplitude 100 --json m.json --plot m.png",
+        epilog="Example: ctkrs identify log.csv --time t --output y --step-time 0 --amplitude 100 --json m.json --plot m.png"
+               " (an impulse test: --impulse-time 0 --area 2 instead of the step)",
     )
     ident.add_argument("file", metavar="FILE.csv")
     add_record_arguments(ident)

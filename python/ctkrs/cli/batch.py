@@ -17,8 +17,7 @@ from ..batch import _identify_many, _reissue_warnings
 from ..diagnostics import search_notes
 from ..errors import CtkrsError, InputError
 from ..model import KernelModel
-from ..csvlog import read_csv
-from .options import add_record_arguments, input_maker, parse_orders
+from .options import add_record_arguments, input_maker, parse_orders, read_log, show_progress
 
 __all__ = ["SUMMARY_COLUMNS", "SUMMARY_FILE", "add_batch_arguments", "batch_main"]
 
@@ -98,19 +97,13 @@ def _dc_gain_std(m: KernelModel) -> str:
         return ""
 
 
-def _isatty(stream: Any) -> bool:
-    try:
-        return bool(stream.isatty())
-    except (AttributeError, ValueError):
-        return False
-
-
 def batch_main(args: argparse.Namespace) -> int:
     """``ctkrs batch``: identify every CSV log in ``args.dir``; write ``<log>.json`` per log and ``summary.csv``.
 
     Returns 0 when every log was identified, 2 when some failed (their messages
     go to stderr and to the ``error`` column). Raises :class:`~ctkrs.InputError`
-    for a bad folder, arguments or scheduler address.
+    for a bad folder, arguments or scheduler address. With ``--quiet`` it prints
+    only the files written, one path per line.
     """
     folder, out = Path(args.dir), Path(args.out)
     files = _logs(folder, out)
@@ -119,7 +112,6 @@ def batch_main(args: argparse.Namespace) -> int:
     noise = getattr(args, "noise", "auto")
     baseline = getattr(args, "baseline", "auto")
     make_input = input_maker(args)
-    columns = [args.time, args.output] + ([args.input] if getattr(args, "input", None) else [])
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -131,14 +123,15 @@ def batch_main(args: argparse.Namespace) -> int:
         records, where = [], []
         for k, p in enumerate(files):
             try:
-                cols = read_csv(str(p), columns)
+                cols = read_log(str(p), args).columns
                 records.append((cols[args.time], cols[args.output], make_input(cols[args.time], cols)))
             except CtkrsError as e:
                 results[k] = e
                 continue
             where.append(k)
         models = _identify_many(
-            records, client, "return", _isatty(sys.stderr), None, 2, {"orders": orders, "method": method, "noise": noise, "baseline": baseline}
+            records, client, "return", show_progress(args), None, 2,
+            {"orders": orders, "method": method, "noise": noise, "baseline": baseline}
         )
     finally:
         if client is not None:
@@ -147,13 +140,14 @@ def batch_main(args: argparse.Namespace) -> int:
         results[k] = m
     _reissue_warnings([(p.name, r) for p, r in zip(files, results)], len(files), "logs")
 
-    rows = []
+    rows, written = [], []
     for p, r in zip(files, results):
         if isinstance(r, KernelModel):
+            written.append(out / f"{p.stem}.json")
             try:
-                r.save(out / f"{p.stem}.json")
+                r.save(written[-1])
             except OSError as e:
-                raise InputError(f"cannot write {out / (p.stem + '.json')}: {e.strerror or e}") from None
+                raise InputError(f"cannot write {written[-1]}: {e.strerror or e}") from None
         rows.append(_row(p.name, r))
     summary = out / SUMMARY_FILE
     tmp = out / f".{SUMMARY_FILE}.tmp-{os.getpid()}"
@@ -164,7 +158,10 @@ def batch_main(args: argparse.Namespace) -> int:
     os.replace(tmp, summary)
 
     failed = [(p, r) for p, r in zip(files, results) if not isinstance(r, KernelModel)]
-    print(f"{len(files) - len(failed)} of {len(files)} logs identified: models in {out}, table in {summary}")
+    if getattr(args, "quiet", False):
+        print("\n".join(map(str, written + [summary])))
+    else:
+        print(f"{len(files) - len(failed)} of {len(files)} logs identified: models in {out}, table in {summary}")
     for p, r in failed:
         msg = " ".join(str(r).split())
         print(f"ctkrs: error: {msg if msg.startswith(str(p)) else f'{p}: {msg}'}", file=sys.stderr)

@@ -1,16 +1,18 @@
-"""The options ``ctkrs identify`` and ``ctkrs batch`` share: columns, input, kernel orders, likelihood path."""
+"""The options ``ctkrs identify`` and ``ctkrs batch`` share: reading the logs, columns, input, kernel
+orders, likelihood path, and what they print."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from typing import Any
 
 from ..errors import InputError
-from ..inputs import Step
-from ..csvlog import input_from_column
+from ..inputs import Impulse, Step
+from ..csvlog import CsvLog, input_from_column, read_csv
 
-__all__ = ["add_record_arguments", "input_maker", "parse_orders"]
+__all__ = ["add_record_arguments", "input_maker", "parse_orders", "read_log", "show_progress"]
 
 
 def parse_orders(text: Any) -> tuple[int, ...]:
@@ -30,15 +32,25 @@ def parse_orders(text: Any) -> tuple[int, ...]:
 
 
 def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = False) -> None:
-    """The column, input and search options shared by ``ctkrs identify`` and ``ctkrs batch``."""
+    """The reading, column, input, search and printing options shared by ``ctkrs identify`` and ``ctkrs batch``."""
     each = " (every log)" if every_log else ""
-    parser.add_argument("--time", required=True, metavar="COL", help="time column")
+    parser.add_argument("--time", required=True, metavar="COL",
+                        help="time column: numbers, or ISO 8601 times (2024-05-01T12:00:00.5, with Z or +02:00 on "
+                             "every row or on none), read as seconds since the earliest")
     parser.add_argument("--output", required=True, metavar="COL", help="output column")
+    parser.add_argument("--delimiter", metavar="D",
+                        help="column delimiter, one character or 'tab' (default: guessed among ',', ';' and tab)")
+    parser.add_argument("--missing", default="error", choices=("error", "drop"),
+                        help="an empty, NaN or NA cell: stop with an error (default), or drop its row and say "
+                             "which on stderr")
     parser.add_argument("--input", metavar="COL", help="logged input column, read as a zero-order hold")
     parser.add_argument("--initial", type=float, metavar="U0",
                         help="with --input: input level before the first sample (default: the first logged value)")
     parser.add_argument("--step-time", type=float, metavar="X", help=f"time of the input step{each}")
     parser.add_argument("--amplitude", type=float, metavar="A", help=f"size of the input step{each}")
+    parser.add_argument("--impulse-time", type=float, metavar="X",
+                        help=f"time of the input impulse{each} (instead of a step)")
+    parser.add_argument("--area", type=float, metavar="A", help=f"area of the input impulse{each}")
     parser.add_argument("--orders", default="1,2,3", metavar="Q,...", help="kernel orders to try (default 1,2,3)")
     parser.add_argument("--method", default="auto", choices=("auto", "dense", "structured", "grid"),
                         help="likelihood path (default auto: by measured cost)")
@@ -47,6 +59,24 @@ def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = F
     parser.add_argument("--baseline", default="auto", type=parse_baseline, metavar="auto|rest|VALUE",
                         help="output level at rest: auto (an offset estimated with the model, default), rest (the "
                              "mean of the samples at or before the input start, taken as exact) or a number")
+    shown = parser.add_mutually_exclusive_group()
+    shown.add_argument("--quiet", action="store_true",
+                       help="print only the files written (no summary, no progress bar); warnings and errors still "
+                            "go to stderr")
+    shown.add_argument("--progress", action="store_true",
+                       help="show the progress bar on stderr even when it is not a terminal (default: on a terminal)")
+
+
+def show_progress(args: argparse.Namespace) -> bool:
+    """Whether to draw the progress bar: --progress always, --quiet never, else when stderr is a terminal."""
+    if getattr(args, "progress", False):
+        return True
+    if getattr(args, "quiet", False):
+        return False
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):  # a closed or replaced stderr
+        return False
 
 
 def parse_baseline(text: str) -> "str | float":
@@ -62,18 +92,32 @@ def parse_baseline(text: str) -> "str | float":
     return value
 
 
+def read_log(path: str, args: argparse.Namespace) -> CsvLog:
+    """The columns of one log that --time, --output and --input name, read with --delimiter and --missing."""
+    return read_csv(path, [args.time, args.output] + ([args.input] if args.input else []), time=args.time,
+                    missing=args.missing, delimiter=args.delimiter, cli=True)
+
+
 def input_maker(args: argparse.Namespace) -> Any:
-    """A function (t, columns) -> Input for a log, from --input/--initial or --step-time/--amplitude
-    (checked here, before any log is read)."""
+    """A function (t, columns) -> Input for a log, from --input/--initial, --step-time/--amplitude or
+    --impulse-time/--area (checked here, before any log is read)."""
     col, initial = getattr(args, "input", None), getattr(args, "initial", None)
-    step_time, amplitude = getattr(args, "step_time", None), getattr(args, "amplitude", None)
+    kinds: dict[tuple[str, ...], tuple[Any, ...]] = {
+        ("--input COL",): (col,),
+        ("--step-time X", "--amplitude A"): (getattr(args, "step_time", None), getattr(args, "amplitude", None)),
+        ("--impulse-time X", "--area A"): (getattr(args, "impulse_time", None), getattr(args, "area", None)),
+    }
+    given = [k for k, values in kinds.items() if any(v is not None for v in values)]
+    if len(given) != 1:
+        raise InputError(("give one input, not several: " if given else "give the input: ") +
+                         "--input COL (a logged input column), --step-time X --amplitude A (a step) "
+                         "or --impulse-time X --area A (an impulse)")
+    flags, values = given[0], kinds[given[0]]
+    if None in values:
+        raise InputError(f"give both {' and '.join(flags)}")
     if col is not None:
-        if step_time is not None or amplitude is not None:
-            raise InputError("give either --input COL or --step-time X --amplitude A, not both")
-        return lambda t, cols: input_from_column(t, cols[col], initial, name=f"input {col!r}")
-    if step_time is None or amplitude is None:
-        raise InputError("give --input COL (a logged input column), or both --step-time X and --amplitude A")
+        return lambda t, cols: input_from_column(t, cols[col], initial, name=f"input {col!r}", cli=True)
     if initial is not None:
         raise InputError("--initial goes with --input COL")
-    u = Step(step_time, amplitude)
+    u = Step(*values) if flags[0] == "--step-time X" else Impulse(*values)
     return lambda t, cols: u
