@@ -44,6 +44,7 @@ __all__ = [
     "modal_weights",
     "format_transfer_function",
     "format_percent",
+    "states",
 ]
 
 #: A rational model whose relative H-infinity error against eq. 19 (on
@@ -135,18 +136,27 @@ class RationalCheck:
     failure: str | None = None
     requested: bool = True
     reduced_by: ReducedBy | None = None
+    reduced_method: str = ""
+    """How it was reduced, in words (:attr:`ctkrs.reduction.Reduction.method_text`)."""
 
     @property
     def full_label(self) -> str:
         """How the full rational model was built (``RationalModel.method`` of :mod:`ctkrs.transfer`)."""
         if self.full_method == "fit":
-            return "Hankel fit of the estimated impulse response, the Pade route (Theorem 2) being less accurate or unstable"
-        return "Pade of the delay sum, Theorem 2"
+            return ("the Hankel (ERA) realisation of the estimated impulse response, the Pade route (Theorem 2) being "
+                    "less accurate or unstable")
+        return "the Pade realisation of eq. 19, Theorem 2"
 
     @property
     def accurate(self) -> bool:
         """True when the reduced model is within :data:`ACCURATE_HINF` of eq. 19."""
         return self.reduced_error is not None and self.reduced_error <= ACCURATE_HINF
+
+    @property
+    def rejected(self) -> bool:
+        """True when a reduced model was built but misses :data:`ACCURATE_HINF`: the summary and the
+        figure report it as rejected, not as the model."""
+        return self.reduced is not None and not self.accurate
 
 
 def rational_check(
@@ -186,23 +196,23 @@ def rational_check(
     except Exception as e:  # a guard: the figure and the summary must not die with the optional rational model
         return RationalCheck(omega=w, exact=exact, reduce=reduce, failure=_one_line(e))
 
-    def reduced(r: int | float) -> tuple[Any, Any, int]:
+    def reduced(r: int | float) -> tuple[Any, Any, int, str]:
         if rm is not None:
             red = rm.reduce(r)
-            return red.ss, red.tf, int(red.order)
+            return red.ss, red.tf, int(red.order), red.method_text
         tf = model.transfer_function(pade_order, reduce=r)
-        return tf, tf, len(tf.den[0][0]) - 1
+        return tf, tf, len(tf.den[0][0]) - 1, "balanced reduction"
 
     try:
-        rsys, rtf, rorder = reduced(reduce)
+        rsys, rtf, rorder, how = reduced(reduce)
         by, note = ((ReducedBy.THRESHOLD, f"Hankel threshold {reduce:g}") if isinstance(reduce, float)
-                    else (ReducedBy.STATES, f"{reduce} states requested"))
+                    else (ReducedBy.STATES, f"{states(reduce)} requested"))
         if isinstance(reduce, float) and max_states is not None and rorder > max_states:
-            by, note = ReducedBy.CAPPED, f"Hankel threshold {reduce:g} keeps {rorder} states, capped at {max_states}"
-            rsys, rtf, rorder = reduced(int(max_states))
+            by, note = ReducedBy.CAPPED, f"Hankel threshold {reduce:g} keeps {states(rorder)}, capped at {max_states}"
+            rsys, rtf, rorder, how = reduced(int(max_states))
         gr = _response(rsys, w)
         out.update(reduced=rsys, reduced_tf=rtf, reduced_order=rorder, reduced_response=gr,
-                   reduced_error=relative_hinf(gr, exact), reduce_note=note, reduced_by=by)
+                   reduced_error=relative_hinf(gr, exact), reduce_note=note, reduced_by=by, reduced_method=how)
     except Exception as e:  # the full model stays usable
         out["failure"] = f"reduction failed: {_one_line(e)}"
     if out.get("reduced") is not None:
@@ -383,7 +393,8 @@ def pole_time_constants(check: RationalCheck, time_unit: str = "s") -> TimeConst
     if not check.accurate:
         return None
     strong, weak = _dominant_modes(check.reduced)
-    note = f"{check.reduced_order}-state balanced reduction, relative H-inf error {format_percent(check.reduced_error)} vs eq. 19"
+    note = (f"{check.reduced_order}-state {check.reduced_method or 'balanced reduction'}, relative H-inf error "
+            f"{format_percent(check.reduced_error)} vs eq. 19")
     if check.reduced_fit is not None:
         note += f", FIT {check.reduced_fit:.1f} % on the whole record"
     if weak:
@@ -529,6 +540,11 @@ def format_transfer_function(tf: Any, digits: int = 4) -> tuple[str, str]:
         body = " ".join(denf) if denf[0].startswith("s") and len(denf) > 1 else "".join(denf)
         text += f" / {body}" if len(denf) == 1 else f" / ({body})"
     return poly, text
+
+
+def states(n: int) -> str:
+    """"1 state", "4 states"."""
+    return f"{n} state{'' if n == 1 else 's'}"
 
 
 def format_percent(e: float | None) -> str:

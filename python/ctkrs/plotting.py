@@ -41,6 +41,7 @@ from .analysis import (  # noqa: F401
     rational_check,
     record_fit,
     second_order_fit,
+    states,
 )
 from .metrics import fit_from_residual, span_and_spacing
 from ._optional import require
@@ -138,13 +139,17 @@ def model_figure(
     span, _ = span_and_spacing(model.t, [float(model.input.start)])
     chk = rational_check(model, reduce) if check is None else check
 
-    fig = Figure(figsize=(13, 9.5), layout="constrained")
-    gs = fig.add_gridspec(6, 2)
-    ax_fit = fig.add_subplot(gs[0:2, 0])
-    ax_res = fig.add_subplot(gs[2:4, 0], sharex=ax_fit)
-    ax_imp = fig.add_subplot(gs[4:6, 0])
-    ax_mag = fig.add_subplot(gs[0:3, 1])
-    ax_ph = fig.add_subplot(gs[3:6, 1], sharex=ax_mag)
+    # left half: the record (fit, residuals and their autocorrelation) and the time responses;
+    # right half: the Bode diagram
+    fig = Figure(figsize=(16, 11), layout="constrained")
+    gs = fig.add_gridspec(6, 4)
+    ax_fit = fig.add_subplot(gs[0:2, 0:2])
+    ax_res = fig.add_subplot(gs[2:4, 0])
+    ax_acf = fig.add_subplot(gs[2:4, 1])
+    ax_step = fig.add_subplot(gs[4:6, 0])
+    ax_imp = fig.add_subplot(gs[4:6, 1], sharex=ax_step)
+    ax_mag = fig.add_subplot(gs[0:3, 2:4])
+    ax_ph = fig.add_subplot(gs[3:6, 2:4], sharex=ax_mag)
     yl = _br(y_unit)
 
     # data and fit ---------------------------------------------------------------------------
@@ -192,30 +197,40 @@ def model_figure(
     ax_res.set_ylim(-lim, lim)
     n_out = int(np.sum(np.abs(res) > lim))
     ax_res.set(xlabel=f"time [{t_unit}]", ylabel=f"residual{yl}",
-               title=f"residuals (noise std estimate ${sym}$ = {sd:.3g}{' ' + y_unit if y_unit else ''})"
-               + (f", {n_out} outside the axis" if n_out else ""))
+               title=f"residuals (noise std {sd:.3g}{' ' + y_unit if y_unit else ''})"
+               + (f"\n{n_out} outside the axis" if n_out else ""))
     ax_res.legend(loc="upper right", fontsize="small")
 
-    # impulse response -----------------------------------------------------------------------
+    # whiteness of the residuals: the test behind the NoiseWarning ---------------------------
+    w = model.residuals().whiteness
+    _draw_acf(ax_acf, w, t_unit)
+    ax_acf.set_title(f"residual autocorrelation: {'white' if w.white else 'NOT white'}, p = {w.p_value:.2g}\n"
+                     f"(Ljung-Box on {w.dof} lags of the innovations, 1 % level)")
+
+    # step and impulse responses ---------------------------------------------------------------
     tg = np.linspace(0.0, span, 1500)
     g = model.impulse_response(tg)
-    ax_imp.plot(tg, g, "C2", lw=1.5, label="estimate")
     big = np.flatnonzero(np.abs(g) > 1e-3 * float(np.max(np.abs(g)))) if np.any(g) else np.array([tg.size - 1])
     t_end = min(span, max(1.3 * float(tg[big[-1]]), 20 * float(tg[1])))
-    ax_imp.set_xlim(-0.01 * t_end, t_end)
+    keep = tg <= t_end
     tb = np.linspace(0.0, t_end, BAND_POINTS)
-    gb, sg = model.impulse_response(tb, std=True)
-    ax_imp.fill_between(tb, gb - 2 * sg, gb + 2 * sg, color="C2", alpha=0.25, lw=0, label="$\\pm 2\\sigma$ posterior band")
+    per = f"{y_unit or 'output'}/{u_unit or 'input'}"
+    dc = model.dc_gain
+    _response_panel(ax_step, tg[keep], model.step_response(tg[keep]), *model.step_response(tb, std=True), tb, "C4")
+    ax_step.axhline(dc, color="0.5", lw=0.8, ls="-.", label=f"DC gain {dc:.4g}")
+    ax_step.legend(loc="lower right", fontsize="small")
+    ax_step.set(xlabel=f"time since the input starts [{t_unit}]", ylabel=f"s(t) [{per}]",
+                title="estimated unit-step response s(t)")
+    _response_panel(ax_imp, tg[keep], g[keep], *model.impulse_response(tb, std=True), tb, "C2")
     ax_imp.legend(loc="upper right", fontsize="small")
-    ax_imp.axhline(0.0, color="k", lw=0.8)
+    ax_imp.set_xlim(-0.01 * t_end, t_end)
     ax_imp.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
-    g_unit = f"{y_unit or 'output'}/({u_unit or 'input'} {t_unit})"
-    ax_imp.set(xlabel=f"time since the input starts [{t_unit}]", ylabel=f"g(t) [{g_unit}]",
+    ax_imp.set(xlabel=f"time since the input starts [{t_unit}]", ylabel=f"g(t) [{y_unit or 'output'}/({u_unit or 'input'} {t_unit})]",
                title="estimated impulse response g(t)")
 
     # Bode -----------------------------------------------------------------------------------
     _bode(ax_mag, ax_ph, model, chk, t_unit, reference, gain_unit=f"{y_unit}/{u_unit}" if y_unit and u_unit else "")
-    for a in (ax_fit, ax_res, ax_imp):
+    for a in (ax_fit, ax_res, ax_acf, ax_step, ax_imp):
         a.grid(True, alpha=0.3)
     for a in (ax_mag, ax_ph):
         a.grid(True, which="major", alpha=0.35)
@@ -241,12 +256,8 @@ def residuals_figure(res: "Residuals") -> "Figure":
     ax.legend(loc="upper right", fontsize=8)
     w = res.whiteness
     ax = axes[1]
-    ax.vlines(w.lags, 0.0, w.acf, color="C0", lw=1.5, label="autocorrelation")
-    ax.fill_between(w.lags, -w.bound, w.bound, color="0.85", step="mid", label="99 % band (white)")
-    ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_xlabel("lag")
+    _draw_acf(ax, w)
     ax.set_title(w.describe(), fontsize=9)
-    ax.legend(loc="upper right", fontsize=8)
     if res.xcorr is not None and res.xcorr_lags is not None and res.xcorr_bound is not None:
         ax = axes[2]
         ax.vlines(res.xcorr_lags, 0.0, res.xcorr, color="C1", lw=1.5, label="cross-correlation with the input")
@@ -256,6 +267,23 @@ def residuals_figure(res: "Residuals") -> "Figure":
         ax.set_xlabel("lag (input leads for lag > 0)")
         ax.legend(loc="upper right", fontsize=8)
     return fig
+
+
+def _draw_acf(ax: "Axes", w: Any, t_unit: str = "") -> None:
+    """The innovations' autocorrelation against the lag with the 99 % band of white noise."""
+    ax.vlines(w.lags, 0.0, w.acf, color="C0", lw=1.5, label="autocorrelation")
+    ax.fill_between(w.lags, -w.bound, w.bound, color="0.9", step="mid", label="99 % band (white)")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel(f"lag{_br(t_unit)}")
+    ax.legend(loc="upper right", fontsize="small")
+
+
+def _response_panel(ax: "Axes", t: np.ndarray, r: np.ndarray, rb: np.ndarray, sb: np.ndarray, tb: np.ndarray,
+                    color: str) -> None:
+    """An estimated response and its +-2 posterior std band (on the coarser ``tb``)."""
+    ax.plot(t, r, color, lw=1.5, label="estimate")
+    ax.fill_between(tb, rb - 2 * sb, rb + 2 * sb, color=color, alpha=0.25, lw=0, label="$\\pm 2\\sigma$ posterior band")
+    ax.axhline(0.0, color="k", lw=0.8)
 
 
 def _switches(u: "Input") -> list[float]:
@@ -299,21 +327,25 @@ def _bode(
         why = "not available" if chk.requested else "not requested"
         curves[0] = (f"exact G(j$\\omega$) of the estimate; rational model {why}", chk.exact, dict(color="C0", lw=2.2))
     else:
-        how = "Hankel fit" if chk.full_method == "fit" else "Pade, Th. 2"
-        curves.append((f"rational, {chk.full_order} states ({how}): H$_\\infty$ err {format_percent(chk.full_error)}",
-                       chk.full_response, dict(color="C1", lw=1.4, ls="--")))
+        how = "Hankel realisation" if chk.full_method == "fit" else "Pade realisation, Th. 2"
+        curves.append((f"rational before reduction, {states(chk.full_order)} ({how}): "
+                       f"H$_\\infty$ err {format_percent(chk.full_error)}", chk.full_response, dict(color="C1", lw=1.4, ls="--")))
         if chk.reduced_response is None:
             curves[1] = (curves[1][0] + "; reduction failed", curves[1][1], curves[1][2])
         else:
             short = ("capped" if chk.reduced_by is ReducedBy.CAPPED
                      else f"threshold {chk.reduce:g}" if chk.reduced_by is ReducedBy.THRESHOLD else "requested")
-            curves.append((f"reduced, {chk.reduced_order} states ({short}, sec. 3.5): H$_\\infty$ err {format_percent(chk.reduced_error)}",
-                           chk.reduced_response, dict(color="C3", lw=1.4, ls=":")))
+            label = (f"reduced, {states(chk.reduced_order)} ({short}, sec. 3.5): H$_\\infty$ err "
+                     f"{format_percent(chk.reduced_error)}")
+            # a reduction beyond the tolerance is not the model: named in the legend, not drawn
+            curves.append((f"{label} > {100 * ACCURATE_HINF:.0f} %: rejected, not drawn", None, {})
+                          if chk.rejected else (label, chk.reduced_response, dict(color="C3", lw=1.4, ls=":")))
     if reference is not None:
         curves.append((str(reference[0]), _reference_response(reference[1], w), dict(color="k", lw=1.0, ls="-", alpha=0.7)))
     phases = []
     for label, g, style in curves:
         if g is None:
+            ax_mag.plot([], [], " ", label=label)  # a legend line without a curve
             continue
         ph = _phase(g)
         phases.append(ph)
@@ -355,8 +387,8 @@ def _bode(
     pm = "" if band is None else f" $\\pm$ {2 * model.dc_gain_std:.2g}"
     ax_mag.axhline(_db(np.array([dc]))[0], color="0.5", lw=0.8, ls="-.", label=f"DC gain {dc:.4g}{pm} ({_db(np.array([dc]))[0]:.1f} dB)")
     ax_mag.set(ylabel=f"magnitude [dB{' re 1 ' + gain_unit if gain_unit else ''}]",
-               title="Bode diagram: exact transfer function and rational models")
-    ax_ph.set(xlabel=f"frequency [rad/{t_unit}]", ylabel="phase [deg]")
+               title="Bode magnitude: exact transfer function (eq. 19) and rational models")
+    ax_ph.set(xlabel=f"frequency [rad/{t_unit}]", ylabel="phase [deg]", title="Bode phase (same curves)")
     ax_mag.legend(loc="lower left", fontsize="small")
     ax_mag.set_xlim(w[0], w[-1])
 

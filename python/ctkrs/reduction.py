@@ -10,6 +10,13 @@ or residualise it (singular perturbation approximation, "matchdc": the DC gain
 is kept exactly; ``balred``'s default, hence what the paper's reduced model
 is). Both obey ||G - G_r||_inf <= 2 * (sum of the discarded singular values).
 
+The default, "auto", truncates a strictly proper model (D = 0) and residualises the others.
+Residualisation adds the feedthrough D_r = D - C_2 A_22^-1 B_2 of the discarded states, so a
+strictly proper model came back biproper (issue 25, the TCLab demo's 24-state Pade model: a
+4-state model with D = 6.4e-4, its magnitude flat at -64 dB and its phase back to -15 deg at
+high frequency, 0.24 % off eq. 19); truncation keeps D = 0 (4 states, 0.34 %), its DC gain 0.21 %
+off instead of exact.
+
 Why not ``control.hsvd`` / ``control.balred`` (issue 17, measured on the TCLab demo's 24-state Pade
 model): ``hsvd`` takes sqrt(eig(Wo Wc)), and its smallest values come out imaginary (up to
 4.7e-4 j) where AB09AD's are real and non-negative (down to 3e-20), so the threshold rule would
@@ -41,14 +48,21 @@ __all__ = ["Reduction", "hankel_singular_values", "balanced_reduction", "reducti
 @dataclass(frozen=True)
 class Reduction:
     """A balanced reduction: ``tf``/``ss`` the reduced model, ``order`` its states,
-    ``hsv`` the Hankel singular values of the full model (decreasing) and
-    ``error_bound`` = 2 * sum of the discarded ones, a bound on ||G - G_r||_inf."""
+    ``hsv`` the Hankel singular values of the full model (decreasing),
+    ``error_bound`` = 2 * sum of the discarded ones, a bound on ||G - G_r||_inf, and
+    ``method`` the one used, "matchdc" (residualisation) or "truncate"."""
 
     tf: control.TransferFunction
     ss: control.StateSpace
     order: int
     hsv: np.ndarray
     error_bound: float
+    method: str = "matchdc"
+
+    @property
+    def method_text(self) -> str:
+        """The method in words, for summaries."""
+        return "balanced truncation" if self.method == "truncate" else "balanced residualisation (DC gain kept)"
 
 
 def _state_space(sys) -> control.StateSpace:
@@ -69,7 +83,7 @@ def _state_space(sys) -> control.StateSpace:
     return sys
 
 
-_METHODS = ("matchdc", "truncate")
+_METHODS = ("auto", "matchdc", "truncate")
 
 
 def _slicot_reduce(ss: control.StateSpace, nr: int, method: str):
@@ -135,18 +149,22 @@ def reduction_order(hsv, reduce) -> int:
     raise InputError(f"reduce must be an int (order) or a float in (0, 1) (threshold), got {reduce!r}")
 
 
-def balanced_reduction(sys, reduce, *, method: str = "matchdc") -> Reduction:
+def balanced_reduction(sys, reduce, *, method: str = "auto") -> Reduction:
     """Balanced reduction of a stable SISO system to ``reduce`` states (int) or by the
     Hankel singular value threshold ``reduce`` in (0, 1) (section 3.5).
 
     method: "matchdc" (balanced residualisation, DC gain kept, as MATLAB's
-    ``balred`` used in the paper) or "truncate" (balanced truncation). The
-    reduced order can come out below the request when the realisation is not
-    minimal (states with numerically zero Hankel singular value are dropped).
+    ``balred`` used in the paper), "truncate" (balanced truncation, D kept), or
+    "auto" (the default): truncation for a strictly proper system, which then stays
+    strictly proper, residualisation otherwise. The reduced order can come out below
+    the request when the realisation is not minimal (states with numerically zero
+    Hankel singular value are dropped).
     """
     if method not in _METHODS:
         raise InputError(f"method must be one of {_METHODS}, got {method!r}")
     ss = _state_space(sys)
+    if method == "auto":
+        method = "truncate" if not np.any(np.asarray(ss.D)) else "matchdc"
     hsv = hankel_singular_values(ss)
     if hsv[0] == 0.0:
         raise InputError("the system is zero (all Hankel singular values vanish): nothing to reduce")
@@ -156,5 +174,5 @@ def balanced_reduction(sys, reduce, *, method: str = "matchdc") -> Reduction:
         raise NumericalError("the reduced model is not asymptotically stable")
     red = control.StateSpace(Ar, Br, Cr, Dr)
     return Reduction(
-        tf=control.ss2tf(red), ss=red, order=nr, hsv=hsv, error_bound=float(2.0 * hsv[nr:].sum())
+        tf=control.ss2tf(red), ss=red, order=nr, hsv=hsv, error_bound=float(2.0 * hsv[nr:].sum()), method=method
     )

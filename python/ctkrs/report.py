@@ -40,6 +40,9 @@ class OrderRow:
 class ModelReport:
     """A model's figures (``model.report()``), exportable with :meth:`to_dict`.
 
+    ``n_samples`` counts the samples after the input starts (the likelihood's), ``n_before`` those
+    at or before it (at rest, where the model predicts its baseline; None for a model file written
+    before they were kept); the FIT counts both.
     ``fit_percent`` (None when undefined, ``fit_note`` says why) is the FIT over ``fit_scope``
     (the whole identification record, MATLAB ``compare``'s convention); ``mse`` the mean squared
     difference between the data and the fitted output over the same samples; ``noise_std`` the
@@ -57,6 +60,7 @@ class ModelReport:
 
     order: int
     n_samples: int
+    n_before: int | None
     method: str
     lam: float
     beta: float
@@ -100,22 +104,20 @@ class ModelReport:
         d["at_bound"] = dict(self.at_bound)
         return safe(d)
 
-    def text(self, time_unit: str = "") -> str:
-        """The human-readable summary (``model.summary()``); ``time_unit`` labels the times."""
+    def text(self, time_unit: str = "s") -> str:
+        """The human-readable summary (``model.summary()``); ``time_unit`` labels the times (default
+        "s", what :class:`ctkrs.Record` and the CLI assume)."""
         unit = f" {time_unit}" if time_unit else ""
         fit = f"{self.fit_percent:.2f} %" if self.fit_percent is not None else f"n/a ({self.fit_note})"
-        dead = (f"{self.dead_time:.4g}{unit}" if self.dead_time is not None else "n/a (the response stays in the band)")
-        seen = (f"{self.dead_time_noise:.4g}{unit}" if self.dead_time_noise is not None else "never")
+        rate = f" 1/{time_unit}" if time_unit else ""
         lines = [
-            f"KernelModel: stable-spline order q = {self.order}, {self.n_samples} samples ({self.method} path)",
-            f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}, tau = {self.tau:.6g} (noise std {self.noise_std:.4g})",
+            f"KernelModel: stable-spline order q = {self.order} ({self.method} path), {self._samples_text()}",
+            f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}{rate}, tau = {self.tau:.6g} (white noise std {self.noise_std:.4g})",
             *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}{unit}"]
               if self.noise == "ou" else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
-            f"  FIT {self.fit_scope} = {fit}, DC gain = {self.dc_gain:.6g}{self.dc_band_text}",
-            f"  MSE = {self.mse:.4g}; dead time = {dead} (first lag where the estimated response leaves"
-            + (f" +-{self.dead_time_band:.3g}, twice the output noise std)" if self.dead_time_band is not None
-               else f" +-2 posterior std of it; {seen} above +-{self.noise_band:.3g}, twice the output noise std)"),
+            f"  FIT {self.fit_scope} = {fit}, MSE {self.mse:.4g}; DC gain = {self.dc_gain:.6g}{self.dc_band_text}",
+            f"  dead time: {self._dead_time_text(unit)}",
         ]
         if len(self.per_order) > 1:
             rows = "; ".join(
@@ -129,6 +131,28 @@ class ModelReport:
         lines.append(f"  residuals ({self.noise} noise model): {self.whiteness}")
         lines += [f"  WARNING: {note}" for note in self.notes]
         return "\n".join(lines)
+
+
+    def _samples_text(self) -> str:
+        after = f"{self.n_samples} sample{'' if self.n_samples == 1 else 's'} after the input starts"
+        if self.n_before is None:
+            return f"{after} (this older model file did not keep those before it)"
+        if self.n_before == 0:
+            return f"{after}, none before it"
+        return f"{after} and {self.n_before} at or before it (at rest, used for the baseline and counted in the FIT)"
+
+    def _dead_time_text(self, unit: str) -> str:
+        """When the estimated response first leaves its bands, in one sentence."""
+        def at(x: float | None, does: str, never: str) -> str:
+            return f"{does} {x:.4g}{unit} after the input starts" if x is not None else f"{never} over the whole record"
+
+        noise = f"the noise (+-{self.noise_band:.3g}, twice the output noise std)"
+        rises = at(self.dead_time_noise if self.dead_time_band is None else self.dead_time,
+                   f"rises above {noise}", f"stays within {noise}")
+        if self.dead_time_band is not None:  # no posterior band: the noise band is the only one
+            return f"the estimated response {rises}"
+        left = at(self.dead_time, "leaves its +-2 posterior std band", "stays within its +-2 posterior std band")
+        return f"the estimated response {left} and {rises}"
 
 
 def dead_time(model: "KernelModel", band: float | None = None, n: int = 4000) -> float | None:
@@ -195,7 +219,8 @@ def model_report(model: "KernelModel") -> ModelReport:
         for o in model.per_order
     )
     return ModelReport(
-        order=model.order, n_samples=model.n_samples, method=model.method, lam=model.lam, beta=model.beta,
+        order=model.order, n_samples=model.n_samples, n_before=None if model.y_pre is None else int(model.y_pre.size),
+        method=model.method, lam=model.lam, beta=model.beta,
         tau=model.tau, noise=model.noise, tau_ou=model.tau_ou, ell=model.ell,
         fit_percent=fit, fit_scope=model.fit_scope, fit_note=note, mse=mse, noise_std=math.sqrt(model.tau),
         output_noise_std=out_std, neg_log_likelihood=model.neg_log_likelihood, per_order=rows,

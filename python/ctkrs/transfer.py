@@ -108,7 +108,7 @@ class RationalModel:
         """Number of states of ``ss`` (before any reduction)."""
         return self.ss.nstates
 
-    def reduce(self, reduce: int | float, *, method: str = "matchdc") -> Reduction:
+    def reduce(self, reduce: int | float, *, method: str = "auto") -> Reduction:
         """Balanced reduction of this model (section 3.5), see :func:`ctkrs.reduction.balanced_reduction`."""
         return balanced_reduction(self.ss, reduce, method=method)
 
