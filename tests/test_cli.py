@@ -242,6 +242,7 @@ def _bad_files(tmp: str) -> dict[str, str]:
         "two_rows": w("two.csv", "t,y\n0,1\n1,2\n"),
         "constant_y": w("const.csv", "t,y\n" + "".join(f"{i},1\n" for i in range(6))),
         "constant_u": w("constu.csv", "t,y,u\n" + "".join(f"{i},{i},1\n" for i in range(6))),
+        "iso_and_numbers": w("mixed.csv", ok.replace("3,1.5,1", "2024-05-01T12:00:03,1.5,1")),
     }
 
 
@@ -267,6 +268,24 @@ ERROR_CASES = {
     "structured multi-step": ["identify", "{ok}", "--time", "t", "--output", "y", "--input", "u", "--initial", "-1",
                               "--method", "structured"],
     "amplitude missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0"],
+    "area missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--impulse-time", "0"],
+    "impulse and step": ["identify", "{ok}", "--time", "t", "--output", "y", "--impulse-time", "0", "--area", "1",
+                         "--step-time", "0", "--amplitude", "1"],
+    "zero area": ["identify", "{ok}", "--time", "t", "--output", "y", "--impulse-time", "0", "--area", "0"],
+    "initial with an impulse": ["identify", "{ok}", "--time", "t", "--output", "y", "--impulse-time", "0", "--area", "1",
+                                "--initial", "0"],
+    "iso and numbers": ["identify", "{iso_and_numbers}", "--time", "t", "--output", "y", "--step-time", "0",
+                        "--amplitude", "1"],
+    "bad delimiter": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                      "--delimiter", "::"],
+    "wrong delimiter": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                        "--delimiter", ";"],
+    "bad missing": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                    "--missing", "skip"],
+    "quiet and progress": ["identify", "{ok}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                           "--quiet", "--progress"],
+    "batch quiet and progress": ["batch", "{tmp}", "--time", "t", "--output", "y", "--step-time", "0", "--amplitude",
+                                 "1", "--out", "{tmp}/o", "--quiet", "--progress"],
     "no input at all": ["identify", "{ok}", "--time", "t", "--output", "y"],
     "input and step": ["identify", "{ok}", "--time", "t", "--output", "y", "--input", "u", "--step-time", "0",
                        "--amplitude", "1"],
@@ -325,6 +344,17 @@ def test_error_message_says_what_to_fix(tmp_path, capsys):
     _, _, err = run(["identify", files["ok"], "--time", "t", "--output", "Y", "--step-time", "0", "--amplitude", "1"],
                     capsys)
     assert "'Y'" in err and "'t', 'y', 'u'" in err
+    _, _, err = run(["identify", files["constant_u"], "--time", "t", "--output", "y", "--input", "u"], capsys)
+    assert err.rstrip().endswith("If the step happened at the first sample, give --initial (the level before it)")
+    _, _, err = run(["identify", files["iso_and_numbers"], "--time", "t", "--output", "y", "--step-time", "0",
+                     "--amplitude", "1"], capsys)
+    assert ("column 't' mixes numbers and ISO 8601 times (line 2: '0', line 5: '2024-05-01T12:00:03'); write every "
+            "time in one form") in err
+    _, _, err = run(["identify", files["ok"], "--time", "t", "--output", "y", "--impulse-time", "0", "--step-time", "0",
+                     "--amplitude", "1"], capsys)
+    assert "give one input, not several: --input COL" in err
+    _, _, err = run(["identify", files["ok"], "--time", "t", "--output", "y", "--impulse-time", "0"], capsys)
+    assert "give both --impulse-time X and --area A" in err
 
 
 # -- the figure ------------------------------------------------------------------------------
@@ -622,3 +652,79 @@ def test_a_bad_baseline_option_says_what_it_takes(tmp_path, capsys):
     code, _, err = run(["identify", path, "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
                         "--baseline", "mean"], capsys)
     assert code == 2 and "expected auto, rest or a number, got 'mean'" in err
+
+
+# -- issue 25: impulse tests, --quiet, --progress -----------------------------------------------
+
+
+def test_impulse_test_from_the_command_line(tmp_path, capsys):
+    """--impulse-time X --area A is identify(t, y, Impulse(X, A)): 1 / (s + 1)^2 hit by an impulse of area 0.5."""
+    t = np.linspace(0.0, 8.0, 300)
+    y = 1.0 + 0.5 * t * np.exp(-t) + 0.002 * np.random.default_rng(4).standard_normal(t.size)
+    path = write_csv(tmp_path / "imp.csv", {"t": t, "y": y})
+    js = tmp_path / "m.json"
+    code, out, err = run(["identify", path, "--time", "t", "--output", "y", "--impulse-time", "0", "--area", "0.5",
+                          "--no-rational", "--json", str(js)], capsys)
+    assert code == 0, err
+    m = ctkrs.load(js)
+    assert m.input == ctkrs.Impulse(0.0, 0.5)
+    assert m.to_dict() == ctkrs.identify(t, y, ctkrs.Impulse(0.0, 0.5)).to_dict()
+    assert m.dc_gain == pytest.approx(1.0, rel=0.03)  # measured 0.9887
+    assert f"{path}: 300 samples, impulse of area 0.5 at t = 0\n" in out
+
+
+def _lag_logs(folder, n: int = 2) -> None:
+    """n small step-test logs (1 / (2 s + 1), step of 1 at t = 1) and a broken one."""
+    folder.mkdir()
+    t = np.linspace(0.0, 20.0, 200)
+    for k in range(n):
+        y = np.where(t > 1.0, 1.0 - np.exp(-(t - 1.0) / 2.0), 0.0) + 0.01 * np.random.default_rng(k).standard_normal(t.size)
+        write_csv(folder / f"log{k}.csv", {"t": t, "y": y})
+    (folder / "broken.csv").write_text("t,y\n0,1\n1,oops\n")
+
+
+def test_quiet_prints_only_the_files_written(tmp_path, tclab_csv, capsys):
+    js, png = tmp_path / "m.json", tmp_path / "m.png"
+    code, out, err = run(["identify", tclab_csv, "--time", "time", "--output", "T1", "--step-time", "0", "--amplitude",
+                          "100", "--no-rational", "--quiet", "--json", str(js), "--plot", str(png)], capsys)
+    assert code == 0 and (out, err) == (f"{js}\n{png}\n", "")
+    assert ctkrs.load(js).input == ctkrs.Step(0.0, 100.0) and png.read_bytes()[:4] == b"\x89PNG"
+    logs, models = tmp_path / "logs", tmp_path / "models"
+    _lag_logs(logs)
+    code, out, err = run(["batch", str(logs), "--time", "t", "--output", "y", "--step-time", "1", "--amplitude", "1",
+                          "--orders", "1", "--quiet", "--out", str(models)], capsys)
+    assert code == 2  # broken.csv
+    assert out.splitlines() == [str(models / "log0.json"), str(models / "log1.json"), str(models / "summary.csv")]
+    assert err.startswith("ctkrs: error: ") and "broken.csv" in err and err.count("\n") == 1
+
+
+def test_show_progress(monkeypatch):
+    """--progress draws the bar on any stderr, --quiet on none, else only on a terminal."""
+    import argparse
+    import io
+
+    from ctkrs.cli.options import show_progress
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    ns = argparse.Namespace
+    for stderr, plain in ((Terminal(), True), (io.StringIO(), False)):
+        monkeypatch.setattr(sys, "stderr", stderr)
+        assert show_progress(ns(quiet=False, progress=False)) is plain
+        assert show_progress(ns(quiet=True, progress=False)) is False
+        assert show_progress(ns(quiet=False, progress=True)) is True
+
+
+def test_progress_into_a_pipe(tmp_path):
+    """--progress draws the bars of identify and of batch on a piped stderr (the bar reaches 100 %)."""
+    logs = tmp_path / "logs"
+    _lag_logs(logs, n=1)
+    (logs / "broken.csv").unlink()
+    common = ["--time", "t", "--output", "y", "--step-time", "1", "--amplitude", "1", "--orders", "1", "--progress"]
+    for argv, bar in ((["identify", str(logs / "log0.csv"), *common, "--no-rational"], "ctkrs identify"),
+                      (["batch", str(logs), *common, "--out", str(tmp_path / "models")], "ctkrs identify_many")):
+        p = subprocess.run([sys.executable, "-m", "ctkrs", *argv], capture_output=True, text=True, env=_env(), timeout=600)
+        assert p.returncode == 0, p.stderr
+        assert bar in p.stderr and "100%" in p.stderr, p.stderr

@@ -112,7 +112,7 @@ def read_csv(
     absent = [c for c in columns if c not in header]
     if absent:
         hint = ""
-        if len(header) == 1 and any(d in header[0] for d in ",;\t"):
+        if len(header) == 1:  # two columns are always asked for: the file's delimiter was not found
             hint = f"; the header is one field: give the file's delimiter ({_option('delimiter', cli)})"
         raise InputError(f"{path}: column(s) {', '.join(map(repr, absent))} not found; the header has "
                          f"{', '.join(map(repr, header))}{hint}")
