@@ -768,13 +768,57 @@ def test_tclab_reduction_of_the_fit(tclab):
     assert np.all(np.linalg.eigvals(red.ss.A).real < 0) and np.all(control.poles(red.tf).real < 0)
     assert np.all(np.isfinite(red.hsv)) and np.all(np.diff(red.hsv) <= 0)
     assert _hinf_norm(control.parallel(rm.ss, -red.ss)) <= red.error_bound
-    # balanced residualisation keeps the DC gain of the fit, itself within its error of eq. 19's
-    assert control.dcgain(red.ss) == pytest.approx(control.dcgain(rm.ss), rel=1e-6)
+    # the fit is strictly proper: the default reduction truncates, and stays strictly proper; its DC
+    # gain is within the bound of the fit's, itself within its error of eq. 19's
+    assert red.method == "truncate" and float(rm.ss.D[0, 0]) == 0.0 and float(red.ss.D[0, 0]) == 0.0
+    assert abs(control.dcgain(red.ss) - control.dcgain(rm.ss)) <= red.error_bound
     assert abs(control.dcgain(rm.ss) - m.dc_gain) <= rm.hinf_error * abs(m.dc_gain)
+    # residualisation keeps the DC gain exactly, at the price of a feedthrough
+    dc = rm.reduce(4, method="matchdc")
+    assert dc.method == "matchdc" and control.dcgain(dc.ss) == pytest.approx(control.dcgain(rm.ss), rel=1e-6)
+    assert float(dc.ss.D[0, 0]) != 0.0
     # the paper's threshold rule keeps most of the states of such a rough estimate, stably
     big = rm.reduce(0.99)
     assert 20 < big.order < rm.order
     assert np.all(np.linalg.eigvals(big.ss.A).real < 0)
+
+
+def test_tclab_demo_reduction_is_strictly_proper():
+    """Issue 25: the demo's 4-state reduction (default noise) had D = 6.4e-4 (balanced
+    residualisation): its magnitude flattened at -64 dB and its phase climbed back to -15 deg
+    while the legend said 0.24 %. Now D = 0 like the 24-state Pade model, the phase rolls off to
+    -90 deg, and the stated error is the measured one: against the exact H-infinity norm of
+    full - reduced (SLICOT AB13DD, all frequencies) over max |G|, which differs from the error
+    against eq. 19 by at most the full model's own error."""
+    import ctkrs
+    from ctkrs import analysis, datasets
+    from ctkrs.frequency import frequency_response
+    from ctkrs.plotting import model_figure
+
+    rec = datasets.tclab_step()
+    m = ctkrs.identify(rec.t, rec.y, rec.input)
+    chk = analysis.rational_check(m)
+    assert chk.full_method == "pade" and chk.reduced_order == 4 and chk.accurate
+    assert float(chk.full.D[0, 0]) == 0.0 and float(chk.reduced.D[0, 0]) == 0.0
+    exact = _hinf_norm(control.parallel(chk.full, -chk.reduced)) / float(np.max(np.abs(chk.exact)))
+    assert abs(chk.reduced_error - exact) <= chk.full_error  # measured 0.3425 % against 0.3420 %
+    assert chk.reduced_error < 0.005
+    top = frequency_response(chk.reduced, chk.omega[-1:] * np.array([1.0, 10.0]))
+    assert np.all(np.degrees(np.angle(top)) < -85.0)  # measured -91.6 and -90.2 deg (was -15)
+    assert abs(top[1]) == pytest.approx(abs(top[0]) / 10.0, rel=0.01)  # -20 dB per decade, no floor
+    fig = model_figure(m, check=chk)
+    labels = [t.get_text() for t in fig.axes[5].get_legend().get_texts()]  # the magnitude axes
+    assert f"reduced, 4 states (threshold 0.99, sec. 3.5): H$_\\infty$ err {analysis.format_percent(chk.reduced_error)}" in labels
+
+
+def test_default_reduction_of_a_biproper_system_keeps_its_dc_gain():
+    """A system with a feedthrough is residualised ("auto" -> "matchdc"): the DC gain is exact."""
+    sys = control.ss(control.tf([1.0, 3.0], [1.0, 3.0, 2.0]) + 0.5)  # DC gain 2
+    red = reduction.balanced_reduction(sys, 1)
+    assert red.method == "matchdc" and red.method_text.startswith("balanced residualisation")
+    assert control.dcgain(red.ss) == pytest.approx(2.0, rel=1e-12)
+    cut = reduction.balanced_reduction(sys, 1, method="truncate")
+    assert cut.ss.D[0, 0] == pytest.approx(0.5, rel=1e-12) and abs(control.dcgain(cut.ss) - 2.0) > 1e-3
 
 
 def test_step_after_the_last_sample_adds_nothing():
