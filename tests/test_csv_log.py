@@ -106,6 +106,17 @@ def test_iso_times_unsorted_with_the_earliest_later(tmp_path):
     assert log.time_origin == "2024-05-01"
 
 
+def test_iso_origin_is_the_earliest_row_kept(tmp_path):
+    """A dropped row does not set the origin, and a missing first time does not decide the column's form."""
+    path = _write(tmp_path / "log.csv", "t,y", [",0", "2024-05-01T00:00:00Z,nan", "2024-05-01T00:00:02Z,1",
+                                                "2024-05-01T00:00:03.5Z,2"])
+    with pytest.warns(ctkrs.InputWarning, match=r"dropped 2 of 4 data rows .* \(lines 2, 3\)$"):
+        log = read_csv(path, ["t", "y"], time="t", missing="drop")
+    np.testing.assert_array_equal(log.columns["t"], [0.0, 1.5])
+    np.testing.assert_array_equal(log.columns["y"], [1.0, 2.0])
+    assert log.time_origin == "2024-05-01T00:00:02Z"
+
+
 @pytest.mark.parametrize("cells, message", [
     (["0.0", "2024-05-01T12:00:01"],
      "column 't' mixes numbers and ISO 8601 times (line 2: '0.0', line 3: '2024-05-01T12:00:01'); write every time in one form"),

@@ -24,8 +24,8 @@ _COMMA_HINT = ("; the file looks like it uses a decimal comma (21,5 for 21.5): e
                "or replace the decimal commas with points (keeping ';' or tabs between the columns)")
 #: ISO 8601 extended format: a date, optionally a time (T or a space), fractional seconds and a UTC offset.
 _ISO = re.compile(r"(\d{4})-(\d{2})-(\d{2})(?:[T ](\d{2}):(\d{2})(?::(\d{2})(?:[.,](\d+))?)?(Z|[+-]\d{2}(?::?\d{2})?)?)?")
-#: Cells read as missing (lower case): empty, NaN in float's spellings, and R's NA.
-_MISSING = frozenset({"", "nan", "+nan", "-nan", "na"})
+#: Cells read as missing besides the empty one (lower case): NaN in float's spellings, and R's NA.
+_MISSING = frozenset({"nan", "+nan", "-nan", "na"})
 #: How many line numbers of dropped rows the warning lists.
 _SHOWN = 5
 
@@ -105,7 +105,7 @@ def read_csv(
                            else {"delimiter": _delimiter(delimiter, cli)})
     try:
         reader = csv.reader(io.StringIO(text), **fmt)
-        rows = [(reader.line_num, r) for r in reader if any(cell.strip() for cell in r)]
+        rows = [(reader.line_num, r) for r in reader if "".join(r).strip()]  # physical line numbers; blank rows skipped
     except csv.Error as e:
         raise InputError(f"{path} is not a readable CSV file: {e}") from None
     header = [h.strip() for h in rows[0][1]]
@@ -125,51 +125,72 @@ def read_csv(
             hint = _COMMA_HINT if len(r) >= 2 * len(header) else ""
             raise InputError(f"{path}: line {line} has {len(r)} fields but the header has {len(header)}{hint}")
     names = list(dict.fromkeys(columns))
-    idx = [header.index(c) for c in names]
-    cells = [[r[j].strip() if j < len(r) else "" for j in idx] for _, r in body]
     lines = [line for line, _ in body]
-    gone = [k for k, row in enumerate(cells) if any(cell.lower() in _MISSING for cell in row)]
-    if gone and missing == "error":
+    texts = {c: [r[j].strip() if j < len(r) else "" for _, r in body] for c, j in ((c, header.index(c)) for c in names)}
+    values: dict[str, np.ndarray] = {}  # NaN where a cell is missing
+    ns: list[int | None] | None = None  # the time column's ISO 8601 times, None where missing
+    gap = np.zeros(len(body), dtype=bool)
+    for c, cells in texts.items():
+        if c == time and _ISO.fullmatch(next((x for x in cells if not _missing(x)), "")):
+            ns = _iso_ns_column(path, c, cells, lines)
+            gap |= np.array([n is None for n in ns])
+        else:
+            values[c] = _numbers(path, c, cells, lines, time=c == time)
+            gap |= np.isnan(values[c])
+    if gap.any():
+        _missing_rows(path, names, texts, lines, np.flatnonzero(gap), missing, cli)
+    keep = np.flatnonzero(~gap)
+    out = {c: v[keep] for c, v in values.items()}
+    origin = None
+    if ns is not None and time is not None:
+        first = min(keep, key=ns.__getitem__)
+        t0 = ns[first]
+        # exact integer nanoseconds, one correctly rounded division each: "...12:00:00.5" gives 0.5 as float("0.5") does
+        out[time] = np.array([(ns[k] - t0) / 10**9 for k in keep])  # type: ignore[operator]
+        origin = texts[time][first]
+    return CsvLog({c: out[c] for c in names}, origin)
+
+
+def _missing_rows(path: str, names: list[str], texts: dict[str, list[str]], lines: list[int], gone: np.ndarray,
+                  missing: str, cli: bool) -> None:
+    """The rows ``gone`` have a missing cell: an error naming the first, or (``missing="drop"``) a warning."""
+    if missing == "error":
         k = gone[0]
-        c = next(c for c, cell in zip(names, cells[k]) if cell.lower() in _MISSING)
-        cell = cells[k][names.index(c)]
-        what = "is empty" if cell == "" else f"is {cell!r}"
+        c = next(c for c in names if _missing(texts[c][k]))
+        what = "is empty" if texts[c][k] == "" else f"is {texts[c][k]!r}"
         raise InputError(f"{path}: column {c!r}, line {lines[k]} {what}; fill the missing samples, or give "
                          f"{_option('missing', cli, 'drop')} to leave their rows out")
-    if gone:
-        if len(gone) == len(cells):
-            raise InputError(f"{path}: every data row has an empty, NaN or NA cell in column(s) "
-                             f"{', '.join(map(repr, names))}")
-        shown = ", ".join(str(lines[k]) for k in gone[:_SHOWN]) + (f" and {len(gone) - _SHOWN} more" if len(gone) > _SHOWN else "")
-        warnings.warn(f"{path}: dropped {len(gone)} of {len(cells)} data rows with an empty, NaN or NA cell in column(s) "
-                      f"{', '.join(map(repr, names))} (line{'s' if len(gone) > 1 else ''} {shown})", InputWarning, stacklevel=3)
-        dropped = set(gone)
-        cells = [row for k, row in enumerate(cells) if k not in dropped]
-        lines = [line for k, line in enumerate(lines) if k not in dropped]
-    out, origin = {}, None
-    for m, c in enumerate(names):
-        col = [row[m] for row in cells]
-        if c == time and col and _ISO.fullmatch(col[0]):
-            out[c], origin = _iso_seconds(path, c, col, lines)
-        else:
-            out[c] = _numbers(path, c, col, lines, time=c == time)
-    return CsvLog(out, origin)
+    cols = ", ".join(map(repr, names))
+    if gone.size == len(lines):
+        raise InputError(f"{path}: every data row has an empty, NaN or NA cell in column(s) {cols}")
+    shown = ", ".join(str(lines[k]) for k in gone[:_SHOWN]) + (f" and {gone.size - _SHOWN} more" if gone.size > _SHOWN else "")
+    warnings.warn(f"{path}: dropped {gone.size} of {len(lines)} data rows with an empty, NaN or NA cell in column(s) "
+                  f"{cols} (line{'s' if gone.size > 1 else ''} {shown})", InputWarning, stacklevel=4)
+
+
+def _missing(cell: str) -> bool:
+    return cell == "" or cell.lower() in _MISSING
 
 
 def _numbers(path: str, name: str, cells: list[str], lines: list[int], *, time: bool) -> np.ndarray:
+    """The numbers of a column, NaN for a missing cell."""
     vals = np.empty(len(cells))
     for i, cell in enumerate(cells):
         try:
-            x = float(cell)
+            x = float(cell)  # "nan" parses: missing
         except ValueError:
-            if time and _ISO.fullmatch(cell):
-                raise InputError(_mixed(path, name, "numbers and ISO 8601 times", (lines[0], cells[0]),
+            if _missing(cell):
+                x = math.nan
+            elif time and _ISO.fullmatch(cell):
+                k = next(k for k, c in enumerate(cells) if not _missing(c))
+                raise InputError(_mixed(path, name, "numbers and ISO 8601 times", (lines[k], cells[k]),
                                         (lines[i], cell))) from None
-            what = f"is not a number: {cell!r}"
-            if _DECIMAL_COMMA.fullmatch(cell):
-                what += _COMMA_HINT
-            raise InputError(f"{path}: column {name!r}, line {lines[i]} {what}") from None
-        if not math.isfinite(x):
+            else:
+                what = f"is not a number: {cell!r}"
+                if _DECIMAL_COMMA.fullmatch(cell):
+                    what += _COMMA_HINT
+                raise InputError(f"{path}: column {name!r}, line {lines[i]} {what}") from None
+        if math.isinf(x):
             raise InputError(f"{path}: column {name!r}, line {lines[i]} is {cell!r}; remove or fill the non-finite samples")
         vals[i] = x
     return vals
@@ -180,32 +201,33 @@ def _mixed(path: str, name: str, what: str, a: tuple[int, str], b: tuple[int, st
     return f"{path}: column {name!r} mixes {what} (line {a[0]}: {a[1]!r}, line {b[0]}: {b[1]!r}); {fix}"
 
 
-def _iso_seconds(path: str, name: str, cells: list[str], lines: list[int]) -> tuple[np.ndarray, str]:
-    """ISO 8601 times as float seconds since the earliest, and that time as written."""
-    ns, offset = [], None
+def _iso_ns_column(path: str, name: str, cells: list[str], lines: list[int]) -> list[int | None]:
+    """A column of ISO 8601 times as integer nanoseconds (:func:`_iso_ns`), None for a missing cell."""
+    ns: list[int | None] = []
+    first: tuple[bool, int] | None = None  # whether the first time has an offset, and its row
     for i, cell in enumerate(cells):
+        if _missing(cell):
+            ns.append(None)
+            continue
         m = _ISO.fullmatch(cell)
+        if first is None:
+            first = (m is not None and m.group(8) is not None, i)
+        j = first[1]
         if m is None:
             try:
                 float(cell)
             except ValueError:
                 raise InputError(f"{path}: column {name!r}, line {lines[i]} is not an ISO 8601 time "
                                  f"(2024-05-01T12:00:00.5, optionally with Z or +02:00): {cell!r}") from None
-            raise InputError(_mixed(path, name, "numbers and ISO 8601 times", (lines[0], cells[0]), (lines[i], cell)))
-        if offset is None:
-            offset = (m.group(8) is not None, i)
-        elif offset[0] != (m.group(8) is not None):
-            j = offset[1]
+            raise InputError(_mixed(path, name, "numbers and ISO 8601 times", (lines[j], cells[j]), (lines[i], cell)))
+        if first[0] != (m.group(8) is not None):
             raise InputError(_mixed(path, name, "times with and without a UTC offset (Z or +02:00)",
                                     (lines[j], cells[j]), (lines[i], cell), "give every time an offset, or none"))
         try:
             ns.append(_iso_ns(m))
         except ValueError as e:
             raise InputError(f"{path}: column {name!r}, line {lines[i]} is not a valid time: {cell!r} ({e})") from None
-    first = min(range(len(ns)), key=ns.__getitem__)
-    t0 = ns[first]
-    # exact integer nanoseconds, one correctly rounded division each: "…12:00:00.5" gives 0.5 as float("0.5") does
-    return np.array([(n - t0) / 10**9 for n in ns]), cells[first]
+    return ns
 
 
 def _iso_ns(m: re.Match[str]) -> int:
