@@ -41,8 +41,8 @@ def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = F
     parser.add_argument("--delimiter", metavar="D",
                         help="column delimiter, one character or 'tab' (default: guessed among ',', ';' and tab)")
     parser.add_argument("--missing", default="error", choices=("error", "drop"),
-                        help="an empty, NaN or NA cell: stop with an error (default), or drop its row and say "
-                             "which on stderr")
+                        help="an empty, NaN or NA cell: stop with an error (default), or drop its row (stderr "
+                             "says how many rows and which lines)")
     parser.add_argument("--input", metavar="COL", help="logged input column, read as a zero-order hold")
     parser.add_argument("--initial", type=float, metavar="U0",
                         help="with --input: input level before the first sample (default: the first logged value)")
