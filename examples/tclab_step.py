@@ -4,7 +4,8 @@
 
 Identifies the heater Q1 0 -> 100 % step test of the TCLab kit (sensor T1,
 1 s sampling, 1000 s; the one documented sensor dropout removed), prints the
-model summary, and compares on the record (FIT, eq. 27, and DC gain) with
+model summary, and compares on the whole record (``ctkrs.compare``: FIT, eq. 27, in MATLAB
+compare's convention, and DC gain) with
 
 * the published two-pole model of this file, G(s) = 0.31 / ((16 s + 1)(135 s + 1)),
 * a least-squares first-order-plus-dead-time fit K e^(-L s) / (T s + 1),
@@ -16,10 +17,10 @@ DIR/tclab_step.json (ctkrs.load reads it).
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import warnings
 
+import control
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -27,12 +28,6 @@ import ctkrs
 from ctkrs import datasets
 from ctkrs.cli import report
 from ctkrs.plotting import model_figure, rational_check
-
-
-def published(t: np.ndarray, amplitude: float) -> np.ndarray:
-    """Step response of 0.31 / ((16 s + 1)(135 s + 1)) to a step of ``amplitude`` at t = 0."""
-    t1, t2 = 135.0, 16.0
-    return amplitude * 0.31 * (1 - (t1 * np.exp(-t / t1) - t2 * np.exp(-t / t2)) / (t1 - t2))
 
 
 def fopdt(t: np.ndarray, amplitude: float, k: float, tc: float, dead: float) -> np.ndarray:
@@ -58,22 +53,22 @@ def main(argv: list[str] | None = None) -> int:
     print(report(model, f"{rec.name}: {rec.t.size} samples, step of {step.amplitude:g} % at t = {step.time:g} s",
                  check=chk))
 
-    live = rec.t > step.time
-    t, y = rec.t[live], rec.y[live]
-    base = model.baseline
-    amp = step.amplitude
-    y_kernel = model.predict(t)
-    y_pub = base + published(t, amp)
+    # ctkrs.compare: the FIT over the whole record (MATLAB compare), the one model.fit_percent and the
+    # summary print; the kernel model starts from its estimated baseline, the others from the level at rest
+    s = control.tf("s")
+    c = ctkrs.compare(rec, model, 0.31 / ((16 * s + 1) * (135 * s + 1)),
+                      names=["ctkrs (stable-spline kernel)", "published 0.31/((16s+1)(135s+1))"])
+    amp, base = step.amplitude, c.baseline
     x0 = np.array([0.3, 150.0, 10.0])
-    sol = least_squares(lambda p: base + fopdt(t, amp, *p) - y, x0, bounds=([0, 1e-3, 0], [10, 1e4, 500]))
+    sol = least_squares(lambda p: base + fopdt(rec.t - step.time, amp, *p) - rec.y, x0,
+                        bounds=([0, 1e-3, 0], [10, 1e4, 500]))
     k, tc, dead = sol.x
-    y_fopdt = base + fopdt(t, amp, k, tc, dead)
     rows = [
-        ("ctkrs (stable-spline kernel)", ctkrs.fit_index(y_kernel, y), model.dc_gain),
-        ("published 0.31/((16s+1)(135s+1))", ctkrs.fit_index(y_pub, y), 0.31),
-        (f"least-squares FOPDT (T = {tc:.1f} s, L = {dead:.1f} s)", ctkrs.fit_index(y_fopdt, y), k),
+        *zip(c.names, c.fit, (model.dc_gain, 0.31)),
+        (f"least-squares FOPDT (T = {tc:.1f} s, L = {dead:.1f} s)",
+         ctkrs.fit_index(base + fopdt(rec.t - step.time, amp, k, tc, dead), rec.y), k),
     ]
-    print("\ncomparison on the record (FIT of eq. 27, same baseline):")
+    print("\ncomparison on the whole record (FIT of eq. 27, MATLAB compare convention):")
     print(f"  {'model':44s} {'FIT [%]':>8s} {'DC gain':>8s}")
     for name, fit, dc in rows:
         print(f"  {name:44s} {fit:8.2f} {dc:8.4f}")

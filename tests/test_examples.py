@@ -1,8 +1,8 @@
 """The scripts in examples/ run on the bundled data (as a user runs them: a subprocess with
 ``--out DIR``), write their PNG, and reach the figures measured when they were written.
 
-Measured (2-core development machine, this core): TCLab FIT 98.78 % on the record (the
-published two-pole model 96.75 %, a least-squares FOPDT 96.82 %), DC gain 0.309; paper
+Measured (2-core development machine, this core): TCLab FIT 97.53 % on the whole record (the
+published two-pole model 96.77 %, a least-squares FOPDT 96.84 %), DC gain 0.310; paper
 scenario FIT 98.44 % against the noise-free output, DC gain 40.06; DaISy heating FIT
 99.66 % on t <= 1000 s and 79.76 % on the validation part t > 1000 s with white noise and the
 first sample as baseline (issue 6 target 72 %; beta on its default lower bound 2 / span); with
@@ -54,12 +54,15 @@ def test_tclab_step(tmp_path):
     fit_kernel = number(r"^\s+ctkrs \(stable-spline kernel\)\s+([\d.]+)", text)
     fit_pub = number(r"^\s+published \S+\s+([\d.]+)", text)
     fit_fopdt = number(r"^\s+least-squares FOPDT .*?\)\s+([\d.]+)", text)
-    assert fit_kernel > 97.0  # measured 97.49 with the OU noise term (98.78 white: it fitted the sensor noise)
-    assert fit_pub > 95.0 and fit_fopdt > 95.0  # measured 96.75 and 96.82
+    assert fit_kernel > 97.0  # measured 97.53 with the OU noise term (98.78 white: it fitted the sensor noise)
+    assert fit_pub > 95.0 and fit_fopdt > 95.0  # measured 96.77 and 96.84
     assert fit_kernel > max(fit_pub, fit_fopdt)  # on the record, i.e. in-sample
     assert number(r"DC gain = ([\d.]+)", text) == pytest.approx(0.31, abs=0.01)
     model = ctkrs.load(out / "tclab_step.json")
     assert model.dc_gain == pytest.approx(0.31, abs=0.01)
+    # one FIT per model and record: the comparison's is the summary's (issue 25: 97.19 against 97.53)
+    assert fit_kernel == round(model.fit_percent, 2)
+    assert number(r"FIT on the whole record \(MATLAB compare convention\) = ([\d.]+) %", text) == fit_kernel
 
 
 def test_paper_scenario(tmp_path):
@@ -79,6 +82,7 @@ def test_daisy_heating(tmp_path):
     # time near the span, the offset is weakly determined here, 130.1 +- 1.0 against the first
     # sample's 129.32; README "Baseline", benches/baseline_table.py)
     assert number(r"validation FIT = (-?[\d.]+) %", text) >= 69.0
-    # Pade has no stable order on this record: the Hankel realisation stands in (measured 1.4 %)
-    assert "Hankel fit" in text
-    assert number(r"full rational model .*?: \d+ states, relative H-inf error ([\d.]+) %", text) < 2.0
+    # Pade has no stable order on this record: the Hankel realisation stands in (measured 0.65 %, 11 states)
+    assert "rational model before reduction (the Hankel (ERA) realisation of the estimated impulse response" in text
+    assert number(r"rational model before reduction \(the Hankel .*?\): \d+ states, relative H-inf error ([\d.]+) %",
+                  text) < 2.0
