@@ -89,6 +89,10 @@ def test_compare_tclab_is_the_model_fit():
     assert c.fit[0] == pytest.approx(m.fit_percent, abs=1e-9)
     assert c.baselines == (m.baseline,) and c.baseline == float(np.mean(rec.y[rec.t <= rec.input.start]))
     assert c.to_dict()["baselines"] == {c.names[0]: m.baseline}
+    # the figures the README quotes: from the mean at rest instead, the FIT it printed before
+    rest = ctkrs.compare(rec, m, baseline="rest")
+    assert rest.baselines == (c.baseline,) and round(c.baseline, 2) == 23.48 and round(m.baseline, 2) == 23.38
+    assert round(rest.fit[0], 2) == 97.19 and round(c.fit[0], 2) == 97.53
     assert c.plot().axes[0].get_legend().get_texts()[1].get_text() == f"{c.names[0]}: FIT {m.fit_percent:.2f} %"
 
 
