@@ -166,7 +166,7 @@ def test_figure_panels(resonance):
     assert isinstance(fig, Figure)
     by_title = {ax.get_title(): ax for ax in fig.axes}
     w = resonance.residuals().whiteness
-    acf_title = (f"residual autocorrelation: {'white' if w.white else 'NOT white'}, p = {w.p_value:.2g}\n"
+    acf_title = (f"residual autocorrelation: {'white' if w.white else 'NOT white'}, p = {w.p_value:.3g}\n"
                  f"(Ljung-Box on {w.dof} lags of the innovations, 1 % level)")
     assert w.white and acf_title in by_title
     bars = by_title[acf_title].collections[0].get_segments()

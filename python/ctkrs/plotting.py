@@ -204,7 +204,7 @@ def model_figure(
     # whiteness of the residuals: the test behind the NoiseWarning ---------------------------
     w = model.residuals().whiteness
     _draw_acf(ax_acf, w, t_unit)
-    ax_acf.set_title(f"residual autocorrelation: {'white' if w.white else 'NOT white'}, p = {w.p_value:.2g}\n"
+    ax_acf.set_title(f"residual autocorrelation: {'white' if w.white else 'NOT white'}, p = {w.p_value:.3g}\n"
                      f"(Ljung-Box on {w.dof} lags of the innovations, 1 % level)")
 
     # step and impulse responses ---------------------------------------------------------------
