@@ -1,11 +1,13 @@
 """matplotlib figures (imported lazily; Agg-safe, no pyplot state).
 
 :func:`model_figure` is what :meth:`ctkrs.KernelModel.plot` draws: the data with
-the fitted output (eq. 4 convolved with the input), the residuals, the
-estimated impulse response (eq. 4a) and the Bode diagram of the exact transfer
+the fitted output (eq. 4 convolved with the input), the residuals and the
+autocorrelation of their innovations (the whiteness test), the estimated step
+and impulse responses (eq. 4a) and the Bode diagram of the exact transfer
 function (eq. 19, Proposition 3) with the rational model (Pade approximant of
 the delay sum, Theorem 2) and its balanced reduction (section 3.5) drawn over
-it, so that the accuracy of the rational models can be seen. What the figure
+it, so that the accuracy of the rational models can be seen; a reduction
+beyond :data:`ACCURATE_HINF` is named in the legend as rejected, not drawn. What the figure
 shows is measured in :mod:`ctkrs.analysis` (:func:`rational_check` and the time
 constants, re-exported here under their old names).
 
@@ -106,10 +108,13 @@ def model_figure(
     """The model's figure (a matplotlib Figure, no pyplot state).
 
     Panels: data with the fitted/predicted output and its FIT (eq. 27);
-    residuals with the +-2 noise std band (sqrt(tau), or sqrt(tau + tau_ou) with the OU term); the estimated impulse response
-    (eq. 4a); the Bode diagram, magnitude and phase, of the exact transfer
+    residuals with the +-2 noise std band (sqrt(tau), or sqrt(tau + tau_ou) with the OU term) and,
+    beside them, the autocorrelation of the innovations with its 99 % band and the Ljung-Box
+    verdict; the estimated unit-step and impulse responses (eq. 4a) with their +-2 posterior std
+    bands; the Bode diagram, magnitude and phase, of the exact transfer
     function (eq. 19) with the rational model (Theorem 2) and its balanced
-    reduction (section 3.5) and their relative H-infinity errors in the legend.
+    reduction (section 3.5) and their relative H-infinity errors in the legend (a reduction
+    beyond :data:`ACCURATE_HINF` is listed as rejected and not drawn).
 
     t, y: the record to show (default: the identification samples). units:
     (time, output) or (time, output, input) unit names. input: the input

@@ -135,7 +135,7 @@ def reduction_order(hsv, reduce) -> int:
     if isinstance(reduce, (int, np.integer)):
         k = operator.index(reduce)
         if not 1 <= k <= n:
-            raise InputError(f"reduce = {k}: the target order must be between 1 and the model's {n} states")
+            raise InputError(f"reduce = {k}: the target order must be between 1 and {n}, the model's number of states")
         return k
     if isinstance(reduce, (float, np.floating)):
         thr = float(reduce)
