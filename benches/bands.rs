@@ -9,7 +9,7 @@ use std::hint::black_box;
 
 use ctkrs::bands::{Covariance, Query};
 use ctkrs::input::Excitation;
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::Method;
 
 #[path = "xorshift.rs"]
@@ -30,7 +30,7 @@ fn bands(c: &mut Criterion) {
     let at: Vec<f64> = (0..500).map(|i| 10.0 * i as f64 / 499.0).collect();
     for n in [2000, 1_000_000] {
         let t = times(n);
-        let k = StableSpline::new(2, 1.0).unwrap();
+        let k = AnyKernel::from(StableSpline::new(2, 1.0).unwrap());
         let make = || Covariance::new(Method::Structured, k.clone(), 1.0, &t, &step, 1e-4, None, None).unwrap();
         g.bench_with_input(BenchmarkId::new("factor", n), &n, |b, _| b.iter(|| black_box(make())));
         let cov = make();

@@ -8,7 +8,7 @@ use std::hint::black_box;
 
 use ctkrs::grid::{GridSpec, LagGrid, Stats};
 use ctkrs::input::{Excitation, Kind};
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{grid_terms, profiled, Noise};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
@@ -65,11 +65,11 @@ fn evaluation(c: &mut Criterion) {
     let grid = LagGrid::geometric(0.005, 64, 1.03, rec.span()).unwrap();
     let st = Stats::new(&rec, &grid).unwrap();
     let p = grid.p();
-    let k = StableSpline::new(2, 0.8).unwrap();
+    let k = AnyKernel::from(StableSpline::new(2, 0.8).unwrap());
     g.bench_function(BenchmarkId::new("value", p), |b| {
         b.iter(|| black_box(profiled(rec.len(), &grid_terms(&k, &st, Noise::Relative(1e-4), false).unwrap().0)))
     });
-    let kd = StableSpline::new(2, Dual::<2>::var(0.8, 0, 0.8)).unwrap();
+    let kd = AnyKernel::from(StableSpline::new(2, Dual::<2>::var(0.8, 0, 0.8)).unwrap());
     let r = Dual::<2>::var(1e-4, 1, 1e-4);
     g.bench_function(BenchmarkId::new("value_gradient", p), |b| {
         b.iter(|| black_box(profiled(rec.len(), &grid_terms(&kd, &st, Noise::Relative(r), false).unwrap().0)))

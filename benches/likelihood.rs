@@ -8,7 +8,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;
 
 use ctkrs::input::Excitation;
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms, terms_with, Method, Noise, Ou, Want};
 use ctkrs::okernel::{output_kernel, output_kernel_pairwise};
 use ctkrs::record::Record;
@@ -30,7 +30,7 @@ fn dense(c: &mut Criterion) {
     g.sample_size(10);
     for n in [500, 2000, 4000] {
         let rec = record(n);
-        let k = StableSpline::new(2, 0.8).unwrap();
+        let k = AnyKernel::from(StableSpline::new(2, 0.8).unwrap());
         g.bench_with_input(BenchmarkId::new("build_O", n), &rec, |b, rec| {
             b.iter(|| black_box(output_kernel(&k, &rec.input, &rec.t)))
         });
@@ -47,16 +47,16 @@ fn structured(c: &mut Criterion) {
     for n in [10_000, 100_000, 1_000_000] {
         let rec = record(n);
         g.bench_with_input(BenchmarkId::new("value", n), &rec, |b, rec| {
-            let k = StableSpline::new(2, 0.8).unwrap();
+            let k = AnyKernel::from(StableSpline::new(2, 0.8).unwrap());
             b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(1e-4), false).unwrap())))
         });
         g.bench_with_input(BenchmarkId::new("value_and_gradient", n), &rec, |b, rec| {
-            let k = StableSpline::new(2, Dual::<2>::var(0.8, 0, 0.8)).unwrap();
+            let k = AnyKernel::from(StableSpline::new(2, Dual::<2>::var(0.8, 0, 0.8)).unwrap());
             let r = Dual::<2>::var(1e-4, 1, 1e-4);
             b.iter(|| black_box(profiled(rec.len(), &terms(Method::Structured, &k, rec, Noise::Relative(r), false).unwrap())))
         });
         g.bench_with_input(BenchmarkId::new("value_ou", n), &rec, |b, rec| {
-            let k = StableSpline::new(2, 0.8).unwrap();
+            let k = AnyKernel::from(StableSpline::new(2, 0.8).unwrap());
             let ou = Some(Ou { var: Noise::Relative(1e-2), ell: 0.05 });
             b.iter(|| {
                 let t = terms_with(Method::Structured, &k, rec, Noise::Relative(1e-4), ou, Want::default()).unwrap();
@@ -64,7 +64,7 @@ fn structured(c: &mut Criterion) {
             })
         });
         g.bench_with_input(BenchmarkId::new("value_and_gradient_ou", n), &rec, |b, rec| {
-            let k = StableSpline::new(2, Dual::<4>::var(0.8, 0, 0.8)).unwrap();
+            let k = AnyKernel::from(StableSpline::new(2, Dual::<4>::var(0.8, 0, 0.8)).unwrap());
             let r = Dual::<4>::var(1e-4, 1, 1e-4);
             let ou = Some(Ou { var: Noise::Relative(Dual::<4>::var(1e-2, 2, 1e-2)), ell: Dual::<4>::var(0.05, 3, 0.05) });
             b.iter(|| {
@@ -80,7 +80,7 @@ fn step_trains(c: &mut Criterion) {
     let mut g = c.benchmark_group("step_train");
     g.sample_size(10);
     let rec = record(1000);
-    let k = StableSpline::new(2, 0.8).unwrap();
+    let k = AnyKernel::from(StableSpline::new(2, 0.8).unwrap());
     for m in [6usize, 50] {
         let times: Vec<f64> = (0..m).map(|i| 9.0 * i as f64 / m as f64).collect();
         let w: Vec<f64> = (0..m).map(|i| if i % 2 == 0 { 1.0 } else { -0.7 }).collect();

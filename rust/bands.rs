@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::grid::{self, LagGrid, Stats};
 use crate::input::{Excitation, Kind};
-use crate::kernel::{StableSpline, MAX_ORDER};
+use crate::kernels::{splits, AnyKernel, Kernel, MAX_RANK};
 use crate::likelihood::Method;
 use crate::noise::{Noise, Ou};
 use crate::okernel::{active, cross, output_kernel};
@@ -52,7 +52,7 @@ enum SampleFactor {
 /// The posterior covariance of the model identified on (t, input) with kernel `k`, lam and
 /// the noise ratios: built once (one factorisation), then queried.
 pub struct Covariance {
-    k: StableSpline<f64>,
+    k: AnyKernel<f64>,
     lam: f64,
     rho: f64,
     ou: Option<(f64, f64)>,
@@ -91,7 +91,7 @@ impl Query<'_> {
 
     /// v = Cov1(query columns c0.., the output at time `t` driven by `input`) into `out`
     /// (c0 even for frequencies).
-    fn cross_into(&self, k: &StableSpline<f64>, input: &Excitation, t: f64, c0: usize, out: &mut [f64]) {
+    fn cross_into(&self, k: &AnyKernel<f64>, input: &Excitation, t: f64, c0: usize, out: &mut [f64]) {
         match self {
             Query::Output(e, at) | Query::Predict(e, at) => {
                 for (o, &a) in out.iter_mut().zip(&at[c0..]) {
@@ -109,7 +109,7 @@ impl Query<'_> {
     }
 
     /// Prior covariance at lam = 1 within blocks of `block` columns (row-major per block).
-    fn prior(&self, k: &StableSpline<f64>, block: usize) -> Vec<f64> {
+    fn prior(&self, k: &AnyKernel<f64>, block: usize) -> Vec<f64> {
         match self {
             Query::Output(e, at) | Query::Predict(e, at) => {
                 let mut out = Vec::with_capacity(at.len() * block);
@@ -126,15 +126,15 @@ impl Query<'_> {
 }
 
 /// Prior covariance of (Re G(j w), Im G(j w)) at lam = 1, row-major 2 x 2, from
-/// E[G conj G] = sum_h gam_h 2 m_h / ((h + m_h) (beta^2 m_h^2 + w^2)) and
-/// E[G G] = sum_h 2 gam_h / ((beta m_h + j w) (beta (h + m_h) + 2 j w)) (method.md section 11).
-fn frequency_prior(k: &StableSpline<f64>, w: f64) -> [f64; 4] {
-    let b = k.beta;
+/// E[G conj G] = sum_h c_h 2 mu_h / (B (mu_h^2 + w^2)) and
+/// E[G G] = sum_h 2 c_h / ((mu_h + j w) (B + 2 j w)) (method.md section 11).
+fn frequency_prior(k: &AnyKernel<f64>, w: f64) -> [f64; 4] {
+    let bb = k.diag_rate();
     let (mut e_abs, mut e_sq) = (0.0, C64::new(0.0, 0.0));
-    for h in 0..k.q {
-        let (m, hf) = (k.m[h], h as f64);
-        e_abs += k.gam[h] * 2.0 * m / ((hf + m) * (b * b * m * m + w * w));
-        e_sq += 2.0 * k.gam[h] / (C64::new(b * m, w) * C64::new(b * (hf + m), 2.0 * w));
+    for h in 0..k.rank() {
+        let m = k.mu(h);
+        e_abs += k.c(h) * 2.0 * m / (bb * (m * m + w * w));
+        e_sq += 2.0 * k.c(h) / (C64::new(m, w) * C64::new(bb, 2.0 * w));
     }
     if w == 0.0 {
         // G(0) is real: no rounding left in Im's variance.
@@ -150,7 +150,7 @@ impl Covariance {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         method: Method,
-        k: StableSpline<f64>,
+        k: AnyKernel<f64>,
         lam: f64,
         t: &[f64],
         input: &Excitation,
@@ -299,7 +299,7 @@ impl Covariance {
 /// channel i has c nonzero on block i only; a predicted output of all channels stacks their
 /// design rows.
 pub struct JointCovariance {
-    ks: Vec<StableSpline<f64>>,
+    ks: Vec<AnyKernel<f64>>,
     lams: Vec<f64>,
     tau: f64,
     t: Vec<f64>,
@@ -312,7 +312,7 @@ pub struct JointCovariance {
 
 impl JointCovariance {
     pub fn new(
-        ks: Vec<StableSpline<f64>>,
+        ks: Vec<AnyKernel<f64>>,
         lams: Vec<f64>,
         tau: f64,
         t: &[f64],
@@ -575,13 +575,16 @@ struct SplitBasis {
 }
 
 impl SplitBasis {
-    fn new(k: &StableSpline<f64>, input: &Excitation, t: &[f64], q: &Query) -> Option<Self> {
+    fn new(k: &AnyKernel<f64>, input: &Excitation, t: &[f64], q: &Query) -> Option<Self> {
         let (Query::Output(e, at) | Query::Predict(e, at)) = q else { return None };
         let ((d0, w0), (dq, wq)) = (input.single()?, e.single()?);
         if input.kind != Kind::Step {
             return None;
         }
-        let qo = k.q;
+        if !fast_bases(k) {
+            return None;
+        }
+        let qo = k.rank();
         let width = 2 + 2 * qo;
         let rows: Vec<f64> = t
             .par_iter()
@@ -596,7 +599,7 @@ impl SplitBasis {
                 r
             })
             .collect();
-        let (b, bigb, ncol) = (k.beta, k.big_b(), at.len());
+        let (bigb, ncol) = (k.diag_rate(), at.len());
         let (mut alpha, mut beta) = (vec![0.0; (qo + 1) * ncol], vec![0.0; (qo + 1) * ncol]);
         let tau: Vec<f64> = at.iter().map(|&tq| tq - dq).collect();
         let weight: Vec<f64> = tau.iter().map(|&x| if active(e.kind, x) { w0 * wq } else { 0.0 }).collect();
@@ -611,7 +614,7 @@ impl SplitBasis {
             };
             match e.kind {
                 Kind::Step => {
-                    let (mut g, mut ex) = ([0.0; MAX_ORDER], [0.0; MAX_ORDER]);
+                    let (mut g, mut ex) = ([0.0; MAX_RANK], [0.0; MAX_RANK]);
                     let f = k.step_split(tau, &mut g[..qo], &mut ex[..qo]);
                     set(0, 1.0, f);
                     for h in 0..qo {
@@ -621,10 +624,10 @@ impl SplitBasis {
                 Kind::Impulse => {
                     let mut c0 = 0.0;
                     for h in 0..qo {
-                        let bm = b * k.m[h];
+                        let bm = k.mu(h);
                         let em = (-bm * tau).exp();
-                        c0 += k.gam[h] * (em * k.phi(h, tau) + (-bigb * tau).exp() / bm);
-                        set(h + 1, -bm * em, -k.gam[h] * (-b * h as f64 * tau).exp() / bm);
+                        c0 += k.c(h) * (k.decayed_phi(h, tau) + (-bigb * tau).exp() / bm);
+                        set(h + 1, -bm * em, -k.c(h) * (-k.nu(h) * tau).exp() / bm);
                     }
                     set(0, 0.0, c0);
                 }
@@ -633,7 +636,7 @@ impl SplitBasis {
         Some(Self { q: qo, rows, kind: e.kind, tau, weight, alpha, beta })
     }
 
-    fn fill(&self, k: &StableSpline<f64>, i: usize, c0: usize, out: &mut [f64]) {
+    fn fill(&self, k: &AnyKernel<f64>, i: usize, c0: usize, out: &mut [f64]) {
         let (q, ncol) = (self.q, self.tau.len());
         let r = &self.rows[i * (2 + 2 * q)..(i + 1) * (2 + 2 * q)];
         let a = r[0];
@@ -662,16 +665,27 @@ impl SplitBasis {
                 *o = if a <= *t { *p } else { *s };
             }
         }
-        if k.beta * a < SPLIT_MIN_BETA_LAG {
+        if k.beta() * a < SPLIT_MIN_BETA_LAG {
             // both lags small: the closed form (few samples, at the start of the record)
             for (c, o) in (c0..).zip(out.iter_mut()) {
                 let t = self.tau[c];
-                if self.weight[c] != 0.0 && k.beta * t < SPLIT_MIN_BETA_LAG {
+                if self.weight[c] != 0.0 && k.beta() * t < SPLIT_MIN_BETA_LAG {
                     *o = self.weight[c] * crate::okernel::pair_kernel(k, self.kind, t, Kind::Step, a);
                 }
             }
         }
     }
+}
+
+/// The fast bases below rewrite 1 - e^(-nu_h a) over nu_h, which cancels for 0 < nu_h a << 1:
+/// they need every nu_h = 0 or nu_h >= beta (the stable spline: nu_h = beta h) and the split
+/// form ([`splits`], always for nu_h >= 0). Other kernels take the exact per-column path.
+fn fast_bases(k: &AnyKernel<f64>) -> bool {
+    let beta = k.beta();
+    (0..k.rank()).all(|h| {
+        let nu = k.nu(h);
+        nu == 0.0 || nu >= beta
+    }) && splits(k, f64::INFINITY)
 }
 
 /// Right-hand sides of G(j omega) for a single-step record: the Laplace transform of K1(., a)
@@ -694,23 +708,27 @@ struct FrequencyBasis {
 }
 
 impl FrequencyBasis {
-    fn new(k: &StableSpline<f64>, input: &Excitation, t: &[f64], q: &Query) -> Option<Self> {
+    fn new(k: &AnyKernel<f64>, input: &Excitation, t: &[f64], q: &Query) -> Option<Self> {
         let Query::Frequency(omega) = q else { return None };
         let (d0, w0) = input.single()?;
         if input.kind != Kind::Step {
             return None;
         }
-        let qo = k.q;
-        let bigb = k.big_b();
+        if !fast_bases(k) {
+            return None;
+        }
+        let qo = k.rank();
+        let bigb = k.diag_rate();
         let rows = t
             .par_iter()
             .flat_map_iter(|&ti| {
                 let a = (ti - d0).max(0.0);
                 let mut r = vec![0.0; 3 * qo + 1];
                 for h in 0..qo {
-                    r[h] = (-k.beta * k.m[h] * a).exp();
-                    r[qo + h] = (-k.beta * h as f64 * a).exp();
-                    r[2 * qo + h] = k.phi(h, a);
+                    let nu = k.nu(h);
+                    r[h] = (-k.mu(h) * a).exp();
+                    r[qo + h] = (-nu * a).exp();
+                    r[2 * qo + h] = if nu == 0.0 { a } else { crate::scalar::g1(nu * a) * a };
                 }
                 r[3 * qo] = (-bigb * a).exp();
                 r
@@ -722,15 +740,16 @@ impl FrequencyBasis {
             .flat_map(|&w| {
                 let s = C64::new(0.0, w);
                 std::iter::once(one / (s + bigb)).chain((0..qo).flat_map(move |h| {
-                    let bh = if h == 0 { C64::new(0.0, 0.0) } else { one / (s + k.beta * h as f64) };
-                    [one / (s + k.beta * k.m[h]), bh]
+                    let nu = k.nu(h);
+                    let bh = if nu == 0.0 { C64::new(0.0, 0.0) } else { one / (s + nu) };
+                    [one / (s + k.mu(h)), bh]
                 }))
             })
             .collect();
         Some(Self { q: qo, w0, d0, omega: omega.to_vec(), inv, rows })
     }
 
-    fn fill(&self, k: &StableSpline<f64>, input: &Excitation, t: f64, i: usize, c0: usize, out: &mut [f64]) {
+    fn fill(&self, k: &AnyKernel<f64>, input: &Excitation, t: f64, i: usize, c0: usize, out: &mut [f64]) {
         let a = t - self.d0;
         if a <= 0.0 {
             out.fill(0.0);
@@ -739,7 +758,7 @@ impl FrequencyBasis {
         let q = self.q;
         let r = &self.rows[i * (3 * q + 1)..(i + 1) * (3 * q + 1)];
         let (em, eh, phi, eb) = (&r[..q], &r[q..2 * q], &r[2 * q..3 * q], r[3 * q]);
-        let bigb = k.big_b();
+        let bigb = k.diag_rate();
         let one = C64::new(1.0, 0.0);
         for (j, (pair, &w)) in out.chunks_mut(2).zip(&self.omega[c0 / 2..]).enumerate() {
             let s = C64::new(0.0, w);
@@ -755,14 +774,14 @@ impl FrequencyBasis {
                 let ib = inv[0];
                 let mut acc = C64::new(0.0, 0.0);
                 for h in 0..q {
-                    let bm = k.beta * k.m[h];
+                    let bm = k.mu(h);
                     let ism = inv[1 + 2 * h];
                     let near = (one - z * em[h] * (one + (s + bm) * phi[h])) * ism * ib;
                     // (1 - Z E_(beta h)) / (s + beta h); for h = 0 the sinc form of (1 - Z) / s
-                    let second = if h == 0 { zh * (a * sinc) } else { (one - z * eh[h]) * inv[2 + 2 * h] };
+                    let second = if k.nu(h) == 0.0 { zh * (a * sinc) } else { (one - z * eh[h]) * inv[2 + 2 * h] };
                     let far = ((one - z * eb) * ib - second * em[h]) * (1.0 / bm);
                     let tail = z * (em[h] * phi[h]) * ism;
-                    acc += (near + far + tail) * k.gam[h];
+                    acc += (near + far + tail) * k.c(h);
                 }
                 acc
             };
@@ -774,7 +793,7 @@ impl FrequencyBasis {
 
 /// Prior (within blocks) and c = K2 a' of predicted outputs on one lag grid: the output is a' s
 /// with a the design row (grid::design), so Cov1 = a' K2 a and v = K2 a against s.
-fn grid_rows(k: &StableSpline<f64>, grid: &LagGrid, e: &Excitation, at: &[f64], block: usize) -> Result<(Vec<f64>, Mat<f64>)> {
+fn grid_rows(k: &AnyKernel<f64>, grid: &LagGrid, e: &Excitation, at: &[f64], block: usize) -> Result<(Vec<f64>, Mat<f64>)> {
     let a = grid::design(e, grid, at)?;
     let k2 = grid::knot_kernel_mat(k, grid);
     let mut c = Mat::<f64>::zeros(grid.p(), at.len());
@@ -804,7 +823,7 @@ mod tests {
         let omega: Vec<f64> = (0..=60).map(|i| 10f64.powf(-3.0 + 6.0 * i as f64 / 60.0)).collect();
         for q in 1..=4 {
             for beta in [0.1, 1.0, 10.0] {
-                let k = StableSpline::new(q, beta).unwrap();
+                let k = crate::kernels::Spec::stable_spline(q).build(&[beta]).unwrap();
                 let fb = FrequencyBasis::new(&k, &input, &lags, &Query::Frequency(&omega)).unwrap();
                 let mut out = vec![0.0; 2 * omega.len()];
                 for (i, &a) in lags.iter().enumerate() {

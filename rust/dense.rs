@@ -4,7 +4,7 @@ use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Mat, Side};
 
 use crate::error::{Error, Result};
-use crate::kernel::StableSpline;
+use crate::kernels::AnyKernel;
 use crate::noise::{Noise, OffsetTerms, Ou, Terms};
 use crate::okernel::output_kernel_with;
 use crate::record::Record;
@@ -53,7 +53,7 @@ pub fn add_noise(sigma: &mut Mat<f64>, t: &[f64], rho: f64, ou: Option<(f64, f64
 
 /// Q = y' (O1 + rho I + rho_ou E)^-1 y and its log det, with tangents; the leave-one-out
 /// residuals from the inverse if `want_loo`; the offset's terms when the record has one.
-pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want_loo: bool) -> Result<Terms<T>> {
+pub fn terms<T: Real>(k: &AnyKernel<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want_loo: bool) -> Result<Terms<T>> {
     let n = rec.len();
     check_size(n, &rec.input)?;
     let (mut sigma, dos) = output_kernel_with(k, &rec.input, &rec.t);

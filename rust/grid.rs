@@ -27,7 +27,7 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
-use crate::kernel::{StableSpline, MAX_ORDER};
+use crate::kernels::{splits, AnyKernel, Kernel, MAX_RANK};
 use crate::noise::{Noise, OffsetTerms, Terms};
 use crate::record::Record;
 use crate::scalar::{KahanSum, Real};
@@ -569,7 +569,7 @@ impl Stats {
 /// Each input's kernel scale alone at unit scale: the mean diagonal of A_i K2_i A_i' at the
 /// samples of noise::kernel_scale (MISO searches each input's scale relative to it, so the
 /// search box does not depend on the units of the inputs; rust/miso.rs).
-pub fn input_scales<T: Real>(ks: &[StableSpline<T>], st: &Stats) -> Result<Vec<T>> {
+pub fn input_scales<T: Real>(ks: &[AnyKernel<T>], st: &Stats) -> Result<Vec<T>> {
     if ks.len() != st.grids.len() {
         return Err(Error::Input(format!("{} kernels for {} inputs; give one per input", ks.len(), st.grids.len())));
     }
@@ -586,31 +586,33 @@ pub fn input_scales<T: Real>(ks: &[StableSpline<T>], st: &Stats) -> Result<Vec<T
 }
 
 /// From this beta * (shorter lag) on, K2 pairs use the split form of
-/// [`StableSpline::step_split`] (q products per pair); it loses ~eps / (beta b) of K2's size, so
-/// below it the pairwise closed form [`StableSpline::k2`] is used.
+/// [`Kernel::step_split`] (q products per pair); it loses ~eps / (beta b) of K2's size, so
+/// below it (and where the split form would grow, [`splits`]) the pairwise closed form
+/// [`Kernel::k2`] is used.
 const SPLIT_MIN_BETA_LAG: f64 = 0.1;
 
 /// K2 at the knots k_1..k_p (row-major p x p, symmetric), rows in parallel.
-fn knot_kernel<T: Real>(k: &StableSpline<T>, knots: &[f64]) -> Vec<T> {
+fn knot_kernel<T: Real>(k: &AnyKernel<T>, knots: &[f64]) -> Vec<T> {
     let kn = &knots[1..];
-    let (p, q) = (kn.len(), k.q);
+    let (p, q) = (kn.len(), k.rank());
+    let split = splits(k, kn.last().copied().unwrap_or(0.0));
     let zero = T::cst(0.0);
     // per knot b: F(b), G_h(b), e^(-beta m_h b)
-    let parts: Vec<(T, [T; MAX_ORDER], [T; MAX_ORDER])> = kn
+    let parts: Vec<(T, [T; MAX_RANK], [T; MAX_RANK])> = kn
         .iter()
         .map(|&b| {
-            let (mut g, mut e) = ([zero; MAX_ORDER], [zero; MAX_ORDER]);
+            let (mut g, mut e) = ([zero; MAX_RANK], [zero; MAX_RANK]);
             let f = k.step_split(b, &mut g[..q], &mut e[..q]);
             (f, g, e)
         })
         .collect();
-    let beta = k.beta.val();
+    let beta = k.beta().val();
     // row j holds columns l >= j (a = k_l >= b = k_j); the lower half is mirrored below
     let rows: Vec<Vec<T>> = (0..p)
         .into_par_iter()
         .map(|j| {
             let b = kn[j];
-            if beta * b < SPLIT_MIN_BETA_LAG {
+            if beta * b < SPLIT_MIN_BETA_LAG || !split {
                 return kn[j..].iter().map(|&a| k.k2(a, b)).collect();
             }
             let (f, g, _) = &parts[j];
@@ -638,7 +640,7 @@ fn knot_kernel<T: Real>(k: &StableSpline<T>, knots: &[f64]) -> Vec<T> {
 
 /// The prior covariance of s = [s_1; ...; s_r] at lam = 1: blockdiag(scale_i K2_i) (row-major,
 /// p x p), one kernel and scale per input of `st`.
-fn prior<T: Real>(ks: &[StableSpline<T>], scales: &[T], st: &Stats) -> Result<Vec<T>> {
+fn prior<T: Real>(ks: &[AnyKernel<T>], scales: &[T], st: &Stats) -> Result<Vec<T>> {
     if ks.len() != st.grids.len() || scales.len() != st.grids.len() {
         return Err(Error::Input(format!(
             "{} kernels and {} scales for {} inputs; give one of each per input",
@@ -667,7 +669,7 @@ fn prior<T: Real>(ks: &[StableSpline<T>], scales: &[T], st: &Stats) -> Result<Ve
 }
 
 /// rho for this kernel on the grid (the scale of [`Stats`] for relative noise).
-pub fn rho<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>) -> Result<T> {
+pub fn rho<T: Real>(k: &AnyKernel<T>, st: &Stats, noise: Noise<T>) -> Result<T> {
     Ok(match noise {
         Noise::Rho(r) => r,
         Noise::Relative(_) => rho_with(&prior(std::slice::from_ref(k), &[T::cst(1.0)], st)?, st, noise),
@@ -683,7 +685,7 @@ fn rho_with<T: Real>(k2: &[T], st: &Stats, noise: Noise<T>) -> T {
 
 /// Q, log det with tangents, and (if `want_w`) w = A'(A K2 A' + rho I)^-1 y.
 /// `Terms::alpha` is None: the n-vector is never formed.
-pub fn terms<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>, want_w: bool) -> Result<(Terms<T>, Option<Vec<f64>>)> {
+pub fn terms<T: Real>(k: &AnyKernel<T>, st: &Stats, noise: Noise<T>, want_w: bool) -> Result<(Terms<T>, Option<Vec<f64>>)> {
     terms_multi(std::slice::from_ref(k), &[T::cst(1.0)], st, noise, want_w)
 }
 
@@ -691,7 +693,7 @@ pub fn terms<T: Real>(k: &StableSpline<T>, st: &Stats, noise: Noise<T>, want_w: 
 /// scale per input (lam profiled out as for one input; fix one scale, e.g. the first, to 1).
 /// Tangents flow from the kernels' beta, the scales and the noise.
 pub fn terms_multi<T: Real>(
-    ks: &[StableSpline<T>],
+    ks: &[AnyKernel<T>],
     scales: &[T],
     st: &Stats,
     noise: Noise<T>,
@@ -810,12 +812,12 @@ fn m_factor(st: &Stats, kv: &Mat<f64>, rv: f64) -> Result<Mat<f64>> {
 
 /// X = L^-1 R (rk x p), so that A' Sigma1^-1 A = X'X at lam = 1 (Sigma1 = A K2 A' + rho I,
 /// A = Q R): what the posterior covariances on the grid need (rust/bands.rs).
-pub fn covariance_factor(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Mat<f64>> {
+pub fn covariance_factor(k: &AnyKernel<f64>, st: &Stats, rho: f64) -> Result<Mat<f64>> {
     covariance_factor_multi(std::slice::from_ref(k), &[1.0], st, rho)
 }
 
 /// [`covariance_factor`] for several inputs: prior blockdiag(scale_i K2_i) on s = [s_1; ...].
-pub fn covariance_factor_multi(ks: &[StableSpline<f64>], scales: &[f64], st: &Stats, rho: f64) -> Result<Mat<f64>> {
+pub fn covariance_factor_multi(ks: &[AnyKernel<f64>], scales: &[f64], st: &Stats, rho: f64) -> Result<Mat<f64>> {
     let p = st.p();
     let k2 = prior(ks, scales, st)?;
     let kv = Mat::from_fn(p, p, |i, j| k2[i * p + j]);
@@ -826,7 +828,7 @@ pub fn covariance_factor_multi(ks: &[StableSpline<f64>], scales: &[f64], st: &St
 }
 
 /// K2 at the knots k_1..k_p as a matrix (lam = 1).
-pub fn knot_kernel_mat(k: &StableSpline<f64>, grid: &LagGrid) -> Mat<f64> {
+pub fn knot_kernel_mat(k: &AnyKernel<f64>, grid: &LagGrid) -> Mat<f64> {
     let p = grid.p();
     let k2 = knot_kernel(k, &grid.knots);
     Mat::from_fn(p, p, |i, j| k2[i * p + j])
@@ -846,13 +848,13 @@ pub struct Posterior {
     pub tail_rate: Vec<f64>,
 }
 
-pub fn posterior(k: &StableSpline<f64>, st: &Stats, rho: f64) -> Result<Posterior> {
+pub fn posterior(k: &AnyKernel<f64>, st: &Stats, rho: f64) -> Result<Posterior> {
     Ok(posterior_multi(std::slice::from_ref(k), &[1.0], st, rho)?.remove(0))
 }
 
 /// One [`Posterior`] per input, with the scale folded in (w_i := scale_i w_i, so that
 /// E[g_i(t) | y] = sum_j w_ij K1(t, k_ij) and s_hat_i = K2_i w_i as for one input).
-pub fn posterior_multi(ks: &[StableSpline<f64>], scales: &[f64], st: &Stats, rho: f64) -> Result<Vec<Posterior>> {
+pub fn posterior_multi(ks: &[AnyKernel<f64>], scales: &[f64], st: &Stats, rho: f64) -> Result<Vec<Posterior>> {
     let (_, w) = terms_multi(ks, scales, st, Noise::Rho(rho), true)?;
     let w = w.ok_or_else(|| Error::Numerical("w was not computed".into()))?;
     let mut off = 0;
@@ -869,23 +871,31 @@ pub fn posterior_multi(ks: &[StableSpline<f64>], scales: &[f64], st: &Stats, rho
 impl Posterior {
     /// The posterior of the step response from its weights w = lam A' Sigma^-1 y on the knots of
     /// `grid` (what a saved model keeps): s_hat = K2 w and the tail beyond L.
-    pub fn from_weights(k: &StableSpline<f64>, grid: &LagGrid, w: Vec<f64>) -> Result<Posterior> {
+    pub fn from_weights(k: &AnyKernel<f64>, grid: &LagGrid, w: Vec<f64>) -> Result<Posterior> {
         let p = grid.p();
         if w.len() != p {
             return Err(Error::Input(format!("{} weights for a lag grid of {p} knots", w.len())));
         }
         let k2 = knot_kernel(k, &grid.knots);
         let s_hat = (0..p).map(|j| (0..p).map(|l| k2[j * p + l] * w[l]).sum()).collect();
-        let q = k.q;
+        let q = k.rank();
+        if !splits(k, grid.horizon()) {
+            return Err(Error::Input(format!(
+                "the lag grid's posterior beyond its horizon needs the split form of K2, which overflows for this kernel \
+                 (gamma / beta = {:.3} of the DC kernel over a horizon of {:e}); use method dense or structured, or kernel ss",
+                k.theta().get(1).copied().unwrap_or(0.0),
+                grid.horizon()
+            )));
+        }
         let (mut tail_c0, mut tail_c) = (0.0, vec![0.0; q]);
-        let (mut g, mut e) = ([0.0; MAX_ORDER], [0.0; MAX_ORDER]);
+        let (mut g, mut e) = ([0.0; MAX_RANK], [0.0; MAX_RANK]);
         for (&b, wj) in grid.knots[1..].iter().zip(&w) {
             tail_c0 += wj * k.step_split(b, &mut g[..q], &mut e[..q]);
             for h in 0..q {
                 tail_c[h] += wj * g[h];
             }
         }
-        let tail_rate = k.m.iter().map(|m| k.beta * m).collect();
+        let tail_rate = (0..q).map(|h| k.mu(h)).collect();
         Ok(Posterior { w, s_hat, tail_c0, tail_c, tail_rate })
     }
 }

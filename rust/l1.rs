@@ -26,7 +26,7 @@ pub use crate::cod::{
 };
 use crate::error::{Error, Result};
 use crate::input::Excitation;
-use crate::kernel::StableSpline;
+use crate::kernels::AnyKernel;
 use crate::okernel::output_kernel;
 use crate::record::check_samples;
 
@@ -158,7 +158,7 @@ pub fn least_l1_coefficients(o: MatRef<'_, f64>, tau: f64, y: &[f64]) -> Result<
 /// times `t`, built densely, then [`least_l1_coefficients`]. Refused above
 /// [`L1_MAX_SAMPLES`] before anything is allocated.
 pub fn least_l1_for_model(
-    k: &StableSpline<f64>,
+    k: &AnyKernel<f64>,
     input: &Excitation,
     t: &[f64],
     y: &[f64],

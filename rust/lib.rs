@@ -3,14 +3,14 @@
 //! IFAC-PapersOnLine 54-7, 2021), with an O(n) structured likelihood.
 //!
 //! Layers, each depending only on those above it: [`scalar`] (forward-mode
-//! tangents), [`kernel`] (eq. 10 and its integrals), [`input`], [`record`],
+//! tangents), [`kernels`] (the kernel interface, the stable spline of eq. 10 and the DC kernel), [`input`], [`record`],
 //! [`okernel`] (dense O), [`dense`] and [`structured`] (eq. 7),
 //! [`likelihood`], [`grid`] (the lag-grid path), [`optimize`], [`miso`] (several inputs), [`response`], [`bands`] (posterior covariances), [`l1`]. The PyO3 bindings live
 //! in `python/` behind the `python` feature.
 
 pub mod error;
 pub mod scalar;
-pub mod kernel;
+pub mod kernels;
 pub mod input;
 pub mod record;
 pub mod okernel;

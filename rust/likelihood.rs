@@ -11,7 +11,7 @@
 //! below, "O1 + rho I" then reads "O1 + rho I + rho_ou E".
 
 use crate::error::{Error, Result};
-use crate::kernel::StableSpline;
+use crate::kernels::AnyKernel;
 use crate::record::Record;
 use crate::scalar::Real;
 pub use crate::noise::{kernel_scale, offset_prior, Noise, OffsetTerms, Ou, Residuals, Terms, Want};
@@ -92,7 +92,7 @@ fn grid_pays(n: usize, rec: &Record) -> bool {
 /// alpha is None; repeated evaluations should build [`grid::Stats`] once and call [`grid_terms`].
 pub fn terms<T: Real>(
     method: Method,
-    k: &StableSpline<T>,
+    k: &AnyKernel<T>,
     rec: &Record,
     noise: Noise<T>,
     want_alpha: bool,
@@ -103,7 +103,7 @@ pub fn terms<T: Real>(
 /// Q, log det and what `want` asks for, with the coloured-noise term `ou` if given.
 pub fn terms_with<T: Real>(
     method: Method,
-    k: &StableSpline<T>,
+    k: &AnyKernel<T>,
     rec: &Record,
     noise: Noise<T>,
     ou: Option<Ou<T>>,
@@ -129,7 +129,7 @@ pub fn terms_with<T: Real>(
 
 /// Q, log det and (if `want_w`) w = A'(A K2 A' + rho I)^-1 y on the grid statistics.
 pub fn grid_terms<T: Real>(
-    k: &StableSpline<T>,
+    k: &AnyKernel<T>,
     st: &grid::Stats,
     noise: Noise<T>,
     want_w: bool,
@@ -157,7 +157,7 @@ pub(crate) fn checked<T: Real>(out: Terms<T>) -> Result<Terms<T>> {
 /// structured one. In the record's (sorted) order.
 pub fn loo_residuals(
     method: Method,
-    k: &StableSpline<f64>,
+    k: &AnyKernel<f64>,
     rec: &Record,
     noise: Noise<f64>,
     ou: Option<Ou<f64>>,
@@ -169,7 +169,7 @@ pub fn loo_residuals(
 /// O(n p^2) on the structured path; the whiteness test uses the innovations, which are
 /// independent under the model whatever its noise term, while the leave-one-out residuals are
 /// correlated (their covariance is Sigma^-1 scaled by its diagonal).
-pub fn residuals(method: Method, k: &StableSpline<f64>, rec: &Record, noise: Noise<f64>, ou: Option<Ou<f64>>) -> Result<Residuals> {
+pub fn residuals(method: Method, k: &AnyKernel<f64>, rec: &Record, noise: Noise<f64>, ou: Option<Ou<f64>>) -> Result<Residuals> {
     let t = terms_with(method, k, rec, noise, ou, Want { alpha: true, loo: true })?;
     let (Some(loo), Some(innovations)) = (t.loo, t.innovations) else {
         return Err(Error::Numerical("the residuals were not computed".into()));
@@ -191,13 +191,12 @@ pub fn profiled<T: Real>(n: usize, t: &Terms<T>) -> T {
 }
 
 /// Eq. 7 at given lam (tau = rho lam): Q / lam + n ln lam + log det (O1 + rho I).
-pub fn neg_log_likelihood(method: Method, q: usize, lam: f64, beta: f64, tau: f64, rec: &Record) -> Result<f64> {
-    for (name, v) in [("lam", lam), ("beta", beta), ("tau", tau)] {
+pub fn neg_log_likelihood(method: Method, k: &AnyKernel<f64>, lam: f64, tau: f64, rec: &Record) -> Result<f64> {
+    for (name, v) in [("lam", lam), ("tau", tau)] {
         if !(v.is_finite() && v > 0.0) {
             return Err(Error::Input(format!("{name} must be positive and finite, got {v}")));
         }
     }
-    let k = StableSpline::new(q, beta)?;
-    let t = terms(method, &k, rec, Noise::Rho(tau / lam), false)?;
+    let t = terms(method, k, rec, Noise::Rho(tau / lam), false)?;
     Ok(t.quad / lam + rec.len() as f64 * lam.ln() + t.logdet)
 }

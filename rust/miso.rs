@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::grid::{self, GridSpec, LagGrid, Posterior, Stats};
 use crate::input::Excitation;
-use crate::kernel::StableSpline;
+use crate::kernels::Spec;
 use crate::likelihood::{profiled, Noise};
 use crate::optimize::{self, minimize, Minimum, BETA_HI_SPACING, BETA_LO_SPAN};
 use crate::record::Record;
@@ -184,7 +184,7 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
         return Err(Error::Input("orders is empty; pass at least one kernel order, e.g. orders=(1, 2, 3)".into()));
     }
     for &q in &opts.orders {
-        StableSpline::new(q, 1.0)?;
+        Spec::stable_spline(q).build(&[1.0])?;
     }
     check_box("r_bounds", opts.r_bounds)?;
     check_box("scale_bounds", opts.scale_bounds)?;
@@ -251,7 +251,7 @@ fn proportional(a: &Excitation, b: &Excitation) -> bool {
 /// Profiled cost at the parameter values `p` = (beta_1.., s_2.., r) (not their logs).
 fn cost<T: Real, const N: usize>(q: usize, st: &Stats, p: [T; N]) -> Result<T> {
     let m = N / 2;
-    let ks = (0..m).map(|i| StableSpline::new(q, p[i])).collect::<Result<Vec<_>>>()?;
+    let ks = (0..m).map(|i| Spec::stable_spline(q).build(&[p[i]])).collect::<Result<Vec<_>>>()?;
     let c = grid::input_scales(&ks, st)?;
     let scales: Vec<T> = (0..m).map(|i| (if i == 0 { T::cst(1.0) } else { p[m + i - 1] }) / c[i]).collect();
     let (terms, _) = grid::terms_multi(&ks, &scales, st, Noise::Relative(p[N - 1]), false)?;
@@ -374,7 +374,7 @@ fn order_fit<const N: usize>(q: usize, mm: &Minimum<N>, lo: [f64; N], hi: [f64; 
 /// lam_hat, tau_hat and the channels' posteriors at the chosen optimum.
 fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &MisoOptions) -> Result<MisoFit> {
     let st = &pb.st;
-    let ks = best.betas.iter().map(|&b| StableSpline::new(best.q, b)).collect::<Result<Vec<_>>>()?;
+    let ks = best.betas.iter().map(|&b| Spec::stable_spline(best.q).build(&[b])).collect::<Result<Vec<_>>>()?;
     let c = grid::input_scales(&ks, st)?;
     let scales: Vec<f64> = best.scales.iter().zip(&c).map(|(s, ci)| s / ci).collect();
     // rho = r x (the kernel scale of the stacked prior) = r sum_i s_i.

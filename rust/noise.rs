@@ -3,7 +3,7 @@
 //! and the terms of eq. 7. Below the paths (dense, structured, grid) that use them.
 
 use crate::error::{Error, Result};
-use crate::kernel::StableSpline;
+use crate::kernels::AnyKernel;
 use crate::record::Record;
 use crate::scalar::Real;
 
@@ -20,7 +20,7 @@ pub enum Noise<T: Real> {
 impl<T: Real> Noise<T> {
     /// rho for this record and kernel.
     #[inline]
-    pub fn rho(self, k: &StableSpline<T>, rec: &Record) -> T {
+    pub fn rho(self, k: &AnyKernel<T>, rec: &Record) -> T {
         match self {
             Noise::Rho(rho) => rho,
             Noise::Relative(r) => r * kernel_scale(k, rec),
@@ -41,7 +41,7 @@ pub struct Ou<T: Real> {
 
 impl<T: Real> Ou<T> {
     /// (rho_ou, 1 / ell), checked: rho_ou >= 0 and ell > 0, both finite.
-    pub fn resolve(self, k: &StableSpline<T>, rec: &Record) -> Result<(T, T)> {
+    pub fn resolve(self, k: &AnyKernel<T>, rec: &Record) -> Result<(T, T)> {
         let rho = self.var.rho(k, rec);
         let ell = self.ell.val();
         if !(rho.val().is_finite() && rho.val() >= 0.0 && ell.is_finite() && ell > 0.0) {
@@ -60,7 +60,7 @@ const SCALE_SAMPLES: usize = 64;
 /// The scale of O1: the mean of its diagonal over (at most) 64 evenly spaced
 /// samples. O(1) per evaluation, so the structured path needs no extra pass over
 /// the data, and identical on both paths.
-pub fn kernel_scale<T: Real>(k: &StableSpline<T>, rec: &Record) -> T {
+pub fn kernel_scale<T: Real>(k: &AnyKernel<T>, rec: &Record) -> T {
     let n = rec.len();
     let m = n.min(SCALE_SAMPLES);
     let mut s = T::cst(0.0);

@@ -6,7 +6,7 @@ use faer::Mat;
 use rayon::prelude::*;
 
 use crate::input::{Excitation, Kind};
-use crate::kernel::StableSpline;
+use crate::kernels::{splits, AnyKernel, Kernel, MAX_RANK};
 use crate::scalar::Real;
 
 /// Whether an output at `lag` after an elementary input of `kind` depends on it:
@@ -22,7 +22,7 @@ pub fn active(kind: Kind, lag: f64) -> bool {
 /// Cov of two outputs at lags a, b driven by unit elementary inputs of
 /// kinds `ka`, `kb` (lam = 1): k, K1 or K2; 0 before either input acts.
 #[inline]
-pub fn pair_kernel<T: Real>(k: &StableSpline<T>, ka: Kind, a: f64, kb: Kind, b: f64) -> T {
+pub fn pair_kernel<T: Real>(k: &AnyKernel<T>, ka: Kind, a: f64, kb: Kind, b: f64) -> T {
     if !active(ka, a) || !active(kb, b) {
         return T::cst(0.0);
     }
@@ -37,7 +37,7 @@ pub fn pair_kernel<T: Real>(k: &StableSpline<T>, ka: Kind, a: f64, kb: Kind, b: 
 /// Cov(y1(t1), y2(t2)) at lam = 1 for outputs driven by inputs `e1`, `e2`
 /// (superposition, method.md section 2).
 #[inline]
-pub fn cross<T: Real>(k: &StableSpline<T>, e1: &Excitation, t1: f64, e2: &Excitation, t2: f64) -> T {
+pub fn cross<T: Real>(k: &AnyKernel<T>, e1: &Excitation, t1: f64, e2: &Excitation, t2: f64) -> T {
     let mut s = T::cst(0.0);
     for (d1, w1) in e1.times.iter().zip(&e1.weights) {
         let a = t1 - d1;
@@ -68,14 +68,14 @@ pub(crate) fn map_maybe_par<X: Sync, R: Send>(xs: &[X], par: bool, f: impl Fn(&X
 
 /// Dense cross-kernel matrix C_ij = Cov(y1(t1_i), y2(t2_j)) (lam = 1), rows in parallel.
 /// Step trains use the merged sums of [`TrainParts`] (see [`MERGE_MIN_SWITCHES`]).
-pub fn cross_matrix(k: &StableSpline<f64>, e1: &Excitation, t1: &[f64], e2: &Excitation, t2: &[f64]) -> Mat<f64> {
+pub fn cross_matrix(k: &AnyKernel<f64>, e1: &Excitation, t1: &[f64], e2: &Excitation, t2: &[f64]) -> Mat<f64> {
     let n = t2.len();
     let par = t1.len() * n >= PAR_MIN * PAR_MIN;
     let rows: Vec<Vec<f64>> = if merged(k, e1, t1, e2, t2) {
         let p2: Vec<TrainParts<f64>> = t2.iter().map(|&s| TrainParts::new(k, e2, s)).collect();
         let row = |t: &f64| {
             let p1 = TrainParts::new(k, e1, *t);
-            p2.iter().map(|p| p1.cross(p, k.q)).collect::<Vec<f64>>()
+            p2.iter().map(|p| p1.cross(p, k.rank())).collect::<Vec<f64>>()
         };
         map_maybe_par(t1, par, row)
     } else {
@@ -92,12 +92,14 @@ pub const MERGE_MIN_BETA_LAG: f64 = 0.1;
 
 /// Whether the cross kernel of outputs to `e1` at `t1` and to `e2` at `t2` is summed by
 /// [`TrainParts`]: step trains, and lags long enough against 1 / beta.
-pub fn merged<T: Real>(k: &StableSpline<T>, e1: &Excitation, t1: &[f64], e2: &Excitation, t2: &[f64]) -> bool {
+pub fn merged<T: Real>(k: &AnyKernel<T>, e1: &Excitation, t1: &[f64], e2: &Excitation, t2: &[f64]) -> bool {
     let longest = |e: &Excitation, t: &[f64]| t.iter().fold(f64::NEG_INFINITY, |m, &x| m.max(x)) - e.start();
+    let lag = longest(e1, t1).max(longest(e2, t2));
     e1.kind == Kind::Step
         && e2.kind == Kind::Step
         && e1.len().max(e2.len()) >= MERGE_MIN_SWITCHES
-        && k.beta.val() * longest(e1, t1).max(longest(e2, t2)) >= MERGE_MIN_BETA_LAG
+        && k.beta().val() * lag >= MERGE_MIN_BETA_LAG
+        && splits(k, lag)
 }
 
 /// Per-lag parts of the output kernel, computed once per (sample, input component):
@@ -107,25 +109,25 @@ struct LagParts<T: Real> {
     lag: f64,
     weight: f64,
     diag: T,
-    p: [T; crate::kernel::MAX_ORDER],
+    p: [T; MAX_RANK],
 }
 
-fn lag_parts<T: Real>(k: &StableSpline<T>, e: &Excitation, t: f64) -> Vec<LagParts<T>> {
+fn lag_parts<T: Real>(k: &AnyKernel<T>, e: &Excitation, t: f64) -> Vec<LagParts<T>> {
     let mut out = Vec::with_capacity(e.len());
     for (d, w) in e.times.iter().zip(&e.weights) {
         let a = t - d;
         if !active(e.kind, a) {
             continue;
         }
-        let mut p = [T::cst(0.0); crate::kernel::MAX_ORDER];
+        let mut p = [T::cst(0.0); MAX_RANK];
         let diag = match e.kind {
             Kind::Step => {
-                for h in 0..k.q {
-                    p[h] = k.phi(h, a) * (k.beta * -(k.m[h] * a)).exp() * k.gam[h];
+                for h in 0..k.rank() {
+                    p[h] = k.decayed_phi(h, a) * k.c(h);
                 }
                 k.k2_diag(a)
             }
-            Kind::Impulse => (k.big_b() * -a).exp(),
+            Kind::Impulse => (k.diag_rate() * -a).exp(),
         };
         out.push(LagParts { lag: a, weight: *w, diag, p });
     }
@@ -133,21 +135,21 @@ fn lag_parts<T: Real>(k: &StableSpline<T>, e: &Excitation, t: f64) -> Vec<LagPar
 }
 
 #[inline]
-fn pair_from_parts<T: Real>(k: &StableSpline<T>, kind: Kind, x: &LagParts<T>, y: &LagParts<T>) -> T {
+fn pair_from_parts<T: Real>(k: &AnyKernel<T>, kind: Kind, x: &LagParts<T>, y: &LagParts<T>) -> T {
     let (lo, gap) = if x.lag <= y.lag { (x, y.lag - x.lag) } else { (y, x.lag - y.lag) };
     let mut s = T::cst(0.0);
     match kind {
         Kind::Step => {
             s += lo.diag;
             if gap > 0.0 {
-                for h in 0..k.q {
-                    s += lo.p[h] * crate::scalar::g1(k.beta * (k.m[h] * gap)) * gap;
+                for h in 0..k.rank() {
+                    s += lo.p[h] * crate::scalar::g1(k.mu_times(h, gap)) * gap;
                 }
             }
         }
         Kind::Impulse => {
-            for h in 0..k.q {
-                s += (k.beta * -(k.m[h] * gap)).exp() * k.gam[h];
+            for h in 0..k.rank() {
+                s += (-k.mu_times(h, gap)).exp() * k.c(h);
             }
             s *= lo.diag;
         }
@@ -174,8 +176,8 @@ pub struct TrainParts<T: Real> {
 }
 
 impl<T: Real> TrainParts<T> {
-    pub fn new(k: &StableSpline<T>, e: &Excitation, t: f64) -> Self {
-        let q = k.q;
+    pub fn new(k: &AnyKernel<T>, e: &Excitation, t: f64) -> Self {
+        let q = k.rank();
         let mut lags: Vec<(f64, f64)> =
             e.times.iter().zip(&e.weights).map(|(d, w)| (t - d, *w)).filter(|&(a, _)| active(Kind::Step, a)).collect();
         lags.sort_by(|x, y| x.0.total_cmp(&y.0));
@@ -232,7 +234,7 @@ enum Parts<T: Real> {
 }
 
 impl<T: Real> Parts<T> {
-    fn new(k: &StableSpline<T>, e: &Excitation, t: &[f64], merge: bool) -> Self {
+    fn new(k: &AnyKernel<T>, e: &Excitation, t: &[f64], merge: bool) -> Self {
         let par = t.len() >= PAR_MIN;
         if merge {
             let one = |&ti: &f64| TrainParts::new(k, e, ti);
@@ -244,9 +246,9 @@ impl<T: Real> Parts<T> {
     }
 
     #[inline]
-    fn entry(&self, k: &StableSpline<T>, kind: Kind, i: usize, j: usize) -> T {
+    fn entry(&self, k: &AnyKernel<T>, kind: Kind, i: usize, j: usize) -> T {
         match self {
-            Parts::Merged(p) => p[i].cross(&p[j], k.q),
+            Parts::Merged(p) => p[i].cross(&p[j], k.rank()),
             Parts::Pairwise(p) => {
                 let mut s = T::cst(0.0);
                 for x in &p[i] {
@@ -264,17 +266,17 @@ impl<T: Real> Parts<T> {
 /// tangent matrices of a [`Real`] with tangents: lower triangle computed from
 /// per-sample parts, in parallel over columns, then mirrored. Step trains of
 /// [`MERGE_MIN_SWITCHES`] or more switches cost O(n^2 m), other inputs O(n^2 m^2).
-pub fn output_kernel_with<T: Real>(k: &StableSpline<T>, e: &Excitation, t: &[f64]) -> (Mat<f64>, Vec<Mat<f64>>) {
+pub fn output_kernel_with<T: Real>(k: &AnyKernel<T>, e: &Excitation, t: &[f64]) -> (Mat<f64>, Vec<Mat<f64>>) {
     build(k, e, t, merged(k, e, t, e, t))
 }
 
 /// O1 by the m^2 pairwise closed forms for any input: the reference the merged sums are
 /// benchmarked against (benches/likelihood.rs).
-pub fn output_kernel_pairwise(k: &StableSpline<f64>, e: &Excitation, t: &[f64]) -> Mat<f64> {
+pub fn output_kernel_pairwise(k: &AnyKernel<f64>, e: &Excitation, t: &[f64]) -> Mat<f64> {
     build(k, e, t, false).0
 }
 
-fn build<T: Real>(k: &StableSpline<T>, e: &Excitation, t: &[f64], merge: bool) -> (Mat<f64>, Vec<Mat<f64>>) {
+fn build<T: Real>(k: &AnyKernel<T>, e: &Excitation, t: &[f64], merge: bool) -> (Mat<f64>, Vec<Mat<f64>>) {
     let n = t.len();
     let parts = Parts::new(k, e, t, merge);
     let nt = T::NT;
@@ -307,6 +309,6 @@ fn build<T: Real>(k: &StableSpline<T>, e: &Excitation, t: &[f64], merge: bool) -
 }
 
 /// Dense output kernel O_ij = Cov(y(t_i), y(t_j)) at lam = 1 (method.md section 2).
-pub fn output_kernel(k: &StableSpline<f64>, e: &Excitation, t: &[f64]) -> Mat<f64> {
+pub fn output_kernel(k: &AnyKernel<f64>, e: &Excitation, t: &[f64]) -> Mat<f64> {
     output_kernel_with(k, e, t).0
 }

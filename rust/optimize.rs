@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::grid::{self, GridSpec, LagGrid};
 use crate::input::Excitation;
-use crate::kernel::StableSpline;
+use crate::kernels::{AnyKernel, Family, Spec};
 use crate::likelihood::{grid_terms, loo_residuals, profiled, terms_with, Method, Noise, Ou, Terms, Want};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
@@ -45,6 +45,43 @@ pub const ELL_LO_SPACING: f64 = 0.5;
 pub const ELL_HI_SPAN: f64 = 1.0;
 /// Grid points in ell (and in r_ou) for the starting points of the OU search.
 pub const OU_GRID: (usize, usize) = (5, 3);
+/// Search box of gamma / beta for the DC kernel: from a nearly rank-one prior (gamma -> 0,
+/// g = x e^(-beta t / 2)) to one whose correlation time 1 / gamma is 1 % of its decay time 2 / beta.
+pub const RATIO_BOUNDS: (f64, f64) = (1e-3, 1e2);
+/// Starting values of gamma / beta (0.5 is the order-1 stable spline).
+pub const RATIO_STARTS: [f64; 3] = [0.05, 0.5, 5.0];
+
+/// Where each hyperparameter lives in the search vector x: (ln theta_kernel.., ln r[, ln r_ou,
+/// ln ell]), theta = (beta) for the stable spline and (beta, gamma / beta) for DC.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Layout {
+    /// Kernel hyperparameters, first.
+    pub kernel: usize,
+    /// Whether the OU pair (r_ou, ell) follows r.
+    pub ou: bool,
+}
+
+impl Layout {
+    pub fn new(family: Family, ou: bool) -> Self {
+        Self { kernel: family.parameters(), ou }
+    }
+    /// The layout of a search vector of length n.
+    fn of(family: Family, n: usize) -> Self {
+        Self::new(family, n > family.parameters() + 1)
+    }
+    pub fn len(self) -> usize {
+        self.kernel + 1 + 2 * self.ou as usize
+    }
+    pub fn r(self) -> usize {
+        self.kernel
+    }
+    pub fn r_ou(self) -> usize {
+        self.kernel + 1
+    }
+    pub fn ell(self) -> usize {
+        self.kernel + 2
+    }
+}
 
 /// The noise model of Sigma.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -78,7 +115,11 @@ impl NoiseModel {
 
 #[derive(Clone, Debug)]
 pub struct Options {
+    /// Stable-spline orders tried when `families` has the stable spline.
     pub orders: Vec<usize>,
+    /// Kernel families tried; with several, the best by the likelihood with BIC's ln n per extra
+    /// hyperparameter (docs/method.md section 13).
+    pub families: Vec<Family>,
     pub method: Method,
     /// (lo, hi) for beta; `None`: from the record (BETA_LO_SPAN, BETA_HI_SPACING).
     pub beta_bounds: Option<(f64, f64)>,
@@ -100,6 +141,7 @@ impl Options {
     pub fn new(orders: Vec<usize>, method: Method) -> Self {
         Self {
             orders,
+            families: vec![Family::StableSpline],
             method,
             beta_bounds: None,
             r_bounds: R_BOUNDS,
@@ -112,6 +154,29 @@ impl Options {
             lag_grid: GridSpec::default(),
         }
     }
+
+    /// The candidate priors: every order of the stable spline, the DC kernel once.
+    pub fn candidates(&self) -> Result<Vec<Spec>> {
+        if self.families.is_empty() {
+            return Err(Error::Input("no kernel family to search; pass kernel \"ss\", \"dc\" or \"auto\"".into()));
+        }
+        let mut out = Vec::new();
+        for &f in &self.families {
+            match f {
+                Family::StableSpline => {
+                    if self.orders.is_empty() {
+                        return Err(Error::Input("orders is empty; pass at least one kernel order, e.g. orders=(1, 2, 3)".into()));
+                    }
+                    out.extend(self.orders.iter().map(|&q| Spec::stable_spline(q)));
+                }
+                Family::DiagonalCorrelated => out.push(Spec::dc()),
+            }
+        }
+        for s in &out {
+            s.check()?;
+        }
+        Ok(out)
+    }
 }
 
 /// Which bounds the optimum of one order touches.
@@ -121,6 +186,9 @@ pub struct AtBound {
     pub beta_upper: bool,
     pub r_lower: bool,
     pub r_upper: bool,
+    /// gamma / beta of the DC kernel (false for the stable spline).
+    pub ratio_lower: bool,
+    pub ratio_upper: bool,
     /// The OU hyperparameters (false for white noise).
     pub r_ou_lower: bool,
     pub r_ou_upper: bool,
@@ -128,11 +196,14 @@ pub struct AtBound {
     pub ell_upper: bool,
 }
 
-/// The optimum for one kernel order.
+/// The optimum for one candidate prior (a stable-spline order, or the DC kernel).
 #[derive(Clone, Debug)]
 pub struct OrderFit {
+    pub family: Family,
     pub q: usize,
     pub beta: f64,
+    /// gamma / beta of the DC kernel (0 for the stable spline).
+    pub ratio: f64,
     /// r = rho / scale(O1) at the optimum.
     pub r: f64,
     /// Ou or White (never Auto): the noise model of this fit.
@@ -150,12 +221,36 @@ pub struct OrderFit {
     pub grad_norm: f64,
 }
 
+impl OrderFit {
+    pub fn spec(&self) -> Spec {
+        Spec { family: self.family, order: self.q }
+    }
+    /// The kernel hyperparameters (beta[, gamma / beta]).
+    pub fn theta(&self) -> Vec<f64> {
+        match self.family {
+            Family::StableSpline => vec![self.beta],
+            Family::DiagonalCorrelated => vec![self.beta, self.ratio],
+        }
+    }
+    /// The search vector of the white-noise layout.
+    fn x_white<const N: usize>(&self) -> [f64; N] {
+        let mut x = [0.0; N];
+        for (xi, v) in x.iter_mut().zip(self.theta().into_iter().chain([self.r])) {
+            *xi = v.ln();
+        }
+        x
+    }
+}
+
 /// The identified hyperparameters and coefficients.
 #[derive(Clone, Debug)]
 pub struct Fit {
+    pub family: Family,
     pub q: usize,
     pub lam: f64,
     pub beta: f64,
+    /// gamma / beta of the DC kernel (0 for the stable spline).
+    pub ratio: f64,
     pub tau: f64,
     pub rho: f64,
     /// eq. 7 at the optimum.
@@ -207,13 +302,18 @@ impl GridFit {
 
 impl Fit {
     pub fn best(&self) -> &OrderFit {
-        self.per_order.iter().find(|o| o.q == self.q).expect("best order is among the candidates")
+        self.per_order.iter().find(|o| o.q == self.q && o.family == self.family).expect("best order is among the candidates")
+    }
+
+    /// The identified kernel.
+    pub fn kernel(&self) -> Result<AnyKernel<f64>> {
+        self.best().spec().build(&self.best().theta())
     }
 
     /// Leave-one-out residuals of the fitted model on `rec` (the record it was fitted to),
     /// in the record's (sorted) order: see [`loo_residuals`].
     pub fn residuals(&self, rec: &Record) -> Result<Vec<f64>> {
-        let k = StableSpline::new(self.q, self.beta)?;
+        let k = self.kernel()?;
         let ou = (self.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Rho(self.rho_ou), ell: self.ell });
         loo_residuals(self.method, &k, rec, Noise::Rho(self.rho), ou)
     }
@@ -232,7 +332,7 @@ impl Fit {
 /// `method` on the record; the grid path has no OU term (see [`fit`]).
 fn eval_terms<T: Real>(
     method: Method,
-    k: &StableSpline<T>,
+    k: &AnyKernel<T>,
     rec: &Record,
     st: Option<&grid::Stats>,
     noise: Noise<T>,
@@ -249,31 +349,32 @@ fn eval_terms<T: Real>(
 const OU_ON_GRID: &str = "the coloured (OU) noise term is not available on the lag-grid path (method grid): its \
      statistics A'A, A'y, y'y assume white noise; use noise white, or method dense for a short record";
 
-/// Profiled cost and gradient in x = (ln beta, ln r) for white noise (N = 2) or
-/// (ln beta, ln r, ln r_ou, ln ell) with the OU term (N = 4); +inf where the matrix is
-/// numerically not positive definite (never NaN). `st`: the grid statistics of `rec`
-/// for [`Method::Grid`].
+/// Profiled cost and gradient in x (see [`Layout`]: the kernel's log hyperparameters, ln r, and
+/// with the OU term ln r_ou, ln ell); +inf where the matrix is numerically not positive definite
+/// (never NaN). `st`: the grid statistics of `rec` for [`Method::Grid`].
 fn objective<const N: usize>(
     method: Method,
-    q: usize,
+    spec: Spec,
     rec: &Record,
     st: Option<&grid::Stats>,
     x: [f64; N],
     grad: bool,
 ) -> (f64, [f64; N]) {
     let p = x.map(f64::exp);
+    let lay = Layout::of(spec.family, N);
     let eval = || -> Result<(f64, [f64; N])> {
         if grad {
             let v = |i: usize| Dual::<N>::var(p[i], i, p[i]);
-            let k = StableSpline::new(q, v(0))?;
-            let ou = (N == 4).then(|| Ou { var: Noise::Relative(v(2)), ell: v(3) });
-            let t = eval_terms(method, &k, rec, st, Noise::Relative(v(1)), ou)?;
+            let theta: Vec<Dual<N>> = (0..lay.kernel).map(v).collect();
+            let k = spec.build(&theta)?;
+            let ou = lay.ou.then(|| Ou { var: Noise::Relative(v(lay.r_ou())), ell: v(lay.ell()) });
+            let t = eval_terms(method, &k, rec, st, Noise::Relative(v(lay.r())), ou)?;
             let l = profiled(rec.len(), &t);
             Ok((l.v, l.d))
         } else {
-            let k = StableSpline::new(q, p[0])?;
-            let ou = (N == 4).then(|| Ou { var: Noise::Relative(p[2]), ell: p[3] });
-            let t = eval_terms(method, &k, rec, st, Noise::Relative(p[1]), ou)?;
+            let k = spec.build(&p[..lay.kernel])?;
+            let ou = lay.ou.then(|| Ou { var: Noise::Relative(p[lay.r_ou()]), ell: p[lay.ell()] });
+            let t = eval_terms(method, &k, rec, st, Noise::Relative(p[lay.r()]), ou)?;
             Ok((profiled(rec.len(), &t), [0.0; N]))
         }
     };
@@ -410,9 +511,6 @@ pub(crate) fn grid(lo: f64, hi: f64, k: usize) -> Vec<f64> {
 }
 
 fn check_options(opts: &Options, rec: &Record) -> Result<((f64, f64), (f64, f64))> {
-    if opts.orders.is_empty() {
-        return Err(Error::Input("orders is empty; pass at least one kernel order, e.g. orders=(1, 2, 3)".into()));
-    }
     let beta_bounds = match opts.beta_bounds {
         Some(b) => b,
         None => (BETA_LO_SPAN / rec.span(), BETA_HI_SPACING / rec.median_spacing()),
@@ -425,8 +523,8 @@ fn check_options(opts: &Options, rec: &Record) -> Result<((f64, f64), (f64, f64)
     Ok((beta_bounds, opts.r_bounds))
 }
 
-/// The OU search box in (ln beta, ln r, ln r_ou, ln ell), extending the white one.
-fn ou_box(opts: &Options, rec: &Record, lo: [f64; 2], hi: [f64; 2]) -> Result<([f64; 4], [f64; 4])> {
+/// The OU search box: the white one of `NW` entries, then (ln r_ou, ln ell).
+fn ou_box<const NW: usize, const NO: usize>(opts: &Options, rec: &Record, lo: [f64; NW], hi: [f64; NW]) -> Result<([f64; NO], [f64; NO])> {
     let ell_bounds = match opts.ell_bounds {
         Some(b) => b,
         None => (ELL_LO_SPACING * rec.median_spacing(), ELL_HI_SPAN * rec.span()),
@@ -437,7 +535,8 @@ fn ou_box(opts: &Options, rec: &Record, lo: [f64; 2], hi: [f64; 2]) -> Result<([
         }
     }
     let (r_ou, ell) = (opts.r_ou_bounds, ell_bounds);
-    Ok(([lo[0], lo[1], r_ou.0.ln(), ell.0.ln()], [hi[0], hi[1], r_ou.1.ln(), ell.1.ln()]))
+    let extend = |w: [f64; NW], a: f64, b: f64| std::array::from_fn(|i| if i < NW { w[i] } else if i == NW { a } else { b });
+    Ok((extend(lo, r_ou.0.ln(), ell.0.ln()), extend(hi, r_ou.1.ln(), ell.1.ln())))
 }
 
 /// Above this many samples the search runs first on an evenly spaced subsample of this size.
@@ -445,54 +544,77 @@ pub const COARSE_SAMPLES: usize = 20_000;
 /// The same for the dense path, whose evaluations cost O(n^3).
 pub const COARSE_SAMPLES_DENSE: usize = 500;
 
-/// Starting points: the best distinct points of a log grid, per order.
-fn starts(
+/// Starting points: the best distinct points of a log grid, per candidate (one family).
+fn starts<const N: usize>(
     rec: &Record,
     st: Option<&grid::Stats>,
     opts: &Options,
-    lo: [f64; 2],
-    hi: [f64; 2],
-) -> Result<Vec<(usize, [f64; 2])>> {
-    let bgrid = grid(lo[0], hi[0], opts.grid.0);
-    let rgrid = grid(lo[1], hi[1], opts.grid.1);
-    let mut points: Vec<(usize, [f64; 2])> = Vec::new();
-    for &q in &opts.orders {
-        for &b in &bgrid {
-            points.extend(rgrid.iter().map(|&r| (q, [b, r])));
+    specs: &[Spec],
+    lo: [f64; N],
+    hi: [f64; N],
+) -> Result<Vec<(Spec, [f64; N])>> {
+    let lay = Layout::of(specs[0].family, N);
+    let axes: Vec<Vec<f64>> = (0..N)
+        .map(|i| match i {
+            0 => grid(lo[0], hi[0], opts.grid.0),
+            i if i == lay.r() => grid(lo[i], hi[i], opts.grid.1),
+            _ => RATIO_STARTS.iter().map(|r| r.ln().clamp(lo[i], hi[i])).collect(),
+        })
+        .collect();
+    let mut points: Vec<(Spec, [f64; N])> = Vec::new();
+    for &spec in specs {
+        let mut idx = [0usize; N];
+        loop {
+            points.push((spec, std::array::from_fn(|i| axes[i][idx[i]])));
+            let Some(i) = (0..N).find(|&i| idx[i] + 1 < axes[i].len()) else { break };
+            idx[i] += 1;
+            idx[..i].fill(0);
         }
     }
-    best_points(rec, st, opts, &points)
+    best_points(rec, st, opts, specs, &points)
 }
 
 /// r_ou of the OU starting grid: noise-to-signal variance ratios from 1e-4 to 1.
 const OU_START_R: (f64, f64) = (1e-4, 1.0);
 
-/// OU starting points: each order's white optimum (beta, r) with r_ou and ell on a log grid
+/// OU starting points: each candidate's white optimum with r_ou and ell on a log grid
 /// (OU_GRID points over OU_START_R and the ell box), and with r_ou at its lower bound (the
 /// white optimum itself, to working precision: the OU search then never ends above white).
-fn starts_ou(rec: &Record, opts: &Options, white: &[OrderFit], lo: [f64; 4], hi: [f64; 4]) -> Result<Vec<(usize, [f64; 4])>> {
-    let rgrid = grid(OU_START_R.0.ln().max(lo[2]), OU_START_R.1.ln().min(hi[2]), OU_GRID.1);
-    let egrid = grid(lo[3], hi[3], OU_GRID.0);
+fn starts_ou<const NW: usize, const NO: usize>(
+    rec: &Record,
+    opts: &Options,
+    specs: &[Spec],
+    white: &[OrderFit],
+    lo: [f64; NO],
+    hi: [f64; NO],
+) -> Result<Vec<(Spec, [f64; NO])>> {
+    let rgrid = grid(OU_START_R.0.ln().max(lo[NW]), OU_START_R.1.ln().min(hi[NW]), OU_GRID.1);
+    let egrid = grid(lo[NW + 1], hi[NW + 1], OU_GRID.0);
+    let at = |w: &OrderFit, r: f64, e: f64| -> [f64; NO] {
+        let xw: [f64; NW] = w.x_white();
+        std::array::from_fn(|i| if i < NW { xw[i] } else if i == NW { r } else { e })
+    };
     let mut points = Vec::new();
     for w in white {
         for &e in &egrid {
-            points.extend(rgrid.iter().map(|&r| (w.q, [w.beta.ln(), w.r.ln(), r, e])));
+            points.extend(rgrid.iter().map(|&r| (w.spec(), at(w, r, e))));
         }
-        points.push((w.q, [w.beta.ln(), w.r.ln(), lo[2], egrid[egrid.len() / 2]]));
+        points.push((w.spec(), at(w, lo[NW], egrid[egrid.len() / 2])));
     }
-    best_points(rec, None, opts, &points)
+    best_points(rec, None, opts, specs, &points)
 }
 
-/// The best `opts.starts` finite points of each order.
+/// The best `opts.starts` finite points of each candidate.
 fn best_points<const N: usize>(
     rec: &Record,
     st: Option<&grid::Stats>,
     opts: &Options,
-    points: &[(usize, [f64; N])],
-) -> Result<Vec<(usize, [f64; N])>> {
+    specs: &[Spec],
+    points: &[(Spec, [f64; N])],
+) -> Result<Vec<(Spec, [f64; N])>> {
     let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, st, x, false).0).collect();
     let mut runs = Vec::new();
-    for &q in &opts.orders {
+    for &q in specs {
         let mut cand: Vec<(f64, [f64; N])> = points
             .iter()
             .zip(&values)
@@ -517,33 +639,31 @@ fn descend<const N: usize>(
     rec: &Record,
     st: Option<&grid::Stats>,
     opts: &Options,
-    runs: &[(usize, [f64; N])],
+    runs: &[(Spec, [f64; N])],
     lo: [f64; N],
     hi: [f64; N],
-) -> Vec<(usize, Minimum<N>)> {
+) -> Vec<(Spec, Minimum<N>)> {
     runs.par_iter()
         .map(|&(q, x0)| (q, minimize(|x, grad| objective(opts.method, q, rec, st, x, grad), x0, lo, hi, opts.max_iter)))
         .collect()
 }
 
-fn best_of<const N: usize>(minima: &[(usize, Minimum<N>)], q: usize) -> Option<&Minimum<N>> {
+fn best_of<const N: usize>(minima: &[(Spec, Minimum<N>)], q: Spec) -> Option<&Minimum<N>> {
     minima.iter().filter(|(mq, m)| *mq == q && m.f.is_finite()).map(|(_, m)| m).min_by(|a, b| a.f.total_cmp(&b.f))
 }
 
-/// Identify (q, lam, beta, tau) and c for a record (method.md section 3).
+/// Identify (q, lam, beta, tau) and c for a record (method.md section 3): each kernel family
+/// searched in its own layout, then the best candidate by the cost with BIC's ln n per
+/// hyperparameter beyond the stable spline's one (docs/method.md section 13).
 pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     let (beta_bounds, r_bounds) = check_options(opts, rec)?;
-    for &q in &opts.orders {
-        StableSpline::new(q, 1.0)?;
-    }
+    let specs = opts.candidates()?;
     if opts.method == Method::Dense {
         crate::dense::check_size(rec.len(), &rec.input)?;
     }
     if opts.method == Method::Grid && opts.noise == NoiseModel::Ou {
         return Err(Error::Input(OU_ON_GRID.into()));
     }
-    let lo = [beta_bounds.0.ln(), r_bounds.0.ln()];
-    let hi = [beta_bounds.1.ln(), r_bounds.1.ln()];
     // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the
     // grid path needs no subsample stage.
     let st = match opts.method {
@@ -556,87 +676,137 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         Method::Dense => COARSE_SAMPLES_DENSE,
         Method::Grid => usize::MAX,
     };
-    let minima = if rec.len() > coarse_n {
-        // Long record: search on an evenly spaced subsample, then Newton on the full
-        // record from each order's coarse optimum (a few full-data evaluations).
-        let coarse = rec.subsample(coarse_n);
-        let runs = starts(&coarse, None, opts, lo, hi)?;
-        let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
-        let starts: Vec<(usize, [f64; 2])> =
-            opts.orders.iter().filter_map(|&q| best_of(&coarse_minima, q).map(|m| (q, m.x))).collect();
-        refine(rec, opts, &starts, lo, hi)
-    } else {
-        let runs = starts(rec, st, opts, lo, hi)?;
-        descend(rec, st, opts, &runs, lo, hi)
-    };
-    let mut per_order = order_fits(opts, &minima, lo, hi);
-    let mut best = best_order(&per_order)?;
-    let cost_white = best.cost;
-    // The grid path has white noise only: "auto" keeps it, "ou" was refused above.
-    if opts.noise != NoiseModel::White && st.is_none() {
-        let (lo4, hi4) = ou_box(opts, rec, lo, hi)?;
-        let ou = fit_ou(rec, opts, &per_order, lo4, hi4, coarse_n).and_then(|p| best_order(&p).map(|b| (p, b)));
-        match ou {
-            Ok((p, b)) if opts.noise == NoiseModel::Ou || NoiseModel::bic_prefers_ou(rec.len(), cost_white, b.cost) => {
-                per_order = p;
-                best = b;
-            }
-            Err(e) if opts.noise == NoiseModel::Ou => return Err(e),
-            // auto: white noise stays when BIC prefers it or no OU optimum is finite
-            _ => {}
+    let search = Search { rec, opts, st, coarse_n, beta_bounds, r_bounds };
+    let mut found: Vec<(Vec<OrderFit>, OrderFit, f64)> = Vec::new();
+    for &family in &opts.families {
+        let fam: Vec<Spec> = specs.iter().copied().filter(|s| s.family == family).collect();
+        let out = match family {
+            Family::StableSpline => search.family::<2, 4>(&fam),
+            Family::DiagonalCorrelated => search.family::<3, 5>(&fam),
+        };
+        match out {
+            Ok(f) => found.push(f),
+            // with several families, one that reaches no finite likelihood leaves the others
+            Err(e) if opts.families.len() == 1 => return Err(e),
+            Err(_) => {}
         }
     }
+    let penalty = |b: &OrderFit| b.cost + (b.family.parameters() - 1) as f64 * (rec.len() as f64).ln();
+    let (per_order, best, cost_white) = found
+        .into_iter()
+        .min_by(|a, b| penalty(&a.1).total_cmp(&penalty(&b.1)))
+        .ok_or_else(|| Error::Convergence("no kernel reached a finite likelihood".into()))?;
     finish(rec, st, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)
 }
 
-/// The OU search, from each order's white optimum, on the same (sub)sample as the white one.
-fn fit_ou(
-    rec: &Record,
-    opts: &Options,
-    white: &[OrderFit],
-    lo: [f64; 4],
-    hi: [f64; 4],
+/// One record's search, shared by the kernel families.
+struct Search<'a> {
+    rec: &'a Record,
+    opts: &'a Options,
+    st: Option<&'a grid::Stats>,
     coarse_n: usize,
-) -> Result<Vec<OrderFit>> {
-    let minima = if rec.len() > coarse_n {
-        let coarse = rec.subsample(coarse_n);
-        let runs = starts_ou(&coarse, opts, white, lo, hi)?;
-        let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
-        // The subsample cannot resolve an OU term shorter than its own spacing, and its optimum can
-        // start the full record far off (measured: l_p 2.2x the white optimum's at n = 2e5): start
-        // each order from the better, on the full record, of it and the full-record white optimum
-        // with the OU term at its lower bound.
-        let cand: Vec<(usize, [f64; 4])> = white
-            .iter()
-            .flat_map(|w| {
-                let off = [w.beta.ln(), w.r.ln(), lo[2], best_of(&coarse_minima, w.q).map_or(lo[3], |m| m.x[3])];
-                best_of(&coarse_minima, w.q).map(|m| (w.q, m.x)).into_iter().chain([(w.q, off)])
-            })
-            .collect();
-        let values: Vec<f64> = cand.par_iter().map(|&(q, x)| objective(opts.method, q, rec, None, x, false).0).collect();
-        let starts: Vec<(usize, [f64; 4])> = white
-            .iter()
-            .filter_map(|w| {
-                cand.iter().zip(&values).filter(|((q, _), v)| *q == w.q && v.is_finite()).min_by(|a, b| a.1.total_cmp(b.1))
-                    .map(|(c, _)| *c)
-            })
-            .collect();
-        refine(rec, opts, &starts, lo, hi)
-    } else {
-        let runs = starts_ou(rec, opts, white, lo, hi)?;
-        descend(rec, None, opts, &runs, lo, hi)
-    };
-    Ok(order_fits(opts, &minima, lo, hi))
+    beta_bounds: (f64, f64),
+    r_bounds: (f64, f64),
+}
+
+impl Search<'_> {
+    /// The white search box of a family with `NW` entries (see [`Layout`]).
+    fn white_box<const NW: usize>(&self) -> ([f64; NW], [f64; NW]) {
+        let (b, r) = (self.beta_bounds, self.r_bounds);
+        let at = |i: usize, lo: bool| -> f64 {
+            let (l, h) = match i {
+                0 => b,
+                i if i == NW - 1 => r,
+                _ => RATIO_BOUNDS,
+            };
+            if lo { l.ln() } else { h.ln() }
+        };
+        (std::array::from_fn(|i| at(i, true)), std::array::from_fn(|i| at(i, false)))
+    }
+
+    /// The candidates of one family (NW: its white layout's length, NO = NW + 2 with the OU term):
+    /// every candidate's optimum, the best, and the best white cost.
+    fn family<const NW: usize, const NO: usize>(&self, specs: &[Spec]) -> Result<(Vec<OrderFit>, OrderFit, f64)> {
+        let (rec, opts, st, coarse_n) = (self.rec, self.opts, self.st, self.coarse_n);
+        let (lo, hi) = self.white_box::<NW>();
+        let minima = if rec.len() > coarse_n {
+            // Long record: search on an evenly spaced subsample, then Newton on the full
+            // record from each candidate's coarse optimum (a few full-data evaluations).
+            let coarse = rec.subsample(coarse_n);
+            let runs = starts(&coarse, None, opts, specs, lo, hi)?;
+            let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
+            let starts: Vec<(Spec, [f64; NW])> =
+                specs.iter().filter_map(|&q| best_of(&coarse_minima, q).map(|m| (q, m.x))).collect();
+            refine(rec, opts, &starts, lo, hi)
+        } else {
+            let runs = starts(rec, st, opts, specs, lo, hi)?;
+            descend(rec, st, opts, &runs, lo, hi)
+        };
+        let mut per_order = order_fits(specs, &minima, lo, hi);
+        let mut best = best_order(&per_order)?;
+        let cost_white = best.cost;
+        // The grid path has white noise only: "auto" keeps it, "ou" was refused above.
+        if opts.noise != NoiseModel::White && st.is_none() {
+            let (lo_ou, hi_ou) = ou_box::<NW, NO>(opts, rec, lo, hi)?;
+            let ou = self.ou::<NW, NO>(specs, &per_order, lo_ou, hi_ou).and_then(|p| best_order(&p).map(|b| (p, b)));
+            match ou {
+                Ok((p, b)) if opts.noise == NoiseModel::Ou || NoiseModel::bic_prefers_ou(rec.len(), cost_white, b.cost) => {
+                    per_order = p;
+                    best = b;
+                }
+                Err(e) if opts.noise == NoiseModel::Ou => return Err(e),
+                // auto: white noise stays when BIC prefers it or no OU optimum is finite
+                _ => {}
+            }
+        }
+        Ok((per_order, best, cost_white))
+    }
+
+    /// The OU search, from each candidate's white optimum, on the same (sub)sample as the white one.
+    fn ou<const NW: usize, const NO: usize>(&self, specs: &[Spec], white: &[OrderFit], lo: [f64; NO], hi: [f64; NO]) -> Result<Vec<OrderFit>> {
+        let (rec, opts, coarse_n) = (self.rec, self.opts, self.coarse_n);
+        let minima = if rec.len() > coarse_n {
+            let coarse = rec.subsample(coarse_n);
+            let runs = starts_ou::<NW, NO>(&coarse, opts, specs, white, lo, hi)?;
+            let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
+            // The subsample cannot resolve an OU term shorter than its own spacing, and its optimum can
+            // start the full record far off (measured: l_p 2.2x the white optimum's at n = 2e5): start
+            // each candidate from the better, on the full record, of it and the full-record white optimum
+            // with the OU term at its lower bound.
+            let cand: Vec<(Spec, [f64; NO])> = white
+                .iter()
+                .flat_map(|w| {
+                    let xw: [f64; NW] = w.x_white();
+                    let ell = best_of(&coarse_minima, w.spec()).map_or(lo[NW + 1], |m| m.x[NW + 1]);
+                    let off: [f64; NO] = std::array::from_fn(|i| if i < NW { xw[i] } else if i == NW { lo[NW] } else { ell });
+                    best_of(&coarse_minima, w.spec()).map(|m| (w.spec(), m.x)).into_iter().chain([(w.spec(), off)])
+                })
+                .collect();
+            let values: Vec<f64> = cand.par_iter().map(|&(q, x)| objective(opts.method, q, rec, None, x, false).0).collect();
+            let starts: Vec<(Spec, [f64; NO])> = white
+                .iter()
+                .filter_map(|w| {
+                    cand.iter().zip(&values).filter(|((q, _), v)| *q == w.spec() && v.is_finite()).min_by(|a, b| a.1.total_cmp(b.1))
+                        .map(|(c, _)| *c)
+                })
+                .collect();
+            refine(rec, opts, &starts, lo, hi)
+        } else {
+            let runs = starts_ou::<NW, NO>(rec, opts, specs, white, lo, hi)?;
+            descend(rec, None, opts, &runs, lo, hi)
+        };
+        Ok(order_fits(specs, &minima, lo, hi))
+    }
 }
 
 /// Newton on the full record from each (order, start), orders in parallel.
 fn refine<const N: usize>(
     rec: &Record,
     opts: &Options,
-    starts: &[(usize, [f64; N])],
+    starts: &[(Spec, [f64; N])],
     lo: [f64; N],
     hi: [f64; N],
-) -> Vec<(usize, Minimum<N>)> {
+) -> Vec<(Spec, Minimum<N>)> {
     starts
         .par_iter()
         .map(|&(q, x0)| {
@@ -855,36 +1025,42 @@ fn newton<const N: usize>(
     Minimum { x, f: fx, converged, iterations: it, evaluations: evals, grad_norm: pg_norm }
 }
 
-/// The best minimum of each order, as an [`OrderFit`] (N = 4: with the OU term).
-fn order_fits<const N: usize>(opts: &Options, minima: &[(usize, Minimum<N>)], lo: [f64; N], hi: [f64; N]) -> Vec<OrderFit> {
+/// The best minimum of each candidate, as an [`OrderFit`] (its [`Layout`] from the length N).
+fn order_fits<const N: usize>(specs: &[Spec], minima: &[(Spec, Minimum<N>)], lo: [f64; N], hi: [f64; N]) -> Vec<OrderFit> {
     let mut per_order: Vec<OrderFit> = Vec::new();
-    for &q in &opts.orders {
-        if let Some(m) = best_of(minima, q) {
+    for &spec in specs {
+        if let Some(m) = best_of(minima, spec) {
+            let lay = Layout::of(spec.family, N);
             let tol = 1e-6;
-            let lower = |i: usize| N > i && m.x[i] <= lo[i] + tol;
-            let upper = |i: usize| N > i && m.x[i] >= hi[i] - tol;
-            let ou = |i: usize| if N == 4 { m.x[i].exp() } else { 0.0 };
+            let lower = |i: Option<usize>| i.is_some_and(|i| m.x[i] <= lo[i] + tol);
+            let upper = |i: Option<usize>| i.is_some_and(|i| m.x[i] >= hi[i] - tol);
+            let (ratio, r, r_ou, ell) = ((lay.kernel > 1).then_some(1), Some(lay.r()), lay.ou.then_some(lay.r_ou()), lay.ou.then_some(lay.ell()));
+            let value = |i: Option<usize>| i.map_or(0.0, |i| m.x[i].exp());
             per_order.push(OrderFit {
-                q,
+                family: spec.family,
+                q: spec.order,
                 beta: m.x[0].exp(),
-                r: m.x[1].exp(),
-                noise: if N == 4 { NoiseModel::Ou } else { NoiseModel::White },
-                r_ou: ou(2),
-                ell: ou(3),
+                ratio: value(ratio),
+                r: value(r),
+                noise: if lay.ou { NoiseModel::Ou } else { NoiseModel::White },
+                r_ou: value(r_ou),
+                ell: value(ell),
                 cost: m.f,
                 converged: m.converged,
                 iterations: m.iterations,
                 evaluations: m.evaluations,
                 grad_norm: m.grad_norm,
                 at_bound: AtBound {
-                    beta_lower: lower(0),
-                    beta_upper: upper(0),
-                    r_lower: lower(1),
-                    r_upper: upper(1),
-                    r_ou_lower: lower(2),
-                    r_ou_upper: upper(2),
-                    ell_lower: lower(3),
-                    ell_upper: upper(3),
+                    beta_lower: lower(Some(0)),
+                    beta_upper: upper(Some(0)),
+                    r_lower: lower(r),
+                    r_upper: upper(r),
+                    ratio_lower: lower(ratio),
+                    ratio_upper: upper(ratio),
+                    r_ou_lower: lower(r_ou),
+                    r_ou_upper: upper(r_ou),
+                    ell_lower: lower(ell),
+                    ell_upper: upper(ell),
                 },
             });
         }
@@ -911,7 +1087,7 @@ fn finish(
     r_bounds: (f64, f64),
     cost_white: f64,
 ) -> Result<Fit> {
-    let k = StableSpline::new(best.q, best.beta)?;
+    let k = best.spec().build(&best.theta())?;
     let n = rec.len();
     // With an offset to estimate: its posterior at the optimum, then the posterior of g on y less
     // the offset's mean (docs/method.md section 12); lam_hat and the cost keep the offset's terms.
@@ -963,9 +1139,11 @@ fn finish(
         return Err(Error::Numerical(format!("lam_hat = {lam:e} at the optimum is not positive and finite")));
     }
     Ok(Fit {
+        family: best.family,
         q: best.q,
         lam,
         beta: best.beta,
+        ratio: best.ratio,
         tau: rho * lam,
         rho,
         neg_log_likelihood: cost,

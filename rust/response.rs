@@ -6,7 +6,7 @@ use num_complex::Complex64 as C64;
 
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
-use crate::kernel::StableSpline;
+use crate::kernels::{AnyKernel, Kernel};
 use crate::okernel::{cross, map_maybe_par, merged, TrainParts};
 use crate::record::check_finite;
 
@@ -16,7 +16,7 @@ pub const FAST_MIN: usize = 1 << 18;
 /// The identified model as the responses need it: kernel, lam, the data times
 /// and input, and c (eq. 5).
 pub struct Model<'a> {
-    pub kernel: StableSpline<f64>,
+    pub kernel: AnyKernel<f64>,
     pub lam: f64,
     pub t: &'a [f64],
     pub input: &'a Excitation,
@@ -24,7 +24,7 @@ pub struct Model<'a> {
 }
 
 impl<'a> Model<'a> {
-    pub fn new(q: usize, lam: f64, beta: f64, t: &'a [f64], input: &'a Excitation, c: &'a [f64]) -> Result<Self> {
+    pub fn new(kernel: AnyKernel<f64>, lam: f64, t: &'a [f64], input: &'a Excitation, c: &'a [f64]) -> Result<Self> {
         if t.len() != c.len() {
             return Err(Error::Input(format!("{} sample times but {} coefficients", t.len(), c.len())));
         }
@@ -33,7 +33,7 @@ impl<'a> Model<'a> {
         }
         check_finite("t", t)?;
         check_finite("c", c)?;
-        Ok(Self { kernel: StableSpline::new(q, beta)?, lam, t, input, c })
+        Ok(Self { kernel, lam, t, input, c })
     }
 
     /// lam * sum_j Cov(y'(t'), y(t_j)) c_j: the posterior mean of an output driven by `other`.
@@ -51,7 +51,7 @@ impl<'a> Model<'a> {
             let data: Vec<TrainParts<f64>> = self.t.iter().map(|&tj| TrainParts::new(k, self.input, tj)).collect();
             let one = |&tp: &f64| -> f64 {
                 let p = TrainParts::new(k, other, tp);
-                self.lam * data.iter().zip(self.c).map(|(d, cj)| p.cross(d, k.q) * cj).sum::<f64>()
+                self.lam * data.iter().zip(self.c).map(|(d, cj)| p.cross(d, k.rank()) * cj).sum::<f64>()
             };
             return Ok(map_maybe_par(at, par, one));
         }
@@ -119,10 +119,12 @@ impl<'a> Model<'a> {
 
     /// The tail of g_hat: beyond the largest lag L every sample's term of g_hat is in its
     /// t > a form, so g_hat(tau) = sum_h coef_h exp(-rate_h tau) for tau >= L, with
-    /// rate_h = beta m_h (docs/method.md section 4). Returns (coef, rate).
-    pub fn tail(&self) -> (Vec<f64>, Vec<f64>) {
+    /// rate_h = mu_h (docs/method.md section 4). Returns (coef, rate); an error where a
+    /// coefficient overflows (a DC kernel with gamma > beta / 2 over a long record: coef_h
+    /// carries e^(-nu_h a)).
+    pub fn tail(&self) -> Result<(Vec<f64>, Vec<f64>)> {
         let k = &self.kernel;
-        let mut coef = vec![0.0; k.q];
+        let mut coef = vec![0.0; k.rank()];
         for (tj, cj) in self.t.iter().zip(self.c) {
             for (d, w) in self.input.times.iter().zip(&self.input.weights) {
                 let a = tj - d;
@@ -130,16 +132,31 @@ impl<'a> Model<'a> {
                     continue;
                 }
                 for (h, ch) in coef.iter_mut().enumerate() {
-                    // For t > a: k(t, a) = sum_h gam_h exp(-beta (m_h t + h a)); a step integrates it over [0, a].
+                    // For t > a: k(t, a) = sum_h c_h exp(-mu_h t - nu_h a); a step integrates it over [0, a].
                     let x = match self.input.kind {
-                        Kind::Impulse => (-k.beta * h as f64 * a).exp(),
-                        Kind::Step => k.phi(h, a),
+                        Kind::Impulse => (-k.nu(h) * a).exp(),
+                        Kind::Step => {
+                            let nu = k.nu(h);
+                            if nu >= 0.0 {
+                                crate::scalar::g1(nu * a) * a
+                            } else {
+                                (-nu * a).exp_m1() / -nu
+                            }
+                        }
                     };
-                    *ch += self.lam * k.gam[h] * w * cj * x;
+                    *ch += self.lam * k.c(h) * w * cj * x;
                 }
             }
         }
-        (coef, k.m.iter().map(|m| k.beta * m).collect())
+        if coef.iter().any(|c| !c.is_finite()) {
+            return Err(Error::Numerical(format!(
+                "the tail of the impulse response is not representable in double precision for this kernel ({:?}, \
+                 hyperparameters {:?}): its coefficients overflow",
+                k.spec(),
+                k.theta()
+            )));
+        }
+        Ok((coef, (0..k.rank()).map(|h| k.mu(h)).collect()))
     }
 
     /// Exact G(j omega) = int_0^inf g_hat(t) exp(-j omega t) dt.
@@ -163,7 +180,7 @@ impl<'a> Model<'a> {
             return Err(Error::Numerical(format!(
                 "the frequency response overflows for beta = {:e} (a kernel this slow has no representable \
                  transfer-function terms); identify with a larger lower bound on beta",
-                self.kernel.beta
+                self.kernel.beta()
             )));
         }
         Ok(out)
@@ -187,73 +204,17 @@ impl<'a> Model<'a> {
 
 /// int_0^inf exp(-s tau) Cov1(g(tau), y(t)) dtau for the output y(t) driven by `input`: the
 /// Laplace transform of one sample's kernel section (lam = 1).
-pub fn laplace_data(k: &StableSpline<f64>, input: &Excitation, t: f64, s: C64) -> C64 {
+pub fn laplace_data(k: &AnyKernel<f64>, input: &Excitation, t: f64, s: C64) -> C64 {
     let mut acc = C64::new(0.0, 0.0);
     for (d, w) in input.times.iter().zip(&input.weights) {
         let a = t - d;
         if crate::okernel::active(input.kind, a) {
             let l = match input.kind {
-                Kind::Step => laplace_k1(k, s, a),
-                Kind::Impulse => laplace_k(k, s, a),
+                Kind::Step => k.laplace_k1(s, a),
+                Kind::Impulse => k.laplace_k(s, a),
             };
             acc += l * *w;
         }
-    }
-    acc
-}
-
-/// f_k(z) = int_0^1 u^(k-1) exp(-z u) du for complex z (Re z >= 0), k = 1, 2.
-fn fk_c(k: u32, z: C64) -> C64 {
-    if z.norm() < 1.0 {
-        let mut term = C64::new(1.0, 0.0);
-        let mut sum = C64::new(1.0 / k as f64, 0.0);
-        for j in 1..30u32 {
-            term *= -z / j as f64;
-            sum += term / (j + k) as f64;
-        }
-        sum
-    } else {
-        let e = (-z).exp();
-        let f1 = (1.0 - e) / z;
-        if k == 1 {
-            f1
-        } else {
-            (f1 - e) / z
-        }
-    }
-}
-
-/// int_0^inf exp(-s t) k(t, a) dt (lam = 1).
-fn laplace_k(k: &StableSpline<f64>, s: C64, a: f64) -> C64 {
-    let beta = k.beta;
-    let mut acc = C64::new(0.0, 0.0);
-    for h in 0..k.q {
-        let (mh, hf) = (k.m[h], h as f64);
-        let inner = fk_c(1, (s + beta * hf) * a) * ((-beta * mh * a).exp() * a);
-        let outer = (-(s + beta * mh) * a).exp() * (-beta * hf * a).exp() / (s + beta * mh);
-        acc += (inner + outer) * k.gam[h];
-    }
-    acc
-}
-
-/// int_0^inf exp(-s t) K1(t, a) dt (lam = 1), K1(t, a) = int_0^a k(t, x) dx.
-fn laplace_k1(k: &StableSpline<f64>, s: C64, a: f64) -> C64 {
-    let beta = k.beta;
-    let big_b = k.big_b();
-    let mut acc = C64::new(0.0, 0.0);
-    for h in 0..k.q {
-        let (mh, hf) = (k.m[h], h as f64);
-        // t < a, first part: int_0^a exp(-(s + beta m_h) t) phi_h(t) dt.
-        let near = if h == 0 {
-            fk_c(2, (s + beta * mh) * a) * (a * a)
-        } else {
-            (fk_c(1, (s + beta * mh) * a) - fk_c(1, (s + big_b) * a)) * (a / (beta * hf))
-        };
-        // t < a, second part: int_0^a exp(-s t) exp(-beta h t) (exp(-beta m_h t) - exp(-beta m_h a)) / (beta m_h) dt.
-        let far = (fk_c(1, (s + big_b) * a) - fk_c(1, (s + beta * hf) * a) * (-beta * mh * a).exp()) * (a / (beta * mh));
-        // t >= a: phi_h(a) int_a^inf exp(-(s + beta m_h) t) dt.
-        let tail = (-(s + beta * mh) * a).exp() / (s + beta * mh) * k.phi(h, a);
-        acc += (near + far + tail) * k.gam[h];
     }
     acc
 }
@@ -262,20 +223,21 @@ fn laplace_k1(k: &StableSpline<f64>, s: C64, a: f64) -> C64 {
 /// O((n + m) q) (method.md section 4: "also O(n + m) with two sweeps"). Data
 /// lags `b` and query lags `a` must be sorted ascending.
 pub mod fast {
-    use crate::kernel::{StableSpline, MAX_ORDER};
+    use crate::input::Kind;
+    use crate::kernels::{AnyKernel, Kernel, MAX_RANK};
 
     /// Phi(a) = sum_j c_j K2(a, b_j) (step data, step query; lam = 1, unit weights).
-    pub fn step_step(k: &StableSpline<f64>, b: &[f64], c: &[f64], a: &[f64]) -> Vec<f64> {
-        let q = k.q;
-        let rates: Vec<f64> = k.m.iter().map(|m| k.beta * m).collect();
+    pub fn step_step(k: &AnyKernel<f64>, b: &[f64], c: &[f64], a: &[f64]) -> Vec<f64> {
+        let q = k.rank();
+        let rates: Vec<f64> = (0..q).map(|h| k.mu(h)).collect();
         let mut out = vec![0.0; a.len()];
-        let mut gen = [0.0; MAX_ORDER + 1];
+        let mut gen = [0.0; MAX_RANK + 1];
         // Forward: data with b_j <= a: sum c_j [F(b_j) + sum_h e^(-beta m_h (a - b_j)) G^_h(b_j)].
-        let (mut f0, mut acc, mut last, mut j) = (0.0, [0.0; MAX_ORDER], f64::NAN, 0);
+        let (mut f0, mut acc, mut last, mut j) = (0.0, [0.0; MAX_RANK], f64::NAN, 0);
         for (i, &ai) in a.iter().enumerate() {
             while j < b.len() && b[j] <= ai {
                 move_to(&mut acc, &rates, &mut last, b[j]);
-                k.step_generators(b[j], &mut gen[..q + 1]);
+                step_generators(k, b[j], &mut gen[..q + 1]);
                 f0 += c[j] * gen[0];
                 for h in 0..q {
                     acc[h] += c[j] * gen[h + 1];
@@ -286,7 +248,7 @@ pub mod fast {
             out[i] = f0 + acc[..q].iter().sum::<f64>();
         }
         // Backward: data with b_j > a: F(a) sum c_j + sum_h G^_h(a) sum c_j e^(-beta m_h (b_j - a)).
-        let (mut c0, mut acc, mut last, mut j) = (0.0, [0.0; MAX_ORDER], f64::NAN, b.len());
+        let (mut c0, mut acc, mut last, mut j) = (0.0, [0.0; MAX_RANK], f64::NAN, b.len());
         for (i, &ai) in a.iter().enumerate().rev() {
             while j > 0 && b[j - 1] > ai {
                 move_back(&mut acc, &rates, &mut last, b[j - 1]);
@@ -298,7 +260,7 @@ pub mod fast {
             }
             if ai > 0.0 {
                 move_back(&mut acc, &rates, &mut last, ai);
-                k.step_generators(ai, &mut gen[..q + 1]);
+                step_generators(k, ai, &mut gen[..q + 1]);
                 out[i] += gen[0] * c0 + (0..q).map(|h| gen[h + 1] * acc[h]).sum::<f64>();
             } else {
                 out[i] = 0.0;
@@ -308,17 +270,17 @@ pub mod fast {
     }
 
     /// Psi(t) = sum_j c_j K1(t, b_j): the impulse response of a step-identified model.
-    pub fn impulse_step(k: &StableSpline<f64>, b: &[f64], c: &[f64], t: &[f64]) -> Vec<f64> {
-        let q = k.q;
-        let rates: Vec<f64> = k.m.iter().map(|m| k.beta * m).collect();
+    pub fn impulse_step(k: &AnyKernel<f64>, b: &[f64], c: &[f64], t: &[f64]) -> Vec<f64> {
+        let q = k.rank();
+        let rates: Vec<f64> = (0..q).map(|h| k.mu(h)).collect();
         let mut out = vec![0.0; t.len()];
         // Forward (b_j <= t): sum_h gam_h e^(-beta m_h t) phi_h(b_j), transported from b_j.
-        let (mut acc, mut last, mut j) = ([0.0; MAX_ORDER], f64::NAN, 0);
+        let (mut acc, mut last, mut j) = ([0.0; MAX_RANK], f64::NAN, 0);
         for (i, &ti) in t.iter().enumerate() {
             while j < b.len() && b[j] <= ti {
                 move_to(&mut acc, &rates, &mut last, b[j]);
                 for h in 0..q {
-                    acc[h] += c[j] * k.gam[h] * (-rates[h] * b[j]).exp() * k.phi(h, b[j]);
+                    acc[h] += c[j] * k.c(h) * k.decayed_phi(h, b[j]);
                 }
                 j += 1;
             }
@@ -327,8 +289,8 @@ pub mod fast {
         }
         // Backward (b_j > t): sum_h gam_h [e^(-beta m_h t) phi_h(t) C0 + e^(-B t) D_h / (beta m_h)],
         // C0 = sum c_j, D_h = sum c_j (1 - e^(-beta m_h (b_j - t))) carried without cancellation.
-        let (mut c0, mut dh, mut last, mut j) = (0.0, [0.0; MAX_ORDER], f64::NAN, b.len());
-        let big_b = k.big_b();
+        let (mut c0, mut dh, mut last, mut j) = (0.0, [0.0; MAX_RANK], f64::NAN, b.len());
+        let big_b = k.diag_rate();
         for (i, &ti) in t.iter().enumerate().rev() {
             while j > 0 && b[j - 1] > ti {
                 carry_d(&mut dh, c0, &rates, &mut last, b[j - 1]);
@@ -340,7 +302,7 @@ pub mod fast {
                 let eb = (-big_b * ti).exp();
                 let mut s = 0.0;
                 for h in 0..q {
-                    s += k.gam[h] * ((-rates[h] * ti).exp() * k.phi(h, ti) * c0 + eb * dh[h] / rates[h]);
+                    s += k.c(h) * (k.decayed_phi(h, ti) * c0 + eb * dh[h] / rates[h]);
                 }
                 out[i] += s;
             } else {
@@ -350,9 +312,19 @@ pub mod fast {
         out
     }
 
+    /// The step kernel's generators at lag `b` ([`Kernel::generators`] with its carried exponentials).
+    fn step_generators(k: &AnyKernel<f64>, b: f64, out: &mut [f64]) -> f64 {
+        let (rates, nc) = k.carried_rates();
+        let mut e = [1.0; crate::kernels::MAX_CARRIED];
+        for j in 0..nc {
+            e[j] = (-rates[j] * b).exp();
+        }
+        k.generators(Kind::Step, b, &e, out)
+    }
+
     /// Transport forward accumulators from `last` to `x` (x >= last).
     #[inline]
-    fn move_to(acc: &mut [f64; MAX_ORDER], rates: &[f64], last: &mut f64, x: f64) {
+    fn move_to(acc: &mut [f64; MAX_RANK], rates: &[f64], last: &mut f64, x: f64) {
         if last.is_finite() && x > *last {
             for (a, r) in acc.iter_mut().zip(rates) {
                 *a *= (-r * (x - *last)).exp();
@@ -363,7 +335,7 @@ pub mod fast {
 
     /// Transport backward accumulators from `last` down to `x` (x <= last).
     #[inline]
-    fn move_back(acc: &mut [f64; MAX_ORDER], rates: &[f64], last: &mut f64, x: f64) {
+    fn move_back(acc: &mut [f64; MAX_RANK], rates: &[f64], last: &mut f64, x: f64) {
         if last.is_finite() && x < *last {
             for (a, r) in acc.iter_mut().zip(rates) {
                 *a *= (-r * (*last - x)).exp();
@@ -374,7 +346,7 @@ pub mod fast {
 
     /// D_h(x) = (1 - e^(-r delta)) C0 + e^(-r delta) D_h(last) for x <= last.
     #[inline]
-    fn carry_d(dh: &mut [f64; MAX_ORDER], c0: f64, rates: &[f64], last: &mut f64, x: f64) {
+    fn carry_d(dh: &mut [f64; MAX_RANK], c0: f64, rates: &[f64], last: &mut f64, x: f64) {
         if last.is_finite() && x < *last {
             for (d, r) in dh.iter_mut().zip(rates) {
                 let e = (-r * (*last - x)).exp();

@@ -1,11 +1,11 @@
 //! The O(n p^2) transported sweep for the likelihood (method.md section 3).
 //!
 //! For a single step or impulse the output kernel is semiseparable: for
-//! a_i >= a_j, O1_ij = sum_r v_{j,r} exp(-beta kappa_r (a_i - a_j)) with
-//! integer rate multipliers kappa_r (0 and m_h for a step, m_h for an
-//! impulse) and bounded right generators v_j. The LDL' factorisation of
-//! O1 + rho I then runs as a Kalman-like recursion whose state is transported
-//! by exp(-beta kappa_r Delta) <= 1 between consecutive samples, never split
+//! a_i >= a_j, O1_ij = sum_r v_{j,r} exp(-c_r (a_i - a_j)) with the kernel's
+//! state rates c_r (0 and mu_h for a step, mu_h for an impulse) and bounded right
+//! generators v_j (rust/kernels: [`Kernel::generators`], [`Kernel::transport`]). The LDL'
+//! factorisation of O1 + rho I then runs as a Kalman-like recursion whose state is
+//! transported by exp(-c_r Delta) <= 1 between consecutive samples, never split
 //! into growing and decaying exponentials.
 //!
 //! The coloured-noise term rho_ou exp(-|t_i - t_j| / ell) is semiseparable of rank 1
@@ -14,7 +14,7 @@
 
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
-use crate::kernel::StableSpline;
+use crate::kernels::{AnyKernel, Kernel, MAX_CARRIED};
 use crate::noise::{Noise, OffsetTerms, Ou, Terms, Want};
 use crate::record::Record;
 use crate::scalar::{KahanSum, LogSum, Real};
@@ -34,42 +34,10 @@ pub fn supports(input: &Excitation) -> Result<(f64, f64)> {
     }
 }
 
-/// Generator layout of a single-component input: rate multipliers kappa_r
-/// (rates beta * kappa_r) with kappa = [0, m_0, .., m_(q-1)] for a step and
-/// [m_0, .., m_(q-1)] for an impulse.
-fn kappa(kind: Kind, q: usize) -> Vec<u32> {
-    let m = (0..q).map(|h| (2 * q - h - 1) as u32);
-    match kind {
-        Kind::Step => std::iter::once(0).chain(m).collect(),
-        Kind::Impulse => m.collect(),
-    }
-}
-
-/// Right generators v (bounded) of sample lag `a` into `row`, returning diag O1(a, a)
-/// (unit weight; the caller scales by w^2); `e` = e^(-beta a).
-#[inline]
-fn generators<T: Real>(k: &StableSpline<T>, kind: Kind, a: f64, e: T, row: &mut [T]) -> T {
-    match kind {
-        Kind::Step => k.step_generators_with(a, e, row),
-        Kind::Impulse => {
-            let mut eb = T::cst(1.0);
-            for _ in 0..2 * k.q - 1 {
-                eb *= e;
-            }
-            let mut s = T::cst(0.0);
-            for h in 0..k.q {
-                row[h] = eb * k.gam[h];
-                s += row[h];
-            }
-            s
-        }
-    }
-}
-
 /// Q, log det and (if wanted) alpha1 = (O1 + rho I)^-1 y and the leave-one-out residuals
 /// by the transported sweep, with generators computed on the fly: O(n p^2) time, O(1) extra
 /// memory for the value (O(n p) when alpha or the residuals are wanted).
-pub fn terms<T: Real>(k: &StableSpline<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want: Want) -> Result<Terms<T>> {
+pub fn terms<T: Real>(k: &AnyKernel<T>, rec: &Record, noise: Noise<T>, ou: Option<Ou<T>>, want: Want) -> Result<Terms<T>> {
     Ok(run(k, rec, noise, ou, want, false)?.0)
 }
 
@@ -81,8 +49,8 @@ pub struct Factors {
     /// n x p, row-major.
     pub w: Vec<f64>,
     pub p: usize,
-    kappa: Vec<u32>,
-    beta: f64,
+    kernel: AnyKernel<f64>,
+    kind: Kind,
     /// 1 / ell of the coloured-noise state (the last one), if any.
     inv_ell: Option<f64>,
 }
@@ -92,20 +60,36 @@ impl Factors {
     #[inline]
     pub fn transport(&self, t: &[f64], i: usize, out: &mut [f64]) {
         let dt = t[i] - t[i - 1];
-        let phi = transport::<f64, 10>((-self.beta * dt).exp(), &self.kappa);
-        out[..self.kappa.len()].copy_from_slice(&phi[..self.kappa.len()]);
+        transport_gap(&self.kernel, self.kind, dt, out);
         if let Some(inv_ell) = self.inv_ell {
             out[self.p - 1] = (-inv_ell * dt).exp();
         }
     }
 }
 
-pub fn factors(k: &StableSpline<f64>, rec: &Record, noise: Noise<f64>, ou: Option<Ou<f64>>) -> Result<Factors> {
+/// The kernel's carried exponentials exp(-rate_j x) into `e`.
+#[inline]
+fn carried<T: Real>(k: &AnyKernel<T>, x: f64, e: &mut [T; MAX_CARRIED]) {
+    let (rates, nc) = k.carried_rates();
+    for j in 0..nc {
+        e[j] = (rates[j] * -x).exp();
+    }
+}
+
+/// Transport factors of the kernel's states over a gap `dt` into `out[..sweep_rank]`.
+#[inline]
+fn transport_gap<T: Real>(k: &AnyKernel<T>, kind: Kind, dt: f64, out: &mut [T]) {
+    let mut e = [T::cst(1.0); MAX_CARRIED];
+    carried(k, dt, &mut e);
+    k.transport(kind, &e, out);
+}
+
+pub fn factors(k: &AnyKernel<f64>, rec: &Record, noise: Noise<f64>, ou: Option<Ou<f64>>) -> Result<Factors> {
     run(k, rec, noise, ou, Want::default(), true)?.1.ok_or_else(|| Error::Numerical("the sweep kept no factors".into()))
 }
 
 fn run<T: Real>(
-    k: &StableSpline<T>,
+    k: &AnyKernel<T>,
     rec: &Record,
     noise: Noise<T>,
     ou: Option<Ou<T>>,
@@ -115,16 +99,16 @@ fn run<T: Real>(
     let (d0, w) = supports(&rec.input)?;
     let kind = rec.input.kind;
     let w2 = w * w;
-    let kap = kappa(kind, k.q);
+    let pk = k.sweep_rank(kind);
     let rho = noise.rho(k, rec);
     let ou = ou.map(|o| o.resolve(k, rec)).transpose()?;
     let none = (T::cst(0.0), T::cst(0.0));
     let (terms, kept) = {
         macro_rules! dispatch {
             ($($p:literal)*) => {
-                match (kap.len(), ou) {
-                    $(($p, None) => sweep::<T, $p, false>(k, kind, &kap, w2, rho, none, d0, rec, want, keep),)*
-                    $(($p, Some(o)) => sweep::<T, { $p + 1 }, true>(k, kind, &kap, w2, rho, o, d0, rec, want, keep),)*
+                match (pk, ou) {
+                    $(($p, None) => sweep::<T, $p, false>(k, kind, w2, rho, none, d0, rec, want, keep),)*
+                    $(($p, Some(o)) => sweep::<T, { $p + 1 }, true>(k, kind, w2, rho, o, d0, rec, want, keep),)*
                     (p, _) => Err(Error::Input(format!("unsupported generator rank {p}"))),
                 }
             };
@@ -132,54 +116,38 @@ fn run<T: Real>(
         dispatch!(1 2 3 4 5 6 7 8 9)
     }?;
     let factors = kept.map(|(d, w)| Factors {
-        p: kap.len() + ou.is_some() as usize,
+        p: pk + ou.is_some() as usize,
         d,
         w,
-        beta: k.beta.val(),
+        kernel: k.values(),
+        kind,
         inv_ell: ou.map(|o| o.1.val()),
-        kappa: kap,
     });
     Ok((terms, factors))
 }
 
-/// The carried e^(-beta a_i) is recomputed exactly every this many samples (in
-/// between it is the product of transport factors, relative drift <= 32 eps).
+/// The carried exponentials e^(-rate_j a_i) are recomputed exactly every this many samples (in
+/// between they are products of the transport factors, relative drift <= 32 eps).
 const RESYNC: usize = 32;
-
-/// Transport factors exp(-beta kappa_r delta) as powers of e = exp(-beta delta), in the first
-/// kappa.len() entries (the rest 1).
-#[inline]
-fn transport<T: Real, const P: usize>(e: T, kappa: &[u32]) -> [T; P] {
-    let mut pows = [T::cst(1.0); 18];
-    let max = kappa.iter().copied().max().unwrap_or(0) as usize;
-    for j in 1..=max {
-        pows[j] = pows[j - 1] * e;
-    }
-    let mut out = [T::cst(1.0); P];
-    for (o, &kr) in out.iter_mut().zip(kappa) {
-        *o = pows[kr as usize];
-    }
-    out
-}
 
 /// Transport factors of all P states from sample i - 1 to i (f64, for the backward sweeps).
 #[inline]
-fn transport_at<const P: usize, const OU: bool>(t: &[f64], i: usize, beta: f64, inv_ell: f64, kappa: &[u32]) -> [f64; P] {
+fn transport_at<const P: usize, const OU: bool>(t: &[f64], i: usize, k: &AnyKernel<f64>, kind: Kind, inv_ell: f64) -> [f64; P] {
     let dt = t[i] - t[i - 1];
-    let mut phi = transport::<f64, P>((-beta * dt).exp(), kappa);
+    let mut phi = [1.0; P];
+    transport_gap(k, kind, dt, &mut phi);
     if OU {
         phi[P - 1] = (inv_ell * -dt).exp();
     }
     phi
 }
 
-/// The sweep over P states: the kernel's kappa.len() and, if `OU`, the coloured-noise one
+/// The sweep over P states: the kernel's sweep_rank and, if `OU`, the coloured-noise one
 /// last, with `ou` = (rho_ou, 1 / ell) (ignored otherwise).
 #[allow(clippy::too_many_arguments)]
 fn sweep<T: Real, const P: usize, const OU: bool>(
-    k: &StableSpline<T>,
+    k: &AnyKernel<T>,
     kind: Kind,
-    kappa: &[u32],
     w2: f64,
     rho: T,
     ou: (T, T),
@@ -190,8 +158,8 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
 ) -> Result<(Terms<T>, Option<(Vec<f64>, Vec<f64>)>)> {
     let (t, y) = (&rec.t, &rec.y);
     let n = t.len();
-    let beta = k.beta;
-    let pk = kappa.len();
+    let pk = k.sweep_rank(kind);
+    let (rates, nc) = k.carried_rates();
     let (rho_ou, inv_ell) = ou;
     let want_alpha = want.alpha || want.loo;
     let mut s_mat = [[T::cst(0.0); P]; P];
@@ -212,17 +180,21 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     // Values by compensated sums; tangents (d ln d = d'/d) by plain sums.
     let (mut quad, mut dlog) = (T::cst(0.0), T::cst(0.0));
     let (mut quad_c, mut logdet_c) = (KahanSum::default(), LogSum::default());
-    let mut e_a = T::cst(1.0);
+    let mut e_a = [T::cst(1.0); MAX_CARRIED];
     for i in 0..n {
         if i % RESYNC == 0 {
-            e_a = (beta * -(t[i] - d0)).exp();
+            carried(k, t[i] - d0, &mut e_a);
         }
         if i > 0 {
-            let e = (beta * -(t[i] - t[i - 1])).exp();
-            if i % RESYNC != 0 {
-                e_a *= e;
+            let mut e = [T::cst(1.0); MAX_CARRIED];
+            for j in 0..nc {
+                e[j] = (rates[j] * -(t[i] - t[i - 1])).exp();
+                if i % RESYNC != 0 {
+                    e_a[j] *= e[j];
+                }
             }
-            let mut phi = transport::<T, P>(e, kappa);
+            let mut phi = [T::cst(1.0); P];
+            k.transport(kind, &e, &mut phi);
             if OU {
                 phi[P - 1] = (inv_ell * -(t[i] - t[i - 1])).exp();
             }
@@ -239,7 +211,7 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
                 }
             }
         }
-        let mut diag = generators(k, kind, t[i] - d0, e_a, &mut v[..pk]) * w2 + rho;
+        let mut diag = k.generators(kind, t[i] - d0, &e_a, &mut v[..pk]) * w2 + rho;
         if OU {
             diag += rho_ou;
         }
@@ -290,14 +262,14 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
         d_prev = d;
         z_prev = z;
     }
-    let (beta_v, inv_ell_v) = (beta.val(), inv_ell.val());
+    let (kv, inv_ell_v) = (k.values(), inv_ell.val());
     let alpha = want_alpha.then(|| {
         // Backward sweep: alpha = L^-T D^-1 z with g_i = sum_{j>i} exp(-c (a_j - a_i)) alpha_j.
         let mut alpha = vec![0.0; n];
         let mut gsum = [0.0f64; P];
         alpha[n - 1] = zv[n - 1] / dv[n - 1];
         for i in (0..n - 1).rev() {
-            let phi = transport_at::<P, OU>(t, i + 1, beta_v, inv_ell_v, kappa);
+            let phi = transport_at::<P, OU>(t, i + 1, &kv, kind, inv_ell_v);
             let mut acc = 0.0;
             for r in 0..P {
                 gsum[r] = phi[r] * (gsum[r] + alpha[i + 1]);
@@ -308,7 +280,7 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
         alpha
     });
     let loo = match (&alpha, want.loo) {
-        (Some(alpha), true) => Some(inverse_diagonal::<P, OU>(t, &dv, &wv, beta_v, inv_ell_v, kappa)
+        (Some(alpha), true) => Some(inverse_diagonal::<P, OU>(t, &dv, &wv, &kv, kind, inv_ell_v)
             .iter()
             .zip(alpha)
             .map(|(x, a)| a / x)
@@ -346,9 +318,9 @@ fn inverse_diagonal<const P: usize, const OU: bool>(
     t: &[f64],
     dv: &[f64],
     wv: &[f64],
-    beta: f64,
+    k: &AnyKernel<f64>,
+    kind: Kind,
     inv_ell: f64,
-    kappa: &[u32],
 ) -> Vec<f64> {
     let n = t.len();
     let mut x = vec![0.0; n];
@@ -362,7 +334,7 @@ fn inverse_diagonal<const P: usize, const OU: bool>(
                 g[r] -= h[r][c] * wn[c];
             }
         }
-        let phi = transport_at::<P, OU>(t, i + 1, beta, inv_ell, kappa);
+        let phi = transport_at::<P, OU>(t, i + 1, k, kind, inv_ell);
         let xn = x[i + 1];
         for r in 0..P {
             for c in 0..=r {

@@ -5,7 +5,7 @@
 
 use ctkrs::bands::{Covariance, Query};
 use ctkrs::input::{Excitation, Kind};
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, Kernel, StableSpline};
 use ctkrs::likelihood::Method;
 
 fn lcg(state: &mut u64) -> f64 {
@@ -39,7 +39,7 @@ fn structured_equals_dense_for_every_order_and_query() {
     let omega = [0.0, 0.05, 1.0, 7.0];
     for q in 1..=4 {
         for ou in [None, Some((2e-4, 0.3))] {
-            let k = StableSpline::new(q, 0.9).unwrap();
+            let k = AnyKernel::from(StableSpline::new(q, 0.9).unwrap());
             let make = |m| Covariance::new(m, k.clone(), 2.5, &t, &step, 1e-3, ou, None).unwrap();
             let (dense, fast) = (make(Method::Dense), make(Method::Structured));
             for (kind, e) in [(Kind::Impulse, Excitation::impulse(0.0, 1.0).unwrap()), (Kind::Step, Excitation::step(0.0, 1.0).unwrap())] {
@@ -69,7 +69,7 @@ fn the_full_covariance_holds_the_variances() {
     let mut s = 11u64;
     let step = Excitation::step(0.0, 1.0).unwrap();
     let t = sorted_times(&mut s, 300, 10.0);
-    let k = StableSpline::new(2, 0.7).unwrap();
+    let k = AnyKernel::from(StableSpline::new(2, 0.7).unwrap());
     let cov = Covariance::new(Method::Structured, k, 1.3, &t, &step, 2e-3, None, None).unwrap();
     let imp = Excitation::impulse(0.0, 1.0).unwrap();
     let at: Vec<f64> = (0..40).map(|i| 0.2 * i as f64).collect();
@@ -97,7 +97,7 @@ fn the_grid_on_a_shared_lattice_is_the_dense_path() {
     let t: Vec<f64> = idx.iter().map(|&i| i as f64 * h).collect();
     let u = Excitation::new(Kind::Step, vec![0.0, 2.0, 5.5], vec![1.0, -1.5, 0.8]).unwrap();
     let knots: Vec<f64> = (0..=200).map(|j| j as f64 * h).collect();
-    let k = StableSpline::new(2, 0.6).unwrap();
+    let k = AnyKernel::from(StableSpline::new(2, 0.6).unwrap());
     let dense = Covariance::new(Method::Dense, k.clone(), 1.0, &t, &u, 1e-2, None, None).unwrap();
     let grid = Covariance::new(Method::Grid, k.clone(), 1.0, &t, &u, 1e-2, None, Some(&knots)).unwrap();
     let imp = Excitation::impulse(0.0, 1.0).unwrap();
@@ -119,7 +119,7 @@ fn the_grid_on_a_shared_lattice_is_the_dense_path() {
 fn bad_arguments_are_input_errors() {
     let t: Vec<f64> = (1..50).map(|i| i as f64 * 0.1).collect();
     let step = Excitation::step(0.0, 1.0).unwrap();
-    let k = StableSpline::new(1, 1.0).unwrap();
+    let k = AnyKernel::from(StableSpline::new(1, 1.0).unwrap());
     for (lam, rho) in [(0.0, 1e-3), (1.0, -1.0), (f64::NAN, 1e-3)] {
         assert!(matches!(
             Covariance::new(Method::Structured, k.clone(), lam, &t, &step, rho, None, None),
@@ -138,7 +138,7 @@ fn frequencies_beyond_double_precision_are_refused() {
     let mut s = 3u64;
     let t = sorted_times(&mut s, 120, 10.0);
     let step = Excitation::step(0.0, 1.0).unwrap();
-    let k = StableSpline::new(2, 0.8).unwrap();
+    let k = AnyKernel::from(StableSpline::new(2, 0.8).unwrap());
     for m in [Method::Dense, Method::Structured] {
         let cov = Covariance::new(m, k.clone(), 1.0, &t, &step, 1e-3, None, None).unwrap();
         for w in [1e300, 1e100, 2e11] {

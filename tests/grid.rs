@@ -6,7 +6,7 @@ use num_complex::Complex64 as C64;
 
 use ctkrs::grid::{self, GridSpec, LagGrid, Stats};
 use ctkrs::input::{Excitation, Kind};
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms, Method, Noise};
 use ctkrs::optimize::{fit, Fit, Options};
 use ctkrs::record::Record;
@@ -143,7 +143,7 @@ fn exact_on_a_shared_uniform_grid() {
         let st = Stats::new(&rec, &uniform_knots(step, span_cells + extra)).unwrap();
         for q in 1..=3 {
             for &beta in &[0.5, 3.0, 20.0] {
-                let k = StableSpline::new(q, beta).unwrap();
+                let k = AnyKernel::from(StableSpline::new(q, beta).unwrap());
                 // down to r = 1e-5: below it cond(O1 + rho I) ~ n / r makes the dense
                 // reference itself uncertain at 1e-9. The profiled cost l_p is held to 1e-9
                 // everywhere.
@@ -190,7 +190,7 @@ fn exact_tangents_match_the_dense_path() {
     for q in 1..=3 {
         let beta = Dual::<2>::var(2.0, 0, 2.0);
         let r = Dual::<2>::var(1e-4, 1, 1e-4);
-        let k = StableSpline::new(q, beta).unwrap();
+        let k = AnyKernel::from(StableSpline::new(q, beta).unwrap());
         let d = profiled(
             rec.len(),
             &terms(Method::Dense, &k, &rec, Noise::Relative(r), false).unwrap(),
@@ -219,16 +219,16 @@ fn exact_posterior_predictions_and_impulse_response() {
     let st = Stats::new(&rec, &grid_).unwrap();
     for q in 1..=3 {
         let (beta, rho) = (2.5, 1e-3);
-        let k = StableSpline::new(q, beta).unwrap();
+        let k = AnyKernel::from(StableSpline::new(q, beta).unwrap());
         let d = terms(Method::Dense, &k, &rec, Noise::Rho(rho), true).unwrap();
         let lam = d.quad / rec.len() as f64;
         let c: Vec<f64> = d.alpha.unwrap().iter().map(|a| a / lam).collect();
-        let dense = Model::new(q, lam, beta, &rec.t, &rec.input, &c).unwrap();
+        let dense = Model::new(AnyKernel::from(StableSpline::new(q, beta).unwrap()), lam, &rec.t, &rec.input, &c).unwrap();
         let post = grid::posterior(&k, &st, rho).unwrap();
         // E[g(tau) | y] = sum_j w_j K1(tau, k_j): the model of a unit step at 0 sampled at the knots.
         let unit = Excitation::step(0.0, 1.0).unwrap();
         let cw: Vec<f64> = post.w.iter().map(|w| w / lam).collect();
-        let on_knots = Model::new(q, lam, beta, &grid_.knots()[1..], &unit, &cw).unwrap();
+        let on_knots = Model::new(AnyKernel::from(StableSpline::new(q, beta).unwrap()), lam, &grid_.knots()[1..], &unit, &cw).unwrap();
         let tau: Vec<f64> = (0..80).map(|i| 0.013 * i as f64).collect();
         let (gd, gg) = (
             dense.impulse_response(&tau).unwrap(),
@@ -291,7 +291,7 @@ fn gradient_matches_central_differences() {
     let (rec, _) = g0_record(&mut s, &t, &d, &du, 0.02);
     let st = Stats::new(&rec, &GridSpec::default().build(&rec).unwrap()).unwrap();
     let cost = |q: usize, lb: f64, lr: f64| -> f64 {
-        let k = StableSpline::new(q, lb.exp()).unwrap();
+        let k = AnyKernel::from(StableSpline::new(q, lb.exp()).unwrap());
         profiled(
             rec.len(),
             &grid::terms(&k, &st, Noise::Relative(lr.exp()), false)
@@ -301,7 +301,7 @@ fn gradient_matches_central_differences() {
     };
     for q in 1..=3 {
         for &(lb, lr) in &[(0.5f64, -9.0f64), (2.0, -5.0), (3.5, -12.0)] {
-            let k = StableSpline::new(q, Dual::<2>::var(lb.exp(), 0, lb.exp())).unwrap();
+            let k = AnyKernel::from(StableSpline::new(q, Dual::<2>::var(lb.exp(), 0, lb.exp())).unwrap());
             let noise = Noise::Relative(Dual::<2>::var(lr.exp(), 1, lr.exp()));
             let l = profiled(rec.len(), &grid::terms(&k, &st, noise, false).unwrap().0);
             // Dual divides as a * (1/b): 1-ulp differences in K2, amplified by cond(M)
@@ -428,7 +428,7 @@ fn result_does_not_depend_on_the_thread_count() {
             .unwrap();
         pool.install(|| {
             let st = Stats::new(&rec, &g).unwrap();
-            let k = StableSpline::new(2, Dual::<2>::var(3.0, 0, 3.0)).unwrap();
+            let k = AnyKernel::from(StableSpline::new(2, Dual::<2>::var(3.0, 0, 3.0)).unwrap());
             let tm = grid::terms(
                 &k,
                 &st,
@@ -481,7 +481,7 @@ fn default_grid_error_on_the_paper_multistep_scenario() {
             (2, 12.0, 3e-3, 1.0),
         ] {
             {
-                let k = StableSpline::new(q, beta).unwrap();
+                let k = AnyKernel::from(StableSpline::new(q, beta).unwrap());
                 let ld = profiled(
                     rec.len(),
                     &terms(Method::Dense, &k, &rec, Noise::Relative(r), false).unwrap(),
@@ -510,7 +510,7 @@ fn fit_index(y: &[f64], truth: &[f64]) -> f64 {
 
 /// The identified model as `response::Model` sees it, on either path.
 fn model<'a>(f: &'a Fit, support: &'a (Vec<f64>, Excitation)) -> Model<'a> {
-    Model::new(f.q, f.lam, f.beta, &support.0, &support.1, &f.c).unwrap()
+    Model::new(AnyKernel::from(StableSpline::new(f.q, f.beta).unwrap()), f.lam, &support.0, &support.1, &f.c).unwrap()
 }
 
 /// Issue 14 acceptance on the paper's multi-step scenario: the grid fit against the dense fit
@@ -811,7 +811,7 @@ fn identify_timings() {
 
 /// Dense reference for several inputs: Sigma1 = sum_i scale_i O_i(beta_i) + rho I (lam = 1):
 /// Q, log det and alpha = Sigma1^-1 y.
-fn dense_multi(ks: &[StableSpline<f64>], scales: &[f64], inputs: &[Excitation], t: &[f64], y: &[f64], rho: f64) -> (f64, f64, Vec<f64>) {
+fn dense_multi(ks: &[AnyKernel<f64>], scales: &[f64], inputs: &[Excitation], t: &[f64], y: &[f64], rho: f64) -> (f64, f64, Vec<f64>) {
     use faer::linalg::solvers::Solve;
     let n = t.len();
     let mut sigma = faer::Mat::<f64>::zeros(n, n);
@@ -857,18 +857,18 @@ fn miso_matches_the_dense_sum_of_kernels() {
     assert_eq!(st.p(), g1.p() + g2.p());
     for q in 1..=2 {
         for &(b1, b2, sc2, rho) in &[(3.0, 8.0, 0.2, 1e-2), (1.0, 20.0, 3.0, 1e-3)] {
-            let ks = [StableSpline::new(q, b1).unwrap(), StableSpline::new(q, b2).unwrap()];
+            let ks = [AnyKernel::from(StableSpline::new(q, b1).unwrap()), AnyKernel::from(StableSpline::new(q, b2).unwrap())];
             let (g, _) = grid::terms_multi(&ks, &[1.0, sc2], &st, Noise::Rho(rho), false).unwrap();
             let (dq, dl, alpha) = dense_multi(&ks, &[1.0, sc2], &inputs, &t, &y, rho);
             assert!(rel(g.quad, dq) < 1e-9 && rel(g.logdet, dl) < 1e-9, "q={q}: Q {} vs {dq}, logdet {} vs {dl}", g.quad, g.logdet);
             // tangents in (ln beta_1, ln beta_2, ln scale_2, ln rho) against central differences
             let cost = |x: [f64; 4]| {
-                let ks = [StableSpline::new(q, x[0].exp()).unwrap(), StableSpline::new(q, x[1].exp()).unwrap()];
+                let ks = [AnyKernel::from(StableSpline::new(q, x[0].exp()).unwrap()), AnyKernel::from(StableSpline::new(q, x[1].exp()).unwrap())];
                 profiled(t.len(), &grid::terms_multi(&ks, &[1.0, x[2].exp()], &st, Noise::Rho(x[3].exp()), false).unwrap().0)
             };
             let x = [b1.ln(), b2.ln(), sc2.ln(), rho.ln()];
             let v = |i: usize| Dual::<4>::var(x[i].exp(), i, x[i].exp());
-            let kd = [StableSpline::new(q, v(0)).unwrap(), StableSpline::new(q, v(1)).unwrap()];
+            let kd = [AnyKernel::from(StableSpline::new(q, v(0)).unwrap()), AnyKernel::from(StableSpline::new(q, v(1)).unwrap())];
             let l = profiled(t.len(), &grid::terms_multi(&kd, &[Dual::<4>::var(1.0, 0, 0.0), v(2)], &st, Noise::Rho(v(3)), false).unwrap().0);
             for i in 0..4 {
                 let h = 1e-4;
@@ -884,7 +884,7 @@ fn miso_matches_the_dense_sum_of_kernels() {
             let imp = Excitation::impulse(0.0, 1.0).unwrap();
             let tau: Vec<f64> = (0..40).map(|i| 0.031 * i as f64).collect();
             for (i, (sc, g)) in [1.0, sc2].iter().zip([&g1, &g2]).enumerate() {
-                let m = Model::new(q, 1.0, ks[i].beta, &g.knots()[1..], &unit, &post[i].w).unwrap();
+                let m = Model::new(AnyKernel::from(StableSpline::new(q, ks[i].theta()[0]).unwrap()), 1.0, &g.knots()[1..], &unit, &post[i].w).unwrap();
                 let gi = m.impulse_response(&tau).unwrap();
                 for (ta, gv) in tau.iter().zip(&gi) {
                     let r: f64 = sc * t.iter().zip(&alpha).map(|(tj, a)| ctkrs::okernel::cross(&ks[i], &imp, *ta, &inputs[i], *tj) * a).sum::<f64>();
@@ -910,7 +910,7 @@ fn miso_matches_the_dense_sum_of_kernels() {
         }
     }
     // refusals: mismatched counts, unsorted times
-    assert!(matches!(grid::terms_multi(&[StableSpline::new(1, 1.0).unwrap()], &[1.0], &st, Noise::Rho(1e-2), false), Err(ctkrs::Error::Input(_))));
+    assert!(matches!(grid::terms_multi(&[AnyKernel::from(StableSpline::new(1, 1.0).unwrap())], &[1.0], &st, Noise::Rho(1e-2), false), Err(ctkrs::Error::Input(_))));
     assert!(matches!(Stats::multi(&t, &y, &inputs, std::slice::from_ref(&g1)), Err(ctkrs::Error::Input(_))));
     let mut tu = t.clone();
     tu.swap(3, 40);

@@ -1,6 +1,7 @@
 //! The MISO search (rust/miso.rs): with one input it is the single-input grid fit; with two
 //! inputs of known first- and second-order plants it recovers each channel's DC gain; refusals.
 
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::likelihood::Method;
 use ctkrs::miso::{self, MisoOptions};
@@ -81,7 +82,7 @@ fn one_input_is_the_single_input_grid_fit() {
     assert!(c.iter().zip(&siso.c).all(|(a, b)| (a - b).abs() <= 1e-3 * cmax));
     let dc = |lam: f64, beta: f64, c: &[f64]| {
         let knots = &g.grid.knots()[1..];
-        Model::new(m.q, lam, beta, knots, &Excitation::step(0.0, 1.0).unwrap(), c).unwrap().dc_gain().unwrap()
+        Model::new(AnyKernel::from(StableSpline::new(m.q, beta).unwrap()), lam, knots, &Excitation::step(0.0, 1.0).unwrap(), c).unwrap().dc_gain().unwrap()
     };
     let (dm, ds) = (dc(ch.lam, ch.beta, &c), dc(siso.lam, siso.beta, &siso.c));
     assert!(rel(dm, ds) < 1e-5, "DC gain {dm} vs {ds}");
@@ -106,7 +107,7 @@ fn two_inputs_recover_each_channels_dc_gain() {
     let dc: Vec<f64> = m
         .channels
         .iter()
-        .map(|ch| Model::new(m.q, ch.lam, ch.beta, &ch.grid.knots()[1..], &Excitation::step(0.0, 1.0).unwrap(), &ch.c()).unwrap().dc_gain().unwrap())
+        .map(|ch| Model::new(AnyKernel::from(StableSpline::new(m.q, ch.beta).unwrap()), ch.lam, &ch.grid.knots()[1..], &Excitation::step(0.0, 1.0).unwrap(), &ch.c()).unwrap().dc_gain().unwrap())
         .collect();
     println!("two inputs, n = {}: q = {}, DC gains {dc:?} (true 1.5, -0.8), {wall:.2} s", t.len(), m.q);
     assert!(rel(dc[0], 1.5) < 0.02 && rel(dc[1], -0.8) < 0.02, "{dc:?}");

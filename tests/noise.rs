@@ -7,7 +7,7 @@ mod common;
 
 use common::white_reference::{reference_record, white_reference_lines};
 use ctkrs::input::Kind;
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{kernel_scale, loo_residuals, profiled, terms, terms_with, Method, Noise, Ou, Terms, Want};
 use ctkrs::okernel::output_kernel;
 use ctkrs::record::Record;
@@ -22,14 +22,14 @@ type D4 = Dual<4>;
 /// Terms at x = (beta, r, r_ou, ell) with tangents in (ln beta, ln r, ln r_ou, ln ell).
 fn terms4(method: Method, q: usize, rec: &Record, x: [f64; 4], want: Want) -> Terms<D4> {
     let v = |i: usize| D4::var(x[i], i, x[i]);
-    let k = StableSpline::new(q, v(0)).unwrap();
+    let k = AnyKernel::from(StableSpline::new(q, v(0)).unwrap());
     let ou = Ou { var: Noise::Relative(v(2)), ell: v(3) };
     terms_with(method, &k, rec, Noise::Relative(v(1)), Some(ou), want).unwrap()
 }
 
 /// Profiled cost at x (values only).
 fn cost(method: Method, q: usize, rec: &Record, x: [f64; 4]) -> f64 {
-    let k = StableSpline::new(q, x[0]).unwrap();
+    let k = AnyKernel::from(StableSpline::new(q, x[0]).unwrap());
     let ou = Ou { var: Noise::Relative(x[2]), ell: x[3] };
     profiled(rec.len(), &terms_with(method, &k, rec, Noise::Relative(x[1]), Some(ou), Want::default()).unwrap())
 }
@@ -37,7 +37,7 @@ fn cost(method: Method, q: usize, rec: &Record, x: [f64; 4]) -> f64 {
 /// A bound on cond(Sigma) at lam = 1: trace over rho, the least eigenvalue the positive
 /// semidefinite kernel and OU parts can leave.
 fn cond_bound(q: usize, rec: &Record, x: [f64; 4]) -> f64 {
-    let k = StableSpline::new(q, x[0]).unwrap();
+    let k = AnyKernel::from(StableSpline::new(q, x[0]).unwrap());
     let scale = kernel_scale(&k, rec);
     let o = output_kernel(&k, &rec.input, &rec.t);
     let trace: f64 = (0..rec.len()).map(|i| o[(i, i)]).sum();
@@ -93,7 +93,7 @@ fn white_loo_structured_matches_dense() {
     for kind in [Kind::Step, Kind::Impulse] {
         let rec = reference_record(kind, 150, 9);
         for q in 1..=3 {
-            let k = StableSpline::new(q, 0.7).unwrap();
+            let k = AnyKernel::from(StableSpline::new(q, 0.7).unwrap());
             let d = loo_residuals(Method::Dense, &k, &rec, Noise::Relative(1e-2), None).unwrap();
             let s = loo_residuals(Method::Structured, &k, &rec, Noise::Relative(1e-2), None).unwrap();
             assert_vec_close(&format!("{kind:?} q={q}"), &d, &s, 1e-8);
@@ -108,7 +108,7 @@ fn loo_matches_explicit_leave_one_out_prediction() {
         let rec = reference_record(kind, 30, 21);
         let n = rec.len();
         for (q, x) in [(1, CASES[0]), (2, CASES[1]), (3, CASES[2])] {
-            let k = StableSpline::new(q, x[0]).unwrap();
+            let k = AnyKernel::from(StableSpline::new(q, x[0]).unwrap());
             let scale = kernel_scale(&k, &rec);
             let (rho, rho_ou) = (x[1] * scale, x[2] * scale);
             let o = output_kernel(&k, &rec.input, &rec.t);
@@ -167,7 +167,7 @@ fn zero_ou_variance_is_bit_identical_to_white() {
     for kind in [Kind::Step, Kind::Impulse] {
         let rec = reference_record(kind, 100, 13);
         for q in 1..=3 {
-            let k = StableSpline::new(q, Dual::<2>::var(0.9, 0, 0.9)).unwrap();
+            let k = AnyKernel::from(StableSpline::new(q, Dual::<2>::var(0.9, 0, 0.9)).unwrap());
             let noise = Noise::Relative(Dual::<2>::var(1e-2, 1, 1e-2));
             let white = terms(Method::Structured, &k, &rec, noise, true).unwrap();
             let ou = Ou { var: Noise::Rho(Dual::<2>::cst(0.0)), ell: Dual::<2>::cst(0.5) };
@@ -194,7 +194,7 @@ fn white_noise_path_is_bit_identical_to_pre_change_code() {
 #[test]
 fn bad_ou_parameters_are_input_errors() {
     let rec = reference_record(Kind::Step, 20, 1);
-    let k = StableSpline::new(1, 1.0).unwrap();
+    let k = AnyKernel::from(StableSpline::new(1, 1.0).unwrap());
     for (var, ell) in [(1e-2, 0.0), (1e-2, -1.0), (-1e-2, 1.0), (f64::NAN, 1.0), (1e-2, f64::INFINITY)] {
         for method in [Method::Dense, Method::Structured] {
             let ou = Ou { var: Noise::Rho(var), ell };
@@ -260,10 +260,10 @@ fn fit_recovers_ou_noise_parameters() {
     assert!((f.ell / ell - 1.0).abs() < 0.35, "ell {} vs {ell}", f.ell);
     assert!((f.tau_ou / (sd_ou * sd_ou) - 1.0).abs() < 0.35, "tau_ou {} vs {}", f.tau_ou, sd_ou * sd_ou);
     assert!((f.tau / (sd_white * sd_white) - 1.0).abs() < 0.5, "tau {} vs {}", f.tau, sd_white * sd_white);
-    assert!((f.rho_ou - f.r_ou * kernel_scale(&StableSpline::new(f.q, f.beta).unwrap(), &rec)).abs() <= 1e-12 * f.rho_ou);
+    assert!((f.rho_ou - f.r_ou * kernel_scale(&AnyKernel::from(StableSpline::new(f.q, f.beta).unwrap()), &rec)).abs() <= 1e-12 * f.rho_ou);
     assert!((f.tau_ou - f.rho_ou * f.lam).abs() <= 1e-12 * f.tau_ou);
     // the Fit's residuals are the leave-one-out residuals at its hyperparameters
-    let k = StableSpline::new(f.q, f.beta).unwrap();
+    let k = AnyKernel::from(StableSpline::new(f.q, f.beta).unwrap());
     let ou = Ou { var: Noise::Rho(f.rho_ou), ell: f.ell };
     assert_eq!(f.residuals(&rec).unwrap(), loo_residuals(f.method, &k, &rec, Noise::Rho(f.rho), Some(ou)).unwrap());
     // white noise: forcing the white model gives the white cost recorded in the OU fit

@@ -8,7 +8,7 @@ mod common;
 use common::white_reference::lcg;
 use ctkrs::grid::{self, LagGrid, Stats};
 use ctkrs::input::{Excitation, Kind};
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{kernel_scale, profiled, terms_with, Method, Noise, Ou, Want};
 use ctkrs::okernel::output_kernel;
 use ctkrs::optimize::{fit, NoiseModel, Options};
@@ -47,7 +47,7 @@ fn rel(a: f64, b: f64) -> f64 {
 /// The profiled cost with the offset integrated out, from an explicit dense Sigma1 + v 1 1'
 /// (v: the variance of the mean of the samples at rest), no code of the offset path.
 fn explicit(q: usize, beta: f64, r: f64, ou: Option<(f64, f64)>, rec: &Record) -> f64 {
-    let k = StableSpline::new(q, beta).unwrap();
+    let k = AnyKernel::from(StableSpline::new(q, beta).unwrap());
     let n = rec.len();
     let rho = r * kernel_scale(&k, rec);
     let pre = rec.offset.as_ref().unwrap();
@@ -76,7 +76,7 @@ fn explicit(q: usize, beta: f64, r: f64, ou: Option<(f64, f64)>, rec: &Record) -
 
 fn cost4(method: Method, q: usize, rec: &Record, x: [f64; 4]) -> D4 {
     let v = |i: usize| D4::var(x[i], i, x[i]);
-    let k = StableSpline::new(q, v(0)).unwrap();
+    let k = AnyKernel::from(StableSpline::new(q, v(0)).unwrap());
     let ou = (x[2] > 0.0).then(|| Ou { var: Noise::Relative(v(2)), ell: v(3) });
     profiled(rec.len(), &terms_with(method, &k, rec, Noise::Relative(v(1)), ou, Want::default()).unwrap())
 }
@@ -144,7 +144,7 @@ fn the_grid_on_an_exact_lattice_is_the_dense_path() {
         let st = Stats::new(&rec, &knots).unwrap();
         for q in 1..=3 {
             let v = |i: usize, x: f64| Dual::<2>::var(x, i, x);
-            let k = StableSpline::new(q, v(0, 2.0)).unwrap();
+            let k = AnyKernel::from(StableSpline::new(q, v(0, 2.0)).unwrap());
             let noise = Noise::Relative(v(1, 1e-3));
             let d = profiled(rec.len(), &terms_with(Method::Dense, &k, &rec, noise, None, Want::default()).unwrap());
             let g = profiled(rec.len(), &grid::terms(&k, &st, noise, false).unwrap().0);
@@ -171,7 +171,7 @@ fn a_fit_recovers_a_known_offset_on_every_path() {
             assert!((f.offset - 0.7).abs() < 4.0 * f.offset_std, "{m:?}: offset {} +- {}", f.offset, f.offset_std);
             // the posterior is on y less the offset: g's integral (the DC gain 1) follows
             let (tk, ek) = f.model_support(&rec).unwrap();
-            let dc = ctkrs::response::Model::new(f.q, f.lam, f.beta, &tk, &ek, &f.c).unwrap().dc_gain().unwrap();
+            let dc = ctkrs::response::Model::new(AnyKernel::from(StableSpline::new(f.q, f.beta).unwrap()), f.lam, &tk, &ek, &f.c).unwrap().dc_gain().unwrap();
             assert!((dc - 1.0).abs() < 0.03, "{m:?}: DC gain {dc}");
         }
     }

@@ -7,7 +7,7 @@ mod common;
 
 use common::white_reference::lcg;
 use ctkrs::input::Excitation;
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms_with, Method, Noise, Ou, Want};
 use ctkrs::optimize::{fit, Fit, NoiseModel, OrderFit, Options, COARSE_SAMPLES};
 use ctkrs::record::Record;
@@ -43,12 +43,12 @@ fn cost_and_gradient(rec: &Record, o: &OrderFit) -> (f64, Vec<f64>) {
     if o.noise == NoiseModel::Ou {
         let x = [o.beta, o.r, o.r_ou, o.ell];
         let v = |i: usize| Dual::<4>::var(x[i], i, x[i]);
-        let k = StableSpline::new(o.q, v(0)).unwrap();
+        let k = AnyKernel::from(StableSpline::new(o.q, v(0)).unwrap());
         let ou = Ou { var: Noise::Relative(v(2)), ell: v(3) };
         let l = profiled(rec.len(), &terms_with(Method::Structured, &k, rec, Noise::Relative(v(1)), Some(ou), Want::default()).unwrap());
         (l.v, l.d.to_vec())
     } else {
-        let k = StableSpline::new(o.q, Dual::<2>::var(o.beta, 0, o.beta)).unwrap();
+        let k = AnyKernel::from(StableSpline::new(o.q, Dual::<2>::var(o.beta, 0, o.beta)).unwrap());
         let r = Noise::Relative(Dual::<2>::var(o.r, 1, o.r));
         let l = profiled(rec.len(), &terms_with(Method::Structured, &k, rec, r, None, Want::default()).unwrap());
         (l.v, l.d.to_vec())

@@ -1,7 +1,7 @@
 //! O((n + m) q) prediction sweeps against the exact pairwise sums (issue 3, item 3).
 
 use ctkrs::input::Excitation;
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::okernel::cross;
 use ctkrs::response::fast;
 
@@ -19,7 +19,7 @@ fn sweeps_match_exact_sums() {
         for &beta_t in &[0.1, 3.0, 30.0, 300.0] {
             let span = 10.0;
             let beta = beta_t / span;
-            let k = StableSpline::new(q, beta).unwrap();
+            let k = AnyKernel::from(StableSpline::new(q, beta).unwrap());
             let mut b: Vec<f64> = (0..300).map(|_| span * lcg(&mut s)).collect();
             b.extend_from_slice(&[b[3], b[3], b[10]]); // repeated times
             b.sort_by(f64::total_cmp);

@@ -2,7 +2,7 @@
 //! cross kernels and predictions against the pairwise closed forms of method.md section 2.
 
 use ctkrs::input::{Excitation, Kind};
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::okernel::{cross, cross_matrix, merged, output_kernel, output_kernel_with};
 use ctkrs::response::Model;
 use ctkrs::scalar::{Dual, Real};
@@ -31,7 +31,7 @@ fn merged_output_kernel_matches_pairwise_sums() {
         for &beta_t in &[0.1, 3.0, 30.0, 300.0] {
             for &m in &[2usize, 5, 23] {
                 let span = 10.0;
-                let k = StableSpline::new(q, beta_t / span).unwrap();
+                let k = AnyKernel::from(StableSpline::new(q, beta_t / span).unwrap());
                 let (e, e_abs, t) = case(&mut s, m, 60, span);
                 assert!(merged(&k, &e, &t, &e, &t));
                 let o = output_kernel(&k, &e, &t);
@@ -58,7 +58,7 @@ fn merged_tangents_match_pairwise_tangents() {
     let mut s = 11u64;
     for q in 1..=3 {
         let beta = Dual::<1>::var(0.4, 0, 1.0);
-        let k = StableSpline::new(q, beta).unwrap();
+        let k = AnyKernel::from(StableSpline::new(q, beta).unwrap());
         let (e, _, t) = case(&mut s, 9, 40, 10.0);
         let (o, tan) = output_kernel_with(&k, &e, &t);
         for i in 0..t.len() {
@@ -74,7 +74,7 @@ fn merged_tangents_match_pairwise_tangents() {
 #[test]
 fn merged_cross_kernel_of_two_trains_matches_pairwise() {
     let mut s = 13u64;
-    let k = StableSpline::new(2, 0.3).unwrap();
+    let k = AnyKernel::from(StableSpline::new(2, 0.3).unwrap());
     let (e1, _, t1) = case(&mut s, 7, 30, 10.0);
     let (e2, e2_abs, t2) = case(&mut s, 4, 25, 10.0);
     let c = cross_matrix(&k, &e1, &t1, &e2, &t2);
@@ -103,9 +103,9 @@ fn step_train_predictions_match_exact_sums() {
         let c: Vec<f64> = (0..t.len()).map(|_| lcg(&mut s) - 0.5).collect();
         let (other, _, at) = case(&mut s, 5, 300, 1.2 * span);
         let lam = 2.5;
-        let model = Model::new(q, lam, 0.5, &t, &e, &c).unwrap();
+        let model = Model::new(AnyKernel::from(StableSpline::new(q, 0.5).unwrap()), lam, &t, &e, &c).unwrap();
         let y = model.predict(&other, &at).unwrap();
-        let k = StableSpline::new(q, 0.5).unwrap();
+        let k = AnyKernel::from(StableSpline::new(q, 0.5).unwrap());
         for (i, &tp) in at.iter().enumerate() {
             let (mut r, mut size) = (0.0, 0.0);
             for (tj, cj) in t.iter().zip(&c) {

@@ -1,7 +1,7 @@
 //! method.md section 7 test vectors, and dense vs structured agreement.
 
-use ctkrs::input::Excitation;
-use ctkrs::kernel::StableSpline;
+use ctkrs::input::{Excitation, Kind};
+use ctkrs::kernels::{AnyKernel, Kernel, StableSpline};
 use ctkrs::likelihood::{neg_log_likelihood, Method};
 use ctkrs::okernel::cross;
 use ctkrs::record::Record;
@@ -32,7 +32,7 @@ fn output_kernel_vectors() {
     assert_eq!(cases.len(), 8);
     let step = Excitation::step(0.0, 1.0).unwrap();
     for (q, [a, b, oab, oaa]) in cases {
-        let k = StableSpline::new(q, 0.7).unwrap();
+        let k = AnyKernel::from(StableSpline::new(q, 0.7).unwrap());
         let lam = 1.3;
         let got_ab = lam * cross(&k, &step, a, &step, b);
         let got_ba = lam * cross(&k, &step, b, &step, a);
@@ -45,11 +45,11 @@ fn output_kernel_vectors() {
         // Semiseparable generators reproduce the same entry (a <= b here).
         let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
         let mut v = vec![0.0; q + 1];
-        let diag_lo = k.step_generators(lo, &mut v);
+        let diag_lo = k.generators(Kind::Step, lo, &[(-0.7 * lo).exp()], &mut v);
         assert!(rel(lam * diag_lo, lam * k.k2_diag(lo)) < 1e-12);
         let mut gen = v[0];
         for h in 0..q {
-            gen += (-0.7 * k.m[h] * (hi - lo)).exp() * v[h + 1];
+            gen += (-k.mu(h) * (hi - lo)).exp() * v[h + 1];
         }
         assert!(rel(lam * gen, oab) < 1e-10, "q={q} generators {:e} vs {oab:e}", lam * gen);
     }
@@ -69,7 +69,8 @@ fn likelihood_vectors_both_paths() {
     let rec = Record::new(&t, &y, Excitation::step(0.0, 1.0).unwrap()).unwrap();
     for (q, [lam, beta, tau, want]) in cases {
         for method in [Method::Dense, Method::Structured] {
-            let got = neg_log_likelihood(method, q, lam, beta, tau, &rec).unwrap();
+            let k = AnyKernel::from(StableSpline::new(q, beta).unwrap());
+            let got = neg_log_likelihood(method, &k, lam, tau, &rec).unwrap();
             // The issue asks for 1e-9; the tau = 1e-4 cases have a condition number ~1e7.
             assert!(rel(got, want) < 1e-9, "{method:?} q={q}: {got:.12e} vs {want:.12e}");
         }

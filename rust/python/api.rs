@@ -9,7 +9,7 @@ use super::errors::{panic_to_pyerr, to_pyerr};
 use super::types::{AtBound, CoreModel, Fit, MisoChannel, MisoFit, OrderFit, ResidualSeries};
 use crate::error::{Error, Result};
 use crate::grid::GridSpec;
-use crate::kernel::StableSpline;
+use crate::kernels::{Family, Kernel, Spec};
 use crate::likelihood::{self, profiled, Method, Noise, Ou};
 use crate::miso::{self, MisoOptions};
 use crate::okernel::cross_matrix;
@@ -45,7 +45,7 @@ fn cross_kernel<'py>(
         check_finite("t1", &t1)?;
         check_finite("t2", &t2)?;
         let (e1, e2) = (excitation(input1)?, excitation(input2)?);
-        let k = StableSpline::new(order, beta)?;
+        let k = Spec::stable_spline(order).build(&[beta])?;
         let m = cross_matrix(&k, &e1, &t1, &e2, &t2);
         Ok(numpy::ndarray::Array2::from_shape_fn((t1.len(), t2.len()), |(i, j)| lam * m[(i, j)]))
     })?;
@@ -88,7 +88,9 @@ fn neg_log_likelihood(
     tau: f64,
     method: String,
 ) -> PyResult<f64> {
-    on_record(py, (t, y), input, &method, false, |rec, method| likelihood::neg_log_likelihood(method, order, lam, beta, tau, rec))
+    on_record(py, (t, y), input, &method, false, |rec, method| {
+        likelihood::neg_log_likelihood(method, &Spec::stable_spline(order).build(&[beta])?, lam, tau, rec)
+    })
 }
 
 /// Profiled cost l_p(beta, r) and its gradient in (ln beta, ln r), r = rho / scale(O1) (likelihood::kernel_scale);
@@ -108,7 +110,7 @@ fn profiled_cost(
     offset: bool,
 ) -> PyResult<(f64, (f64, f64))> {
     on_record(py, (t, y), input, &method, offset, |rec, method| {
-        let k = StableSpline::new(order, Dual::<2>::var(beta, 0, beta))?;
+        let k = Spec::stable_spline(order).build(&[Dual::<2>::var(beta, 0, beta)])?;
         let terms = likelihood::terms(method, &k, rec, Noise::Relative(Dual::<2>::var(r, 1, r)), false)?;
         let l = profiled(rec.len(), &terms);
         Ok((l.val(), (l.d[0], l.d[1])))
@@ -126,7 +128,8 @@ fn lag_grid(h0: Option<f64>, uniform: Option<usize>, ratio: Option<f64>, horizon
 /// output offset is estimated in the likelihood (section 12) and `Fit.y` is y less it.
 #[pyfunction]
 #[pyo3(signature = (t, y, input, orders, method, noise="white", beta_bounds=None, r_bounds=None, max_iter=None,
-                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false))]
+                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false,
+                    kernel="ss"))]
 #[allow(clippy::too_many_arguments)]
 fn fit(
     py: Python<'_>,
@@ -145,9 +148,11 @@ fn fit(
     grid_horizon: Option<f64>,
     grid_knots: Option<Vec<f64>>,
     offset: bool,
+    kernel: &str,
 ) -> PyResult<Fit> {
     let (rec, fit) = on_record(py, (t, y), input, &method, offset, |rec, method| {
         let mut opts = Options::new(orders, method);
+        opts.families = families(kernel)?;
         opts.lag_grid = lag_grid(grid_h0, grid_uniform, grid_ratio, grid_horizon, grid_knots);
         opts.noise = NoiseModel::parse(noise)?;
         opts.beta_bounds = beta_bounds;
@@ -161,6 +166,16 @@ fn fit(
         Ok((rec.shifted(fit.offset), fit))
     })?;
     Fit::new(py, rec, fit)
+}
+
+/// The kernel families of the `kernel` option: "ss", "dc", or "auto" (both, docs/method.md section 13).
+fn families(kernel: &str) -> Result<Vec<Family>> {
+    match kernel {
+        "auto" => Ok(vec![Family::StableSpline, Family::DiagonalCorrelated]),
+        other => Family::parse(other).map(|f| vec![f]).map_err(|_| {
+            Error::Input(format!("kernel must be \"ss\", \"dc\" or \"auto\", got {other:?}"))
+        }),
+    }
 }
 
 /// Identify several step inputs at once (MISO) on the lag grid (rust/miso.rs): per input (beta,
@@ -224,7 +239,7 @@ fn least_l1<'py>(
 ) -> PyResult<(Bound<'py, PyArray1<f64>>, usize, f64, String)> {
     let (t, y) = (vec1(&t), vec1(&y));
     let sol = run(py, || {
-        let k = StableSpline::new(order, beta)?;
+        let k = Spec::stable_spline(order).build(&[beta])?;
         crate::l1::least_l1_for_model(&k, &excitation(input)?, &t, &y, lam, tau)
     })?;
     Ok((sol.c.into_pyarray(py), sol.rank, sol.constraint_residual, sol.solver_status))
@@ -248,7 +263,7 @@ fn residuals(
     ell: f64,
 ) -> PyResult<ResidualSeries> {
     let r = on_record(py, (t, y), input, &method, false, |rec, method| {
-        let k = StableSpline::new(order, beta)?;
+        let k = Spec::stable_spline(order).build(&[beta])?;
         let ou = (rho_ou > 0.0).then_some(Ou { var: Noise::Rho(rho_ou), ell });
         likelihood::residuals(method, &k, rec, Noise::Rho(rho), ou)
     })?;
@@ -279,7 +294,10 @@ fn rest_mean_variance(py: Python<'_>, t: PyReadonlyArray1<'_, f64>, tau: f64, ta
 /// gam_h of eq. 10 for order q (docs/method.md section 1).
 #[pyfunction]
 fn kernel_weights(py: Python<'_>, order: usize) -> PyResult<Vec<f64>> {
-    run(py, || Ok(StableSpline::new(order, 1.0)?.gam))
+    run(py, || {
+        let k = Spec::stable_spline(order).build(&[1.0])?;
+        Ok((0..k.rank()).map(|h| k.c(h)).collect())
+    })
 }
 
 /// Raise the Python exception mapped to a core error variant (for the mapping test).
@@ -322,7 +340,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("L1_MAX_SAMPLES", crate::l1::L1_MAX_SAMPLES)?;
     m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;
-    m.add("MAX_ORDER", crate::kernel::MAX_ORDER)?;
+    m.add("MAX_ORDER", crate::kernels::MAX_RANK)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

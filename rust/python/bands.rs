@@ -8,7 +8,7 @@ use super::api::run;
 use super::convert::{excitation, vec1, InputSpec};
 use crate::bands::{Covariance, JointCovariance, Query};
 use crate::error::Error;
-use crate::kernel::StableSpline;
+use crate::kernels::Spec;
 use crate::likelihood::Method;
 
 /// Sigma1 of an identified model, factored once (dense, structured or grid path); every band
@@ -50,7 +50,7 @@ impl PosteriorCovariance {
                 (None, None) => None,
                 _ => return Err(Error::Input("give both the coloured-noise variance ratio and ell, or neither".into())),
             };
-            let k = StableSpline::new(order, beta)?;
+            let k = Spec::stable_spline(order).build(&[beta])?;
             let inner = Covariance::new(method, k, lam, &t, &excitation(input)?, rho, ou, knots.as_deref())?;
             Ok(Self { inner })
         })
@@ -125,7 +125,7 @@ impl MisoPosterior {
         let t = vec1(&t);
         let knots: Vec<Vec<f64>> = knots.iter().map(vec1).collect();
         run(py, || {
-            let ks = betas.iter().map(|&b| StableSpline::new(order, b)).collect::<crate::error::Result<Vec<_>>>()?;
+            let ks = betas.iter().map(|&b| Spec::stable_spline(order).build(&[b])).collect::<crate::error::Result<Vec<_>>>()?;
             let inputs = inputs.into_iter().map(excitation).collect::<crate::error::Result<Vec<_>>>()?;
             Ok(Self { inner: JointCovariance::new(ks, lams, tau, &t, inputs, knots)? })
         })

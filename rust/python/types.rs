@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 use super::api::run;
 use super::convert::{excitation, vec1, InputSpec};
 use crate::input::Excitation;
-use crate::kernel::StableSpline;
+use crate::kernels::{AnyKernel, Spec};
 use crate::likelihood::Method;
 use crate::grid::LagGrid;
 use crate::optimize::{self, GridFit, NoiseModel};
@@ -65,10 +65,16 @@ fn py_bool(b: bool) -> &'static str {
 #[pyclass(frozen, skip_from_py_object, module = "ctkrs._core")]
 #[derive(Clone)]
 pub struct OrderFit {
+    /// "ss" (stable spline) or "dc".
+    #[pyo3(get)]
+    kernel: &'static str,
     #[pyo3(get)]
     order: usize,
     #[pyo3(get)]
     beta: f64,
+    /// gamma / beta of the DC kernel (0 for the stable spline).
+    #[pyo3(get)]
+    ratio: f64,
     #[pyo3(get)]
     r: f64,
     #[pyo3(get)]
@@ -95,8 +101,10 @@ impl From<&optimize::OrderFit> for OrderFit {
     fn from(o: &optimize::OrderFit) -> Self {
         let b = &o.at_bound;
         Self {
+            kernel: o.family.name(),
             order: o.q,
             beta: o.beta,
+            ratio: o.ratio,
             r: o.r,
             noise: noise_name(o.noise),
             r_ou: o.r_ou,
@@ -137,12 +145,18 @@ impl OrderFit {
 /// The identified hyperparameters, the samples used and the model they define.
 #[pyclass(frozen, module = "ctkrs._core")]
 pub struct Fit {
+    /// "ss" (stable spline) or "dc".
+    #[pyo3(get)]
+    kernel: &'static str,
     #[pyo3(get)]
     order: usize,
     #[pyo3(get)]
     lam: f64,
     #[pyo3(get)]
     beta: f64,
+    /// gamma / beta of the DC kernel (0 for the stable spline).
+    #[pyo3(get)]
+    ratio: f64,
     #[pyo3(get)]
     tau: f64,
     #[pyo3(get)]
@@ -198,14 +212,16 @@ impl Fit {
     pub fn new(py: Python<'_>, rec: Record, fit: optimize::Fit) -> PyResult<Self> {
         let best = OrderFit::from(fit.best());
         let per_order = fit.per_order.iter().map(OrderFit::from).collect();
-        let kernel = StableSpline::new(fit.q, fit.beta).map_err(|e| super::errors::to_pyerr(py, e))?;
+        let kernel = fit.kernel().map_err(|e| super::errors::to_pyerr(py, e))?;
         let (t, input) = fit.model_support(&rec).map_err(|e| super::errors::to_pyerr(py, e))?;
         let knots = fit.grid.as_ref().map(|g| g.grid.knots().to_vec());
         let model = CoreModel { kernel, lam: fit.lam, t, input, c: fit.c, grid: fit.grid };
         Ok(Self {
+            kernel: fit.family.name(),
             order: fit.q,
             lam: fit.lam,
             beta: fit.beta,
+            ratio: fit.ratio,
             tau: fit.tau,
             rho: fit.rho,
             neg_log_likelihood: fit.neg_log_likelihood,
@@ -278,7 +294,7 @@ impl Fit {
 /// times, the input and c. Built once; every response is a method.
 #[pyclass(frozen, module = "ctkrs._core")]
 pub struct CoreModel {
-    kernel: StableSpline<f64>,
+    kernel: AnyKernel<f64>,
     lam: f64,
     t: Vec<f64>,
     input: Excitation,
@@ -286,6 +302,14 @@ pub struct CoreModel {
     /// The lag grid and its posterior (method "grid"): predictions interpolate the step response
     /// on it, as the likelihood did; t and input are then the knots and a unit step at 0.
     grid: Option<GridFit>,
+}
+
+/// The kernel a model file or the Python layer names: "ss" of `order`, or "dc" at `ratio`.
+fn kernel_of(kernel: &str, order: usize, beta: f64, ratio: f64) -> crate::error::Result<AnyKernel<f64>> {
+    match crate::kernels::Family::parse(kernel)? {
+        crate::kernels::Family::StableSpline => Spec::stable_spline(order).build(&[beta]),
+        crate::kernels::Family::DiagonalCorrelated => Spec::dc().build(&[beta, ratio]),
+    }
 }
 
 impl CoreModel {
@@ -297,7 +321,8 @@ impl CoreModel {
 #[pymethods]
 impl CoreModel {
     #[new]
-    #[pyo3(signature = (t, c, input, order, lam, beta))]
+    #[pyo3(signature = (t, c, input, order, lam, beta, kernel="ss", ratio=0.0))]
+    #[allow(clippy::too_many_arguments)]
     fn py_new(
         py: Python<'_>,
         t: PyReadonlyArray1<'_, f64>,
@@ -306,18 +331,21 @@ impl CoreModel {
         order: usize,
         lam: f64,
         beta: f64,
+        kernel: &str,
+        ratio: f64,
     ) -> PyResult<Self> {
         let (t, c) = (vec1(&t), vec1(&c));
         run(py, || {
             let input = excitation(input)?;
-            let kernel = Model::new(order, lam, beta, &t, &input, &c)?.kernel;
+            let kernel = Model::new(kernel_of(kernel, order, beta, ratio)?, lam, &t, &input, &c)?.kernel;
             Ok(Self { kernel, lam, t, input, c, grid: None })
         })
     }
 
     /// The model of a lag-grid fit from its knots k_0 = 0 < ... < k_p and the c of k_1..k_p.
     #[staticmethod]
-    #[pyo3(signature = (knots, c, order, lam, beta))]
+    #[pyo3(signature = (knots, c, order, lam, beta, kernel="ss", ratio=0.0))]
+    #[allow(clippy::too_many_arguments)]
     fn on_grid(
         py: Python<'_>,
         knots: PyReadonlyArray1<'_, f64>,
@@ -325,22 +353,36 @@ impl CoreModel {
         order: usize,
         lam: f64,
         beta: f64,
+        kernel: &str,
+        ratio: f64,
     ) -> PyResult<Self> {
         let (knots, c) = (vec1(&knots), vec1(&c));
         run(py, || {
             let grid = LagGrid::new(knots)?;
             let t = grid.knots()[1..].to_vec();
             let input = Excitation::step(0.0, 1.0)?;
-            let kernel = Model::new(order, lam, beta, &t, &input, &c)?.kernel;
+            let kernel = Model::new(kernel_of(kernel, order, beta, ratio)?, lam, &t, &input, &c)?.kernel;
             let posterior = crate::grid::Posterior::from_weights(&kernel, &grid, c.iter().map(|x| x * lam).collect())?;
             Ok(Self { kernel, lam, t, input, c, grid: Some(GridFit { grid, posterior }) })
         })
     }
 
-    /// Kernel order q.
+    /// Kernel order q (1 for DC).
     #[getter]
     fn order(&self) -> usize {
-        self.kernel.q
+        self.kernel.spec().order
+    }
+
+    /// "ss" or "dc".
+    #[getter]
+    fn kernel(&self) -> &'static str {
+        self.kernel.spec().family.name()
+    }
+
+    /// gamma / beta of the DC kernel (0 for the stable spline).
+    #[getter]
+    fn ratio(&self) -> f64 {
+        self.kernel.theta().get(1).copied().unwrap_or(0.0)
     }
 
     #[getter]
@@ -350,7 +392,7 @@ impl CoreModel {
 
     #[getter]
     fn beta(&self) -> f64 {
-        self.kernel.beta
+        self.kernel.theta()[0]
     }
 
     /// Posterior-mean output at times `at` for `input` (docs/method.md section 4).
@@ -399,13 +441,13 @@ impl CoreModel {
     }
 
     /// (coef, rate): g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag.
-    fn tail<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>) {
-        let (coef, rate) = self.view().tail();
-        (coef.into_pyarray(py), rate.into_pyarray(py))
+    fn tail<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let (coef, rate) = run(py, || self.view().tail())?;
+        Ok((coef.into_pyarray(py), rate.into_pyarray(py)))
     }
 
     fn __repr__(&self) -> String {
-        format!("CoreModel(order={}, lam={:e}, beta={:e}, n={})", self.kernel.q, self.lam, self.kernel.beta, self.t.len())
+        format!("CoreModel(kernel={:?}, order={}, lam={:e}, theta={:?}, n={})", self.kernel(), self.order(), self.lam, self.kernel.theta(), self.t.len())
     }
 }
 
@@ -522,8 +564,10 @@ impl MisoFit {
         let best = fit.best().clone();
         // The search of each order as channel i sees it: its beta, the shared r and cost.
         let order_fit = |o: &crate::miso::MisoOrderFit, i: usize| OrderFit {
+            kernel: crate::kernels::Family::StableSpline.name(),
             order: o.q,
             beta: o.betas[i],
+            ratio: 0.0,
             r: o.r,
             noise: noise_name(NoiseModel::White),
             r_ou: 0.0,
@@ -546,7 +590,7 @@ impl MisoFit {
         };
         let mut channels = Vec::with_capacity(fit.channels.len());
         for (i, ch) in fit.channels.iter().enumerate() {
-            let kernel = StableSpline::new(fit.q, ch.beta).map_err(err)?;
+            let kernel = Spec::stable_spline(fit.q).build(&[ch.beta]).map_err(err)?;
             let c = ch.c();
             let knots = ch.grid.knots().to_vec();
             let model = CoreModel {

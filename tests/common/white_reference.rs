@@ -4,7 +4,7 @@
 //! copy it to examples/ of the pre-change commit and `cargo run --release --example white_reference`.
 
 use ctkrs::input::{Excitation, Kind};
-use ctkrs::kernel::StableSpline;
+use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms, Method, Noise};
 use ctkrs::optimize::{fit, Options};
 use ctkrs::record::Record;
@@ -48,10 +48,10 @@ pub fn white_reference_lines() -> Vec<String> {
         for (mn, method) in [("dense", Method::Dense), ("structured", Method::Structured)] {
             for q in 1..=3 {
                 for &(beta, r) in &[(0.4, 1e-3), (2.5, 3e-2)] {
-                    let k = StableSpline::new(q, Dual::<2>::var(beta, 0, beta)).unwrap();
+                    let k = AnyKernel::from(StableSpline::new(q, Dual::<2>::var(beta, 0, beta)).unwrap());
                     let t = terms(method, &k, &rec, Noise::Relative(Dual::<2>::var(r, 1, r)), true).unwrap();
                     let l = profiled(rec.len(), &t);
-                    let kv = StableSpline::new(q, beta).unwrap();
+                    let kv = AnyKernel::from(StableSpline::new(q, beta).unwrap());
                     let tv = terms(method, &kv, &rec, Noise::Relative(r), true).unwrap();
                     let bits = [t.quad.v, t.logdet.v, l.v, l.d[0], l.d[1], tv.quad, tv.logdet];
                     let hex: Vec<String> = bits.iter().map(|b| format!("{:016x}", b.to_bits())).collect();

@@ -5,7 +5,11 @@
 //! m_h = 2q - h - 1, gam_h = (-1)^(q+h-1) / (h! (2q-h-1)!). Everything here is
 //! at lam = 1: the scale is profiled out (method.md section 3).
 
+use num_complex::Complex64 as C64;
+
+use super::{fk_c, Kernel, MAX_CARRIED};
 use crate::error::{Error, Result};
+use crate::input::Kind;
 use crate::scalar::{g1, g2, Real};
 
 /// Largest kernel order accepted (gam_h and the series below are checked to it).
@@ -232,5 +236,125 @@ impl<T: Real> StableSpline<T> {
         }
         out[0] = f;
         diag
+    }
+}
+
+/// The stable spline in the family of docs/method.md section 13: c_h = gam_h, mu_h = beta m_h,
+/// nu_h = beta h >= 0, B = beta (2q - 1). Every rate is an integer multiple of beta, so the sweep
+/// carries the one exponential e^(-beta a) and its transport factors are powers of e^(-beta gap).
+impl<T: Real> Kernel<T> for StableSpline<T> {
+    fn rank(&self) -> usize {
+        self.q
+    }
+    fn c(&self, h: usize) -> f64 {
+        self.gam[h]
+    }
+    fn mu(&self, h: usize) -> T {
+        self.beta * self.m[h]
+    }
+    fn mu_times(&self, h: usize, x: f64) -> T {
+        self.beta * (self.m[h] * x)
+    }
+    fn nu(&self, h: usize) -> T {
+        self.beta * h as f64
+    }
+    fn diag_rate(&self) -> T {
+        self.big_b()
+    }
+    fn beta(&self) -> T {
+        self.beta
+    }
+    fn k(&self, a: f64, b: f64) -> T {
+        StableSpline::k(self, a, b)
+    }
+    fn k1(&self, t: f64, a: f64) -> T {
+        StableSpline::k1(self, t, a)
+    }
+    fn k2(&self, a: f64, b: f64) -> T {
+        StableSpline::k2(self, a, b)
+    }
+    fn k2_diag(&self, b: f64) -> T {
+        StableSpline::k2_diag(self, b)
+    }
+    fn decayed_phi(&self, h: usize, b: f64) -> T {
+        self.phi(h, b) * (self.beta * -(self.m[h] * b)).exp()
+    }
+    fn step_split(&self, b: f64, g: &mut [T], e: &mut [T]) -> T {
+        StableSpline::step_split(self, b, g, e)
+    }
+    fn carried_rates(&self) -> ([T; MAX_CARRIED], usize) {
+        ([self.beta, T::cst(0.0)], 1)
+    }
+    fn sweep_rank(&self, kind: Kind) -> usize {
+        match kind {
+            Kind::Step => self.q + 1,
+            Kind::Impulse => self.q,
+        }
+    }
+    /// kappa = [0, m_0, .., m_(q-1)] for a step, [m_0, .., m_(q-1)] for an impulse: the factors are
+    /// e^(-beta kappa_r gap), powers of the one carried exponential.
+    fn transport(&self, kind: Kind, e: &[T], out: &mut [T]) {
+        let mut pows = [T::cst(1.0); 2 * MAX_ORDER];
+        for j in 1..2 * self.q {
+            pows[j] = pows[j - 1] * e[0];
+        }
+        let first = match kind {
+            Kind::Step => {
+                out[0] = T::cst(1.0);
+                1
+            }
+            Kind::Impulse => 0,
+        };
+        for h in 0..self.q {
+            out[first + h] = pows[2 * self.q - 1 - h];
+        }
+    }
+    fn generators(&self, kind: Kind, a: f64, e: &[T], row: &mut [T]) -> T {
+        match kind {
+            Kind::Step => self.step_generators_with(a, e[0], row),
+            Kind::Impulse => {
+                let mut eb = T::cst(1.0);
+                for _ in 0..2 * self.q - 1 {
+                    eb *= e[0];
+                }
+                let mut s = T::cst(0.0);
+                for h in 0..self.q {
+                    row[h] = eb * self.gam[h];
+                    s += row[h];
+                }
+                s
+            }
+        }
+    }
+    fn laplace_k(&self, s: C64, a: f64) -> C64 {
+        let beta = self.beta.val();
+        let mut acc = C64::new(0.0, 0.0);
+        for h in 0..self.q {
+            let (mh, hf) = (self.m[h], h as f64);
+            let inner = fk_c(1, (s + beta * hf) * a) * ((-beta * mh * a).exp() * a);
+            let outer = (-(s + beta * mh) * a).exp() * (-beta * hf * a).exp() / (s + beta * mh);
+            acc += (inner + outer) * self.gam[h];
+        }
+        acc
+    }
+    fn laplace_k1(&self, s: C64, a: f64) -> C64 {
+        let beta = self.beta.val();
+        let big_b = self.big_b().val();
+        let mut acc = C64::new(0.0, 0.0);
+        for h in 0..self.q {
+            let (mh, hf) = (self.m[h], h as f64);
+            // t < a, first part: int_0^a exp(-(s + beta m_h) t) phi_h(t) dt.
+            let near = if h == 0 {
+                fk_c(2, (s + beta * mh) * a) * (a * a)
+            } else {
+                (fk_c(1, (s + beta * mh) * a) - fk_c(1, (s + big_b) * a)) * (a / (beta * hf))
+            };
+            // t < a, second part: int_0^a exp(-s t) exp(-beta h t) (exp(-beta m_h t) - exp(-beta m_h a)) / (beta m_h) dt.
+            let far = (fk_c(1, (s + big_b) * a) - fk_c(1, (s + beta * hf) * a) * (-beta * mh * a).exp()) * (a / (beta * mh));
+            // t >= a: phi_h(a) int_a^inf exp(-(s + beta m_h) t) dt.
+            let tail = (-(s + beta * mh) * a).exp() / (s + beta * mh) * self.phi(h, a).val();
+            acc += (near + far + tail) * self.gam[h];
+        }
+        acc
     }
 }
