@@ -52,6 +52,9 @@ _InputSpec = tuple[Literal["step", "impulse"], Sequence[float], Sequence[float]]
 _Method = Literal["auto", "dense", "structured", "grid"]
 #: The noise models: white (paper eq. 2), white plus an OU term, or the better by BIC.
 _Noise = Literal["white", "ou", "auto"]
+#: The kernel families (docs/method.md section 13): the stable spline, the DC kernel, or the better by BIC.
+_Kernel = Literal["ss", "dc"]
+_KernelChoice = Literal["ss", "dc", "auto"]
 
 __version__: Final[str]
 """Version of the compiled core (the crate version)."""
@@ -106,9 +109,12 @@ def fit(
     grid_horizon: float | None = None,
     grid_knots: Sequence[float] | None = None,
     offset: bool = False,
+    kernel: _KernelChoice = "ss",
 ) -> Fit:
     """Hyperparameter search (eq. 7 minimised over beta and tau/lambda for each kernel order q of
-    eqs. 9-10) and the coefficients c* = (O + tau I)^-1 y solving eq. 5."""
+    eqs. 9-10, or for the DC kernel over beta and gamma / beta; "auto" takes the best by the cost with
+    ln n per extra hyperparameter, docs/method.md section 13) and the coefficients c* = (O + tau I)^-1 y
+    solving eq. 5."""
 
 def fit_miso(
     t: _F64,
@@ -178,12 +184,17 @@ class AtBound:
 
 @final
 class OrderFit:
-    """The optimum of the profiled likelihood for one kernel order q."""
+    """The optimum of the profiled likelihood for one kernel order q (or the DC kernel)."""
 
+    @property
+    def kernel(self) -> _Kernel: ...
     @property
     def order(self) -> int: ...
     @property
     def beta(self) -> float: ...
+    @property
+    def ratio(self) -> float:
+        """gamma / beta of the DC kernel (0 for the stable spline)."""
     @property
     def r(self) -> float:
         """r = rho / mean(diag O1) at the optimum (the scale-free noise ratio)."""
@@ -214,11 +225,16 @@ class Fit:
     (sorted, after the input starts, baseline removed) and the model they define."""
 
     @property
+    def kernel(self) -> _Kernel: ...
+    @property
     def order(self) -> int: ...
     @property
     def lam(self) -> float: ...
     @property
     def beta(self) -> float: ...
+    @property
+    def ratio(self) -> float:
+        """gamma / beta of the DC kernel (0 for the stable spline)."""
     @property
     def tau(self) -> float: ...
     @property
@@ -267,16 +283,26 @@ class CoreModel:
     """An identified model (kernel order, lambda, beta, sample times, input, c of eq. 5): every
     response of :class:`ctkrs.KernelModel` is one of its methods."""
 
-    def __new__(cls, t: _F64, c: _F64, input: _InputSpec, order: int, lam: float, beta: float) -> CoreModel: ...
+    def __new__(
+        cls, t: _F64, c: _F64, input: _InputSpec, order: int, lam: float, beta: float, kernel: _Kernel = "ss",
+        ratio: float = 0.0,
+    ) -> CoreModel: ...
     @staticmethod
-    def on_grid(knots: _F64, c: _F64, order: int, lam: float, beta: float) -> CoreModel:
+    def on_grid(
+        knots: _F64, c: _F64, order: int, lam: float, beta: float, kernel: _Kernel = "ss", ratio: float = 0.0
+    ) -> CoreModel:
         """The model of a lag-grid fit: knots k_0 = 0 < ... < k_p and c of k_1..k_p."""
+    @property
+    def kernel(self) -> _Kernel: ...
     @property
     def order(self) -> int: ...
     @property
     def lam(self) -> float: ...
     @property
     def beta(self) -> float: ...
+    @property
+    def ratio(self) -> float:
+        """gamma / beta of the DC kernel (0 for the stable spline)."""
     def predict(self, at: _F64, input: _InputSpec) -> _F64:
         """Posterior-mean output at times ``at`` for ``input``: the convolution of the estimate of
         eq. 4 with that input, O(at, t) c."""
