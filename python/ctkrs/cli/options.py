@@ -94,8 +94,9 @@ def parse_baseline(text: str) -> "str | float":
 
 def read_log(path: str, args: argparse.Namespace) -> CsvLog:
     """The columns of one log that --time, --output and --input name, read with --delimiter and --missing."""
-    return read_csv(path, [args.time, args.output] + ([args.input] if args.input else []), time=args.time,
-                    missing=args.missing, delimiter=args.delimiter, cli=True)
+    col = getattr(args, "input", None)
+    return read_csv(path, [args.time, args.output] + ([col] if col else []), time=args.time,
+                    missing=getattr(args, "missing", "error"), delimiter=getattr(args, "delimiter", None), cli=True)
 
 
 def input_maker(args: argparse.Namespace) -> Any:
