@@ -7,7 +7,7 @@ use ctkrs::kernels::{AnyKernel, DiagonalCorrelated, Kernel, Spec, StableSpline};
 use ctkrs::likelihood::{profiled, terms, Method, Noise};
 use ctkrs::optimize::{fit, Options};
 use ctkrs::record::Record;
-use ctkrs::scalar::Dual;
+use ctkrs::scalar::{Dual, Real};
 use num_complex::Complex64 as C64;
 
 /// Composite 8-point Gauss-Legendre of f on [a, b] with `panels` panels.
@@ -54,13 +54,19 @@ fn dc_k_k1_k2_are_the_integrals_of_k() {
             let k = dc(beta, ratio);
             let gamma = beta * ratio;
             for &(a, b) in &[(0.01, 0.02), (0.7, 0.3), (2.5, 4.0), (6.0, 6.0)] {
-                assert!(rel(k.k(a, b), k_raw(beta, gamma, a, b)) < 1e-14, "k beta={beta} ratio={ratio}");
+                // the exponent's rounding: a few eps times its size
+                let raw = k_raw(beta, gamma, a, b);
+                assert!(rel(k.k(a, b), raw) < 4e-16 * (1.0 + raw.ln().abs()), "k beta={beta} ratio={ratio}");
                 // K1(t, a) = int_0^a k(t, x) dx, split at the kink x = t
-                let k1 = gauss(|x| k_raw(beta, gamma, a, x), 0.0, b.min(a), 200) + if b > a { gauss(|x| k_raw(beta, gamma, a, x), a, b, 400) } else { 0.0 };
+                let p1 = 200 + (4.0 * gamma * b) as usize;
+                let k1 = gauss(|x| k_raw(beta, gamma, a, x), 0.0, b.min(a), p1) + if b > a { gauss(|x| k_raw(beta, gamma, a, x), a, b, p1) } else { 0.0 };
                 assert!(rel(k.k1(a, b), k1) < 1e-12, "K1({a}, {b}) beta={beta} ratio={ratio}: {:e} vs {k1:e}", k.k1(a, b));
                 // K2(a, b) = int_0^a K1(x, b) dx: the inner integral by quadrature too
-                let inner = |x: f64| gauss(|y| k_raw(beta, gamma, x, y), 0.0, x.min(b), 40) + if b > x { gauss(|y| k_raw(beta, gamma, x, y), x, b, 40) } else { 0.0 };
-                let k2 = gauss(inner, 0.0, a, 60);
+                // panels resolve the correlation length 1 / gamma
+                let (pin, pout) = (40 + (gamma * b) as usize, 60 + (gamma * a) as usize);
+                let inner = |x: f64| gauss(|y| k_raw(beta, gamma, x, y), 0.0, x.min(b), pin) + if b > x { gauss(|y| k_raw(beta, gamma, x, y), x, b, pin) } else { 0.0 };
+                // inner() has a kink at x = b: split there too
+                let k2 = gauss(inner, 0.0, a.min(b), pout) + if a > b { gauss(inner, b, a, pout) } else { 0.0 };
                 assert!(rel(k.k2(a, b), k2) < 1e-10, "K2({a}, {b}) beta={beta} ratio={ratio}: {:e} vs {k2:e}", k.k2(a, b));
                 assert!(rel(k.k2(b, a), k.k2(a, b)) < 1e-15);
             }
@@ -178,7 +184,7 @@ fn dc_ratio_tangent_is_the_derivative() {
         };
         let k = Spec::dc().build(&[Dual::<3>::cst(0.7), Dual::<3>::var(ratio, 1, ratio)]).unwrap();
         let d = profiled(rec.len(), &terms(Method::Dense, &k, &rec, Noise::Relative(Dual::<3>::cst(1e-3)), false).unwrap());
-        let h = 1e-5;
+        let h: f64 = 1e-5;
         let fd = (cost(ratio * h.exp()) - cost(ratio * (-h).exp())) / (2.0 * h);
         assert!((d.d[1] - fd).abs() < 1e-5 * (1.0 + fd.abs()), "ratio={ratio}: {} vs {fd}", d.d[1]);
     }
