@@ -494,7 +494,9 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     # the whole record (MATLAB compare): the sample at the step time is at rest, predicted 0
     want = ctkrs.fit_index(np.concatenate([0 * tclab_model.y_pre, y]), np.concatenate([tclab_model.y_pre, tclab_model.y]))
     assert chk.reduced_fit == pytest.approx(want, abs=0.02)  # measured 96.22 %
-    assert 90.0 < chk.reduced_fit < tclab_model.fit_percent
+    # measured 84.50 %: this fixture's 4-state reduction is rejected (14.6 %); balanced truncation keeps
+    # it strictly proper (D = 0), where residualisation gave 96.22 % with D != 0
+    assert 80.0 < chk.reduced_fit < tclab_model.fit_percent
     assert f"its output fits the whole record {chk.reduced_fit:.2f} %" in cli.report(tclab_model, check=chk)
     # a multi-step model: superposed step responses
     t = np.linspace(0.0, 10.0, 400)
