@@ -728,7 +728,7 @@ impl FrequencyBasis {
                     let nu = k.nu(h);
                     r[h] = (-k.mu(h) * a).exp();
                     r[qo + h] = (-nu * a).exp();
-                    r[2 * qo + h] = if nu == 0.0 { a } else { crate::scalar::g1(nu * a) * a };
+                    r[2 * qo + h] = crate::kernels::phi(nu, a);
                 }
                 r[3 * qo] = (-bigb * a).exp();
                 r

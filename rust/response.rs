@@ -135,14 +135,7 @@ impl<'a> Model<'a> {
                     // For t > a: k(t, a) = sum_h c_h exp(-mu_h t - nu_h a); a step integrates it over [0, a].
                     let x = match self.input.kind {
                         Kind::Impulse => (-k.nu(h) * a).exp(),
-                        Kind::Step => {
-                            let nu = k.nu(h);
-                            if nu >= 0.0 {
-                                crate::scalar::g1(nu * a) * a
-                            } else {
-                                (-nu * a).exp_m1() / -nu
-                            }
-                        }
+                        Kind::Step => crate::kernels::phi(k.nu(h), a),
                     };
                     *ch += self.lam * k.c(h) * w * cj * x;
                 }

@@ -107,7 +107,11 @@ fn generators_and_split_form_rebuild_k2() {
     kernels.extend((1..=3).map(|q| AnyKernel::from(StableSpline::new(q, 0.8).unwrap())));
     for k in &kernels {
         let (rates, nc) = k.carried_rates();
-        for &(a, b) in &[(0.4, 0.1), (3.0, 2.0), (9.0, 0.5)] {
+        // (1000, 990): e^(-mu b) underflows, the split form's G(b) must not become 0 / 0
+        for &(a, b) in &[(0.4, 0.1), (3.0, 2.0), (9.0, 0.5), (1000.0, 990.0)] {
+            if !ctkrs::kernels::splits(k, a) {
+                continue;
+            }
             let mut e = [1.0; 2];
             for j in 0..nc {
                 e[j] = (-rates[j] * b).exp();

@@ -10,7 +10,7 @@
 
 use num_complex::Complex64 as C64;
 
-use super::{fk_c, Kernel, MAX_CARRIED};
+use super::{fk_c, fk_c_series, phi, Kernel, MAX_CARRIED};
 use crate::error::{Error, Result};
 use crate::input::Kind;
 use crate::scalar::{fk, g1, Real};
@@ -35,6 +35,16 @@ impl<T: Real> DiagonalCorrelated<T> {
         }
         let gamma = beta * ratio;
         Ok(Self { beta, ratio, mu: beta * 0.5 + gamma, nu: beta * 0.5 - gamma })
+    }
+
+    /// e^(-mu b) phi(b) from e_mu = e^(-mu b) and e_b = e^(-beta b): e_mu b f_1(nu b) for nu >= 0,
+    /// e_b b f_1(-nu b) for nu < 0, so no growing factor is formed.
+    fn psi(&self, b: f64, e_mu: T, e_b: T) -> T {
+        if self.nu.val() >= 0.0 {
+            e_mu * g1(self.nu * b) * b
+        } else {
+            e_b * g1(-self.nu * b) * b
+        }
     }
 
     /// S(b) = K2(b, b) = 2 b^2 D(mu b, B b), D the divided difference of f_1.
@@ -101,14 +111,7 @@ fn fk_complex(z: C64, out: &mut [C64]) {
     let r = z.norm();
     if r < 1.0 {
         for (i, o) in out.iter_mut().enumerate() {
-            let k = (i + 1) as f64;
-            let mut term = C64::new(1.0, 0.0);
-            let mut sum = C64::new(1.0 / k, 0.0);
-            for j in 1..40u32 {
-                term *= -z / j as f64;
-                sum += term / (j as f64 + k);
-            }
-            *o = sum;
+            *o = fk_c_series(i as u32 + 1, z);
         }
         return;
     }
@@ -217,19 +220,18 @@ impl<T: Real> Kernel<T> for DiagonalCorrelated<T> {
         self.s(b)
     }
     fn decayed_phi(&self, _h: usize, b: f64) -> T {
+        // only the factor the branch uses is computed
         if self.nu.val() >= 0.0 {
-            (self.mu * -b).exp() * g1(self.nu * b) * b
+            self.psi(b, (self.mu * -b).exp(), T::cst(0.0))
         } else {
-            (self.beta * -b).exp() * g1(-self.nu * b) * b
+            self.psi(b, T::cst(0.0), (self.beta * -b).exp())
         }
     }
     /// F(b) = S(b) + e^(-mu b) phi(b) / mu, G(b) = -phi(b) / mu: G grows like e^(|nu| b) for nu < 0.
     fn step_split(&self, b: f64, g: &mut [T], e: &mut [T]) -> T {
-        let em = (self.mu * -b).exp();
-        let dphi = self.decayed_phi(0, b);
-        g[0] = -(dphi / em) / self.mu;
-        e[0] = em;
-        self.s(b) + dphi / self.mu
+        g[0] = -phi(self.nu, b) / self.mu;
+        e[0] = (self.mu * -b).exp();
+        self.s(b) + self.decayed_phi(0, b) / self.mu
     }
     fn carried_rates(&self) -> ([T; MAX_CARRIED], usize) {
         ([self.beta, self.mu], 2)
@@ -254,7 +256,7 @@ impl<T: Real> Kernel<T> for DiagonalCorrelated<T> {
     fn generators(&self, kind: Kind, a: f64, e: &[T], row: &mut [T]) -> T {
         match kind {
             Kind::Step => {
-                let dphi = if self.nu.val() >= 0.0 { e[1] * g1(self.nu * a) * a } else { e[0] * g1(-self.nu * a) * a };
+                let dphi = self.psi(a, e[1], e[0]);
                 let s = self.s(a);
                 let g = dphi / self.mu;
                 row[0] = s + g;
