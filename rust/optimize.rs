@@ -69,9 +69,6 @@ impl Layout {
     fn of(family: Family, n: usize) -> Self {
         Self::new(family, n > family.parameters() + 1)
     }
-    pub fn len(self) -> usize {
-        self.kernel + 1 + 2 * self.ou as usize
-    }
     pub fn r(self) -> usize {
         self.kernel
     }

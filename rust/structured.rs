@@ -14,7 +14,7 @@
 
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
-use crate::kernels::{AnyKernel, Kernel, MAX_CARRIED};
+use crate::kernels::{AnyKernel, Kernel, MAX_CARRIED, MAX_SWEEP};
 use crate::noise::{Noise, OffsetTerms, Ou, Terms, Want};
 use crate::record::Record;
 use crate::scalar::{KahanSum, LogSum, Real};
@@ -171,7 +171,7 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     let (mut b, mut s1) = (T::cst(0.0), T::cst(0.0));
     let (mut b_c, mut s1_c) = (KahanSum::default(), KahanSum::default());
     let mut w_prev = [T::cst(0.0); P];
-    let mut v = [T::cst(0.0); 9];
+    let mut v = [T::cst(0.0); MAX_SWEEP];
     let (mut d_prev, mut z_prev) = (T::cst(0.0), T::cst(0.0));
     // d, z and w of every row, kept only for the backward sweeps.
     let stored = want_alpha || keep;

@@ -19,7 +19,7 @@ use num_complex::Complex64 as C64;
 
 use crate::error::{Error, Result};
 use crate::input::Kind;
-use crate::scalar::Real;
+use crate::scalar::{g1, Real};
 
 pub use dc::DiagonalCorrelated;
 pub use stable_spline::StableSpline;
@@ -233,6 +233,16 @@ delegate! {
     laplace_k1(s: C64, a: f64) -> C64;
 }
 
+/// phi(b) = int_0^b e^(-nu x) dx for either sign of nu: b f_1(nu b), or e^(|nu| b) b f_1(|nu| b)
+/// for nu < 0 (f_1 is accurate for arguments >= 0 only).
+pub fn phi<T: Real>(nu: T, b: f64) -> T {
+    if nu.val() >= 0.0 {
+        g1(nu * b) * b
+    } else {
+        (nu * -b).exp() * g1(-nu * b) * b
+    }
+}
+
 /// Largest growth e^(-nu_h b) the split form may carry (far from overflow, and the products it
 /// meets then lose at most e^(-nu_h b) eps of the kernel scale relative to the largest term).
 pub const SPLIT_MAX_GROWTH: f64 = 30.0;
@@ -249,13 +259,7 @@ pub fn splits<T: Real>(k: &impl Kernel<T>, longest: f64) -> bool {
 /// f_k(z) = int_0^1 u^(k-1) e^(-z u) du for complex z with Re z >= 0, k = 1, 2 (series below |z| = 1).
 pub(crate) fn fk_c(k: u32, z: C64) -> C64 {
     if z.norm() < 1.0 {
-        let mut term = C64::new(1.0, 0.0);
-        let mut sum = C64::new(1.0 / k as f64, 0.0);
-        for j in 1..30u32 {
-            term *= -z / j as f64;
-            sum += term / (j + k) as f64;
-        }
-        sum
+        fk_c_series(k, z)
     } else {
         let e = (-z).exp();
         let f1 = (1.0 - e) / z;
@@ -265,4 +269,15 @@ pub(crate) fn fk_c(k: u32, z: C64) -> C64 {
             (f1 - e) / z
         }
     }
+}
+
+/// f_k(z) = sum_j (-z)^j / (j! (j + k)) for |z| < 1 (30 terms: the rest is below 1 / 30!).
+pub(crate) fn fk_c_series(k: u32, z: C64) -> C64 {
+    let mut term = C64::new(1.0, 0.0);
+    let mut sum = C64::new(1.0 / k as f64, 0.0);
+    for j in 1..30u32 {
+        term *= -z / j as f64;
+        sum += term / (j + k) as f64;
+    }
+    sum
 }
