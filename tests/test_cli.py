@@ -722,3 +722,22 @@ def test_progress_into_a_pipe(tmp_path):
         p = subprocess.run([sys.executable, "-m", "ctkrs", *argv], capture_output=True, text=True, env=_env(), timeout=600)
         assert p.returncode == 0, p.stderr
         assert bar in p.stderr and "100%" in p.stderr, p.stderr
+
+
+def test_progress_covers_the_command(tmp_path, capsys):
+    """ctkrs identify --progress: one bar over the search, the residual check, the rational model, the
+    summary and the figure, at 100 % only once the figure is written (it was at 100 % after the search)."""
+    logs = tmp_path / "logs"
+    _lag_logs(logs, n=1)
+    png = tmp_path / "m.png"
+    code, out, err = run(["identify", str(logs / "log0.csv"), "--time", "t", "--output", "y", "--step-time", "1",
+                          "--amplitude", "1", "--orders", "1", "--progress", "--plot", str(png)], capsys)
+    assert code == 0, err
+    draws = [m.groups() for m in re.finditer(r"(\d+)/(\d+) stages \[[^,\]]*(?:, ([^\]]*?))?\s*\]", err)]
+    counts = [int(n) for n, _, _ in draws]
+    assert {int(total) for _, total, _ in draws} == {5} and counts == sorted(counts), err
+    running = [label for _, _, label in draws if label]
+    assert list(dict.fromkeys(running)) == ["search q = 1", "residual check", "rational model", "summary", "figure",
+                                            "done"], err
+    assert [label for n, _, label in draws if n == "5"] == ["done"] * 2, err  # the last update, and the bar closing
+    assert png.exists() and "reduced transfer function" in out

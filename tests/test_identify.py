@@ -409,3 +409,83 @@ def test_summary_of_a_noise_free_static_gain():
     text = ctkrs.KernelModel.from_dict(d).summary()
     assert "FIT on the samples after the input starts = n/a (y is constant" in text
     assert m.dc_gain == pytest.approx(1.5 / STEP.amplitude, rel=1e-3)
+
+
+# -- issue 25: the progress bar covers the whole call ------------------------------------------
+
+
+def _recorded_bar(monkeypatch) -> list[tuple]:
+    """Events of identify(progress=True): the bar's updates (count after, total, label), the end of the
+    residual analysis, the bar's close and the warnings shown, in the order they happen."""
+    import ctkrs._progress
+    import ctkrs.residuals
+    from tqdm.auto import tqdm
+
+    events: list[tuple] = []
+
+    class Recording(tqdm):
+        def update(self, n=1):
+            events.append(("update", self.n + n, self.total, self.postfix))
+            return super().update(n)
+
+        def close(self):
+            if not self.disable:  # a closed bar is disabled: close again is a no-op
+                events.append(("close",))
+            return super().close()
+
+    analyse = ctkrs.residuals.analyse
+
+    def analysed(*a, **k):
+        out = analyse(*a, **k)
+        events.append(("residuals",))
+        return out
+
+    monkeypatch.setattr(ctkrs._progress, "tqdm", Recording)
+    monkeypatch.setattr(ctkrs.residuals, "analyse", analysed)
+    monkeypatch.setattr(warnings, "showwarning", lambda message, category, *a, **k: events.append(("warning", category)))
+    return events
+
+
+def test_progress_bar_covers_the_whole_call(monkeypatch, capsys):
+    """One stage per order, then the residual check; monotone, and at its total once, after the residuals."""
+    rec = datasets.tclab_step()
+    events = _recorded_bar(monkeypatch)
+    model = ctkrs.identify(rec.t, rec.y, rec.input, progress=True)
+    updates = [e for e in events if e[0] == "update"]
+    counts = [e[1] for e in updates]
+    assert [e[2] for e in updates] == [4] * 4 and counts == [1, 2, 3, 4]  # monotone, at the total once
+    kinds = [e[0] for e in events]
+    assert kinds == ["update"] * 3 + ["residuals", "update", "close"], kinds
+    assert updates[2][3] == "search q = 3" and updates[-1][3] == "done"
+    err = capsys.readouterr().err
+    assert "residual check" in err and "4/4 stages" in err and "search q = 2" in err
+    assert model.to_dict() == ctkrs.identify(rec.t, rec.y, rec.input).to_dict()  # the same model, bar or none
+
+
+def test_progress_holds_warnings_until_the_bar_closes(monkeypatch):
+    """Warnings printed mid-bar would share its line: they are shown after it closes, each once."""
+    rec = datasets.tclab_step()
+    events = _recorded_bar(monkeypatch)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        ctkrs.identify(rec.t, rec.y, rec.input, noise="white", progress=True)  # beta on its bound, coloured residuals
+    kinds = [e[0] for e in events]
+    assert kinds[-3:] == ["close", "warning", "warning"], kinds
+    assert {e[1] for e in events[-2:]} == {ctkrs.BoundWarning, ctkrs.NoiseWarning}
+
+
+def test_progress_stages_declared_by_the_caller():
+    """A caller's bar carries identify's stages and then its own; out of order is a bug."""
+    from ctkrs._progress import Stages
+    from ctkrs.identify import progress_stages
+
+    rec = datasets.tclab_step()
+    assert progress_stages([3, 1, 1]) == ["search q = 1", "search q = 3", "residual check"]
+    for shown in (True, False):
+        with Stages(progress_stages((1, 2)) + ["after"], desc="test", enabled=shown) as bar:
+            ctkrs.identify(rec.t, rec.y, rec.input, orders=(1, 2), progress=bar)
+            with bar.stage("after"):
+                pass
+    with pytest.raises(AssertionError), Stages(["a", "b"], desc="test", enabled=False) as bar:
+        with bar.stage("b"):
+            pass

@@ -8,12 +8,14 @@ is kept.
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence
 
 import numpy as np
 
 from . import _core
 from . import _validate as v
+from ._progress import Stages
 from .diagnostics import bound_hits, warn_input_before_record, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import InputError
 from .inputs import Input, Sampled, Step
@@ -24,6 +26,9 @@ if TYPE_CHECKING:
     from .miso import MisoModel
 
 __all__ = ["identify", "neg_log_likelihood", "fit_index"]
+
+#: The kernel orders :func:`identify` tries by default.
+DEFAULT_ORDERS = (1, 2, 3)
 
 
 def neg_log_likelihood(
@@ -54,11 +59,11 @@ def identify(
     y: Any,
     input: "Input | Sequence[Input]" = Step(),
     *,
-    orders: Iterable[int] = (1, 2, 3),
+    orders: Iterable[int] = DEFAULT_ORDERS,
     baseline: Literal["auto", "rest"] | float | None = "auto",
     method: Literal["auto", "dense", "structured", "grid"] = "auto",
     noise: Literal["auto", "white", "ou"] = "auto",
-    progress: bool = False,
+    progress: "bool | Stages" = False,
     beta_bounds: Sequence[float] | None = None,
     r_bounds: Sequence[float] | None = None,
     max_iter: int | None = None,
@@ -86,7 +91,10 @@ def identify(
         term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell)) or ``"auto"``: the OU term is kept
         when it improves the marginal likelihood by more than BIC asks for two extra
         hyperparameters, -2 log L lower by more than 2 ln n (docs/method.md section 9).
-    progress : show a progress bar over the kernel orders.
+    progress : show a progress bar (stderr) over the whole call: the search for each kernel order, then
+        the residual check (:func:`progress_stages`); it reaches 100 % when identify returns. A
+        :class:`ctkrs._progress.Stages` declared with these stages first (and more after, as the CLI's
+        rational model and figure) carries them on one bar. Warnings wait until the bar is closed.
     beta_bounds : search box for beta; default (2/span, 10/median spacing) of the record
         (README, "Choice of the beta bound").
     max_iter : quasi-Newton iterations per start (default 200).
@@ -138,28 +146,46 @@ def identify(
             "carries no response to identify (check the output column and the baseline)"
         )
     at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
-    per_order = None
-    if progress:
-        from tqdm.auto import tqdm
 
-        fits = [_by_horizon(lambda **k: _core.fit(t, yb, spec, [q], meth, noise_model, **k), kw)
-                for q in tqdm(qs, desc="ctkrs identify", unit="order")]
-        best = min(fits, key=lambda f: f.neg_log_likelihood)
-        per_order = [f.per_order[0] for f in fits]
-    else:
-        best = _by_horizon(lambda **k: _core.fit(t, yb, spec, qs, meth, noise_model, **k), kw)
-    # the baseline's error (it enters every band): the estimated offset's posterior std for "auto"
-    bstd = best.offset_std if kw["offset"] else v.baseline_std(
-        t, u.start, baseline, best.tau, best.tau_ou if best.noise == "ou" else 0.0, best.ell)
-    if kw["offset"]:
-        ou = (best.tau_ou, best.ell) if best.noise == "ou" else (0.0, 0.0)
-        warn_offset_far_from_rest(best.offset, v.baseline_std(t, u.start, "rest", best.tau, *ou),
-                                  int(np.sum(t <= u.start)), u.start, stacklevel=2)
-    base += best.offset
-    pre = (t[at_rest], y[at_rest] - base)  # for the FIT over the whole record
-    model = KernelModel._from_fit(best, input=u, baseline=base, per_order=per_order, pre=pre, baseline_std=bstd)
-    _warn(model)
+    def search(q: list[int]) -> Any:
+        return _by_horizon(lambda **k: _core.fit(t, yb, spec, q, meth, noise_model, **k), kw)
+
+    def model_of(best: Any, per_order: Any) -> KernelModel:
+        # the baseline's error (it enters every band): the estimated offset's posterior std for "auto"
+        bstd = best.offset_std if kw["offset"] else v.baseline_std(
+            t, u.start, baseline, best.tau, best.tau_ou if best.noise == "ou" else 0.0, best.ell)
+        if kw["offset"]:
+            ou = (best.tau_ou, best.ell) if best.noise == "ou" else (0.0, 0.0)
+            warn_offset_far_from_rest(best.offset, v.baseline_std(t, u.start, "rest", best.tau, *ou),
+                                      int(np.sum(t <= u.start)), u.start, stacklevel=3)
+        b = base + best.offset
+        pre = (t[at_rest], y[at_rest] - b)  # for the FIT over the whole record
+        return KernelModel._from_fit(best, input=u, baseline=b, per_order=per_order, pre=pre, baseline_std=bstd)
+
+    labels = progress_stages(qs)
+    with nullcontext(progress) if isinstance(progress, Stages) else Stages(
+            labels, desc="ctkrs identify", enabled=bool(progress)) as bar:
+        if bar.shown:
+            # one search per order, so that the bar moves (the joint search runs the orders in parallel, silently)
+            fits = []
+            for q, label in zip(qs, labels):
+                with bar.stage(label):
+                    fits.append(search([q]))
+            best, per_order = min(fits, key=lambda f: f.neg_log_likelihood), [f.per_order[0] for f in fits]
+        else:
+            with bar.stage(*labels[:-1]):
+                best, per_order = search(qs), None
+        model = model_of(best, per_order)
+        with bar.stage(labels[-1]):
+            _warn(model)
     return model
+
+
+def progress_stages(orders: Iterable[int] = DEFAULT_ORDERS) -> list[str]:
+    """The stages of one :func:`identify` call, as its progress bar names them: a search per kernel
+    order, then the residual whiteness check behind :class:`NoiseWarning` (on the first call it
+    also imports scipy.stats, about a second)."""
+    return [f"search q = {q}" for q in v.orders(orders)] + ["residual check"]
 
 
 def _by_horizon(fit: Any, kw: dict[str, Any]) -> Any:

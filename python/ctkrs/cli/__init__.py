@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 from ..analysis import ACCURATE_HINF
+from .._progress import Stages
 from ..errors import CtkrsError, InputError
 from ..csvlog import input_from_column, read_csv
 from ..inputs import Impulse, Input, PiecewiseConstant, Step
@@ -150,7 +151,7 @@ def _check_out_path(flag: str, path: str) -> None:
 
 def _demo(args: argparse.Namespace) -> int:
     from .. import datasets
-    from ..identify import identify
+    from ..identify import identify, progress_stages
     from ..analysis import rational_check
     from ..plotting import model_figure
 
@@ -165,17 +166,24 @@ def _demo(args: argparse.Namespace) -> int:
     rec = datasets.tclab_step()
     step = rec.input
     assert isinstance(step, Step)
-    model = identify(rec.t, rec.y, step, progress=show_progress(args))
-    chk = rational_check(model)
     head = (
         f"{rec.name}: {rec.t.size} samples, step of {step.amplitude:g} {rec.input_unit} at t = {step.time:g} {rec.time_unit}"
         f" (the documented sensor dropout at t = {datasets.TCLAB_DROPOUT_TIME} s is removed)"
     )
-    print(report(model, head, time_unit=rec.time_unit, check=chk))
+    with Stages(progress_stages() + ["rational model", "summary", "figure"], desc="ctkrs demo",
+                enabled=show_progress(args)) as bar:
+        model = identify(rec.t, rec.y, step, progress=bar)
+        with bar.stage("rational model"):
+            chk = rational_check(model)
+        with bar.stage("summary"):
+            text = report(model, head, time_unit=rec.time_unit, check=chk)
+        with bar.stage("figure"):
+            fig = model_figure(model, units=(rec.time_unit, rec.output_unit, "%"), check=chk,
+                               title="TCLab heater step test",
+                               reference=("published model 0.31 / ((135 s + 1)(16 s + 1))", _published_tclab()))
+            fig.savefig(png, dpi=100)
+    print(text)
     print("  published model (TCLab notebook): G(s) = 0.31 / ((135 s + 1)(16 s + 1)), DC gain 0.31")
-    fig = model_figure(model, units=(rec.time_unit, rec.output_unit, "%"), check=chk, title="TCLab heater step test",
-                       reference=("published model 0.31 / ((135 s + 1)(16 s + 1))", _published_tclab()))
-    fig.savefig(png, dpi=100)
     print(f"  plot written to {png}")
     return 0
 
@@ -199,7 +207,7 @@ def _describe(u: Input, column: str | None) -> str:
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from ..identify import identify
+    from ..identify import identify, progress_stages
     from ..analysis import rational_check
     from ..plotting import model_figure
 
@@ -224,18 +232,28 @@ def _identify(args: argparse.Namespace) -> int:
         say(f"{args.file}: input {args.input!r} read as {len(u.steps())} level changes (zero-order hold)")
         if n_live > _SLOW_DENSE and args.method == "dense":
             say(f"  note: the dense O(n^3) path with {n_live} samples may take minutes; --method grid does not")
-    model = identify(t, y, u, orders=orders, method=args.method, noise=args.noise, baseline=args.baseline,
-                     progress=show_progress(args))
-    chk = rational_check(model, build=not args.no_rational)
-    say(report(model, f"{args.file}: {t.size} samples, {_describe(u, args.input)}", time_unit=args.time_unit, check=chk))
+    # --no-rational still measures the exact frequency response the summary and the figure use
+    rational = "frequency response" if args.no_rational else "rational model"
+    labels = progress_stages(orders) + [rational, "summary"] + (["figure"] if args.plot else [])
+    with Stages(labels, desc="ctkrs identify", enabled=show_progress(args)) as bar:
+        model = identify(t, y, u, orders=orders, method=args.method, noise=args.noise, baseline=args.baseline,
+                         progress=bar)
+        with bar.stage(rational):
+            chk = rational_check(model, build=not args.no_rational)
+        with bar.stage("summary"):
+            text = report(model, f"{args.file}: {t.size} samples, {_describe(u, args.input)}",
+                          time_unit=args.time_unit, check=chk)
+        if args.plot:
+            with bar.stage("figure"):
+                units = (args.time_unit, args.output_unit or "", args.input_unit or "")
+                fig = model_figure(model, t, y, units=units, check=chk, title=os.path.basename(args.file))
+                fig.savefig(args.plot, dpi=100)
+    say(text)
     # --quiet: only the files written, one path per line
     if args.json:
         model.save(args.json)
         print(args.json if args.quiet else f"  model written to {args.json}")
     if args.plot:
-        units = (args.time_unit, args.output_unit or "", args.input_unit or "")
-        fig = model_figure(model, t, y, units=units, check=chk, title=os.path.basename(args.file))
-        fig.savefig(args.plot, dpi=100)
         print(args.plot if args.quiet else f"  plot written to {args.plot}")
     return 0
 
