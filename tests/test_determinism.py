@@ -112,7 +112,7 @@ def test_repeated_runs_in_one_process_are_bit_identical(method):
     y = 1 - np.exp(-t) + 0.02 * rng.standard_normal(n)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
-        dicts = [json.dumps(ctkrs.identify(t, y, method=method).to_dict()) for _ in range(3)]
+        dicts = [json.dumps(ctkrs.identify(t, y, ctkrs.Step(0, 1), method=method).to_dict()) for _ in range(3)]
     assert dicts[0] == dicts[1] == dicts[2]
 
 
@@ -123,9 +123,9 @@ def test_identify_does_not_mutate_its_arguments():
     t0, y0 = t.copy(), y.copy()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
-        a = ctkrs.identify(t, y, orders=(1,))
+        a = ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(1,))
     assert np.array_equal(t, t0) and np.array_equal(y, y0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
-        b = ctkrs.identify(t, y, orders=(1,))
+        b = ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(1,))
     assert json.dumps(a.to_dict()) == json.dumps(b.to_dict())

@@ -45,7 +45,7 @@ def test_dense_refuses_large_n():
     n = _core.DENSE_MAX_SAMPLES + 1
     t = np.linspace(0.001, 1, n)
     with pytest.raises(ctkrs.TooLargeError, match='method "structured"'):
-        ctkrs.identify(t, np.sin(t), method="dense")
+        ctkrs.identify(t, np.sin(t), ctkrs.Step(0, 1), method="dense")
 
 
 def test_non_positive_definite_is_numerical_error():

@@ -204,7 +204,7 @@ def test_too_large_for_dense_names_structured():
     y = 1 - np.exp(-t)
     start = time.perf_counter()
     with pytest.raises(ctkrs.TooLargeError, match=r'method "structured"') as err:
-        ctkrs.identify(t, y, method="dense")
+        ctkrs.identify(t, y, ctkrs.Step(0, 1), method="dense")
     assert str(n) in str(err.value)
     with pytest.raises(ctkrs.TooLargeError, match=r'method "structured"'):
         ctkrs.neg_log_likelihood(t, y, ctkrs.Step(), order=1, lam=1.0, beta=1.0, tau=0.1, method="dense")
@@ -273,7 +273,7 @@ def test_identify_warns_and_flags_non_convergence(max_iter_one, tmp_path):
     with pytest.warns(ctkrs.ConvergenceWarning, match="did not converge"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ctkrs.BoundWarning)
-            m = ctkrs.identify(t, y, orders=(1, 2))
+            m = ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(1, 2))
     assert m.converged is False
     assert_finite_model(m)
     m.save(tmp_path / "m.json")
@@ -291,7 +291,7 @@ def test_identify_exposes_max_iter():
     with pytest.warns(ctkrs.ConvergenceWarning):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ctkrs.BoundWarning)
-            m = ctkrs.identify(t, y, orders=(1,), max_iter=1)
+            m = ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(1,), max_iter=1)
     assert m.converged is False
 
 

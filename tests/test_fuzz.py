@@ -179,7 +179,7 @@ def test_neg_log_likelihood_fuzz(rec, u, order, lam, beta, tau, method):
 def model():
     rng = np.random.default_rng(0)
     t = np.sort(rng.uniform(0, 5, 40))
-    return ctkrs.identify(t, 1 - np.exp(-t) + 0.01 * rng.standard_normal(40), orders=(2,))
+    return ctkrs.identify(t, 1 - np.exp(-t) + 0.01 * rng.standard_normal(40), ctkrs.Step(0, 1), orders=(2,))
 
 
 # |omega| >= ~2e307 gives NaN today (xfail below): keep the random frequencies under it.
@@ -382,7 +382,7 @@ def test_complex_samples_are_an_input_error():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
         with pytest.raises(ctkrs.InputError):
-            ctkrs.identify(t, (1 - np.exp(-t)) + 0.5j)
+            ctkrs.identify(t, (1 - np.exp(-t)) + 0.5j, ctkrs.Step(0, 1))
 
 
 def test_masked_samples_are_not_used_silently():
@@ -392,7 +392,7 @@ def test_masked_samples_are_not_used_silently():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
         try:
-            m = ctkrs.identify(t, y)
+            m = ctkrs.identify(t, y, ctkrs.Step(0, 1))
         except ctkrs.InputError:
             return
     assert m.n_samples == 19
@@ -400,20 +400,20 @@ def test_masked_samples_are_not_used_silently():
 
 def test_huge_python_int_is_an_input_error():
     with pytest.raises(ctkrs.InputError):
-        ctkrs.identify([10**400, 1, 2, 3], [0.1, 0.5, 0.7, 0.8])
+        ctkrs.identify([10**400, 1, 2, 3], [0.1, 0.5, 0.7, 0.8], ctkrs.Step(0, 1))
 
 
 def test_huge_order_is_an_input_error():
     t = np.linspace(0.1, 5, 20)
     with pytest.raises(ctkrs.InputError):
-        ctkrs.identify(t, 1 - np.exp(-t), orders=(10**20,))
+        ctkrs.identify(t, 1 - np.exp(-t), ctkrs.Step(0, 1), orders=(10**20,))
 
 
 def test_malformed_bounds_are_input_errors():
     t = np.linspace(0.1, 5, 20)
     for b in (5, (1.0, 2.0, 3.0), "ab"):
         with pytest.raises(ctkrs.InputError):
-            ctkrs.identify(t, 1 - np.exp(-t), beta_bounds=b)
+            ctkrs.identify(t, 1 - np.exp(-t), ctkrs.Step(0, 1), beta_bounds=b)
 
 
 def test_frequency_response_at_huge_omega_is_finite(model):
@@ -436,7 +436,7 @@ def test_dc_gain_with_tiny_beta_is_not_nan(lo):
     t = np.sort(rng.uniform(0.0, 5.0, 40))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
-        m = ctkrs.identify(t, 1 - np.exp(-t), beta_bounds=(lo, 1.0001 * lo), orders=(1,))
+        m = ctkrs.identify(t, 1 - np.exp(-t), ctkrs.Step(0, 1), beta_bounds=(lo, 1.0001 * lo), orders=(1,))
     assert not math.isnan(m.dc_gain)
     assert not np.isnan(m.frequency_response([0.0])[0])
 

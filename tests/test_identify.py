@@ -180,15 +180,15 @@ def test_bad_arguments():
     with pytest.raises(ctkrs.InputError, match="zero"):
         ctkrs.Impulse(0.0, 0.0)
     with pytest.raises(ctkrs.InputError, match="method"):
-        ctkrs.identify(GOOD_T, GOOD_Y, method="fast")
+        ctkrs.identify(GOOD_T, GOOD_Y, ctkrs.Step(0, 1), method="fast")
     with pytest.raises(ctkrs.InputError, match="orders"):
-        ctkrs.identify(GOOD_T, GOOD_Y, orders=())
+        ctkrs.identify(GOOD_T, GOOD_Y, ctkrs.Step(0, 1), orders=())
     with pytest.raises(ctkrs.InputError, match="order"):
-        ctkrs.identify(GOOD_T, GOOD_Y, orders=(0,))
+        ctkrs.identify(GOOD_T, GOOD_Y, ctkrs.Step(0, 1), orders=(0,))
     with pytest.raises(ctkrs.InputError, match="baseline"):
-        ctkrs.identify(GOOD_T, GOOD_Y, baseline="mean")
+        ctkrs.identify(GOOD_T, GOOD_Y, ctkrs.Step(0, 1), baseline="mean")
     with pytest.raises(ctkrs.InputError, match="beta_bounds"):
-        ctkrs.identify(GOOD_T, GOOD_Y, beta_bounds=(2.0, 1.0))
+        ctkrs.identify(GOOD_T, GOOD_Y, ctkrs.Step(0, 1), beta_bounds=(2.0, 1.0))
 
 
 # The 0.01 sin(40 t) ripple is coloured by construction: its residuals are rightly not white.
@@ -196,11 +196,12 @@ def test_bad_arguments():
 def test_baseline_options():
     t = np.linspace(-1, 5, 120)
     y = 3.0 + np.where(t > 0, 1 - np.exp(-t), 0.0) + 0.01 * np.sin(40 * t)
-    assert ctkrs.identify(t, y, orders=(1,), noise="white", baseline="rest").baseline == pytest.approx(np.mean(y[t <= 0]))
-    m = ctkrs.identify(t, y, orders=(1,), noise="white")
+    u = ctkrs.Step(0, 1)
+    assert ctkrs.identify(t, y, u, orders=(1,), noise="white", baseline="rest").baseline == pytest.approx(np.mean(y[t <= 0]))
+    m = ctkrs.identify(t, y, u, orders=(1,), noise="white")
     assert abs(m.baseline - 3.0) <= 3 * m.baseline_std < 0.01
-    assert ctkrs.identify(t, y, baseline=2.5, orders=(1,), noise="white").baseline == 2.5
-    assert ctkrs.identify(t, y, baseline=None, orders=(1,), noise="white").baseline == 0.0
+    assert ctkrs.identify(t, y, u, baseline=2.5, orders=(1,), noise="white").baseline == 2.5
+    assert ctkrs.identify(t, y, u, baseline=None, orders=(1,), noise="white").baseline == 0.0
 
 
 def test_bound_is_reported_and_warned():
@@ -208,7 +209,7 @@ def test_bound_is_reported_and_warned():
     y = 1 - np.exp(-t / 3) + 0.01 * np.random.default_rng(0).standard_normal(200)
     # A box that excludes the likelihood optimum: the model must say it sits on the bound.
     with pytest.warns(ctkrs.BoundWarning, match="beta_upper"):
-        m = ctkrs.identify(t, y, orders=(1,), beta_bounds=(0.001, 0.002))
+        m = ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(1,), beta_bounds=(0.001, 0.002))
     assert m.at_bound["beta_upper"]
     assert m.beta == pytest.approx(0.002)
 
@@ -489,3 +490,33 @@ def test_progress_stages_declared_by_the_caller():
     with pytest.raises(AssertionError), Stages(["a", "b"], desc="test", enabled=False) as bar:
         with bar.stage("b"):
             pass
+
+
+# -- issue 25: identify without an input says what it assumes -----------------------------------
+
+
+def _step_record() -> tuple[np.ndarray, np.ndarray]:
+    t = np.linspace(-1.0, 10.0, 150)
+    return t, np.where(t > 0, 1 - np.exp(-t / 2), 0.0) + 0.01 * np.random.default_rng(3).standard_normal(t.size)
+
+
+def test_identify_without_input_warns_of_the_assumed_step():
+    t, y = _step_record()
+    with pytest.warns(ctkrs.AssumedInputWarning, match=r"unit step at t = 0.*input=ctkrs\.Step\(time, amplitude\)") as rec:
+        m = ctkrs.identify(t, y, orders=(1,))
+    assert [w.filename for w in rec] == [__file__]  # the caller's line
+    assert issubclass(ctkrs.AssumedInputWarning, ctkrs.InputWarning)
+    assert m.input == ctkrs.Step(0, 1)  # the documented default, kept
+    with pytest.raises(ctkrs.InputError, match="orders"):  # a bad argument is reported first, not the assumption
+        ctkrs.identify(t, y, orders=(0,))
+
+
+def test_identify_with_an_input_does_not_warn_of_it():
+    t, y = _step_record()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        a = ctkrs.identify(t, y, ctkrs.Step(), orders=(1,))  # the default's value, passed: no assumption
+        b = ctkrs.identify(t, y, input=ctkrs.Step(0, 1), orders=(1,))
+    with pytest.warns(ctkrs.AssumedInputWarning):
+        c = ctkrs.identify(t, y, orders=(1,))
+    assert a.to_dict() == b.to_dict() == c.to_dict()

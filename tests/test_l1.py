@@ -11,7 +11,7 @@ def test_l1_coefficients_on_a_model():
     t = np.linspace(0.05, 10, 150)
     rng = np.random.default_rng(4)
     y = 1 - np.exp(-t / 2) + 0.01 * rng.standard_normal(t.size)
-    m = ctkrs.identify(t, y, orders=(2,))
+    m = ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(2,))
     c2, c1 = m.coefficients("l2"), m.coefficients("l1")
     assert np.abs(c1).sum() <= np.abs(c2).sum() * (1 + 1e-7)
     o = _core.cross_kernel(m.t, ("step", [0.0], [1.0]), m.t, ("step", [0.0], [1.0]), m.order, m.lam, m.beta)

@@ -122,7 +122,7 @@ def test_identify_warnings_point_at_the_caller():
     caller's line, the message the one wording (advice included)."""
     t = np.linspace(0, 10, 200)
     y = 1 - np.exp(-t / 3) + 0.01 * np.random.default_rng(0).standard_normal(200)
-    for call in (lambda: ctkrs.identify(t, y, orders=(1,), beta_bounds=(0.001, 0.002)),
+    for call in (lambda: ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(1,), beta_bounds=(0.001, 0.002)),
                  lambda: ctkrs.identify_many([(t, y, ctkrs.Step())], orders=(1,), beta_bounds=(0.001, 0.002))):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")

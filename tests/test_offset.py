@@ -138,7 +138,7 @@ def test_the_offsets_posterior_std_covers_the_truth():
 def test_baseline_names_are_checked():
     t, y = _record(1, 5)
     with pytest.raises(ctkrs.InputError, match="'auto', 'rest', a number or None"):
-        ctkrs.identify(t, y, baseline="mean")
+        ctkrs.identify(t, y, ctkrs.Step(0, 1), baseline="mean")
 
 
 def test_samples_at_rest_that_contradict_the_response_are_warned_about():

@@ -8,6 +8,7 @@ IFAC-PapersOnLine 54-7, 2021). The likelihood runs in O(n) for long records.
 
 from ._core import __version__
 from .errors import (
+    AssumedInputWarning,
     BoundWarning,
     ConvergenceError,
     ConvergenceWarning,
@@ -58,4 +59,5 @@ __all__ = [
     "BoundWarning",
     "NoiseWarning",
     "InputWarning",
+    "AssumedInputWarning",
 ]

@@ -12,10 +12,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .errors import BoundWarning, ConvergenceWarning, InputWarning, NoiseWarning
+from .errors import AssumedInputWarning, BoundWarning, ConvergenceWarning, InputWarning, NoiseWarning
 
 __all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise",
-           "warn_input_before_record", "warn_default_input"]
+           "warn_input_before_record", "warn_default_input", "warn_assumed_input"]
 
 
 def bound_hits(at_bound: Mapping[str, bool]) -> list[str]:
@@ -142,6 +142,17 @@ def warn_default_input(u: object, *, stacklevel: int = 2) -> None:
         f"model.plot(t, y) on other times than the identification record predicts with the identification input "
         f"({_input_text(u)}); pass input= the input that produced y",
         InputWarning,
+        stacklevel=stacklevel + 1,
+    )
+
+
+def warn_assumed_input(*, stacklevel: int = 2) -> None:
+    """An :class:`AssumedInputWarning`: identify was given no input and takes its default."""
+    warnings.warn(
+        "identify was given no input and assumes a unit step at t = 0 (ctkrs.Step(0, 1)); another step time or "
+        "amplitude would make the model's timing or gain wrong without any other sign. Pass the input, e.g. "
+        "input=ctkrs.Step(time, amplitude), to silence this warning",
+        AssumedInputWarning,
         stacklevel=stacklevel + 1,
     )
 

@@ -20,6 +20,7 @@ __all__ = [
     "InternalError",
     "NoiseWarning",
     "InputWarning",
+    "AssumedInputWarning",
     "MissingDependencyError",
 ]
 
@@ -78,3 +79,9 @@ class InputWarning(UserWarning):
     """The data and the input are usable but disagree in a way that biases the model (e.g. the
     input starts before the first sample, so the baseline cannot be measured at rest); the
     message says what it implies and what to pass instead."""
+
+
+class AssumedInputWarning(InputWarning):
+    """:func:`ctkrs.identify` was called without an input and assumed its default, a unit step at
+    t = 0 (``ctkrs.Step(0, 1)``): a different input gives a wrong gain or timing without any other
+    sign. Pass the input (``input=ctkrs.Step(time, amplitude)``, or the one used) to silence it."""

@@ -16,7 +16,7 @@ import numpy as np
 from . import _core
 from . import _validate as v
 from ._progress import Stages
-from .diagnostics import bound_hits, warn_input_before_record, warn_noise, warn_offset_far_from_rest, warn_search
+from .diagnostics import bound_hits, warn_assumed_input, warn_input_before_record, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import InputError
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
@@ -29,6 +29,8 @@ __all__ = ["identify", "neg_log_likelihood", "fit_index"]
 
 #: The kernel orders :func:`identify` tries by default.
 DEFAULT_ORDERS = (1, 2, 3)
+#: identify's default input (docs/interface.md), one object, so that identify tells it from a Step() passed
+_ASSUMED_INPUT = Step()
 
 
 def neg_log_likelihood(
@@ -57,7 +59,7 @@ def neg_log_likelihood(
 def identify(
     t: Any,
     y: Any,
-    input: "Input | Sequence[Input]" = Step(),
+    input: "Input | Sequence[Input]" = _ASSUMED_INPUT,
     *,
     orders: Iterable[int] = DEFAULT_ORDERS,
     baseline: Literal["auto", "rest"] | float | None = "auto",
@@ -78,6 +80,8 @@ def identify(
     input : :class:`Step`, :class:`Impulse`, :class:`PiecewiseConstant` or :class:`Sampled`; a list
         of Step, PiecewiseConstant or Sampled inputs identifies one channel per input (MISO, on the
         lag grid, white noise) and returns a :class:`ctkrs.miso.MisoModel` (``progress`` is ignored).
+        Not given: a unit step at t = 0, with an :class:`AssumedInputWarning` that says so (pass
+        ``input=Step(time, amplitude)`` to silence it).
     orders : kernel orders q to try; the one with the best marginal likelihood wins.
     baseline : ``"auto"`` (a constant output offset estimated with g in the likelihood: its prior
         is the mean of the samples at or before the input start, flat when there are none;
@@ -145,6 +149,8 @@ def identify(
             f"y is constant, equal to the baseline ({base:g}), at every sample after the input starts: the record "
             "carries no response to identify (check the output column and the baseline)"
         )
+    if input is _ASSUMED_INPUT:  # after every check: an error in the arguments comes first
+        warn_assumed_input()
     at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
 
     def search(q: list[int]) -> Any:
