@@ -1,12 +1,15 @@
 """TCLab step test: ctkrs vs the published 2-pole model vs a least-squares FOPDT fit.
 
     python benches/tclab_table.py       # prints a markdown table (FIT eq. 27 on the record, DC gain)
+
+Every FIT is :func:`ctkrs.compare`'s (MATLAB compare's convention, over the whole record): the
+ctkrs model from its identified baseline, the others from the record's level at rest, as
+``ctkrs.compare`` and the README report them.
 """
 
 from __future__ import annotations
 
-import warnings
-
+import control
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -14,30 +17,29 @@ import ctkrs
 from ctkrs import datasets
 
 
-def two_pole(t, k, t1, t2):
-    """Step response of k / ((t1 s + 1)(t2 s + 1)) to a unit step at 0."""
-    if abs(t1 - t2) < 1e-9:
-        t2 = t1 * (1 + 1e-6)
-    return k * (1 - (t1 * np.exp(-t / t1) - t2 * np.exp(-t / t2)) / (t1 - t2))
-
-
-def fopdt(t, k, tau, theta):
+def fopdt(t: np.ndarray, k: float, tau: float, theta: float) -> np.ndarray:
+    """Step response of k e^(-theta s) / (tau s + 1) to a unit step at 0."""
     return np.where(t > theta, k * (1 - np.exp(-(t - theta) / max(tau, 1e-9))), 0.0)
 
 
 def main() -> None:
     rec = datasets.tclab_step()
-    t, y, amp = rec.t, rec.y, rec.input.amplitude
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ctkrs.BoundWarning)
-        model = ctkrs.identify(t, y, rec.input)
-    base = model.baseline
-    rows = [("ctkrs (stable spline, q = %d)" % model.order, ctkrs.fit_index(model.predict(t), y), model.dc_gain)]
-    published = base + amp * two_pole(t, 0.31, 16.0, 135.0)
-    rows.append(("published 0.31/((16s+1)(135s+1))", ctkrs.fit_index(published, y), 0.31))
-    res = least_squares(lambda p: base + amp * fopdt(t, *p) - y, x0=[0.3, 150.0, 10.0], bounds=([0, 1, 0], [10, 5000, 200]))
+    t, y, step = rec.t, rec.y, rec.input
+    model = ctkrs.identify(t, y, step)
+    published = control.tf([0.31], [16.0 * 135.0, 16.0 + 135.0, 1.0])
+    c = ctkrs.compare(rec, model, published)
+    rest = c.baseline  # the level at rest every model but ctkrs's own starts from
+    res = least_squares(lambda p: rest + step.amplitude * fopdt(t, *p) - y, x0=[0.3, 150.0, 10.0],
+                        bounds=([0, 1, 0], [10, 5000, 200]))
     k, tau, theta = res.x
-    rows.append((f"least-squares FOPDT (tau {tau:.0f} s, delay {theta:.1f} s)", ctkrs.fit_index(base + amp * fopdt(t, *res.x), y), k))
+    # the delay exactly: the lag k / (tau s + 1) driven by the step delayed by theta, from the same level
+    lag = ctkrs.compare((t, y, ctkrs.Step(step.time + theta, step.amplitude)), control.tf([k], [tau, 1.0]),
+                        baseline=rest)
+    rows = [
+        (f"ctkrs (stable spline, q = {model.order}, defaults)", c.fit[0], model.dc_gain),
+        ("published 0.31/((16s+1)(135s+1))", c.fit[1], 0.31),
+        (f"least-squares FOPDT (tau {tau:.0f} s, delay {theta:.1f} s)", lag.fit[0], k),
+    ]
     print("| model | FIT on the record [%] | DC gain [degC per % heater] |")
     print("|---|---|---|")
     for name, fit, dc in rows:

@@ -109,3 +109,15 @@ def test_the_number_check_catches_drift():
     assert not _agree("23.5", "22.68") and not _agree("0.26", "0.24") and not _agree("24", "25")
     assert _agree("22.68", "22.69") and _agree("6.0962e-05", "6.0963e-05") and not _agree("6.0962e-05", "6.0972e-05")
     assert _rounds_to("0.3104", "0.310358") and not _rounds_to("0.3104", "0.3093") and _rounds_to("141", "140.86")
+
+
+def test_readme_tclab_table_is_what_the_bench_prints(capsys):
+    """benches/tclab_table.py measures every FIT with ctkrs.compare; the README's table is its output
+    (issue 25: the README quoted 96.95 and 96.82 % where compare gives 96.77 and 96.84 %)."""
+    import runpy
+
+    runpy.run_path(str(README.parent / "benches" / "tclab_table.py"), run_name="__main__")
+    rows = capsys.readouterr().out.strip().splitlines()
+    assert len(rows) == 5 and rows[0].startswith("| model |")
+    missing = [r for r in rows if r not in README.read_text().splitlines()]
+    assert not missing, f"README TCLab table drifted from benches/tclab_table.py: {missing}"
