@@ -5,7 +5,7 @@
 //! Layers, each depending only on those above it: [`scalar`] (forward-mode
 //! tangents), [`kernels`] (the kernel interface, the stable spline of eq. 10 and the DC kernel), [`input`], [`record`],
 //! [`okernel`] (dense O), [`dense`] and [`structured`] (eq. 7),
-//! [`likelihood`], [`grid`] (the lag-grid path), [`optimize`], [`miso`] (several inputs), [`response`], [`bands`] (posterior covariances), [`l1`]. The PyO3 bindings live
+//! [`likelihood`], [`grid`] (the lag-grid path), [`optimize`], [`miso`] (several inputs), [`response`], [`identified`] (the model handle), [`bands`] (posterior covariances), [`l1`]. The PyO3 bindings live
 //! in `python/` behind the `python` feature.
 
 pub mod error;
@@ -22,6 +22,7 @@ pub mod likelihood;
 pub mod optimize;
 pub mod miso;
 pub mod response;
+pub mod identified;
 pub mod bands;
 pub mod cod;
 pub mod l1;

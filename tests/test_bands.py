@@ -48,6 +48,13 @@ def tolerance(prior: np.ndarray, post: np.ndarray) -> np.ndarray:
     return np.maximum(1e-8, 100 * EPS * prior / post)
 
 
+def posterior(t, q, lam, beta, tau, method, tau_ou=None, ell=None) -> "_core.PosteriorCovariance":
+    """Sigma of a stable-spline model on the step record t (the bands do not depend on c or y)."""
+    zero = np.zeros(t.size)
+    core = _core.CoreModel(t, zero, STEP, "ss", q, lam, [beta])
+    return core.with_record(t, zero, STEP, method, _core.NoiseTerms(tau, tau_ou, ell)).posterior()
+
+
 def record(n: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).uniform(0.0, 10.0, n))
 
@@ -62,7 +69,7 @@ def test_impulse_and_step_variances_match_the_dense_reference(q, method, ou):
     rho_ou, ell = (0.5 * tau / lam, 0.4) if ou else (None, None)
     if ou:
         S = S + lam * rho_ou * np.exp(-np.abs(t[:, None] - t[None, :]) / ell)
-    pc = _core.PosteriorCovariance(t, STEP, q, lam, beta, tau / lam, method, rho_ou=rho_ou, ell=ell)
+    pc = posterior(t, q, lam, beta, tau, method, lam * rho_ou if ou else None, ell)
     tt = np.array([0.0, 0.01, 0.3, 1.0, 2.5, 6.0, 9.9, 14.0])
     cases = [
         (IMPULSE, np.diag(R.kernel(tt, tt, q=q, lam=lam, beta=beta)), R.cross_kernel(tt, t, q=q, lam=lam, beta=beta)),
@@ -123,7 +130,7 @@ def test_frequency_covariance_matches_quadrature_and_the_dense_reference(q):
     S = R.output_kernel(t, steps=[(0.0, 1.0)], q=q, lam=lam, beta=beta) + tau * np.eye(t.size)
     w = np.array([0.0, 0.3, 2.0, 10.0])
     eye = np.eye(t.size)
-    got = {m: _core.PosteriorCovariance(t, STEP, q, lam, beta, tau / lam, m).frequency_covariance(w) for m in ("dense", "structured")}
+    got = {m: posterior(t, q, lam, beta, tau, m).frequency_covariance(w) for m in ("dense", "structured")}
     for k, wk in enumerate(w):
         prior = frequency_prior_by_quadrature(wk, q, lam, beta)
         v = np.array([R.frequency_response(1j * wk, eye[i], t, steps=[(0.0, 1.0)], q=q, lam=lam, beta=beta)[0] for i in range(t.size)])
@@ -232,7 +239,7 @@ def test_samples_have_the_posterior_mean_and_covariance():
     assert np.all(np.abs(draws.mean(axis=0) - mean) < 5 * std / math.sqrt(20000))
     np.testing.assert_allclose(draws.std(axis=0), std, rtol=0.05)
     # and their correlation is the posterior one, not independent points
-    cov = _core.PosteriorCovariance(m.t, STEP, 2, m.lam, m.beta, m.tau / m.lam, m.method).output_covariance(tt, IMPULSE)
+    cov = posterior(m.t, 2, m.lam, m.beta, m.tau, m.method).output_covariance(tt, IMPULSE)
     np.testing.assert_allclose(np.diag(cov), std**2, rtol=1e-12)
     np.testing.assert_allclose(np.corrcoef(draws.T)[0, 1], cov[0, 1] / (std[0] * std[1]), atol=0.03)
 
@@ -247,10 +254,15 @@ def test_band_arguments_are_checked():
         m.sample_impulse_responses(t[:3], 0)
     with pytest.raises(ctkrs.InputError, match="finite"):
         m.impulse_response([0.0, np.nan], std=True)
+    core = _core.CoreModel(t, np.zeros(t.size), STEP, "ss", 1, 1.0, [1.0])
     with pytest.raises(ctkrs.InputError, match="method"):
-        _core.PosteriorCovariance(t, STEP, 1, 1.0, 1.0, 1e-3, "fast")
+        core.with_record(t, y, STEP, "fast", _core.NoiseTerms(1e-3))
     with pytest.raises(ctkrs.InputError, match="neither"):
-        _core.PosteriorCovariance(t, STEP, 1, 1.0, 1.0, 1e-3, "structured", rho_ou=1e-3)
+        _core.NoiseTerms(1e-3, tau_ou=1e-3)
+    with pytest.raises(ctkrs.InputError, match="needs a lag-grid model"):
+        core.with_record(t, y, STEP, "grid", _core.NoiseTerms(1e-3))
+    with pytest.raises(ctkrs.InputError, match="support"):
+        core.with_record(t[1:], y[1:], STEP, "dense", _core.NoiseTerms(1e-3))
 
 
 def test_bands_cover_the_truth_at_the_stated_rate():

@@ -28,4 +28,6 @@ def test_l1_refuses_large_records():
     n = _core.L1_MAX_SAMPLES + 1
     t = np.linspace(0.01, 10, n)
     with pytest.raises(ctkrs.TooLargeError, match="l2"):
-        _core.least_l1(t, np.sin(t), ("step", [0.0], [1.0]), 1, 1.0, 1.0, 1e-2)
+        step = ("step", [0.0], [1.0])
+        core = _core.CoreModel(t, np.zeros(n), step, "ss", 1, 1.0, [1.0])
+        core.with_record(t, np.sin(t), step, "dense", _core.NoiseTerms(1e-2)).least_l1()

@@ -679,7 +679,7 @@ def test_impulse_response_matches_dense_reference(q, kind):
     want = ref.impulse_response(tau, c, t, q=q, lam=lam, beta=beta, **kw)
     comps = ("impulse", [inputs[0][0]], [inputs[0][1]]) if "impulse" in kw else (
         "step", [d for d, _ in inputs], [a for _, a in inputs])
-    core = _core.CoreModel(t, c, comps, q, lam, beta)
+    core = _core.CoreModel(t, c, comps, "ss", q, lam, [beta])
     got = core.impulse_response(tau)
     np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12 * np.abs(want).max())
     coef, rate = core.tail()

@@ -23,15 +23,14 @@ __all__ = [
     "profiled_cost",
     "fit",
     "fit_miso",
-    "least_l1",
     "kernel_weights",
-    "residuals",
     "rest_mean_variance",
     "_raise_error",
     "AtBound",
     "OrderFit",
     "Fit",
     "CoreModel",
+    "NoiseTerms",
     "ResidualSeries",
     "PosteriorCovariance",
     "MisoPosterior",
@@ -60,7 +59,7 @@ __version__: Final[str]
 """Version of the compiled core (the crate version)."""
 
 L1_MAX_SAMPLES: Final[int]
-"""Most samples :func:`least_l1` accepts (it is dense: an LP in 2n variables, section 3.4)."""
+"""Most samples :meth:`CoreModel.least_l1` accepts (it is dense: an LP in 2n variables, section 3.4)."""
 
 DENSE_MAX_SAMPLES: Final[int]
 """Most samples the dense (faer Cholesky) likelihood path accepts."""
@@ -135,20 +134,6 @@ def fit_miso(
     """Several step inputs at once (MISO) on the lag grid: per input (beta_i, prior scale), one
     shared kernel order and white noise, by the marginal likelihood (eq. 7, lambda profiled out).
     ``beta_bounds``: one pair for all inputs or one per input (default: each input's own record)."""
-
-def least_l1(
-    t: _F64, y: _F64, input: _InputSpec, order: int, lam: float, beta: float, tau: float
-) -> tuple[NDArray[np.float64], int, float, str]:
-    """Least-L1 coefficients (section 3.4, eqs. 22-24): min ||c||_1 subject to
-    O (O + tau I) c = O y, by a complete orthogonal decomposition and an LP (clarabel).
-    Returns ``(c, rank, constraint_residual, solver_status)``; at most :data:`L1_MAX_SAMPLES` samples."""
-
-def residuals(
-    t: _F64, y: _F64, input: _InputSpec, order: int, beta: float, rho: float, method: _Method,
-    rho_ou: float = 0.0, ell: float = 0.0,
-) -> ResidualSeries:
-    """The leave-one-out residuals and the innovations of a model on its record, Sigma = lam (O1 +
-    rho I + rho_ou exp(-|t_i - t_j| / ell)), in the order of the sorted samples after the input starts."""
 
 def rest_mean_variance(t: _F64, tau: float, tau_ou: float, ell: float) -> float:
     """Variance of the mean of samples at times ``t`` under white noise ``tau`` plus the OU term
@@ -280,18 +265,39 @@ class Fit:
 
 @final
 class CoreModel:
-    """An identified model (kernel order, lambda, beta, sample times, input, c of eq. 5): every
-    response of :class:`ctkrs.KernelModel` is one of its methods."""
+    """An identified model (rust/identified.rs): the kernel and its hyperparameters, the support
+    (sample times and input, or the lag grid), c of eq. 5 and, for a fit, its record and noise.
+    Every response, band, residual and coefficient of :class:`ctkrs.KernelModel` is one of its
+    methods, so no hyperparameter is passed twice."""
 
     def __new__(
-        cls, t: _F64, c: _F64, input: _InputSpec, order: int, lam: float, beta: float, kernel: _Kernel = "ss",
-        ratio: float = 0.0,
-    ) -> CoreModel: ...
+        cls, t: _F64, c: _F64, input: _InputSpec, kernel: _Kernel, order: int, lam: float, theta: Sequence[float]
+    ) -> CoreModel:
+        """``theta``: ``[beta]`` for "ss" (of ``order``), ``[beta, gamma / beta]`` for "dc" (order 1)."""
     @staticmethod
     def on_grid(
-        knots: _F64, c: _F64, order: int, lam: float, beta: float, kernel: _Kernel = "ss", ratio: float = 0.0
+        knots: _F64, c: _F64, kernel: _Kernel, order: int, lam: float, theta: Sequence[float]
     ) -> CoreModel:
         """The model of a lag-grid fit: knots k_0 = 0 < ... < k_p and c of k_1..k_p."""
+    def with_record(
+        self, t: _F64, y: _F64, input: _InputSpec, method: Literal["dense", "structured", "grid"], noise: NoiseTerms
+    ) -> CoreModel:
+        """This model with the record it was identified on (y after the input start, baseline
+        removed), its path and its noise: what the bands, residuals and least-L1 coefficients need."""
+    def with_coefficients(self, c: _F64) -> CoreModel:
+        """The same model (support, record) with coefficients ``c``."""
+    def posterior(self) -> PosteriorCovariance:
+        """Sigma of the record, factored once on the model's path."""
+    def residuals(self) -> ResidualSeries:
+        """The leave-one-out residuals and the innovations on the record (method.md section 9), in
+        the order of the sorted samples after the input starts; not on the lag grid."""
+    def least_l1(self) -> tuple[NDArray[np.float64], int, float, str]:
+        """Least-L1 coefficients (section 3.4, eqs. 22-24): min ||c||_1 subject to
+        O (O + tau I) c = O y, by a complete orthogonal decomposition and an LP (clarabel).
+        Returns ``(c, rank, constraint_residual, solver_status)``; at most :data:`L1_MAX_SAMPLES` samples."""
+    @property
+    def has_record(self) -> bool:
+        """Whether the model carries its record (a fit's does; a several-input channel's does not)."""
     @property
     def kernel(self) -> _Kernel: ...
     @property
@@ -319,24 +325,29 @@ class CoreModel:
         """(coef, rate) with g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag."""
 
 @final
+class NoiseTerms:
+    """Sigma's noise as a value, in the units of y^2: white ``tau`` (paper eq. 2), plus the OU
+    term of variance ``tau_ou`` and correlation time ``ell`` when both are given."""
+
+    def __new__(cls, tau: float, tau_ou: float | None = None, ell: float | None = None) -> NoiseTerms: ...
+    @property
+    def kind(self) -> Literal["white", "ou"]: ...
+    @property
+    def tau(self) -> float: ...
+    @property
+    def tau_ou(self) -> float:
+        """0 for white noise."""
+    @property
+    def ell(self) -> float:
+        """0 for white noise."""
+
+@final
 class PosteriorCovariance:
     """Sigma of an identified model's record, factored once on its path (dense Cholesky, the
     structured sweep's L D L', or the lag grid's (p + 1)-square algebra): every posterior band
-    is a query against it, conditioned on the identified hyperparameters (method.md section 11)."""
+    is a query against it, conditioned on the identified hyperparameters (method.md section 11).
+    Only a model gives one (:meth:`CoreModel.posterior`)."""
 
-    def __new__(
-        cls,
-        t: _F64,
-        input: _InputSpec,
-        order: int,
-        lam: float,
-        beta: float,
-        rho: float,
-        method: Literal["dense", "structured", "grid"],
-        rho_ou: float | None = None,
-        ell: float | None = None,
-        knots: _F64 | None = None,
-    ) -> PosteriorCovariance: ...
     def output_variance(self, at: _F64, input: _InputSpec) -> _F64:
         """Posterior variances of the outputs for ``input`` at ``at`` (an impulse at 0 gives g,
         a unit step at 0 the step response)."""

@@ -65,6 +65,7 @@ def identify(
     baseline: Literal["auto", "rest"] | float | None = "auto",
     method: Literal["auto", "dense", "structured", "grid"] = "auto",
     noise: Literal["auto", "white", "ou"] = "auto",
+    kernel: Literal["ss", "dc", "auto"] = "ss",
     progress: "bool | Stages" = False,
     beta_bounds: Sequence[float] | None = None,
     r_bounds: Sequence[float] | None = None,
@@ -95,6 +96,11 @@ def identify(
         term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell)) or ``"auto"``: the OU term is kept
         when it improves the marginal likelihood by more than BIC asks for two extra
         hyperparameters, -2 log L lower by more than 2 ln n (docs/method.md section 9).
+    kernel : the prior on g: ``"ss"``, the stable spline of each order in ``orders`` (paper eq.
+        10), ``"dc"``, the diagonal/correlated kernel exp(-beta (t + s) / 2) exp(-gamma |t - s|)
+        (one more hyperparameter, gamma / beta; ``orders`` does not apply), or ``"auto"``: both,
+        the better by the marginal likelihood less ln n per extra hyperparameter (docs/method.md
+        section 13, where four records show why "ss" stays the default). One input only.
     progress : show a progress bar (stderr) over the whole call: the search for each kernel order, then
         the residual check (:func:`progress_stages`); it reaches 100 % when identify returns. A
         :class:`ctkrs._progress.Stages` declared with these stages first (and more after, as the CLI's
@@ -119,6 +125,8 @@ def identify(
     if isinstance(input, (list, tuple)):
         from .miso import identify_miso
 
+        if kernel != "ss":
+            raise InputError(f"kernel={kernel!r} takes one input; several inputs use the stable spline (kernel='ss')")
         return identify_miso(t, y, input, orders=orders, baseline=baseline, method=method, noise=noise,
                              beta_bounds=beta_bounds, r_bounds=r_bounds, max_iter=max_iter, lag_grid=lag_grid)
     t, y = v.samples(t, y)
@@ -142,6 +150,7 @@ def identify(
         kw["max_iter"] = int(max_iter)
     spec = v.input_spec(u)
     kw["offset"] = v.estimates_offset(baseline)
+    kw["kernel"] = kernel
     yb = y - base
     after = yb[t > u.start]
     if after.size and np.all(after == 0.0):

@@ -28,7 +28,8 @@ __all__ = ["KernelModel", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "ctkrs.KernelModel"
 #: 2 adds the noise model ("noise": {"model", "tau_ou", "ell"}); version-1 files load as white noise.
-FORMAT_VERSION = 3
+#: 4 adds the kernel ("kernel": {"family", "ratio"}); earlier files load as the stable spline.
+FORMAT_VERSION = 4
 
 
 def _frozen(a: Any) -> np.ndarray:
@@ -66,6 +67,8 @@ def _order_dict(o: "_core.OrderFit") -> dict[str, Any]:
     }
     if o.noise == "ou":
         out.update(noise="ou", r_ou=json_safe(o.r_ou), ell=json_safe(o.ell))
+    if o.kernel != "ss":
+        out.update(kernel=str(o.kernel), ratio=json_safe(o.ratio))
     return out
 
 
@@ -122,6 +125,12 @@ class KernelModel:
     written before they were kept."""
     y_pre: np.ndarray | None = field(default=None, repr=False)
     """Outputs at ``t_pre`` with the baseline removed (None with ``t_pre``)."""
+    kernel: Literal["ss", "dc"] = "ss"
+    """The prior on g: "ss", the stable spline of order ``order`` (paper eq. 10), or "dc", the
+    diagonal/correlated kernel exp(-beta (t + s) / 2) exp(-gamma |t - s|) (docs/method.md
+    section 13; ``order`` is then 1)."""
+    ratio: float = 0.0
+    """gamma / beta of the "dc" kernel (0 for "ss")."""
 
     _baseline_share: float = field(default=1.0, repr=False, compare=False)
     """1 when predict includes the baseline; 0 for a channel of a several-input model, whose part
@@ -131,13 +140,23 @@ class KernelModel:
 
     def __post_init__(self) -> None:
         if self._core_model is None:
-            object.__setattr__(self, "_core_model", self._core_for(self.c))
+            theta = [self.beta] if self.kernel == "ss" else [self.beta, self.ratio]
+            core = (
+                _core.CoreModel(self.t, self.c, self.input.components(), self.kernel, self.order, self.lam, theta)
+                if self.knots is None else _core.CoreModel.on_grid(self.knots, self.c, self.kernel, self.order, self.lam, theta)
+            )
+            object.__setattr__(self, "_core_model", core)
 
-    def _core_for(self, c: np.ndarray) -> "_core.CoreModel":
-        """The Rust model of this model's support with coefficients ``c``."""
-        if self.knots is not None:
-            return _core.CoreModel.on_grid(self.knots, c, self.order, self.lam, self.beta)
-        return _core.CoreModel(self.t, c, self.input.components(), self.order, self.lam, self.beta)
+    @cached_property
+    def _fitted_core(self) -> "_core.CoreModel":
+        """The core model with its record and noise: what the bands, the residuals and the
+        least-L1 coefficients ask (a fit's model carries them already)."""
+        core = self._core_model
+        if core.has_record:
+            return core
+        ou = self.noise == "ou"
+        noise = _core.NoiseTerms(self.tau, self.tau_ou if ou else None, self.ell if ou else None)
+        return core.with_record(self.t, self.y, self.input.components(), self.method, noise)
 
     @classmethod
     def _from_fit(
@@ -172,6 +191,8 @@ class KernelModel:
             knots=None if f.knots is None else _frozen(f.knots),
             t_pre=None if pre is None else _frozen(pre[0]),
             y_pre=None if pre is None else _frozen(pre[1]),
+            kernel=str(f.kernel),  # type: ignore[arg-type]
+            ratio=float(f.ratio),
             _core_model=f.model,
         )
 
@@ -302,11 +323,7 @@ class KernelModel:
     @cached_property
     def _posterior(self) -> "_core.PosteriorCovariance":
         """Sigma of the record, factored once for every band (docs/method.md section 11)."""
-        ou = self.noise == "ou"
-        return _core.PosteriorCovariance(
-            self.t, self.input.components(), self.order, self.lam, self.beta, self.tau / self.lam, self.method,
-            rho_ou=self.tau_ou / self.lam if ou else None, ell=self.ell if ou else None, knots=self.knots,
-        )
+        return self._fitted_core.posterior()
 
     @cached_property
     def _offset_model(self) -> "_core.CoreModel | None":
@@ -314,7 +331,7 @@ class KernelModel:
         an "auto" baseline off by d moves every response by -d f(1) (section 11)."""
         if not self.baseline_std:
             return None
-        return self._core_for(_frozen(self._posterior.offset_weights() / self.lam))
+        return self._core_model.with_coefficients(_frozen(self._posterior.offset_weights() / self.lam))
 
     def rational_model(self, pade_order: int = 25, coefficients: Literal["l2", "l1"] = "l2") -> Any:
         """The stable rational model of eq. 19 (Proposition 3, Pade of the delay sum by Theorem 2,
@@ -326,7 +343,7 @@ class KernelModel:
         from .inputs import Impulse
 
         c = self.coefficients(coefficients)
-        core = self._core_model if c is self.c else self._core_for(c)
+        core = self._core_model if c is self.c else self._core_model.with_coefficients(c)
         u = self.input
         if self.knots is not None:  # the lag-grid model: a unit step at 0 "sampled" at the knots
             t_sup, kw = self.knots[1:], {"steps": [(0.0, 1.0)]}
@@ -335,7 +352,7 @@ class KernelModel:
             kw = {"impulse": (u.time, u.area)} if isinstance(u, Impulse) else {"steps": list(u.steps())}
         return rational_model(
             c, t_sup, lam=self.lam, beta=self.beta, order=self.order, pade_order=pade_order,
-            exact=lambda w: core.frequency_response(np.asarray(w, dtype=float)), **kw,
+            exact=lambda w: core.frequency_response(np.asarray(w, dtype=float)), core=core, **kw,
         )
 
     def transfer_function(
@@ -365,14 +382,7 @@ class KernelModel:
             return self.c
         if norm != "l1":
             raise InputError(f"norm must be 'l2' or 'l1', got {norm!r}")
-        if self.knots is not None:
-            raise InputError(
-                "least-L1 coefficients (paper section 3.4) are per sample; this model's coefficients are per "
-                "lag-grid knot (method 'grid'): identify with method='dense' for them"
-            )
-        c, _rank, _residual, _status = _core.least_l1(
-            self.t, self.y, self.input.components(), self.order, self.lam, self.beta, self.tau
-        )
+        c, _rank, _residual, _status = self._fitted_core.least_l1()
         c.setflags(write=False)
         return c
 
@@ -416,11 +426,7 @@ class KernelModel:
             # parameters) stand in for both, scaled by the noise std.
             e = _frozen(self.y + self.baseline - self.fitted)
             return analyse(self.t, e, e / math.sqrt(self.tau), self.input, self.noise)
-        rho_ou = self.tau_ou / self.lam if self.noise == "ou" else 0.0
-        r = _core.residuals(
-            self.t, self.y, self.input.components(), self.order, self.beta, self.tau / self.lam,
-            self.method, rho_ou, self.ell,
-        )
+        r = self._fitted_core.residuals()
         return analyse(self.t, r.loo, r.innovations / math.sqrt(self.lam), self.input, self.noise)
 
     def residuals(self) -> "Residuals":
@@ -454,6 +460,7 @@ class KernelModel:
             "at_bound": dict(self.at_bound),
             "per_order": [dict(o) for o in self.per_order],
             "noise": {"model": self.noise, "tau_ou": self.tau_ou, "ell": self.ell},
+            "kernel": {"family": self.kernel, "ratio": self.ratio},
             **({"grid": {"knots": self.knots.tolist()}} if self.knots is not None else {}),
             **({"pre": {"t": self.t_pre.tolist(), "y": self.y_pre.tolist()}}
                if self.t_pre is not None and self.y_pre is not None else {}),
@@ -507,6 +514,12 @@ class KernelModel:
             tau_ou, ell = float(noise["tau_ou"]), float(noise["ell"])
             if noise["model"] == "ou" and not (math.isfinite(tau_ou) and tau_ou > 0 and math.isfinite(ell) and ell > 0):
                 raise ValueError("the OU noise term needs a positive, finite variance and correlation time")
+            kern = dict(d["kernel"]) if ver >= 4 else {"family": "ss", "ratio": 0.0}
+            family, ratio = kern["family"], float(kern["ratio"])
+            if family not in ("ss", "dc"):
+                raise ValueError(f"kernel family must be 'ss' or 'dc', got {family!r}")
+            if family == "dc" and not (math.isfinite(ratio) and ratio >= 0):
+                raise ValueError("the dc kernel needs a finite gamma / beta >= 0")
             return cls(
                 order=order,
                 input=input_from_dict(d["input"]),
@@ -526,6 +539,8 @@ class KernelModel:
                 tau_ou=tau_ou if noise["model"] == "ou" else 0.0,
                 ell=ell if noise["model"] == "ou" else 0.0,
                 baseline_std=_baseline_std_of(d, ver),
+                kernel=family,
+                ratio=ratio if family == "dc" else 0.0,
                 **scalars,
             )
 

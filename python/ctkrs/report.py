@@ -34,6 +34,8 @@ class OrderRow:
     converged: bool
     at_bound: tuple[str, ...]
     chosen: bool
+    kernel: str = "ss"
+    """"ss" (the stable spline of ``order``) or "dc"."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,8 @@ class ModelReport:
     order: int
     n_samples: int
     n_before: int | None
+    kernel: str
+    ratio: float
     method: str
     lam: float
     beta: float
@@ -111,7 +115,7 @@ class ModelReport:
         fit = f"{self.fit_percent:.2f} %" if self.fit_percent is not None else f"n/a ({self.fit_note})"
         rate = f" 1/{time_unit}" if time_unit else ""
         lines = [
-            f"KernelModel: stable-spline order q = {self.order} ({self.method} path), {self._samples_text()}",
+            f"KernelModel: {self._kernel_text()} ({self.method} path), {self._samples_text()}",
             f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}{rate}, tau = {self.tau:.6g} (white noise std {self.noise_std:.4g})",
             *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}{unit}"]
               if self.noise == "ou" else []),
@@ -121,7 +125,7 @@ class ModelReport:
         ]
         if len(self.per_order) > 1:
             rows = "; ".join(
-                f"q = {r.order}{' (chosen)' if r.chosen else ''}: "
+                f"{'DC' if r.kernel == 'dc' else f'q = {r.order}'}{' (chosen)' if r.chosen else ''}: "
                 + (f"{r.neg_log_likelihood:.6g}" if r.neg_log_likelihood is not None else "n/a")
                 + (f", on bound {', '.join(r.at_bound)}" if r.at_bound else "")
                 + ("" if r.converged else ", not converged")
@@ -132,6 +136,11 @@ class ModelReport:
         lines += [f"  WARNING: {note}" for note in self.notes]
         return "\n".join(lines)
 
+
+    def _kernel_text(self) -> str:
+        if self.kernel == "dc":
+            return f"DC kernel, gamma / beta = {self.ratio:.4g}"
+        return f"stable-spline order q = {self.order}"
 
     def _samples_text(self) -> str:
         after = f"{self.n_samples} sample{'' if self.n_samples == 1 else 's'} after the input starts"
@@ -214,12 +223,14 @@ def model_report(model: "KernelModel") -> ModelReport:
             r=o.get("r"),
             converged=bool(o.get("converged", True)),
             at_bound=tuple(bound_hits(o.get("at_bound", {}))),
-            chosen=int(o["order"]) == model.order,
+            chosen=int(o["order"]) == model.order and o.get("kernel", "ss") == model.kernel,
+            kernel=str(o.get("kernel", "ss")),
         )
         for o in model.per_order
     )
     return ModelReport(
         order=model.order, n_samples=model.n_samples, n_before=None if model.y_pre is None else int(model.y_pre.size),
+        kernel=model.kernel, ratio=model.ratio,
         method=model.method, lam=model.lam, beta=model.beta,
         tau=model.tau, noise=model.noise, tau_ou=model.tau_ou, ell=model.ell,
         fit_percent=fit, fit_scope=model.fit_scope, fit_note=note, mse=mse, noise_std=math.sqrt(model.tau),

@@ -320,13 +320,17 @@ def rational_model(
     pade_order: int = 25,
     exact: Callable[[np.ndarray], np.ndarray] | None = None,
     tol: float = 1e-2,
+    core: "_core.CoreModel | None" = None,
 ) -> RationalModel:
     """Stable rational transfer function of eq. 19 (Proposition 3, Theorem 2).
 
     c: coefficients of eq. 5, one per sample time t (samples at or before an
     input time are ignored for that input). Exactly one of ``steps`` (a
     sequence of (d_k, Delta_k)) or ``impulse`` ((d, A)). lam, beta, order (= q)
-    are the kernel hyperparameters, ``pade_order`` the starting z.
+    are the kernel hyperparameters, ``pade_order`` the starting z. ``core``: the model's own
+    handle (``KernelModel`` passes it; built from c, t, lam, beta, order when None). Pade's
+    closed form is that of the stable spline; a model of another kernel (``core.kernel``, e.g.
+    "dc") is realised from its impulse response, which needs ``exact``.
 
     ``exact`` optionally maps omega (rad/s) to the exact G(j omega); then
     ``hinf_error`` (of ``ss``) and ``tf_hinf_error`` are filled in on
@@ -364,10 +368,11 @@ def rational_model(
     inputs = seen
 
     is_impulse = impulse is not None
-    core = _core.CoreModel(
-        tv, cv, ("impulse", [inputs[0][0]], [inputs[0][1]]) if is_impulse
-        else ("step", [d for d, _ in inputs], [a for _, a in inputs]), q, lam, beta,
-    )
+    if core is None:
+        core = _core.CoreModel(
+            tv, cv, ("impulse", [inputs[0][0]], [inputs[0][1]]) if is_impulse
+            else ("step", [d for d, _ in inputs], [a for _, a in inputs]), "ss", q, lam, [beta],
+        )
 
     def hankel(pades: tuple, pade_order: int, pade_err: float | None) -> RationalModel | None:
         """The Hankel fit as a RationalModel, if it beats ``pade_err`` (None: no Pade model)."""
@@ -387,6 +392,11 @@ def rational_model(
                              pade_hinf_error=pade_err, tf_hinf_error=relative_hinf_error(tf_f, omega_f, G_f))
 
     try:
+        if core.kernel != "ss":
+            raise NumericalError(
+                f"Pade's closed form (Theorem 2) is that of the stable spline, not of the {core.kernel!r} kernel: "
+                "give exact= to realise its impulse response"
+            )
         tf, ss, pades = _pade_model(cv, tv, inputs, lam, q, beta, is_impulse, pade_order)
     except NumericalError as err:
         # No stable Pade model (e.g. DaISy: no z in 25..1 gives a Hurwitz denominator): with

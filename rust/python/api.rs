@@ -1,16 +1,16 @@
 //! Thin wrappers: convert, release the GIL (`py.detach`), call the core, map errors.
 //! Results cross as frozen `#[pyclass]` values (types.rs), never as dicts or tuples.
 
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
+use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1};
 use pyo3::prelude::*;
 
-use super::convert::{excitation, vec1, InputSpec};
+use super::convert::{excitation, vec1, InputSpec, Wrap};
 use super::errors::{panic_to_pyerr, to_pyerr};
 use super::types::{AtBound, CoreModel, Fit, MisoChannel, MisoFit, OrderFit, ResidualSeries};
 use crate::error::{Error, Result};
 use crate::grid::GridSpec;
 use crate::kernels::{Family, Kernel, Spec};
-use crate::likelihood::{self, profiled, Method, Noise, Ou};
+use crate::likelihood::{self, profiled, Method, Noise};
 use crate::miso::{self, MisoOptions};
 use crate::okernel::cross_matrix;
 use crate::optimize::{self, NoiseModel, Options};
@@ -127,9 +127,12 @@ fn lag_grid(h0: Option<f64>, uniform: Option<usize>, ratio: Option<f64>, horizon
 /// Identify (q, lam, beta, tau) and c (docs/method.md section 3); with `offset`, a constant
 /// output offset is estimated in the likelihood (section 12) and `Fit.y` is y less it.
 #[pyfunction]
-#[pyo3(signature = (t, y, input, orders, method, noise="white", beta_bounds=None, r_bounds=None, max_iter=None,
+#[pyo3(signature = (t, y, input, orders, method, noise=Wrap(NoiseModel::White), beta_bounds=None, r_bounds=None, max_iter=None,
                     grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false,
-                    kernel="ss"))]
+                    kernel="ss"),
+       text_signature = "(t, y, input, orders, method, noise='white', beta_bounds=None, r_bounds=None, max_iter=None, \
+                         grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, \
+                         offset=False, kernel='ss')")]
 #[allow(clippy::too_many_arguments)]
 fn fit(
     py: Python<'_>,
@@ -138,7 +141,7 @@ fn fit(
     input: InputSpec,
     orders: Vec<usize>,
     method: String,
-    noise: &str,
+    noise: Wrap<NoiseModel>,
     beta_bounds: Option<(f64, f64)>,
     r_bounds: Option<(f64, f64)>,
     max_iter: Option<usize>,
@@ -154,7 +157,7 @@ fn fit(
         let mut opts = Options::new(orders, method);
         opts.families = families(kernel)?;
         opts.lag_grid = lag_grid(grid_h0, grid_uniform, grid_ratio, grid_horizon, grid_knots);
-        opts.noise = NoiseModel::parse(noise)?;
+        opts.noise = noise.0;
         opts.beta_bounds = beta_bounds;
         if let Some(r) = r_bounds {
             opts.r_bounds = r;
@@ -222,54 +225,6 @@ fn fit_miso(
     MisoFit::new(py, fit)
 }
 
-/// Least-L1 coefficients (paper section 3.4): min ||c||_1 s.t. O (O + tau I) c = O y.
-/// Returns (c, rank, constraint_residual, status).
-#[pyfunction]
-#[pyo3(signature = (t, y, input, order, lam, beta, tau))]
-#[allow(clippy::too_many_arguments)]
-fn least_l1<'py>(
-    py: Python<'py>,
-    t: PyReadonlyArray1<'py, f64>,
-    y: PyReadonlyArray1<'py, f64>,
-    input: InputSpec,
-    order: usize,
-    lam: f64,
-    beta: f64,
-    tau: f64,
-) -> PyResult<(Bound<'py, PyArray1<f64>>, usize, f64, String)> {
-    let (t, y) = (vec1(&t), vec1(&y));
-    let sol = run(py, || {
-        let k = Spec::stable_spline(order).build(&[beta])?;
-        crate::l1::least_l1_for_model(&k, &excitation(input)?, &t, &y, lam, tau)
-    })?;
-    Ok((sol.c.into_pyarray(py), sol.rank, sol.constraint_residual, sol.solver_status))
-}
-
-/// The residuals of a model on its record (docs/method.md section 9), Sigma = lam (O1 + rho I +
-/// rho_ou E) with rho_ou = 0 for white noise: leave-one-out residuals and innovations.
-#[pyfunction]
-#[pyo3(signature = (t, y, input, order, beta, rho, method, rho_ou=0.0, ell=0.0))]
-#[allow(clippy::too_many_arguments)]
-fn residuals(
-    py: Python<'_>,
-    t: PyReadonlyArray1<'_, f64>,
-    y: PyReadonlyArray1<'_, f64>,
-    input: InputSpec,
-    order: usize,
-    beta: f64,
-    rho: f64,
-    method: String,
-    rho_ou: f64,
-    ell: f64,
-) -> PyResult<ResidualSeries> {
-    let r = on_record(py, (t, y), input, &method, false, |rec, method| {
-        let k = Spec::stable_spline(order).build(&[beta])?;
-        let ou = (rho_ou > 0.0).then_some(Ou { var: Noise::Rho(rho_ou), ell });
-        likelihood::residuals(method, &k, rec, Noise::Rho(rho), ou)
-    })?;
-    Ok(ResidualSeries::from(r))
-}
-
 /// Variance of the mean of samples at times `t` (any order) under white noise of variance `tau`
 /// plus the OU term of variance `tau_ou` and correlation time `ell` (tau_ou = 0: none): the prior
 /// of the estimated offset (noise::offset_prior, docs/method.md section 12), and the error of the
@@ -322,15 +277,14 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(profiled_cost, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(fit_miso, m)?)?;
-    m.add_function(wrap_pyfunction!(least_l1, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_weights, m)?)?;
-    m.add_function(wrap_pyfunction!(residuals, m)?)?;
     m.add_function(wrap_pyfunction!(rest_mean_variance, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
     m.add_class::<AtBound>()?;
     m.add_class::<OrderFit>()?;
     m.add_class::<Fit>()?;
     m.add_class::<CoreModel>()?;
+    m.add_class::<super::types::NoiseValue>()?;
     m.add_class::<ResidualSeries>()?;
     m.add_class::<super::bands::PosteriorCovariance>()?;
     m.add_class::<super::bands::MisoPosterior>()?;

@@ -9,7 +9,6 @@ use super::convert::{excitation, vec1, InputSpec};
 use crate::bands::{Covariance, JointCovariance, Query};
 use crate::error::Error;
 use crate::kernels::Spec;
-use crate::likelihood::Method;
 
 /// Sigma1 of an identified model, factored once (dense, structured or grid path); every band
 /// is a query against it. Conditioned on the identified hyperparameters.
@@ -18,44 +17,14 @@ pub struct PosteriorCovariance {
     inner: Covariance,
 }
 
+impl From<Covariance> for PosteriorCovariance {
+    fn from(inner: Covariance) -> Self {
+        Self { inner }
+    }
+}
+
 #[pymethods]
 impl PosteriorCovariance {
-    #[new]
-    #[pyo3(signature = (t, input, order, lam, beta, rho, method, rho_ou=None, ell=None, knots=None))]
-    #[allow(clippy::too_many_arguments)]
-    fn py_new(
-        py: Python<'_>,
-        t: PyReadonlyArray1<'_, f64>,
-        input: InputSpec,
-        order: usize,
-        lam: f64,
-        beta: f64,
-        rho: f64,
-        method: &str,
-        rho_ou: Option<f64>,
-        ell: Option<f64>,
-        knots: Option<PyReadonlyArray1<'_, f64>>,
-    ) -> PyResult<Self> {
-        let (t, knots) = (vec1(&t), knots.map(|k| vec1(&k)));
-        let method = method.to_owned();
-        run(py, || {
-            let method = match method.as_str() {
-                "dense" => Method::Dense,
-                "structured" => Method::Structured,
-                "grid" => Method::Grid,
-                other => return Err(Error::Input(format!("method must be dense, structured or grid, got {other:?}"))),
-            };
-            let ou = match (rho_ou, ell) {
-                (Some(r), Some(l)) => Some((r, l)),
-                (None, None) => None,
-                _ => return Err(Error::Input("give both the coloured-noise variance ratio and ell, or neither".into())),
-            };
-            let k = Spec::stable_spline(order).build(&[beta])?;
-            let inner = Covariance::new(method, k, lam, &t, &excitation(input)?, rho, ou, knots.as_deref())?;
-            Ok(Self { inner })
-        })
-    }
-
     /// Posterior variances of the outputs for `input` at `at` (the exact GP functional; an
     /// impulse at 0 gives g, a unit step at 0 the step response).
     fn output_variance<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>, input: InputSpec) -> PyResult<Bound<'py, PyArray1<f64>>> {

@@ -4,14 +4,12 @@ use numpy::{Complex64, IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 
 use super::api::run;
-use super::convert::{excitation, vec1, InputSpec};
-use crate::input::Excitation;
-use crate::kernels::{AnyKernel, Spec};
+use super::convert::{excitation, vec1, InputSpec, Wrap};
+use crate::identified::{Data, Identified, NoiseTerms, OuTerm};
+use crate::kernels::{Family, Spec};
 use crate::likelihood::Method;
-use crate::grid::LagGrid;
 use crate::optimize::{self, GridFit, NoiseModel};
 use crate::record::Record;
-use crate::response::Model;
 
 /// Which search bounds the optimum of one order touches.
 #[pyclass(frozen, skip_from_py_object, module = "ctkrs._core")]
@@ -215,7 +213,16 @@ impl Fit {
         let kernel = fit.kernel().map_err(|e| super::errors::to_pyerr(py, e))?;
         let (t, input) = fit.model_support(&rec).map_err(|e| super::errors::to_pyerr(py, e))?;
         let knots = fit.grid.as_ref().map(|g| g.grid.knots().to_vec());
-        let model = CoreModel { kernel, lam: fit.lam, t, input, c: fit.c, grid: fit.grid };
+        let err = |e| super::errors::to_pyerr(py, e);
+        let ou = (fit.noise == NoiseModel::Ou).then_some(OuTerm { var: fit.tau_ou, ell: fit.ell });
+        let data = Data {
+            record: Record::new(&rec.t, &rec.y, rec.input.clone()).map_err(err)?,
+            method: fit.method,
+            noise: NoiseTerms::new(fit.tau, ou).map_err(err)?,
+        };
+        let model = Identified { kernel, lam: fit.lam, t, input, c: fit.c, grid: fit.grid, data: None }
+            .with_data(data)
+            .map_err(err)?;
         Ok(Self {
             kernel: fit.family.name(),
             order: fit.q,
@@ -239,7 +246,7 @@ impl Fit {
             t: rec.t,
             y: rec.y,
             knots,
-            model: Py::new(py, model)?,
+            model: Py::new(py, CoreModel::from(model))?,
         })
     }
 }
@@ -262,7 +269,7 @@ impl Fit {
     /// (g_hat(t) = lam sum_j c_j K1(t, k_j)).
     #[getter]
     fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.model.get().c.clone().into_pyarray(py)
+        self.model.get().inner.c.clone().into_pyarray(py)
     }
 
     /// The lag grid k_0 = 0 < ... < k_p of method "grid" (None on the other paths).
@@ -290,109 +297,205 @@ impl Fit {
     }
 }
 
-/// An identified model as the responses need it (eq. 4-5, 19): kernel, lam, the sample
-/// times, the input and c. Built once; every response is a method.
+/// An identified model (rust/identified.rs): kernel, lam, support, c and, for a fit, the record
+/// and its noise. Built once; every response, band, residual and coefficient is a method.
 #[pyclass(frozen, module = "ctkrs._core")]
 pub struct CoreModel {
-    kernel: AnyKernel<f64>,
-    lam: f64,
-    t: Vec<f64>,
-    input: Excitation,
-    c: Vec<f64>,
-    /// The lag grid and its posterior (method "grid"): predictions interpolate the step response
-    /// on it, as the likelihood did; t and input are then the knots and a unit step at 0.
-    grid: Option<GridFit>,
+    inner: Identified,
 }
 
-/// The kernel a model file or the Python layer names: "ss" of `order`, or "dc" at `ratio`.
-fn kernel_of(kernel: &str, order: usize, beta: f64, ratio: f64) -> crate::error::Result<AnyKernel<f64>> {
-    match crate::kernels::Family::parse(kernel)? {
-        crate::kernels::Family::StableSpline => Spec::stable_spline(order).build(&[beta]),
-        crate::kernels::Family::DiagonalCorrelated => Spec::dc().build(&[beta, ratio]),
+/// The kernel a model file or the Python layer names: its family, order and exactly its
+/// hyperparameters.
+fn build(family: Family, order: usize, theta: &[f64]) -> crate::error::Result<crate::kernels::AnyKernel<f64>> {
+    let spec = match family {
+        Family::StableSpline => Spec::stable_spline(order),
+        Family::DiagonalCorrelated if order == 1 => Spec::dc(),
+        Family::DiagonalCorrelated => {
+            return Err(crate::error::Error::Input(format!("the dc kernel has order 1, got order {order}")))
+        }
+    };
+    if theta.len() != family.parameters() {
+        return Err(crate::error::Error::Input(format!(
+            "the {} kernel takes {} hyperparameters, got {}",
+            family.name(),
+            family.parameters(),
+            theta.len()
+        )));
+    }
+    spec.build(theta)
+}
+
+/// Sigma's noise as a value (rust/identified.rs): white tau, or white plus the OU term of
+/// variance tau_ou and correlation time ell.
+#[pyclass(frozen, name = "NoiseTerms", module = "ctkrs._core")]
+pub struct NoiseValue(pub NoiseTerms);
+
+#[pymethods]
+impl NoiseValue {
+    #[new]
+    #[pyo3(signature = (tau, tau_ou=None, ell=None))]
+    fn py_new(py: Python<'_>, tau: f64, tau_ou: Option<f64>, ell: Option<f64>) -> PyResult<Self> {
+        run(py, || {
+            let ou = match (tau_ou, ell) {
+                (Some(var), Some(ell)) => Some(OuTerm { var, ell }),
+                (None, None) => None,
+                _ => return Err(crate::error::Error::Input("give both tau_ou and ell (the OU term), or neither".into())),
+            };
+            NoiseTerms::new(tau, ou).map(Self)
+        })
+    }
+
+    /// "white" or "ou".
+    #[getter]
+    fn kind(&self) -> &'static str {
+        if self.0.ou.is_some() { "ou" } else { "white" }
+    }
+
+    #[getter]
+    fn tau(&self) -> f64 {
+        self.0.tau
+    }
+
+    /// The OU term's variance (0 for white noise).
+    #[getter]
+    fn tau_ou(&self) -> f64 {
+        self.0.ou.map_or(0.0, |o| o.var)
+    }
+
+    /// The OU term's correlation time (0 for white noise).
+    #[getter]
+    fn ell(&self) -> f64 {
+        self.0.ou.map_or(0.0, |o| o.ell)
+    }
+
+    fn __repr__(&self) -> String {
+        match self.0.ou {
+            Some(o) => format!("NoiseTerms(tau={:e}, tau_ou={:e}, ell={:e})", self.0.tau, o.var, o.ell),
+            None => format!("NoiseTerms(tau={:e})", self.0.tau),
+        }
     }
 }
 
-impl CoreModel {
-    fn view(&self) -> Model<'_> {
-        Model { kernel: self.kernel.clone(), lam: self.lam, t: &self.t, input: &self.input, c: &self.c }
+impl From<Identified> for CoreModel {
+    fn from(inner: Identified) -> Self {
+        Self { inner }
     }
 }
 
 #[pymethods]
 impl CoreModel {
+    /// The model of support (t, input) and coefficients c, of kernel `kernel` ("ss" of `order`
+    /// or "dc") with hyperparameters theta ([beta] for "ss", [beta, gamma / beta] for "dc").
     #[new]
-    #[pyo3(signature = (t, c, input, order, lam, beta, kernel="ss", ratio=0.0))]
+    #[pyo3(signature = (t, c, input, kernel, order, lam, theta))]
     #[allow(clippy::too_many_arguments)]
     fn py_new(
         py: Python<'_>,
         t: PyReadonlyArray1<'_, f64>,
         c: PyReadonlyArray1<'_, f64>,
         input: InputSpec,
+        kernel: Wrap<Family>,
         order: usize,
         lam: f64,
-        beta: f64,
-        kernel: &str,
-        ratio: f64,
+        theta: Vec<f64>,
     ) -> PyResult<Self> {
         let (t, c) = (vec1(&t), vec1(&c));
-        run(py, || {
-            let input = excitation(input)?;
-            let kernel = Model::new(kernel_of(kernel, order, beta, ratio)?, lam, &t, &input, &c)?.kernel;
-            Ok(Self { kernel, lam, t, input, c, grid: None })
-        })
+        run(py, || Identified::new(build(kernel.0, order, &theta)?, lam, t, excitation(input)?, c).map(Self::from))
     }
 
     /// The model of a lag-grid fit from its knots k_0 = 0 < ... < k_p and the c of k_1..k_p.
     #[staticmethod]
-    #[pyo3(signature = (knots, c, order, lam, beta, kernel="ss", ratio=0.0))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (knots, c, kernel, order, lam, theta))]
     fn on_grid(
         py: Python<'_>,
         knots: PyReadonlyArray1<'_, f64>,
         c: PyReadonlyArray1<'_, f64>,
+        kernel: Wrap<Family>,
         order: usize,
         lam: f64,
-        beta: f64,
-        kernel: &str,
-        ratio: f64,
+        theta: Vec<f64>,
     ) -> PyResult<Self> {
         let (knots, c) = (vec1(&knots), vec1(&c));
+        run(py, || Identified::on_grid(build(kernel.0, order, &theta)?, lam, knots, c).map(Self::from))
+    }
+
+    /// This model with the record it was identified on (t, y after the input start, baseline
+    /// removed), the path `method` ("dense", "structured" or "grid") and the noise: what its
+    /// bands, residuals and least-L1 coefficients need.
+    #[pyo3(signature = (t, y, input, method, noise))]
+    fn with_record(
+        &self,
+        py: Python<'_>,
+        t: PyReadonlyArray1<'_, f64>,
+        y: PyReadonlyArray1<'_, f64>,
+        input: InputSpec,
+        method: Wrap<Method>,
+        noise: &NoiseValue,
+    ) -> PyResult<Self> {
+        let (t, y) = (vec1(&t), vec1(&y));
+        let noise = noise.0;
         run(py, || {
-            let grid = LagGrid::new(knots)?;
-            let t = grid.knots()[1..].to_vec();
-            let input = Excitation::step(0.0, 1.0)?;
-            let kernel = Model::new(kernel_of(kernel, order, beta, ratio)?, lam, &t, &input, &c)?.kernel;
-            let posterior = crate::grid::Posterior::from_weights(&kernel, &grid, c.iter().map(|x| x * lam).collect())?;
-            Ok(Self { kernel, lam, t, input, c, grid: Some(GridFit { grid, posterior }) })
+            let record = Record::new(&t, &y, excitation(input)?)?;
+            self.inner.clone().with_data(Data { record, method: method.0, noise }).map(Self::from)
         })
+    }
+
+    /// The same model with coefficients `c` on the same support and record.
+    fn with_coefficients(&self, py: Python<'_>, c: PyReadonlyArray1<'_, f64>) -> PyResult<Self> {
+        let c = vec1(&c);
+        run(py, || self.inner.with_coefficients(c).map(Self::from))
+    }
+
+    /// Sigma1 of the record, factored once (dense, structured or grid path): every band is a
+    /// query against it.
+    fn posterior(&self, py: Python<'_>) -> PyResult<super::bands::PosteriorCovariance> {
+        run(py, || self.inner.covariance()).map(super::bands::PosteriorCovariance::from)
+    }
+
+    /// Leave-one-out residuals and innovations of the record (docs/method.md section 9).
+    fn residuals(&self, py: Python<'_>) -> PyResult<ResidualSeries> {
+        run(py, || self.inner.residuals()).map(ResidualSeries::from)
+    }
+
+    /// Least-L1 coefficients (paper section 3.4): min ||c||_1 s.t. O (O + tau I) c = O y.
+    /// Returns (c, rank, constraint_residual, status).
+    fn least_l1<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, usize, f64, String)> {
+        let sol = run(py, || self.inner.least_l1())?;
+        Ok((sol.c.into_pyarray(py), sol.rank, sol.constraint_residual, sol.solver_status))
     }
 
     /// Kernel order q (1 for DC).
     #[getter]
     fn order(&self) -> usize {
-        self.kernel.spec().order
+        self.inner.kernel.spec().order
     }
 
     /// "ss" or "dc".
     #[getter]
     fn kernel(&self) -> &'static str {
-        self.kernel.spec().family.name()
+        self.inner.kernel.spec().family.name()
     }
 
     /// gamma / beta of the DC kernel (0 for the stable spline).
     #[getter]
     fn ratio(&self) -> f64 {
-        self.kernel.theta().get(1).copied().unwrap_or(0.0)
+        self.inner.kernel.theta().get(1).copied().unwrap_or(0.0)
     }
 
     #[getter]
     fn lam(&self) -> f64 {
-        self.lam
+        self.inner.lam
     }
 
     #[getter]
     fn beta(&self) -> f64 {
-        self.kernel.theta()[0]
+        self.inner.kernel.theta()[0]
+    }
+
+    /// Whether the model carries its record (what bands and residuals need).
+    #[getter]
+    fn has_record(&self) -> bool {
+        self.inner.data.is_some()
     }
 
     /// Posterior-mean output at times `at` for `input` (docs/method.md section 4).
@@ -403,26 +506,19 @@ impl CoreModel {
         input: InputSpec,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let at = vec1(&at);
-        let out = run(py, || {
-            let input = excitation(input)?;
-            match &self.grid {
-                Some(g) => g.predict(&input, &at),
-                None => self.view().predict(&input, &at),
-            }
-        })?;
-        Ok(out.into_pyarray(py))
+        Ok(run(py, || self.inner.predict(&excitation(input)?, &at))?.into_pyarray(py))
     }
 
     /// Estimated impulse response g_hat(t).
     fn impulse_response<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let at = vec1(&at);
-        Ok(run(py, || self.view().impulse_response(&at))?.into_pyarray(py))
+        Ok(run(py, || self.inner.view().impulse_response(&at))?.into_pyarray(py))
     }
 
     /// Response to a unit step at t = 0.
     fn step_response<'py>(&self, py: Python<'py>, at: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let at = vec1(&at);
-        Ok(run(py, || self.view().step_response(&at))?.into_pyarray(py))
+        Ok(run(py, || self.inner.view().step_response(&at))?.into_pyarray(py))
     }
 
     /// Exact G(j omega) (eq. 19, no rational approximation).
@@ -432,22 +528,23 @@ impl CoreModel {
         omega: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
         let omega = vec1(&omega);
-        Ok(run(py, || self.view().frequency_response(&omega))?.into_pyarray(py))
+        Ok(run(py, || self.inner.view().frequency_response(&omega))?.into_pyarray(py))
     }
 
     /// G(0).
     fn dc_gain(&self, py: Python<'_>) -> PyResult<f64> {
-        run(py, || self.view().dc_gain())
+        run(py, || self.inner.view().dc_gain())
     }
 
     /// (coef, rate): g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag.
     fn tail<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
-        let (coef, rate) = run(py, || self.view().tail())?;
+        let (coef, rate) = run(py, || self.inner.view().tail())?;
         Ok((coef.into_pyarray(py), rate.into_pyarray(py)))
     }
 
     fn __repr__(&self) -> String {
-        format!("CoreModel(kernel={:?}, order={}, lam={:e}, theta={:?}, n={})", self.kernel(), self.order(), self.lam, self.kernel.theta(), self.t.len())
+        let m = &self.inner;
+        format!("CoreModel(kernel={:?}, order={}, lam={:e}, theta={:?}, n={})", self.kernel(), self.order(), m.lam, m.kernel.theta(), m.t.len())
     }
 }
 
@@ -593,14 +690,15 @@ impl MisoFit {
             let kernel = Spec::stable_spline(fit.q).build(&[ch.beta]).map_err(err)?;
             let c = ch.c();
             let knots = ch.grid.knots().to_vec();
-            let model = CoreModel {
+            let model = CoreModel::from(Identified {
                 kernel,
                 lam: ch.lam,
                 t: knots[1..].to_vec(),
-                input: Excitation::step(0.0, 1.0).map_err(err)?,
+                input: crate::input::Excitation::step(0.0, 1.0).map_err(err)?,
                 c: c.clone(),
                 grid: Some(GridFit { grid: ch.grid.clone(), posterior: ch.posterior.clone() }),
-            };
+                data: None,
+            });
             channels.push(Py::new(
                 py,
                 MisoChannel {
