@@ -71,3 +71,35 @@ def test_log_must_cover_the_output():
 def test_hold_other_than_zoh_is_refused():
     with pytest.raises(ctkrs.InputError, match="zero-order hold"):
         ctkrs.Sampled([0.0, 1.0], [0.0, 1.0], hold="foh")  # type: ignore[arg-type]
+
+
+def test_initial_level_is_a_step_at_the_first_timestamp():
+    """A log that starts after the input moved: initial= is the level before t_u[0] (issue 23, item 3)."""
+    u = ctkrs.Sampled([0.0, 1.0, 2.0], [100.0, 100.0, 50.0], initial=0.0)
+    assert u.components() == ("step", [0.0, 2.0], [100.0, -50.0])
+    assert u.start == 0.0
+    np.testing.assert_array_equal(u(np.array([-1.0, 0.0, 1.5, 2.0])), [0.0, 100.0, 100.0, 50.0])
+    # None keeps the old meaning (rest at u[0]); an initial equal to u[0] is the same input
+    assert ctkrs.Sampled([0.0, 1.0, 2.0], [100.0, 100.0, 50.0]).components() == ("step", [2.0], [-50.0])
+    assert ctkrs.Sampled([0.0, 1.0, 2.0], [100.0, 100.0, 50.0], initial=100.0) == ctkrs.Sampled([0.0, 1.0, 2.0], [100.0, 100.0, 50.0], initial=100.0)
+    with pytest.raises(ctkrs.InputError, match="never changes"):
+        ctkrs.Sampled([0.0, 1.0], [3.0, 3.0], initial=3.0)
+    with pytest.raises(ctkrs.InputError, match="initial"):
+        ctkrs.Sampled([0.0, 1.0], [3.0, 4.0], initial=float("nan"))
+    assert ctkrs.inputs.input_from_dict(u.to_dict()) == u
+
+
+def test_initial_level_identifies_a_log_that_starts_after_the_step():
+    """The TCLab case: the heater is at 100 from the first sample. With initial=0 the step is in
+    the input, and the model equals the one from the PiecewiseConstant that says the same."""
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.uniform(0.01, 10, 250))
+    t_u = np.linspace(0.0, 10.0, 11)
+    levels = np.where(t_u < 6.0, 1.0, 0.4)
+    u = ctkrs.Sampled(t_u, levels, initial=0.0)
+    pwc = ctkrs.PiecewiseConstant(t_u, levels, initial=0.0)
+    y = _first_order(t, u) + 0.01 * rng.standard_normal(t.size)
+    a = ctkrs.identify(t, y, u, orders=(1,), baseline=0.0, noise="white")
+    b = ctkrs.identify(t, y, pwc, orders=(1,), baseline=0.0, noise="white")
+    assert a.neg_log_likelihood == b.neg_log_likelihood
+    assert a.dc_gain == pytest.approx(1.0, abs=0.05)

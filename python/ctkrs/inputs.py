@@ -151,13 +151,16 @@ class Sampled:
     """A logged input with its own timestamps, held between them (zero-order hold):
     u(t) = u[k] on [t_u[k], t_u[k+1]), and u[-1] after the last sample.
 
-    The system is taken to rest at the first level u[0], which the output baseline absorbs
-    (as PiecewiseConstant's ``initial``). The timestamps may differ from the output's, but
-    they must cover its span (checked by :func:`ctkrs.identify`)."""
+    ``initial``: the level the input held before t_u[0], at which the system was at rest (as
+    PiecewiseConstant's ``initial``): a log that starts after the input already moved says so
+    here, and the move to u[0] at t_u[0] is a step of the input. None (the default): the system
+    is taken to rest at the first level u[0], which the output baseline absorbs. The timestamps
+    may differ from the output's, but they must cover its span (checked by :func:`ctkrs.identify`)."""
 
     t_u: np.ndarray
     u: np.ndarray
     hold: Literal["zoh"] = "zoh"
+    initial: float | None = None
 
     def __post_init__(self) -> None:
         t_u = np.array(self.t_u, dtype=float).ravel() if np.size(self.t_u) else np.zeros(0)
@@ -184,28 +187,32 @@ class Sampled:
         for name, x in (("t_u", t_u), ("u", u)):
             x.setflags(write=False)
             object.__setattr__(self, name, x)
-        if not np.any(u[1:] != u[:-1]):
+        if self.initial is not None:
+            object.__setattr__(self, "initial", _finite("Sampled initial", self.initial))
+        if not self.steps():
             raise InputError("Sampled input never changes level: the output carries no information")
 
     @property
     def start(self) -> float:
         """Time of the first level change (the system is at rest before it)."""
-        return float(self.t_u[1:][self.u[1:] != self.u[:-1]][0])
+        return self.steps()[0][0]
 
     def steps(self) -> tuple[tuple[float, float], ...]:
-        """Level changes ``(time, delta)``."""
-        du = np.diff(self.u)
+        """Level changes ``(time, delta)``: from ``initial`` to u[0] at t_u[0], then between samples."""
+        rest = self.u[0] if self.initial is None else self.initial
+        du = np.diff(self.u, prepend=rest)
         keep = du != 0.0
-        return tuple(zip(self.t_u[1:][keep].tolist(), du[keep].tolist()))
+        return tuple(zip(self.t_u[keep].tolist(), du[keep].tolist()))
 
     def components(self) -> Components:
         """The superposition the Rust core takes: one step per level change."""
         return _step_components(self.steps())
 
     def __call__(self, t: Any) -> np.ndarray:
-        """Evaluate u(t) (u[0] before the first timestamp)."""
+        """Evaluate u(t) (``initial`` before the first timestamp, u[0] when it is None)."""
         idx = np.searchsorted(self.t_u, np.asarray(t, dtype=float), side="right") - 1
-        return self.u[np.maximum(idx, 0)]
+        before = self.u[0] if self.initial is None else self.initial
+        return np.where(idx < 0, before, self.u[np.maximum(idx, 0)])
 
     def check_covers(self, t: np.ndarray) -> None:
         """InputError unless the log covers the output times ``t`` (first input sample at or before
@@ -226,13 +233,15 @@ class Sampled:
             and np.array_equal(self.t_u, other.t_u)
             and np.array_equal(self.u, other.u)
             and self.hold == other.hold
+            and self.initial == other.initial
         )
 
     def __hash__(self) -> int:
-        return hash((self.t_u.tobytes(), self.u.tobytes(), self.hold))
+        return hash((self.t_u.tobytes(), self.u.tobytes(), self.hold, self.initial))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"type": "sampled", "t_u": self.t_u.tolist(), "u": self.u.tolist(), "hold": self.hold}
+        return {"type": "sampled", "t_u": self.t_u.tolist(), "u": self.u.tolist(), "hold": self.hold,
+                **({"initial": self.initial} if self.initial is not None else {})}
 
 
 Input = Union[Step, Impulse, PiecewiseConstant, Sampled]
@@ -248,5 +257,5 @@ def input_from_dict(d: dict[str, Any]) -> Input:
     if kind == "piecewise_constant":
         return PiecewiseConstant(d["times"], d["values"], d.get("initial", 0.0))
     if kind == "sampled":
-        return Sampled(d["t_u"], d["u"], d.get("hold", "zoh"))
+        return Sampled(d["t_u"], d["u"], d.get("hold", "zoh"), d.get("initial"))
     raise InputError(f"unknown input type {kind!r}; expected 'step', 'impulse', 'piecewise_constant' or 'sampled'")
