@@ -51,26 +51,42 @@ impl Method {
     /// input: structured for a single step or impulse, grid for step trains from
     /// [`AUTO_GRID_FROM`] samples on, dense otherwise).
     pub fn parse(s: &str, n: usize, rec: &Record) -> Result<Self> {
-        match s {
-            "dense" => Ok(Method::Dense),
-            "structured" => {
-                structured::supports(&rec.input)?;
-                Ok(Method::Structured)
-            }
-            "grid" => {
-                grid::supports(&rec.input)?;
-                Ok(Method::Grid)
-            }
-            "auto" => Ok(if n >= AUTO_DENSE_BELOW && structured::supports(&rec.input).is_ok() {
+        if s == "auto" {
+            return Ok(if n >= AUTO_DENSE_BELOW && structured::supports(&rec.input).is_ok() {
                 Method::Structured
             } else if n >= AUTO_GRID_FROM && grid_pays(n, rec) {
                 Method::Grid
             } else {
                 Method::Dense
-            }),
-            other => Err(Error::Input(format!(
-                "method must be \"dense\", \"structured\", \"grid\" or \"auto\", got {other:?}"
-            ))),
+            });
+        }
+        let m = Self::named(s).map_err(|_| {
+            Error::Input(format!("method must be \"dense\", \"structured\", \"grid\" or \"auto\", got {s:?}"))
+        })?;
+        match m {
+            Method::Dense => {}
+            Method::Structured => structured::supports(&rec.input).map(|_| ())?,
+            Method::Grid => grid::supports(&rec.input)?,
+        }
+        Ok(m)
+    }
+
+    /// A path by its name, "dense" | "structured" | "grid" ("auto" needs the record: [`Method::parse`]).
+    pub fn named(s: &str) -> Result<Self> {
+        match s {
+            "dense" => Ok(Method::Dense),
+            "structured" => Ok(Method::Structured),
+            "grid" => Ok(Method::Grid),
+            other => Err(Error::Input(format!("method must be \"dense\", \"structured\" or \"grid\", got {other:?}"))),
+        }
+    }
+
+    /// The name [`Method::named`] reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Dense => "dense",
+            Method::Structured => "structured",
+            Method::Grid => "grid",
         }
     }
 }

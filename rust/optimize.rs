@@ -104,6 +104,15 @@ impl NoiseModel {
         }
     }
 
+    /// The name [`NoiseModel::parse`] reads.
+    pub fn name(self) -> &'static str {
+        match self {
+            NoiseModel::White => "white",
+            NoiseModel::Ou => "ou",
+            NoiseModel::Auto => "auto",
+        }
+    }
+
     /// Whether `auto` keeps the OU term for a record of `n` samples (the BIC rule above).
     pub fn bic_prefers_ou(n: usize, cost_white: f64, cost_ou: f64) -> bool {
         cost_white - cost_ou > 2.0 * (n as f64).ln()

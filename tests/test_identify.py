@@ -302,15 +302,17 @@ def test_multistep_paper_scenario():
 
 
 def test_version_1_model_files_still_load(paper_uniform, tmp_path):
-    """Format 2 added the noise model, format 3 the baseline's std (issue 15); a file written
-    before them (version 1, no "noise", no "baseline_std") loads as white noise, gives the same
-    responses, and its bands (recomputed from the saved record) omit the baseline's unknown error."""
+    """Format 2 added the noise model, format 3 the baseline's std (issue 15), format 4 the kernel
+    (issue 22); a file written before them (version 1, no "noise", "baseline_std" or "kernel") loads
+    as white noise and the stable spline, gives the same responses, and its bands (recomputed from
+    the saved record) omit the baseline's unknown error."""
     t, y, _ = paper_uniform
     m = ctkrs.identify(t[::4], y[::4], STEP, orders=(2,), noise="white")
     d = m.to_dict()
-    assert d["version"] == 3 and d["noise"]["model"] == "white" and d["baseline_std"] > 0
+    assert d["version"] == 4 and d["noise"]["model"] == "white" and d["baseline_std"] > 0
+    assert d["kernel"] == {"family": "ss", "ratio": 0.0}
     d["version"] = 1
-    del d["noise"], d["baseline_std"]
+    del d["noise"], d["baseline_std"], d["kernel"]
     path = tmp_path / "v1.json"
     path.write_text(json.dumps(d))
     old = ctkrs.load(path)

@@ -51,15 +51,8 @@ impl<'a, 'py> FromPyObject<'a, 'py> for Wrap<Method> {
     type Error = PyErr;
 
     fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
-        let m = match option_str(&obj, "method")?.as_str() {
-            "dense" => Method::Dense,
-            "structured" => Method::Structured,
-            "grid" => Method::Grid,
-            other => {
-                return Err(to_pyerr(obj.py(), Error::Input(format!("method must be \"dense\", \"structured\" or \"grid\", got {other:?}"))))
-            }
-        };
-        Ok(Wrap(m))
+        let s = option_str(&obj, "method")?;
+        Method::named(&s).map(Wrap).map_err(|e| to_pyerr(obj.py(), e))
     }
 }
 

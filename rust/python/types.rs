@@ -104,7 +104,7 @@ impl From<&optimize::OrderFit> for OrderFit {
             beta: o.beta,
             ratio: o.ratio,
             r: o.r,
-            noise: noise_name(o.noise),
+            noise: o.noise.name(),
             r_ou: o.r_ou,
             ell: o.ell,
             neg_log_likelihood: o.cost,
@@ -190,22 +190,6 @@ pub struct Fit {
     model: Py<CoreModel>,
 }
 
-pub(super) fn noise_name(m: NoiseModel) -> &'static str {
-    match m {
-        NoiseModel::White => "white",
-        NoiseModel::Ou => "ou",
-        NoiseModel::Auto => "auto",
-    }
-}
-
-fn method_name(m: Method) -> &'static str {
-    match m {
-        Method::Dense => "dense",
-        Method::Structured => "structured",
-        Method::Grid => "grid",
-    }
-}
-
 impl Fit {
     pub fn new(py: Python<'_>, rec: Record, fit: optimize::Fit) -> PyResult<Self> {
         let best = OrderFit::from(fit.best());
@@ -234,8 +218,8 @@ impl Fit {
             neg_log_likelihood: fit.neg_log_likelihood,
             beta_bounds: fit.beta_bounds,
             r_bounds: fit.r_bounds,
-            method: method_name(fit.method),
-            noise: noise_name(fit.noise),
+            method: fit.method.name(),
+            noise: fit.noise.name(),
             tau_ou: fit.tau_ou,
             ell: fit.ell,
             neg_log_likelihood_white: fit.cost_white,
@@ -666,7 +650,7 @@ impl MisoFit {
             beta: o.betas[i],
             ratio: 0.0,
             r: o.r,
-            noise: noise_name(NoiseModel::White),
+            noise: NoiseModel::White.name(),
             r_ou: 0.0,
             ell: 0.0,
             neg_log_likelihood: o.cost,
