@@ -118,38 +118,35 @@ impl<'a> Model<'a> {
     }
 
     /// The tail of g_hat: beyond the largest lag L every sample's term of g_hat is in its
-    /// t > a form, so g_hat(tau) = sum_h coef_h exp(-rate_h tau) for tau >= L, with
-    /// rate_h = mu_h (docs/method.md section 4). Returns (coef, rate); an error where a
-    /// coefficient overflows (a DC kernel with gamma > beta / 2 over a long record: coef_h
-    /// carries e^(-nu_h a)).
-    pub fn tail(&self) -> Result<(Vec<f64>, Vec<f64>)> {
+    /// t > a form, so g_hat(tau) = sum_h coef_h exp(-rate_h (tau - L)) for tau >= L, with
+    /// rate_h = mu_h (docs/method.md section 4). Returns (coef, rate, L). Referred to L, each
+    /// coefficient is a sum of bounded terms e^(-mu_h (L - a)) psi_h(a) (a step; e^(-B a) for an
+    /// impulse), which stays finite where the expansion about tau = 0 overflows (a DC kernel
+    /// with gamma > beta / 2 over a long record carries e^(-nu_h a), nu_h < 0).
+    pub fn tail(&self) -> Result<(Vec<f64>, Vec<f64>, f64)> {
         let k = &self.kernel;
+        let lags = || {
+            self.t.iter().zip(self.c).flat_map(move |(tj, cj)| {
+                self.input.times.iter().zip(&self.input.weights).map(move |(d, w)| (tj - d, w * cj))
+            })
+        };
+        let active = |a: f64| crate::okernel::active(self.input.kind, a);
+        let big = lags().map(|(a, _)| a).filter(|&a| active(a)).fold(0.0f64, f64::max);
         let mut coef = vec![0.0; k.rank()];
-        for (tj, cj) in self.t.iter().zip(self.c) {
-            for (d, w) in self.input.times.iter().zip(&self.input.weights) {
-                let a = tj - d;
-                if !crate::okernel::active(self.input.kind, a) {
-                    continue;
-                }
-                for (h, ch) in coef.iter_mut().enumerate() {
-                    // For t > a: k(t, a) = sum_h c_h exp(-mu_h t - nu_h a); a step integrates it over [0, a].
-                    let x = match self.input.kind {
-                        Kind::Impulse => (-k.nu(h) * a).exp(),
-                        Kind::Step => crate::kernels::phi(k.nu(h), a),
-                    };
-                    *ch += self.lam * k.c(h) * w * cj * x;
-                }
+        for (a, wc) in lags().filter(|&(a, _)| active(a)) {
+            for (h, ch) in coef.iter_mut().enumerate() {
+                // For t > a: k(t, a) = sum_h c_h exp(-mu_h t - nu_h a); a step integrates it over [0, a].
+                let x = match self.input.kind {
+                    Kind::Impulse => (-k.diag_rate() * a).exp(),
+                    Kind::Step => k.decayed_phi(h, a),
+                };
+                *ch += self.lam * k.c(h) * wc * (-k.mu(h) * (big - a)).exp() * x;
             }
         }
         if coef.iter().any(|c| !c.is_finite()) {
-            return Err(Error::Numerical(format!(
-                "the tail of the impulse response is not representable in double precision for this kernel ({:?}, \
-                 hyperparameters {:?}): its coefficients overflow",
-                k.spec(),
-                k.theta()
-            )));
+            return Err(Error::Numerical(format!("the tail of the impulse response is not finite ({:?}, {:?})", k.spec(), k.theta())));
         }
-        Ok((coef, (0..k.rank()).map(|h| k.mu(h)).collect()))
+        Ok((coef, (0..k.rank()).map(|h| k.mu(h)).collect(), big))
     }
 
     /// Exact G(j omega) = int_0^inf g_hat(t) exp(-j omega t) dt.

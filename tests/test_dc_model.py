@@ -131,3 +131,25 @@ def test_kernel_choice_is_checked_and_auto_picks_by_likelihood():
         ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), kernel="tc")
     with pytest.raises(ctkrs.InputError, match="one input"):
         ctkrs.identify(t, y, [ctkrs.Step(0.0, 1.0), ctkrs.Step(5.0, 1.0)], kernel="dc")
+
+
+def test_dc_with_the_progress_bar_is_the_same_fit(capsys):
+    t, y = record(150, 6)
+    quiet = identify(t, y, noise="white")
+    shown = identify(t, y, noise="white", progress=True)
+    assert shown.kernel == "dc" and shown.neg_log_likelihood == quiet.neg_log_likelihood
+    assert "100%" in capsys.readouterr().err
+
+
+def test_gamma_over_beta_on_its_bound_is_reported():
+    """A first-order plant: DC's optimum is the rank-one prior (gamma / beta on its lower bound),
+    which the model records and the BoundWarning explains; the spline has no such bound."""
+    rng = np.random.default_rng(1)
+    t = np.sort(rng.uniform(0, 20, 400))
+    y = 2 * (1 - np.exp(-t / 2.0)) + 0.02 * rng.standard_normal(t.size)
+    with pytest.warns(ctkrs.BoundWarning, match="rank-one prior"):
+        m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), noise="white", kernel="dc")
+    assert m.at_bound["ratio_lower"] and not m.at_bound["ratio_upper"]
+    assert m.ratio == pytest.approx(1e-3)
+    ss = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), noise="white", orders=(1,))
+    assert "ratio_lower" not in ss.at_bound

@@ -682,10 +682,11 @@ def test_impulse_response_matches_dense_reference(q, kind):
     core = _core.CoreModel(t, c, comps, "ss", q, lam, [beta])
     got = core.impulse_response(tau)
     np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12 * np.abs(want).max())
-    coef, rate = core.tail()
-    beyond = tau >= t.max() - min(d for d, _ in inputs)
+    coef, rate, lag = core.tail()
+    assert lag == pytest.approx(t.max() - min(d for d, _ in inputs), rel=1e-15)
+    beyond = tau >= lag
     assert beyond.sum() >= 3
-    np.testing.assert_allclose(np.exp(-np.outer(tau[beyond], rate)) @ coef, want[beyond], rtol=0.0,
+    np.testing.assert_allclose(np.exp(-np.outer(tau[beyond] - lag, rate)) @ coef, want[beyond], rtol=0.0,
                                atol=1e-12 * np.abs(want).max())
 
 

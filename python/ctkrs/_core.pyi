@@ -166,6 +166,11 @@ class AtBound:
     def ell_lower(self) -> bool: ...
     @property
     def ell_upper(self) -> bool: ...
+    @property
+    def ratio_lower(self) -> bool:
+        """gamma / beta of the DC kernel on its lower bound (False for the stable spline)."""
+    @property
+    def ratio_upper(self) -> bool: ...
 
 @final
 class OrderFit:
@@ -321,8 +326,9 @@ class CoreModel:
         time unit, without rational approximation."""
     def dc_gain(self) -> float:
         """G_hat(0) of eq. 19: the steady-state output change per unit input change."""
-    def tail(self) -> tuple[_F64, _F64]:
-        """(coef, rate) with g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag."""
+    def tail(self) -> tuple[_F64, _F64, float]:
+        """(coef, rate, lag) with g_hat(tau) = sum_h coef_h exp(-rate_h (tau - lag)) from the largest
+        lag on (referred to it, the coefficients stay finite for every kernel)."""
 
 @final
 class NoiseTerms:

@@ -49,6 +49,10 @@ BOUND_ADVICE = {
                  "is not told apart from white noise",
     "ell_upper": "the noise correlation time at its upper bound (the record span): the OU term stands in for a "
                  "drift or an offset (detrend, or check the baseline)",
+    "ratio_lower": "the DC kernel's gamma / beta at its lower bound: a rank-one prior, g(t) = x exp(-beta t / 2), a "
+                   "first-order response (kernel='ss' describes it with one hyperparameter less)",
+    "ratio_upper": "the DC kernel's gamma / beta at its upper bound: an impulse response correlated over almost no "
+                   "lag, which stands in for coloured noise or outliers (try noise='ou', or kernel='ss')",
 }
 
 

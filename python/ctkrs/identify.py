@@ -180,8 +180,9 @@ def identify(
     labels = progress_stages(qs)
     with nullcontext(progress) if isinstance(progress, Stages) else Stages(
             labels, desc="ctkrs identify", enabled=bool(progress)) as bar:
-        if bar.shown:
-            # one search per order, so that the bar moves (the joint search runs the orders in parallel, silently)
+        if bar.shown and kernel == "ss":
+            # one search per order, so that the bar moves (the joint search runs the orders in parallel, silently;
+            # DC has no order, and "auto" compares the families in one search)
             fits = []
             for q, label in zip(qs, labels):
                 with bar.stage(label):

@@ -40,11 +40,13 @@ def _frozen(a: Any) -> np.ndarray:
 
 _BOUND_NAMES = ("beta_lower", "beta_upper", "r_lower", "r_upper")
 _OU_BOUND_NAMES = ("r_ou_lower", "r_ou_upper", "ell_lower", "ell_upper")
+_DC_BOUND_NAMES = ("ratio_lower", "ratio_upper")
 
 
-def _at_bound(b: "_core.AtBound", noise: str) -> dict[str, bool]:
-    """The bounds that apply to the noise model (the OU ones only with the OU term)."""
-    names = _BOUND_NAMES + (_OU_BOUND_NAMES if noise == "ou" else ())
+def _at_bound(b: "_core.AtBound", noise: str, kernel: str = "ss") -> dict[str, bool]:
+    """The bounds that apply to the noise model and the kernel (the OU ones only with the OU
+    term, gamma / beta only for DC)."""
+    names = _BOUND_NAMES + (_OU_BOUND_NAMES if noise == "ou" else ()) + (_DC_BOUND_NAMES if kernel == "dc" else ())
     return {name: bool(getattr(b, name)) for name in names}
 
 
@@ -63,7 +65,7 @@ def _order_dict(o: "_core.OrderFit") -> dict[str, Any]:
         "iterations": int(o.iterations),
         "evaluations": int(o.evaluations),
         "grad_norm": json_safe(o.grad_norm),
-        "at_bound": _at_bound(o.at_bound, o.noise),
+        "at_bound": _at_bound(o.at_bound, o.noise, o.kernel),
     }
     if o.noise == "ou":
         out.update(noise="ou", r_ou=json_safe(o.r_ou), ell=json_safe(o.ell))
@@ -180,7 +182,7 @@ class KernelModel:
             beta_bounds=tuple(map(float, f.beta_bounds)),  # type: ignore[arg-type]
             r_bounds=tuple(map(float, f.r_bounds)),  # type: ignore[arg-type]
             converged=bool(f.best.converged),
-            at_bound=_at_bound(f.best.at_bound, f.noise),
+            at_bound=_at_bound(f.best.at_bound, f.noise, f.kernel),
             per_order=tuple(_order_dict(o) for o in orders),
             t=_frozen(f.t),
             y=_frozen(f.y),

@@ -121,9 +121,9 @@ def _hankel_fit(exact, core, t, inputs, tol: float):
         return None
     peak, floor = mag.max(), 0.1 * tol * mag.max()
     omega_top = probe[np.flatnonzero(mag >= floor)[-1]]
-    rho, rates = core.tail()
+    rho, rates, lag = core.tail()
     # every tail term decays at least like exp(-beta q tau): bound what lies beyond the window
-    left = float(np.sum(np.abs(rho) * np.exp(-rates * span) / rates))
+    left = float(np.sum(np.abs(rho) * np.exp(-rates * (span - lag)) / rates))
     window = span + (math.log(left / floor) / rates.min() if left > floor else 0.0)
     h = max(np.pi / omega_top, window / (_HANKEL_MAX - 1))
     n = int(math.ceil(window / h)) + 1

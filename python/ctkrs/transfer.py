@@ -391,12 +391,18 @@ def rational_model(
         return RationalModel(tf=tf_f, ss=ss_f, pade=pades, pade_order=pade_order, hinf_error=e, method="fit",
                              pade_hinf_error=pade_err, tf_hinf_error=relative_hinf_error(tf_f, omega_f, G_f))
 
-    try:
-        if core.kernel != "ss":
+    if core.kernel != "ss":
+        # Pade's closed form (Theorem 2) is the stable spline's: another kernel's estimate is realised.
+        if exact is None:
+            raise InputError(f"a {core.kernel!r} model's rational model realises its impulse response: give exact=")
+        fit = hankel((), 0, None)
+        if fit is None:
             raise NumericalError(
-                f"Pade's closed form (Theorem 2) is that of the stable spline, not of the {core.kernel!r} kernel: "
-                "give exact= to realise its impulse response"
+                f"no stable realisation of the {core.kernel!r} estimate's impulse response (the rational model of a "
+                "kernel other than the stable spline) was found: use the exact frequency response"
             )
+        return fit
+    try:
         tf, ss, pades = _pade_model(cv, tv, inputs, lam, q, beta, is_impulse, pade_order)
     except NumericalError as err:
         # No stable Pade model (e.g. DaISy: no z in 25..1 gives a Hurwitz denominator): with

@@ -31,6 +31,11 @@ pub struct AtBound {
     ell_lower: bool,
     #[pyo3(get)]
     ell_upper: bool,
+    /// gamma / beta of the DC kernel on optimize::RATIO_BOUNDS (false for the stable spline).
+    #[pyo3(get)]
+    ratio_lower: bool,
+    #[pyo3(get)]
+    ratio_upper: bool,
 }
 
 #[pymethods]
@@ -38,7 +43,7 @@ impl AtBound {
     fn __repr__(&self) -> String {
         format!(
             "AtBound(beta_lower={}, beta_upper={}, r_lower={}, r_upper={}, r_ou_lower={}, r_ou_upper={}, \
-             ell_lower={}, ell_upper={})",
+             ell_lower={}, ell_upper={}, ratio_lower={}, ratio_upper={})",
             py_bool(self.beta_lower),
             py_bool(self.beta_upper),
             py_bool(self.r_lower),
@@ -46,7 +51,9 @@ impl AtBound {
             py_bool(self.r_ou_lower),
             py_bool(self.r_ou_upper),
             py_bool(self.ell_lower),
-            py_bool(self.ell_upper)
+            py_bool(self.ell_upper),
+            py_bool(self.ratio_lower),
+            py_bool(self.ratio_upper)
         )
     }
 }
@@ -121,6 +128,8 @@ impl From<&optimize::OrderFit> for OrderFit {
                 r_ou_upper: b.r_ou_upper,
                 ell_lower: b.ell_lower,
                 ell_upper: b.ell_upper,
+                ratio_lower: b.ratio_lower,
+                ratio_upper: b.ratio_upper,
             },
         }
     }
@@ -520,10 +529,10 @@ impl CoreModel {
         run(py, || self.inner.view().dc_gain())
     }
 
-    /// (coef, rate): g_hat(tau) = sum_h coef_h exp(-rate_h tau) beyond the largest lag.
-    fn tail<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
-        let (coef, rate) = run(py, || self.inner.view().tail())?;
-        Ok((coef.into_pyarray(py), rate.into_pyarray(py)))
+    /// (coef, rate, lag): g_hat(tau) = sum_h coef_h exp(-rate_h (tau - lag)) from the largest lag on.
+    fn tail<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
+        let (coef, rate, lag) = run(py, || self.inner.view().tail())?;
+        Ok((coef.into_pyarray(py), rate.into_pyarray(py), lag))
     }
 
     fn __repr__(&self) -> String {
@@ -667,6 +676,8 @@ impl MisoFit {
                 r_ou_upper: false,
                 ell_lower: false,
                 ell_upper: false,
+                ratio_lower: false,
+                ratio_upper: false,
             },
         };
         let mut channels = Vec::with_capacity(fit.channels.len());

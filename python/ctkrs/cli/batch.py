@@ -110,6 +110,7 @@ def batch_main(args: argparse.Namespace) -> int:
     orders = parse_orders(getattr(args, "orders", None))
     method = getattr(args, "method", "auto")
     noise = getattr(args, "noise", "auto")
+    kernel = getattr(args, "kernel", "ss")
     baseline = getattr(args, "baseline", "auto")
     make_input = input_maker(args)
     try:
@@ -131,7 +132,7 @@ def batch_main(args: argparse.Namespace) -> int:
             where.append(k)
         models = _identify_many(
             records, client, "return", show_progress(args), None, 2,
-            {"orders": orders, "method": method, "noise": noise, "baseline": baseline}
+            {"orders": orders, "method": method, "noise": noise, "kernel": kernel, "baseline": baseline}
         )
     finally:
         if client is not None:

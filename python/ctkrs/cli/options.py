@@ -56,6 +56,9 @@ def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = F
                         help="likelihood path (default auto: by measured cost)")
     parser.add_argument("--noise", default="auto", choices=("auto", "white", "ou"),
                         help="noise model: white, white plus an exponentially correlated (OU) term, or auto (by BIC)")
+    parser.add_argument("--kernel", default="ss", choices=("ss", "dc", "auto"),
+                        help="prior on the impulse response: ss (stable spline, default), dc (diagonal/correlated) or "
+                             "auto (by the likelihood, ln n per extra hyperparameter)")
     parser.add_argument("--baseline", default="auto", type=parse_baseline, metavar="auto|rest|VALUE",
                         help="output level at rest: auto (an offset estimated with the model, default), rest (the "
                              "mean of the samples at or before the input start, taken as exact) or a number")
