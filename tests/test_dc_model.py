@@ -153,3 +153,21 @@ def test_gamma_over_beta_on_its_bound_is_reported():
     assert m.ratio == pytest.approx(1e-3)
     ss = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), noise="white", orders=(1,))
     assert "ratio_lower" not in ss.at_bound
+
+
+def test_cli_identifies_with_the_dc_kernel(tmp_path, capsys):
+    from ctkrs import cli
+
+    t, y = record(120, 7)
+    csv = tmp_path / "log.csv"
+    csv.write_text("t,y\n" + "\n".join(f"{a:.17g},{b:.17g}" for a, b in zip(t, y)) + "\n")
+    out = tmp_path / "m.json"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ctkrs.BoundWarning)
+        assert cli.main(["identify", str(csv), "--time", "t", "--output", "y", "--step-time", "0", "--amplitude", "1",
+                         "--kernel", "dc", "--noise", "white", "--baseline", "0", "--no-rational",
+                         "--json", str(out)]) == 0
+    m = ctkrs.load(out)
+    assert m.kernel == "dc"
+    assert m.dc_gain == pytest.approx(identify(t, y, noise="white").dc_gain, rel=1e-12)
+    assert "DC kernel, gamma / beta" in capsys.readouterr().out
