@@ -38,6 +38,19 @@ pub trait Real:
     fn tan(self, i: usize) -> f64;
     /// A value with the given tangents.
     fn with_tangents(v: f64, d: &[f64]) -> Self;
+    /// Each component (value, tangents) below 2^-1022 in magnitude set to zero: subnormals cost
+    /// tens of cycles per operation, and where the sweep carries them they stick (method.md 3.4).
+    fn flush(self) -> Self;
+}
+
+/// x, or zero if |x| is subnormal.
+#[inline]
+fn flush_f64(x: f64) -> f64 {
+    if x.abs() < f64::MIN_POSITIVE {
+        0.0
+    } else {
+        x
+    }
 }
 
 impl Real for f64 {
@@ -69,6 +82,10 @@ impl Real for f64 {
     #[inline]
     fn with_tangents(v: f64, _d: &[f64]) -> Self {
         v
+    }
+    #[inline]
+    fn flush(self) -> Self {
+        flush_f64(self)
     }
 }
 
@@ -128,6 +145,10 @@ impl<const N: usize> Real for Dual<N> {
         let mut t = [0.0; N];
         t.copy_from_slice(d);
         Self { v, d: t }
+    }
+    #[inline]
+    fn flush(self) -> Self {
+        Self { v: flush_f64(self.v), d: self.d.map(flush_f64) }
     }
 }
 

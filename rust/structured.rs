@@ -181,16 +181,22 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     let (mut quad, mut dlog) = (T::cst(0.0), T::cst(0.0));
     let (mut quad_c, mut logdet_c) = (KahanSum::default(), LogSum::default());
     let mut e_a = [T::cst(1.0); MAX_CARRIED];
+    // Whatever is carried to the next sample (e_a, S, f, w) is flushed below 2^-1022: the decaying
+    // states underflow once beta a is large, and a subnormal transported by a factor near 1
+    // rounds back to itself, so it would stay for the rest of the record (method.md 3.4).
     for i in 0..n {
         if i % RESYNC == 0 {
             carried(k, t[i] - d0, &mut e_a);
+            for x in &mut e_a[..nc] {
+                *x = x.flush();
+            }
         }
         if i > 0 {
             let mut e = [T::cst(1.0); MAX_CARRIED];
             for j in 0..nc {
                 e[j] = (rates[j] * -(t[i] - t[i - 1])).exp();
                 if i % RESYNC != 0 {
-                    e_a[j] *= e[j];
+                    e_a[j] = (e_a[j] * e[j]).flush();
                 }
             }
             let mut phi = [T::cst(1.0); P];
@@ -201,13 +207,13 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
             for r in 0..P {
                 let dw = d_prev * w_prev[r];
                 for c in 0..=r {
-                    let x = phi[r] * phi[c] * (s_mat[r][c] + dw * w_prev[c]);
+                    let x = (phi[r] * phi[c] * (s_mat[r][c] + dw * w_prev[c])).flush();
                     s_mat[r][c] = x;
                     s_mat[c][r] = x;
                 }
-                f[r] = phi[r] * (f[r] + w_prev[r] * z_prev);
+                f[r] = (phi[r] * (f[r] + w_prev[r] * z_prev)).flush();
                 if with_ones {
-                    f1[r] = phi[r] * (f1[r] + w_prev[r] * z1_prev);
+                    f1[r] = (phi[r] * (f1[r] + w_prev[r] * z1_prev)).flush();
                 }
             }
         }
@@ -230,10 +236,10 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
         }
         let inv_d = T::cst(1.0) / d;
         for r in 0..pk {
-            w_prev[r] = (v[r] * w2 - s[r]) * inv_d;
+            w_prev[r] = ((v[r] * w2 - s[r]) * inv_d).flush();
         }
         if OU {
-            w_prev[P - 1] = (rho_ou - s[P - 1]) * inv_d;
+            w_prev[P - 1] = ((rho_ou - s[P - 1]) * inv_d).flush();
         }
         let z = uf * -1.0 + y[i];
         let zd = z * z * inv_d;
