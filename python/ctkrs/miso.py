@@ -24,7 +24,8 @@ from . import _validate as v
 from .diagnostics import bound_hits, search_notes, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import InputError, ModelFileError
 from .inputs import Impulse, Input, Sampled
-from .model import FORMAT, FORMAT_VERSION, KernelModel, _at_bound, _corrupted, _frozen, _order_dict, _write_json
+from .model import KernelModel
+from .persist import FORMAT, FORMAT_VERSION, at_bound, corrupted, frozen, order_dict, register, write_json
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -46,8 +47,8 @@ class _JointPosterior:
 
     def __init__(self, t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> None:
         self._args = (
-            _frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
-            [float(ch.beta) for ch in channels], float(channels[0].tau), [_frozen(ch.knots) for ch in channels],
+            frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
+            [float(ch.beta) for ch in channels], float(channels[0].tau), [frozen(ch.knots) for ch in channels],
         )
         self._core: "_core.MisoPosterior | None" = None
 
@@ -110,7 +111,7 @@ class MisoModel:
 
     @classmethod
     def _from_fit(cls, f: "_core.MisoFit", inputs: Sequence[Input], baseline: float, baseline_std: float = 0.0) -> "MisoModel":
-        t, y = _frozen(f.t), _frozen(f.y)
+        t, y = frozen(f.t), frozen(f.y)
         chans = f.channels
         parts = [ch.model.predict(t, u.components()) for ch, u in zip(chans, inputs)]
         total = np.sum(parts, axis=0)
@@ -120,22 +121,22 @@ class MisoModel:
                 neg_log_likelihood=float(f.neg_log_likelihood), baseline=0.0, input=u, method="grid",
                 beta_bounds=tuple(map(float, ch.beta_bounds)),  # type: ignore[arg-type]
                 r_bounds=tuple(map(float, f.r_bounds)),  # type: ignore[arg-type]
-                converged=bool(ch.best.converged), at_bound=_at_bound(ch.best.at_bound, "white"),
-                per_order=tuple(_order_dict(o) for o in ch.per_order),
-                t=t, y=_frozen(y - (total - part)), c=_frozen(ch.c), knots=_frozen(ch.knots), _core_model=ch.model,
+                converged=bool(ch.best.converged), at_bound=at_bound(ch.best.at_bound, "white"),
+                per_order=tuple(order_dict(o) for o in ch.per_order),
+                t=t, y=frozen(y - (total - part)), c=frozen(ch.c), knots=frozen(ch.knots), _core_model=ch.model,
                 baseline_std=baseline_std, _baseline_share=0.0,
             )
             for ch, u, part in zip(chans, inputs, parts)
         )
         joint = _joined(t, inputs, models)
-        at_bound: dict[str, bool] = {}
+        bounds: dict[str, bool] = {}
         for i, (ch, m) in enumerate(zip(chans, models)):
-            at_bound[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
-            at_bound[f"beta_upper[{i}]"] = m.at_bound["beta_upper"]
+            bounds[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
+            bounds[f"beta_upper[{i}]"] = m.at_bound["beta_upper"]
             if i:
-                at_bound[f"scale_lower[{i}]"] = bool(ch.scale_lower)
-                at_bound[f"scale_upper[{i}]"] = bool(ch.scale_upper)
-        at_bound["r_lower"], at_bound["r_upper"] = models[0].at_bound["r_lower"], models[0].at_bound["r_upper"]
+                bounds[f"scale_lower[{i}]"] = bool(ch.scale_lower)
+                bounds[f"scale_upper[{i}]"] = bool(ch.scale_upper)
+        bounds["r_lower"], bounds["r_upper"] = models[0].at_bound["r_lower"], models[0].at_bound["r_upper"]
         per_order = tuple(
             {**{k: d[k] for k in ("order", "r", "neg_log_likelihood", "converged", "iterations", "evaluations")},
              "betas": [m.per_order[k]["beta"] for m in models]}
@@ -145,7 +146,7 @@ class MisoModel:
             channels=models, inputs=tuple(inputs), order=int(f.order), tau=float(f.tau),
             neg_log_likelihood=float(f.neg_log_likelihood), baseline=float(baseline),
             scales=tuple(float(ch.scale) for ch in chans), converged=all(m.converged for m in models),
-            at_bound=at_bound, per_order=per_order, t=t, y=y, baseline_std=float(baseline_std), _joint=joint,
+            at_bound=bounds, per_order=per_order, t=t, y=y, baseline_std=float(baseline_std), _joint=joint,
         )
         return model
 
@@ -168,10 +169,10 @@ class MisoModel:
         """Inverse of :meth:`to_dict`; a foreign or corrupted dict raises ModelFileError."""
         if not isinstance(d, Mapping) or d.get("format") != FORMAT or d.get("kind") != "miso":
             raise ModelFileError(f"not a ctkrs several-input model (expected format {FORMAT!r}, kind 'miso')")
-        with _corrupted("ctkrs several-input model"):
+        with corrupted("ctkrs several-input model"):
             channels = tuple(
                 dataclasses.replace(KernelModel.from_dict(c), _baseline_share=0.0) for c in d["channels"])
-            t, y = _frozen(d["t"]), _frozen(d["y"])
+            t, y = frozen(d["t"]), frozen(d["y"])
             if not channels or any(ch.knots is None or ch.order != d["order"] for ch in channels):
                 raise ValueError("channels must be lag-grid models of the shared order")
             if not (t.ndim == y.ndim == 1 and t.size == y.size > 0 and np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
@@ -190,7 +191,7 @@ class MisoModel:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON (atomically, as :meth:`KernelModel.save`); :func:`ctkrs.load` reads it."""
-        _write_json(path, self.to_dict())
+        write_json(path, self.to_dict())
 
     # -- responses -------------------------------------------------------------------------
 
@@ -224,7 +225,7 @@ class MisoModel:
             var = var + self.baseline_std**2 * (1.0 - h) ** 2
         if include_noise:
             var = var + self.tau
-        return mean, _frozen(np.sqrt(var))
+        return mean, frozen(np.sqrt(var))
 
     def impulse_response(self, t: Any) -> np.ndarray:
         """Each channel's impulse response g_i(t): shape (n_inputs, len(t))."""
@@ -322,6 +323,9 @@ class MisoModel:
     def __repr__(self) -> str:
         gains = ", ".join(f"{g:.6g}" for g in self.dc_gains)
         return f"MisoModel(n_inputs={self.n_inputs}, order={self.order}, tau={self.tau:.6g}, n_samples={self.n_samples}, dc_gains=({gains}))"
+
+
+register("miso", MisoModel.from_dict)  # ctkrs.load's reader of kind "miso"
 
 
 def _joined(t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> _JointPosterior:

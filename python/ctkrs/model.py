@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any, Iterator, Literal, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Literal, Mapping, Sequence
 
 import numpy as np
 
@@ -16,6 +14,9 @@ from . import _core
 from . import _validate as v
 from .errors import CtkrsError, InputError, ModelFileError
 from .inputs import Impulse, Input, Step, input_from_dict
+# the file format's helpers under the names the model's methods have always used
+from .persist import FORMAT, FORMAT_VERSION, register, write_json
+from .persist import at_bound as _at_bound, corrupted as _corrupted, frozen as _frozen, order_dict as _order_dict
 
 if TYPE_CHECKING:
     import control
@@ -24,49 +25,7 @@ if TYPE_CHECKING:
     from .residuals import Residuals
     from matplotlib.figure import Figure
 
-__all__ = ["KernelModel", "FORMAT", "FORMAT_VERSION"]
-
-FORMAT = "ctkrs.KernelModel"
-#: 2 adds the noise model ("noise": {"model", "tau_ou", "ell"}); version-1 files load as white noise.
-FORMAT_VERSION = 3
-
-
-def _frozen(a: Any) -> np.ndarray:
-    out = np.array(a, dtype=float)
-    out.setflags(write=False)
-    return out
-
-
-_BOUND_NAMES = ("beta_lower", "beta_upper", "r_lower", "r_upper")
-_OU_BOUND_NAMES = ("r_ou_lower", "r_ou_upper", "ell_lower", "ell_upper")
-
-
-def _at_bound(b: "_core.AtBound", noise: str) -> dict[str, bool]:
-    """The bounds that apply to the noise model (the OU ones only with the OU term)."""
-    names = _BOUND_NAMES + (_OU_BOUND_NAMES if noise == "ou" else ())
-    return {name: bool(getattr(b, name)) for name in names}
-
-
-def _order_dict(o: "_core.OrderFit") -> dict[str, Any]:
-    """One order's search result as the JSON-safe mapping :attr:`KernelModel.per_order` holds."""
-
-    def json_safe(x: float) -> float | None:
-        return x if math.isfinite(x) else None
-
-    out: dict[str, Any] = {
-        "order": int(o.order),
-        "beta": json_safe(o.beta),
-        "r": json_safe(o.r),
-        "neg_log_likelihood": json_safe(o.neg_log_likelihood),
-        "converged": bool(o.converged),
-        "iterations": int(o.iterations),
-        "evaluations": int(o.evaluations),
-        "grad_norm": json_safe(o.grad_norm),
-        "at_bound": _at_bound(o.at_bound, o.noise),
-    }
-    if o.noise == "ou":
-        out.update(noise="ou", r_ou=json_safe(o.r_ou), ell=json_safe(o.ell))
-    return out
+__all__ = ["KernelModel"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -531,7 +490,7 @@ class KernelModel:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON (atomically: an existing file is replaced only on success)."""
-        _write_json(path, self.to_dict())
+        write_json(path, self.to_dict())
 
     # -- display ---------------------------------------------------------------------------
 
@@ -608,6 +567,9 @@ class KernelModel:
         )
 
 
+register(None, KernelModel.from_dict)  # ctkrs.load's reader of a file without a kind
+
+
 def _time_response(t: np.ndarray, y: np.ndarray, u: Input) -> "control.TimeResponseData":
     """A python-control TimeResponseData of output ``y`` at ``t`` driven by ``u`` (its values at
     ``t``; none for an impulse)."""
@@ -630,25 +592,3 @@ def _baseline_std_of(d: Mapping[str, Any], ver: int) -> float | None:
     if not (math.isfinite(x) and x >= 0):
         raise ValueError(f"baseline_std must be finite and >= 0, got {x!r}")
     return x
-
-
-@contextmanager
-def _corrupted(what: str) -> Iterator[None]:
-    """Reading a model dict: what its fields raise becomes ModelFileError("corrupted <what>: ...")."""
-    try:
-        yield
-    except ModelFileError:
-        raise
-    except CtkrsError as e:
-        raise ModelFileError(f"corrupted {what}: {e}") from e
-    except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as e:
-        raise ModelFileError(f"corrupted {what}: {type(e).__name__}: {e}") from e
-
-
-def _write_json(path: str | os.PathLike[str], d: Mapping[str, Any]) -> None:
-    """Write ``d`` as JSON atomically: an existing file is replaced only on success."""
-    path = os.fspath(path)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(d, fh, allow_nan=False)
-    os.replace(tmp, path)
