@@ -27,8 +27,9 @@ import numpy as np
 
 import ctkrs
 from ctkrs import datasets
-from ctkrs.cli import report
-from ctkrs.plotting import model_figure, rational_check
+from ctkrs.analysis import rational_check
+from ctkrs.plotting import model_figure
+from ctkrs.report import full_summary
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
         model = ctkrs.identify(rec.t[ident], rec.y[ident], u_fit)
     elapsed = time.perf_counter() - t0
     chk = rational_check(model)
-    print(report(model, f"{rec.name}: identification on t <= {args.split:g} s ({int(ident.sum())} samples, "
-                        f"{len(u_fit.steps())} input level changes), {elapsed:.1f} s", check=chk))
+    print(full_summary(model, f"{rec.name}: identification on t <= {args.split:g} s ({int(ident.sum())} samples, "
+                              f"{len(u_fit.steps())} input level changes), {elapsed:.1f} s", check=chk))
     for w in caught:
         print(f"note: {w.message}")
 

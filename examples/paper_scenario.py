@@ -19,9 +19,10 @@ import os
 import numpy as np
 
 import ctkrs
-from ctkrs.cli import report
+from ctkrs.analysis import format_transfer_function, rational_check
 from ctkrs.datasets import paper_scenario, paper_system
-from ctkrs.plotting import format_transfer_function, model_figure, rational_check
+from ctkrs.plotting import model_figure
+from ctkrs.report import full_summary
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     model = ctkrs.identify(t, y, u)
     chk = rational_check(model)
     sampling = "random" if args.nonuniform else "uniform"
-    print(report(model, f"paper scenario: {args.n} {sampling} samples, step of 1.25 at t = 0.5 s, 2 % noise", check=chk))
+    print(full_summary(model, f"paper scenario: {args.n} {sampling} samples, step of 1.25 at t = 0.5 s, 2 % noise", check=chk))
 
     live = t > u.time
     fit0 = ctkrs.fit_index(model.predict(t[live]), y0[live])

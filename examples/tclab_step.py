@@ -26,8 +26,9 @@ from scipy.optimize import least_squares
 
 import ctkrs
 from ctkrs import datasets
-from ctkrs.cli import report
-from ctkrs.plotting import model_figure, rational_check
+from ctkrs.analysis import rational_check
+from ctkrs.plotting import model_figure
+from ctkrs.report import full_summary
 
 
 def fopdt(t: np.ndarray, amplitude: float, k: float, tc: float, dead: float) -> np.ndarray:
@@ -50,8 +51,8 @@ def main(argv: list[str] | None = None) -> int:
         warnings.simplefilter("ignore", ctkrs.BoundWarning)
         model = ctkrs.identify(rec.t, rec.y, step)
     chk = rational_check(model)  # the rational models, built once for the summary and the figure
-    print(report(model, f"{rec.name}: {rec.t.size} samples, step of {step.amplitude:g} % at t = {step.time:g} s",
-                 check=chk))
+    print(full_summary(model, f"{rec.name}: {rec.t.size} samples, step of {step.amplitude:g} % at t = {step.time:g} s",
+                       check=chk))
 
     # ctkrs.compare: the FIT over the whole record (MATLAB compare), the one model.fit_percent and the
     # summary print; the kernel model starts from its estimated baseline, the others from the level at rest

@@ -14,7 +14,10 @@ import numpy as np
 import pytest
 
 import ctkrs
-from ctkrs import cli, datasets, plotting
+from ctkrs import analysis, cli, datasets, plotting
+from ctkrs.cli.options import parse_orders
+from ctkrs.csvlog import input_from_column
+from ctkrs.report import full_summary
 
 PKG_PARENT = os.path.dirname(os.path.dirname(os.path.abspath(ctkrs.__file__)))
 
@@ -170,15 +173,15 @@ def test_identify_multistep_column(tmp_path, capsys):
 def test_input_from_column():
     t = np.array([3.0, 0.0, 1.0, 2.0, 2.0, 4.0])
     u = np.array([5.0, 1.0, 1.0, 2.0, 5.0, 5.0])  # unsorted; two rows at t = 2: the last holds
-    got = cli.input_from_column(t, u)
+    got = input_from_column(t, u)
     assert got == ctkrs.Step(2.0, 4.0)
-    got = cli.input_from_column([0, 1, 2, 3], [0, 2, 2, -1], initial=0.0)
+    got = input_from_column([0, 1, 2, 3], [0, 2, 2, -1], initial=0.0)
     assert got == ctkrs.PiecewiseConstant([1.0, 3.0], [2.0, -1.0], initial=0.0)
     with pytest.raises(ctkrs.InputError, match="constant"):
-        cli.input_from_column([0, 1, 2], [1, 1, 1])
+        input_from_column([0, 1, 2], [1, 1, 1])
     # no cap on the level changes (issue 14): a logged signal changing at every sample is a ZOH input
     noisy = np.random.default_rng(0).standard_normal(500)
-    got = cli.input_from_column(np.arange(500.0), noisy)
+    got = input_from_column(np.arange(500.0), noisy)
     assert isinstance(got, ctkrs.PiecewiseConstant) and len(got.steps()) == 499
     np.testing.assert_array_equal(got(np.arange(500.0)), noisy)
 
@@ -365,7 +368,7 @@ def _legend_texts(fig) -> list[str]:
 
 @pytest.fixture(scope="module")
 def tclab_check(tclab_model):
-    return plotting.rational_check(tclab_model)
+    return analysis.rational_check(tclab_model)
 
 
 def test_plot_returns_a_figure_without_pyplot(tclab_model, tclab_check, tmp_path):
@@ -392,8 +395,8 @@ def test_model_plot_is_the_figure(tclab_model, monkeypatch):
     """model.plot() goes through plotting.model_figure (the rational part stubbed out: it is slow)."""
     from matplotlib.figure import Figure
 
-    real = plotting.rational_check
-    monkeypatch.setattr(plotting, "rational_check", lambda m, *a, **k: real(m, build=False))
+    real = analysis.rational_check
+    monkeypatch.setattr(analysis, "rational_check", lambda m, *a, **k: real(m, build=False))
     fig = tclab_model.plot(units=("s", "degC"))
     assert isinstance(fig, Figure)
     assert any("rational model not requested" in t for t in _legend_texts(fig))
@@ -408,7 +411,7 @@ def test_plot_survives_a_failing_rational_model(tclab_model, monkeypatch):
     legend = " | ".join(_legend_texts(fig))
     assert "rational model not available" in legend
     assert "reduced" not in legend
-    text = cli.report(tclab_model)
+    text = full_summary(tclab_model)
     assert "not available (NumericalError: no stable Pade approximant)" in text
     assert "second-order fit" in text  # the dominant poles do not depend on the rational model
 
@@ -416,9 +419,9 @@ def test_plot_survives_a_failing_rational_model(tclab_model, monkeypatch):
 def test_time_constants_from_an_accurate_reduced_model(paper_uniform):
     t, y, _ = paper_uniform
     model = ctkrs.identify(t, y, ctkrs.Step(0.5, 1.25))
-    chk = plotting.rational_check(model)
+    chk = analysis.rational_check(model)
     assert chk.accurate, chk
-    tc = plotting.dominant_time_constants(model, chk)
+    tc = analysis.dominant_time_constants(model, chk)
     assert tc.source == "reduced model poles"
     # G0's dominant real pole is at 1 Hz: tau = 1 / (2 pi) = 0.159 s
     assert tc.values[0] == pytest.approx(1 / (2 * np.pi), rel=0.15)
@@ -434,18 +437,18 @@ def test_poles_of_a_resonance_are_reported_as_a_pair():
     _, y0 = control.step_response(control.tf([4.0], [1.0, 0.4, 4.0]), T=t)
     y = y0 + 0.01 * np.random.default_rng(0).standard_normal(t.size)
     m = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0))
-    tc = plotting.fit_time_constants(m)
+    tc = analysis.fit_time_constants(m)
     assert tc.values == () and len(tc.pairs) == 1
     wn, zeta = tc.pairs[0]
     assert wn == pytest.approx(2.0, rel=0.03) and zeta == pytest.approx(0.1, abs=0.03)
     assert tc.fit > 95.0 and tc.record_fit == pytest.approx(
-        plotting.record_fit(m, control.tf([4.0], [1.0, 0.4, 4.0])), abs=1.0)
-    with_rational = cli.report(m, check=plotting.rational_check(m))
-    without = cli.report(m, check=plotting.rational_check(m, build=False))
+        analysis.record_fit(m, control.tf([4.0], [1.0, 0.4, 4.0])), abs=1.0)
+    with_rational = full_summary(m, check=analysis.rational_check(m))
+    without = full_summary(m, check=analysis.rational_check(m, build=False))
     line = re.search(r"  dominant poles: .*\n.*\n", with_rational).group(0)
     assert line in without and "complex pair wn 2" in line and "tau" not in line.split("\n")[0]
-    chk = plotting.rational_check(m)
-    red = plotting.pole_time_constants(chk)
+    chk = analysis.rational_check(m)
+    red = analysis.pole_time_constants(chk)
     assert red is not None and red.record_fit == chk.reduced_fit
     assert any(w == pytest.approx(2.0, rel=0.03) and z == pytest.approx(0.1, abs=0.03) for w, z in red.pairs)
     assert len(red.values) == len([p for p in red.poles if p.imag == 0])  # no time constant for a pair
@@ -467,10 +470,10 @@ def test_format_transfer_function():
     import control
 
     s = control.tf("s")
-    poly, tc_form = plotting.format_transfer_function(0.31 / ((16 * s + 1) * (135 * s + 1)))
+    poly, tc_form = analysis.format_transfer_function(0.31 / ((16 * s + 1) * (135 * s + 1)))
     assert tc_form == "0.31 / ((135 s + 1)(16 s + 1))"
     assert poly == "0.0001435 / (s^2 + 0.06991 s + 0.000463)"
-    _, tc_form = plotting.format_transfer_function(2 * (1 - 3 * s) / (s * (s**2 + 0.2 * s + 1)))
+    _, tc_form = analysis.format_transfer_function(2 * (1 - 3 * s) / (s * (s**2 + 0.2 * s + 1)))
     assert tc_form == "2 (1 - 3 s) / (s (s^2/1^2 + 2*0.1 s/1 + 1))"
 
 
@@ -489,7 +492,7 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     # measured 84.50 %: this fixture's 4-state reduction is rejected (14.6 %); balanced truncation keeps
     # it strictly proper (D = 0), where residualisation gave 96.22 % with D != 0
     assert 80.0 < chk.reduced_fit < tclab_model.fit_percent
-    assert f"its output fits the whole record {chk.reduced_fit:.2f} %" in cli.report(tclab_model, check=chk)
+    assert f"its output fits the whole record {chk.reduced_fit:.2f} %" in full_summary(tclab_model, check=chk)
     # a multi-step model: superposed step responses
     t = np.linspace(0.0, 10.0, 400)
     u = ctkrs.PiecewiseConstant([0.5, 4.0], [1.0, -0.5])
@@ -497,7 +500,7 @@ def test_reduced_model_record_fit(tclab_model, tclab_check):
     y = y0 + 0.01 * np.random.default_rng(3).standard_normal(t.size)
     m = ctkrs.identify(t, y, u, orders=(1,))
     one_pole = control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
-    assert plotting.record_fit(m, one_pole) == pytest.approx(ctkrs.fit_index(y0, y - m.baseline), abs=1e-9)
+    assert analysis.record_fit(m, one_pole) == pytest.approx(ctkrs.fit_index(y0, y - m.baseline), abs=1e-9)
 
 
 def test_record_fit_impulse_and_defective():
@@ -512,9 +515,9 @@ def test_record_fit_impulse_and_defective():
     live = t >= 0.0
     # the sample at the impulse itself is not modelled (the lags start after it): predicted at rest
     sim = np.where(t > 0.0, 0.5 * g0, 0.0)
-    assert plotting.record_fit(m, double) == pytest.approx(ctkrs.fit_index(sim, y), abs=1e-9)
-    assert plotting.record_fit(m, control.tf([1.0], [1.0, 2.0, 1.0])) == pytest.approx(
-        plotting.record_fit(m, double), abs=1e-9)  # a TransferFunction is converted
+    assert analysis.record_fit(m, double) == pytest.approx(ctkrs.fit_index(sim, y), abs=1e-9)
+    assert analysis.record_fit(m, control.tf([1.0], [1.0, 2.0, 1.0])) == pytest.approx(
+        analysis.record_fit(m, double), abs=1e-9)  # a TransferFunction is converted
 
 
 def test_logged_input_changing_at_every_sample(tmp_path, capsys):
@@ -557,8 +560,8 @@ def test_orders_messages_name_the_range(capsys):
 
     for bad in ("9", "0,9", "1,x"):
         with pytest.raises(ctkrs.InputError, match=rf"integers from 1 to {MAX_ORDER}, got '{bad}'"):
-            cli.parse_orders(bad)
-    assert cli.parse_orders("3,1") == (3, 1)
+            parse_orders(bad)
+    assert parse_orders("3,1") == (3, 1)
 
 
 def test_help_texts(capsys):
@@ -610,8 +613,8 @@ def test_plot_predicts_with_the_given_input(monkeypatch):
     t_val = np.linspace(0.0, 12.0, 250)
     u_val = ctkrs.PiecewiseConstant([1.0, 3.0, 8.0], [2.0, 0.5, 1.5])
     y_val = lag(t_val, u_val) + 0.01 * rng.standard_normal(t_val.size)
-    real = plotting.rational_check
-    monkeypatch.setattr(plotting, "rational_check", lambda mm, *a, **k: real(mm, build=False))  # slow otherwise
+    real = analysis.rational_check
+    monkeypatch.setattr(analysis, "rational_check", lambda mm, *a, **k: real(mm, build=False))  # slow otherwise
     fig = m.plot(t_val, y_val, input=u_val)
     want = ctkrs.fit_index(m.predict(t_val, input=u_val), y_val)
     assert isinstance(fig, Figure) and want > 95.0

@@ -58,9 +58,6 @@ def test_one_object_behind_every_old_path():
     assert transfer.relative_hinf_error is frequency.relative_hinf_error
     assert transfer.frequency_response is frequency.frequency_response
     assert transfer.bandwidth_grid is frequency.bandwidth_grid
-    for name in ("rational_check", "record_fit", "RationalCheck", "dominant_time_constants",
-                 "format_transfer_function", "frequency_grid", "ACCURATE_HINF"):
-        assert getattr(plotting, name) is getattr(analysis, name), name
 
 
 def test_search_wording():

@@ -127,7 +127,7 @@ def test_cli_report_rejects_a_reduction_beyond_its_tolerance(resonance):
     resonance is far off: reported as rejected with its error, no G_r; the rational model it came
     from is named for what it is (a realisation before reduction), after the reduced model."""
     from ctkrs import analysis
-    from ctkrs.cli import report
+    from ctkrs.report import full_summary
     from ctkrs.metrics import relative_hinf
 
     chk = analysis.rational_check(resonance, reduce=1)
@@ -136,7 +136,7 @@ def test_cli_report_rejects_a_reduction_beyond_its_tolerance(resonance):
     g1 = ctkrs.frequency.frequency_response(chk.reduced, chk.omega)
     assert chk.reduced_error == pytest.approx(relative_hinf(g1, resonance.frequency_response(chk.omega)), rel=1e-12)
     assert chk.reduced_error > analysis.ACCURATE_HINF
-    text = report(resonance, check=chk)
+    text = full_summary(resonance, check=chk)
     assert (f"  reduced transfer function: rejected (1 state, balanced truncation of the rational model below, "
             f"section 3.5, 1 state requested; relative H-inf error {analysis.format_percent(chk.reduced_error)} vs the "
             "exact eq. 19, beyond the 10 % tolerance; its output fits the whole record") in text
@@ -147,7 +147,7 @@ def test_cli_report_rejects_a_reduction_beyond_its_tolerance(resonance):
     ok = analysis.rational_check(resonance)
     assert ok.accurate and not ok.rejected
     assert float(ok.full.D[0, 0]) == 0.0 and float(ok.reduced.D[0, 0]) == 0.0
-    good = report(resonance, check=ok)
+    good = full_summary(resonance, check=ok)
     assert "    G_r(s) = " in good and f"within the 10 % tolerance" in good
     assert analysis.states(1) == "1 state" and analysis.states(4) == "4 states"
 

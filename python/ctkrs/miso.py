@@ -11,7 +11,6 @@ channels and white noise, all by the marginal likelihood (rust/miso.rs). Each ch
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -21,7 +20,7 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
-from .diagnostics import bound_hits, search_notes, warn_noise, warn_offset_far_from_rest, warn_search
+from .diagnostics import bound_hits, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import InputError, ModelFileError
 from .inputs import Impulse, Input, Sampled
 from .model import KernelModel
@@ -269,56 +268,17 @@ class MisoModel:
     # -- display ---------------------------------------------------------------------------
 
     def summary(self) -> str:
-        """A short human-readable description (never raises)."""
-        try:
-            fit = f"{self.fit_percent:.2f} %"
-        except InputError as e:
-            fit = f"n/a ({e})"
-        lines = [
-            f"MisoModel: {self.n_inputs} inputs, stable-spline order q = {self.order}, {self.n_samples} samples (grid path)",
-            f"  tau = {self.tau:.6g} (noise std {math.sqrt(self.tau):.4g}), -log marginal likelihood (eq. 7) = "
-            f"{self.neg_log_likelihood:.6g}",
-            f"  FIT on the record = {fit}",
-        ]
-        for i, (m, s) in enumerate(zip(self.channels, self.scales)):
-            lines.append(
-                f"  channel {i}: beta = {m.beta:.6g}, lam = {m.lam:.6g}, relative prior scale {s:.4g}, "
-                f"DC gain = {m.dc_gain:.6g}, {m.knots.size - 1} knots"
-            )
-        lines.append(f"  residuals (white noise model): {self.residuals().whiteness.describe()}")
-        lines += [f"  WARNING: {note}" for note in search_notes(self.at_bound, self.converged)]
-        return "\n".join(lines)
+        """A short human-readable description (never raises; :func:`ctkrs.report.miso_summary`)."""
+        from .report import miso_summary
+
+        return miso_summary(self)
 
     def plot(self, *, units: tuple[str, str] = ("s", "")) -> "Figure":
-        """Data and fit, residuals, each channel's step response and exact Bode magnitude."""
-        from matplotlib.figure import Figure
+        """Data and fit, residuals, each channel's step response and exact Bode magnitude
+        (:func:`ctkrs.plotting.miso_figure`)."""
+        from .plotting import miso_figure
 
-        from .analysis import frequency_grid
-
-        t_unit, y_unit = units
-        fig = Figure(figsize=(12, 8), layout="constrained")
-        ax = fig.subplots(2, 2)
-        y_data = self.y + self.baseline
-        ax[0, 0].plot(self.t, y_data, ".", ms=1.5, color="0.55", label="data")
-        ax[0, 0].plot(self.t, self.fitted, "C0", lw=1.2, label=f"ctkrs fit (q = {self.order}), FIT {self.fit_percent:.2f} %")
-        ax[0, 0].set(xlabel=f"time [{t_unit}]", ylabel=f"output {y_unit}".strip(), title="data and model output")
-        ax[0, 0].legend(fontsize="small", markerscale=4)
-        ax[0, 1].plot(self.t, y_data - self.fitted, ".", ms=1.5, color="C3")
-        ax[0, 1].axhline(0.0, color="k", lw=0.8)
-        ax[0, 1].set(xlabel=f"time [{t_unit}]", title=f"residuals (noise std {math.sqrt(self.tau):.3g})")
-        span = float(self.t.max() - min(u.start for u in self.inputs))
-        tg = np.linspace(0.0, span, 1000)
-        w = frequency_grid(self.channels[0])
-        for i, m in enumerate(self.channels):
-            ax[1, 0].plot(tg, m.step_response(tg), f"C{i}", label=f"channel {i}: DC gain {m.dc_gain:.4g}")
-            ax[1, 1].semilogx(w, 20 * np.log10(np.maximum(np.abs(m.frequency_response(w)), 1e-300)), f"C{i}", label=f"channel {i}")
-        ax[1, 0].set(xlabel=f"time [{t_unit}]", title="step response of each channel")
-        ax[1, 1].set(xlabel=f"frequency [rad/{t_unit}]", ylabel="|G| [dB]", title="exact frequency response (eq. 19)")
-        for a in ax.flat:
-            a.grid(True, alpha=0.3)
-        ax[1, 0].legend(fontsize="small")
-        ax[1, 1].legend(fontsize="small")
-        return fig
+        return miso_figure(self, units)
 
     def __repr__(self) -> str:
         gains = ", ".join(f"{g:.6g}" for g in self.dc_gains)

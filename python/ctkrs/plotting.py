@@ -8,8 +8,9 @@ function (eq. 19, Proposition 3) with the rational model (Pade approximant of
 the delay sum, Theorem 2) and its balanced reduction (section 3.5) drawn over
 it, so that the accuracy of the rational models can be seen; a reduction
 beyond :data:`ACCURATE_HINF` is named in the legend as rejected, not drawn. What the figure
-shows is measured in :mod:`ctkrs.analysis` (:func:`rational_check` and the time
-constants, re-exported here under their old names).
+shows is measured in :mod:`ctkrs.analysis` (:func:`~ctkrs.analysis.rational_check`).
+:func:`miso_figure` is what :meth:`ctkrs.MisoModel.plot` draws, :func:`residuals_figure` what
+the residual analysis' ``plot`` draws.
 
 The figure is a :class:`matplotlib.figure.Figure` created directly (never
 through ``pyplot``), so it works under any backend, in threads, and leaves no
@@ -23,26 +24,15 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-# Re-exported: these lived here before ctkrs.analysis owned them. model_figure looks
-# rational_check up in this module, so patching plotting.rational_check reaches the figure.
-from .analysis import (  # noqa: F401
+# rational_check through its module: patching ctkrs.analysis.rational_check reaches the figure
+from . import analysis
+from .analysis import (
     ACCURATE_HINF,
     DEFAULT_REDUCE,
-    MAX_REDUCED_STATES,
-    WEAK_MODE,
     RationalCheck,
     ReducedBy,
-    TimeConstants,
-    dominant_time_constants,
-    fit_time_constants,
     format_percent,
-    format_transfer_function,
     frequency_grid,
-    modal_weights,
-    pole_time_constants,
-    rational_check,
-    record_fit,
-    second_order_fit,
     states,
 )
 from .metrics import fit_from_residual, span_and_spacing
@@ -54,9 +44,10 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from .inputs import Input
+    from .miso import MisoModel
     from .model import KernelModel
 
-__all__ = ["model_figure", "residuals_figure"]
+__all__ = ["model_figure", "miso_figure", "residuals_figure"]
 
 # -- the figure ------------------------------------------------------------------------------
 
@@ -121,7 +112,7 @@ def model_figure(
     that produced ``y`` when it differs from the identification input (for
     validation on a longer record). split: samples after this time are
     validation data (shaded; FIT reported separately). check: a
-    precomputed :func:`rational_check`; reduce: the reduction to draw.
+    precomputed :func:`ctkrs.analysis.rational_check`; reduce: the reduction to draw.
     title: prefix of the first panel's title. reference: ``(label, G)`` with G
     a python-control system or a callable omega -> G(j omega), drawn on the
     Bode diagram (e.g. the true system of a simulation).
@@ -142,7 +133,7 @@ def model_figure(
     order = np.argsort(t_data, kind="stable")
     t_data, y_data = t_data[order], y_data[order]
     span, _ = span_and_spacing(model.t, [float(model.input.start)])
-    chk = rational_check(model, reduce) if check is None else check
+    chk = analysis.rational_check(model, reduce) if check is None else check
 
     # left half: the record (fit, residuals and their autocorrelation) and the time responses;
     # right half: the Bode diagram
@@ -271,6 +262,38 @@ def residuals_figure(res: "Residuals") -> "Figure":
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_xlabel("lag (input leads for lag > 0)")
         ax.legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def miso_figure(model: "MisoModel", units: Sequence[str] = ("s", "")) -> "Figure":
+    """What :meth:`ctkrs.MisoModel.plot` draws: the data and the fit, the residuals, each channel's
+    step response and its exact Bode magnitude (eq. 19). ``units``: (time, output) unit names."""
+    Figure = require("matplotlib.figure", "a figure").Figure  # the ctkrs[plot] extra
+
+    t_unit, y_unit = units
+    fig = Figure(figsize=(12, 8), layout="constrained")
+    ax = fig.subplots(2, 2)
+    fitted = model.fitted
+    y_data = model.y + model.baseline
+    ax[0, 0].plot(model.t, y_data, ".", ms=1.5, color="0.55", label="data")
+    ax[0, 0].plot(model.t, fitted, "C0", lw=1.2, label=f"ctkrs fit (q = {model.order}), FIT {model.fit_percent:.2f} %")
+    ax[0, 0].set(xlabel=f"time [{t_unit}]", ylabel=f"output {y_unit}".strip(), title="data and model output")
+    ax[0, 0].legend(fontsize="small", markerscale=4)
+    ax[0, 1].plot(model.t, y_data - fitted, ".", ms=1.5, color="C3")
+    ax[0, 1].axhline(0.0, color="k", lw=0.8)
+    ax[0, 1].set(xlabel=f"time [{t_unit}]", title=f"residuals (noise std {math.sqrt(model.tau):.3g})")
+    span = float(model.t.max() - min(u.start for u in model.inputs))
+    tg = np.linspace(0.0, span, 1000)
+    w = frequency_grid(model.channels[0])
+    for i, m in enumerate(model.channels):
+        ax[1, 0].plot(tg, m.step_response(tg), f"C{i}", label=f"channel {i}: DC gain {m.dc_gain:.4g}")
+        ax[1, 1].semilogx(w, 20 * np.log10(np.maximum(np.abs(m.frequency_response(w)), 1e-300)), f"C{i}", label=f"channel {i}")
+    ax[1, 0].set(xlabel=f"time [{t_unit}]", title="step response of each channel")
+    ax[1, 1].set(xlabel=f"frequency [rad/{t_unit}]", ylabel="|G| [dB]", title="exact frequency response (eq. 19)")
+    for a in ax.flat:
+        a.grid(True, alpha=0.3)
+    ax[1, 0].legend(fontsize="small")
+    ax[1, 1].legend(fontsize="small")
     return fig
 
 

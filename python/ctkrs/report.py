@@ -1,9 +1,12 @@
-"""The typed record of one model's figures: :class:`ModelReport` (``model.report()``), which ``model.summary()`` prints.
+"""Summaries: the typed record of one model's figures, :class:`ModelReport` (``model.report()``), which
+``model.summary()`` prints; :func:`miso_summary` (``MisoModel.summary()``); :func:`full_summary`, what
+the CLI prints (the summary with the dominant poles and the rational models).
 
 Every number comes from its owner: the FIT from :mod:`ctkrs.metrics` (over the whole
 record, MATLAB ``compare``'s convention), the hyperparameters and the search's
 per-order results and bound flags from the model, the whiteness test from
-:mod:`ctkrs.residuals`; the dead time is measured here (:func:`dead_time`).
+:mod:`ctkrs.residuals`, the rational check and the time constants from :mod:`ctkrs.analysis`;
+the dead time is measured here (:func:`dead_time`).
 """
 
 from __future__ import annotations
@@ -18,9 +21,11 @@ from .errors import CtkrsError, InputError
 from .metrics import span_and_spacing
 
 if TYPE_CHECKING:
+    from .analysis import RationalCheck
+    from .miso import MisoModel
     from .model import KernelModel
 
-__all__ = ["ModelReport", "OrderRow", "dead_time"]
+__all__ = ["ModelReport", "OrderRow", "dead_time", "miso_summary", "full_summary"]
 
 
 @dataclass(frozen=True)
@@ -230,3 +235,86 @@ def model_report(model: "KernelModel") -> ModelReport:
         dead_time_noise=dead_time(model, 2.0 * out_std), noise_band=2.0 * out_std,
         whiteness=model.residuals().whiteness.describe(), notes=tuple(search_notes(model.at_bound, model.converged)),
     )
+
+
+def miso_summary(model: "MisoModel") -> str:
+    """The several-input model's summary (``MisoModel.summary()``; never raises): the shared order and
+    noise, the FIT, each channel's hyperparameters and DC gain, the whiteness test, the search's notes."""
+    from .diagnostics import search_notes
+
+    try:
+        fit = f"{model.fit_percent:.2f} %"
+    except InputError as e:
+        fit = f"n/a ({e})"
+    lines = [
+        f"MisoModel: {model.n_inputs} inputs, stable-spline order q = {model.order}, {model.n_samples} samples (grid path)",
+        f"  tau = {model.tau:.6g} (noise std {math.sqrt(model.tau):.4g}), -log marginal likelihood (eq. 7) = "
+        f"{model.neg_log_likelihood:.6g}",
+        f"  FIT on the record = {fit}",
+    ]
+    for i, (m, s) in enumerate(zip(model.channels, model.scales)):
+        lines.append(
+            f"  channel {i}: beta = {m.beta:.6g}, lam = {m.lam:.6g}, relative prior scale {s:.4g}, "
+            f"DC gain = {m.dc_gain:.6g}, {m.knots.size - 1} knots"
+        )
+    lines.append(f"  residuals (white noise model): {model.residuals().whiteness.describe()}")
+    lines += [f"  WARNING: {note}" for note in search_notes(model.at_bound, model.converged)]
+    return "\n".join(lines)
+
+
+def full_summary(
+    model: "KernelModel", title: str | None = None, *, time_unit: str = "s", check: "RationalCheck | None" = None
+) -> str:
+    """What the CLI prints about a model: :meth:`KernelModel.summary` (q, lambda, beta, tau,
+    eq. 7, FIT on the whole record, DC gain); the dominant poles of a second-order fit to the
+    estimated step response (:func:`ctkrs.analysis.fit_time_constants`: time constants for
+    real poles, natural frequency and damping for a complex pair, with the fit's FIT to the
+    step response and on the record), which do not depend on the rational model and so stay
+    the same with ``--no-rational``; the reduced model's dominant poles when it is accurate
+    (:func:`ctkrs.analysis.pole_time_constants`, with its H-inf error and record FIT); the reduced
+    transfer function (balanced reduction, section 3.5) with its accuracy against the exact one
+    (eq. 19), or why it was rejected (beyond :data:`ctkrs.analysis.ACCURATE_HINF`: then no G_r is shown); and
+    last the rational model it was reduced from, for what it is (the Pade realisation, whose
+    states are the approximant's, not the plant's order)."""
+    from .analysis import (
+        ACCURATE_HINF,
+        fit_time_constants,
+        format_percent,
+        format_transfer_function,
+        pole_time_constants,
+        rational_check,
+        states,
+    )
+
+    chk = rational_check(model) if check is None else check
+    lines = [title] if title else []
+    lines.append(model.report().text(time_unit))  # model.summary() with the time unit
+    lines.append(f"  dominant poles: {fit_time_constants(model).describe(time_unit)}")
+    from_poles = pole_time_constants(chk, time_unit)
+    if from_poles is not None:
+        lines.append(f"  reduced model poles: {from_poles.describe(time_unit)}")
+    if not chk.requested:
+        lines.append("  reduced transfer function: not requested (--no-rational)")
+    elif chk.full_response is None or chk.reduced_tf is None:
+        lines.append(f"  reduced transfer function: not available ({chk.failure})")
+    else:
+        how = (f"{states(chk.reduced_order)}, {chk.reduced_method} of the rational model below, section 3.5,"
+               f" {chk.reduce_note}; relative H-inf error {format_percent(chk.reduced_error)} vs the exact eq. 19")
+        if chk.rejected:
+            fit = (f"; its output fits the whole record {chk.reduced_fit:.2f} % (the kernel model {model._fit_text()})"
+                   if chk.reduced_fit is not None else "")
+            lines.append(f"  reduced transfer function: rejected ({how}, beyond the {100 * ACCURATE_HINF:.0f} % tolerance{fit});"
+                         " use the kernel model or the rational model below")
+        else:
+            lines.append(f"  reduced transfer function ({how}, within the {100 * ACCURATE_HINF:.0f} % tolerance):")
+            poly, tc_form = format_transfer_function(chk.reduced_tf)
+            lines.append(f"    G_r(s) = {tc_form}")
+            lines.append(f"           = {poly}")
+    if chk.full_response is not None:
+        lines.append(
+            f"  rational model before reduction ({chk.full_label}): {states(chk.full_order)},"
+            f" relative H-inf error {format_percent(chk.full_error)} vs eq. 19; its states are those of the"
+            + (" realisation" if chk.full_method == "fit" else " Pade approximant of the delay sum")
+            + ", not the plant's order"
+        )
+    return "\n".join(lines)

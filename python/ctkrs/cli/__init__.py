@@ -31,22 +31,17 @@ import argparse
 import os
 import sys
 import warnings
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-from ..analysis import ACCURATE_HINF
 from .._progress import Stages
 from ..errors import CtkrsError, InputError
-from ..csvlog import input_from_column, read_csv
 from ..inputs import Impulse, Input, PiecewiseConstant, Step
+from ..report import full_summary
 from .options import add_record_arguments, input_maker, parse_orders, read_log, show_progress
 
-if TYPE_CHECKING:
-    from ..analysis import RationalCheck
-    from ..model import KernelModel
-
-__all__ = ["main", "report", "input_from_column", "input_maker", "add_record_arguments", "parse_orders", "read_csv"]
+__all__ = ["main"]
 
 #: Above this many samples the dense O(n^3) path may take minutes; the CLI says so.
 _SLOW_DENSE = 1500
@@ -58,66 +53,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         print(f"ctkrs: error: {' '.join(message.split())}; see '{self.prog} --help'", file=sys.stderr)
         raise SystemExit(2)
-
-
-# -- the summary -----------------------------------------------------------------------------
-
-
-def report(
-    model: "KernelModel", title: str | None = None, *, time_unit: str = "s", check: "RationalCheck | None" = None
-) -> str:
-    """The CLI summary of a model: :meth:`KernelModel.summary` (q, lambda, beta, tau,
-    eq. 7, FIT on the whole record, DC gain); the dominant poles of a second-order fit to the
-    estimated step response (:func:`ctkrs.analysis.fit_time_constants`: time constants for
-    real poles, natural frequency and damping for a complex pair, with the fit's FIT to the
-    step response and on the record), which do not depend on the rational model and so stay
-    the same with ``--no-rational``; the reduced model's dominant poles when it is accurate
-    (:func:`ctkrs.analysis.pole_time_constants`, with its H-inf error and record FIT); the reduced
-    transfer function (balanced reduction, section 3.5) with its accuracy against the exact one
-    (eq. 19), or why it was rejected (beyond :data:`ACCURATE_HINF`: then no G_r is shown); and
-    last the rational model it was reduced from, for what it is (the Pade realisation, whose
-    states are the approximant's, not the plant's order)."""
-    from ..analysis import (
-        fit_time_constants,
-        format_percent,
-        format_transfer_function,
-        pole_time_constants,
-        rational_check,
-        states,
-    )
-
-    chk = rational_check(model) if check is None else check
-    lines = [title] if title else []
-    lines.append(model.report().text(time_unit))  # model.summary() with the time unit
-    lines.append(f"  dominant poles: {fit_time_constants(model).describe(time_unit)}")
-    from_poles = pole_time_constants(chk, time_unit)
-    if from_poles is not None:
-        lines.append(f"  reduced model poles: {from_poles.describe(time_unit)}")
-    if not chk.requested:
-        lines.append("  reduced transfer function: not requested (--no-rational)")
-    elif chk.full_response is None or chk.reduced_tf is None:
-        lines.append(f"  reduced transfer function: not available ({chk.failure})")
-    else:
-        how = (f"{states(chk.reduced_order)}, {chk.reduced_method} of the rational model below, section 3.5,"
-               f" {chk.reduce_note}; relative H-inf error {format_percent(chk.reduced_error)} vs the exact eq. 19")
-        if chk.rejected:
-            fit = (f"; its output fits the whole record {chk.reduced_fit:.2f} % (the kernel model {model._fit_text()})"
-                   if chk.reduced_fit is not None else "")
-            lines.append(f"  reduced transfer function: rejected ({how}, beyond the {100 * ACCURATE_HINF:.0f} % tolerance{fit});"
-                         " use the kernel model or the rational model below")
-        else:
-            lines.append(f"  reduced transfer function ({how}, within the {100 * ACCURATE_HINF:.0f} % tolerance):")
-            poly, tc_form = format_transfer_function(chk.reduced_tf)
-            lines.append(f"    G_r(s) = {tc_form}")
-            lines.append(f"           = {poly}")
-    if chk.full_response is not None:
-        lines.append(
-            f"  rational model before reduction ({chk.full_label}): {states(chk.full_order)},"
-            f" relative H-inf error {format_percent(chk.full_error)} vs eq. 19; its states are those of the"
-            + (" realisation" if chk.full_method == "fit" else " Pade approximant of the delay sum")
-            + ", not the plant's order"
-        )
-    return "\n".join(lines)
 
 
 # -- commands --------------------------------------------------------------------------------
@@ -176,7 +111,7 @@ def _demo(args: argparse.Namespace) -> int:
         with bar.stage("rational model"):
             chk = rational_check(model)
         with bar.stage("summary"):
-            text = report(model, head, time_unit=rec.time_unit, check=chk)
+            text = full_summary(model, head, time_unit=rec.time_unit, check=chk)
         with bar.stage("figure"):
             fig = model_figure(model, units=(rec.time_unit, rec.output_unit, "%"), check=chk,
                                title="TCLab heater step test",
@@ -241,8 +176,8 @@ def _identify(args: argparse.Namespace) -> int:
         with bar.stage(rational):
             chk = rational_check(model, build=not args.no_rational)
         with bar.stage("summary"):
-            text = report(model, f"{args.file}: {t.size} samples, {_describe(u, args.input)}",
-                          time_unit=args.time_unit, check=chk)
+            text = full_summary(model, f"{args.file}: {t.size} samples, {_describe(u, args.input)}",
+                                time_unit=args.time_unit, check=chk)
         if args.plot:
             with bar.stage("figure"):
                 units = (args.time_unit, args.output_unit or "", args.input_unit or "")
