@@ -69,7 +69,7 @@ def test_local_equals_serial(records, serial, max_workers):
 
 
 def test_local_accepts_record_objects_and_generators(records, serial):
-    recs = [datasets.Record("r", t, y, u, "s", "", "", "test") for t, y, u in records[:3]]
+    recs = [ctkrs.Record("r", t, y, u, "s", "", "", "test") for t, y, u in records[:3]]
     assert [m.to_dict() for m in identify_many(recs, orders=ORDERS)] == serial[:3]
     assert [m.to_dict() for m in identify_many((r for r in records[:2]), orders=ORDERS)] == serial[:2]
     assert identify_many([], orders=ORDERS) == []

@@ -29,7 +29,6 @@ def test_from_dataframe_logged_input():
     assert rec.input == ctkrs.Step(10.0, 50.0)  # the zero-order hold of the logged column: one change
     assert (rec.time_unit, rec.output_unit, rec.input_unit) == ("s", "degC", "%")
     assert (rec.output_name, rec.input_name, rec.name) == ("T1", "Q1", "T1")
-    assert ctkrs.Record is datasets.Record
 
 
 def test_from_dataframe_datetime_index_and_a_given_input():

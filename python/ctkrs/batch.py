@@ -198,7 +198,7 @@ def _as_float(x: Any) -> Any:
 
 def _unpack(rec: Any) -> tuple[Any, Any, Any]:
     if not isinstance(rec, (tuple, list)) and all(hasattr(rec, a) for a in ("t", "y", "input")):
-        return rec.t, rec.y, rec.input  # e.g. a ctkrs.datasets.Record
+        return rec.t, rec.y, rec.input  # e.g. a ctkrs.Record
     try:
         t, y, u = rec
     except (TypeError, ValueError):
@@ -257,7 +257,7 @@ def identify_many(
     Parameters
     ----------
     records : iterable of ``(t, y, input)`` tuples (or objects with ``t``, ``y``,
-        ``input`` attributes, such as :class:`ctkrs.datasets.Record`).
+        ``input`` attributes, such as :class:`ctkrs.Record`).
     client : None (a local thread pool) or a ``dask.distributed.Client``
         (needs ``pip install ctkrs[dask]``; see "Running on an existing cluster"
         in this module's documentation).

@@ -25,7 +25,7 @@ from .simulate import simulate
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["compare", "Comparison", "simulate"]  # simulate: re-exported from ctkrs.simulate
+__all__ = ["compare", "Comparison"]
 
 
 @dataclass(frozen=True, eq=False)

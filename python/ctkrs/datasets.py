@@ -9,7 +9,7 @@ import numpy as np
 from .inputs import PiecewiseConstant, Step
 from .record import Record  # the record type (ctkrs.Record), defined with its constructors there
 
-__all__ = ["Record", "tclab_step", "daisy_heating", "paper_system", "paper_scenario"]
+__all__ = ["tclab_step", "daisy_heating", "paper_system", "paper_scenario"]
 
 
 def _text(*parts: str) -> str:
