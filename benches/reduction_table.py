@@ -11,7 +11,7 @@ on the record (whole record, as fit_percent) and the relative DC-gain error.
 import warnings, numpy as np, control, ctkrs
 from ctkrs import datasets
 from ctkrs.analysis import record_fit, frequency_grid
-from ctkrs.frequency import relative_hinf
+from ctkrs.metrics import relative_hinf
 from ctkrs.reduction import balanced_reduction
 warnings.simplefilter("ignore")
 def rec(name):
