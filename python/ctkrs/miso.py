@@ -11,7 +11,6 @@ channels and white noise, all by the marginal likelihood (rust/miso.rs). Each ch
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -21,10 +20,11 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
-from .diagnostics import bound_hits, search_notes, warn_noise, warn_offset_far_from_rest, warn_search
+from .diagnostics import bound_hits, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import InputError, ModelFileError
 from .inputs import Impulse, Input, Sampled
-from .model import FORMAT, FORMAT_VERSION, KernelModel, _at_bound, _corrupted, _frozen, _order_dict, _write_json
+from .model import KernelModel
+from .persist import FORMAT, FORMAT_VERSION, at_bound, corrupted, frozen, order_dict, register, write_json
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -46,8 +46,8 @@ class _JointPosterior:
 
     def __init__(self, t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> None:
         self._args = (
-            _frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
-            [float(ch.beta) for ch in channels], float(channels[0].tau), [_frozen(ch.knots) for ch in channels],
+            frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
+            [float(ch.beta) for ch in channels], float(channels[0].tau), [frozen(ch.knots) for ch in channels],
         )
         self._core: "_core.MisoPosterior | None" = None
 
@@ -110,7 +110,7 @@ class MisoModel:
 
     @classmethod
     def _from_fit(cls, f: "_core.MisoFit", inputs: Sequence[Input], baseline: float, baseline_std: float = 0.0) -> "MisoModel":
-        t, y = _frozen(f.t), _frozen(f.y)
+        t, y = frozen(f.t), frozen(f.y)
         chans = f.channels
         parts = [ch.model.predict(t, u.components()) for ch, u in zip(chans, inputs)]
         total = np.sum(parts, axis=0)
@@ -120,22 +120,22 @@ class MisoModel:
                 neg_log_likelihood=float(f.neg_log_likelihood), baseline=0.0, input=u, method="grid",
                 beta_bounds=tuple(map(float, ch.beta_bounds)),  # type: ignore[arg-type]
                 r_bounds=tuple(map(float, f.r_bounds)),  # type: ignore[arg-type]
-                converged=bool(ch.best.converged), at_bound=_at_bound(ch.best.at_bound, "white"),
-                per_order=tuple(_order_dict(o) for o in ch.per_order),
-                t=t, y=_frozen(y - (total - part)), c=_frozen(ch.c), knots=_frozen(ch.knots), _core_model=ch.model,
+                converged=bool(ch.best.converged), at_bound=at_bound(ch.best.at_bound, "white"),
+                per_order=tuple(order_dict(o) for o in ch.per_order),
+                t=t, y=frozen(y - (total - part)), c=frozen(ch.c), knots=frozen(ch.knots), _core_model=ch.model,
                 baseline_std=baseline_std, _baseline_share=0.0,
             )
             for ch, u, part in zip(chans, inputs, parts)
         )
         joint = _joined(t, inputs, models)
-        at_bound: dict[str, bool] = {}
+        bounds: dict[str, bool] = {}
         for i, (ch, m) in enumerate(zip(chans, models)):
-            at_bound[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
-            at_bound[f"beta_upper[{i}]"] = m.at_bound["beta_upper"]
+            bounds[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
+            bounds[f"beta_upper[{i}]"] = m.at_bound["beta_upper"]
             if i:
-                at_bound[f"scale_lower[{i}]"] = bool(ch.scale_lower)
-                at_bound[f"scale_upper[{i}]"] = bool(ch.scale_upper)
-        at_bound["r_lower"], at_bound["r_upper"] = models[0].at_bound["r_lower"], models[0].at_bound["r_upper"]
+                bounds[f"scale_lower[{i}]"] = bool(ch.scale_lower)
+                bounds[f"scale_upper[{i}]"] = bool(ch.scale_upper)
+        bounds["r_lower"], bounds["r_upper"] = models[0].at_bound["r_lower"], models[0].at_bound["r_upper"]
         per_order = tuple(
             {**{k: d[k] for k in ("order", "r", "neg_log_likelihood", "converged", "iterations", "evaluations")},
              "betas": [m.per_order[k]["beta"] for m in models]}
@@ -145,7 +145,7 @@ class MisoModel:
             channels=models, inputs=tuple(inputs), order=int(f.order), tau=float(f.tau),
             neg_log_likelihood=float(f.neg_log_likelihood), baseline=float(baseline),
             scales=tuple(float(ch.scale) for ch in chans), converged=all(m.converged for m in models),
-            at_bound=at_bound, per_order=per_order, t=t, y=y, baseline_std=float(baseline_std), _joint=joint,
+            at_bound=bounds, per_order=per_order, t=t, y=y, baseline_std=float(baseline_std), _joint=joint,
         )
         return model
 
@@ -168,10 +168,10 @@ class MisoModel:
         """Inverse of :meth:`to_dict`; a foreign or corrupted dict raises ModelFileError."""
         if not isinstance(d, Mapping) or d.get("format") != FORMAT or d.get("kind") != "miso":
             raise ModelFileError(f"not a ctkrs several-input model (expected format {FORMAT!r}, kind 'miso')")
-        with _corrupted("ctkrs several-input model"):
+        with corrupted("ctkrs several-input model"):
             channels = tuple(
                 dataclasses.replace(KernelModel.from_dict(c), _baseline_share=0.0) for c in d["channels"])
-            t, y = _frozen(d["t"]), _frozen(d["y"])
+            t, y = frozen(d["t"]), frozen(d["y"])
             if not channels or any(ch.knots is None or ch.order != d["order"] for ch in channels):
                 raise ValueError("channels must be lag-grid models of the shared order")
             if not (t.ndim == y.ndim == 1 and t.size == y.size > 0 and np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
@@ -190,7 +190,7 @@ class MisoModel:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON (atomically, as :meth:`KernelModel.save`); :func:`ctkrs.load` reads it."""
-        _write_json(path, self.to_dict())
+        write_json(path, self.to_dict())
 
     # -- responses -------------------------------------------------------------------------
 
@@ -224,7 +224,7 @@ class MisoModel:
             var = var + self.baseline_std**2 * (1.0 - h) ** 2
         if include_noise:
             var = var + self.tau
-        return mean, _frozen(np.sqrt(var))
+        return mean, frozen(np.sqrt(var))
 
     def impulse_response(self, t: Any) -> np.ndarray:
         """Each channel's impulse response g_i(t): shape (n_inputs, len(t))."""
@@ -268,60 +268,24 @@ class MisoModel:
     # -- display ---------------------------------------------------------------------------
 
     def summary(self) -> str:
-        """A short human-readable description (never raises)."""
-        try:
-            fit = f"{self.fit_percent:.2f} %"
-        except InputError as e:
-            fit = f"n/a ({e})"
-        lines = [
-            f"MisoModel: {self.n_inputs} inputs, stable-spline order q = {self.order}, {self.n_samples} samples (grid path)",
-            f"  tau = {self.tau:.6g} (noise std {math.sqrt(self.tau):.4g}), -log marginal likelihood (eq. 7) = "
-            f"{self.neg_log_likelihood:.6g}",
-            f"  FIT on the record = {fit}",
-        ]
-        for i, (m, s) in enumerate(zip(self.channels, self.scales)):
-            lines.append(
-                f"  channel {i}: beta = {m.beta:.6g}, lam = {m.lam:.6g}, relative prior scale {s:.4g}, "
-                f"DC gain = {m.dc_gain:.6g}, {m.knots.size - 1} knots"
-            )
-        lines.append(f"  residuals (white noise model): {self.residuals().whiteness.describe()}")
-        lines += [f"  WARNING: {note}" for note in search_notes(self.at_bound, self.converged)]
-        return "\n".join(lines)
+        """A short human-readable description (never raises; :func:`ctkrs.report.miso_summary`)."""
+        from .report import miso_summary
+
+        return miso_summary(self)
 
     def plot(self, *, units: tuple[str, str] = ("s", "")) -> "Figure":
-        """Data and fit, residuals, each channel's step response and exact Bode magnitude."""
-        from matplotlib.figure import Figure
+        """Data and fit, residuals, each channel's step response and exact Bode magnitude
+        (:func:`ctkrs.plotting.miso_figure`)."""
+        from .plotting import miso_figure
 
-        from .analysis import frequency_grid
-
-        t_unit, y_unit = units
-        fig = Figure(figsize=(12, 8), layout="constrained")
-        ax = fig.subplots(2, 2)
-        y_data = self.y + self.baseline
-        ax[0, 0].plot(self.t, y_data, ".", ms=1.5, color="0.55", label="data")
-        ax[0, 0].plot(self.t, self.fitted, "C0", lw=1.2, label=f"ctkrs fit (q = {self.order}), FIT {self.fit_percent:.2f} %")
-        ax[0, 0].set(xlabel=f"time [{t_unit}]", ylabel=f"output {y_unit}".strip(), title="data and model output")
-        ax[0, 0].legend(fontsize="small", markerscale=4)
-        ax[0, 1].plot(self.t, y_data - self.fitted, ".", ms=1.5, color="C3")
-        ax[0, 1].axhline(0.0, color="k", lw=0.8)
-        ax[0, 1].set(xlabel=f"time [{t_unit}]", title=f"residuals (noise std {math.sqrt(self.tau):.3g})")
-        span = float(self.t.max() - min(u.start for u in self.inputs))
-        tg = np.linspace(0.0, span, 1000)
-        w = frequency_grid(self.channels[0])
-        for i, m in enumerate(self.channels):
-            ax[1, 0].plot(tg, m.step_response(tg), f"C{i}", label=f"channel {i}: DC gain {m.dc_gain:.4g}")
-            ax[1, 1].semilogx(w, 20 * np.log10(np.maximum(np.abs(m.frequency_response(w)), 1e-300)), f"C{i}", label=f"channel {i}")
-        ax[1, 0].set(xlabel=f"time [{t_unit}]", title="step response of each channel")
-        ax[1, 1].set(xlabel=f"frequency [rad/{t_unit}]", ylabel="|G| [dB]", title="exact frequency response (eq. 19)")
-        for a in ax.flat:
-            a.grid(True, alpha=0.3)
-        ax[1, 0].legend(fontsize="small")
-        ax[1, 1].legend(fontsize="small")
-        return fig
+        return miso_figure(self, units)
 
     def __repr__(self) -> str:
         gains = ", ".join(f"{g:.6g}" for g in self.dc_gains)
         return f"MisoModel(n_inputs={self.n_inputs}, order={self.order}, tau={self.tau:.6g}, n_samples={self.n_samples}, dc_gains=({gains}))"
+
+
+register("miso", MisoModel.from_dict)  # ctkrs.load's reader of kind "miso"
 
 
 def _joined(t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> _JointPosterior:

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any, Iterator, Literal, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Literal, Mapping, Sequence
 
 import numpy as np
 
@@ -16,6 +14,7 @@ from . import _core
 from . import _validate as v
 from .errors import CtkrsError, InputError, ModelFileError
 from .inputs import Impulse, Input, Step, input_from_dict
+from .persist import FORMAT, FORMAT_VERSION, at_bound, corrupted, frozen, order_dict, register, write_json
 
 if TYPE_CHECKING:
     import control
@@ -24,54 +23,7 @@ if TYPE_CHECKING:
     from .residuals import Residuals
     from matplotlib.figure import Figure
 
-__all__ = ["KernelModel", "FORMAT", "FORMAT_VERSION"]
-
-FORMAT = "ctkrs.KernelModel"
-#: 2 adds the noise model ("noise": {"model", "tau_ou", "ell"}); version-1 files load as white noise.
-#: 4 adds the kernel ("kernel": {"family", "ratio"}); earlier files load as the stable spline.
-FORMAT_VERSION = 4
-
-
-def _frozen(a: Any) -> np.ndarray:
-    out = np.array(a, dtype=float)
-    out.setflags(write=False)
-    return out
-
-
-_BOUND_NAMES = ("beta_lower", "beta_upper", "r_lower", "r_upper")
-_OU_BOUND_NAMES = ("r_ou_lower", "r_ou_upper", "ell_lower", "ell_upper")
-_DC_BOUND_NAMES = ("ratio_lower", "ratio_upper")
-
-
-def _at_bound(b: "_core.AtBound", noise: str, kernel: str = "ss") -> dict[str, bool]:
-    """The bounds that apply to the noise model and the kernel (the OU ones only with the OU
-    term, gamma / beta only for DC)."""
-    names = _BOUND_NAMES + (_OU_BOUND_NAMES if noise == "ou" else ()) + (_DC_BOUND_NAMES if kernel == "dc" else ())
-    return {name: bool(getattr(b, name)) for name in names}
-
-
-def _order_dict(o: "_core.OrderFit") -> dict[str, Any]:
-    """One order's search result as the JSON-safe mapping :attr:`KernelModel.per_order` holds."""
-
-    def json_safe(x: float) -> float | None:
-        return x if math.isfinite(x) else None
-
-    out: dict[str, Any] = {
-        "order": int(o.order),
-        "beta": json_safe(o.beta),
-        "r": json_safe(o.r),
-        "neg_log_likelihood": json_safe(o.neg_log_likelihood),
-        "converged": bool(o.converged),
-        "iterations": int(o.iterations),
-        "evaluations": int(o.evaluations),
-        "grad_norm": json_safe(o.grad_norm),
-        "at_bound": _at_bound(o.at_bound, o.noise, o.kernel),
-    }
-    if o.noise == "ou":
-        out.update(noise="ou", r_ou=json_safe(o.r_ou), ell=json_safe(o.ell))
-    if o.kernel != "ss":
-        out.update(kernel=str(o.kernel), ratio=json_safe(o.ratio))
-    return out
+__all__ = ["KernelModel"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -182,17 +134,17 @@ class KernelModel:
             beta_bounds=tuple(map(float, f.beta_bounds)),  # type: ignore[arg-type]
             r_bounds=tuple(map(float, f.r_bounds)),  # type: ignore[arg-type]
             converged=bool(f.best.converged),
-            at_bound=_at_bound(f.best.at_bound, f.noise, f.kernel),
-            per_order=tuple(_order_dict(o) for o in orders),
-            t=_frozen(f.t),
-            y=_frozen(f.y),
-            c=_frozen(f.c),
+            at_bound=at_bound(f.best.at_bound, f.noise, f.kernel),
+            per_order=tuple(order_dict(o) for o in orders),
+            t=frozen(f.t),
+            y=frozen(f.y),
+            c=frozen(f.c),
             noise=str(f.noise),
             tau_ou=float(f.tau_ou),
             ell=float(f.ell),
-            knots=None if f.knots is None else _frozen(f.knots),
-            t_pre=None if pre is None else _frozen(pre[0]),
-            y_pre=None if pre is None else _frozen(pre[1]),
+            knots=None if f.knots is None else frozen(f.knots),
+            t_pre=None if pre is None else frozen(pre[0]),
+            y_pre=None if pre is None else frozen(pre[1]),
             kernel=str(f.kernel),  # type: ignore[arg-type]
             ratio=float(f.ratio),
             _core_model=f.model,
@@ -237,7 +189,7 @@ class KernelModel:
             var = var + self.baseline_std**2 * (self._baseline_share - off.predict(t, u.components())) ** 2
         if include_noise:
             var = var + self.tau + (self.tau_ou if self.noise == "ou" else 0.0)
-        return mean, _frozen(np.sqrt(var))
+        return mean, frozen(np.sqrt(var))
 
     def impulse_response(self, t: Any, std: bool = False) -> Any:
         """Estimated impulse response g_hat(t) (docs/method.md section 4); with ``std=True``
@@ -264,7 +216,7 @@ class KernelModel:
         off = self._offset_model
         if off is not None:
             var = var + self.baseline_std**2 * getattr(off, name)(t) ** 2
-        return mean, _frozen(np.sqrt(var))
+        return mean, frozen(np.sqrt(var))
 
     def frequency_response(self, omega: Any, std: bool = False) -> Any:
         """Exact G(j omega), omega in rad/s (eq. 19, no rational approximation).
@@ -284,7 +236,7 @@ class KernelModel:
         jp = np.stack([-g.imag, g.real], axis=1) / (safe**2)[:, None]
         var_m = np.einsum("ni,nij,nj->n", jm, cov, jm)
         var_p = np.einsum("ni,nij,nj->n", jp, cov, jp)
-        return g, _frozen(np.sqrt(np.maximum(np.stack([var_m, var_p], axis=1), 0.0)))
+        return g, frozen(np.sqrt(np.maximum(np.stack([var_m, var_p], axis=1), 0.0)))
 
     def frequency_covariance(self, omega: Any) -> np.ndarray:
         """The posterior covariance of (Re G(j omega), Im G(j omega)), shape (len(omega), 2, 2):
@@ -296,7 +248,7 @@ class KernelModel:
             h = off.frequency_response(omega)
             hv = np.stack([h.real, h.imag], axis=1)
             cov = cov + self.baseline_std**2 * hv[:, :, None] * hv[:, None, :]
-        return _frozen(cov)
+        return frozen(cov)
 
     @property
     def dc_gain_std(self) -> float:
@@ -320,7 +272,7 @@ class KernelModel:
         # The covariance is PSD up to rounding: clip its negative rounding eigenvalues.
         root = vec * np.sqrt(np.clip(w, 0.0, None))
         z = np.random.default_rng(seed).standard_normal((int(n), t.size))
-        return _frozen(self._core_model.impulse_response(t)[None, :] + z @ root.T)
+        return frozen(self._core_model.impulse_response(t)[None, :] + z @ root.T)
 
     @cached_property
     def _posterior(self) -> "_core.PosteriorCovariance":
@@ -333,7 +285,7 @@ class KernelModel:
         an "auto" baseline off by d moves every response by -d f(1) (section 11)."""
         if not self.baseline_std:
             return None
-        return self._core_model.with_coefficients(_frozen(self._posterior.offset_weights() / self.lam))
+        return self._core_model.with_coefficients(frozen(self._posterior.offset_weights() / self.lam))
 
     def rational_model(self, pade_order: int = 25, coefficients: Literal["l2", "l1"] = "l2") -> Any:
         """The stable rational model of eq. 19 (Proposition 3, Pade of the delay sum by Theorem 2,
@@ -426,7 +378,7 @@ class KernelModel:
         if self.knots is not None:
             # Lag grid: Sigma is never formed; the ordinary residuals of the fit (p << n effective
             # parameters) stand in for both, scaled by the noise std.
-            e = _frozen(self.y + self.baseline - self.fitted)
+            e = frozen(self.y + self.baseline - self.fitted)
             return analyse(self.t, e, e / math.sqrt(self.tau), self.input, self.noise)
         r = self._fitted_core.residuals()
         return analyse(self.t, r.loo, r.innovations / math.sqrt(self.lam), self.input, self.noise)
@@ -484,11 +436,11 @@ class KernelModel:
                 f"model format version {ver!r} is not supported by this ctkrs (reads up to {FORMAT_VERSION}); "
                 "upgrade ctkrs"
             )
-        with _corrupted("ctkrs model"):
-            t, y, c = (_frozen(d[k]) for k in ("t", "y", "c"))
-            knots = _frozen(dict(d["grid"])["knots"]) if ver >= 2 and "grid" in d else None
+        with corrupted("ctkrs model"):
+            t, y, c = (frozen(d[k]) for k in ("t", "y", "c"))
+            knots = frozen(dict(d["grid"])["knots"]) if ver >= 2 and "grid" in d else None
             pre = dict(d["pre"]) if "pre" in d else None
-            t_pre, y_pre = (None, None) if pre is None else (_frozen(pre["t"]), _frozen(pre["y"]))
+            t_pre, y_pre = (None, None) if pre is None else (frozen(pre["t"]), frozen(pre["y"]))
             if t_pre is not None and not (t_pre.ndim == y_pre.ndim == 1 and t_pre.size == y_pre.size  # type: ignore[union-attr]
                                           and np.all(np.isfinite(t_pre)) and np.all(np.isfinite(y_pre))):
                 raise ValueError("pre: t and y must be finite 1-D arrays of one length")
@@ -548,7 +500,7 @@ class KernelModel:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON (atomically: an existing file is replaced only on success)."""
-        _write_json(path, self.to_dict())
+        write_json(path, self.to_dict())
 
     # -- display ---------------------------------------------------------------------------
 
@@ -625,6 +577,9 @@ class KernelModel:
         )
 
 
+register(None, KernelModel.from_dict)  # ctkrs.load's reader of a file without a kind
+
+
 def _time_response(t: np.ndarray, y: np.ndarray, u: Input) -> "control.TimeResponseData":
     """A python-control TimeResponseData of output ``y`` at ``t`` driven by ``u`` (its values at
     ``t``; none for an impulse)."""
@@ -647,25 +602,3 @@ def _baseline_std_of(d: Mapping[str, Any], ver: int) -> float | None:
     if not (math.isfinite(x) and x >= 0):
         raise ValueError(f"baseline_std must be finite and >= 0, got {x!r}")
     return x
-
-
-@contextmanager
-def _corrupted(what: str) -> Iterator[None]:
-    """Reading a model dict: what its fields raise becomes ModelFileError("corrupted <what>: ...")."""
-    try:
-        yield
-    except ModelFileError:
-        raise
-    except CtkrsError as e:
-        raise ModelFileError(f"corrupted {what}: {e}") from e
-    except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as e:
-        raise ModelFileError(f"corrupted {what}: {type(e).__name__}: {e}") from e
-
-
-def _write_json(path: str | os.PathLike[str], d: Mapping[str, Any]) -> None:
-    """Write ``d`` as JSON atomically: an existing file is replaced only on success."""
-    path = os.fspath(path)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(d, fh, allow_nan=False)
-    os.replace(tmp, path)
