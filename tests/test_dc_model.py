@@ -171,3 +171,12 @@ def test_cli_identifies_with_the_dc_kernel(tmp_path, capsys):
     assert m.kernel == "dc"
     assert m.dc_gain == pytest.approx(identify(t, y, noise="white").dc_gain, rel=1e-12)
     assert "DC kernel, gamma / beta" in capsys.readouterr().out
+
+
+def test_the_prior_is_named_in_the_figures_and_compare():
+    t, y = record(150, 8)
+    dc = identify(t, y, noise="white")
+    assert dc.prior_label == f"DC, gamma / beta = {dc.ratio:.3g}"
+    assert ctkrs.compare((t, y, ctkrs.Step(0.0, 1.0)), dc).names[0] == f"ctkrs ({dc.prior_label})"
+    ss = ctkrs.identify(t, y, ctkrs.Step(0.0, 1.0), baseline=0.0, noise="white", orders=(2,))
+    assert ss.prior_label == "q = 2"

@@ -105,7 +105,7 @@ def _name(m: Any, i: int) -> str:
     from .model import KernelModel
 
     if isinstance(m, KernelModel):
-        return f"ctkrs (q = {m.order})"
+        return f"ctkrs ({m.prior_label})"
     own = getattr(m, "name", None)
     return f"{type(m).__name__} {own}" if own else f"model {i + 1}"
 

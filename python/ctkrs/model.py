@@ -153,6 +153,12 @@ class KernelModel:
     # -- responses -------------------------------------------------------------------------
 
     @property
+    def prior_label(self) -> str:
+        """The prior on g in a few words, as legends and tables name the model: "q = 2" (the
+        stable spline of that order) or "DC, gamma / beta = 0.5"."""
+        return f"DC, gamma / beta = {self.ratio:.3g}" if self.kernel == "dc" else f"q = {self.order}"
+
+    @property
     def n_samples(self) -> int:
         """Number of samples used (those after the input starts)."""
         return int(self.t.size)

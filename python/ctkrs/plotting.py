@@ -159,7 +159,7 @@ def model_figure(
     ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
     if split is None:
         fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % (whole record)" if n > 1 else ""
-        ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
+        ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit ({model.prior_label})", zorder=3)
     else:
         ident = t_data <= split
         val = t_data > split
@@ -167,7 +167,7 @@ def model_figure(
         f_val = fit_from_residual(y_hat[val] - y_data[val], y_data[val]) if val.sum() > 1 else float("nan")
         fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit})"
         g_id = grid <= split
-        ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=f"ctkrs fit (q = {model.order})", zorder=3)
+        ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=f"ctkrs fit ({model.prior_label})", zorder=3)
         ax_fit.plot(grid[~g_id], y_hat_grid[~g_id], "C3", lw=1.5, label="ctkrs prediction", zorder=3)
         for a in (ax_fit, ax_res):
             a.axvspan(split, t_hi, color="C3", alpha=0.06, lw=0)
