@@ -171,13 +171,6 @@ struct Problem {
     y: Vec<f64>,
 }
 
-fn check_box(name: &str, (lo, hi): (f64, f64)) -> Result<()> {
-    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
-        return Err(Error::Input(format!("{name} must satisfy 0 < lo < hi < inf, got ({lo}, {hi})")));
-    }
-    Ok(())
-}
-
 fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<Problem> {
     let m = inputs.len();
     if opts.orders.is_empty() {
@@ -186,8 +179,8 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
     for &q in &opts.orders {
         Spec::stable_spline(q).build(&[1.0])?;
     }
-    check_box("r_bounds", opts.r_bounds)?;
-    check_box("scale_bounds", opts.scale_bounds)?;
+    optimize::check_box("r_bounds", opts.r_bounds)?;
+    optimize::check_box("scale_bounds", opts.scale_bounds)?;
     let given = match &opts.beta_bounds {
         Some(b) if b.len() != 1 && b.len() != m => {
             return Err(Error::Input(format!(
@@ -215,7 +208,7 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
             Some(b) => b[if b.len() == 1 { 0 } else { i }],
             None => (BETA_LO_SPAN / rec.span(), BETA_HI_SPACING / rec.median_spacing()),
         };
-        check_box(&format!("beta_bounds of inputs[{i}]"), b)?;
+        optimize::check_box(&format!("beta_bounds of inputs[{i}]"), b)?;
         beta_bounds.push(b);
         grids.push(opts.lag_grid.build(&rec).map_err(tag)?);
     }
@@ -261,15 +254,11 @@ fn cost<T: Real, const N: usize>(q: usize, st: &Stats, p: [T; N]) -> Result<T> {
 /// Cost and gradient in x (logs); +inf where not finite (never NaN), as optimize.rs's objective.
 fn objective<const N: usize>(q: usize, st: &Stats, x: [f64; N], grad: bool) -> (f64, [f64; N]) {
     let p = x.map(f64::exp);
-    let out = if grad {
+    optimize::finite_or_inf(if grad {
         cost(q, st, std::array::from_fn::<_, N, _>(|i| Dual::<N>::var(p[i], i, p[i]))).map(|l| (l.v, l.d))
     } else {
         cost(q, st, p).map(|l| (l, [0.0; N]))
-    };
-    match out {
-        Ok((v, g)) if v.is_finite() && g.iter().all(|x| x.is_finite()) => (v, g),
-        _ => (f64::INFINITY, [0.0; N]),
-    }
+    })
 }
 
 /// Identify a MISO model: one channel per input (all step inputs), in their order.
@@ -316,21 +305,7 @@ fn fit_n<const N: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &Mis
             }
         }
     }
-    let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(q, st, x, false).0).collect();
-    let mut runs = Vec::new();
-    for &q in &opts.orders {
-        let mut cand: Vec<(f64, [f64; N])> =
-            points.iter().zip(&values).filter(|((pq, _), v)| *pq == q && v.is_finite()).map(|((_, x), &v)| (v, *x)).collect();
-        cand.sort_by(|a, b| a.0.total_cmp(&b.0));
-        runs.extend(cand.into_iter().take(opts.starts.max(1)).map(|(_, x)| (q, x)));
-    }
-    if runs.is_empty() {
-        return Err(Error::Numerical(
-            "the likelihood is not finite anywhere on the search grid: the stacked output kernel is numerically \
-             singular for every hyperparameter tried (check for a constant or degenerate record)"
-                .into(),
-        ));
-    }
+    let runs = optimize::best_starts(&points, &opts.orders, opts.starts, |q, x| objective(q, st, x, false).0)?;
     let minima: Vec<(usize, Minimum<N>)> = runs
         .par_iter()
         .map(|&(q, x0)| (q, minimize(|x, grad| objective(q, st, x, grad), x0, lo, hi, opts.max_iter)))
@@ -343,11 +318,7 @@ fn fit_n<const N: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &Mis
             best.min_by(|a, b| a.f.total_cmp(&b.f)).map(|mm| order_fit(q, mm, lo, hi))
         })
         .collect();
-    let best = per_order
-        .iter()
-        .min_by(|a, b| a.cost.total_cmp(&b.cost))
-        .cloned()
-        .ok_or_else(|| Error::Convergence("no kernel order reached a finite likelihood".into()))?;
+    let best = optimize::lowest(&per_order, |o| o.cost)?;
     finish(pb, best, per_order, opts)
 }
 

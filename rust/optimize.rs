@@ -384,7 +384,12 @@ fn objective<const N: usize>(
             Ok((profiled(rec.len(), &t), [0.0; N]))
         }
     };
-    match eval() {
+    finite_or_inf(eval())
+}
+
+/// What the minimiser sees of a cost and gradient: +inf where either is not finite (never NaN).
+pub(crate) fn finite_or_inf<const N: usize>(out: Result<(f64, [f64; N])>) -> (f64, [f64; N]) {
+    match out {
         Ok((v, g)) if v.is_finite() && g.iter().all(|x| x.is_finite()) => (v, g),
         _ => (f64::INFINITY, [0.0; N]),
     }
@@ -521,12 +526,17 @@ fn check_options(opts: &Options, rec: &Record) -> Result<((f64, f64), (f64, f64)
         Some(b) => b,
         None => (BETA_LO_SPAN / rec.span(), BETA_HI_SPACING / rec.median_spacing()),
     };
-    for (name, (lo, hi)) in [("beta_bounds", beta_bounds), ("r_bounds", opts.r_bounds)] {
-        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
-            return Err(Error::Input(format!("{name} must satisfy 0 < lo < hi < inf, got ({lo}, {hi})")));
-        }
-    }
+    check_box("beta_bounds", beta_bounds)?;
+    check_box("r_bounds", opts.r_bounds)?;
     Ok((beta_bounds, opts.r_bounds))
+}
+
+/// A search box: 0 < lo < hi < inf.
+pub(crate) fn check_box(name: &str, (lo, hi): (f64, f64)) -> Result<()> {
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+        return Err(Error::Input(format!("{name} must satisfy 0 < lo < hi < inf, got ({lo}, {hi})")));
+    }
+    Ok(())
 }
 
 /// The OU search box: the white one of `NW` entries, then (ln r_ou, ln ell).
@@ -618,9 +628,20 @@ fn best_points<const N: usize>(
     specs: &[Spec],
     points: &[(Spec, [f64; N])],
 ) -> Result<Vec<(Spec, [f64; N])>> {
-    let values: Vec<f64> = points.par_iter().map(|&(q, x)| objective(opts.method, q, rec, st, x, false).0).collect();
+    best_starts(points, specs, opts.starts, |q, x| objective(opts.method, q, rec, st, x, false).0)
+}
+
+/// The `starts` lowest finite points of `cost` for each candidate key (a kernel spec, or a MISO
+/// order), evaluated in parallel: where every search, one input or several, begins.
+pub(crate) fn best_starts<K: Copy + PartialEq + Sync, const N: usize>(
+    points: &[(K, [f64; N])],
+    keys: &[K],
+    starts: usize,
+    cost: impl Fn(K, [f64; N]) -> f64 + Sync,
+) -> Result<Vec<(K, [f64; N])>> {
+    let values: Vec<f64> = points.par_iter().map(|&(q, x)| cost(q, x)).collect();
     let mut runs = Vec::new();
-    for &q in specs {
+    for &q in keys {
         let mut cand: Vec<(f64, [f64; N])> = points
             .iter()
             .zip(&values)
@@ -628,7 +649,7 @@ fn best_points<const N: usize>(
             .map(|((_, x), &v)| (v, *x))
             .collect();
         cand.sort_by(|a, b| a.0.total_cmp(&b.0));
-        runs.extend(cand.into_iter().take(opts.starts.max(1)).map(|(_, x)| (q, x)));
+        runs.extend(cand.into_iter().take(starts.max(1)).map(|(_, x)| (q, x)));
     }
     if runs.is_empty() {
         return Err(Error::Numerical(
@@ -1075,9 +1096,14 @@ fn order_fits<const N: usize>(specs: &[Spec], minima: &[(Spec, Minimum<N>)], lo:
 }
 
 fn best_order(per_order: &[OrderFit]) -> Result<OrderFit> {
-    per_order
+    lowest(per_order, |o| o.cost)
+}
+
+/// The candidate of lowest cost (one input's orders and kernels, or a MISO model's orders).
+pub(crate) fn lowest<T: Clone>(candidates: &[T], cost: impl Fn(&T) -> f64) -> Result<T> {
+    candidates
         .iter()
-        .min_by(|a, b| a.cost.total_cmp(&b.cost))
+        .min_by(|a, b| cost(a).total_cmp(&cost(b)))
         .cloned()
         .ok_or_else(|| Error::Convergence("no kernel order reached a finite likelihood".into()))
 }
