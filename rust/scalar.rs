@@ -43,6 +43,9 @@ pub trait Real:
     fn flush(self) -> Self;
 }
 
+/// How far below its value [`Real::flush`] still looks for subnormal tangents: 2^64.
+const TANGENT_SPAN: f64 = 18446744073709551616.0;
+
 /// x, or zero if |x| is subnormal.
 #[inline]
 fn flush_f64(x: f64) -> f64 {
@@ -146,9 +149,15 @@ impl<const N: usize> Real for Dual<N> {
         t.copy_from_slice(d);
         Self { v, d: t }
     }
+    /// Tangents only where the value is within 2^64 of the subnormal range (or zero), so that
+    /// ordinary values cost one compare.
     #[inline]
     fn flush(self) -> Self {
-        Self { v: flush_f64(self.v), d: self.d.map(flush_f64) }
+        if self.v.abs() < f64::MIN_POSITIVE * TANGENT_SPAN {
+            Self { v: flush_f64(self.v), d: self.d.map(flush_f64) }
+        } else {
+            self
+        }
     }
 }
 

@@ -181,9 +181,10 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
     let (mut quad, mut dlog) = (T::cst(0.0), T::cst(0.0));
     let (mut quad_c, mut logdet_c) = (KahanSum::default(), LogSum::default());
     let mut e_a = [T::cst(1.0); MAX_CARRIED];
-    // Whatever is carried to the next sample (e_a, S, f, w) is flushed below 2^-1022: the decaying
-    // states underflow once beta a is large, and a subnormal transported by a factor near 1
-    // rounds back to itself, so it would stay for the rest of the record (method.md 3.4).
+    // The states S, f are flushed below 2^-1022 at every sample: the decaying ones underflow once
+    // beta a is large, and a subnormal transported by a factor near 1 rounds back to itself, so it
+    // would stay for the rest of the record (method.md 3.4). e_a is flushed where it is resynced
+    // (in between it only passes through the subnormal range), the stored w for the backward sweeps.
     for i in 0..n {
         if i % RESYNC == 0 {
             carried(k, t[i] - d0, &mut e_a);
@@ -196,7 +197,7 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
             for j in 0..nc {
                 e[j] = (rates[j] * -(t[i] - t[i - 1])).exp();
                 if i % RESYNC != 0 {
-                    e_a[j] = (e_a[j] * e[j]).flush();
+                    e_a[j] *= e[j];
                 }
             }
             let mut phi = [T::cst(1.0); P];
@@ -236,10 +237,10 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
         }
         let inv_d = T::cst(1.0) / d;
         for r in 0..pk {
-            w_prev[r] = ((v[r] * w2 - s[r]) * inv_d).flush();
+            w_prev[r] = (v[r] * w2 - s[r]) * inv_d;
         }
         if OU {
-            w_prev[P - 1] = ((rho_ou - s[P - 1]) * inv_d).flush();
+            w_prev[P - 1] = (rho_ou - s[P - 1]) * inv_d;
         }
         let z = uf * -1.0 + y[i];
         let zd = z * z * inv_d;
@@ -262,7 +263,7 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
             dv[i] = d.val();
             zv[i] = z.val();
             for r in 0..P {
-                wv[i * P + r] = w_prev[r].val();
+                wv[i * P + r] = w_prev[r].val().flush();
             }
         }
         d_prev = d;

@@ -209,11 +209,9 @@ impl<T: Real> StableSpline<T> {
         let q = self.q;
         let big = (2 * q - 1) as f64;
         let x = self.beta * b;
-        // Powers below 2^-1022 only meet terms of order one: dropped, so that a long record does
-        // not run through subnormal arithmetic (method.md 3.4).
         let mut pw = [T::cst(1.0); 2 * MAX_ORDER];
         for j in 1..2 * q {
-            pw[j] = (pw[j - 1] * e).flush();
+            pw[j] = pw[j - 1] * e;
         }
         let one = T::cst(1.0);
         let fast = x.val() >= FAST_LIMIT;
@@ -317,7 +315,7 @@ impl<T: Real> Kernel<T> for StableSpline<T> {
             Kind::Impulse => {
                 let mut eb = T::cst(1.0);
                 for _ in 0..2 * self.q - 1 {
-                    eb = (eb * e[0]).flush();
+                    eb *= e[0];
                 }
                 let mut s = T::cst(0.0);
                 for h in 0..self.q {
