@@ -38,8 +38,8 @@ pub trait Real:
     fn tan(self, i: usize) -> f64;
     /// A value with the given tangents.
     fn with_tangents(v: f64, d: &[f64]) -> Self;
-    /// Each component (value, tangents) below 2^-1022 in magnitude set to zero: subnormals cost
-    /// tens of cycles per operation, and where the sweep carries them they stick (method.md 3.4).
+    /// Each component (value, tangents) below 2^-1022 in magnitude set to zero: arithmetic on
+    /// subnormals is slow, and where the sweep carries them they stick (method.md 3.4).
     fn flush(self) -> Self;
 }
 
