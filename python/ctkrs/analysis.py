@@ -143,8 +143,8 @@ class RationalCheck:
     def full_label(self) -> str:
         """How the full rational model was built (``RationalModel.method`` of :mod:`ctkrs.transfer`)."""
         if self.full_method == "fit":
-            return ("the Hankel (ERA) realisation of the estimated impulse response, the Pade route (Theorem 2) being "
-                    "less accurate or unstable")
+            return ("the Hankel (ERA) realisation of the estimated impulse response (the Pade route, Theorem 2, "
+                    "being less accurate or unstable for this estimate, or not that of its kernel)")
         return "the Pade realisation of eq. 19, Theorem 2"
 
     @property
