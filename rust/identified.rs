@@ -170,9 +170,18 @@ impl Identified {
         likelihood::residuals(d.method, &self.kernel, &d.record, Noise::Rho(d.noise.tau / self.lam), ou)
     }
 
-    /// The least-L1 coefficients of paper section 3.4 (dense; per sample, so not on the grid).
+    /// The least-L1 coefficients of paper section 3.4 (dense; per sample, so not on the grid;
+    /// white noise: eq. 5 with tau I is the problem whose solutions share the fitted output).
     pub fn least_l1(&self) -> Result<L1Solution> {
         let d = self.data()?;
+        if d.noise.ou.is_some() {
+            return Err(Error::Input(
+                "least-L1 coefficients (paper section 3.4) solve O (O + tau I) c = O y, the white-noise model; this \
+                 model has an OU noise term, with which they would not give its fitted output: identify with \
+                 noise='white' for them"
+                    .into(),
+            ));
+        }
         if self.grid.is_some() {
             return Err(Error::Input(
                 "least-L1 coefficients (paper section 3.4) are per sample; this model's coefficients are per \

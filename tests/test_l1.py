@@ -31,3 +31,17 @@ def test_l1_refuses_large_records():
         step = ("step", [0.0], [1.0])
         core = _core.CoreModel(t, np.zeros(n), step, "ss", 1, 1.0, [1.0])
         core.with_record(t, np.sin(t), step, "dense", _core.NoiseTerms(1e-2)).least_l1()
+
+
+def test_l1_coefficients_refuse_a_model_with_ou_noise():
+    """Eq. 5 with tau I is the white-noise problem: with the OU term its least-L1 solutions would not
+    share the model's fitted output, so they are refused rather than silently different."""
+    t = np.linspace(0.05, 10, 150)
+    rng = np.random.default_rng(4)
+    y = 1 - np.exp(-t / 2) + 0.01 * rng.standard_normal(t.size)
+    m = ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(2,), noise="ou")
+    assert m.noise == "ou"
+    with pytest.raises(ctkrs.InputError, match="noise='white'"):
+        m.coefficients("l1")
+    white = ctkrs.identify(t, y, ctkrs.Step(0, 1), orders=(2,), noise="white")
+    assert white.coefficients("l1").shape == white.c.shape

@@ -337,7 +337,9 @@ class KernelModel:
         """The c of eq. 5, O (O + tau I) c = O y. ``"l2"``: c* = (O + tau I)^-1 y;
         ``"l1"``: the least-L1 solution (paper section 3.4; complete orthogonal
         decomposition and an LP solved by clarabel in Rust; dense, so limited
-        to ``ctkrs._core.L1_MAX_SAMPLES`` samples). All solutions give the same fitted output."""
+        to ``ctkrs._core.L1_MAX_SAMPLES`` samples). All solutions give the same fitted output.
+        White-noise models only: with the OU term (Sigma = O + tau I + tau_ou E) the least-L1
+        solutions of eq. 5 would not share the model's fitted output, so InputError."""
         if norm == "l2":
             return self.c
         if norm != "l1":
