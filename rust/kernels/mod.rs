@@ -135,15 +135,24 @@ impl Spec {
         Self { family: Family::DiagonalCorrelated, order: 1 }
     }
 
-    /// Checks the spec without building a kernel.
-    pub fn check(self) -> Result<()> {
-        self.build(&[1.0, 0.5]).map(|_| ())
+    /// The spec a model file or an option names: a family and its order (1 for DC).
+    pub fn new(family: Family, order: usize) -> Result<Self> {
+        match family {
+            Family::StableSpline => Ok(Self::stable_spline(order)),
+            Family::DiagonalCorrelated if order == 1 => Ok(Self::dc()),
+            Family::DiagonalCorrelated => Err(Error::Input(format!("the dc kernel has order 1, got order {order}"))),
+        }
     }
 
-    /// The kernel at hyperparameters `theta` = (beta) or (beta, gamma / beta).
+    /// Checks the spec without building a kernel.
+    pub fn check(self) -> Result<()> {
+        self.build(&[1.0, 0.5][..self.family.parameters()]).map(|_| ())
+    }
+
+    /// The kernel at hyperparameters `theta` = (beta) or (beta, gamma / beta), exactly.
     pub fn build<T: Real>(self, theta: &[T]) -> Result<AnyKernel<T>> {
         let want = self.family.parameters();
-        if theta.len() < want {
+        if theta.len() != want {
             return Err(Error::Input(format!("the {} kernel takes {want} hyperparameters, got {}", self.family.name(), theta.len())));
         }
         Ok(match self.family {

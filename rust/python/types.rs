@@ -193,8 +193,6 @@ pub struct Fit {
     per_order: Vec<OrderFit>,
     #[pyo3(get)]
     best: OrderFit,
-    t: Vec<f64>,
-    y: Vec<f64>,
     knots: Option<Vec<f64>>,
     model: Py<CoreModel>,
 }
@@ -208,8 +206,9 @@ impl Fit {
         let knots = fit.grid.as_ref().map(|g| g.grid.knots().to_vec());
         let err = |e| super::errors::to_pyerr(py, e);
         let ou = (fit.noise == NoiseModel::Ou).then_some(OuTerm { var: fit.tau_ou, ell: fit.ell });
+        // The record the fit was found on (offset removed): the model's, and what Fit.t, Fit.y show.
         let data = Data {
-            record: Record::new(&rec.t, &rec.y, rec.input.clone()).map_err(err)?,
+            record: rec,
             method: fit.method,
             noise: NoiseTerms::new(fit.tau, ou).map_err(err)?,
         };
@@ -236,11 +235,14 @@ impl Fit {
             offset_std: fit.offset_std,
             per_order,
             best,
-            t: rec.t,
-            y: rec.y,
             knots,
             model: Py::new(py, CoreModel::from(model))?,
         })
+    }
+
+    /// The record the fit was found on: the model's own (Fit::new always gives it one).
+    fn record(&self) -> &Record {
+        &self.model.get().inner.data.as_ref().expect("a fit's model carries its record").record
     }
 }
 
@@ -249,13 +251,13 @@ impl Fit {
     /// Sample times used (sorted, after the input starts).
     #[getter]
     fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.t.clone().into_pyarray(py)
+        self.record().t.clone().into_pyarray(py)
     }
 
     /// Outputs at `t` (baseline removed).
     #[getter]
     fn y<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.y.clone().into_pyarray(py)
+        self.record().y.clone().into_pyarray(py)
     }
 
     /// c* = Sigma^-1 y (eq. 5), one per sample; on the lag-grid path one per knot k_1..k_p
@@ -285,7 +287,7 @@ impl Fit {
             self.beta,
             self.tau,
             self.method,
-            self.t.len()
+            self.record().t.len()
         )
     }
 }
@@ -295,27 +297,6 @@ impl Fit {
 #[pyclass(frozen, module = "ctkrs._core")]
 pub struct CoreModel {
     inner: Identified,
-}
-
-/// The kernel a model file or the Python layer names: its family, order and exactly its
-/// hyperparameters.
-fn build(family: Family, order: usize, theta: &[f64]) -> crate::error::Result<crate::kernels::AnyKernel<f64>> {
-    let spec = match family {
-        Family::StableSpline => Spec::stable_spline(order),
-        Family::DiagonalCorrelated if order == 1 => Spec::dc(),
-        Family::DiagonalCorrelated => {
-            return Err(crate::error::Error::Input(format!("the dc kernel has order 1, got order {order}")))
-        }
-    };
-    if theta.len() != family.parameters() {
-        return Err(crate::error::Error::Input(format!(
-            "the {} kernel takes {} hyperparameters, got {}",
-            family.name(),
-            family.parameters(),
-            theta.len()
-        )));
-    }
-    spec.build(theta)
 }
 
 /// Sigma's noise as a value (rust/identified.rs): white tau, or white plus the OU term of
@@ -393,7 +374,7 @@ impl CoreModel {
         theta: Vec<f64>,
     ) -> PyResult<Self> {
         let (t, c) = (vec1(&t), vec1(&c));
-        run(py, || Identified::new(build(kernel.0, order, &theta)?, lam, t, excitation(input)?, c).map(Self::from))
+        run(py, || Identified::new(Spec::new(kernel.0, order)?.build(&theta)?, lam, t, excitation(input)?, c).map(Self::from))
     }
 
     /// The model of a lag-grid fit from its knots k_0 = 0 < ... < k_p and the c of k_1..k_p.
@@ -409,7 +390,7 @@ impl CoreModel {
         theta: Vec<f64>,
     ) -> PyResult<Self> {
         let (knots, c) = (vec1(&knots), vec1(&c));
-        run(py, || Identified::on_grid(build(kernel.0, order, &theta)?, lam, knots, c).map(Self::from))
+        run(py, || Identified::on_grid(Spec::new(kernel.0, order)?.build(&theta)?, lam, knots, c).map(Self::from))
     }
 
     /// This model with the record it was identified on (t, y after the input start, baseline
