@@ -158,15 +158,27 @@ impl Covariance {
         ou: Option<(f64, f64)>,
         knots: Option<&[f64]>,
     ) -> Result<Self> {
+        Self::on_record(method, k, lam, Record::new(t, &vec![0.0; t.len()], input.clone())?, rho, ou, knots)
+    }
+
+    /// [`Covariance::new`] on a record's times, input and white-noise weights (its y is not used).
+    pub fn on_record(
+        method: Method,
+        k: AnyKernel<f64>,
+        lam: f64,
+        rec: Record,
+        rho: f64,
+        ou: Option<(f64, f64)>,
+        knots: Option<&[f64]>,
+    ) -> Result<Self> {
         if !(lam.is_finite() && lam > 0.0 && rho.is_finite() && rho > 0.0) {
             return Err(Error::Input(format!("lam and rho must be positive and finite, got {lam:e} and {rho:e}")));
         }
-        let rec = Record::new(t, &vec![0.0; t.len()], input.clone())?;
         let factor = match method {
             Method::Dense => {
                 crate::dense::check_size(rec.len(), &rec.input)?;
                 let mut s = output_kernel(&k, &rec.input, &rec.t);
-                crate::dense::add_noise(&mut s, &rec.t, rho, ou.map(|(r, ell)| (r, 1.0 / ell)));
+                crate::dense::add_noise(&mut s, &rec, rho, ou.map(|(r, ell)| (r, 1.0 / ell)));
                 let llt = s.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
                 Factor::Samples(SampleFactor::Dense(llt.L().to_owned()))
             }
@@ -175,8 +187,8 @@ impl Covariance {
                 Factor::Samples(SampleFactor::Structured(structured::factors(&k, &rec, Noise::Rho(rho), ou)?))
             }
             Method::Grid => {
-                if ou.is_some() {
-                    return Err(Error::Input("the lag-grid path has white noise only".into()));
+                if ou.is_some() || rec.weights.is_some() {
+                    return Err(Error::Input("the lag-grid path has unweighted white noise only".into()));
                 }
                 let knots = knots.ok_or_else(|| Error::Input("method grid needs the model's lag grid".into()))?;
                 let joint = JointCovariance::new(vec![k.clone()], vec![lam], rho * lam, &rec.t, vec![rec.input.clone()], vec![knots.to_vec()])?;

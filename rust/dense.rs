@@ -36,11 +36,12 @@ pub fn check_size(n: usize, input: &crate::input::Excitation) -> Result<()> {
     Ok(())
 }
 
-/// Sigma1 = O1 + rho I + rho_ou E from O1 in `sigma`: `ou` = (rho_ou, 1 / ell), E_ij = exp(-|t_i - t_j| / ell).
-pub fn add_noise(sigma: &mut Mat<f64>, t: &[f64], rho: f64, ou: Option<(f64, f64)>) {
-    let n = t.len();
+/// Sigma1 = O1 + rho W^-1 + rho_ou E from O1 in `sigma`, at the record's times and weights W:
+/// `ou` = (rho_ou, 1 / ell), E_ij = exp(-|t_i - t_j| / ell).
+pub fn add_noise(sigma: &mut Mat<f64>, rec: &Record, rho: f64, ou: Option<(f64, f64)>) {
+    let (n, t) = (rec.len(), &rec.t);
     for i in 0..n {
-        sigma[(i, i)] += rho;
+        sigma[(i, i)] += rho * rec.inv_weight(i);
     }
     if let Some((rho_ou, inv_ell)) = ou {
         for j in 0..n {
@@ -59,7 +60,7 @@ pub fn terms<T: Real>(k: &AnyKernel<T>, rec: &Record, noise: Noise<T>, ou: Optio
     let (mut sigma, dos) = output_kernel_with(k, &rec.input, &rec.t);
     let rho = noise.rho(k, rec);
     let ou = ou.map(|o| o.resolve(k, rec)).transpose()?;
-    add_noise(&mut sigma, &rec.t, rho.val(), ou.map(|(r, ie)| (r.val(), ie.val())));
+    add_noise(&mut sigma, rec, rho.val(), ou.map(|(r, ie)| (r.val(), ie.val())));
     let llt = sigma.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
     let l = llt.L();
     let mut logdet = 0.0;
@@ -83,15 +84,16 @@ pub fn terms<T: Real>(k: &AnyKernel<T>, rec: &Record, noise: Noise<T>, ou: Optio
     };
     if T::NT == 0 && !want_loo {
         let offset = offset(&[], &[]);
-        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha), loo: None, innovations: None, offset });
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha), loo: None, inv_diag: None, innovations: None, offset });
     }
     let inv = llt.inverse();
     let loo = want_loo.then(|| (0..n).map(|i| alpha[i] / inv[(i, i)]).collect());
+    let inv_diag = want_loo.then(|| (0..n).map(|i| inv[(i, i)]).collect());
     // Standardised innovations L^-1 y = L' alpha (Sigma = L L').
     let innovations = want_loo.then(|| (0..n).map(|i| (i..n).map(|j| l[(j, i)] * alpha[j]).sum()).collect());
     if T::NT == 0 {
         let offset = offset(&[], &[]);
-        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha), loo, innovations, offset });
+        return Ok(Terms { quad: T::cst(q), logdet: T::cst(logdet), alpha: Some(alpha), loo, inv_diag, innovations, offset });
     }
     // d(x' Sigma1^-1 z) = -(Sigma1^-1 x)' dSigma1 (Sigma1^-1 z); d log det = tr(Sigma1^-1 dSigma1).
     // Each tangent t of Sigma1 is dO_t + drho_t I + d(OU entry)_t. One pass over each dO_t (and one
@@ -101,7 +103,8 @@ pub fn terms<T: Real>(k: &AnyKernel<T>, rec: &Record, noise: Noise<T>, ou: Optio
     if let Some(a1) = &ones {
         forms.extend([(&alpha[..], &a1[..]), (&a1[..], &a1[..])]);
     }
-    let tr_inv: f64 = (0..n).map(|i| inv[(i, i)]).sum();
+    // tr(Sigma1^-1 W^-1): the trace term of d rho.
+    let tr_inv: f64 = (0..n).map(|i| inv[(i, i)] * rec.inv_weight(i)).sum();
     // tangents[t] = (the forms' x' dSigma1 z, then the trace)
     let mut tangents: Vec<Vec<f64>> = (0..T::NT)
         .map(|t| {
@@ -118,7 +121,7 @@ pub fn terms<T: Real>(k: &AnyKernel<T>, rec: &Record, noise: Noise<T>, ou: Optio
             }
             let drho = rho.tan(t);
             for (a, (x, z)) in acc.iter_mut().zip(&forms) {
-                *a += drho * dot(x, z);
+                *a += drho * (0..n).map(|i| x[i] * z[i] * rec.inv_weight(i)).sum::<f64>();
             }
             acc[forms.len()] += drho * tr_inv;
             acc
@@ -141,5 +144,5 @@ pub fn terms<T: Real>(k: &AnyKernel<T>, rec: &Record, noise: Noise<T>, ou: Optio
     let column = |k: usize, sign: f64| tangents.iter().map(|acc| sign * acc[k]).collect::<Vec<f64>>();
     let (dq, dl) = (column(0, -1.0), column(forms.len(), 1.0));
     let offset = if ones.is_some() { offset(&column(1, -1.0), &column(2, -1.0)) } else { None };
-    Ok(Terms { quad: T::with_tangents(q, &dq), logdet: T::with_tangents(logdet, &dl), alpha: Some(alpha), loo, innovations, offset })
+    Ok(Terms { quad: T::with_tangents(q, &dq), logdet: T::with_tangents(logdet, &dl), alpha: Some(alpha), loo, inv_diag, innovations, offset })
 }

@@ -739,7 +739,7 @@ pub fn terms_multi<T: Real>(
         bs.map(|(b, s)| OffsetTerms { b: T::with_tangents(b, db), s: T::with_tangents(s, ds), v: prior })
     };
     if T::NT == 0 {
-        let terms = Terms { quad: T::cst(quad), logdet: T::cst(logdet), alpha: None, loo: None, innovations: None, offset: offset(&[], &[]) };
+        let terms = Terms { quad: T::cst(quad), logdet: T::cst(logdet), alpha: None, loo: None, inv_diag: None, innovations: None, offset: offset(&[], &[]) };
         return Ok((terms, want_w.then_some(u)));
     }
     // W = R' M^-1 R = X'X with X = L^-1 R; tr M^-1 = |L^-1|_F^2
@@ -787,6 +787,7 @@ pub fn terms_multi<T: Real>(
         logdet: T::with_tangents(logdet, &dl),
         alpha: None,
         loo: None,
+        inv_diag: None,
         innovations: None,
         offset: offset(&db, &ds),
     };

@@ -152,9 +152,8 @@ impl Identified {
     pub fn covariance(&self) -> Result<Covariance> {
         let d = self.data()?;
         let knots = self.grid.as_ref().map(|g| g.grid.knots());
-        let rec = &d.record;
-        Covariance::new(
-            d.method, self.kernel.clone(), self.lam, &rec.t, &rec.input, d.noise.tau / self.lam,
+        Covariance::on_record(
+            d.method, self.kernel.clone(), self.lam, d.record.clone(), d.noise.tau / self.lam,
             d.noise.ou_relative(self.lam), knots,
         )
     }
@@ -174,6 +173,14 @@ impl Identified {
     /// white noise: eq. 5 with tau I is the problem whose solutions share the fitted output).
     pub fn least_l1(&self) -> Result<L1Solution> {
         let d = self.data()?;
+        if d.record.weights.is_some() {
+            return Err(Error::Input(
+                "least-L1 coefficients (paper section 3.4) solve O (O + tau I) c = O y, the white-noise model; this \
+                 model weights its samples (heavy-tailed noise), with which they would not give its fitted output: \
+                 identify with noise='white' for them"
+                    .into(),
+            ));
+        }
         if d.noise.ou.is_some() {
             return Err(Error::Input(
                 "least-L1 coefficients (paper section 3.4) solve O (O + tau I) c = O y, the white-noise model; this \

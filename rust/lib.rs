@@ -15,6 +15,7 @@ pub mod input;
 pub mod record;
 pub mod okernel;
 pub mod noise;
+pub mod student;
 pub mod dense;
 pub mod structured;
 pub mod grid;

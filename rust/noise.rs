@@ -82,6 +82,8 @@ pub struct Terms<T: Real> {
     pub alpha: Option<Vec<f64>>,
     /// e_i = alpha1_i / [(O1 + rho I)^-1]_ii: y_i minus its GP prediction from the other samples.
     pub loo: Option<Vec<f64>>,
+    /// With `loo`: the diagonal of Sigma1^-1.
+    pub inv_diag: Option<Vec<f64>>,
     /// With `loo`: L^-1 y for Sigma1 = L L' in time order, the one-step-ahead prediction errors
     /// over their standard deviations (at lam = 1): i.i.d. N(0, 1 / lam) under the model.
     pub innovations: Option<Vec<f64>>,

@@ -87,20 +87,30 @@ pub enum NoiseModel {
     White,
     /// tau I + tau_ou exp(-|t_i - t_j| / ell): Ornstein-Uhlenbeck coloured noise on top.
     Ou,
-    /// Fit both; keep the OU term only when BIC prefers it. The cost l_p is eq. 7, i.e.
-    /// -2 ln L up to a constant, and the OU term adds 2 hyperparameters, so OU is kept iff
-    /// cost_white - cost_ou > 2 ln n.
+    /// White noise with Student-t tails, e_i ~ t_nu(0, tau), nu estimated (rust/student.rs):
+    /// fitted as tau W^-1 with the weights of its posterior mode.
+    Student,
+    /// The OU term plus Student-t white noise.
+    OuStudent,
+    /// Choose by the cost with BIC's ln n per hyperparameter beyond white noise (the OU term
+    /// adds 2, the t tails 1: [`NoiseModel::parameters`]). The cost l_p is eq. 7, i.e. -2 ln L
+    /// up to a constant. The t models are fitted only when the Gaussian model's residuals show
+    /// a sample it does not expect (student::worth_trying).
     Auto,
 }
 
 impl NoiseModel {
-    /// Parse "white" | "ou" | "auto".
+    /// Parse "white" | "ou" | "student" | "ou+student" | "auto".
     pub fn parse(s: &str) -> Result<Self> {
         match s {
             "white" => Ok(NoiseModel::White),
             "ou" => Ok(NoiseModel::Ou),
+            "student" => Ok(NoiseModel::Student),
+            "ou+student" => Ok(NoiseModel::OuStudent),
             "auto" => Ok(NoiseModel::Auto),
-            other => Err(Error::Input(format!("noise must be \"white\", \"ou\" or \"auto\", got {other:?}"))),
+            other => Err(Error::Input(format!(
+                "noise must be \"white\", \"ou\", \"student\", \"ou+student\" or \"auto\", got {other:?}"
+            ))),
         }
     }
 
@@ -109,13 +119,44 @@ impl NoiseModel {
         match self {
             NoiseModel::White => "white",
             NoiseModel::Ou => "ou",
+            NoiseModel::Student => "student",
+            NoiseModel::OuStudent => "ou+student",
             NoiseModel::Auto => "auto",
+        }
+    }
+
+    /// Whether Sigma has the OU term.
+    pub fn has_ou(self) -> bool {
+        matches!(self, NoiseModel::Ou | NoiseModel::OuStudent)
+    }
+
+    /// Whether the white noise has Student-t tails.
+    pub fn heavy_tailed(self) -> bool {
+        matches!(self, NoiseModel::Student | NoiseModel::OuStudent)
+    }
+
+    /// Hyperparameters beyond white noise's tau: 2 for the OU term, 1 for nu.
+    pub fn parameters(self) -> usize {
+        2 * self.has_ou() as usize + self.heavy_tailed() as usize
+    }
+
+    /// The Gaussian search this model starts from: White, Ou, or Auto (both).
+    fn gaussian(self) -> NoiseModel {
+        match self {
+            NoiseModel::White | NoiseModel::Student => NoiseModel::White,
+            NoiseModel::Ou | NoiseModel::OuStudent => NoiseModel::Ou,
+            NoiseModel::Auto => NoiseModel::Auto,
         }
     }
 
     /// Whether `auto` keeps the OU term for a record of `n` samples (the BIC rule above).
     pub fn bic_prefers_ou(n: usize, cost_white: f64, cost_ou: f64) -> bool {
         cost_white - cost_ou > 2.0 * (n as f64).ln()
+    }
+
+    /// The cost `auto` compares: l_p plus ln n per hyperparameter beyond white noise.
+    pub fn penalised(self, n: usize, cost: f64) -> f64 {
+        cost + self.parameters() as f64 * (n as f64).ln()
     }
 }
 
@@ -246,6 +287,15 @@ impl OrderFit {
         }
         x
     }
+    /// The search vector of its own layout (with the OU pair when it has the OU term).
+    fn x<const N: usize>(&self) -> [f64; N] {
+        let mut x = [0.0; N];
+        let ou = self.noise.has_ou().then_some([self.r_ou, self.ell]).into_iter().flatten();
+        for (xi, v) in x.iter_mut().zip(self.theta().into_iter().chain([self.r]).chain(ou)) {
+            *xi = v.ln();
+        }
+        x
+    }
 }
 
 /// The identified hyperparameters and coefficients.
@@ -285,6 +335,11 @@ pub struct Fit {
     /// the units of y (docs/method.md section 12); both 0 without.
     pub offset: f64,
     pub offset_std: f64,
+    /// With Student-t noise ([`NoiseModel::heavy_tailed`]): the degrees of freedom nu and the
+    /// weights w_i of the white noise (tau / w_i per sample, in the record's order); 0 and None
+    /// for Gaussian noise.
+    pub nu: f64,
+    pub weights: Option<Vec<f64>>,
 }
 
 /// What the lag-grid path adds to a fit. The model is the paper's continuous-time model with the
@@ -320,8 +375,9 @@ impl Fit {
     /// in the record's (sorted) order: see [`loo_residuals`].
     pub fn residuals(&self, rec: &Record) -> Result<Vec<f64>> {
         let k = self.kernel()?;
-        let ou = (self.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Rho(self.rho_ou), ell: self.ell });
-        loo_residuals(self.method, &k, rec, Noise::Rho(self.rho), ou)
+        let ou = self.noise.has_ou().then_some(Ou { var: Noise::Rho(self.rho_ou), ell: self.ell });
+        let rec = rec.clone().with_weights(self.weights.clone())?;
+        loo_residuals(self.method, &k, &rec, Noise::Rho(self.rho), ou)
     }
 
     /// The sample times and input that `response::Model` takes with `c`: the record's, or for
@@ -688,8 +744,11 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     if opts.method == Method::Dense {
         crate::dense::check_size(rec.len(), &rec.input)?;
     }
-    if opts.method == Method::Grid && opts.noise == NoiseModel::Ou {
+    if opts.method == Method::Grid && opts.noise.has_ou() {
         return Err(Error::Input(OU_ON_GRID.into()));
+    }
+    if opts.method == Method::Grid && opts.noise.heavy_tailed() {
+        return Err(Error::Input(STUDENT_ON_GRID.into()));
     }
     // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the
     // grid path needs no subsample stage.
@@ -704,7 +763,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         Method::Grid => usize::MAX,
     };
     let search = Search { rec, opts, st, coarse_n, beta_bounds, r_bounds };
-    let mut found: Vec<(Vec<OrderFit>, OrderFit, f64)> = Vec::new();
+    let mut found: Vec<FamilyFit> = Vec::new();
     for &family in &opts.families {
         let fam: Vec<Spec> = specs.iter().copied().filter(|s| s.family == family).collect();
         let out = match family {
@@ -719,11 +778,56 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         }
     }
     let penalty = |b: &OrderFit| b.cost + (b.family.parameters() - 1) as f64 * (rec.len() as f64).ln();
-    let (per_order, best, cost_white) = found
+    let FamilyFit { mut per_order, mut best, white, ou, whites } = found
         .into_iter()
-        .min_by(|a, b| penalty(&a.1).total_cmp(&penalty(&b.1)))
+        .min_by(|a, b| penalty(&a.best).total_cmp(&penalty(&b.best)))
         .ok_or_else(|| Error::Convergence("no kernel reached a finite likelihood".into()))?;
-    finish(rec, st, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)
+    let cost_white = white.cost;
+    // Heavy tails for the chosen prior (the grid path has none: its statistics are unweighted).
+    let heavy = if st.is_none() { search.heavy(&best, &white, ou.as_ref(), &whites)? } else { None };
+    let Some(per) = heavy else {
+        return finish(rec, st, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white);
+    };
+    let n = rec.len();
+    let (b, weighted, nu) = lowest(&per, |f| f.0.noise.penalised(n, f.0.cost))?;
+    per_order = per.into_iter().map(|f| f.0).collect();
+    best = b;
+    let mut fit = finish(&weighted, None, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)?;
+    // finish's cost is the weighted Gaussian's; the model's is the t model's (student::cost).
+    fit.neg_log_likelihood = best.cost;
+    fit.nu = nu;
+    Ok(fit)
+}
+
+/// One kernel family's search: every candidate's optimum (`per_order`, of the noise model
+/// chosen), the best, and the best of the white and OU searches (None when it did not run).
+struct FamilyFit {
+    per_order: Vec<OrderFit>,
+    best: OrderFit,
+    white: OrderFit,
+    ou: Option<OrderFit>,
+    /// Every candidate's white optimum.
+    whites: Vec<OrderFit>,
+}
+
+/// Why the lag-grid path has no Student-t noise: its statistics fold the noise in unweighted.
+const STUDENT_ON_GRID: &str = "Student-t noise is not available on the lag-grid path (method grid): its statistics A'A, \
+     A'y, y'y are unweighted; use method structured or dense (step and impulse inputs), or noise white";
+
+/// What [`Search::dispatch`] runs for a candidate in its layout.
+#[derive(Clone, Copy)]
+enum Step {
+    /// The leave-one-out z^2 of the screen.
+    Residuals,
+    /// The Student-t fit by reweighting, at this nu or (None) on student::NU_GRID.
+    Reweight(Option<f64>),
+    /// The OU search from a white-layout optimum (on this search's record).
+    Ou,
+}
+
+struct Stepped {
+    u: Vec<f64>,
+    fit: Option<(OrderFit, Record, f64)>,
 }
 
 /// One record's search, shared by the kernel families.
@@ -753,7 +857,7 @@ impl Search<'_> {
 
     /// The candidates of one family (NW: its white layout's length, NO = NW + 2 with the OU term):
     /// every candidate's optimum, the best, and the best white cost.
-    fn family<const NW: usize, const NO: usize>(&self, specs: &[Spec]) -> Result<(Vec<OrderFit>, OrderFit, f64)> {
+    fn family<const NW: usize, const NO: usize>(&self, specs: &[Spec]) -> Result<FamilyFit> {
         let (rec, opts, st, coarse_n) = (self.rec, self.opts, self.st, self.coarse_n);
         let (lo, hi) = self.white_box::<NW>();
         let minima = if rec.len() > coarse_n {
@@ -770,23 +874,281 @@ impl Search<'_> {
             descend(rec, st, opts, &runs, lo, hi)
         };
         let mut per_order = order_fits(specs, &minima, lo, hi);
-        let mut best = best_order(&per_order)?;
-        let cost_white = best.cost;
+        let whites = per_order.clone();
+        let white = best_order(&per_order)?;
+        let (mut best, mut ou_best) = (white.clone(), None);
         // The grid path has white noise only: "auto" keeps it, "ou" was refused above.
-        if opts.noise != NoiseModel::White && st.is_none() {
+        let gauss = opts.noise.gaussian();
+        if gauss != NoiseModel::White && st.is_none() {
             let (lo_ou, hi_ou) = ou_box::<NW, NO>(opts, rec, lo, hi)?;
             let ou = self.ou::<NW, NO>(specs, &per_order, lo_ou, hi_ou).and_then(|p| best_order(&p).map(|b| (p, b)));
             match ou {
-                Ok((p, b)) if opts.noise == NoiseModel::Ou || NoiseModel::bic_prefers_ou(rec.len(), cost_white, b.cost) => {
-                    per_order = p;
-                    best = b;
+                Ok((p, b)) => {
+                    if gauss == NoiseModel::Ou || NoiseModel::bic_prefers_ou(rec.len(), white.cost, b.cost) {
+                        per_order = p;
+                        best = b.clone();
+                    }
+                    ou_best = Some(b);
                 }
-                Err(e) if opts.noise == NoiseModel::Ou => return Err(e),
-                // auto: white noise stays when BIC prefers it or no OU optimum is finite
-                _ => {}
+                Err(e) if gauss == NoiseModel::Ou => return Err(e),
+                // auto: white noise stays when no OU optimum is finite
+                Err(_) => {}
             }
         }
-        Ok((per_order, best, cost_white))
+        Ok(FamilyFit { per_order, best, white, ou: ou_best, whites })
+    }
+
+    /// The search box of a candidate's layout: white, or with the OU pair.
+    fn layout_box<const NW: usize, const N: usize>(&self) -> Result<([f64; N], [f64; N])> {
+        let (lo, hi) = self.white_box::<NW>();
+        if N == NW {
+            return Ok((std::array::from_fn(|i| lo[i]), std::array::from_fn(|i| hi[i])));
+        }
+        ou_box::<NW, N>(self.opts, self.rec, lo, hi)
+    }
+
+    /// The Student-t model of the chosen prior (method.md section 14): forced by the noise model,
+    /// or under "auto" when the Gaussian optimum `best` leaves a sample it does not expect, from
+    /// the white optimum and (when searched) the OU one, kept when its penalised cost is lower.
+    /// The weighted record and nu with it.
+    fn heavy(&self, best: &OrderFit, white: &OrderFit, ou: Option<&OrderFit>, whites: &[OrderFit]) -> Result<Option<Vec<(OrderFit, Record, f64)>>> {
+        let (rec, noise) = (self.rec, self.opts.noise);
+        let n = rec.len();
+        let auto = noise == NoiseModel::Auto;
+        if !auto && !noise.heavy_tailed() {
+            return Ok(None);
+        }
+        if auto {
+            // Screened by the leave-one-out residuals of both Gaussian optima (the posterior mean
+            // follows a glitch part of the way; an OU term can absorb one that white noise shows).
+            let mut shows = false;
+            for f in std::iter::once(white).chain(ou) {
+                shows = shows || crate::student::worth_trying(&self.dispatch(f, Step::Residuals, None)?.u);
+            }
+            if !shows {
+                return Ok(None);
+            }
+        }
+        let with_ou = noise != NoiseModel::Student && (ou.is_some() || noise == NoiseModel::OuStudent);
+        let penalised = |f: &(OrderFit, Record, f64)| f.0.noise.penalised(n, f.0.cost);
+        // Every candidate, each from its white optimum: Student-t white noise by reweighting; with
+        // the OU term, the OU search (its grid of starts) on the record weighted as that fit left it,
+        // then reweighting from there. From the Gaussian OU optimum instead, the OU term keeps the
+        // glitches it absorbed (measured on the raw TCLab file). nu is searched on the grid for the
+        // best Gaussian candidate (white, and OU's for the OU term), and the other candidates are
+        // refitted at that nu (a sixth of the cost; their costs still compare).
+        let first = |lead: Spec| -> Vec<&OrderFit> {
+            let mut v: Vec<&OrderFit> = whites.iter().collect();
+            v.sort_by_key(|w| w.spec() != lead);
+            v
+        };
+        let mut students: Vec<(OrderFit, Record, f64)> = Vec::new();
+        let mut nu_s = None;
+        for w in first(white.spec()) {
+            let student = self.dispatch(w, Step::Reweight(nu_s), None).and_then(|r| {
+                r.fit.ok_or_else(|| Error::Convergence("the Student-t fit reached no finite likelihood".into()))
+            });
+            match student {
+                Ok(f) => {
+                    nu_s.get_or_insert(f.2);
+                    students.push(f);
+                }
+                Err(e) if !auto => return Err(e),
+                Err(_) => {}
+            }
+        }
+        let mut with_ous: Vec<(OrderFit, Record, f64)> = Vec::new();
+        if with_ou {
+            let mut nu_o = None;
+            for w in first(ou.map_or(white.spec(), |o| o.spec())) {
+                let Some(student) = students.iter().find(|s| s.0.spec() == w.spec()) else { continue };
+                let sub = Search { rec: &student.1, ..*self };
+                let ou_fit = sub.dispatch(w, Step::Ou, None).and_then(|o| {
+                    let (o, _, _) = o.fit.ok_or_else(|| Error::Convergence("the OU search reached no finite likelihood".into()))?;
+                    self.dispatch(&o, Step::Reweight(nu_o), student.1.weights.clone())
+                });
+                match ou_fit {
+                    Ok(r) => {
+                        if let Some(f) = r.fit {
+                            nu_o.get_or_insert(f.2);
+                            with_ous.push(f);
+                        }
+                    }
+                    Err(e) if noise == NoiseModel::OuStudent => return Err(e),
+                    Err(_) => {}
+                }
+            }
+        }
+        if noise == NoiseModel::OuStudent {
+            students.clear();
+        }
+        let mut per: Vec<(OrderFit, Record, f64)> = Vec::new();
+        for w in whites {
+            let of_spec = students.iter().chain(&with_ous).filter(|f| f.0.spec() == w.spec());
+            per.extend(of_spec.min_by(|a, b| penalised(a).total_cmp(&penalised(b))).cloned());
+        }
+        if per.is_empty() {
+            return if auto { Ok(None) } else { Err(Error::Convergence("the Student-t fit reached no finite likelihood".into())) };
+        }
+        let top = per.iter().map(penalised).fold(f64::INFINITY, f64::min);
+        let keep = !auto || top < best.noise.penalised(n, best.cost);
+        Ok(keep.then_some(per))
+    }
+
+    /// (`start`: the weights of the first reweighting, else from f's own residuals.)
+    fn dispatch(&self, f: &OrderFit, step: Step, start: Option<Vec<f64>>) -> Result<Stepped> {
+        match (f.family, f.noise.has_ou()) {
+            (Family::StableSpline, false) => self.step::<2, 2, 4>(f, step, start),
+            (Family::StableSpline, true) => self.step::<2, 4, 4>(f, step, start),
+            (Family::DiagonalCorrelated, false) => self.step::<3, 3, 5>(f, step, start),
+            (Family::DiagonalCorrelated, true) => self.step::<3, 5, 5>(f, step, start),
+        }
+    }
+
+    /// `step` in the layout of length N (NW white, NO with the OU pair).
+    fn step<const NW: usize, const N: usize, const NO: usize>(&self, f: &OrderFit, step: Step, start: Option<Vec<f64>>) -> Result<Stepped> {
+        let x: [f64; N] = f.x();
+        Ok(match step {
+            Step::Residuals => Stepped { u: self.loo_standardised(f.spec(), x)?, fit: None },
+            Step::Reweight(nu) => {
+                let (lo, hi) = self.layout_box::<NW, N>()?;
+                Stepped { u: Vec::new(), fit: Some(self.reweight(f, x, lo, hi, start, nu)?) }
+            }
+            Step::Ou => {
+                let (lo, hi) = self.white_box::<NW>();
+                let (lo_ou, hi_ou) = ou_box::<NW, NO>(self.opts, self.rec, lo, hi)?;
+                let white = OrderFit { noise: NoiseModel::White, ..f.clone() };
+                let ou = best_order(&self.ou::<NW, NO>(&[f.spec()], &[white], lo_ou, hi_ou)?)?;
+                Stepped { u: Vec::new(), fit: Some((ou, self.rec.clone(), 0.0)) }
+            }
+        })
+    }
+
+    /// z_i^2 = e_i^2 / var(e_i) of the leave-one-out residuals e_i at x on the record (offset at its
+    /// posterior mean): lam alpha1_i^2 / (lam^2 [Sigma1^-1]_ii) = alpha1_i loo_i / lam, N(0, 1)^2 under the model.
+    fn loo_standardised<const N: usize>(&self, spec: Spec, x: [f64; N]) -> Result<Vec<f64>> {
+        let (k, noise, ou) = self.at(spec, x)?;
+        let (method, rec, n) = (self.opts.method, self.rec, self.rec.len());
+        let t = terms_with(method, &k, rec, noise, ou, Want::default())?;
+        let (quad, _, n_eff) = t.marginal(n);
+        let lam = quad.val() / n_eff as f64;
+        let want = Want { alpha: true, loo: true };
+        let t = match t.offset {
+            Some(off) => terms_with(method, &k, &rec.shifted(off.posterior().0), noise, ou, want)?,
+            None => terms_with(method, &k, rec, noise, ou, want)?,
+        };
+        let (Some(alpha), Some(loo)) = (t.alpha, t.loo) else {
+            return Err(Error::Numerical("the leave-one-out residuals were not computed".into()));
+        };
+        let z2: Vec<f64> = alpha.iter().zip(&loo).map(|(a, e)| a * e / lam).collect();
+        if !(lam > 0.0 && z2.iter().all(|v| v.is_finite())) {
+            return Err(Error::Numerical("the leave-one-out residuals of the Gaussian model are not finite".into()));
+        }
+        Ok(z2)
+    }
+
+    /// The kernel and noise at search vector x of `spec`'s layout of length N.
+    fn at<const N: usize>(&self, spec: Spec, x: [f64; N]) -> Result<(AnyKernel<f64>, Noise<f64>, Option<Ou<f64>>)> {
+        let p = x.map(f64::exp);
+        let lay = Layout::of(spec.family, N);
+        let k = spec.build(&p[..lay.kernel])?;
+        let ou = lay.ou.then(|| Ou { var: Noise::Relative(p[lay.r_ou()]), ell: p[lay.ell()] });
+        Ok((k, Noise::Relative(p[lay.r()]), ou))
+    }
+
+    /// u_i = E[e_i^2 | y] / tau, the E step of EM: e_i the white part of sample i's noise (the OU
+    /// part and g excluded; the offset at its posterior mean), with posterior mean r_i = rho_i
+    /// [Sigma1^-1 y]_i and variance lam (rho_i - rho_i^2 [Sigma1^-1]_ii), rho_i = rho / w_i,
+    /// tau = lam_hat rho; the plug-in r_i^2 alone is shrunk by the fit and drives nu and tau to
+    /// their lower bounds. Also the posterior-mean part r_i^2 / tau, and l_p at x on `rec`.
+    fn standardised<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record) -> Result<(Vec<f64>, Vec<f64>, f64)> {
+        let (k, noise, ou) = self.at(spec, x)?;
+        let method = self.opts.method;
+        let t = terms_with(method, &k, rec, noise, ou, Want::default())?;
+        let n = rec.len();
+        let (quad, _, n_eff) = t.marginal(n);
+        let (lam, cost) = (quad.val() / n_eff as f64, profiled(n, &t));
+        let want = Want { alpha: true, loo: true };
+        let t = match t.offset {
+            Some(off) => terms_with(method, &k, &rec.shifted(off.posterior().0), noise, ou, want)?,
+            None => terms_with(method, &k, rec, noise, ou, want)?,
+        };
+        let (Some(alpha), Some(inv_diag)) = (t.alpha, t.inv_diag) else {
+            return Err(Error::Numerical("the posterior of the noise was not computed".into()));
+        };
+        let rho = noise.rho(&k, rec);
+        let (mut u, mut mean) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for (i, (a, d)) in alpha.iter().zip(&inv_diag).enumerate() {
+            let rho_i = rho * rec.inv_weight(i);
+            let r = rho_i * a;
+            let var = lam * (rho_i - rho_i * rho_i * d).max(0.0);
+            mean.push(r * r / (lam * rho));
+            u.push((r * r + var) / (lam * rho));
+        }
+        if !(lam > 0.0 && cost.is_finite() && u.iter().all(|v| v.is_finite())) {
+            return Err(Error::Numerical("the residuals of the Gaussian model are not finite".into()));
+        }
+        Ok((u, mean, cost))
+    }
+
+    /// Iterative reweighting from `f`'s optimum x0 at each nu of student::NU_GRID in turn (warm;
+    /// or at `nu` alone): weights from the residuals (student::weights), then REWEIGHT_STEPS Newton
+    /// steps of the hyperparameters on the weighted record, until no weight moves by WEIGHT_TOL;
+    /// the nu of lowest cost is kept, and the grid stops where the cost rises (it is unimodal on
+    /// the records of method.md section 14). `start`: the first weights, else from x0's residuals.
+    fn reweight<const N: usize>(
+        &self,
+        f: &OrderFit,
+        x0: [f64; N],
+        lo: [f64; N],
+        hi: [f64; N],
+        mut start: Option<Vec<f64>>,
+        nu: Option<f64>,
+    ) -> Result<(OrderFit, Record, f64)> {
+        use crate::student;
+        let grid = nu.map_or(student::NU_GRID.to_vec(), |v| vec![v]);
+        let (rec, opts, spec) = (self.rec, self.opts, f.spec());
+        let n = rec.len();
+        let mut x = x0;
+        let mut weighted = rec.clone();
+        let mut evaluations = 0;
+        let mut best: Option<(OrderFit, Record, f64)> = None;
+        for nu in grid {
+            let mut last: Option<(Vec<f64>, Minimum<N>)> = None;
+            let mut converged = false;
+            for _ in 0..student::MAX_REWEIGHT {
+                let (u, _, _) = self.standardised(spec, x, &weighted)?;
+                let w = start.take().unwrap_or_else(|| student::weights(&u, nu));
+                if let Some((wp, _)) = &last {
+                    if wp.iter().zip(&w).all(|(a, b)| (a - b).abs() <= student::WEIGHT_TOL) {
+                        converged = true;
+                        break;
+                    }
+                }
+                weighted = rec.clone().with_weights(Some(w.clone()))?;
+                let steps = student::REWEIGHT_STEPS.min(opts.max_iter);
+                let m = newton(|x, g| objective(opts.method, spec, &weighted, None, x, g), x, lo, hi, n, steps);
+                if !m.f.is_finite() {
+                    return Err(Error::Numerical("the reweighted likelihood is not finite".into()));
+                }
+                evaluations += m.evaluations;
+                x = m.x;
+                last = Some((w, m));
+            }
+            let (w, m) = last.ok_or_else(|| Error::Convergence("no reweighting was run".into()))?;
+            let (_, mean, gauss) = self.standardised(spec, x, &weighted)?;
+            let mut of = order_fits(&[spec], &[(spec, m)], lo, hi).remove(0);
+            of.noise = if f.noise.has_ou() { NoiseModel::OuStudent } else { NoiseModel::Student };
+            of.cost = student::cost(gauss, &mean, &w, nu);
+            of.converged = converged;
+            if best.as_ref().is_some_and(|b| of.cost > b.0.cost) {
+                break;
+            }
+            best = Some((of, weighted.clone(), nu));
+        }
+        let (mut of, weighted, nu) = best.ok_or_else(|| Error::Convergence("no reweighting was run".into()))?;
+        of.evaluations = evaluations;
+        Ok((of, weighted, nu))
     }
 
     /// The OU search, from each candidate's white optimum, on the same (sub)sample as the white one.
@@ -1123,7 +1485,7 @@ fn finish(
     let n = rec.len();
     // With an offset to estimate: its posterior at the optimum, then the posterior of g on y less
     // the offset's mean (docs/method.md section 12); lam_hat and the cost keep the offset's terms.
-    let ou = (best.noise == NoiseModel::Ou).then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
+    let ou = best.noise.has_ou().then_some(Ou { var: Noise::Relative(best.r_ou), ell: best.ell });
     let marginal = match (&rec.offset, st) {
         (None, _) => None,
         (Some(_), st) => {
@@ -1193,5 +1555,7 @@ fn finish(
         grid,
         offset: delta,
         offset_std,
+        nu: 0.0,
+        weights: rec.weights.clone(),
     })
 }

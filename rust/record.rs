@@ -18,6 +18,10 @@ pub struct Record {
     /// section 12): the sorted times of the samples at rest (at or before the input start), whose
     /// mean the caller has subtracted; None when the baseline is given.
     pub offset: Option<Vec<f64>>,
+    /// Per-sample weights w_i > 0 of the white-noise term, in the order of `t`: sample i has
+    /// noise variance tau / w_i (the Student-t model's reweighting, docs/method.md section 14).
+    /// None: all 1, the paper's tau I.
+    pub weights: Option<Vec<f64>>,
 }
 
 impl Record {
@@ -37,7 +41,7 @@ impl Record {
         }
         // Sorted on (t, y): tied samples end up in one order whatever the caller's.
         idx.sort_by(|&i, &j| t[i].total_cmp(&t[j]).then(y[i].total_cmp(&y[j])));
-        Ok(Self { t: idx.iter().map(|&i| t[i]).collect(), y: idx.iter().map(|&i| y[i]).collect(), input, offset: None })
+        Ok(Self { t: idx.iter().map(|&i| t[i]).collect(), y: idx.iter().map(|&i| y[i]).collect(), input, offset: None, weights: None })
     }
 
     /// The same record with its constant offset estimated in the likelihood (see `offset`): the
@@ -50,10 +54,37 @@ impl Record {
         self
     }
 
+    /// The same record with the white-noise weights `w` (see `weights`; None: unweighted), checked:
+    /// one per sample, each positive and finite.
+    pub fn with_weights(mut self, w: Option<Vec<f64>>) -> Result<Self> {
+        if let Some(w) = &w {
+            if w.len() != self.len() {
+                return Err(Error::Input(format!("{} weights for {} samples; give one weight per sample after the input start", w.len(), self.len())));
+            }
+            if let Some(i) = w.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(Error::Input(format!("weight {i} = {} is not positive and finite", w[i])));
+            }
+        }
+        self.weights = w;
+        Ok(self)
+    }
+
+    /// 1 / w_i: the multiplier of tau in sample i's white-noise variance.
+    #[inline]
+    pub fn inv_weight(&self, i: usize) -> f64 {
+        self.weights.as_ref().map_or(1.0, |w| 1.0 / w[i])
+    }
+
     /// The record with `delta` taken off every output and no offset to estimate: what the
     /// posterior is computed on once the offset is estimated.
     pub fn shifted(&self, delta: f64) -> Record {
-        Record { t: self.t.clone(), y: self.y.iter().map(|v| v - delta).collect(), input: self.input.clone(), offset: None }
+        Record {
+            t: self.t.clone(),
+            y: self.y.iter().map(|v| v - delta).collect(),
+            input: self.input.clone(),
+            offset: None,
+            weights: self.weights.clone(),
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -69,8 +100,10 @@ impl Record {
         let n = self.len();
         let m = m.clamp(2, n);
         let idx = (0..m).map(|j| j * (n - 1) / (m - 1));
-        let (t, y) = idx.map(|i| (self.t[i], self.y[i])).unzip();
-        Record { t, y, input: self.input.clone(), offset: self.offset.clone() }
+        let idx: Vec<usize> = idx.collect();
+        let (t, y) = idx.iter().map(|&i| (self.t[i], self.y[i])).unzip();
+        let weights = self.weights.as_ref().map(|w| idx.iter().map(|&i| w[i]).collect());
+        Record { t, y, input: self.input.clone(), offset: self.offset.clone(), weights }
     }
 
     /// Time from the input start to the last sample.

@@ -218,7 +218,7 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
                 }
             }
         }
-        let mut diag = k.generators(kind, t[i] - d0, &e_a, &mut v[..pk]) * w2 + rho;
+        let mut diag = k.generators(kind, t[i] - d0, &e_a, &mut v[..pk]) * w2 + rho * rec.inv_weight(i);
         if OU {
             diag += rho_ou;
         }
@@ -286,12 +286,9 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
         }
         alpha
     });
-    let loo = match (&alpha, want.loo) {
-        (Some(alpha), true) => Some(inverse_diagonal::<P, OU>(t, &dv, &wv, &kv, kind, inv_ell_v)
-            .iter()
-            .zip(alpha)
-            .map(|(x, a)| a / x)
-            .collect()),
+    let inv_diag = want.loo.then(|| inverse_diagonal::<P, OU>(t, &dv, &wv, &kv, kind, inv_ell_v));
+    let loo = match (&alpha, &inv_diag) {
+        (Some(alpha), Some(x)) => Some(x.iter().zip(alpha).map(|(x, a)| a / x).collect()),
         _ => None,
     };
     // The sweep's z_i / sqrt(d_i) are the standardised one-step-ahead prediction errors.
@@ -307,6 +304,7 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
         logdet: T::with_tangents(logdet_c.value(), &tangents(dlog)),
         alpha,
         loo,
+        inv_diag,
         innovations,
         offset,
     };

@@ -240,8 +240,13 @@ fn noise_model_parses_and_rejects_unknown_names() {
     assert_eq!(NoiseModel::parse("white").unwrap(), NoiseModel::White);
     assert_eq!(NoiseModel::parse("ou").unwrap(), NoiseModel::Ou);
     assert_eq!(NoiseModel::parse("auto").unwrap(), NoiseModel::Auto);
+    assert_eq!(NoiseModel::parse("student").unwrap(), NoiseModel::Student);
+    assert_eq!(NoiseModel::parse("ou+student").unwrap(), NoiseModel::OuStudent);
+    for m in [NoiseModel::White, NoiseModel::Ou, NoiseModel::Student, NoiseModel::OuStudent, NoiseModel::Auto] {
+        assert_eq!(NoiseModel::parse(m.name()).unwrap(), m);
+    }
     match NoiseModel::parse("pink") {
-        Err(Error::Input(msg)) => assert!(msg.contains("\"white\", \"ou\" or \"auto\""), "{msg}"),
+        Err(Error::Input(msg)) => assert!(msg.contains("\"white\", \"ou\", \"student\", \"ou+student\" or \"auto\""), "{msg}"),
         other => panic!("{other:?}"),
     }
 }

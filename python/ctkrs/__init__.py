@@ -6,7 +6,7 @@ form, a rational model by Pade and balanced reduction (Scandella et al.,
 IFAC-PapersOnLine 54-7, 2021). The likelihood runs in O(n) for long records.
 """
 
-from ._core import __version__
+from ._core import OUTLIER_WEIGHT, __version__
 from .errors import (
     AssumedInputWarning,
     BoundWarning,
@@ -18,6 +18,7 @@ from .errors import (
     MissingDependencyError,
     ModelFileError,
     NoiseWarning,
+    OutlierWarning,
     NumericalError,
     TooLargeError,
 )
@@ -33,6 +34,7 @@ from .miso import MisoModel
 
 __all__ = [
     "__version__",
+    "OUTLIER_WEIGHT",
     "Step",
     "Impulse",
     "PiecewiseConstant",
@@ -58,6 +60,7 @@ __all__ = [
     "ConvergenceWarning",
     "BoundWarning",
     "NoiseWarning",
+    "OutlierWarning",
     "InputWarning",
     "AssumedInputWarning",
 ]

@@ -24,6 +24,7 @@ __all__ = [
     "fit",
     "fit_miso",
     "kernel_weights",
+    "outlier_threshold",
     "rest_mean_variance",
     "_raise_error",
     "AtBound",
@@ -41,6 +42,7 @@ __all__ = [
     "DENSE_MAX_SAMPLES",
     "AUTO_DENSE_BELOW",
     "MAX_ORDER",
+    "OUTLIER_WEIGHT",
     "__version__",
 ]
 
@@ -49,8 +51,9 @@ _F64 = NDArray[np.float64]
 _InputSpec = tuple[Literal["step", "impulse"], Sequence[float], Sequence[float]]
 #: The likelihood paths (``"auto"`` picks one for the record).
 _Method = Literal["auto", "dense", "structured", "grid"]
-#: The noise models: white (paper eq. 2), white plus an OU term, or the better by BIC.
-_Noise = Literal["white", "ou", "auto"]
+#: The noise models: white (paper eq. 2), white plus an OU term, their Student-t versions, or the best by BIC.
+_Noise = Literal["white", "ou", "student", "ou+student", "auto"]
+_Fitted = Literal["white", "ou", "student", "ou+student"]
 #: The kernel families (docs/method.md section 13): the stable spline, the DC kernel, or the better by BIC.
 _Kernel = Literal["ss", "dc"]
 _KernelChoice = Literal["ss", "dc", "auto"]
@@ -69,6 +72,9 @@ AUTO_DENSE_BELOW: Final[int]
 
 MAX_ORDER: Final[int]
 """Largest stable-spline kernel order q accepted (eq. 10)."""
+
+OUTLIER_WEIGHT: Final[float]
+"""A Student-t model's sample of weight below this is an outlier (docs/method.md section 14)."""
 
 MISO_MAX_INPUTS: Final[int]
 """Most inputs :func:`fit_miso` accepts."""
@@ -140,6 +146,11 @@ def rest_mean_variance(t: _F64, tau: float, tau_ou: float, ell: float) -> float:
     (``tau_ou``, correlation time ``ell``; ``tau_ou`` = 0 for none): the prior of the estimated
     offset and the error of the "rest" baseline (docs/method.md section 12)."""
 
+def outlier_threshold(n: int) -> float:
+    """The squared leave-one-out z beyond which one of ``n`` Gaussian samples is a glitch at the 1 %
+    Bonferroni level (the screen of noise="auto", docs/method.md 14.4)."""
+    ...
+
 def kernel_weights(order: int) -> list[float]:
     """gam_h, h = 0..q-1, of the stable-spline kernel of order q (eq. 10, sign (-1)^(q+h-1))."""
 
@@ -189,7 +200,7 @@ class OrderFit:
     def r(self) -> float:
         """r = rho / mean(diag O1) at the optimum (the scale-free noise ratio)."""
     @property
-    def noise(self) -> Literal["white", "ou"]: ...
+    def noise(self) -> _Fitted: ...
     @property
     def r_ou(self) -> float:
         """rho_ou / mean(diag O1) at the optimum (0 for white noise)."""
@@ -241,7 +252,7 @@ class Fit:
     def knots(self) -> _F64 | None:
         """The lag grid k_0 = 0 < ... < k_p of method "grid" (None on the other paths)."""
     @property
-    def noise(self) -> Literal["white", "ou"]: ...
+    def noise(self) -> _Fitted: ...
     @property
     def tau_ou(self) -> float: ...
     @property
@@ -249,6 +260,12 @@ class Fit:
     @property
     def neg_log_likelihood_white(self) -> float:
         """The best white-noise cost over the orders (what noise="auto" compares against)."""
+    @property
+    def nu(self) -> float:
+        """Degrees of freedom of Student-t white noise (0 for Gaussian noise)."""
+    @property
+    def weights(self) -> _F64 | None:
+        """The Student-t weights w_i at ``t`` (noise variance tau / w_i), None for Gaussian noise."""
     @property
     def offset(self) -> float:
         """The estimated offset's posterior mean (units of y; ``y`` is less it), 0 when not estimated."""
@@ -285,7 +302,8 @@ class CoreModel:
     ) -> CoreModel:
         """The model of a lag-grid fit: knots k_0 = 0 < ... < k_p and c of k_1..k_p."""
     def with_record(
-        self, t: _F64, y: _F64, input: _InputSpec, method: Literal["dense", "structured", "grid"], noise: NoiseTerms
+        self, t: _F64, y: _F64, input: _InputSpec, method: Literal["dense", "structured", "grid"], noise: NoiseTerms,
+        weights: _F64 | None = None,
     ) -> CoreModel:
         """This model with the record it was identified on (y after the input start, baseline
         removed), its path and its noise: what the bands, residuals and least-L1 coefficients need."""

@@ -143,9 +143,18 @@ def grid_method(meth: str, grid: dict[str, Any]) -> str:
     return "grid"
 
 
+#: The noise models identify takes (docs/interface.md): the Rust core's names.
+NOISE_MODELS = ("auto", "white", "ou", "student", "ou+student")
+
+
+def has_ou(noise: str) -> bool:
+    """Whether a fitted noise model (``KernelModel.noise``) has the OU term."""
+    return noise in ("ou", "ou+student")
+
+
 def noise(m: Any) -> str:
-    if m not in ("auto", "white", "ou"):
-        raise InputError(f"noise must be 'auto', 'white' or 'ou', got {m!r}")
+    if m not in NOISE_MODELS:
+        raise InputError(f"noise must be one of {', '.join(map(repr, NOISE_MODELS))}, got {m!r}")
     return str(m)
 
 

@@ -83,6 +83,7 @@ from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
+from ._validate import has_ou
 from .diagnostics import bound_hits, warn_noise, warn_search
 from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InputError, NoiseWarning
 from .identify import identify
@@ -232,7 +233,7 @@ def _reissue_warnings(named: list[tuple[Any, Any]], n: int, what: str) -> None:
     if coloured:
         warn_noise(
             f"{len(coloured)} of {n} {what} have residuals that are not white ({_ids(what, [c[0] for c in coloured])})",
-            ou=all(m.noise == "ou" for _, m in coloured),
+            ou=all(has_ou(m.noise) for _, m in coloured),
             stacklevel=3,
         )
 

@@ -12,7 +12,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .errors import AssumedInputWarning, BoundWarning, ConvergenceWarning, InputWarning, NoiseWarning
+from .errors import AssumedInputWarning, BoundWarning, ConvergenceWarning, InputWarning, NoiseWarning, OutlierWarning
 
 __all__ = ["BOUND_ADVICE", "bound_advice", "bound_hits", "search_notes", "warn_search", "warn_noise",
            "warn_input_before_record", "warn_default_input", "warn_assumed_input"]
@@ -88,6 +88,28 @@ def warn_noise(subject: str, *, ou: bool, stacklevel: int = 2) -> None:
         f"noise with the impulse response, so the fit can look better than the model is; see model.residuals(); "
         f"{advice}",
         NoiseWarning,
+        stacklevel=stacklevel + 1,
+    )
+
+
+def outliers_text(times: Sequence[float], unit: str = "", shown: int = 5, what: str = "down-weighted as outliers") -> str:
+    """How many samples (the Student-t model down-weighted, or ``what``) and the first few times."""
+    if not len(times):
+        return f"no sample {what}"
+    first = ", ".join(f"{x:.6g}" for x in times[:shown]) + (", ..." if len(times) > shown else "")
+    return f"{len(times)} sample{'s' * (len(times) > 1)} {what} (t = {first}{unit})"
+
+
+def warn_outliers(times: np.ndarray, *, auto: bool, stacklevel: int = 2) -> None:
+    """An :class:`OutlierWarning` naming the samples that look like glitches (``times``) and the fix;
+    ``auto``: the model came from noise="auto", whose Student-t model did not win by the likelihood."""
+    what = outliers_text(times, what="look like glitches")
+    fix = ('the Student-t noise model did not fit better by the likelihood; noise="student" forces it'
+           if auto else 'identify with noise="auto" or "student" to down-weight them')
+    warnings.warn(
+        f"{what}: their leave-one-out residuals lie beyond the 1 % level of the Gaussian noise model, and each "
+        f"pulls the fit toward it; {fix}, or remove them from the record",
+        OutlierWarning,
         stacklevel=stacklevel + 1,
     )
 

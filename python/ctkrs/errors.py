@@ -75,6 +75,12 @@ class NoiseWarning(UserWarning):
     impulse response. See ``model.residuals()``; try ``noise="ou"`` or decimate the record."""
 
 
+class OutlierWarning(NoiseWarning):
+    """Samples look like glitches: their leave-one-out residuals lie beyond the 1 % Bonferroni level
+    of a Gaussian noise model (docs/method.md section 14). ``noise="auto"`` or ``"student"`` models
+    the white noise as Student-t and down-weights them (``model.outliers``)."""
+
+
 class InputWarning(UserWarning):
     """The data and the input are usable but disagree in a way that biases the model (e.g. the
     input starts before the first sample, so the baseline cannot be measured at rest); the

@@ -16,7 +16,7 @@ import numpy as np
 from . import _core
 from . import _validate as v
 from ._progress import Stages
-from .diagnostics import bound_hits, warn_assumed_input, warn_input_before_record, warn_noise, warn_offset_far_from_rest, warn_search
+from .diagnostics import bound_hits, warn_assumed_input, warn_input_before_record, warn_noise, warn_offset_far_from_rest, warn_outliers, warn_search
 from .errors import InputError
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
@@ -64,7 +64,7 @@ def identify(
     orders: Iterable[int] = DEFAULT_ORDERS,
     baseline: Literal["auto", "rest"] | float | None = "auto",
     method: Literal["auto", "dense", "structured", "grid"] = "auto",
-    noise: Literal["auto", "white", "ou"] = "auto",
+    noise: Literal["auto", "white", "ou", "student", "ou+student"] = "auto",
     kernel: Literal["ss", "dc", "auto"] = "ss",
     progress: "bool | Stages" = False,
     beta_bounds: Sequence[float] | None = None,
@@ -168,9 +168,9 @@ def identify(
     def model_of(best: Any, per_order: Any) -> KernelModel:
         # the baseline's error (it enters every band): the estimated offset's posterior std for "auto"
         bstd = best.offset_std if kw["offset"] else v.baseline_std(
-            t, u.start, baseline, best.tau, best.tau_ou if best.noise == "ou" else 0.0, best.ell)
+            t, u.start, baseline, best.tau, best.tau_ou if v.has_ou(best.noise) else 0.0, best.ell)
         if kw["offset"]:
-            ou = (best.tau_ou, best.ell) if best.noise == "ou" else (0.0, 0.0)
+            ou = (best.tau_ou, best.ell) if v.has_ou(best.noise) else (0.0, 0.0)
             warn_offset_far_from_rest(best.offset, v.baseline_std(t, u.start, "rest", best.tau, *ou),
                                       int(np.sum(t <= u.start)), u.start, stacklevel=3)
         b = base + best.offset
@@ -193,7 +193,7 @@ def identify(
                 best, per_order = search(qs), None
         model = model_of(best, per_order)
         with bar.stage(labels[-1]):
-            _warn(model)
+            _warn(model, noise_model)
     return model
 
 
@@ -213,7 +213,7 @@ def _by_horizon(fit: Any, kw: dict[str, Any]) -> Any:
     return min((fit(**{**kw, "grid_horizon": h}) for h in hs), key=lambda f: f.neg_log_likelihood)
 
 
-def _warn(model: KernelModel) -> None:
+def _warn(model: KernelModel, noise: str) -> None:
     hit = bound_hits(model.at_bound)
     warn_search(
         stuck=None if model.converged else f"order {model.order}",
@@ -222,6 +222,12 @@ def _warn(model: KernelModel) -> None:
         hits=hit,
         stacklevel=3,
     )
-    white = model.residuals().whiteness
+    res = model.residuals()
+    if model.weights is None and model.knots is None:
+        # z_i^2 = c_i e_i: the leave-one-out residual over its std, squared (docs/method.md 14.4)
+        glitches = model.t[model.c * res.e > _core.outlier_threshold(model.n_samples)]
+        if glitches.size:
+            warn_outliers(glitches, auto=noise == "auto", stacklevel=3)
+    white = res.whiteness
     if not white.white:
-        warn_noise(f"the residuals are not white ({white.describe()})", ou=model.noise == "ou", stacklevel=3)
+        warn_noise(f"the residuals are not white ({white.describe()})", ou=v.has_ou(model.noise), stacklevel=3)

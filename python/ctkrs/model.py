@@ -32,8 +32,9 @@ class KernelModel:
 
     Attributes: ``order`` (q), ``lam``, ``beta``, ``tau`` (white-noise variance),
     ``neg_log_likelihood`` (eq. 7 at the optimum), ``n_samples``, ``baseline``,
-    ``input``, the noise model ``noise`` ("white" or "ou") with the OU term's variance
-    ``tau_ou`` and correlation time ``ell`` (docs/method.md section 9), and the search
+    ``input``, the noise model ``noise`` ("white", "ou", "student" or "ou+student") with the OU
+    term's variance ``tau_ou`` and correlation time ``ell`` (docs/method.md section 9) and the
+    Student-t degrees of freedom ``nu`` and weights (section 14), and the search
     diagnostics ``at_bound``, ``converged``, ``beta_bounds``, ``per_order``, ``method``.
     Responses and predictions are of the noise-free posterior. With ``method="grid"`` the
     model is the step response on the lag grid ``knots`` (docs/method.md section 10).
@@ -58,8 +59,9 @@ class KernelModel:
     """Outputs at ``t`` with the baseline removed."""
     c: np.ndarray = field(repr=False)
     """c* = Sigma^-1 y (eq. 5; Sigma = O + tau I, plus the OU term with ``noise="ou"``)."""
-    noise: Literal["white", "ou"] = "white"
-    """The noise model: "white" (paper eq. 2) or "ou" (white plus an exponential term)."""
+    noise: Literal["white", "ou", "student", "ou+student"] = "white"
+    """The noise model: "white" (paper eq. 2), "ou" (white plus an exponential term), and their
+    versions with Student-t white noise, "student" and "ou+student" (docs/method.md section 14)."""
     tau_ou: float = 0.0
     """Variance of the OU noise term (0 for white noise)."""
     ell: float = 0.0
@@ -85,6 +87,11 @@ class KernelModel:
     section 13; ``order`` is then 1)."""
     ratio: float = 0.0
     """gamma / beta of the "dc" kernel (0 for "ss")."""
+    nu: float = 0.0
+    """Degrees of freedom of the Student-t white noise (0 for Gaussian noise)."""
+    weights: np.ndarray | None = field(default=None, repr=False)
+    """The Student-t model's weights w_i at ``t``: sample i's white-noise variance is tau / w_i
+    (docs/method.md section 14); None for Gaussian noise. See :attr:`outliers`."""
 
     _baseline_share: float = field(default=1.0, repr=False, compare=False)
     """1 when predict includes the baseline; 0 for a channel of a several-input model, whose part
@@ -108,9 +115,9 @@ class KernelModel:
         core = self._core_model
         if core.has_record:
             return core
-        ou = self.noise == "ou"
+        ou = v.has_ou(self.noise)
         noise = _core.NoiseTerms(self.tau, self.tau_ou if ou else None, self.ell if ou else None)
-        return core.with_record(self.t, self.y, self.input.components(), self.method, noise)
+        return core.with_record(self.t, self.y, self.input.components(), self.method, noise, self.weights)
 
     @classmethod
     def _from_fit(
@@ -147,6 +154,8 @@ class KernelModel:
             y_pre=None if pre is None else frozen(pre[1]),
             kernel=str(f.kernel),  # type: ignore[arg-type]
             ratio=float(f.ratio),
+            nu=float(f.nu),
+            weights=None if f.weights is None else frozen(f.weights),
             _core_model=f.model,
         )
 
@@ -194,7 +203,7 @@ class KernelModel:
             # y_hat = b_hat + f(y - b_hat): the baseline error d enters as d (1 - f(1))
             var = var + self.baseline_std**2 * (self._baseline_share - off.predict(t, u.components())) ** 2
         if include_noise:
-            var = var + self.tau + (self.tau_ou if self.noise == "ou" else 0.0)
+            var = var + self.noise_variance
         return mean, frozen(np.sqrt(var))
 
     def impulse_response(self, t: Any, std: bool = False) -> Any:
@@ -354,6 +363,22 @@ class KernelModel:
         return float(self._core_model.dc_gain())
 
     @property
+    def noise_variance(self) -> float:
+        """The variance of a new sample's noise: tau (white), tau nu / (nu - 2) for Student-t white
+        noise, plus tau_ou with the OU term."""
+        white = self.tau * self.nu / (self.nu - 2.0) if self.nu else self.tau
+        return white + (self.tau_ou if v.has_ou(self.noise) else 0.0)
+
+    @property
+    def outliers(self) -> np.ndarray:
+        """The times of the samples the Student-t model down-weighted, weight below
+        ``ctkrs.OUTLIER_WEIGHT`` (0.1: counted for less than a tenth of a sample with a unit
+        standardised residual); empty for Gaussian noise (docs/method.md section 14)."""
+        if self.weights is None:
+            return frozen(np.zeros(0))
+        return frozen(self.t[self.weights < _core.OUTLIER_WEIGHT])
+
+    @property
     def fitted(self) -> np.ndarray:
         """Fitted output at the identification times (baseline included): the noise-free posterior
         mean O c* (eq. 5), which is y - tau c* for white noise."""
@@ -365,12 +390,14 @@ class KernelModel:
     def fit_percent(self) -> float:
         """FIT (eq. 27) of the fitted output over the whole identification record, in percent: MATLAB
         ``compare``'s convention, every sample passed to :func:`ctkrs.identify`, the model predicting
-        the baseline at or before the input start (:func:`ctkrs.metrics.whole_record_fit`). A model
+        the baseline at or before the input start (:func:`ctkrs.metrics.whole_record_fit`), less the
+        :attr:`outliers` of a Student-t model (a glitch is not the system's output). A model
         without those samples (:attr:`t_pre` None: a file from an older ctkrs) measures the samples
         after the input start only; :attr:`fit_scope` says which. InputError when the record is constant."""
         from .metrics import whole_record_fit
 
-        return whole_record_fit(self.fitted - self.baseline, self.y, self.y_pre)
+        keep = slice(None) if self.weights is None else self.weights >= _core.OUTLIER_WEIGHT
+        return whole_record_fit((self.fitted - self.baseline)[keep], self.y[keep], self.y_pre)
 
     @property
     def fit_scope(self) -> str:
@@ -421,7 +448,8 @@ class KernelModel:
             "converged": self.converged,
             "at_bound": dict(self.at_bound),
             "per_order": [dict(o) for o in self.per_order],
-            "noise": {"model": self.noise, "tau_ou": self.tau_ou, "ell": self.ell},
+            "noise": {"model": self.noise, "tau_ou": self.tau_ou, "ell": self.ell,
+                      **({"nu": self.nu, "weights": self.weights.tolist()} if self.weights is not None else {})},
             "kernel": {"family": self.kernel, "ratio": self.ratio},
             **({"grid": {"knots": self.knots.tolist()}} if self.knots is not None else {}),
             **({"pre": {"t": self.t_pre.tolist(), "y": self.y_pre.tolist()}}
@@ -471,10 +499,17 @@ class KernelModel:
             if not all(isinstance(o.get("order"), int) and not isinstance(o["order"], bool) for o in per_order):
                 raise ValueError("each per_order entry needs an integer order")
             noise = dict(d["noise"]) if ver >= 2 else {"model": "white", "tau_ou": 0.0, "ell": 0.0}
-            if noise["model"] not in ("white", "ou"):
-                raise ValueError(f"noise model must be 'white' or 'ou', got {noise['model']!r}")
+            if noise["model"] not in v.NOISE_MODELS[1:]:
+                raise ValueError(f"noise model must be one of {v.NOISE_MODELS[1:]}, got {noise['model']!r}")
             tau_ou, ell = float(noise["tau_ou"]), float(noise["ell"])
-            if noise["model"] == "ou" and not (math.isfinite(tau_ou) and tau_ou > 0 and math.isfinite(ell) and ell > 0):
+            heavy = noise["model"] in ("student", "ou+student")
+            nu = float(noise["nu"]) if heavy else 0.0
+            weights = frozen(noise["weights"]) if heavy else None
+            if weights is not None and not (weights.shape == t.shape and np.all(np.isfinite(weights)) and np.all(weights > 0)
+                                            and math.isfinite(nu) and nu > 2):
+                raise ValueError("Student-t noise needs nu > 2 and one positive, finite weight per sample")
+            ou = v.has_ou(noise["model"])
+            if ou and not (math.isfinite(tau_ou) and tau_ou > 0 and math.isfinite(ell) and ell > 0):
                 raise ValueError("the OU noise term needs a positive, finite variance and correlation time")
             kern = dict(d["kernel"]) if ver >= 4 else {"family": "ss", "ratio": 0.0}
             family, ratio = kern["family"], float(kern["ratio"])
@@ -498,8 +533,10 @@ class KernelModel:
                 t_pre=t_pre,
                 y_pre=y_pre,
                 noise=str(noise["model"]),
-                tau_ou=tau_ou if noise["model"] == "ou" else 0.0,
-                ell=ell if noise["model"] == "ou" else 0.0,
+                tau_ou=tau_ou if ou else 0.0,
+                ell=ell if ou else 0.0,
+                nu=nu,
+                weights=weights,
                 baseline_std=_baseline_std_of(d, ver),
                 kernel=family,
                 ratio=ratio if family == "dc" else 0.0,

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping
 
 import numpy as np
 
+from ._validate import has_ou
 from .errors import CtkrsError, ModelFileError
 
 if TYPE_CHECKING:
@@ -30,7 +31,7 @@ __all__ = ["load", "FORMAT", "FORMAT_VERSION"]
 FORMAT = "ctkrs.KernelModel"
 #: 2 adds the noise model ("noise": {"model", "tau_ou", "ell"}); version-1 files load as white noise.
 #: 4 adds the kernel ("kernel": {"family", "ratio"}); earlier files load as the stable spline.
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 
 #: ``from_dict`` of each model kind, by the file's ``kind`` (None: a KernelModel, whose files have
 #: none). The model modules register theirs: they import this module for the format, so it cannot
@@ -100,7 +101,7 @@ _DC_BOUND_NAMES = ("ratio_lower", "ratio_upper")
 def at_bound(b: "_core.AtBound", noise: str, kernel: str = "ss") -> dict[str, bool]:
     """The bounds that apply to the noise model and the kernel (the OU ones only with the OU
     term, gamma / beta only for DC)."""
-    names = _BOUND_NAMES + (_OU_BOUND_NAMES if noise == "ou" else ()) + (_DC_BOUND_NAMES if kernel == "dc" else ())
+    names = _BOUND_NAMES + (_OU_BOUND_NAMES if has_ou(noise) else ()) + (_DC_BOUND_NAMES if kernel == "dc" else ())
     return {name: bool(getattr(b, name)) for name in names}
 
 
@@ -121,8 +122,10 @@ def order_dict(o: "_core.OrderFit") -> dict[str, Any]:
         "grad_norm": json_safe(o.grad_norm),
         "at_bound": at_bound(o.at_bound, o.noise, o.kernel),
     }
-    if o.noise == "ou":
-        out.update(noise="ou", r_ou=json_safe(o.r_ou), ell=json_safe(o.ell))
+    if o.noise != "white":
+        out["noise"] = str(o.noise)
+    if has_ou(o.noise):
+        out.update(r_ou=json_safe(o.r_ou), ell=json_safe(o.ell))
     if o.kernel != "ss":
         out.update(kernel=str(o.kernel), ratio=json_safe(o.ratio))
     return out

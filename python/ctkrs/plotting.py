@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 # rational_check through its module: patching ctkrs.analysis.rational_check reaches the figure
+from ._validate import has_ou
 from . import analysis
 from .analysis import (
     ACCURATE_HINF,
@@ -121,7 +122,8 @@ def model_figure(
 
     t_unit, y_unit, u_unit = _units(units)
     u = model.input if input is None else input
-    if t is None:  # the whole identification record, as model.fit_percent measures it
+    own = t is None
+    if own:  # the whole identification record, as model.fit_percent measures it
         pre_t, pre_y = (np.zeros(0), np.zeros(0)) if model.t_pre is None else (model.t_pre, model.y_pre)
         t_data = np.concatenate([pre_t, model.t]).astype(float)
         y_data = np.concatenate([pre_y, model.y]).astype(float) + model.baseline
@@ -157,6 +159,11 @@ def model_figure(
     n = t_data.size
     ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
     ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
+    # the Student-t model's outliers, on its own record only
+    out = np.isin(t_data, model.outliers) & live if own and model.weights is not None else np.zeros(n, bool)
+    if out.any():
+        ax_fit.plot(t_data[out], y_data[out], "x", ms=6, color="C3", zorder=4,
+                    label=f"outliers (down-weighted): {int(out.sum())}")
     if split is None:
         fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % (whole record)" if n > 1 else ""
         ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit ({model.prior_label})", zorder=3)
@@ -183,8 +190,8 @@ def model_figure(
     # residuals ------------------------------------------------------------------------------
     res = y_data - y_hat
     # The output noise is white plus, with the OU model, the coloured term: its std is the band.
-    sd = math.sqrt(model.tau + model.tau_ou)
-    sym = "\\sqrt{\\tau + \\tau_{ou}}" if model.noise == "ou" else "\\sqrt{\\tau}"
+    sd = math.sqrt(model.noise_variance)
+    sym = "\\sqrt{\\tau + \\tau_{ou}}" if has_ou(model.noise) else "\\sqrt{\\tau}"
     ax_res.plot(t_data, res, ".", ms=ms, color="C3" if split is None else "0.35")
     ax_res.axhline(0.0, color="k", lw=0.8)
     ax_res.axhspan(-2 * sd, 2 * sd, color="C0", alpha=0.12, lw=0, label=f"$\\pm 2{sym}$ = $\\pm${2 * sd:.3g}")

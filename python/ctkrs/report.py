@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
+from ._validate import has_ou
+from .diagnostics import outliers_text
 from .errors import CtkrsError, InputError
 from .metrics import span_and_spacing
 
@@ -77,6 +79,8 @@ class ModelReport:
     noise: str
     tau_ou: float
     ell: float
+    nu: float
+    outliers: tuple[float, ...]
     fit_percent: float | None
     fit_scope: str
     fit_note: str
@@ -123,7 +127,9 @@ class ModelReport:
             f"KernelModel: {self._kernel_text()} ({self.method} path), {self._samples_text()}",
             f"  lam = {self.lam:.6g}, beta = {self.beta:.6g}{rate}, tau = {self.tau:.6g} (white noise std {self.noise_std:.4g})",
             *([f"  coloured (OU) noise: std {math.sqrt(self.tau_ou):.4g}, correlation time ell = {self.ell:.4g}{unit}"]
-              if self.noise == "ou" else []),
+              if has_ou(self.noise) else []),
+            *([f"  Student-t white noise: nu = {self.nu:.3g}; {outliers_text(self.outliers, unit)}"]
+              if self.nu else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
             f"  FIT {self.fit_scope} = {fit}, MSE {self.mse:.4g}; DC gain = {self.dc_gain:.6g}{self.dc_band_text}",
             f"  dead time: {self._dead_time_text(unit)}",
@@ -238,6 +244,7 @@ def model_report(model: "KernelModel") -> ModelReport:
         kernel=model.kernel, ratio=model.ratio,
         method=model.method, lam=model.lam, beta=model.beta,
         tau=model.tau, noise=model.noise, tau_ou=model.tau_ou, ell=model.ell,
+        nu=model.nu, outliers=tuple(float(x) for x in model.outliers),
         fit_percent=fit, fit_scope=model.fit_scope, fit_note=note, mse=mse, noise_std=math.sqrt(model.tau),
         output_noise_std=out_std, neg_log_likelihood=model.neg_log_likelihood, per_order=rows,
         at_bound=dict(model.at_bound), converged=model.converged, dc_gain=model.dc_gain, dc_gain_std=dc_std,

@@ -247,6 +247,13 @@ fn rest_mean_variance(py: Python<'_>, t: PyReadonlyArray1<'_, f64>, tau: f64, ta
 }
 
 /// gam_h of eq. 10 for order q (docs/method.md section 1).
+/// The screen of noise="auto" (docs/method.md 14.4): the squared leave-one-out z beyond which one
+/// of `n` Gaussian samples is a glitch at the 1 % Bonferroni level.
+#[pyfunction]
+fn outlier_threshold(n: usize) -> f64 {
+    crate::student::screen_threshold(n)
+}
+
 #[pyfunction]
 fn kernel_weights(py: Python<'_>, order: usize) -> PyResult<Vec<f64>> {
     run(py, || {
@@ -278,6 +285,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(fit_miso, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_weights, m)?)?;
+    m.add_function(wrap_pyfunction!(outlier_threshold, m)?)?;
     m.add_function(wrap_pyfunction!(rest_mean_variance, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
     m.add_class::<AtBound>()?;
@@ -295,6 +303,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;
     m.add("MAX_ORDER", crate::kernels::MAX_RANK)?;
+    m.add("OUTLIER_WEIGHT", crate::student::OUTLIER_WEIGHT)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

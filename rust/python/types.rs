@@ -184,6 +184,9 @@ pub struct Fit {
     ell: f64,
     #[pyo3(get)]
     neg_log_likelihood_white: f64,
+    /// Degrees of freedom of Student-t noise (0 for Gaussian noise).
+    #[pyo3(get)]
+    nu: f64,
     /// The estimated offset's posterior mean and std (units of y), 0 when not estimated.
     #[pyo3(get)]
     offset: f64,
@@ -205,10 +208,11 @@ impl Fit {
         let (t, input) = fit.model_support(&rec).map_err(|e| super::errors::to_pyerr(py, e))?;
         let knots = fit.grid.as_ref().map(|g| g.grid.knots().to_vec());
         let err = |e| super::errors::to_pyerr(py, e);
-        let ou = (fit.noise == NoiseModel::Ou).then_some(OuTerm { var: fit.tau_ou, ell: fit.ell });
-        // The record the fit was found on (offset removed): the model's, and what Fit.t, Fit.y show.
+        let ou = fit.noise.has_ou().then_some(OuTerm { var: fit.tau_ou, ell: fit.ell });
+        // The record the fit was found on (offset removed, with the Student-t weights): the
+        // model's, and what Fit.t, Fit.y show.
         let data = Data {
-            record: rec,
+            record: rec.with_weights(fit.weights.clone()).map_err(err)?,
             method: fit.method,
             noise: NoiseTerms::new(fit.tau, ou).map_err(err)?,
         };
@@ -231,6 +235,7 @@ impl Fit {
             tau_ou: fit.tau_ou,
             ell: fit.ell,
             neg_log_likelihood_white: fit.cost_white,
+            nu: fit.nu,
             offset: fit.offset,
             offset_std: fit.offset_std,
             per_order,
@@ -271,6 +276,13 @@ impl Fit {
     #[getter]
     fn knots<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
         self.knots.clone().map(|k| k.into_pyarray(py))
+    }
+
+    /// The Student-t model's weights w_i of the white noise (tau / w_i per sample, in the order
+    /// of `t`); None for Gaussian noise.
+    #[getter]
+    fn weights<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.record().weights.clone().map(|w| w.into_pyarray(py))
     }
 
     /// The identified model.
@@ -396,7 +408,9 @@ impl CoreModel {
     /// This model with the record it was identified on (t, y after the input start, baseline
     /// removed), the path `method` ("dense", "structured" or "grid") and the noise: what its
     /// bands, residuals and least-L1 coefficients need.
-    #[pyo3(signature = (t, y, input, method, noise))]
+    /// `weights`: the Student-t model's w_i of the white noise (tau / w_i), in the record's order.
+    #[pyo3(signature = (t, y, input, method, noise, weights=None))]
+    #[allow(clippy::too_many_arguments)]
     fn with_record(
         &self,
         py: Python<'_>,
@@ -405,11 +419,13 @@ impl CoreModel {
         input: InputSpec,
         method: Wrap<Method>,
         noise: &NoiseValue,
+        weights: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<Self> {
         let (t, y) = (vec1(&t), vec1(&y));
+        let weights = weights.map(|w| vec1(&w));
         let noise = noise.0;
         run(py, || {
-            let record = Record::new(&t, &y, excitation(input)?)?;
+            let record = Record::new(&t, &y, excitation(input)?)?.with_weights(weights)?;
             self.inner.clone().with_data(Data { record, method: method.0, noise }).map(Self::from)
         })
     }

@@ -8,6 +8,7 @@ import math
 import sys
 from typing import Any
 
+from .._validate import NOISE_MODELS
 from ..errors import InputError
 from ..inputs import Impulse, Step
 from ..csvlog import CsvLog, input_from_column, read_csv
@@ -54,8 +55,9 @@ def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = F
     parser.add_argument("--orders", default="1,2,3", metavar="Q,...", help="kernel orders to try (default 1,2,3)")
     parser.add_argument("--method", default="auto", choices=("auto", "dense", "structured", "grid"),
                         help="likelihood path (default auto: by measured cost)")
-    parser.add_argument("--noise", default="auto", choices=("auto", "white", "ou"),
-                        help="noise model: white, white plus an exponentially correlated (OU) term, or auto (by BIC)")
+    parser.add_argument("--noise", default="auto", choices=NOISE_MODELS,
+                        help="noise model: white, white plus an exponentially correlated (OU) term, their Student-t "
+                             "(heavy-tailed, glitch-robust) versions student and ou+student, or auto (by BIC)")
     parser.add_argument("--kernel", default="ss", choices=("ss", "dc", "auto"),
                         help="prior on the impulse response: ss (stable spline, default), dc (diagonal/correlated) or "
                              "auto (by the likelihood, ln n per extra hyperparameter)")

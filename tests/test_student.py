@@ -1,0 +1,110 @@
+"""Student-t white noise through identify (issue 23 item 1, docs/method.md section 14): the raw
+bundled TCLab file with its sensor dropout, the paper scenario with glitches, clean records, the
+file round trip, the summary and the figure."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+import ctkrs
+from ctkrs import Step, datasets
+from ctkrs.errors import InputError, NoiseWarning
+
+
+@pytest.fixture(scope="module")
+def raw_tclab():
+    rec = datasets.tclab_step(remove_dropout=False)
+    with warnings.catch_warnings():
+        # the residual whiteness test fails at 1 % on this record (p = 0.003; noted in issue 23)
+        warnings.simplefilter("ignore", NoiseWarning)
+        return ctkrs.identify(rec.t, rec.y, rec.input)
+
+
+def test_raw_tclab_with_the_defaults_down_weights_the_dropout_alone(raw_tclab):
+    m = raw_tclab
+    assert m.noise in ("student", "ou+student")
+    # the dropout: 21.2 degC at t = 93.8 s between 36.7 and 37.0
+    assert m.outliers.size == 1 and abs(m.outliers[0] - 93.8) < 0.05
+    assert abs(m.dc_gain / 0.31 - 1) < 0.02
+    # FIT on the samples that are not outliers (97.5 % is the defaults' FIT without the dropout)
+    assert m.fit_percent >= 97.0
+    assert 2.5 <= m.nu <= 100 and np.all(m.weights > 0) and m.weights.size == m.t.size
+
+
+def test_raw_tclab_summary_and_figure_name_the_outlier(raw_tclab):
+    text = raw_tclab.summary()
+    assert "1 sample down-weighted as outliers (t = 93.8" in text
+    assert f"nu = {raw_tclab.nu:.3g}" in text
+    fig = raw_tclab.plot()
+    labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
+    assert "outliers (down-weighted): 1" in labels
+
+
+def test_student_model_file_round_trip(raw_tclab, tmp_path):
+    p = tmp_path / "m.json"
+    raw_tclab.save(p)
+    d = json.loads(p.read_text())
+    assert d["version"] == 5 and d["noise"]["model"] == raw_tclab.noise and len(d["noise"]["weights"]) == raw_tclab.t.size
+    back = ctkrs.load(p)
+    assert back.noise == raw_tclab.noise and back.nu == raw_tclab.nu
+    np.testing.assert_array_equal(back.weights, raw_tclab.weights)
+    np.testing.assert_array_equal(back.outliers, raw_tclab.outliers)
+    assert back.fit_percent == raw_tclab.fit_percent
+    tg = np.linspace(0, 600, 50)
+    np.testing.assert_array_equal(back.step_response(tg, std=True)[1], raw_tclab.step_response(tg, std=True)[1])
+
+
+def test_clean_tclab_keeps_gaussian_noise():
+    rec = datasets.tclab_step()
+    m = ctkrs.identify(rec.t, rec.y, rec.input)
+    assert m.noise in ("white", "ou") and m.outliers.size == 0 and m.weights is None and m.nu == 0
+
+
+@pytest.mark.parametrize("seed, uniform", [(0, True), (1, False), (2, True)])
+def test_paper_scenario_with_glitches(seed, uniform):
+    t, y, y0 = datasets.paper_scenario(2000, uniform=uniform, seed=seed)
+    rng = np.random.default_rng(seed)
+    bad = np.sort(rng.choice(np.flatnonzero(t > 1.0), 4, replace=False))
+    y = y.copy()
+    y[bad] += rng.choice([-1, 1], 4) * 0.5 * np.max(np.abs(y0))  # 25 noise std
+    m = ctkrs.identify(t, y, Step(0.5, 1.25))
+    assert m.noise in ("student", "ou+student")
+    np.testing.assert_array_equal(m.outliers, t[bad])
+    assert abs(m.dc_gain / 40 - 1) < 0.02
+    # a Gaussian model names the glitches and the fix
+    with pytest.warns(ctkrs.OutlierWarning, match=f"{bad.size} samples look like glitches.*noise=\"auto\" or \"student\""):
+        white = ctkrs.identify(t, y, Step(0.5, 1.25), noise="white")
+    assert m.tau < 0.5 * white.tau
+
+
+def test_clean_paper_scenarios_flag_nothing():
+    flagged = 0
+    for seed in range(12):
+        t, y, _ = datasets.paper_scenario(1000, uniform=seed % 2 == 0, seed=100 + seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NoiseWarning)
+            m = ctkrs.identify(t, y, Step(0.5, 1.25))
+        flagged += m.outliers.size > 0
+    assert flagged <= 1
+
+
+def test_forced_student_on_the_dense_and_structured_paths_agree():
+    t, y, y0 = datasets.paper_scenario(600, uniform=False, seed=5)
+    y = y.copy()
+    y[300] += 10.0
+    d = ctkrs.identify(t, y, Step(0.5, 1.25), noise="student", method="dense", orders=(2,))
+    s = ctkrs.identify(t, y, Step(0.5, 1.25), noise="student", method="structured", orders=(2,))
+    assert d.noise == s.noise == "student"
+    np.testing.assert_allclose(d.weights, s.weights, rtol=1e-5)
+    assert abs(d.neg_log_likelihood - s.neg_log_likelihood) < 1e-6 * abs(d.neg_log_likelihood)
+    np.testing.assert_array_equal(d.outliers, [t[300]])
+
+
+def test_student_noise_errors_say_what_to_use():
+    t, y, _ = datasets.paper_scenario(300)
+    with pytest.raises(InputError, match="'student', 'ou\\+student'"):
+        ctkrs.identify(t, y, Step(0.5, 1.25), noise="huber")
+    with pytest.raises(InputError, match="not available on the lag-grid path"):
+        ctkrs.identify(t, y, Step(0.5, 1.25), noise="student", method="grid")
