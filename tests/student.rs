@@ -145,11 +145,13 @@ fn t_cost_tends_to_the_gaussian_at_unit_weights() {
     let mut s = 4;
     let u: Vec<f64> = (0..500).map(|_| gauss(&mut s).powi(2)).collect();
     let w = vec![1.0; u.len()];
-    // the gap is O(n / nu): sum (u_i - u_i^2 / 2) / nu + n / (2 nu) to first order
-    for nu in [1e3, 1e5] {
+    // the gap is O(n / nu): sum (u_i - u_i^2 / 2) / nu + n / (2 nu), plus sum (u_i^3 / 3 - u_i^2 / 2) / nu^2
+    // (the expansions of (nu + 1) ln(1 + u / nu) and of C(nu) = -ln(2 pi) / 2 - 1 / (4 nu) + O(nu^-3))
+    for nu in [1e3, 1e4, 1e5] {
         let gap = student::cost(-123.0, &u, &w, nu) + 123.0;
-        let first: f64 = u.iter().map(|x| (x - x * x / 2.0) / nu).sum::<f64>() + u.len() as f64 / (2.0 * nu);
-        assert!((gap - first).abs() < 0.05 * first.abs() + 1e-6, "nu = {nu}: {gap} vs {first}");
+        let series: f64 = u.iter().map(|x| (x - x * x / 2.0) / nu + (x * x * x / 3.0 - x * x / 2.0) / (nu * nu)).sum::<f64>()
+            + u.len() as f64 / (2.0 * nu);
+        assert!((gap - series).abs() < 0.01 * series.abs() + 1e-9, "nu = {nu}: {gap} vs {series}");
     }
     // and a finite nu costs more on normal residuals than on heavy-tailed ones
     assert!(student::cost(0.0, &u, &w, 4.0) > 0.0);
