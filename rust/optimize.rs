@@ -762,7 +762,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         Method::Dense => COARSE_SAMPLES_DENSE,
         Method::Grid => usize::MAX,
     };
-    let search = Search { rec, opts, st, coarse_n, beta_bounds, r_bounds };
+    let search = Search { rec, opts, st, coarse_n, max_reweight: crate::student::MAX_REWEIGHT, steps: crate::student::REWEIGHT_STEPS, beta_bounds, r_bounds };
     let mut found: Vec<FamilyFit> = Vec::new();
     for &family in &opts.families {
         let fam: Vec<Spec> = specs.iter().copied().filter(|s| s.family == family).collect();
@@ -836,6 +836,11 @@ struct Search<'a> {
     opts: &'a Options,
     st: Option<&'a grid::Stats>,
     coarse_n: usize,
+    /// Reweightings per nu of the Student-t fit (student::MAX_REWEIGHT; fewer on a long record's
+    /// full pass, which starts from its subsample's fixed point).
+    max_reweight: usize,
+    /// Newton steps per reweighting (student::REWEIGHT_STEPS; one on that full pass).
+    steps: usize,
     beta_bounds: (f64, f64),
     r_bounds: (f64, f64),
 }
@@ -918,17 +923,64 @@ impl Search<'_> {
         if !auto && !noise.heavy_tailed() {
             return Ok(None);
         }
-        if auto {
-            // Screened by the leave-one-out residuals of both Gaussian optima (the posterior mean
-            // follows a glitch part of the way; an OU term can absorb one that white noise shows).
-            let mut shows = false;
+        let long = n > self.coarse_n;
+        // The samples a Gaussian optimum (white or OU) does not expect, by their leave-one-out
+        // residuals: the screen of "auto" (the posterior mean follows a glitch part of the way; an OU
+        // term can absorb one that white noise shows), and what a long record's subsample keeps.
+        let mut flagged: Vec<usize> = Vec::new();
+        if auto || long {
+            let threshold = crate::student::screen_threshold(n);
             for f in std::iter::once(white).chain(ou) {
-                shows = shows || crate::student::worth_trying(&self.dispatch(f, Step::Residuals, None)?.u);
+                let z2 = self.dispatch(f, Step::Residuals, None)?.u;
+                flagged.extend(z2.iter().enumerate().filter(|(_, &z)| z > threshold).map(|(i, _)| i));
             }
-            if !shows {
+            flagged.sort_unstable();
+            flagged.dedup();
+            if auto && flagged.is_empty() {
                 return Ok(None);
             }
         }
+        let per = if long {
+            // A long record: every candidate, nu and the OU term on the evenly spaced subsample and the
+            // flagged samples, then each candidate once more on the full record at its nu, from there.
+            let m = self.coarse_n;
+            let mut idx: Vec<usize> = (0..m).map(|j| j * (n - 1) / (m - 1)).chain(flagged).collect();
+            idx.sort_unstable();
+            idx.dedup();
+            let sub_rec = rec.subset(&idx);
+            let sub = Search { rec: &sub_rec, coarse_n: usize::MAX, ..*self };
+            let mut per = Vec::new();
+            let full = Search { max_reweight: crate::student::FULL_REWEIGHT, steps: 1, ..*self };
+            for (f, weighted, nu) in sub.heavy_fits(white, ou, whites)? {
+                // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
+                let mut w = vec![1.0; n];
+                for (&i, &wi) in idx.iter().zip(weighted.weights.iter().flatten()) {
+                    w[i] = wi;
+                }
+                match full.dispatch(&f, Step::Reweight(Some(nu)), Some(w)) {
+                    Ok(r) => per.extend(r.fit),
+                    Err(e) if !auto => return Err(e),
+                    Err(_) => {}
+                }
+            }
+            per
+        } else {
+            self.heavy_fits(white, ou, whites)?
+        };
+        if per.is_empty() {
+            return if auto { Ok(None) } else { Err(Error::Convergence("the Student-t fit reached no finite likelihood".into())) };
+        }
+        let top = per.iter().map(|f| f.0.noise.penalised(n, f.0.cost)).fold(f64::INFINITY, f64::min);
+        let keep = !auto || top < best.noise.penalised(n, best.cost);
+        Ok(keep.then_some(per))
+    }
+
+    /// The Student-t fit of every candidate (the better of it with and without the OU term under
+    /// "auto"), with its weighted record and nu.
+    fn heavy_fits(&self, white: &OrderFit, ou: Option<&OrderFit>, whites: &[OrderFit]) -> Result<Vec<(OrderFit, Record, f64)>> {
+        let (rec, noise) = (self.rec, self.opts.noise);
+        let n = rec.len();
+        let auto = noise == NoiseModel::Auto;
         let with_ou = noise != NoiseModel::Student && (ou.is_some() || noise == NoiseModel::OuStudent);
         let penalised = |f: &(OrderFit, Record, f64)| f.0.noise.penalised(n, f.0.cost);
         // Every candidate, each from its white optimum: Student-t white noise by reweighting; with
@@ -987,12 +1039,7 @@ impl Search<'_> {
             let of_spec = students.iter().chain(&with_ous).filter(|f| f.0.spec() == w.spec());
             per.extend(of_spec.min_by(|a, b| penalised(a).total_cmp(&penalised(b))).cloned());
         }
-        if per.is_empty() {
-            return if auto { Ok(None) } else { Err(Error::Convergence("the Student-t fit reached no finite likelihood".into())) };
-        }
-        let top = per.iter().map(penalised).fold(f64::INFINITY, f64::min);
-        let keep = !auto || top < best.noise.penalised(n, best.cost);
-        Ok(keep.then_some(per))
+        Ok(per)
     }
 
     /// (`start`: the weights of the first reweighting, else from f's own residuals.)
@@ -1029,13 +1076,13 @@ impl Search<'_> {
     fn loo_standardised<const N: usize>(&self, spec: Spec, x: [f64; N]) -> Result<Vec<f64>> {
         let (k, noise, ou) = self.at(spec, x)?;
         let (method, rec, n) = (self.opts.method, self.rec, self.rec.len());
-        let t = terms_with(method, &k, rec, noise, ou, Want::default())?;
+        let want = Want { alpha: true, loo: true };
+        let t = terms_with(method, &k, rec, noise, ou, if rec.offset.is_some() { Want::default() } else { want })?;
         let (quad, _, n_eff) = t.marginal(n);
         let lam = quad.val() / n_eff as f64;
-        let want = Want { alpha: true, loo: true };
         let t = match t.offset {
             Some(off) => terms_with(method, &k, &rec.shifted(off.posterior().0), noise, ou, want)?,
-            None => terms_with(method, &k, rec, noise, ou, want)?,
+            None => t,
         };
         let (Some(alpha), Some(loo)) = (t.alpha, t.loo) else {
             return Err(Error::Numerical("the leave-one-out residuals were not computed".into()));
@@ -1064,14 +1111,15 @@ impl Search<'_> {
     fn standardised<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record) -> Result<(Vec<f64>, Vec<f64>, f64)> {
         let (k, noise, ou) = self.at(spec, x)?;
         let method = self.opts.method;
-        let t = terms_with(method, &k, rec, noise, ou, Want::default())?;
+        // one pass without an offset; with one, a second on y less its posterior mean
+        let want = Want { alpha: true, loo: true };
+        let t = terms_with(method, &k, rec, noise, ou, if rec.offset.is_some() { Want::default() } else { want })?;
         let n = rec.len();
         let (quad, _, n_eff) = t.marginal(n);
         let (lam, cost) = (quad.val() / n_eff as f64, profiled(n, &t));
-        let want = Want { alpha: true, loo: true };
         let t = match t.offset {
             Some(off) => terms_with(method, &k, &rec.shifted(off.posterior().0), noise, ou, want)?,
-            None => terms_with(method, &k, rec, noise, ou, want)?,
+            None => t,
         };
         let (Some(alpha), Some(inv_diag)) = (t.alpha, t.inv_diag) else {
             return Err(Error::Numerical("the posterior of the noise was not computed".into()));
@@ -1116,27 +1164,42 @@ impl Search<'_> {
         for nu in grid {
             let mut last: Option<(Vec<f64>, Minimum<N>)> = None;
             let mut converged = false;
-            for _ in 0..student::MAX_REWEIGHT {
-                let (u, _, _) = self.standardised(spec, x, &weighted)?;
+            let mut at_end = None;
+            for _ in 0..self.max_reweight {
+                let (u, mean, gauss) = self.standardised(spec, x, &weighted)?;
                 let w = start.take().unwrap_or_else(|| student::weights(&u, nu));
                 if let Some((wp, _)) = &last {
                     if wp.iter().zip(&w).all(|(a, b)| (a - b).abs() <= student::WEIGHT_TOL) {
                         converged = true;
+                        at_end = Some((mean, gauss));
                         break;
                     }
                 }
                 weighted = rec.clone().with_weights(Some(w.clone()))?;
-                let steps = student::REWEIGHT_STEPS.min(opts.max_iter);
+                let steps = self.steps.min(opts.max_iter);
                 let m = newton(|x, g| objective(opts.method, spec, &weighted, None, x, g), x, lo, hi, n, steps);
                 if !m.f.is_finite() {
                     return Err(Error::Numerical("the reweighted likelihood is not finite".into()));
                 }
                 evaluations += m.evaluations;
                 x = m.x;
+                // Converged too when the weighted cost no longer moves: at 10^6 samples some weight
+                // always moves by WEIGHT_TOL while l_p changes in its last digits.
+                let stalled = last.as_ref().is_some_and(|(_, p)| (m.f - p.f).abs() <= student::COST_STALL * m.f.abs().max(n as f64));
                 last = Some((w, m));
+                if stalled {
+                    converged = true;
+                    break;
+                }
             }
             let (w, m) = last.ok_or_else(|| Error::Convergence("no reweighting was run".into()))?;
-            let (_, mean, gauss) = self.standardised(spec, x, &weighted)?;
+            let (mean, gauss) = match at_end {
+                Some(v) => v,
+                None => {
+                    let (_, mean, gauss) = self.standardised(spec, x, &weighted)?;
+                    (mean, gauss)
+                }
+            };
             let mut of = order_fits(&[spec], &[(spec, m)], lo, hi).remove(0);
             of.noise = if f.noise.has_ou() { NoiseModel::OuStudent } else { NoiseModel::Student };
             of.cost = student::cost(gauss, &mean, &w, nu);

@@ -100,7 +100,11 @@ impl Record {
         let n = self.len();
         let m = m.clamp(2, n);
         let idx = (0..m).map(|j| j * (n - 1) / (m - 1));
-        let idx: Vec<usize> = idx.collect();
+        self.subset(&idx.collect::<Vec<_>>())
+    }
+
+    /// The samples at `idx` (ascending), with their weights.
+    pub fn subset(&self, idx: &[usize]) -> Record {
         let (t, y) = idx.iter().map(|&i| (self.t[i], self.y[i])).unzip();
         let weights = self.weights.as_ref().map(|w| idx.iter().map(|&i| w[i]).collect());
         Record { t, y, input: self.input.clone(), offset: self.offset.clone(), weights }

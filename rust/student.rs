@@ -24,11 +24,21 @@ pub const OUTLIER_WEIGHT: f64 = 0.1;
 pub const SCREEN_LEVEL: f64 = 0.01;
 /// Reweighting stops when no weight moves by more than this (absolute; weights are <= (nu+1)/nu).
 pub const WEIGHT_TOL: f64 = 1e-3;
+/// ... or when the weighted cost l_p changes by less than this relative to max(|l_p|, n): the
+/// relative resolution at which the full-record refinement calls a stalled point converged
+/// (optimize::REFINE_REL_GRAD_STALL). The reweighting converges linearly (measured: each step
+/// cuts the change by ~7x at 10^5 samples), so a tighter stop costs a pass per digit.
+pub const COST_STALL: f64 = 1e-6;
 /// Newton steps of the hyperparameters per reweighting (warm: the fixed point is approached by
 /// the weights, and converging the hyperparameters at weights about to change is wasted work).
 pub const REWEIGHT_STEPS: usize = 3;
 /// At most this many reweightings (each a warm-started search of the hyperparameters).
 pub const MAX_REWEIGHT: usize = 30;
+/// On a long record the candidates are fitted on a subsample with the flagged samples, then
+/// reweighted at most this many times on the full record from there, starting from the subsample's
+/// weights (the fixed point is close: the first pass fits the hyperparameters at them, the second
+/// updates the weights of the samples the subsample left out, the next ones check).
+pub const FULL_REWEIGHT: usize = 6;
 
 /// ln Gamma(x) for x > 0: Lanczos (g = 7, 9 terms), |relative error| < 2e-15 on x >= 0.5, and
 /// the reflection-free recurrence ln Gamma(x) = ln Gamma(x + 1) - ln x below.
