@@ -762,7 +762,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         Method::Dense => COARSE_SAMPLES_DENSE,
         Method::Grid => usize::MAX,
     };
-    let search = Search { rec, opts, st, coarse_n, max_reweight: crate::student::MAX_REWEIGHT, steps: crate::student::REWEIGHT_STEPS, beta_bounds, r_bounds };
+    let search = Search { rec, opts, st, coarse_n, max_reweight: crate::student::MAX_REWEIGHT, steps: crate::student::REWEIGHT_STEPS, cost_stall: 0.0, beta_bounds, r_bounds };
     let mut found: Vec<FamilyFit> = Vec::new();
     for &family in &opts.families {
         let fam: Vec<Spec> = specs.iter().copied().filter(|s| s.family == family).collect();
@@ -841,6 +841,9 @@ struct Search<'a> {
     max_reweight: usize,
     /// Newton steps per reweighting (student::REWEIGHT_STEPS; one on that full pass).
     steps: usize,
+    /// A reweighting also stops when the weighted cost changes by less than this relative to
+    /// max(|l_p|, n): 0 (weights only), student::COST_STALL on that full pass.
+    cost_stall: f64,
     beta_bounds: (f64, f64),
     r_bounds: (f64, f64),
 }
@@ -950,7 +953,7 @@ impl Search<'_> {
             let sub_rec = rec.subset(&idx);
             let sub = Search { rec: &sub_rec, coarse_n: usize::MAX, ..*self };
             let mut per = Vec::new();
-            let full = Search { max_reweight: crate::student::FULL_REWEIGHT, steps: 1, ..*self };
+            let full = Search { max_reweight: crate::student::FULL_REWEIGHT, steps: 1, cost_stall: crate::student::COST_STALL, ..*self };
             for (f, weighted, nu) in sub.heavy_fits(white, ou, whites)? {
                 // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
                 let mut w = vec![1.0; n];
@@ -1183,9 +1186,9 @@ impl Search<'_> {
                 }
                 evaluations += m.evaluations;
                 x = m.x;
-                // Converged too when the weighted cost no longer moves: at 10^6 samples some weight
-                // always moves by WEIGHT_TOL while l_p changes in its last digits.
-                let stalled = last.as_ref().is_some_and(|(_, p)| (m.f - p.f).abs() <= student::COST_STALL * m.f.abs().max(n as f64));
+                // On a long record's full pass, converged too when the weighted cost no longer moves:
+                // at 10^6 samples some weight still moves by WEIGHT_TOL while l_p changes in its 7th digit.
+                let stalled = last.as_ref().is_some_and(|(_, p)| (m.f - p.f).abs() <= self.cost_stall * m.f.abs().max(n as f64));
                 last = Some((w, m));
                 if stalled {
                     converged = true;

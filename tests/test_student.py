@@ -37,9 +37,12 @@ def test_raw_tclab_summary_and_figure_name_the_outlier(raw_tclab):
     text = raw_tclab.summary()
     assert "1 sample down-weighted as outliers (t = 93.8" in text
     assert f"nu = {raw_tclab.nu:.3g}" in text
+    assert f"less 1 outlier (Student-t noise) = {raw_tclab.fit_percent:.2f} %" in text
     fig = raw_tclab.plot()
     labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
     assert "outliers (down-weighted): 1" in labels
+    # the figure's FIT is the model's
+    assert f"FIT {raw_tclab.fit_percent:.2f} % (whole record less 1 outlier)" in fig.axes[0].get_title()
 
 
 def test_student_model_file_round_trip(raw_tclab, tmp_path):
@@ -96,10 +99,15 @@ def test_forced_student_on_the_dense_and_structured_paths_agree():
     y[300] += 10.0
     d = ctkrs.identify(t, y, Step(0.5, 1.25), noise="student", method="dense", orders=(2,))
     s = ctkrs.identify(t, y, Step(0.5, 1.25), noise="student", method="structured", orders=(2,))
-    assert d.noise == s.noise == "student"
-    np.testing.assert_allclose(d.weights, s.weights, rtol=1e-5)
-    assert abs(d.neg_log_likelihood - s.neg_log_likelihood) < 1e-6 * abs(d.neg_log_likelihood)
+    # Both stop the reweighting when no weight moves by 1e-3 (student::WEIGHT_TOL), each near the same
+    # fixed point from its own rounding: agreement to a few times that, not to the paths' 1e-9 (at equal
+    # weights and hyperparameters, tests/student.rs).
+    assert d.noise == s.noise == "student" and d.nu == s.nu
+    np.testing.assert_allclose(d.weights, s.weights, atol=5e-3)
+    assert abs(d.neg_log_likelihood - s.neg_log_likelihood) < 1e-3 * abs(d.neg_log_likelihood)
+    assert abs(d.dc_gain / s.dc_gain - 1) < 1e-3
     np.testing.assert_array_equal(d.outliers, [t[300]])
+    np.testing.assert_array_equal(s.outliers, [t[300]])
 
 
 def test_student_noise_errors_say_what_to_use():

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .metrics import fit_from_residual, relative_hinf, span_and_spacing, whole_record_fit
+from .metrics import fit_from_residual, relative_hinf, span_and_spacing
 
 if TYPE_CHECKING:
     from .model import KernelModel
@@ -226,12 +226,13 @@ def rational_check(
 def record_fit(model: "KernelModel", sys: Any) -> float | None:
     """FIT (eq. 27) of a stable model's output to the model's own input, on its identification
     record in the convention of :attr:`KernelModel.fit_percent` (the whole record, the system at
-    rest before the input: :func:`ctkrs.metrics.whole_record_fit`); None if the output is not finite.
+    rest before the input, less the outliers: :meth:`KernelModel.record_fit_of`); None if the output
+    is not finite.
     The output is exact at any sample times (:func:`ctkrs.simulate.simulate`)."""
     from .simulate import simulate
 
     y = simulate(sys, model.t, model.input)
-    return float(whole_record_fit(y, model.y, model.y_pre)) if np.all(np.isfinite(y)) else None
+    return model.record_fit_of(y) if np.all(np.isfinite(y)) else None
 
 
 @dataclass(frozen=True)

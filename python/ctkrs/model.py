@@ -394,17 +394,26 @@ class KernelModel:
         :attr:`outliers` of a Student-t model (a glitch is not the system's output). A model
         without those samples (:attr:`t_pre` None: a file from an older ctkrs) measures the samples
         after the input start only; :attr:`fit_scope` says which. InputError when the record is constant."""
+        return self.record_fit_of(self.fitted - self.baseline)
+
+    def record_fit_of(self, y_hat: Any) -> float:
+        """FIT (eq. 27) of an output ``y_hat`` at :attr:`t` (baseline removed) in the convention of
+        :attr:`fit_percent`: the whole record, less the :attr:`outliers`. Every FIT on the
+        identification record (this model's, its rational and reduced models', the second-order
+        fit's) is this one."""
         from .metrics import whole_record_fit
 
         keep = slice(None) if self.weights is None else self.weights >= _core.OUTLIER_WEIGHT
-        return whole_record_fit((self.fitted - self.baseline)[keep], self.y[keep], self.y_pre)
+        return whole_record_fit(np.asarray(y_hat, dtype=float)[keep], self.y[keep], self.y_pre)
 
     @property
     def fit_scope(self) -> str:
         """What :attr:`fit_percent` is measured over, in words (the label the summary prints)."""
         from .metrics import WHOLE_RECORD, AFTER_START
 
-        return WHOLE_RECORD if self.y_pre is not None else AFTER_START
+        k = self.outliers.size
+        less = f", less {k} outlier{'s' if k > 1 else ''} (Student-t noise)" if k else ""
+        return (WHOLE_RECORD if self.y_pre is not None else AFTER_START) + less
 
     @cached_property
     def _residuals(self) -> "Residuals":

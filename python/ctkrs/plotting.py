@@ -165,7 +165,11 @@ def model_figure(
         ax_fit.plot(t_data[out], y_data[out], "x", ms=6, color="C3", zorder=4,
                     label=f"outliers (down-weighted): {int(out.sum())}")
     if split is None:
-        fit_txt = f"FIT {fit_from_residual(y_hat - y_data, y_data):.2f} % (whole record)" if n > 1 else ""
+        # as model.fit_percent: without the Student-t model's outliers
+        k = int(out.sum())
+        less = f" less {k} outlier{'s' if k > 1 else ''}" if k else ""
+        keep = ~out
+        fit_txt = f"FIT {fit_from_residual(y_hat[keep] - y_data[keep], y_data[keep]):.2f} % (whole record{less})" if n > 1 else ""
         ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit ({model.prior_label})", zorder=3)
     else:
         ident = t_data <= split

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
+from ._core import OUTLIER_WEIGHT
 from ._validate import has_ou
 from .diagnostics import outliers_text
 from .errors import CtkrsError, InputError
@@ -53,7 +54,8 @@ class ModelReport:
     at or before it (at rest, where the model predicts its baseline; None for a model file written
     before they were kept); the FIT counts both.
     ``fit_percent`` (None when undefined, ``fit_note`` says why) is the FIT over ``fit_scope``
-    (the whole identification record, MATLAB ``compare``'s convention); ``mse`` the mean squared
+    (the whole identification record, MATLAB ``compare``'s convention, less a Student-t model's
+    outliers); ``mse`` the mean squared
     difference between the data and the fitted output over the same samples; ``noise_std`` the
     white-noise std sqrt(tau) and ``output_noise_std`` the std of all the output noise,
     sqrt(tau + tau_ou) with the OU term; ``neg_log_likelihood`` eq. 7 at the optimum; ``per_order``
@@ -219,9 +221,11 @@ def model_report(model: "KernelModel") -> ModelReport:
     except InputError as e:
         fit, note = None, str(e)
     resid = model.y - (model.fitted - model.baseline)
+    if model.weights is not None:  # over the samples the FIT counts: without the outliers
+        resid = resid[model.weights >= OUTLIER_WEIGHT]
     pre = np.zeros(0) if model.y_pre is None else model.y_pre
     mse = float(np.mean(np.concatenate([pre, resid]) ** 2))
-    out_std = math.sqrt(model.tau + model.tau_ou)
+    out_std = math.sqrt(model.noise_variance)
     try:
         dc_std: float | None = model.dc_gain_std
     except CtkrsError:  # the band's reason is in dc_band_text
