@@ -41,8 +41,14 @@ def test_raw_tclab_summary_and_figure_name_the_outlier(raw_tclab):
     fig = raw_tclab.plot()
     labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
     assert "outliers (down-weighted): 1" in labels
-    # the figure's FIT is the model's
+    # the figure's FIT is the model's, also when the record is passed (as the CLI does)
     assert f"FIT {raw_tclab.fit_percent:.2f} % (whole record less 1 outlier)" in fig.axes[0].get_title()
+    rec = datasets.tclab_step(remove_dropout=False)
+    fig = raw_tclab.plot(rec.t, rec.y)
+    assert f"FIT {raw_tclab.fit_percent:.2f} % (whole record less 1 outlier)" in fig.axes[0].get_title()
+    # a validation record at the same times but other values marks nothing
+    fig = raw_tclab.plot(rec.t, rec.y + 0.01)
+    assert "outliers (down-weighted): 1" not in [ln.get_label() for ln in fig.axes[0].get_lines()]
 
 
 def test_student_model_file_round_trip(raw_tclab, tmp_path):

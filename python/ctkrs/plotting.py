@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 # rational_check through its module: patching ctkrs.analysis.rational_check reaches the figure
+from ._core import OUTLIER_WEIGHT
 from ._validate import has_ou
 from . import analysis
 from .analysis import (
@@ -84,6 +85,19 @@ def _draw_input(ax: "Axes", u: "Input", t0: float, t1: float, u_unit: str, t_uni
     tw.set_ylim(lo - pad, hi + 2.2 * (hi - lo + pad))
 
 
+def _outlier_mask(model: "KernelModel", t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The samples of (t, y) that are the Student-t model's outliers: at an outlier's time with the
+    identification record's value there (so a validation record's samples are never marked)."""
+    out = np.zeros(t.size, bool)
+    if model.weights is None or not model.outliers.size:
+        return out
+    own = dict(zip(model.t[model.weights < OUTLIER_WEIGHT], model.y[model.weights < OUTLIER_WEIGHT] + model.baseline))
+    for i, (ti, yi) in enumerate(zip(t, y)):
+        if ti in own and abs(yi - own[ti]) <= 1e-9 * max(1.0, abs(yi)):
+            out[i] = True
+    return out
+
+
 def model_figure(
     model: "KernelModel",
     t: Any = None,
@@ -122,8 +136,7 @@ def model_figure(
 
     t_unit, y_unit, u_unit = _units(units)
     u = model.input if input is None else input
-    own = t is None
-    if own:  # the whole identification record, as model.fit_percent measures it
+    if t is None:  # the whole identification record, as model.fit_percent measures it
         pre_t, pre_y = (np.zeros(0), np.zeros(0)) if model.t_pre is None else (model.t_pre, model.y_pre)
         t_data = np.concatenate([pre_t, model.t]).astype(float)
         y_data = np.concatenate([pre_y, model.y]).astype(float) + model.baseline
@@ -159,8 +172,7 @@ def model_figure(
     n = t_data.size
     ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
     ax_fit.plot(t_data, y_data, ".", ms=ms, color="0.55", label="data", zorder=2)
-    # the Student-t model's outliers, on its own record only
-    out = np.isin(t_data, model.outliers) & live if own and model.weights is not None else np.zeros(n, bool)
+    out = _outlier_mask(model, t_data, y_data)
     if out.any():
         ax_fit.plot(t_data[out], y_data[out], "x", ms=6, color="C3", zorder=4,
                     label=f"outliers (down-weighted): {int(out.sum())}")
