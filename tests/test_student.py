@@ -122,3 +122,10 @@ def test_student_noise_errors_say_what_to_use():
         ctkrs.identify(t, y, Step(0.5, 1.25), noise="huber")
     with pytest.raises(InputError, match="not available on the lag-grid path"):
         ctkrs.identify(t, y, Step(0.5, 1.25), noise="student", method="grid")
+
+
+def test_several_inputs_refuse_student_noise():
+    t = np.linspace(0, 10, 400)
+    y = np.tanh(t)
+    with pytest.raises(InputError, match="several inputs have white noise only.*'student'"):
+        ctkrs.identify(t, y, [Step(0.0, 1.0), Step(2.0, 1.0)], noise="student")

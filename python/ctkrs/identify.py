@@ -95,7 +95,12 @@ def identify(
     noise : ``"white"`` (paper eq. 2), ``"ou"`` (white plus an exponential, Ornstein-Uhlenbeck,
         term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell)) or ``"auto"``: the OU term is kept
         when it improves the marginal likelihood by more than BIC asks for two extra
-        hyperparameters, -2 log L lower by more than 2 ln n (docs/method.md section 9).
+        hyperparameters, -2 log L lower by more than 2 ln n (docs/method.md section 9);
+        ``"student"`` and ``"ou+student"``: the same with Student-t white noise, robust to glitches
+        (each sample's variance tau / w_i by reweighting, nu chosen by the likelihood;
+        ``model.outliers``). ``"auto"`` tries them when a Gaussian fit leaves a sample beyond the
+        1 % Bonferroni level and keeps them when -2 log L is lower by more than ln n per extra
+        hyperparameter (docs/method.md section 14). Dense and structured paths only.
     kernel : the prior on g: ``"ss"``, the stable spline of each order in ``orders`` (paper eq.
         10), ``"dc"``, the diagonal/correlated kernel exp(-beta (t + s) / 2) exp(-gamma |t - s|)
         (one more hyperparameter, gamma / beta; ``orders`` does not apply), or ``"auto"``: both,

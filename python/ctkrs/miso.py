@@ -378,8 +378,9 @@ def identify_miso(
     us = _inputs(inputs)
     if v.method(method) not in ("auto", "grid"):
         raise InputError(f"several inputs are identified on the lag grid only: use method 'grid' or 'auto', got {method!r}")
-    if v.noise(noise) == "ou":
-        raise InputError("several inputs have white noise only (the lag-grid path): use noise 'white' or 'auto'")
+    if v.noise(noise) != "auto" and noise != "white":
+        raise InputError(f"several inputs have white noise only (the lag-grid path): use noise 'white' or 'auto', "
+                         f"got {noise!r}")
     for u in us:
         if isinstance(u, Sampled):
             u.check_covers(t)

@@ -158,7 +158,7 @@ class Residuals:
     xcorr_bound: np.ndarray | None
     """99 % bounds of ``xcorr`` under independence."""
     noise: str
-    """The noise model the residuals are of ("white" or "ou")."""
+    """The noise model the residuals are of ("white", "ou", "student" or "ou+student")."""
 
     def plot(self) -> "Figure":
         """Residuals over time, their autocorrelation and (if any) the input cross-correlation,
