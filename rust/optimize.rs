@@ -95,7 +95,7 @@ pub enum NoiseModel {
     /// Choose by the cost with BIC's ln n per hyperparameter beyond white noise (the OU term
     /// adds 2, the t tails 1: [`NoiseModel::parameters`]). The cost l_p is eq. 7, i.e. -2 ln L
     /// up to a constant. The t models are fitted only when the Gaussian model's residuals show
-    /// a sample it does not expect (student::worth_trying).
+    /// a sample it does not expect (student::screen_threshold).
     Auto,
 }
 

@@ -67,9 +67,14 @@ pub fn ln_gamma(x: f64) -> f64 {
     0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
 }
 
+/// C(nu) = ln Gamma((nu + 1) / 2) - ln Gamma(nu / 2) - ln(pi nu) / 2: the t density's log constant.
+fn log_constant(nu: f64) -> f64 {
+    ln_gamma(0.5 * (nu + 1.0)) - ln_gamma(0.5 * nu) - 0.5 * (std::f64::consts::PI * nu).ln()
+}
+
 /// The log density of the standardised t_nu at z^2 = u, without the -ln(tau) / 2 of the scale.
 pub fn log_density(u: f64, nu: f64) -> f64 {
-    ln_gamma(0.5 * (nu + 1.0)) - ln_gamma(0.5 * nu) - 0.5 * (std::f64::consts::PI * nu).ln() - 0.5 * (nu + 1.0) * (u / nu).ln_1p()
+    log_constant(nu) - 0.5 * (nu + 1.0) * (u / nu).ln_1p()
 }
 
 /// The weights w_i = (nu + 1) / (nu + u_i).
@@ -89,7 +94,8 @@ fn erfc(x: f64) -> f64 {
     t * p.exp()
 }
 
-/// u* with P(chi^2_1 > u*) = SCREEN_LEVEL / n: the screen of [`worth_trying`].
+/// u* with P(chi^2_1 > u*) = SCREEN_LEVEL / n: a sample whose leave-one-out z^2 exceeds it is one
+/// the Gaussian model does not expect (the screen of noise "auto", optimize::Search::heavy).
 pub fn screen_threshold(n: usize) -> f64 {
     let target = SCREEN_LEVEL / n.max(1) as f64;
     // P(|z| > c) = erfc(c / sqrt 2), decreasing in c: bisection on [0, 40].
@@ -105,13 +111,6 @@ pub fn screen_threshold(n: usize) -> f64 {
     hi * hi
 }
 
-/// Whether the Gaussian model's standardised squared residuals u show a sample the normal model
-/// does not expect (max u above [`screen_threshold`]).
-pub fn worth_trying(u: &[f64]) -> bool {
-    let top = u.iter().fold(0.0f64, |m, &x| m.max(x));
-    top > screen_threshold(u.len())
-}
-
 /// The t model's cost in the units of the profiled cost l_p (eq. 7, -2 ln L without n ln 2 pi),
 /// from the Gaussian cost `gauss` at the weights w: the Laplace approximation of the t marginal
 /// likelihood at the posterior mode with curvature w / tau (method.md section 14, eq. 14.3):
@@ -119,10 +118,6 @@ pub fn worth_trying(u: &[f64]) -> bool {
 /// C(nu) the t density's constant. It equals l_p at w = 1 as nu -> inf.
 pub fn cost(gauss: f64, u: &[f64], w: &[f64], nu: f64) -> f64 {
     let n = u.len() as f64;
-    let c = ln_gamma(0.5 * (nu + 1.0)) - ln_gamma(0.5 * nu) - 0.5 * (std::f64::consts::PI * nu).ln();
-    let mut s = 0.0;
-    for (&ui, &wi) in u.iter().zip(w) {
-        s += (nu + 1.0) * (ui / nu).ln_1p() - wi * ui + wi.ln();
-    }
-    gauss - 2.0 * n * c - n * (2.0 * std::f64::consts::PI).ln() + s
+    let s: f64 = u.iter().zip(w).map(|(&ui, &wi)| (nu + 1.0) * (ui / nu).ln_1p() - wi * ui + wi.ln()).sum();
+    gauss - 2.0 * n * log_constant(nu) - n * (2.0 * std::f64::consts::PI).ln() + s
 }
