@@ -279,14 +279,6 @@ impl OrderFit {
             Family::DiagonalCorrelated => vec![self.beta, self.ratio],
         }
     }
-    /// The search vector of the white-noise layout.
-    fn x_white<const N: usize>(&self) -> [f64; N] {
-        let mut x = [0.0; N];
-        for (xi, v) in x.iter_mut().zip(self.theta().into_iter().chain([self.r])) {
-            *xi = v.ln();
-        }
-        x
-    }
     /// The search vector of its own layout (with the OU pair when it has the OU term).
     fn x<const N: usize>(&self) -> [f64; N] {
         let mut x = [0.0; N];
@@ -663,7 +655,7 @@ fn starts_ou<const NW: usize, const NO: usize>(
     let rgrid = grid(OU_START_R.0.ln().max(lo[NW]), OU_START_R.1.ln().min(hi[NW]), OU_GRID.1);
     let egrid = grid(lo[NW + 1], hi[NW + 1], OU_GRID.0);
     let at = |w: &OrderFit, r: f64, e: f64| -> [f64; NO] {
-        let xw: [f64; NW] = w.x_white();
+        let xw: [f64; NW] = w.x();
         std::array::from_fn(|i| if i < NW { xw[i] } else if i == NW { r } else { e })
     };
     let mut points = Vec::new();
@@ -778,10 +770,11 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         }
     }
     let penalty = |b: &OrderFit| b.cost + (b.family.parameters() - 1) as f64 * (rec.len() as f64).ln();
-    let FamilyFit { mut per_order, mut best, white, ou, whites } = found
+    let FamilyFit { mut per_order, mut best, ou, whites } = found
         .into_iter()
         .min_by(|a, b| penalty(&a.best).total_cmp(&penalty(&b.best)))
         .ok_or_else(|| Error::Convergence("no kernel reached a finite likelihood".into()))?;
+    let white = best_order(&whites)?;
     let cost_white = white.cost;
     // Heavy tails for the chosen prior (the grid path has none: its statistics are unweighted).
     let heavy = if st.is_none() { search.heavy(&best, &white, ou.as_ref(), &whites)? } else { None };
@@ -804,9 +797,8 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
 struct FamilyFit {
     per_order: Vec<OrderFit>,
     best: OrderFit,
-    white: OrderFit,
     ou: Option<OrderFit>,
-    /// Every candidate's white optimum.
+    /// Every candidate's white optimum (the best of them: the white one).
     whites: Vec<OrderFit>,
 }
 
@@ -821,8 +813,17 @@ enum Step {
     Residuals,
     /// The Student-t fit by reweighting, at this nu or (None) on student::NU_GRID.
     Reweight(Option<f64>),
-    /// The OU search from a white-layout optimum (on this search's record).
+    /// The OU search from a white optimum (on this search's record).
     Ou,
+}
+
+/// What one likelihood pass gives the E step and the screen ([`Search::posterior_pass`]).
+struct PosteriorPass {
+    alpha: Vec<f64>,
+    inv_diag: Vec<f64>,
+    lam: f64,
+    cost: f64,
+    rho: f64,
 }
 
 struct Stepped {
@@ -903,7 +904,7 @@ impl Search<'_> {
                 Err(_) => {}
             }
         }
-        Ok(FamilyFit { per_order, best, white, ou: ou_best, whites })
+        Ok(FamilyFit { per_order, best, ou: ou_best, whites })
     }
 
     /// The search box of a candidate's layout: white, or with the OU pair.
@@ -1067,34 +1068,44 @@ impl Search<'_> {
             Step::Ou => {
                 let (lo, hi) = self.white_box::<NW>();
                 let (lo_ou, hi_ou) = ou_box::<NW, NO>(self.opts, self.rec, lo, hi)?;
-                let white = OrderFit { noise: NoiseModel::White, ..f.clone() };
-                let ou = best_order(&self.ou::<NW, NO>(&[f.spec()], &[white], lo_ou, hi_ou)?)?;
+                let ou = best_order(&self.ou::<NW, NO>(&[f.spec()], std::slice::from_ref(f), lo_ou, hi_ou)?)?;
                 Stepped { u: Vec::new(), fit: Some((ou, self.rec.clone(), 0.0)) }
             }
         })
     }
 
     /// z_i^2 = e_i^2 / var(e_i) of the leave-one-out residuals e_i at x on the record (offset at its
-    /// posterior mean): lam alpha1_i^2 / (lam^2 [Sigma1^-1]_ii) = alpha1_i loo_i / lam, N(0, 1)^2 under the model.
+    /// posterior mean): e_i = alpha1_i / [Sigma1^-1]_ii, var(e_i) = lam / [Sigma1^-1]_ii, so z_i^2 = alpha1_i^2 / (lam [Sigma1^-1]_ii), N(0, 1)^2 under the model.
     fn loo_standardised<const N: usize>(&self, spec: Spec, x: [f64; N]) -> Result<Vec<f64>> {
+        let p = self.posterior_pass(spec, x, self.rec)?;
+        let z2: Vec<f64> = p.alpha.iter().zip(&p.inv_diag).map(|(a, d)| a * a / (d * p.lam)).collect();
+        if !z2.iter().all(|v| v.is_finite()) {
+            return Err(Error::Numerical("the leave-one-out residuals of the Gaussian model are not finite".into()));
+        }
+        Ok(z2)
+    }
+
+    /// alpha1 = Sigma1^-1 y, diag Sigma1^-1, lam_hat, l_p and rho at x on `rec`: one pass without an
+    /// offset; with one, a second on y less the offset's posterior mean (lam_hat and l_p keep its terms).
+    fn posterior_pass<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record) -> Result<PosteriorPass> {
         let (k, noise, ou) = self.at(spec, x)?;
-        let (method, rec, n) = (self.opts.method, self.rec, self.rec.len());
+        let method = self.opts.method;
         let want = Want { alpha: true, loo: true };
         let t = terms_with(method, &k, rec, noise, ou, if rec.offset.is_some() { Want::default() } else { want })?;
+        let n = rec.len();
         let (quad, _, n_eff) = t.marginal(n);
-        let lam = quad.val() / n_eff as f64;
+        let (lam, cost) = (quad.val() / n_eff as f64, profiled(n, &t));
         let t = match t.offset {
             Some(off) => terms_with(method, &k, &rec.shifted(off.posterior().0), noise, ou, want)?,
             None => t,
         };
-        let (Some(alpha), Some(loo)) = (t.alpha, t.loo) else {
-            return Err(Error::Numerical("the leave-one-out residuals were not computed".into()));
+        let (Some(alpha), Some(inv_diag)) = (t.alpha, t.inv_diag) else {
+            return Err(Error::Numerical("the posterior of the noise was not computed".into()));
         };
-        let z2: Vec<f64> = alpha.iter().zip(&loo).map(|(a, e)| a * e / lam).collect();
-        if !(lam > 0.0 && z2.iter().all(|v| v.is_finite())) {
-            return Err(Error::Numerical("the leave-one-out residuals of the Gaussian model are not finite".into()));
+        if !(lam > 0.0 && cost.is_finite()) {
+            return Err(Error::Numerical("the Gaussian model's noise scale or cost is not positive and finite".into()));
         }
-        Ok(z2)
+        Ok(PosteriorPass { alpha, inv_diag, lam, cost, rho: noise.rho(&k, rec) })
     }
 
     /// The kernel and noise at search vector x of `spec`'s layout of length N.
@@ -1112,22 +1123,8 @@ impl Search<'_> {
     /// tau = lam_hat rho; the plug-in r_i^2 alone is shrunk by the fit and drives nu and tau to
     /// their lower bounds. Also the posterior-mean part r_i^2 / tau, and l_p at x on `rec`.
     fn standardised<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record) -> Result<(Vec<f64>, Vec<f64>, f64)> {
-        let (k, noise, ou) = self.at(spec, x)?;
-        let method = self.opts.method;
-        // one pass without an offset; with one, a second on y less its posterior mean
-        let want = Want { alpha: true, loo: true };
-        let t = terms_with(method, &k, rec, noise, ou, if rec.offset.is_some() { Want::default() } else { want })?;
+        let PosteriorPass { alpha, inv_diag, lam, cost, rho } = self.posterior_pass(spec, x, rec)?;
         let n = rec.len();
-        let (quad, _, n_eff) = t.marginal(n);
-        let (lam, cost) = (quad.val() / n_eff as f64, profiled(n, &t));
-        let t = match t.offset {
-            Some(off) => terms_with(method, &k, &rec.shifted(off.posterior().0), noise, ou, want)?,
-            None => t,
-        };
-        let (Some(alpha), Some(inv_diag)) = (t.alpha, t.inv_diag) else {
-            return Err(Error::Numerical("the posterior of the noise was not computed".into()));
-        };
-        let rho = noise.rho(&k, rec);
         let (mut u, mut mean) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for (i, (a, d)) in alpha.iter().zip(&inv_diag).enumerate() {
             let rho_i = rho * rec.inv_weight(i);
@@ -1136,7 +1133,7 @@ impl Search<'_> {
             mean.push(r * r / (lam * rho));
             u.push((r * r + var) / (lam * rho));
         }
-        if !(lam > 0.0 && cost.is_finite() && u.iter().all(|v| v.is_finite())) {
+        if !u.iter().all(|v| v.is_finite()) {
             return Err(Error::Numerical("the residuals of the Gaussian model are not finite".into()));
         }
         Ok((u, mean, cost))
@@ -1231,7 +1228,7 @@ impl Search<'_> {
             let cand: Vec<(Spec, [f64; NO])> = white
                 .iter()
                 .flat_map(|w| {
-                    let xw: [f64; NW] = w.x_white();
+                    let xw: [f64; NW] = w.x();
                     let ell = best_of(&coarse_minima, w.spec()).map_or(lo[NW + 1], |m| m.x[NW + 1]);
                     let off: [f64; NO] = std::array::from_fn(|i| if i < NW { xw[i] } else if i == NW { lo[NW] } else { ell });
                     best_of(&coarse_minima, w.spec()).map(|m| (w.spec(), m.x)).into_iter().chain([(w.spec(), off)])

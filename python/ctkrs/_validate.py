@@ -152,6 +152,11 @@ def has_ou(noise: str) -> bool:
     return noise in ("ou", "ou+student")
 
 
+def heavy_tailed(noise: str) -> bool:
+    """Whether a fitted noise model (``KernelModel.noise``) has Student-t white noise."""
+    return noise in ("student", "ou+student")
+
+
 def noise(m: Any) -> str:
     if m not in NOISE_MODELS:
         raise InputError(f"noise must be one of {', '.join(map(repr, NOISE_MODELS))}, got {m!r}")

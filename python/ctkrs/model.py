@@ -374,9 +374,14 @@ class KernelModel:
         """The times of the samples the Student-t model down-weighted, weight below
         ``ctkrs.OUTLIER_WEIGHT`` (0.1: counted for less than a tenth of a sample with a unit
         standardised residual); empty for Gaussian noise (docs/method.md section 14)."""
-        if self.weights is None:
-            return frozen(np.zeros(0))
-        return frozen(self.t[self.weights < _core.OUTLIER_WEIGHT])
+        return frozen(self.t[self._outlier_mask])
+
+    @cached_property
+    def _outlier_mask(self) -> np.ndarray:
+        """Which samples of :attr:`t` are :attr:`outliers` (all False for Gaussian noise)."""
+        mask = np.zeros(self.t.size, bool) if self.weights is None else self.weights < _core.OUTLIER_WEIGHT
+        mask.setflags(write=False)
+        return mask
 
     @property
     def fitted(self) -> np.ndarray:
@@ -403,7 +408,7 @@ class KernelModel:
         fit's) is this one."""
         from .metrics import whole_record_fit
 
-        keep = slice(None) if self.weights is None else self.weights >= _core.OUTLIER_WEIGHT
+        keep = ~self._outlier_mask
         return whole_record_fit(np.asarray(y_hat, dtype=float)[keep], self.y[keep], self.y_pre)
 
     @property
@@ -511,7 +516,7 @@ class KernelModel:
             if noise["model"] not in v.NOISE_MODELS[1:]:
                 raise ValueError(f"noise model must be one of {v.NOISE_MODELS[1:]}, got {noise['model']!r}")
             tau_ou, ell = float(noise["tau_ou"]), float(noise["ell"])
-            heavy = noise["model"] in ("student", "ou+student")
+            heavy = v.heavy_tailed(noise["model"])
             nu = float(noise["nu"]) if heavy else 0.0
             weights = frozen(noise["weights"]) if heavy else None
             if weights is not None and not (weights.shape == t.shape and np.all(np.isfinite(weights)) and np.all(weights > 0)

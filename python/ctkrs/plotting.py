@@ -25,7 +25,6 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 # rational_check through its module: patching ctkrs.analysis.rational_check reaches the figure
-from ._core import OUTLIER_WEIGHT
 from ._validate import has_ou
 from . import analysis
 from .analysis import (
@@ -89,9 +88,10 @@ def _outlier_mask(model: "KernelModel", t: np.ndarray, y: np.ndarray) -> np.ndar
     """The samples of (t, y) that are the Student-t model's outliers: at an outlier's time with the
     identification record's value there (so a validation record's samples are never marked)."""
     out = np.zeros(t.size, bool)
-    if model.weights is None or not model.outliers.size:
+    mask = model._outlier_mask
+    if not mask.any():
         return out
-    own = dict(zip(model.t[model.weights < OUTLIER_WEIGHT], model.y[model.weights < OUTLIER_WEIGHT] + model.baseline))
+    own = dict(zip(model.t[mask], model.y[mask] + model.baseline))
     for i, (ti, yi) in enumerate(zip(t, y)):
         if ti in own and abs(yi - own[ti]) <= 1e-9 * max(1.0, abs(yi)):
             out[i] = True

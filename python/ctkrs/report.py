@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
-from ._core import OUTLIER_WEIGHT
 from ._validate import has_ou
 from .diagnostics import outliers_text
 from .errors import CtkrsError, InputError
@@ -221,8 +220,7 @@ def model_report(model: "KernelModel") -> ModelReport:
     except InputError as e:
         fit, note = None, str(e)
     resid = model.y - (model.fitted - model.baseline)
-    if model.weights is not None:  # over the samples the FIT counts: without the outliers
-        resid = resid[model.weights >= OUTLIER_WEIGHT]
+    resid = resid[~model._outlier_mask]  # over the samples the FIT counts: without the outliers
     pre = np.zeros(0) if model.y_pre is None else model.y_pre
     mse = float(np.mean(np.concatenate([pre, resid]) ** 2))
     out_std = math.sqrt(model.noise_variance)
