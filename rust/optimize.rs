@@ -1242,12 +1242,47 @@ impl Search<'_> {
                         .map(|(c, _)| *c)
                 })
                 .collect();
-            refine(rec, opts, &starts, lo, hi)
+            if opts.noise == NoiseModel::Auto {
+                self.refine_ou::<NW, NO>(&starts, white, lo, hi)
+            } else {
+                refine(rec, opts, &starts, lo, hi)
+            }
         } else {
             let runs = starts_ou::<NW, NO>(rec, opts, specs, white, lo, hi)?;
             descend(rec, None, opts, &runs, lo, hi)
         };
         Ok(order_fits(specs, &minima, lo, hi))
+    }
+
+    /// [`refine`] of the OU starts under "auto", less the candidates whose start shows white noise:
+    /// the OU term on its lower bound with the gradient pressing it lower, at a cost no better than
+    /// the white optimum's. Their optimum is white noise, which auto keeps, and r_ou's lower bound is
+    /// not zero: on a long record even r_ou = 1e-10 is a term the likelihood sees (measured, 10^6
+    /// samples, q = 3: 35 nats worse than white), so Newton spent 100+ full-record evaluations moving
+    /// ell to make it harmless and still ended worse than white noise (benches/plants_table.py P1).
+    /// Such a candidate keeps its start, not converged.
+    fn refine_ou<const NW: usize, const NO: usize>(
+        &self,
+        starts: &[(Spec, [f64; NO])],
+        white: &[OrderFit],
+        lo: [f64; NO],
+        hi: [f64; NO],
+    ) -> Vec<(Spec, Minimum<NO>)> {
+        let (rec, opts) = (self.rec, self.opts);
+        let at_start: Vec<(f64, [f64; NO])> = starts.par_iter().map(|&(q, x)| objective(opts.method, q, rec, None, x, true)).collect();
+        let mut run = Vec::new();
+        let mut out = Vec::new();
+        for (&(q, x), &(f, g)) in starts.iter().zip(&at_start) {
+            let (free, pg) = projected_gradient(x, g, lo, hi);
+            let white_cost = white.iter().find(|w| w.spec() == q).map_or(f64::NEG_INFINITY, |w| w.cost);
+            if f.is_finite() && !free[NW] && x[NW] <= lo[NW] && f >= white_cost {
+                out.push((q, Minimum { x, f, converged: false, iterations: 0, evaluations: 1, grad_norm: max_abs(&pg) }));
+            } else {
+                run.push((q, x));
+            }
+        }
+        out.extend(refine(rec, opts, &run, lo, hi));
+        out
     }
 }
 
@@ -1275,6 +1310,14 @@ pub const REFINE_REL_GRAD: f64 = 1e-7;
 /// A refinement that can make no more progress (its predicted decrease is below the resolution
 /// of l_p and the gradient no longer falls) counts as converged up to this relative gradient.
 pub const REFINE_REL_GRAD_STALL: f64 = 1e-6;
+/// The refinement also stops when the Newton step g' B^-1 g (twice the decrease it predicts) is
+/// below this. l_p is -2 ln L up to a constant, so its Hessian is twice the Fisher information F and
+/// g' B^-1 g / 2 = (x - x*)' F (x - x*) = z^2: the optimum is then located to within 0.022 standard
+/// errors in every direction. The relative-gradient test alone cannot be met there on long records:
+/// the gradient is a difference of O(n) sums whose last digits are rounding (measured, 10^6 samples,
+/// q = 3, r ~ 1e-7: a floor of 1.1e-7 relative, where the line search spent 90 of 101 evaluations
+/// on gains of 1e-3 in l_p; benches/plants_table.py, docs/method.md 3.6).
+pub const NEWTON_DECREMENT: f64 = 1e-3;
 /// Below this predicted decrease relative to max(|l_p|, n), l_p cannot tell a better point from a
 /// worse one (its sums carry ~1e-16 relative error per term), so steps are judged by the gradient.
 const FLAT_DECREASE: f64 = 1e-12;
@@ -1364,6 +1407,15 @@ fn newton_step<const N: usize>(b: &[[f64; N]; N], g: &[f64; N], free: [bool; N])
     std::array::from_fn(|i| if free[i] { -g[i] / scale } else { 0.0 })
 }
 
+/// Where [`newton`]'s Hessian comes from: differences of the gradient at the current point, BFGS
+/// updates of those since, or the fallback (a curvature of 1 per sample).
+#[derive(Clone, Copy)]
+enum Curvature {
+    Measured,
+    Updated,
+    Fallback,
+}
+
 /// Projected Newton on an N-D box, for the full record from the subsample's optimum: the Hessian
 /// from differences of the exact gradient, refreshed after a step the line search had to
 /// shorten and when a pinned variable comes free, BFGS-updated in between; an Armijo
@@ -1380,7 +1432,8 @@ fn newton<const N: usize>(
     let mut x = project(x0, lo, hi);
     let (mut fx, mut g) = f(x, true);
     let mut evals = 1;
-    let mut b: Option<([[f64; N]; N], [bool; N])> = None;
+    // The Hessian, the variables it was formed on, and where its curvature comes from.
+    let mut b: Option<([[f64; N]; N], [bool; N], Curvature)> = None;
     let mut converged = false;
     let mut pg_norm = f64::INFINITY;
     let mut it = 0;
@@ -1393,19 +1446,38 @@ fn newton<const N: usize>(
             converged = true;
             break;
         }
-        let hess = match b {
-            Some((h, was_free)) if (0..N).all(|i| was_free[i] || !free[i]) => h,
+        let (hess, curvature) = match b {
+            Some((h, was_free, c)) if (0..N).all(|i| was_free[i] || !free[i]) => (h, c),
             _ => {
                 evals += free.iter().filter(|&&v| v).count();
                 // A curvature of 1 per sample where the differences fail: the line search scales it.
-                let h = hessian(&f, x, g, free, hi).unwrap_or_else(|| identity::<N>().map(|r| r.map(|v| v * n as f64)));
-                b = Some((h, free));
-                h
+                let (h, c) = match hessian(&f, x, g, free, hi) {
+                    Some(h) => (h, Curvature::Measured),
+                    None => (identity::<N>().map(|r| r.map(|v| v * n as f64)), Curvature::Fallback),
+                };
+                b = Some((h, free, c));
+                (h, c)
             }
         };
         let mut d = newton_step(&hess, &pg, free);
-        // Cap the step at a factor e^3 in any hyperparameter.
         let dn = max_abs(&d);
+        if dn <= 3.0 && -dot(&pg, &d) <= NEWTON_DECREMENT {
+            match curvature {
+                Curvature::Measured => {
+                    converged = true;
+                    break;
+                }
+                // BFGS updates from a far start can overstate the curvature (measured, lag grid, 10^5
+                // samples: a stop at gradient 87 that the Hessian measured there puts 9 nats from the
+                // optimum): the decrement counts only with the Hessian measured at this point.
+                Curvature::Updated => {
+                    b = None;
+                    continue;
+                }
+                Curvature::Fallback => {}
+            }
+        }
+        // Cap the step at a factor e^3 in any hyperparameter.
         if dn > 3.0 {
             d = d.map(|v| v * 3.0 / dn);
         }
@@ -1455,10 +1527,11 @@ fn newton<const N: usize>(
         }
         match (&mut b, full) {
             // BFGS update of the Hessian: B <- B - B s s' B / (s' B s) + y y' / (y' s).
-            (Some((h, _)), true) if dot(&s, &yv) > 1e-12 * dot(&s, &s).sqrt() * dot(&yv, &yv).sqrt() => {
+            (Some((h, _, c)), true) if dot(&s, &yv) > 1e-12 * dot(&s, &s).sqrt() * dot(&yv, &yv).sqrt() => {
                 let bs: [f64; N] = std::array::from_fn(|i| dot(&h[i], &s));
                 let (sbs, sy) = (dot(&s, &bs), dot(&s, &yv));
                 if sbs > 0.0 {
+                    *c = Curvature::Updated;
                     for i in 0..N {
                         for j in 0..N {
                             h[i][j] += yv[i] * yv[j] / sy - bs[i] * bs[j] / sbs;
