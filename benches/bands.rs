@@ -7,7 +7,7 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;
 
-use ctkrs::bands::{Covariance, Query};
+use ctkrs::posterior::bands::{Covariance, Query};
 use ctkrs::input::Excitation;
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::Method;

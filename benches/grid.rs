@@ -6,7 +6,7 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;
 
-use ctkrs::grid::{GridSpec, LagGrid, Stats};
+use ctkrs::likelihood::grid::{GridSpec, LagGrid, Stats};
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{grid_terms, profiled, Noise};

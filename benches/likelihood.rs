@@ -10,7 +10,7 @@ use std::hint::black_box;
 use ctkrs::input::Excitation;
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms, terms_with, Method, Noise, Ou, Want};
-use ctkrs::okernel::{output_kernel, output_kernel_pairwise};
+use ctkrs::kernels::okernel::{output_kernel, output_kernel_pairwise};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
 

@@ -1,9 +1,9 @@
-//! Posterior covariances (rust/bands.rs, docs/method.md section 11): the structured sweep's
+//! Posterior covariances (rust/posterior/bands.rs, docs/method.md section 11): the structured sweep's
 //! forward solve and split-form right-hand sides against the dense Cholesky path, with and
 //! without the coloured-noise term; the lag grid on a shared uniform lattice (where it is exact)
 //! against the dense path; the full covariance's diagonal against the variances.
 
-use ctkrs::bands::{Covariance, Query};
+use ctkrs::posterior::bands::{Covariance, Query};
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, Kernel, StableSpline};
 use ctkrs::likelihood::Method;
@@ -45,7 +45,7 @@ fn structured_equals_dense_for_every_order_and_query() {
             for (kind, e) in [(Kind::Impulse, Excitation::impulse(0.0, 1.0).unwrap()), (Kind::Step, Excitation::step(0.0, 1.0).unwrap())] {
                 let q_out = Query::Output(&e, &at);
                 let (vd, vs) = (dense.variances(&q_out).unwrap(), fast.variances(&q_out).unwrap());
-                let prior: Vec<f64> = at.iter().map(|&a| 2.5 * ctkrs::okernel::cross(&k, &e, a, &e, a)).collect();
+                let prior: Vec<f64> = at.iter().map(|&a| 2.5 * ctkrs::kernels::okernel::cross(&k, &e, a, &e, a)).collect();
                 close(&vs, &vd, &prior, 1e-9).unwrap_or_else(|m| panic!("q={q} ou={ou:?} {kind:?}: {m}"));
                 // outputs before the input act carry no uncertainty
                 assert_eq!(vs[0] == 0.0, kind == Kind::Step);
@@ -53,7 +53,7 @@ fn structured_equals_dense_for_every_order_and_query() {
             // a predicted output for another input (generic right-hand sides on both paths)
             let two = Excitation::new(Kind::Step, vec![1.0, 4.0], vec![1.0, -0.5]).unwrap();
             let (pd, ps) = (dense.variances(&Query::Predict(&two, &at)).unwrap(), fast.variances(&Query::Predict(&two, &at)).unwrap());
-            let prior: Vec<f64> = at.iter().map(|&a| 2.5 * ctkrs::okernel::cross(&k, &two, a, &two, a)).collect();
+            let prior: Vec<f64> = at.iter().map(|&a| 2.5 * ctkrs::kernels::okernel::cross(&k, &two, a, &two, a)).collect();
             close(&ps, &pd, &prior, 1e-9).unwrap();
             let (fd, fs) = (dense.variances(&Query::Frequency(&omega)).unwrap(), fast.variances(&Query::Frequency(&omega)).unwrap());
             let scale = fd.iter().fold(0.0f64, |m, x| m.max(x.abs()));
@@ -108,7 +108,7 @@ fn the_grid_on_a_shared_lattice_is_the_dense_path() {
     // predicted outputs at lattice times within the horizon (where the grid's model is exact)
     let tp: Vec<f64> = vec![1.0, 3.05, 7.5, 9.95];
     let (pd, pg) = (dense.variances(&Query::Predict(&u, &tp)).unwrap(), grid.variances(&Query::Predict(&u, &tp)).unwrap());
-    let prior: Vec<f64> = tp.iter().map(|&a| ctkrs::okernel::cross(&k, &u, a, &u, a)).collect();
+    let prior: Vec<f64> = tp.iter().map(|&a| ctkrs::kernels::okernel::cross(&k, &u, a, &u, a)).collect();
     close(&pg, &pd, &prior, 1e-9).unwrap();
     // weights of a unit offset: the grid's are A' Sigma1^-1 1, the dense path's Sigma1^-1 1
     assert_eq!(dense.offset_weights().unwrap().len(), t.len());

@@ -4,13 +4,13 @@
 
 use num_complex::Complex64 as C64;
 
-use ctkrs::grid::{self, GridSpec, LagGrid, Stats};
+use ctkrs::likelihood::grid::{self, GridSpec, LagGrid, Stats};
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms, Method, Noise};
-use ctkrs::optimize::{fit, Fit, Options};
+use ctkrs::search::{fit, Fit, Options};
 use ctkrs::record::Record;
-use ctkrs::response::Model;
+use ctkrs::posterior::response::Model;
 use ctkrs::scalar::Dual;
 
 fn lcg(state: &mut u64) -> f64 {
@@ -452,7 +452,7 @@ fn result_does_not_depend_on_the_thread_count() {
 /// Issue 14's measurement: the default grid on the paper's multi-step scenario (G0, the
 /// four-level staircase of tests/test_identify.py, 1000 samples on [0, 10] s, 2 % noise),
 /// uniform and random samples, against the exact dense likelihood at hyperparameters near the
-/// dense optimum of each order (optimize::fit, method dense, on these records: q = 1 at
+/// dense optimum of each order (search::fit, method dense, on these records: q = 1 at
 /// beta ~ 11, r ~ 5e-3; q = 2 at 4.0, 3e-3; q = 3 at 2.5, 2e-3), and at two points off it.
 #[test]
 fn default_grid_error_on_the_paper_multistep_scenario() {
@@ -685,8 +685,8 @@ fn bad_input_is_refused_with_a_message() {
     assert!(matches!(grid::predict(&g, &post(3), &stair.input, &t), Err(ctkrs::Error::Input(_))));
     assert!(matches!(grid::predict(&g, &post(10), &stair.input, &[f64::NAN]), Err(ctkrs::Error::Input(_))));
     // the dense path's size refusal sends step trains to the grid
-    let n = ctkrs::dense::DENSE_MAX_SAMPLES + 1;
-    match ctkrs::dense::check_size(n, &stair.input) {
+    let n = ctkrs::likelihood::dense::DENSE_MAX_SAMPLES + 1;
+    match ctkrs::likelihood::dense::check_size(n, &stair.input) {
         Err(ctkrs::Error::TooLarge(m)) => assert!(m.contains("method \"grid\""), "{m}"),
         other => panic!("{other:?}"),
     }
@@ -756,7 +756,7 @@ fn daisy_validation_matches_the_dense_path() {
     assert!((res[1].2 - res[0].2).abs() < 0.5, "cost {} vs {}", res[1].2, res[0].2);
 }
 
-/// Issue 14 benchmarks, identify-equivalent (optimize::fit, orders 1-3, method grid) on G0:
+/// Issue 14 benchmarks, identify-equivalent (search::fit, orders 1-3, method grid) on G0:
 /// a 1024-sample multisine (one level per sample) and 1e6 random samples with 1e5 level changes.
 /// Run: `cargo test --release --test grid identify_timings -- --ignored --nocapture`.
 #[test]
@@ -816,7 +816,7 @@ fn dense_multi(ks: &[AnyKernel<f64>], scales: &[f64], inputs: &[Excitation], t: 
     let n = t.len();
     let mut sigma = faer::Mat::<f64>::zeros(n, n);
     for ((k, sc), e) in ks.iter().zip(scales).zip(inputs) {
-        let o = ctkrs::okernel::output_kernel(k, e, t);
+        let o = ctkrs::kernels::okernel::output_kernel(k, e, t);
         sigma += o * faer::Scale(*sc);
     }
     for i in 0..n {
@@ -887,7 +887,7 @@ fn miso_matches_the_dense_sum_of_kernels() {
                 let m = Model::new(AnyKernel::from(StableSpline::new(q, ks[i].theta()[0]).unwrap()), 1.0, &g.knots()[1..], &unit, &post[i].w).unwrap();
                 let gi = m.impulse_response(&tau).unwrap();
                 for (ta, gv) in tau.iter().zip(&gi) {
-                    let r: f64 = sc * t.iter().zip(&alpha).map(|(tj, a)| ctkrs::okernel::cross(&ks[i], &imp, *ta, &inputs[i], *tj) * a).sum::<f64>();
+                    let r: f64 = sc * t.iter().zip(&alpha).map(|(tj, a)| ctkrs::kernels::okernel::cross(&ks[i], &imp, *ta, &inputs[i], *tj) * a).sum::<f64>();
                     assert!((gv - r).abs() <= 1e-9 * (1.0 + r.abs()), "q={q} input {i} g({ta}): {gv} vs {r}");
                 }
             }
@@ -903,7 +903,7 @@ fn miso_matches_the_dense_sum_of_kernels() {
                 let r: f64 = [1.0, sc2]
                     .iter()
                     .enumerate()
-                    .map(|(i, sc)| sc * t.iter().zip(&alpha).map(|(tj, a)| ctkrs::okernel::cross(&ks[i], &inputs[i], *ta, &inputs[i], *tj) * a).sum::<f64>())
+                    .map(|(i, sc)| sc * t.iter().zip(&alpha).map(|(tj, a)| ctkrs::kernels::okernel::cross(&ks[i], &inputs[i], *ta, &inputs[i], *tj) * a).sum::<f64>())
                     .sum();
                 assert!((pv - r).abs() <= 1e-9 * (1.0 + r.abs()), "q={q} y({ta}): {pv} vs {r}");
             }

@@ -5,7 +5,7 @@
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, DiagonalCorrelated, Kernel, Spec, StableSpline};
 use ctkrs::likelihood::{profiled, terms, Method, Noise};
-use ctkrs::optimize::{fit, Options};
+use ctkrs::search::{fit, Options};
 use ctkrs::record::Record;
 use ctkrs::scalar::{Dual, Real};
 use num_complex::Complex64 as C64;

@@ -4,7 +4,7 @@
 //! so O_ij = K2(t_i, t_j) = int_0^t_i int_0^t_j k(s, u) du ds.
 
 use ctkrs::error::Error;
-use ctkrs::l1::{
+use ctkrs::realisation::l1::{
     complete_orthogonal_decomposition, complete_orthogonal_decomposition_with_threshold,
     least_l1_coefficients, least_l1_coefficients_with_rtol, Cod, L1Solution, COD_MAX_DIM,
     L1_MAX_SAMPLES,

@@ -1,13 +1,13 @@
-//! The MISO search (rust/miso.rs): with one input it is the single-input grid fit; with two
+//! The MISO search (rust/search/miso.rs): with one input it is the single-input grid fit; with two
 //! inputs of known first- and second-order plants it recovers each channel's DC gain; refusals.
 
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::likelihood::Method;
-use ctkrs::miso::{self, MisoOptions};
-use ctkrs::optimize::{fit, Options};
+use ctkrs::search::miso::{self, MisoOptions};
+use ctkrs::search::{fit, Options};
 use ctkrs::record::Record;
-use ctkrs::response::Model;
+use ctkrs::posterior::response::Model;
 
 fn lcg(state: &mut u64) -> f64 {
     *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);

@@ -6,12 +6,12 @@
 mod common;
 
 use common::white_reference::lcg;
-use ctkrs::grid::{self, LagGrid, Stats};
+use ctkrs::likelihood::grid::{self, LagGrid, Stats};
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{kernel_scale, profiled, terms_with, Method, Noise, Ou, Want};
-use ctkrs::okernel::output_kernel;
-use ctkrs::optimize::{fit, NoiseModel, Options};
+use ctkrs::kernels::okernel::output_kernel;
+use ctkrs::search::{fit, NoiseModel, Options};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
 use faer::{Mat, Side};
@@ -171,7 +171,7 @@ fn a_fit_recovers_a_known_offset_on_every_path() {
             assert!((f.offset - 0.7).abs() < 4.0 * f.offset_std, "{m:?}: offset {} +- {}", f.offset, f.offset_std);
             // the posterior is on y less the offset: g's integral (the DC gain 1) follows
             let (tk, ek) = f.model_support(&rec).unwrap();
-            let dc = ctkrs::response::Model::new(AnyKernel::from(StableSpline::new(f.q, f.beta).unwrap()), f.lam, &tk, &ek, &f.c).unwrap().dc_gain().unwrap();
+            let dc = ctkrs::posterior::response::Model::new(AnyKernel::from(StableSpline::new(f.q, f.beta).unwrap()), f.lam, &tk, &ek, &f.c).unwrap().dc_gain().unwrap();
             assert!((dc - 1.0).abs() < 0.03, "{m:?}: DC gain {dc}");
         }
     }

@@ -9,7 +9,7 @@ use common::white_reference::lcg;
 use ctkrs::input::Excitation;
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms_with, Method, Noise, Ou, Want};
-use ctkrs::optimize::{fit, Fit, NoiseModel, OrderFit, Options, COARSE_SAMPLES, NEWTON_DECREMENT, REFINE_REL_GRAD_STALL};
+use ctkrs::search::{fit, Fit, NoiseModel, OrderFit, Options, COARSE_SAMPLES};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
 
@@ -38,38 +38,27 @@ fn tail_record(seed: u64) -> Record {
     Record::new(&t, &y, Excitation::step(1.0, 1.0).unwrap()).unwrap()
 }
 
-/// Profiled cost and its exact gradient in the log-parameters at (beta, r[, r_ou, ell]) = x.
-fn cost_and_gradient_at(rec: &Record, q: usize, x: &[f64]) -> (f64, Vec<f64>) {
-    if let [beta, r, r_ou, ell] = *x {
-        let x = [beta, r, r_ou, ell];
+/// Profiled cost and its exact gradient in the log-parameters at one order's optimum.
+fn cost_and_gradient(rec: &Record, o: &OrderFit) -> (f64, Vec<f64>) {
+    if o.noise == NoiseModel::Ou {
+        let x = [o.beta, o.r, o.r_ou, o.ell];
         let v = |i: usize| Dual::<4>::var(x[i], i, x[i]);
-        let k = AnyKernel::from(StableSpline::new(q, v(0)).unwrap());
+        let k = AnyKernel::from(StableSpline::new(o.q, v(0)).unwrap());
         let ou = Ou { var: Noise::Relative(v(2)), ell: v(3) };
         let l = profiled(rec.len(), &terms_with(Method::Structured, &k, rec, Noise::Relative(v(1)), Some(ou), Want::default()).unwrap());
         (l.v, l.d.to_vec())
     } else {
-        let k = AnyKernel::from(StableSpline::new(q, Dual::<2>::var(x[0], 0, x[0])).unwrap());
-        let r = Noise::Relative(Dual::<2>::var(x[1], 1, x[1]));
+        let k = AnyKernel::from(StableSpline::new(o.q, Dual::<2>::var(o.beta, 0, o.beta)).unwrap());
+        let r = Noise::Relative(Dual::<2>::var(o.r, 1, o.r));
         let l = profiled(rec.len(), &terms_with(Method::Structured, &k, rec, r, None, Want::default()).unwrap());
         (l.v, l.d.to_vec())
     }
 }
 
-fn parameters(o: &OrderFit) -> Vec<f64> {
-    if o.noise == NoiseModel::Ou { vec![o.beta, o.r, o.r_ou, o.ell] } else { vec![o.beta, o.r] }
-}
-
-fn cost_and_gradient(rec: &Record, o: &OrderFit) -> (f64, Vec<f64>) {
-    cost_and_gradient_at(rec, o.q, &parameters(o))
-}
-
-/// Stationarity at the end point, as the refinement judges it (optimize::newton): the projected
-/// gradient relative to max(|l_p|, n), and the Newton decrement g' H^-1 g over the free components,
-/// H by central differences (step 1e-4 in the log-parameters) of the exact gradient. Components
-/// pinned at a bound by an outward gradient drop out.
-fn stationarity(rec: &Record, o: &OrderFit) -> (f64, f64) {
-    let x = parameters(o);
-    let (f, g) = cost_and_gradient_at(rec, o.q, &x);
+/// max |projected gradient| / max(|l_p|, n): components pinned at a bound by an outward
+/// gradient drop out.
+fn relative_gradient(rec: &Record, o: &OrderFit) -> f64 {
+    let (f, g) = cost_and_gradient(rec, o);
     assert!((f - o.cost).abs() <= 1e-12 * f.abs(), "q = {}: cost {} vs {f}", o.q, o.cost);
     let b = o.at_bound;
     let pinned = [
@@ -78,34 +67,8 @@ fn stationarity(rec: &Record, o: &OrderFit) -> (f64, f64) {
         (b.r_ou_lower, b.r_ou_upper),
         (b.ell_lower, b.ell_upper),
     ];
-    let free: Vec<usize> = (0..x.len()).filter(|&i| !((pinned[i].0 && g[i] > 0.0) || (pinned[i].1 && g[i] < 0.0))).collect();
-    let rel = free.iter().fold(0.0f64, |m, &i| m.max(g[i].abs())) / f.abs().max(rec.len() as f64);
-    let h = 1e-4;
-    let shifted = |i: usize, s: f64| {
-        let mut y = x.clone();
-        y[i] *= (s * h).exp();
-        cost_and_gradient_at(rec, o.q, &y).1
-    };
-    let m = free.len();
-    let mut hess = nalgebra::DMatrix::<f64>::zeros(m, m);
-    for (a, &i) in free.iter().enumerate() {
-        let (up, down) = (shifted(i, 1.0), shifted(i, -1.0));
-        for (c, &j) in free.iter().enumerate() {
-            hess[(c, a)] = (up[j] - down[j]) / (2.0 * h);
-        }
-    }
-    let hess = (&hess + hess.transpose()) * 0.5;
-    let gf = nalgebra::DVector::from_iterator(m, free.iter().map(|&i| g[i]));
-    let dec = hess.cholesky().map_or(f64::INFINITY, |c| gf.dot(&c.solve(&gf)));
-    (rel, dec)
-}
-
-/// Converged: the relative gradient at REFINE_REL_GRAD_STALL, or the optimum located to within
-/// sqrt(NEWTON_DECREMENT / 2) = 0.022 standard errors (twice the decrement: H here is the exact
-/// Hessian, the refinement's its BFGS update).
-fn assert_stationary(rec: &Record, o: &OrderFit) {
-    let (rel, dec) = stationarity(rec, o);
-    assert!(o.converged && (rel <= REFINE_REL_GRAD_STALL || dec <= 2.0 * NEWTON_DECREMENT), "q = {}: relative gradient {rel:e}, Newton decrement {dec:e}", o.q);
+    let pg = g.iter().zip(pinned).map(|(&g, (lo, hi))| if (lo && g > 0.0) || (hi && g < 0.0) { 0.0 } else { g });
+    pg.fold(0.0f64, |m, v| m.max(v.abs())) / f.abs().max(rec.len() as f64)
 }
 
 fn white_fit(rec: &Record) -> Fit {
@@ -118,7 +81,8 @@ fn refinement_ends_at_a_stationary_point_in_few_evaluations() {
     let rec = tail_record(16);
     let f = white_fit(&rec);
     for o in &f.per_order {
-        assert_stationary(&rec, o);
+        let rel = relative_gradient(&rec, o);
+        assert!(o.converged && rel <= 1e-6, "q = {}: relative gradient {rel:e}", o.q);
         // The old BFGS refinement took 17-73 full-record evaluations per order (issue 16).
         assert!(o.evaluations <= 15, "q = {}: {} full-record evaluations", o.q, o.evaluations);
     }
@@ -134,7 +98,8 @@ fn ou_refinement_ends_at_a_stationary_point() {
     let f = fit(&rec, &opts).unwrap();
     let o = f.best();
     assert_eq!(o.noise, NoiseModel::Ou);
-    assert_stationary(&rec, o);
+    let rel = relative_gradient(&rec, o);
+    assert!(o.converged && rel <= 1e-6, "relative gradient {rel:e}");
 }
 
 /// A box that excludes the optimum: the refinement ends on the bound, stationary on the face.
@@ -151,7 +116,8 @@ fn refinement_honours_the_bounds() {
     assert!(o.at_bound.beta_upper && !o.at_bound.beta_lower);
     let (_, g) = cost_and_gradient(&rec, o);
     assert!(g[0] < 0.0, "the cost falls outward, beyond the bound: {g:?}");
-    assert_stationary(&rec, o);
+    let rel = relative_gradient(&rec, o);
+    assert!(o.converged && rel <= 1e-6, "relative gradient on the face {rel:e}");
     assert!(o.cost > free.best().cost);
 }
 

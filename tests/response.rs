@@ -2,8 +2,8 @@
 
 use ctkrs::input::Excitation;
 use ctkrs::kernels::{AnyKernel, StableSpline};
-use ctkrs::okernel::cross;
-use ctkrs::response::fast;
+use ctkrs::kernels::okernel::cross;
+use ctkrs::posterior::response::fast;
 
 fn lcg(state: &mut u64) -> f64 {
     *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);

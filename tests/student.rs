@@ -6,10 +6,10 @@
 use ctkrs::input::Excitation;
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{terms_with, Method, Noise, Ou, Terms, Want};
-use ctkrs::optimize::{fit, NoiseModel, Options};
+use ctkrs::search::{fit, NoiseModel, Options};
 use ctkrs::record::Record;
 use ctkrs::scalar::{Dual, Real};
-use ctkrs::student;
+use ctkrs::noise::student;
 
 type D4 = Dual<4>;
 

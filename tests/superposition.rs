@@ -3,8 +3,8 @@
 
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, StableSpline};
-use ctkrs::okernel::{cross, cross_matrix, merged, output_kernel, output_kernel_with};
-use ctkrs::response::Model;
+use ctkrs::kernels::okernel::{cross, cross_matrix, merged, output_kernel, output_kernel_with};
+use ctkrs::posterior::response::Model;
 use ctkrs::scalar::{Dual, Real};
 
 fn lcg(state: &mut u64) -> f64 {

@@ -308,7 +308,9 @@ def test_a_saved_model_is_the_same_model(plant, tmp_path):
     np.testing.assert_allclose(sd2, sd, rtol=1e-9)
     for a, b in zip(m.channels, back.channels):
         np.testing.assert_allclose(b.step_response(tt, std=True)[1], a.step_response(tt, std=True)[1], rtol=1e-9)
-    assert back.fit_percent == pytest.approx(m.fit_percent, abs=1e-10)
+    # FIT = 100 (1 - |y - y_hat| / |y - mean y|): predictions equal to 1e-9 move it by at most
+    # ~1e-7 points here (|y_hat| / |y - mean y| ~ 1)
+    assert back.fit_percent == pytest.approx(m.fit_percent, abs=1e-7)
     # a several-input file is not a KernelModel file, and a corrupted one says so
     with pytest.raises(ctkrs.ModelFileError, match="a several-input model: read it with ctkrs.load"):
         ctkrs.KernelModel.from_dict(m.to_dict())

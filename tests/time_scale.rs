@@ -8,7 +8,7 @@ use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms_with, Method, Noise, Ou, Want};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
-use ctkrs::structured::factors;
+use ctkrs::likelihood::structured::factors;
 
 type D4 = Dual<4>;
 

@@ -3,7 +3,7 @@
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, Kernel, StableSpline};
 use ctkrs::likelihood::{neg_log_likelihood, Method};
-use ctkrs::okernel::cross;
+use ctkrs::kernels::okernel::cross;
 use ctkrs::record::Record;
 
 fn rel(a: f64, b: f64) -> f64 {

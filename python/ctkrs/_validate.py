@@ -80,7 +80,7 @@ def method(m: Any) -> str:
     return str(m)
 
 
-#: The keys of ``lag_grid=`` (rust/grid.rs GridSpec; docs/method.md section 10).
+#: The keys of ``lag_grid=`` (rust/likelihood/grid.rs GridSpec; docs/method.md section 10).
 LAG_GRID_KEYS = ("h0", "uniform", "ratio", "horizon", "knots")
 #: Most candidate horizons (each one is a whole search).
 MAX_HORIZONS = 4

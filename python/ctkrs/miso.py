@@ -3,7 +3,7 @@
 The output is the sum of one channel per input, y = sum_i g_i * u_i + e, each channel the
 stable-spline model of its step response on its own lag grid (method "grid",
 docs/method.md section 10) with its own (beta_i, prior scale); one kernel order q for all
-channels and white noise, all by the marginal likelihood (rust/miso.rs). Each channel is a
+channels and white noise, all by the marginal likelihood (rust/search/miso.rs). Each channel is a
 :class:`~ctkrs.KernelModel` of that input, so every response of one applies to it
 (impulse, step and frequency responses, DC gain, the rational model and transfer function).
 """

@@ -14,6 +14,7 @@
 
 mod dc;
 mod stable_spline;
+pub mod okernel;
 
 use num_complex::Complex64 as C64;
 

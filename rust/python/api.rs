@@ -8,12 +8,12 @@ use super::convert::{excitation, vec1, InputSpec, Wrap};
 use super::errors::{panic_to_pyerr, to_pyerr};
 use super::types::{AtBound, CoreModel, Fit, MisoChannel, MisoFit, OrderFit, ResidualSeries};
 use crate::error::{Error, Result};
-use crate::grid::GridSpec;
+use crate::likelihood::grid::GridSpec;
 use crate::kernels::{Family, Kernel, Spec};
 use crate::likelihood::{self, profiled, Method, Noise};
-use crate::miso::{self, MisoOptions};
-use crate::okernel::cross_matrix;
-use crate::optimize::{self, NoiseModel, Options};
+use crate::search::miso::{self, MisoOptions};
+use crate::kernels::okernel::cross_matrix;
+use crate::search::{self, NoiseModel, Options};
 use crate::record::{check_finite, Record};
 use crate::scalar::{Dual, Real};
 
@@ -117,7 +117,7 @@ fn profiled_cost(
     })
 }
 
-/// The lag grid of method "grid" from its optional parts (rust/grid.rs GridSpec): explicit
+/// The lag grid of method "grid" from its optional parts (rust/likelihood/grid.rs GridSpec): explicit
 /// knots, or the defaults with any of h0, uniform, ratio, horizon replaced.
 fn lag_grid(h0: Option<f64>, uniform: Option<usize>, ratio: Option<f64>, horizon: Option<f64>, knots: Option<Vec<f64>>) -> GridSpec {
     let d = GridSpec::default();
@@ -165,7 +165,7 @@ fn fit(
         if let Some(m) = max_iter {
             opts.max_iter = m;
         }
-        let fit = optimize::fit(rec, &opts)?;
+        let fit = search::fit(rec, &opts)?;
         Ok((rec.shifted(fit.offset), fit))
     })?;
     Fit::new(py, rec, fit)
@@ -181,7 +181,7 @@ fn families(kernel: &str) -> Result<Vec<Family>> {
     }
 }
 
-/// Identify several step inputs at once (MISO) on the lag grid (rust/miso.rs): per input (beta,
+/// Identify several step inputs at once (MISO) on the lag grid (rust/search/miso.rs): per input (beta,
 /// scale), a shared order and white noise. `beta_bounds`: one pair for all inputs or one per input.
 #[pyfunction]
 #[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None,
@@ -251,7 +251,7 @@ fn rest_mean_variance(py: Python<'_>, t: PyReadonlyArray1<'_, f64>, tau: f64, ta
 /// of `n` Gaussian samples is a glitch at the 1 % Bonferroni level.
 #[pyfunction]
 fn outlier_threshold(n: usize) -> f64 {
-    crate::student::screen_threshold(n)
+    crate::noise::student::screen_threshold(n)
 }
 
 #[pyfunction]
@@ -298,12 +298,12 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<super::bands::MisoPosterior>()?;
     m.add_class::<MisoChannel>()?;
     m.add_class::<MisoFit>()?;
-    m.add("MISO_MAX_INPUTS", crate::miso::MAX_INPUTS)?;
-    m.add("L1_MAX_SAMPLES", crate::l1::L1_MAX_SAMPLES)?;
-    m.add("DENSE_MAX_SAMPLES", crate::dense::DENSE_MAX_SAMPLES)?;
+    m.add("MISO_MAX_INPUTS", crate::search::miso::MAX_INPUTS)?;
+    m.add("L1_MAX_SAMPLES", crate::realisation::l1::L1_MAX_SAMPLES)?;
+    m.add("DENSE_MAX_SAMPLES", crate::likelihood::dense::DENSE_MAX_SAMPLES)?;
     m.add("AUTO_DENSE_BELOW", likelihood::AUTO_DENSE_BELOW)?;
     m.add("MAX_ORDER", crate::kernels::MAX_RANK)?;
-    m.add("OUTLIER_WEIGHT", crate::student::OUTLIER_WEIGHT)?;
+    m.add("OUTLIER_WEIGHT", crate::noise::student::OUTLIER_WEIGHT)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

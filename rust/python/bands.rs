@@ -1,4 +1,4 @@
-//! The posterior covariance of a model's responses (rust/bands.rs) as a frozen pyclass.
+//! The posterior covariance of a model's responses (rust/posterior/bands.rs) as a frozen pyclass.
 
 use numpy::ndarray::{Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1};
@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 
 use super::api::run;
 use super::convert::{excitation, vec1, InputSpec};
-use crate::bands::{Covariance, JointCovariance, Query};
+use crate::posterior::bands::{Covariance, JointCovariance, Query};
 use crate::error::Error;
 use crate::kernels::Spec;
 
@@ -70,7 +70,7 @@ impl PosteriorCovariance {
     }
 }
 
-/// The joint posterior of a several-input model (rust/bands.rs `JointCovariance`): channel i's
+/// The joint posterior of a several-input model (rust/posterior/bands.rs `JointCovariance`): channel i's
 /// bands account for every channel's uncertainty.
 #[pyclass(frozen, module = "ctkrs._core")]
 pub struct MisoPosterior {

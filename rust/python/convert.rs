@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernels::Family;
 use crate::likelihood::Method;
-use crate::optimize::NoiseModel;
+use crate::search::NoiseModel;
 
 /// A 1-D float array as an owned vector (copies; the GIL is released afterwards).
 pub fn vec1(a: &PyReadonlyArray1<'_, f64>) -> Vec<f64> {

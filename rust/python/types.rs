@@ -5,10 +5,10 @@ use pyo3::prelude::*;
 
 use super::api::run;
 use super::convert::{excitation, vec1, InputSpec, Wrap};
-use crate::identified::{Data, Identified, NoiseTerms, OuTerm};
+use crate::posterior::identified::{Data, Identified, NoiseTerms, OuTerm};
 use crate::kernels::{Family, Spec};
 use crate::likelihood::Method;
-use crate::optimize::{self, GridFit, NoiseModel};
+use crate::search::{self, GridFit, NoiseModel};
 use crate::record::Record;
 
 /// Which search bounds the optimum of one order touches.
@@ -31,7 +31,7 @@ pub struct AtBound {
     ell_lower: bool,
     #[pyo3(get)]
     ell_upper: bool,
-    /// gamma / beta of the DC kernel on optimize::RATIO_BOUNDS (false for the stable spline).
+    /// gamma / beta of the DC kernel on search::RATIO_BOUNDS (false for the stable spline).
     #[pyo3(get)]
     ratio_lower: bool,
     #[pyo3(get)]
@@ -102,8 +102,8 @@ pub struct OrderFit {
     at_bound: AtBound,
 }
 
-impl From<&optimize::OrderFit> for OrderFit {
-    fn from(o: &optimize::OrderFit) -> Self {
+impl From<&search::OrderFit> for OrderFit {
+    fn from(o: &search::OrderFit) -> Self {
         let b = &o.at_bound;
         Self {
             kernel: o.family.name(),
@@ -201,7 +201,7 @@ pub struct Fit {
 }
 
 impl Fit {
-    pub fn new(py: Python<'_>, rec: Record, fit: optimize::Fit) -> PyResult<Self> {
+    pub fn new(py: Python<'_>, rec: Record, fit: search::Fit) -> PyResult<Self> {
         let best = OrderFit::from(fit.best());
         let per_order = fit.per_order.iter().map(OrderFit::from).collect();
         let kernel = fit.kernel().map_err(|e| super::errors::to_pyerr(py, e))?;
@@ -304,14 +304,14 @@ impl Fit {
     }
 }
 
-/// An identified model (rust/identified.rs): kernel, lam, support, c and, for a fit, the record
+/// An identified model (rust/posterior/identified.rs): kernel, lam, support, c and, for a fit, the record
 /// and its noise. Built once; every response, band, residual and coefficient is a method.
 #[pyclass(frozen, module = "ctkrs._core")]
 pub struct CoreModel {
     inner: Identified,
 }
 
-/// Sigma's noise as a value (rust/identified.rs): white tau, or white plus the OU term of
+/// Sigma's noise as a value (rust/posterior/identified.rs): white tau, or white plus the OU term of
 /// variance tau_ou and correlation time ell.
 #[pyclass(frozen, name = "NoiseTerms", module = "ctkrs._core")]
 pub struct NoiseValue(pub NoiseTerms);
@@ -566,7 +566,7 @@ impl ResidualSeries {
     }
 }
 
-/// One input's channel of a MISO fit (rust/miso.rs): its kernel, prior scale, lag grid, the
+/// One input's channel of a MISO fit (rust/search/miso.rs): its kernel, prior scale, lag grid, the
 /// search per order as seen by this channel, and its model (the paper's model of a unit step
 /// at 0 "sampled" at the knots, as a one-input grid fit's).
 #[pyclass(frozen, module = "ctkrs._core")]
@@ -646,11 +646,11 @@ pub struct MisoFit {
 }
 
 impl MisoFit {
-    pub fn new(py: Python<'_>, fit: crate::miso::MisoFit) -> PyResult<Self> {
+    pub fn new(py: Python<'_>, fit: crate::search::miso::MisoFit) -> PyResult<Self> {
         let err = |e| super::errors::to_pyerr(py, e);
         let best = fit.best().clone();
         // The search of each order as channel i sees it: its beta, the shared r and cost.
-        let order_fit = |o: &crate::miso::MisoOrderFit, i: usize| OrderFit {
+        let order_fit = |o: &crate::search::miso::MisoOrderFit, i: usize| OrderFit {
             kernel: crate::kernels::Family::StableSpline.name(),
             order: o.q,
             beta: o.betas[i],

@@ -1,12 +1,12 @@
 //! White-noise values of the pre-change code, as bit patterns: the generator of
 //! tests/data/white_reference.txt. It uses only the API that existed before issue 13
-//! (`likelihood::terms`, `optimize::fit`), so the same source runs against the old tree:
+//! (`likelihood::terms`, `search::fit`), so the same source runs against the old tree:
 //! copy it to examples/ of the pre-change commit and `cargo run --release --example white_reference`.
 
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, StableSpline};
 use ctkrs::likelihood::{profiled, terms, Method, Noise};
-use ctkrs::optimize::{fit, Options};
+use ctkrs::search::{fit, Options};
 use ctkrs::record::Record;
 use ctkrs::scalar::Dual;
 

@@ -10,12 +10,15 @@
 //! an Ornstein-Uhlenbeck term profiled in the same way (rho_ou = tau_ou / lam); everywhere
 //! below, "O1 + rho I" then reads "O1 + rho I + rho_ou E".
 
+pub mod dense;
+pub mod grid;
+pub mod structured;
+
 use crate::error::{Error, Result};
 use crate::kernels::AnyKernel;
 use crate::record::Record;
 use crate::scalar::Real;
 pub use crate::noise::{kernel_scale, offset_prior, Noise, OffsetTerms, Ou, Residuals, Terms, Want};
-use crate::{dense, grid, structured};
 
 /// Which linear algebra evaluates the likelihood.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -24,7 +27,7 @@ pub enum Method {
     Dense,
     /// The transported semiseparable sweep: O(n p^2) time, O(n p) memory.
     Structured,
-    /// The step response on a lag grid (rust/grid.rs): one O(n p^2) pass over the data, then
+    /// The step response on a lag grid (rust/likelihood/grid.rs): one O(n p^2) pass over the data, then
     /// O(p^3) per evaluation (p knots), for step and piecewise-constant inputs.
     Grid,
 }

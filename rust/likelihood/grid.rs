@@ -568,7 +568,7 @@ impl Stats {
 
 /// Each input's kernel scale alone at unit scale: the mean diagonal of A_i K2_i A_i' at the
 /// samples of noise::kernel_scale (MISO searches each input's scale relative to it, so the
-/// search box does not depend on the units of the inputs; rust/miso.rs).
+/// search box does not depend on the units of the inputs; rust/search/miso.rs).
 pub fn input_scales<T: Real>(ks: &[AnyKernel<T>], st: &Stats) -> Result<Vec<T>> {
     if ks.len() != st.grids.len() {
         return Err(Error::Input(format!("{} kernels for {} inputs; give one per input", ks.len(), st.grids.len())));
@@ -812,7 +812,7 @@ fn m_factor(st: &Stats, kv: &Mat<f64>, rv: f64) -> Result<Mat<f64>> {
 }
 
 /// X = L^-1 R (rk x p), so that A' Sigma1^-1 A = X'X at lam = 1 (Sigma1 = A K2 A' + rho I,
-/// A = Q R): what the posterior covariances on the grid need (rust/bands.rs).
+/// A = Q R): what the posterior covariances on the grid need (rust/posterior/bands.rs).
 pub fn covariance_factor(k: &AnyKernel<f64>, st: &Stats, rho: f64) -> Result<Mat<f64>> {
     covariance_factor_multi(std::slice::from_ref(k), &[1.0], st, rho)
 }

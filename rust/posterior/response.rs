@@ -7,7 +7,7 @@ use num_complex::Complex64 as C64;
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernels::{AnyKernel, Kernel};
-use crate::okernel::{cross, map_maybe_par, merged, TrainParts};
+use crate::kernels::okernel::{cross, map_maybe_par, merged, TrainParts};
 use crate::record::check_finite;
 
 /// Above this many pair-of-lag evaluations (n n' m m') predictions may use the sweeps.
@@ -130,7 +130,7 @@ impl<'a> Model<'a> {
                 self.input.times.iter().zip(&self.input.weights).map(move |(d, w)| (tj - d, w * cj))
             })
         };
-        let active = |a: f64| crate::okernel::active(self.input.kind, a);
+        let active = |a: f64| crate::kernels::okernel::active(self.input.kind, a);
         let big = lags().map(|(a, _)| a).filter(|&a| active(a)).fold(0.0f64, f64::max);
         let mut coef = vec![0.0; k.rank()];
         for (a, wc) in lags().filter(|&(a, _)| active(a)) {
@@ -198,7 +198,7 @@ pub fn laplace_data(k: &AnyKernel<f64>, input: &Excitation, t: f64, s: C64) -> C
     let mut acc = C64::new(0.0, 0.0);
     for (d, w) in input.times.iter().zip(&input.weights) {
         let a = t - d;
-        if crate::okernel::active(input.kind, a) {
+        if crate::kernels::okernel::active(input.kind, a) {
             let l = match input.kind {
                 Kind::Step => k.laplace_k1(s, a),
                 Kind::Impulse => k.laplace_k(s, a),

@@ -12,10 +12,12 @@
 //! (ln beta, ln r, ln r_ou, ln ell): r_ou = rho_ou / scale(O1) like r, and ell in a box set by
 //! the record (from half the median spacing to the span), so neither box depends on units.
 
+pub mod miso;
+
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::grid::{self, GridSpec, LagGrid};
+use crate::likelihood::grid::{self, GridSpec, LagGrid};
 use crate::input::Excitation;
 use crate::kernels::{AnyKernel, Family, Spec};
 use crate::likelihood::{grid_terms, loo_residuals, profiled, terms_with, Method, Noise, Ou, Terms, Want};
@@ -87,7 +89,7 @@ pub enum NoiseModel {
     White,
     /// tau I + tau_ou exp(-|t_i - t_j| / ell): Ornstein-Uhlenbeck coloured noise on top.
     Ou,
-    /// White noise with Student-t tails, e_i ~ t_nu(0, tau), nu estimated (rust/student.rs):
+    /// White noise with Student-t tails, e_i ~ t_nu(0, tau), nu estimated (rust/noise/student.rs):
     /// fitted as tau W^-1 with the weights of its posterior mode.
     Student,
     /// The OU term plus Student-t white noise.
@@ -734,7 +736,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     let (beta_bounds, r_bounds) = check_options(opts, rec)?;
     let specs = opts.candidates()?;
     if opts.method == Method::Dense {
-        crate::dense::check_size(rec.len(), &rec.input)?;
+        crate::likelihood::dense::check_size(rec.len(), &rec.input)?;
     }
     if opts.method == Method::Grid && opts.noise.has_ou() {
         return Err(Error::Input(OU_ON_GRID.into()));
@@ -754,7 +756,7 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         Method::Dense => COARSE_SAMPLES_DENSE,
         Method::Grid => usize::MAX,
     };
-    let search = Search { rec, opts, st, coarse_n, max_reweight: crate::student::MAX_REWEIGHT, steps: crate::student::REWEIGHT_STEPS, cost_stall: 0.0, beta_bounds, r_bounds };
+    let search = Search { rec, opts, st, coarse_n, max_reweight: crate::noise::student::MAX_REWEIGHT, steps: crate::noise::student::REWEIGHT_STEPS, cost_stall: 0.0, beta_bounds, r_bounds };
     let mut found: Vec<FamilyFit> = Vec::new();
     for &family in &opts.families {
         let fam: Vec<Spec> = specs.iter().copied().filter(|s| s.family == family).collect();
@@ -933,7 +935,7 @@ impl Search<'_> {
         // term can absorb one that white noise shows), and what a long record's subsample keeps.
         let mut flagged: Vec<usize> = Vec::new();
         if auto || long {
-            let threshold = crate::student::screen_threshold(n);
+            let threshold = crate::noise::student::screen_threshold(n);
             for f in std::iter::once(white).chain(ou) {
                 let z2 = self.dispatch(f, Step::Residuals, None)?.u;
                 flagged.extend(z2.iter().enumerate().filter(|(_, &z)| z > threshold).map(|(i, _)| i));
@@ -954,7 +956,7 @@ impl Search<'_> {
             let sub_rec = rec.subset(&idx);
             let sub = Search { rec: &sub_rec, coarse_n: usize::MAX, ..*self };
             let mut per = Vec::new();
-            let full = Search { max_reweight: crate::student::FULL_REWEIGHT, steps: 1, cost_stall: crate::student::COST_STALL, ..*self };
+            let full = Search { max_reweight: crate::noise::student::FULL_REWEIGHT, steps: 1, cost_stall: crate::noise::student::COST_STALL, ..*self };
             for (f, weighted, nu) in sub.heavy_fits(white, ou, whites)? {
                 // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
                 let mut w = vec![1.0; n];
@@ -1153,7 +1155,7 @@ impl Search<'_> {
         mut start: Option<Vec<f64>>,
         nu: Option<f64>,
     ) -> Result<(OrderFit, Record, f64)> {
-        use crate::student;
+        use crate::noise::student;
         let grid = nu.map_or(student::NU_GRID.to_vec(), |v| vec![v]);
         let (rec, opts, spec) = (self.rec, self.opts, f.spec());
         let n = rec.len();
@@ -1310,14 +1312,20 @@ pub const REFINE_REL_GRAD: f64 = 1e-7;
 /// A refinement that can make no more progress (its predicted decrease is below the resolution
 /// of l_p and the gradient no longer falls) counts as converged up to this relative gradient.
 pub const REFINE_REL_GRAD_STALL: f64 = 1e-6;
-/// The refinement also stops when the Newton step g' B^-1 g (twice the decrease it predicts) is
-/// below this. l_p is -2 ln L up to a constant, so its Hessian is twice the Fisher information F and
+/// On records of [`DECREMENT_SAMPLES`] or more, the refinement also stops when the Newton step
+/// g' B^-1 g (twice the decrease it predicts) is below this. l_p is -2 ln L up to a constant, so its Hessian is twice the Fisher information F and
 /// g' B^-1 g / 2 = (x - x*)' F (x - x*) = z^2: the optimum is then located to within 0.022 standard
 /// errors in every direction. The relative-gradient test alone cannot be met there on long records:
 /// the gradient is a difference of O(n) sums whose last digits are rounding (measured, 10^6 samples,
 /// q = 3, r ~ 1e-7: a floor of 1.1e-7 relative, where the line search spent 90 of 101 evaluations
 /// on gains of 1e-3 in l_p; benches/plants_table.py, docs/method.md 3.6).
 pub const NEWTON_DECREMENT: f64 = 1e-3;
+/// The record length from which the Newton decrement ends the refinement. Below it the relative
+/// gradient reaches [`REFINE_REL_GRAD`] in a few evaluations (measured: 3e4-sample records of
+/// tests/refine.rs, at most 15) and is kept, so that the paths agree beyond the statistics (the
+/// dense and structured optima of tests/test_identify.py to 1e-4 in beta; the decrement alone
+/// leaves them 1e-3 apart). At 1e6 the relative gradient floors at 1.1e-7 (P1) to 3.7e-6 (P3).
+pub const DECREMENT_SAMPLES: usize = 100_000;
 /// Below this predicted decrease relative to max(|l_p|, n), l_p cannot tell a better point from a
 /// worse one (its sums carry ~1e-16 relative error per term), so steps are judged by the gradient.
 const FLAT_DECREASE: f64 = 1e-12;
@@ -1461,7 +1469,7 @@ fn newton<const N: usize>(
         };
         let mut d = newton_step(&hess, &pg, free);
         let dn = max_abs(&d);
-        if dn <= 3.0 && -dot(&pg, &d) <= NEWTON_DECREMENT {
+        if n >= DECREMENT_SAMPLES && dn <= 3.0 && -dot(&pg, &d) <= NEWTON_DECREMENT {
             match curvature {
                 Curvature::Measured => {
                     converged = true;

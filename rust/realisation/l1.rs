@@ -19,15 +19,15 @@ use clarabel::solver::{
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef, Side};
 
-use crate::cod::{cod_unchecked, dot, first_non_finite, norm2, norm_inf};
-pub use crate::cod::{
+use crate::realisation::cod::{cod_unchecked, dot, first_non_finite, norm2, norm_inf};
+pub use crate::realisation::cod::{
     complete_orthogonal_decomposition, complete_orthogonal_decomposition_with_threshold, default_rank_threshold, Cod,
     COD_MAX_DIM,
 };
 use crate::error::{Error, Result};
 use crate::input::Excitation;
 use crate::kernels::AnyKernel;
-use crate::okernel::output_kernel;
+use crate::kernels::okernel::output_kernel;
 use crate::record::check_samples;
 
 /// Largest number of samples `n` that [`least_l1_coefficients`] accepts;

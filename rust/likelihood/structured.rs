@@ -42,7 +42,7 @@ pub fn terms<T: Real>(k: &AnyKernel<T>, rec: &Record, noise: Noise<T>, ou: Optio
 }
 
 /// The factors Sigma1 = L D L' of the sweep (y is not used): d_i and the right generators w_i
-/// of L's columns, with what transports them. The posterior covariances (rust/bands.rs) solve
+/// of L's columns, with what transports them. The posterior covariances (rust/posterior/bands.rs) solve
 /// against them in O(n p) per right-hand side.
 pub struct Factors {
     pub d: Vec<f64>,

@@ -26,7 +26,7 @@ pub const SCREEN_LEVEL: f64 = 0.01;
 pub const WEIGHT_TOL: f64 = 1e-3;
 /// ... or when the weighted cost l_p changes by less than this relative to max(|l_p|, n): the
 /// relative resolution at which the full-record refinement calls a stalled point converged
-/// (optimize::REFINE_REL_GRAD_STALL). The reweighting converges linearly (measured: each step
+/// (search::REFINE_REL_GRAD_STALL). The reweighting converges linearly (measured: each step
 /// cuts the change by ~7x at 10^5 samples), so a tighter stop costs a pass per digit.
 pub const COST_STALL: f64 = 1e-6;
 /// Newton steps of the hyperparameters per reweighting (warm: the fixed point is approached by
@@ -95,7 +95,7 @@ fn erfc(x: f64) -> f64 {
 }
 
 /// u* with P(chi^2_1 > u*) = SCREEN_LEVEL / n: a sample whose leave-one-out z^2 exceeds it is one
-/// the Gaussian model does not expect (the screen of noise "auto", optimize::Search::heavy).
+/// the Gaussian model does not expect (the screen of noise "auto", search::Search::heavy).
 pub fn screen_threshold(n: usize) -> f64 {
     let target = SCREEN_LEVEL / n.max(1) as f64;
     // P(|z| > c) = erfc(c / sqrt 2), decreasing in c: bisection on [0, 40].

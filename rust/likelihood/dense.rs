@@ -6,7 +6,7 @@ use faer::{Mat, Side};
 use crate::error::{Error, Result};
 use crate::kernels::AnyKernel;
 use crate::noise::{Noise, OffsetTerms, Ou, Terms};
-use crate::okernel::output_kernel_with;
+use crate::kernels::okernel::output_kernel_with;
 use crate::record::Record;
 use crate::scalar::Real;
 

@@ -3,16 +3,16 @@
 //! its noise model. The responses (section 4), the bands (section 11), the residuals (section 9)
 //! and the least-L1 coefficients (section 3.4) all ask it, so no hyperparameter crosses twice.
 
-use crate::bands::Covariance;
+use crate::posterior::bands::Covariance;
 use crate::error::{Error, Result};
-use crate::grid::{self, LagGrid};
+use crate::likelihood::grid::{self, LagGrid};
 use crate::input::Excitation;
 use crate::kernels::AnyKernel;
-use crate::l1::{least_l1_for_model, L1Solution};
+use crate::realisation::l1::{least_l1_for_model, L1Solution};
 use crate::likelihood::{self, Method, Noise, Ou, Residuals};
-use crate::optimize::GridFit;
+use crate::search::GridFit;
 use crate::record::Record;
-use crate::response::Model;
+use crate::posterior::response::Model;
 
 /// The OU term of Sigma: variance and correlation time (units of y^2 and of t).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -6,7 +6,7 @@
 //! ln s_2 .. ln s_m, ln r) (N = 2m): scale_i = s_i / c_i(beta_i) with c_i the kernel scale of
 //! input i alone ([`grid::input_scales`]) and s_1 = 1, so s_i is the prior output variance of
 //! channel i relative to channel 1's (unit-free: the box does not depend on the inputs' units),
-//! and r = rho / sum_i s_i is the noise ratio of the single-input search (optimize.rs). With one
+//! and r = rho / sum_i s_i is the noise ratio of the single-input search (search/mod.rs). With one
 //! input the cost is the single-input grid cost in the same (beta, r), hence the same fit.
 //! One kernel order q is shared by the inputs and chosen among the candidates by the likelihood
 //! (per-input orders would multiply the searches by the number of order combinations).
@@ -14,11 +14,11 @@
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::grid::{self, GridSpec, LagGrid, Posterior, Stats};
+use crate::likelihood::grid::{self, GridSpec, LagGrid, Posterior, Stats};
 use crate::input::Excitation;
 use crate::kernels::Spec;
 use crate::likelihood::{profiled, Noise};
-use crate::optimize::{self, minimize, Minimum, BETA_HI_SPACING, BETA_LO_SPAN};
+use crate::search::{self, minimize, Minimum, BETA_HI_SPACING, BETA_LO_SPAN};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
 
@@ -49,9 +49,9 @@ pub struct MisoOptions {
 }
 
 impl MisoOptions {
-    /// The single-input defaults of [`optimize::Options`].
+    /// The single-input defaults of [`search::Options`].
     pub fn new(orders: Vec<usize>) -> Self {
-        let o = optimize::Options::new(orders, crate::likelihood::Method::Grid);
+        let o = search::Options::new(orders, crate::likelihood::Method::Grid);
         Self {
             orders: o.orders,
             beta_bounds: None,
@@ -179,8 +179,8 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
     for &q in &opts.orders {
         Spec::stable_spline(q).build(&[1.0])?;
     }
-    optimize::check_box("r_bounds", opts.r_bounds)?;
-    optimize::check_box("scale_bounds", opts.scale_bounds)?;
+    search::check_box("r_bounds", opts.r_bounds)?;
+    search::check_box("scale_bounds", opts.scale_bounds)?;
     let given = match &opts.beta_bounds {
         Some(b) if b.len() != 1 && b.len() != m => {
             return Err(Error::Input(format!(
@@ -208,7 +208,7 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
             Some(b) => b[if b.len() == 1 { 0 } else { i }],
             None => (BETA_LO_SPAN / rec.span(), BETA_HI_SPACING / rec.median_spacing()),
         };
-        optimize::check_box(&format!("beta_bounds of inputs[{i}]"), b)?;
+        search::check_box(&format!("beta_bounds of inputs[{i}]"), b)?;
         beta_bounds.push(b);
         grids.push(opts.lag_grid.build(&rec).map_err(tag)?);
     }
@@ -251,10 +251,10 @@ fn cost<T: Real, const N: usize>(q: usize, st: &Stats, p: [T; N]) -> Result<T> {
     Ok(profiled(st.n, &crate::likelihood::checked(terms)?))
 }
 
-/// Cost and gradient in x (logs); +inf where not finite (never NaN), as optimize.rs's objective.
+/// Cost and gradient in x (logs); +inf where not finite (never NaN), as the single-input search's objective.
 fn objective<const N: usize>(q: usize, st: &Stats, x: [f64; N], grad: bool) -> (f64, [f64; N]) {
     let p = x.map(f64::exp);
-    optimize::finite_or_inf(if grad {
+    search::finite_or_inf(if grad {
         cost(q, st, std::array::from_fn::<_, N, _>(|i| Dual::<N>::var(p[i], i, p[i]))).map(|l| (l.v, l.d))
     } else {
         cost(q, st, p).map(|l| (l, [0.0; N]))
@@ -290,8 +290,8 @@ fn fit_n<const N: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &Mis
     });
     // Starts: beta_i at the same point of each input's log grid, s_i = 1, r on its grid (with one
     // input, exactly the single-input starting grid).
-    let bgrids: Vec<Vec<f64>> = (0..m).map(|i| optimize::grid(lo[i], hi[i], opts.grid.0)).collect();
-    let rgrid = optimize::grid(lo[N - 1], hi[N - 1], opts.grid.1);
+    let bgrids: Vec<Vec<f64>> = (0..m).map(|i| search::grid(lo[i], hi[i], opts.grid.0)).collect();
+    let rgrid = search::grid(lo[N - 1], hi[N - 1], opts.grid.1);
     let mut points: Vec<(usize, [f64; N])> = Vec::new();
     for &q in &opts.orders {
         for j in 0..opts.grid.0.max(1) {
@@ -305,7 +305,7 @@ fn fit_n<const N: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &Mis
             }
         }
     }
-    let runs = optimize::best_starts(&points, &opts.orders, opts.starts, |q, x| objective(q, st, x, false).0)?;
+    let runs = search::best_starts(&points, &opts.orders, opts.starts, |q, x| objective(q, st, x, false).0)?;
     let minima: Vec<(usize, Minimum<N>)> = runs
         .par_iter()
         .map(|&(q, x0)| (q, minimize(|x, grad| objective(q, st, x, grad), x0, lo, hi, opts.max_iter)))
@@ -318,7 +318,7 @@ fn fit_n<const N: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &Mis
             best.min_by(|a, b| a.f.total_cmp(&b.f)).map(|mm| order_fit(q, mm, lo, hi))
         })
         .collect();
-    let best = optimize::lowest(&per_order, |o| o.cost)?;
+    let best = search::lowest(&per_order, |o| o.cost)?;
     finish(pb, best, per_order, opts)
 }
 

@@ -19,15 +19,15 @@ use num_complex::Complex64 as C64;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::grid::{self, LagGrid, Stats};
+use crate::likelihood::grid::{self, LagGrid, Stats};
 use crate::input::{Excitation, Kind};
 use crate::kernels::{splits, AnyKernel, Kernel, MAX_RANK};
 use crate::likelihood::Method;
 use crate::noise::{Noise, Ou};
-use crate::okernel::{active, cross, output_kernel};
+use crate::kernels::okernel::{active, cross, output_kernel};
 use crate::record::{check_finite, Record};
-use crate::response::laplace_data;
-use crate::structured::{self, Factors};
+use crate::posterior::response::laplace_data;
+use crate::likelihood::structured::{self, Factors};
 
 /// Columns solved together in one pass of the structured sweep (and one rayon task).
 const CHUNK: usize = 128;
@@ -176,9 +176,9 @@ impl Covariance {
         }
         let factor = match method {
             Method::Dense => {
-                crate::dense::check_size(rec.len(), &rec.input)?;
+                crate::likelihood::dense::check_size(rec.len(), &rec.input)?;
                 let mut s = output_kernel(&k, &rec.input, &rec.t);
-                crate::dense::add_noise(&mut s, &rec, rho, ou.map(|(r, ell)| (r, 1.0 / ell)));
+                crate::likelihood::dense::add_noise(&mut s, &rec, rho, ou.map(|(r, ell)| (r, 1.0 / ell)));
                 let llt = s.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite { pivot: 0, value: f64::NAN })?;
                 Factor::Samples(SampleFactor::Dense(llt.L().to_owned()))
             }
@@ -682,7 +682,7 @@ impl SplitBasis {
             for (c, o) in (c0..).zip(out.iter_mut()) {
                 let t = self.tau[c];
                 if self.weight[c] != 0.0 && k.beta() * t < SPLIT_MIN_BETA_LAG {
-                    *o = self.weight[c] * crate::okernel::pair_kernel(k, self.kind, t, Kind::Step, a);
+                    *o = self.weight[c] * crate::kernels::okernel::pair_kernel(k, self.kind, t, Kind::Step, a);
                 }
             }
         }

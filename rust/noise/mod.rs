@@ -2,6 +2,8 @@
 //! the white-noise ratio rho (or its scale-free r), the coloured OU term, the kernel scale,
 //! and the terms of eq. 7. Below the paths (dense, structured, grid) that use them.
 
+pub mod student;
+
 use crate::error::{Error, Result};
 use crate::kernels::AnyKernel;
 use crate::record::Record;
@@ -67,7 +69,7 @@ pub fn kernel_scale<T: Real>(k: &AnyKernel<T>, rec: &Record) -> T {
     for j in 0..m {
         let i = if m == 1 { 0 } else { j * (n - 1) / (m - 1) };
         let t = rec.t[i];
-        s += crate::okernel::cross(k, &rec.input, t, &rec.input, t);
+        s += crate::kernels::okernel::cross(k, &rec.input, t, &rec.input, t);
     }
     s / m as f64
 }
