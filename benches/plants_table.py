@@ -19,9 +19,10 @@ Each row: ctkrs.identify(t, y, u) with the defaults; wall (perf_counter) and CPU
 (process_time: every thread of the process), the load average at the start of the call, the
 method, noise model and q chosen, FIT (eq. 27, ctkrs.fit_index) of model.predict(t) against the
 noise-free output, the DC gain error, and the warnings raised (counted, never fatal).
-Per stage, on the slowest record at the largest n run: identify(noise="white") against the default
-(the difference is the OU search), the residual check (model.residuals(), recomputed) and one band
-(model.step_response(t, std=True) on 200 points).
+Per stage, on the slowest record at the largest n run (each identify the best of two calls):
+identify(noise="white") against the default (the difference is the OU search), the residual check
+(model.residuals(), recomputed) and one band (model.step_response(t, std=True) on 200 points).
+The reference workload (a fixed Cholesky) at the start and the end says how fast the machine was.
 """
 
 from __future__ import annotations
@@ -46,6 +47,16 @@ BAND_POINTS = 200
 
 def load() -> str:
     return "{:.2f}/{:.2f}/{:.2f}".format(*os.getloadavg())
+
+
+def reference() -> str:
+    """A fixed workload (Cholesky of a 1500 x 1500 SPD matrix, best of 3 wall times): this machine's
+    speed varies between runs (measured: CPU time of the same identify call 1.5-2x apart an hour
+    apart, at the same load), so a table's times compare with another's only through this."""
+    a = np.random.default_rng(0).standard_normal((1500, 1500))
+    a = a @ a.T + 1500 * np.eye(1500)
+    best = min(timed(lambda: np.linalg.cholesky(a))[1] for _ in range(3))
+    return f"{1e3 * best:.0f} ms"
 
 
 def plant_family(seed: int) -> list[dict]:
@@ -170,7 +181,8 @@ def main() -> None:
     ns = (10**5,) if a.quick else (10**5, 10**6)
     plants = plant_family(a.seed)
 
-    print(f"## ctkrs.identify, defaults, several plants (seed {a.seed}; load average 1/5/15 min at start: {load()})\n")
+    print(f"## ctkrs.identify, defaults, several plants (seed {a.seed}; load average 1/5/15 min at start: {load()}; "
+          f"reference workload: {reference()})\n")
     print("| plant | real poles [rad/s]; resonant pair | DC gain | span [s] | slowest decay rate x span |")
     print("|---|---|---|---|---|")
     for p in plants:
@@ -213,8 +225,9 @@ def main() -> None:
     p, kind = worst["p"], worst["kind"]
     t, y, y0, u = record(p, nmax, kind, a.seed)
     print(f"\n### Per stage, the slowest record at n = {nmax:.0e}: P{p['k']}, {kind} (load average at start: {load()})\n")
-    m, wall, cpu, _ = identify(t, y, u)
-    mw, wall_w, cpu_w, _ = identify(t, y, u, noise="white")
+    # the best of two calls each: the stages are differences of calls
+    m, wall, cpu, _ = min((identify(t, y, u) for _ in range(2)), key=lambda r: r[1])
+    mw, wall_w, cpu_w, _ = min((identify(t, y, u, noise="white") for _ in range(2)), key=lambda r: r[1])
     m.__dict__.pop("_residuals", None)  # identify's residual check ran once already: recompute it
     _, wall_r, cpu_r = timed(m.residuals)
     tb = np.linspace(0.0, p["span"], BAND_POINTS)
@@ -227,7 +240,7 @@ def main() -> None:
     print(f"| OU search (defaults less white) | {wall - wall_w:.2f} | {cpu - cpu_w:.2f} |")
     print(f"| residual check (model.residuals()) | {wall_r:.2f} | {cpu_r:.2f} |")
     print(f"| band (step_response(t, std=True), {BAND_POINTS} points) | {wall_b:.2f} | {cpu_b:.2f} |")
-    print(f"\nload average at the end: {load()}")
+    print(f"\nload average at the end: {load()}; reference workload: {reference()}")
 
 
 if __name__ == "__main__":

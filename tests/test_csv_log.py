@@ -265,3 +265,12 @@ def test_delimiter(tmp_path, twin, capsys):
                      "--delimiter", ","])
     _, err = capsys.readouterr()
     assert code == 2 and err.endswith("the header is one field: give the file's delimiter (--delimiter)\n")
+
+
+@pytest.mark.parametrize("raw", [",", ",,\n,\n\n"])
+def test_a_file_of_delimiters_only_says_so(tmp_path, raw):
+    """Found by tests/test_fuzz.py (raw b","): every row blank once the delimiters go."""
+    path = tmp_path / "log.csv"
+    path.write_text(raw)
+    with pytest.raises(ctkrs.InputError, match=r"has no header row: every row is blank"):
+        ctkrs.Record.from_csv(path, time="t", output="y", input="u")

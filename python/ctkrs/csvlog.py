@@ -108,6 +108,8 @@ def read_csv(
         rows = [(reader.line_num, r) for r in reader if "".join(r).strip()]  # physical line numbers; blank rows skipped
     except csv.Error as e:
         raise InputError(f"{path} is not a readable CSV file: {e}") from None
+    if not rows:  # e.g. a file of delimiters only: every row is blank
+        raise InputError(f"{path} has no header row: every row is blank")
     header = [h.strip() for h in rows[0][1]]
     absent = [c for c in columns if c not in header]
     if absent:

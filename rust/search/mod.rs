@@ -1489,7 +1489,8 @@ fn newton<const N: usize>(
         if dn > 3.0 {
             d = d.map(|v| v * 3.0 / dn);
         }
-        let flat = -dot(&pg, &d) <= FLAT_DECREASE * fx.abs().max(n as f64);
+        let resolution = FLAT_DECREASE * fx.abs().max(n as f64);
+        let flat = -dot(&pg, &d) <= resolution;
         let mut t = 1.0;
         let mut accepted = None;
         for k in 0..30 {
@@ -1513,7 +1514,10 @@ fn newton<const N: usize>(
                 accepted = Some((xn, fn_, gn, k == 0));
                 break;
             }
-            if flat {
+            // A shorter step would predict a gain below the resolution of l_p: the values cannot judge
+            // it (measured, P3, 10^6 samples, where the gradient is off by ~4e-6 relative: 30 trials
+            // per failed search).
+            if flat || (fn_.is_finite() && -0.5 * t * dot(&pg, &d) <= resolution) {
                 break;
             }
             t *= 0.5;
