@@ -39,6 +39,77 @@ def identify_quiet(*args, **kw):
 # -- the whiteness test ---------------------------------------------------------------------
 
 
+def _numpy_binned_correlation(t, a, b, spacing, lags):
+    """The numpy version residuals.binned_correlation had before it moved to the core (one
+    bincount per shift and sign), kept as the reference of its summation order."""
+    n = t.size
+    lo, hi = int(lags.min()), int(lags.max())
+    sums, counts = np.zeros(lags.size), np.zeros(lags.size)
+    index = {int(k): i for i, k in enumerate(lags)}
+    slot = np.array([index.get(k, -1) for k in range(lo, hi + 1)])
+    reach = (max(abs(lo), abs(hi)) + 0.5) * spacing
+    span = int(np.max(np.searchsorted(t, t + reach, side="left") - np.arange(n))) if n else 0
+    for s in range(0, max(span, 0) + 1):
+        d = t[s:] - t[: n - s]
+        for sign, (x, y) in ((1, (a[: n - s], b[s:])), (-1, (a[s:], b[: n - s]))):
+            if s == 0 and sign == -1:
+                continue
+            k = np.rint(sign * d / spacing).astype(np.int64)
+            ok = (k >= lo) & (k <= hi)
+            if not ok.any():
+                continue
+            pos = slot[k[ok] - lo]
+            keep = pos >= 0
+            sums += np.bincount(pos[keep], weights=(x[ok] * y[ok])[keep], minlength=lags.size)
+            counts += np.bincount(pos[keep], minlength=lags.size)
+    return sums, counts
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_binned_correlation_pairs_by_brute_force_and_numpy(seed):
+    """The core's binned correlation: every pair (i, j) enumerated, and the former numpy version
+    to the bit (same summation order), on random times with repeats, lags of both signs and gaps."""
+    from ctkrs.residuals import binned_correlation
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 400))
+    t = np.sort(np.round(rng.uniform(0.0, 30.0, n), 1))  # repeated times
+    a, b = rng.standard_normal(n), rng.standard_normal(n)
+    spacing = float(rng.uniform(0.05, 0.5))
+    lags = np.array(sorted(rng.choice(np.arange(-12, 13), size=9, replace=False)))
+    sums, counts = binned_correlation(t, a, b, spacing, lags)
+    ref_s, ref_c = np.zeros(lags.size), np.zeros(lags.size)
+    where = {int(k): p for p, k in enumerate(lags)}
+    for i in range(n):
+        for j in range(i, n):  # each pair once: (i, j) at lag rint(d / spacing), (j, i) at its negative
+            d = t[j] - t[i]
+            both = [(np.rint(d / spacing), a[i] * b[j])] + ([(np.rint(-d / spacing), a[j] * b[i])] if j > i else [])
+            for k, x in both:
+                p = where.get(int(k))
+                if p is not None:
+                    ref_s[p] += x
+                    ref_c[p] += 1
+    np.testing.assert_array_equal(counts, ref_c)
+    np.testing.assert_allclose(sums, ref_s, rtol=1e-12, atol=1e-12 * n)
+    np_s, np_c = _numpy_binned_correlation(t, a, b, spacing, lags)
+    np.testing.assert_array_equal(counts, np_c)
+    np.testing.assert_array_equal(sums, np_s)
+
+
+def test_binned_correlation_refuses_bad_arguments():
+    from ctkrs.residuals import binned_correlation
+
+    t = np.array([0.0, 1.0, 2.0])
+    with pytest.raises(ctkrs.InputError, match=r"t must be sorted: t\[2\] = 0.5 < t\[1\] = 1"):
+        binned_correlation(np.array([0.0, 1.0, 0.5]), t, t, 0.1, np.array([1]))
+    with pytest.raises(ctkrs.InputError, match="spacing must be finite and > 0"):
+        binned_correlation(t, t, t, 0.0, np.array([1]))
+    with pytest.raises(ctkrs.InputError, match="equal lengths"):
+        binned_correlation(t, t[:2], t, 0.1, np.array([1]))
+    with pytest.raises(ctkrs.InputError, match="lags is empty"):
+        binned_correlation(t, t, t, 0.1, np.array([], dtype=int))
+
+
 def test_binned_ljung_box_is_classical_on_uniform_samples():
     rng = np.random.default_rng(0)
     n = 600

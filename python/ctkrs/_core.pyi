@@ -26,6 +26,7 @@ __all__ = [
     "kernel_weights",
     "outlier_threshold",
     "rest_mean_variance",
+    "binned_correlation",
     "_raise_error",
     "AtBound",
     "OrderFit",
@@ -145,6 +146,12 @@ def rest_mean_variance(t: _F64, tau: float, tau_ou: float, ell: float) -> float:
     """Variance of the mean of samples at times ``t`` under white noise ``tau`` plus the OU term
     (``tau_ou``, correlation time ``ell``; ``tau_ou`` = 0 for none): the prior of the estimated
     offset and the error of the "rest" baseline (docs/method.md section 12)."""
+
+def binned_correlation(
+    t: _F64, a: _F64, b: _F64, spacing: float, lags: Sequence[int]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Sums of a_i b_j and pair counts over the pairs of sorted times t whose difference, over
+    ``spacing`` and rounded half to even, is each of ``lags`` (docs/method.md section 9)."""
 
 def outlier_threshold(n: int) -> float:
     """The squared leave-one-out z beyond which one of ``n`` Gaussian samples is a glitch at the 1 %

@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy import stats
 
+from . import _core
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -51,29 +53,10 @@ def binned_correlation(
 ) -> tuple[np.ndarray, np.ndarray]:
     """sum_{pairs} a_i b_j and the pair counts N_k, over the pairs (i, j) whose time difference
     t_j - t_i rounds to lags[k] * spacing (lags are integers, of either sign; t sorted).
-    O(n S) with S the largest number of samples within the widest lag."""
-    n = t.size
-    lo, hi = int(lags.min()), int(lags.max())
-    sums = np.zeros(lags.size)
-    counts = np.zeros(lags.size)
-    index = {int(k): i for i, k in enumerate(lags)}
-    slot = np.array([index.get(k, -1) for k in range(lo, hi + 1)])
-    reach = (max(abs(lo), abs(hi)) + 0.5) * spacing
-    span = int(np.max(np.searchsorted(t, t + reach, side="left") - np.arange(n))) if n else 0
-    for s in range(0, max(span, 0) + 1):
-        d = t[s:] - t[: n - s]
-        for sign, (x, y) in ((1, (a[: n - s], b[s:])), (-1, (a[s:], b[: n - s]))):
-            if s == 0 and sign == -1:
-                continue
-            k = np.rint(sign * d / spacing).astype(np.int64)
-            ok = (k >= lo) & (k <= hi)
-            if not ok.any():
-                continue
-            pos = slot[k[ok] - lo]
-            keep = pos >= 0
-            sums += np.bincount(pos[keep], weights=(x[ok] * y[ok])[keep], minlength=lags.size)
-            counts += np.bincount(pos[keep], minlength=lags.size)
-    return sums, counts
+    O(n S) with S the largest number of samples within the widest lag, in the Rust core
+    (``_core.binned_correlation``: 3.1 s of numpy at 10^6 samples, benches/plants_table.py)."""
+    return _core.binned_correlation(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(a, dtype=float),
+                                    np.ascontiguousarray(b, dtype=float), float(spacing), [int(k) for k in lags])
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,7 @@
 //! the white-noise ratio rho (or its scale-free r), the coloured OU term, the kernel scale,
 //! and the terms of eq. 7. Below the paths (dense, structured, grid) that use them.
 
+pub mod correlation;
 pub mod student;
 
 use crate::error::{Error, Result};

@@ -1,7 +1,7 @@
 //! Thin wrappers: convert, release the GIL (`py.detach`), call the core, map errors.
 //! Results cross as frozen `#[pyclass]` values (types.rs), never as dicts or tuples.
 
-use numpy::{IntoPyArray, PyArray2, PyReadonlyArray1};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
 use pyo3::prelude::*;
 
 use super::convert::{excitation, vec1, InputSpec, Wrap};
@@ -246,7 +246,22 @@ fn rest_mean_variance(py: Python<'_>, t: PyReadonlyArray1<'_, f64>, tau: f64, ta
     })
 }
 
-/// gam_h of eq. 10 for order q (docs/method.md section 1).
+/// Sums of a_i b_j and pair counts per lag bin of sorted times (noise::correlation, docs/method.md
+/// section 9), for the residual tests.
+#[pyfunction]
+fn binned_correlation<'py>(
+    py: Python<'py>,
+    t: PyReadonlyArray1<'py, f64>,
+    a: PyReadonlyArray1<'py, f64>,
+    b: PyReadonlyArray1<'py, f64>,
+    spacing: f64,
+    lags: Vec<i64>,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    let (t, a, b) = (vec1(&t), vec1(&a), vec1(&b));
+    let (sums, counts) = run(py, || crate::noise::correlation::binned_correlation(&t, &a, &b, spacing, &lags))?;
+    Ok((sums.into_pyarray(py), counts.into_pyarray(py)))
+}
+
 /// The screen of noise="auto" (docs/method.md 14.4): the squared leave-one-out z beyond which one
 /// of `n` Gaussian samples is a glitch at the 1 % Bonferroni level.
 #[pyfunction]
@@ -254,6 +269,7 @@ fn outlier_threshold(n: usize) -> f64 {
     crate::noise::student::screen_threshold(n)
 }
 
+/// gam_h of eq. 10 for order q (docs/method.md section 1).
 #[pyfunction]
 fn kernel_weights(py: Python<'_>, order: usize) -> PyResult<Vec<f64>> {
     run(py, || {
@@ -287,6 +303,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kernel_weights, m)?)?;
     m.add_function(wrap_pyfunction!(outlier_threshold, m)?)?;
     m.add_function(wrap_pyfunction!(rest_mean_variance, m)?)?;
+    m.add_function(wrap_pyfunction!(binned_correlation, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
     m.add_class::<AtBound>()?;
     m.add_class::<OrderFit>()?;

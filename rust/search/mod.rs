@@ -527,6 +527,11 @@ pub(crate) fn minimize<const N: usize>(
                 }
                 break;
             }
+            // As in [`newton`]: a shorter step would predict a gain below the resolution of l_p
+            // (measured, lag grid, P3, PRBS, 10^5 samples, q = 3: 40 trials for the last search).
+            if fn_.is_finite() && -decrease <= FLAT_DECREASE * (1.0 + fx.abs()) {
+                break;
+            }
             t *= 0.5;
         }
         let Some((xn, fn_, gn)) = accepted else {

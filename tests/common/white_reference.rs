@@ -2,6 +2,10 @@
 //! tests/data/white_reference.txt. It uses only the API that existed before issue 13
 //! (`likelihood::terms`, `search::fit`), so the same source runs against the old tree:
 //! copy it to examples/ of the pre-change commit and `cargo run --release --example white_reference`.
+//! One line is not the pre-change code's: "fit step dense" was regenerated when the BFGS line search
+//! began to stop halving below the resolution of l (docs/method.md 3.6): that search had accepted a
+//! gain below 1e-9, and its optimum moved by at most 2.8e-6 relative in the hyperparameters, at the
+//! same cost to 1.5e-10 (1.4e-13 relative). The "terms" lines, the likelihood itself, are unchanged.
 
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, StableSpline};
