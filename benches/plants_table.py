@@ -1,7 +1,7 @@
 """Issue 24 items 2-3, measured: identify with the defaults on several plants and time scales, not
 one record. Prints markdown tables.
 
-    python benches/plants_table.py [--quick] [--seed 0]
+    python benches/plants_table.py [--quick] [--seed 0] [--record PLANT INPUT N]
 
 Plants: a seeded random family of five stable plants, G(s) = K prod p_i / (s + p_i) (times
 wn^2 / (s^2 + 2 zeta wn s + wn^2) for the resonant ones), DC gain K known. 1-3 real poles
@@ -173,11 +173,40 @@ def warn_cell(c: Counter) -> str:
     return ", ".join(f"{k.replace('Warning', '')} {v}" for k, v in sorted(c.items())) or "-"
 
 
+def row(p: dict, n: int, kind: str, seed: int) -> dict:
+    """identify with the defaults on one record: its table row (printed) and its times."""
+    t, y, y0, u = record(p, n, kind, seed)
+    ld = os.getloadavg()[0]
+    m, wall, cpu, w = identify(t, y, u)
+    fit = ctkrs.fit_index(m.predict(t), y0)
+    dc = 100.0 * (m.dc_gain - p["K"]) / p["K"]
+    print(f"| P{p['k']} | {n:.0e} | {kind} | {wall:.2f} | {cpu:.2f} | {ld:.2f} | {m.method} | {m.noise} "
+          f"| {m.order} | {fit:.2f} | {dc:+.2f} | {warn_cell(w)} |", flush=True)
+    return dict(p=p, n=n, kind=kind, wall=wall, cpu=cpu)
+
+
+def one(p: dict, kind: str, n: int, seed: int) -> None:
+    print(f"## one record (seed {seed}; load average at start: {load()}; reference workload: {reference()})\n")
+    print(HEADER)
+    row(p, n, kind, seed)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\npeak RSS of the process (the record's arrays included): {rss:.0f} MB")
+
+
+HEADER = ("| plant | n | input | wall [s] | CPU [s] | load 1 min | method | noise | q | FIT vs noise-free [%] | DC error [%] | warnings |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="10^5 samples only")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--record", nargs=3, metavar=("PLANT", "INPUT", "N"),
+                    help="one record only, e.g. 1 step 1e7 (the 10^7 target): its row and the peak RSS")
     a = ap.parse_args()
+    if a.record:
+        one(plant_family(a.seed)[int(a.record[0])], a.record[1], int(float(a.record[2])), a.seed)
+        return
     ns = (10**5,) if a.quick else (10**5, 10**6)
     plants = plant_family(a.seed)
 
@@ -194,20 +223,8 @@ def main() -> None:
     tw, yw, _, uw = record(plants[0], 2000, "step", a.seed)
     identify(tw, yw, uw)
 
-    print("| plant | n | input | wall [s] | CPU [s] | load 1 min | method | noise | q | FIT vs noise-free [%] | DC error [%] | warnings |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    rows = []
-    for n in ns:
-        for p in plants:
-            for kind in ("step", "prbs"):
-                t, y, y0, u = record(p, n, kind, a.seed)
-                ld = os.getloadavg()[0]
-                m, wall, cpu, w = identify(t, y, u)
-                fit = ctkrs.fit_index(m.predict(t), y0)
-                dc = 100.0 * (m.dc_gain - p["K"]) / p["K"]
-                rows.append(dict(p=p, n=n, kind=kind, wall=wall, cpu=cpu))
-                print(f"| P{p['k']} | {n:.0e} | {kind} | {wall:.2f} | {cpu:.2f} | {ld:.2f} | {m.method} | {m.noise} "
-                      f"| {m.order} | {fit:.2f} | {dc:+.2f} | {warn_cell(w)} |", flush=True)
+    print(HEADER)
+    rows = [row(p, n, kind, a.seed) for n in ns for p in plants for kind in ("step", "prbs")]
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak RSS of the process: {rss:.0f} MB\n")
 
