@@ -150,9 +150,7 @@ def test_explicit_lattice_knots_match_the_dense_path():
     assert grid.method == "grid"
     np.testing.assert_array_equal(grid.knots, knots)
     assert default.knots.size - 1 < 700  # geometric, not the lattice
-    # each search stops at a Newton decrement of 1e-3 (search::NEWTON_DECREMENT), its cost within
-    # 5e-4 of its minimum; the two minima are the same number (the grid is exact)
-    assert abs(grid.neg_log_likelihood - dense.neg_log_likelihood) <= 1e-3
+    assert abs(grid.neg_log_likelihood - dense.neg_log_likelihood) <= 1e-4
     assert grid.dc_gain == pytest.approx(dense.dc_gain, rel=1e-4)
     # the default grid against the dense path on this record (measured: see README, the lag grid)
     assert abs(default.neg_log_likelihood - dense.neg_log_likelihood) <= 1.0
