@@ -51,6 +51,46 @@ def test_simulate_impulse_train():
                                np.where(t >= 1.0, 2.5 * np.exp(-(t - 1.0)), 0.0), atol=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_simulate_modal_path_equals_the_matrix_exponential(seed, monkeypatch):
+    """The modal recursion (well-conditioned eigenvectors) against one matrix exponential per gap,
+    on random stable systems up to order 6 (real poles and resonant pairs, proper numerators) and
+    every input kind, unsorted times before and after the input."""
+    import ctkrs.simulate as sim
+
+    rng = np.random.default_rng(seed)
+    poles: list[complex] = []
+    order = int(rng.integers(1, 7))
+    while len(poles) < order:
+        if order - len(poles) >= 2 and rng.random() < 0.5:
+            wn, z = np.exp(rng.uniform(-2, 2)), rng.uniform(0.05, 0.9)
+            poles += [complex(-z * wn, wn * np.sqrt(1 - z * z)), complex(-z * wn, -wn * np.sqrt(1 - z * z))]
+        else:
+            poles.append(-np.exp(rng.uniform(-2, 2)))
+    sys = control.tf(rng.standard_normal(int(rng.integers(1, order + 2))), np.real(np.poly(poles)))
+    t = rng.uniform(-1.0, 30.0, 1500)
+    u = [ctkrs.Step(1.0, 2.0), ctkrs.Impulse(2.0, 1.5),
+         ctkrs.PiecewiseConstant(np.sort(rng.uniform(0.0, 25.0, 6)), rng.standard_normal(6), initial=0.0)][seed % 3]
+    assert sim._modal(*(np.asarray(x, dtype=float) for x in (control.ss(sys).A, control.ss(sys).B, control.ss(sys).C))) is not None
+    fast = simulate(sys, t, u)
+    monkeypatch.setattr(sim, "_MODAL_COND", 0.0)  # every system takes the matrix exponential
+    ref = simulate(sys, t, u)
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-11 * np.max(np.abs(ref)))
+
+
+def test_simulate_repeated_pole_takes_the_matrix_exponential():
+    """1 / (s + 1)^3 in companion form is defective: no modal path, and the closed form holds."""
+    import ctkrs.simulate as sim
+
+    sys = control.tf([1.0], [1.0, 3.0, 3.0, 1.0])
+    ss = control.ss(sys)
+    assert sim._modal(*(np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C))) is None
+    t = np.linspace(0.0, 10.0, 101)
+    a = t - 0.5
+    want = np.where(a > 0, 1.0 - np.exp(-a) * (1.0 + a + a * a / 2.0), 0.0)
+    np.testing.assert_allclose(simulate(sys, t, ctkrs.Step(0.5, 1.0)), want, atol=1e-12)
+
+
 def test_compare_on_the_identification_record_is_fit_percent():
     """A KernelModel on its own record: compare's FIT is model.fit_percent (predict vs fitted), with
     the offset estimated ("auto", the model starts from its own baseline) and with the mean at rest

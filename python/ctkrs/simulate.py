@@ -19,6 +19,9 @@ __all__ = ["simulate"]
 
 # Events whose zero-order holds are computed together.
 _CHUNK = 4096
+# Above this condition number of the eigenvector matrix the modal recursion (below) is not used:
+# its rounding grows like cond(V) eps, here at most ~1e-10 of the state.
+_MODAL_COND = 1e6
 
 
 def simulate(sys: Any, t: Any, input: Input) -> np.ndarray:
@@ -57,6 +60,9 @@ def simulate(sys: Any, t: Any, input: Input) -> np.ndarray:
     order = np.lexsort((ev_kind, ev_t))
     ts = ev_t[order]
     gaps = np.diff(ts, prepend=ts[:1])
+    modal = _modal(A, B, C)
+    if modal is not None:
+        return _simulate_modal(*modal, float(D[0, 0]), order, gaps, is_switch, ev_idx, impulse, weights, t.size)
     x, u = np.zeros(n), 0.0
     out = np.zeros(t.size)
     # The zero-order holds of a chunk of events at once (scipy's expm takes a stack of matrices),
@@ -78,4 +84,43 @@ def simulate(sys: Any, t: Any, input: Input) -> np.ndarray:
                     u += weights[ev_idx[k]]
             else:
                 out[ev_idx[k]] = C[0] @ x + D[0, 0] * u
+    return out
+
+
+def _modal(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(lam, V^-1 B, C V) of A = V diag(lam) V^-1, or None when V is ill-conditioned (repeated or
+    nearly repeated poles: a defective A) or A has no states."""
+    if A.shape[0] == 0:
+        return None
+    lam, V = np.linalg.eig(A)
+    if not np.all(np.isfinite(lam)) or np.linalg.cond(V) > _MODAL_COND:
+        return None
+    return lam, np.linalg.solve(V, B[:, 0].astype(complex)), C[0] @ V
+
+
+def _simulate_modal(lam: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, order: np.ndarray, gaps: np.ndarray,
+                    is_switch: np.ndarray, ev_idx: np.ndarray, impulse: bool, weights: Any, n_out: int) -> np.ndarray:
+    """simulate's event loop in modal coordinates z = V^-1 x: between events z <- e^(lam h) z +
+    u b expm1(lam h) / lam (h where lam = 0), per mode; the output Re(c z) + d u."""
+    z, u = np.zeros(lam.size, complex), 0.0
+    out = np.zeros(n_out)
+    w = np.asarray(weights, dtype=float)
+    zero = lam == 0
+    safe = np.where(zero, 1.0, lam)
+    for c0 in range(0, order.size, _CHUNK):
+        chunk = order[c0:c0 + _CHUNK]
+        g = gaps[c0:c0 + _CHUNK, None]
+        lh = lam[None, :] * g
+        phi = np.exp(lh)
+        gam = np.where(zero[None, :], g, np.expm1(lh) / safe[None, :]) * b[None, :]
+        for pos, k in enumerate(chunk):
+            if g[pos, 0] > 0:
+                z = phi[pos] * z + gam[pos] * u
+            if is_switch[k]:
+                if impulse:
+                    z = z + b * w[ev_idx[k]]
+                else:
+                    u += w[ev_idx[k]]
+            else:
+                out[ev_idx[k]] = (c @ z).real + d * u
     return out
