@@ -71,7 +71,8 @@ def test_simulate_modal_path_equals_the_matrix_exponential(seed, monkeypatch):
     t = rng.uniform(-1.0, 30.0, 1500)
     u = [ctkrs.Step(1.0, 2.0), ctkrs.Impulse(2.0, 1.5),
          ctkrs.PiecewiseConstant(np.sort(rng.uniform(0.0, 25.0, 6)), rng.standard_normal(6), initial=0.0)][seed % 3]
-    assert sim._modal(*(np.asarray(x, dtype=float) for x in (control.ss(sys).A, control.ss(sys).B, control.ss(sys).C))) is not None
+    ss = control.ss(sys)
+    assert sim._modal(*(np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C))) is not None
     fast = simulate(sys, t, u)
     monkeypatch.setattr(sim, "_MODAL_COND", 0.0)  # every system takes the matrix exponential
     ref = simulate(sys, t, u)

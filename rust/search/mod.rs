@@ -527,8 +527,9 @@ pub(crate) fn minimize<const N: usize>(
                 }
                 break;
             }
-            // As in [`newton`]: a shorter step would predict a gain below the resolution of l_p
-            // (measured, lag grid, P3, PRBS, 10^5 samples, q = 3: 40 trials for the last search).
+            // This step already predicts a gain at the resolution of l (1e-12 (1 + |l|)): values judge
+            // neither it nor a shorter one ([`newton`] stops one halving later, at max(|l_p|, n)
+            // scale). Measured, lag grid, P3, PRBS, 10^5 samples, q = 3: 40 trials for the last search.
             if fn_.is_finite() && -decrease <= FLAT_DECREASE * (1.0 + fx.abs()) {
                 break;
             }
@@ -1480,9 +1481,10 @@ fn newton<const N: usize>(
                     converged = true;
                     break;
                 }
-                // BFGS updates from a far start can overstate the curvature (measured, lag grid, 10^5
-                // samples: a stop at gradient 87 that the Hessian measured there puts 9 nats from the
-                // optimum): the decrement counts only with the Hessian measured at this point.
+                // BFGS updates from a far start can overstate the curvature (measured in a trial of this
+                // Newton on the lag grid, P3, PRBS, 10^5 samples, q = 2: a stop at gradient (-87, -25),
+                // 9 units of l_p above the optimum): the decrement counts only with the Hessian
+                // measured at this point.
                 Curvature::Updated => {
                     b = None;
                     continue;
