@@ -160,7 +160,14 @@ def test_samples_at_rest_that_contradict_the_response_are_warned_about():
     with pytest.warns(ctkrs.InputWarning, match=r"the output level the response implies lies .* from the mean of the \d+ "
                       r"samples at rest .* times their noise std: the system was not at rest at the input's initial level"):
         warnings.simplefilter("ignore", ctkrs.NoiseWarning)  # the misfit also shows in the residuals
-        ctkrs.identify(t, y, wrong, noise="white")
+        ctkrs.identify(t, y, wrong, noise="white", initial_state="rest")
+    # with the default initial_state="auto" the free-response channel takes up the wrong level's
+    # response as well (DC 0.90 -> 1.79, truth 2; FIT 60 -> 99 %), and says the record does not start at rest
+    with pytest.warns(ctkrs.InitialStateWarning, match="does not start at rest"):
+        warnings.simplefilter("ignore", ctkrs.NoiseWarning)
+        warnings.filterwarnings("ignore", "the output level the response implies")
+        m = ctkrs.identify(t, y, wrong, noise="white")
+    assert m.initial_response is not None and abs(m.dc_gain / 2.0 - 1.0) < 0.15
 
 
 def test_the_rest_mean_variance_is_the_offsets_prior():

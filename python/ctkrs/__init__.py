@@ -13,6 +13,7 @@ from .errors import (
     ConvergenceError,
     ConvergenceWarning,
     CtkrsError,
+    InitialStateWarning,
     InputError,
     InputWarning,
     MissingDependencyError,
@@ -63,4 +64,5 @@ __all__ = [
     "OutlierWarning",
     "InputWarning",
     "AssumedInputWarning",
+    "InitialStateWarning",
 ]

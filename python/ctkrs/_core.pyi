@@ -137,10 +137,12 @@ def fit_miso(
     grid_horizon: float | None = None,
     grid_knots: Sequence[float] | None = None,
     offset: bool = False,
+    start: float | None = None,
 ) -> MisoFit:
     """Several step inputs at once (MISO) on the lag grid: per input (beta_i, prior scale), one
     shared kernel order and white noise, by the marginal likelihood (eq. 7, lambda profiled out).
-    ``beta_bounds``: one pair for all inputs or one per input (default: each input's own record)."""
+    ``beta_bounds``: one pair for all inputs or one per input (default: each input's own record).
+    ``start``: the record holds the samples after it (default: after the earliest input start)."""
 
 def rest_mean_variance(t: _F64, tau: float, tau_ou: float, ell: float) -> float:
     """Variance of the mean of samples at times ``t`` under white noise ``tau`` plus the OU term

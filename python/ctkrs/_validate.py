@@ -157,6 +157,15 @@ def heavy_tailed(noise: str) -> bool:
     return noise in ("student", "ou+student")
 
 
+INITIAL_STATES = ("auto", "rest", "estimate")
+
+
+def initial_state(s: Any) -> str:
+    if s not in INITIAL_STATES:
+        raise InputError(f"initial_state must be one of {', '.join(map(repr, INITIAL_STATES))}, got {s!r}")
+    return str(s)
+
+
 def noise(m: Any) -> str:
     if m not in NOISE_MODELS:
         raise InputError(f"noise must be one of {', '.join(map(repr, NOISE_MODELS))}, got {m!r}")

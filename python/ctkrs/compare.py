@@ -55,6 +55,9 @@ class Comparison:
     output_name: str = "output"
     models: tuple[Any, ...] = field(default=(), repr=False)
     """The models compared, in order (the bands of :meth:`plot` come from them)."""
+    initial_state: Literal["rest", "estimate"] = "rest"
+    """"rest": every prediction starts from rest; "estimate": each adds the free response of its own
+    dynamics from the initial state that fits this record best (:func:`compare`)."""
 
     def to_dict(self) -> dict[str, Any]:
         """The FIT per model, JSON-safe ({name: FIT or None})."""
@@ -80,7 +83,7 @@ class Comparison:
         for i, (name, f, p) in enumerate(zip(self.names, self.fit, self.predictions)):
             ax.plot(t, p[order], color=f"C{i}", lw=1.5, label=f"{name}: FIT {f:.2f} %", zorder=3)
             m = self.models[i] if i < len(self.models) else None
-            if bands and isinstance(m, KernelModel):
+            if bands and isinstance(m, KernelModel) and self.initial_state == "rest":
                 try:
                     _, sd = m.predict(t, input=self.input, std=True)
                 except InputError:  # a model without posterior bands (a MISO channel)
@@ -95,7 +98,8 @@ class Comparison:
         unit = f" [{self.output_unit}]" if self.output_unit else ""
         ax.set(xlabel=f"time [{self.time_unit}]", ylabel=f"{self.output_name}{unit}",
                title=f"{self.title + ': ' if self.title else ''}measured and simulated output, FIT over the whole "
-                     "record (MATLAB compare)")
+                     "record (MATLAB compare)" + ("\ninitial state estimated for each model (free response of its "
+                                                  "own dynamics)" if self.initial_state == "estimate" else ""))
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small", markerscale=4)
         return fig
@@ -123,7 +127,8 @@ def _identified_on(m: Any, t: np.ndarray, y: np.ndarray, u: Input) -> bool:
 
 
 def compare(
-    data: Any, *models: Any, baseline: Literal["auto", "rest"] | float | None = "auto", names: Sequence[str] | None = None
+    data: Any, *models: Any, baseline: Literal["auto", "rest"] | float | None = "auto", names: Sequence[str] | None = None,
+    initial_state: Literal["rest", "estimate"] = "rest",
 ) -> Comparison:
     """Each model's output on one record and its FIT there, MATLAB ``compare``'s convention.
 
@@ -138,7 +143,15 @@ def compare(
     from its identified baseline instead, the one its ``fit_percent`` is measured from: one FIT per
     model and record, whoever prints it (TCLab: 97.53 % from the estimated 23.38 degC; from the
     mean at rest, 23.48 degC, 97.19 %). The FIT is over every sample: 100 (1 - ||y - y_hat|| /
-    ||y - mean(y)||)."""
+    ||y - mean(y)||).
+
+    ``initial_state``: ``"rest"`` (default) simulates every model from rest; ``"estimate"`` adds, as
+    MATLAB's ``compare`` with an estimated initial condition does, the free response
+    C exp(A (t - t_0)) x_0 of each model's own state space (a KernelModel's: its
+    :meth:`~ctkrs.KernelModel.transfer_function`) from the state x_0 at the first sample that fits
+    the record best in least squares; a KernelModel on its own identification record with an
+    estimated initial state keeps its own (:attr:`~ctkrs.KernelModel.initial_response`). The
+    figure says so, and then shows no bands (the fitted x_0 has none)."""
     from .model import KernelModel
     from .record import Record
 
@@ -158,17 +171,25 @@ def compare(
         raise InputError("compare needs at least one model")
     if names is not None and len(names) != len(models):
         raise InputError(f"{len(names)} names for {len(models)} models; give one name per model")
+    if initial_state not in ("rest", "estimate"):
+        raise InputError(f"initial_state must be 'rest' or 'estimate', got {initial_state!r}")
     base = v.baseline(t, y, u.start, baseline)
     preds, bases = [], []
     for i, m in enumerate(models):
         if isinstance(m, KernelModel):
             own = baseline == "auto" and _identified_on(m, t, y, u)
             bases.append(m.baseline if own else base)
-            preds.append(m.predict(t, input=u) - m.baseline + bases[-1])
+            # on its own record, a model with an estimated initial state predicts with it
+            own_free = own and m.initial_response is not None
+            pred = m.predict(t, input=None if own_free else u) - m.baseline + bases[-1]
+            if initial_state == "estimate" and not own_free:
+                pred = pred + free_response(m.transfer_function(), t, y - pred)
+            preds.append(pred)
         else:
             bases.append(base)
             try:
-                preds.append(simulate(m, t, u) + base)
+                pred = simulate(m, t, u) + base
+                preds.append(pred + free_response(m, t, y - pred) if initial_state == "estimate" else pred)
             except InputError as e:
                 raise InputError(f"model {i + 1}: {e}") from None
     fits = tuple(fit_index(p, y) if np.all(np.isfinite(p)) else float("nan") for p in preds)
@@ -177,5 +198,27 @@ def compare(
     return Comparison(
         t=t, y=y, input=u, names=tuple(names) if names is not None else tuple(_name(m, i) for i, m in enumerate(models)),
         fit=fits, predictions=tuple(preds), baseline=float(base), baselines=tuple(float(b) for b in bases),
-        models=tuple(models), **meta,
+        models=tuple(models), initial_state=initial_state, **meta,
     )
+
+
+def free_response(sys: Any, t: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """A constant plus the free response C exp(A (t - t_0)) x_0 of ``sys`` (python-control, SISO) at
+    ``t``, from the state x_0 at the first sample t_0, fitted to ``r`` in least squares (MATLAB
+    ``compare``'s estimated initial condition). The constant is there because a record that does not
+    start at rest has no samples at rest to measure its baseline from: the level the past input left
+    is unknown too. Basis column i is the response to an impulse at t_0 through B = e_i, exact at any
+    sample times (:func:`simulate`); directions the record does not see (singular values below 1e-10
+    of the largest) are left at 0."""
+    import control
+
+    from .inputs import Impulse
+
+    ss = control.ss(sys)
+    a, c = np.asarray(ss.A, dtype=float), np.asarray(ss.C, dtype=float)
+    k = a.shape[0]
+    t0 = float(np.min(t))
+    basis = np.column_stack([np.ones(t.size)] + [
+        simulate(control.ss(a, np.eye(k)[:, [i]], c, np.zeros((1, 1))), t, Impulse(t0, 1.0)) for i in range(k)])
+    x0, *_ = np.linalg.lstsq(basis, r, rcond=1e-10)
+    return basis @ x0

@@ -87,6 +87,13 @@ class InputWarning(UserWarning):
     message says what it implies and what to pass instead."""
 
 
+class InitialStateWarning(InputWarning):
+    """The record does not start at rest: the output holds the free response to the input before
+    the first sample. With ``initial_state="auto"`` (the default) the likelihood chose to estimate it
+    (``model.initial_response``); ``initial_state="rest"`` assumes rest, ``"estimate"`` always
+    estimates it (docs/method.md section 15)."""
+
+
 class AssumedInputWarning(InputWarning):
     """:func:`ctkrs.identify` was called without an input and assumed its default, a unit step at
     t = 0 (``ctkrs.Step(0, 1)``): a different input gives a wrong gain or timing without any other

@@ -8,6 +8,7 @@ is kept.
 
 from __future__ import annotations
 
+import warnings
 from contextlib import nullcontext
 from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence
 
@@ -15,9 +16,10 @@ import numpy as np
 
 from . import _core
 from . import _validate as v
+from . import initial
 from ._progress import Stages
 from .diagnostics import bound_hits, warn_assumed_input, warn_input_before_record, warn_noise, warn_offset_far_from_rest, warn_outliers, warn_search
-from .errors import InputError
+from .errors import InitialStateWarning, InputError
 from .inputs import Input, Sampled, Step
 from .metrics import fit_index
 from .model import KernelModel
@@ -66,6 +68,7 @@ def identify(
     method: Literal["auto", "dense", "structured", "grid"] = "auto",
     noise: Literal["auto", "white", "ou", "student", "ou+student"] = "auto",
     kernel: Literal["ss", "dc", "auto"] = "ss",
+    initial_state: Literal["auto", "rest", "estimate"] = "auto",
     progress: "bool | Stages" = False,
     beta_bounds: Sequence[float] | None = None,
     r_bounds: Sequence[float] | None = None,
@@ -106,6 +109,17 @@ def identify(
         (one more hyperparameter, gamma / beta; ``orders`` does not apply), or ``"auto"``: both,
         the better by the marginal likelihood less ln n per extra hyperparameter (docs/method.md
         section 13, where four records show why "ss" stays the default). One input only.
+    initial_state : whether the record starts at rest. ``"rest"``: the system is at rest, at the
+        input's level before its first change, until then (paper section 2). ``"estimate"``: the
+        output also holds the free response to the unknown input before the first sample, estimated
+        as the response of a second channel to a unit step between the first two samples, with its
+        own stable-spline prior (``model.initial_response``; on the lag grid with white noise, so
+        a Step, PiecewiseConstant or Sampled input that changes level within the record, method
+        "auto" or "grid", noise "auto" or "white", kernel "ss"). ``"auto"`` (default): fit at rest,
+        and when its residuals fail the whiteness test or beta sits on its lower bound (what an
+        unmodelled transient does) and the arguments allow it, fit both on the same samples and keep
+        the free response when -2 log L is lower by more than 2 ln n, with an
+        :class:`InitialStateWarning` (docs/method.md section 15). One input only.
     progress : show a progress bar (stderr) over the whole call: the search for each kernel order, then
         the residual check (:func:`progress_stages`); it reaches 100 % when identify returns. A
         :class:`ctkrs._progress.Stages` declared with these stages first (and more after, as the CLI's
@@ -132,6 +146,9 @@ def identify(
 
         if kernel != "ss":
             raise InputError(f"kernel={kernel!r} takes one input; several inputs use the stable spline (kernel='ss')")
+        if v.initial_state(initial_state) == "estimate":
+            raise InputError("initial_state='estimate' takes one input; with several, add the free-response channel as "
+                             "one more input, ctkrs.Step(time) with time between the first two samples")
         return identify_miso(t, y, input, orders=orders, baseline=baseline, method=method, noise=noise,
                              beta_bounds=beta_bounds, r_bounds=r_bounds, max_iter=max_iter, lag_grid=lag_grid)
     t, y = v.samples(t, y)
@@ -143,6 +160,7 @@ def identify(
     grid = v.lag_grid(lag_grid)
     meth = v.grid_method(v.method(method), grid)
     noise_model = v.noise(noise)
+    istate = v.initial_state(initial_state)
     base = v.baseline(t, y, u.start, baseline)
     warn_input_before_record(u.start, t, baseline, base)
     kw: dict[str, Any] = dict(grid)
@@ -163,8 +181,24 @@ def identify(
             f"y is constant, equal to the baseline ({base:g}), at every sample after the input starts: the record "
             "carries no response to identify (check the output column and the baseline)"
         )
+    free_blocker = initial.blocker(t, u, method, noise_model, kernel, kw)
+    if istate == "estimate" and free_blocker is not None:
+        raise InputError(f"initial_state='estimate' cannot be used with {free_blocker}")
     if input is _ASSUMED_INPUT:  # after every check: an error in the arguments comes first
         warn_assumed_input()
+    if istate == "estimate":
+        f, b, bstd = initial.fit(t, y, u, qs, baseline, kw, free=True)
+        model = initial.model(f, t, y, u, b, bstd)
+        why = initial.implausible(model)
+        if why is not None:
+            warnings.warn(
+                f"the estimated free response is not one the system makes: {why} rather than for the initial "
+                "state (compare initial_state='rest'; a longer record settles it)",
+                InitialStateWarning,
+                stacklevel=2,
+            )
+        _warn(model, "white")
+        return model
     at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
 
     def search(q: list[int]) -> Any:
@@ -198,7 +232,47 @@ def identify(
                 best, per_order = search(qs), None
         model = model_of(best, per_order)
         with bar.stage(labels[-1]):
+            # the comparison is of white-noise fits: where the likelihood chose coloured or heavy-tailed noise,
+            # that is what the residuals showed, and a free-response channel would take it up instead
+            if istate == "auto" and free_blocker is None and model.noise == "white" and _transient_symptoms(model):
+                model = _with_initial_state(t, y, u, qs, baseline, kw, model)
             _warn(model, noise_model)
+    return model
+
+
+def _transient_symptoms(model: KernelModel) -> bool:
+    """What a record that does not start at rest does to an at-rest fit: the residuals fail the
+    whiteness test (the unmodelled transient is not noise) or beta sits on its lower bound (the
+    slowest dynamics stretched to absorb it)."""
+    return bool(model.at_bound.get("beta_lower")) or not model.residuals().whiteness.white
+
+
+def _with_initial_state(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: Any, kw: dict[str, Any],
+                        rest: KernelModel) -> KernelModel:
+    """initial_state="auto": the at-rest and free-response fits on the same samples; the model with
+    the free response when the likelihood prefers it (initial.prefers_estimate) and it is one the
+    system can make (initial.implausible), else ``rest``."""
+    with warnings.catch_warnings():
+        # the comparison fits' own warnings (bounds, an offset far from the one sample at rest)
+        # are not the returned model's: that model is warned about by the caller
+        warnings.simplefilter("ignore")
+        at_rest, _, _ = initial.fit(t, y, u, qs, baseline, kw, free=False)
+        free, b, bstd = initial.fit(t, y, u, qs, baseline, kw, free=True)
+    n = int(free.t.size)
+    cost_rest, cost_free = float(at_rest.neg_log_likelihood), float(free.neg_log_likelihood)
+    if not initial.prefers_estimate(n, cost_rest, cost_free):
+        return rest
+    model = initial.model(free, t, y, u, b, bstd)
+    if initial.implausible(model) is not None:
+        return rest
+    warnings.warn(
+        f"the record does not start at rest: the output holds a free response to the input before the first "
+        f"sample, which was estimated (model.initial_response; -2 log L lower by {cost_rest - cost_free:.1f}, more "
+        f"than 2 ln n = {2 * np.log(n):.1f}). Pass initial_state='rest' if the system was at rest, or 'estimate' to "
+        "always estimate it",
+        InitialStateWarning,
+        stacklevel=4,
+    )
     return model
 
 

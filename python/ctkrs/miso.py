@@ -23,6 +23,7 @@ from . import _validate as v
 from .diagnostics import bound_hits, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import InputError, ModelFileError
 from .inputs import Impulse, Input, Sampled
+from .joint import JointPosterior, joined
 from .model import KernelModel
 from .persist import FORMAT, FORMAT_VERSION, at_bound, corrupted, frozen, order_dict, register, write_json
 
@@ -38,46 +39,6 @@ __all__ = ["MisoModel", "identify_miso", "COLLINEAR_ERROR", "COLLINEAR_WARN"]
 COLLINEAR_ERROR = 1e-9
 #: Beyond this correlation the split between the channels is poorly determined: a warning.
 COLLINEAR_WARN = 0.99
-
-
-class _JointPosterior:
-    """The joint posterior of all channels (``_core.MisoPosterior``), built on first use from the
-    record's times, the inputs and each channel's (lam, beta, knots)."""
-
-    def __init__(self, t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> None:
-        self._args = (
-            frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
-            [float(ch.beta) for ch in channels], float(channels[0].tau), [frozen(ch.knots) for ch in channels],
-        )
-        self._core: "_core.MisoPosterior | None" = None
-
-    def get(self) -> "_core.MisoPosterior":
-        if self._core is None:
-            self._core = _core.MisoPosterior(*self._args)
-        return self._core
-
-
-class _ChannelPosterior:
-    """Channel i's view of the joint posterior, with the interface of ``_core.PosteriorCovariance``
-    that :class:`KernelModel`'s bands call: each channel's bands carry every channel's uncertainty."""
-
-    def __init__(self, joint: _JointPosterior, i: int) -> None:
-        self._joint, self._i = joint, i
-
-    def output_variance(self, at: np.ndarray, input: Any) -> np.ndarray:
-        return self._joint.get().output_variance(self._i, at, input)
-
-    def predict_variance(self, at: np.ndarray, input: Any) -> np.ndarray:
-        return self._joint.get().predict_variance(self._i, at, input)
-
-    def output_covariance(self, at: np.ndarray, input: Any) -> np.ndarray:
-        return self._joint.get().output_covariance(self._i, at, input)
-
-    def frequency_covariance(self, omega: np.ndarray) -> np.ndarray:
-        return self._joint.get().frequency_covariance(self._i, omega)
-
-    def offset_weights(self) -> np.ndarray:
-        return self._joint.get().offset_weights(self._i)
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,7 +67,7 @@ class MisoModel:
     noise: str = "white"
     baseline_std: float = 0.0
     """Std of the "auto" baseline's error (0 for a given baseline): it enters every band."""
-    _joint: "_JointPosterior | None" = field(default=None, repr=False, compare=False)
+    _joint: "JointPosterior | None" = field(default=None, repr=False, compare=False)
 
     @classmethod
     def _from_fit(cls, f: "_core.MisoFit", inputs: Sequence[Input], baseline: float, baseline_std: float = 0.0) -> "MisoModel":
@@ -127,7 +88,7 @@ class MisoModel:
             )
             for ch, u, part in zip(chans, inputs, parts)
         )
-        joint = _joined(t, inputs, models)
+        joint = joined(t, inputs, models)
         bounds: dict[str, bool] = {}
         for i, (ch, m) in enumerate(zip(chans, models)):
             bounds[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
@@ -185,7 +146,7 @@ class MisoModel:
                 neg_log_likelihood=float(d["neg_log_likelihood"]), baseline=float(d["baseline"]), scales=scales,
                 converged=bool(d["converged"]), at_bound={str(k): bool(x) for k, x in dict(d["at_bound"]).items()},
                 per_order=tuple(dict(o) for o in d["per_order"]), t=t, y=y,
-                baseline_std=float(d["baseline_std"]), _joint=_joined(t, inputs, channels),
+                baseline_std=float(d["baseline_std"]), _joint=joined(t, inputs, channels),
             )
 
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -286,15 +247,6 @@ class MisoModel:
 
 
 register("miso", MisoModel.from_dict)  # ctkrs.load's reader of kind "miso"
-
-
-def _joined(t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> _JointPosterior:
-    """The joint posterior, injected as each channel's: its bands carry every channel's uncertainty
-    (KernelModel._posterior is a cached_property, whose cache slot is the instance dict)."""
-    joint = _JointPosterior(t, inputs, channels)
-    for i, m in enumerate(channels):
-        m.__dict__["_posterior"] = _ChannelPosterior(joint, i)
-    return joint
 
 
 def _inputs(inputs: Any, n: int | None = None) -> tuple[Input, ...]:
@@ -408,15 +360,24 @@ def identify_miso(
         if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
             raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
         kw["max_iter"] = int(max_iter)
-    offset = v.estimates_offset(baseline)
-    f = _core.fit_miso(t, yb, [u.components() for u in us], qs, offset=offset, **kw)
-    bstd = f.offset_std if offset else v.baseline_std(t, start, baseline, float(f.tau))
-    if offset:
-        warn_offset_far_from_rest(float(f.offset), v.baseline_std(t, start, "rest", float(f.tau)),
-                                  int(np.sum(t <= start)), start, stacklevel=3)
+    f, bstd = fit_channels(t, yb, us, qs, baseline, kw, start)
     model = MisoModel._from_fit(f, us, base + f.offset, bstd)
     _warn(model)
     return model
+
+
+def fit_channels(t: np.ndarray, yb: np.ndarray, us: Sequence[Input], qs: Sequence[int], baseline: Any,
+                 kw: Mapping[str, Any], start: float) -> "tuple[_core.MisoFit, float]":
+    """The core fit of checked arguments on the samples after ``start`` (``yb``: y less the baseline
+    at ``start``), and the std of the baseline's error; warns when an estimated offset contradicts
+    the samples at rest (at or before ``start``). What identify_miso and the initial-state fits run."""
+    offset = v.estimates_offset(baseline)
+    f = _core.fit_miso(t, yb, [u.components() for u in us], list(qs), offset=offset, start=start, **kw)
+    bstd = f.offset_std if offset else v.baseline_std(t, start, baseline, float(f.tau))
+    if offset:
+        warn_offset_far_from_rest(float(f.offset), v.baseline_std(t, start, "rest", float(f.tau)),
+                                  int(np.sum(t <= start)), start, stacklevel=4)
+    return f, float(bstd)
 
 
 def _warn(model: MisoModel) -> None:

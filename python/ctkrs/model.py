@@ -92,6 +92,13 @@ class KernelModel:
     weights: np.ndarray | None = field(default=None, repr=False)
     """The Student-t model's weights w_i at ``t``: sample i's white-noise variance is tau / w_i
     (docs/method.md section 14); None for Gaussian noise. See :attr:`outliers`."""
+    initial_response: "KernelModel | None" = field(default=None, repr=False)
+    """The estimated free response of a record that does not start at rest (``identify(...,
+    initial_state=...)``, docs/method.md section 15): the lag-grid model of a unit step at
+    ``initial_response.input.time``, between the first two samples; its output is the free
+    response. None for a record taken to start at rest. :meth:`predict` on the identification
+    record (``input`` None) includes it, and :attr:`fitted`, the residuals and every FIT on that
+    record with it."""
 
     _baseline_share: float = field(default=1.0, repr=False, compare=False)
     """1 when predict includes the baseline; 0 for a channel of a several-input model, whose part
@@ -189,6 +196,9 @@ class KernelModel:
         t = v.array1("t", t, allow_empty=True)
         u = self.input if input is None else v.as_input(input)
         mean = self.baseline + self._core_model.predict(t, u.components())
+        free = self.initial_response if input is None else None
+        if free is not None:
+            mean = mean + free.predict(t)
         if as_control:
             if std or include_noise:
                 raise InputError("as_control returns the mean only: call predict(t, std=True) for the band")
@@ -197,11 +207,17 @@ class KernelModel:
             if include_noise:
                 raise InputError("include_noise only applies with std=True")
             return mean
-        var = self._posterior.predict_variance(t, u.components())
+        if free is None:
+            var = self._posterior.predict_variance(t, u.components())
+        else:  # both channels, from their joint posterior
+            var = self._posterior.predict_variance_all(t, [u.components(), free.input.components()])
         off = self._offset_model
         if off is not None:
             # y_hat = b_hat + f(y - b_hat): the baseline error d enters as d (1 - f(1))
-            var = var + self.baseline_std**2 * (self._baseline_share - off.predict(t, u.components())) ** 2
+            f1 = off.predict(t, u.components())
+            if free is not None and free._offset_model is not None:
+                f1 = f1 + free._offset_model.predict(t, free.input.components())
+            var = var + self.baseline_std**2 * (self._baseline_share - f1) ** 2
         if include_noise:
             var = var + self.noise_variance
         return mean, frozen(np.sqrt(var))
@@ -399,17 +415,26 @@ class KernelModel:
         :attr:`outliers` of a Student-t model (a glitch is not the system's output). A model
         without those samples (:attr:`t_pre` None: a file from an older ctkrs) measures the samples
         after the input start only; :attr:`fit_scope` says which. InputError when the record is constant."""
-        return self.record_fit_of(self.fitted - self.baseline)
+        return self.record_fit_of(self.fitted - self.baseline - self._free_response)
 
     def record_fit_of(self, y_hat: Any) -> float:
-        """FIT (eq. 27) of an output ``y_hat`` at :attr:`t` (baseline removed) in the convention of
-        :attr:`fit_percent`: the whole record, less the :attr:`outliers`. Every FIT on the
-        identification record (this model's, its rational and reduced models', the second-order
-        fit's) is this one."""
+        """FIT (eq. 27) of an output ``y_hat`` at :attr:`t` (baseline removed; the response from rest
+        to :attr:`input`) in the convention of :attr:`fit_percent`: the whole record, less the
+        :attr:`outliers`, with the estimated free response (:attr:`initial_response`) added. Every
+        FIT on the identification record (this model's, its rational and reduced models', the
+        second-order fit's) is this one."""
         from .metrics import whole_record_fit
 
         keep = ~self._outlier_mask
-        return whole_record_fit(np.asarray(y_hat, dtype=float)[keep], self.y[keep], self.y_pre)
+        y_hat = np.asarray(y_hat, dtype=float) + self._free_response
+        return whole_record_fit(y_hat[keep], self.y[keep], self.y_pre)
+
+    @cached_property
+    def _free_response(self) -> np.ndarray:
+        """The estimated free response at :attr:`t` (zeros for a record taken to start at rest)."""
+        if self.initial_response is None:
+            return np.zeros(self.t.size)
+        return frozen(self.initial_response.predict(self.t))
 
     @property
     def fit_scope(self) -> str:
@@ -468,6 +493,8 @@ class KernelModel:
             **({"grid": {"knots": self.knots.tolist()}} if self.knots is not None else {}),
             **({"pre": {"t": self.t_pre.tolist(), "y": self.y_pre.tolist()}}
                if self.t_pre is not None and self.y_pre is not None else {}),
+            **({"initial_state": {"response": self.initial_response.to_dict()}}
+               if self.initial_response is not None else {}),
             "t": self.t.tolist(),
             "y": self.y.tolist(),
             "c": self.c.tolist(),
@@ -531,7 +558,12 @@ class KernelModel:
                 raise ValueError(f"kernel family must be 'ss' or 'dc', got {family!r}")
             if family == "dc" and not (math.isfinite(ratio) and ratio >= 0):
                 raise ValueError("the dc kernel needs a finite gamma / beta >= 0")
-            return cls(
+            free = None
+            if ver >= 6 and "initial_state" in d:
+                free = cls.from_dict(dict(d["initial_state"])["response"])
+                if knots is None or free.knots is None or not isinstance(free.input, Step) or free.initial_response:
+                    raise ValueError("an initial response needs a lag-grid model and a lag-grid step channel")
+            model = cls(
                 order=order,
                 input=input_from_dict(d["input"]),
                 method=str(d["method"]),
@@ -554,8 +586,14 @@ class KernelModel:
                 baseline_std=_baseline_std_of(d, ver),
                 kernel=family,
                 ratio=ratio if family == "dc" else 0.0,
+                initial_response=free,
                 **scalars,
             )
+            if free is not None:
+                from .joint import joined
+
+                joined(t, [model.input, free.input], [model, free])
+            return model
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON (atomically: an existing file is replaced only on success)."""

@@ -101,6 +101,8 @@ class ModelReport:
     noise_band: float
     whiteness: str
     notes: tuple[str, ...]
+    initial_state: str = ""
+    """The estimated initial state in words ("" for a record taken to start at rest)."""
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-safe dict (non-finite numbers as None)."""
@@ -131,6 +133,7 @@ class ModelReport:
               if has_ou(self.noise) else []),
             *([f"  Student-t white noise: nu = {self.nu:.3g}; {outliers_text(self.outliers, unit)}"]
               if self.nu else []),
+            *([f"  initial state: {self.initial_state}"] if self.initial_state else []),
             f"  -log marginal likelihood (eq. 7) = {self.neg_log_likelihood:.6g}",
             f"  FIT {self.fit_scope} = {fit}, MSE {self.mse:.4g}; DC gain = {self.dc_gain:.6g}{self.dc_band_text}",
             f"  dead time: {self._dead_time_text(unit)}",
@@ -254,7 +257,18 @@ def model_report(model: "KernelModel") -> ModelReport:
         dead_time=dead_time(model), dead_time_band=None,
         dead_time_noise=dead_time(model, 2.0 * out_std), noise_band=2.0 * out_std,
         whiteness=model.residuals().whiteness.describe(), notes=tuple(search_notes(model.at_bound, model.converged)),
+        initial_state=_initial_state_text(model),
     )
+
+
+def _initial_state_text(model: "KernelModel") -> str:
+    """The estimated free response in a line: where it starts, how large it is, how fast it decays."""
+    free = model.initial_response
+    if free is None:
+        return ""
+    x = free.predict(model.t)
+    return (f"not at rest: a free response estimated from t = {free.input.time:.6g} (0 there, settling at "
+            f"{free.dc_gain:.4g}; range {np.ptp(x):.4g} over the record; beta_0 = {free.beta:.4g}; model.initial_response)")
 
 
 def miso_summary(model: "MisoModel") -> str:

@@ -185,7 +185,7 @@ fn families(kernel: &str) -> Result<Vec<Family>> {
 /// scale), a shared order and white noise. `beta_bounds`: one pair for all inputs or one per input.
 #[pyfunction]
 #[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None,
-                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false))]
+                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false, start=None))]
 #[allow(clippy::too_many_arguments)]
 fn fit_miso(
     py: Python<'_>,
@@ -203,6 +203,7 @@ fn fit_miso(
     grid_horizon: Option<f64>,
     grid_knots: Option<Vec<f64>>,
     offset: bool,
+    start: Option<f64>,
 ) -> PyResult<MisoFit> {
     let (t, y) = (vec1(&t), vec1(&y));
     let fit = run(py, || {
@@ -211,6 +212,7 @@ fn fit_miso(
         opts.lag_grid = lag_grid(grid_h0, grid_uniform, grid_ratio, grid_horizon, grid_knots);
         opts.beta_bounds = beta_bounds;
         opts.offset = offset;
+        opts.start = start;
         if let Some(r) = r_bounds {
             opts.r_bounds = r;
         }

@@ -46,6 +46,10 @@ pub struct MisoOptions {
     pub lag_grid: GridSpec,
     /// Estimate a constant output offset in the likelihood (`Record::offset`, baseline "auto").
     pub offset: bool,
+    /// The record holds the samples after this time (None: after the earliest input start); at
+    /// most that start. Two fits with the same `start` use the same samples, so their costs
+    /// compare: the initial-state choice fits "at rest" this way (python/ctkrs/initial.py).
+    pub start: Option<f64>,
 }
 
 impl MisoOptions {
@@ -62,6 +66,7 @@ impl MisoOptions {
             max_iter: o.max_iter,
             lag_grid: o.lag_grid,
             offset: false,
+            start: None,
         }
     }
 }
@@ -221,7 +226,17 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
         }
     }
     let first = inputs.iter().min_by(|a, b| a.start().total_cmp(&b.start())).expect("at least one input");
-    let mut rec = Record::new(t, y, first.clone())?;
+    let anchor = match opts.start {
+        None => first.clone(),
+        Some(s) if s.is_finite() && s <= first.start() => Excitation::step(s, 1.0)?,
+        Some(s) => {
+            return Err(Error::Input(format!(
+                "the record start {s} is after the earliest input start {}: the samples between them would be lost",
+                first.start()
+            )))
+        }
+    };
+    let mut rec = Record::new(t, y, anchor)?;
     if opts.offset {
         rec = rec.with_offset(t);
     }

@@ -172,7 +172,7 @@ def _identify(args: argparse.Namespace) -> int:
     labels = progress_stages(orders) + [rational, "summary"] + (["figure"] if args.plot else [])
     with Stages(labels, desc="ctkrs identify", enabled=show_progress(args)) as bar:
         model = identify(t, y, u, orders=orders, method=args.method, noise=args.noise, kernel=args.kernel, baseline=args.baseline,
-                         progress=bar)
+                         initial_state=args.initial_state, progress=bar)
         with bar.stage(rational):
             chk = rational_check(model, build=not args.no_rational)
         with bar.stage("summary"):

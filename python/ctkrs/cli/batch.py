@@ -112,6 +112,7 @@ def batch_main(args: argparse.Namespace) -> int:
     noise = getattr(args, "noise", "auto")
     kernel = getattr(args, "kernel", "ss")
     baseline = getattr(args, "baseline", "auto")
+    initial_state = getattr(args, "initial_state", "auto")
     make_input = input_maker(args)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -132,7 +133,8 @@ def batch_main(args: argparse.Namespace) -> int:
             where.append(k)
         models = _identify_many(
             records, client, "return", show_progress(args), None, 2,
-            {"orders": orders, "method": method, "noise": noise, "kernel": kernel, "baseline": baseline}
+            {"orders": orders, "method": method, "noise": noise, "kernel": kernel, "baseline": baseline,
+             "initial_state": initial_state}
         )
     finally:
         if client is not None:

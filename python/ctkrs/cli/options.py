@@ -61,6 +61,9 @@ def add_record_arguments(parser: argparse.ArgumentParser, *, every_log: bool = F
     parser.add_argument("--kernel", default="ss", choices=("ss", "dc", "auto"),
                         help="prior on the impulse response: ss (stable spline, default), dc (diagonal/correlated) or "
                              "auto (by the likelihood, ln n per extra hyperparameter)")
+    parser.add_argument("--initial-state", default="auto", choices=("auto", "rest", "estimate"),
+                        help="whether the log starts at rest: rest, estimate (the free response to the unlogged input "
+                             "before the first sample) or auto (estimated when the likelihood and its decay say so)")
     parser.add_argument("--baseline", default="auto", type=parse_baseline, metavar="auto|rest|VALUE",
                         help="output level at rest: auto (an offset estimated with the model, default), rest (the "
                              "mean of the samples at or before the input start, taken as exact) or a number")

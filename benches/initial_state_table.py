@@ -1,0 +1,133 @@
+"""Issue 23 items 2 and 5, measured: records that do not start at rest, and the choice of
+initial_state="auto" on records that do. Prints markdown tables.
+
+    python benches/initial_state_table.py [--seeds 2] [--big]
+
+Simulated records (tests/test_initial_state.py's plants: two real poles, a resonant pair with a real
+pole, one slow pole): a staircase of `past` bit times before t = 0 that the log does not hold, then
+a PRBS (bit 1/2 of the slowest time constant) logged from t = 0 over `bits` time constants, the log
+taking the system to rest at its first level; 3000 random sample times, white noise of 1 % of the
+output's range. At rest: the same PRBS from rest. Each record: identify with initial_state "rest",
+"auto" (the default) and "estimate"; DC error, z = (DC - truth) / dc_gain_std, FIT (eq. 27) of
+predict(t) against the noise-free output, whether the free response was kept, wall time.
+Real records: the bundled TCLab (raw and without the dropout) and DaISy files, the paper's record.
+``--big``: the cost at 10^6 samples (a PRBS record at rest, and one that is not) of initial_state
+"estimate" against the white-noise fit at rest (``noise="white"``, the same lag-grid path).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import ctkrs
+from ctkrs import datasets
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from test_initial_state import at_rest, mid_transient, plant  # noqa: E402  (the tests' records)
+
+from ctkrs.simulate import simulate  # noqa: E402
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        out = fn()
+    return out, time.perf_counter() - t0, sorted({type(x.message).__name__.replace("Warning", "") for x in w})
+
+
+def record(seed: int, kind: int, past: int, bits: int, n: int = 3000):
+    """mid_transient with `past` bit times of unlogged input and a record of `bits` time constants."""
+    rng = np.random.default_rng(seed)
+    g, k, rate = plant(kind)
+    bit = 1.0 / rate
+    span = bits * bit
+    sw_past = -past * bit + bit * np.arange(past)
+    lv_past = 2 * rng.uniform(-1, 1, past)
+    sw_log = 0.5 * bit * np.arange(int(span / (0.5 * bit)))
+    lv_log = rng.choice([-1.0, 1.0], sw_log.size)
+    t = np.sort(rng.uniform(0, span, n))
+    y0 = simulate(g, t, ctkrs.PiecewiseConstant(np.r_[sw_past, sw_log], np.r_[lv_past, lv_log]))
+    y = y0 + 0.01 * np.ptp(y0) * rng.standard_normal(n)
+    return t, y, y0, ctkrs.PiecewiseConstant(sw_log, lv_log, initial=lv_log[0]), k
+
+
+def row(label: str, t, y, y0, u, k) -> dict:
+    out = {}
+    print(f"| {label} |", end="")
+    for ist in ("rest", "auto", "estimate"):
+        m, dt, ws = timed(lambda: ctkrs.identify(t, y, u, initial_state=ist))
+        err = 100 * (m.dc_gain / k - 1) if k else float("nan")
+        z = (m.dc_gain - k) / m.dc_gain_std if k else float("nan")
+        fit = ctkrs.fit_index(m.predict(t), y0) if y0 is not None else m.fit_percent
+        kept = "free" if m.initial_response is not None else "rest"
+        out[ist] = (err, z, fit, kept)
+        print(f" {err:+.2f} % ({z:+.1f}) {fit:.2f} {kept} {dt:.1f}s {','.join(ws)} |", end="", flush=True)
+    print()
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--big", action="store_true")
+    a = ap.parse_args()
+    head = "| record | rest: DC err (z) FIT kept time warnings | auto (default) | estimate |\n|---|---|---|---|"
+    print("\n### Records that do not start at rest (3000 samples)\n")
+    print(head)
+    summary = {"auto": [], "rest": []}
+    for past, bits in ((8, 30), (30, 30), (3, 30), (8, 8)):
+        for kind in (0, 1, 2):
+            for seed in range(a.seeds):
+                r = row(f"past {past}, {bits} tau, plant {kind}, seed {seed}", *record(seed, kind, past, bits))
+                for key in summary:
+                    summary[key].append(r[key])
+    for key, rows in summary.items():
+        errs = np.array([abs(e) for e, *_ in rows])
+        zs = np.array([abs(z) for _, z, *_ in rows])
+        fits = np.array([f for *_, f, _ in rows])
+        kept = sum(x[3] == "free" for x in rows)
+        print(f"\n{key}: {len(rows)} records, |DC err| median {np.median(errs):.2f} %, worst {errs.max():.2f} %; "
+              f"within 3 %: {np.sum(errs < 3)}; |z| <= 2: {np.sum(zs <= 2)}; FIT >= 97 %: {np.sum(fits >= 97)}; "
+              f"free response kept: {kept}")
+    print("\n### Records at rest (3000 samples)\n")
+    print(head)
+    for kind in (0, 1, 2):
+        for seed in range(a.seeds):
+            row(f"PRBS from rest, plant {kind}, seed {seed}", *at_rest(20 + seed, kind))
+    print("\n### Real and paper records (FIT: fit_percent on the record)\n")
+    print(head)
+    for name, rec in (("TCLab raw", datasets.tclab_step(remove_dropout=False)), ("TCLab", datasets.tclab_step()),
+                      ("DaISy", datasets.daisy_heating())):
+        print(f"| {name} |", end="")
+        for ist in ("rest", "auto", "estimate"):
+            try:
+                m, dt, ws = timed(lambda: ctkrs.identify(rec.t, rec.y, rec.input, initial_state=ist))
+                kept = "free" if m.initial_response is not None else "rest"
+                print(f" DC {m.dc_gain:.4g} +- {m.dc_gain_std:.2g}, FIT {m.fit_percent:.2f} {kept} {dt:.1f}s "
+                      f"{','.join(ws)} |", end="", flush=True)
+            except ctkrs.InputError as e:
+                print(f" refused: {str(e)[:60]}... |", end="")
+        print()
+    t, y, y0 = datasets.paper_scenario()
+    row("paper scenario (step of 1.25 at 0.5 s)", t, y, y0, ctkrs.Step(0.5, 1.25), 40.0)
+    if a.big:
+        print("\n### Cost at 10^6 samples (wall s)\n")
+        print("| record | white, rest | default (auto) | estimate |\n|---|---|---|---|")
+        for label, (t, y, _, u, _) in (("PRBS at rest", at_rest(1, 0, n=10**6)),
+                                        ("not at rest", mid_transient(1, 0, n=10**6))):
+            cells = []
+            for kw in (dict(noise="white", initial_state="rest"), {}, dict(initial_state="estimate")):
+                _, dt, _ = timed(lambda: ctkrs.identify(t, y, u, **kw))
+                cells.append(f"{dt:.1f}")
+            print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
