@@ -148,3 +148,32 @@ fn miso_refusals() {
     bad.beta_bounds = Some(vec![(1.0, 0.1)]);
     is_input(miso::fit(&t, &y, &[e.clone(), e], &bad), "beta_bounds of inputs[0]");
 }
+
+/// `MisoOptions::start`: the record holds the samples after it, so a fit that starts before the
+/// input uses the samples between (the at-rest fit the initial-state choice compares with,
+/// python/ctkrs/initial.py); a start after the earliest input would drop some and is refused.
+#[test]
+fn the_record_start_sets_the_samples() {
+    let mut s = 11u64;
+    let t = random_times(&mut s, 400, 30.0);
+    let e = prbs(&mut s, 2.0, 30.0, 1.5);
+    let plant = first_order(3.0, 2.0);
+    let y: Vec<f64> = response(&plant, &e, &t).iter().map(|v| v + 0.01 * normal(&mut s)).collect();
+    let own = miso::fit(&t, &y, std::slice::from_ref(&e), &MisoOptions::new(vec![1])).unwrap();
+    let before = t.iter().filter(|&&ti| ti <= 2.0).count();
+    assert!(before > 5, "{before} samples before the input");
+    assert_eq!(own.t.len(), t.len() - before);
+    let mut early = MisoOptions::new(vec![1]);
+    early.start = Some(t[0] - 1.0);
+    let all = miso::fit(&t, &y, std::slice::from_ref(&e), &early).unwrap();
+    assert_eq!(all.t.len(), t.len());
+    // the samples at rest add y ~ 0 where the model predicts 0: the same gain to a fraction of a percent
+    let dc = |f: &miso::MisoFit| f.channels[0].posterior.tail_c0;
+    assert!(rel(dc(&own), 3.0) < 0.02, "{}", dc(&own));
+    assert!(rel(dc(&all), dc(&own)) < 0.01, "{} {}", dc(&all), dc(&own));
+    early.start = Some(2.5);
+    match miso::fit(&t, &y, std::slice::from_ref(&e), &early) {
+        Err(ctkrs::Error::Input(msg)) => assert!(msg.contains("after the earliest input start"), "{msg}"),
+        other => panic!("expected an input error, got {other:?}"),
+    }
+}

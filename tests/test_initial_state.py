@@ -230,3 +230,19 @@ def test_compare_with_the_initial_state_on_a_new_record() -> None:
     assert c.fit[1] < c.fit[0] - 1.0
     with pytest.raises(ctkrs.InputError, match="initial_state must be"):
         ctkrs.compare((t2, y2, u2), e, initial_state="auto")
+
+
+def test_figure_and_summary_show_the_free_response() -> None:
+    """The fit panel predicts with the free response (its FIT is fit_percent, not the from-rest one),
+    and the summary names it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    t, y, _, u, _ = mid_transient(9, 2, n=1200)
+    m = ctkrs.identify(t, y, u, initial_state="estimate")
+    ax = m.plot().axes[0]
+    assert f"FIT {m.fit_percent:.2f} %" in ax.get_title()
+    assert any("with the estimated free response" in line.get_label() for line in ax.get_lines())
+    text = m.summary()
+    assert "initial state: not at rest" in text and f"{m.initial_response.input.time:.6g}" in text
+    assert "initial state" not in ctkrs.identify(*at_rest(1, 2, n=800)[:2], at_rest(1, 2, n=800)[3]).summary()

@@ -230,12 +230,19 @@ def identify(
         else:
             with bar.stage(*labels[:-1]):
                 best, per_order = search(qs), None
-        model = model_of(best, per_order)
+        with warnings.catch_warnings(record=True) as rest_warnings:
+            # the at-rest model's own warnings (an offset far from the samples at rest) hold only if it is kept
+            warnings.simplefilter("always")
+            model = model_of(best, per_order)
+        rest = model
         with bar.stage(labels[-1]):
             # the comparison is of white-noise fits: where the likelihood chose coloured or heavy-tailed noise,
             # that is what the residuals showed, and a free-response channel would take it up instead
             if istate == "auto" and free_blocker is None and model.noise == "white" and _transient_symptoms(model):
                 model = _with_initial_state(t, y, u, qs, baseline, kw, model)
+            if model is rest:
+                for w in rest_warnings:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
             _warn(model, noise_model)
     return model
 

@@ -136,6 +136,7 @@ def model_figure(
 
     t_unit, y_unit, u_unit = _units(units)
     u = model.input if input is None else input
+    free = input is None and model.initial_response is not None
     if t is None:  # the whole identification record, as model.fit_percent measures it
         pre_t, pre_y = (np.zeros(0), np.zeros(0)) if model.t_pre is None else (model.t_pre, model.y_pre)
         t_data = np.concatenate([pre_t, model.t]).astype(float)
@@ -166,8 +167,10 @@ def model_figure(
     # data and fit ---------------------------------------------------------------------------
     t_lo, t_hi = float(t_data.min()), float(t_data.max())
     grid = np.union1d(np.linspace(t_lo, t_hi, 3000), [x for x in _switches(u) if t_lo <= x <= t_hi])
-    y_hat_grid = model.predict(grid, input=u)
-    y_hat = model.predict(t_data, input=u)
+    # input None: the identification record's, with its estimated free response if it has one
+    y_hat_grid = model.predict(grid, input=input)
+    y_hat = model.predict(t_data, input=input)
+    fit_label = f"ctkrs fit ({model.prior_label}{', with the estimated free response' if free else ''})"
     live = t_data > u.start
     n = t_data.size
     ms = 3.0 if n < 300 else (2.0 if n < 3000 else 1.0)
@@ -182,7 +185,7 @@ def model_figure(
         less = f" less {k} outlier{'s' if k > 1 else ''}" if k else ""
         keep = ~out
         fit_txt = f"FIT {fit_from_residual(y_hat[keep] - y_data[keep], y_data[keep]):.2f} % (whole record{less})" if n > 1 else ""
-        ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=f"ctkrs fit ({model.prior_label})", zorder=3)
+        ax_fit.plot(grid, y_hat_grid, "C0", lw=1.5, label=fit_label, zorder=3)
     else:
         ident = t_data <= split
         val = t_data > split
@@ -190,13 +193,13 @@ def model_figure(
         f_val = fit_from_residual(y_hat[val] - y_data[val], y_data[val]) if val.sum() > 1 else float("nan")
         fit_txt = f"\nFIT {f_id:.1f} % on identification, {f_val:.1f} % on validation (t > {split:g} {t_unit})"
         g_id = grid <= split
-        ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=f"ctkrs fit ({model.prior_label})", zorder=3)
+        ax_fit.plot(grid[g_id], y_hat_grid[g_id], "C0", lw=1.5, label=fit_label, zorder=3)
         ax_fit.plot(grid[~g_id], y_hat_grid[~g_id], "C3", lw=1.5, label="ctkrs prediction", zorder=3)
         for a in (ax_fit, ax_res):
             a.axvspan(split, t_hi, color="C3", alpha=0.06, lw=0)
         ax_fit.axvline(split, color="C3", lw=0.8, ls="--")
     tb = np.linspace(t_lo, t_hi, BAND_POINTS)
-    mb, sb = model.predict(tb, input=u, std=True)
+    mb, sb = model.predict(tb, input=input, std=True)
     ax_fit.fill_between(tb, mb - 2 * sb, mb + 2 * sb, color="C0", alpha=0.25, lw=0, zorder=2.5,
                         label="$\\pm 2\\sigma$ posterior band (noise-free output)")
     _draw_input(ax_fit, u, t_lo, t_hi, u_unit, t_unit)
