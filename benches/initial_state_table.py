@@ -29,9 +29,8 @@ import ctkrs
 from ctkrs import datasets
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_initial_state import at_rest, mid_transient, plant  # noqa: E402  (the tests' records)
+from test_initial_state import at_rest, mid_transient  # noqa: E402  (the tests' records)
 
-from ctkrs.simulate import simulate  # noqa: E402
 
 
 def timed(fn):
@@ -40,22 +39,6 @@ def timed(fn):
         warnings.simplefilter("always")
         out = fn()
     return out, time.perf_counter() - t0, sorted({type(x.message).__name__.replace("Warning", "") for x in w})
-
-
-def record(seed: int, kind: int, past: int, bits: int, n: int = 3000):
-    """mid_transient with `past` bit times of unlogged input and a record of `bits` time constants."""
-    rng = np.random.default_rng(seed)
-    g, k, rate = plant(kind)
-    bit = 1.0 / rate
-    span = bits * bit
-    sw_past = -past * bit + bit * np.arange(past)
-    lv_past = 2 * rng.uniform(-1, 1, past)
-    sw_log = 0.5 * bit * np.arange(int(span / (0.5 * bit)))
-    lv_log = rng.choice([-1.0, 1.0], sw_log.size)
-    t = np.sort(rng.uniform(0, span, n))
-    y0 = simulate(g, t, ctkrs.PiecewiseConstant(np.r_[sw_past, sw_log], np.r_[lv_past, lv_log]))
-    y = y0 + 0.01 * np.ptp(y0) * rng.standard_normal(n)
-    return t, y, y0, ctkrs.PiecewiseConstant(sw_log, lv_log, initial=lv_log[0]), k
 
 
 def row(label: str, t, y, y0, u, k) -> dict:
@@ -85,10 +68,13 @@ def main() -> None:
     for past, bits in ((8, 30), (30, 30), (3, 30), (8, 8)):
         for kind in (0, 1, 2):
             for seed in range(a.seeds):
-                r = row(f"past {past}, {bits} tau, plant {kind}, seed {seed}", *record(seed, kind, past, bits))
+                r = row(f"past {past}, {bits} tau, plant {kind}, seed {seed}",
+                        *mid_transient(seed, kind, past_bits=past, bits=bits))
                 for key in summary:
                     summary[key].append(r[key])
     for key, rows in summary.items():
+        if not rows:
+            continue
         errs = np.array([abs(e) for e, *_ in rows])
         zs = np.array([abs(z) for _, z, *_ in rows])
         fits = np.array([f for *_, f, _ in rows])

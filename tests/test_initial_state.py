@@ -28,13 +28,14 @@ def plant(kind: int) -> tuple[control.TransferFunction, float, float]:
     return control.tf([30.0 * 0.08], [1, 0.08]), 30.0, 0.08
 
 
-def mid_transient(seed: int, kind: int, n: int = N, past_bits: int = 8):
-    """A plant driven by an unlogged staircase before t = 0, logged under a PRBS from t = 0: the
-    logged input takes the system to rest at its first level, which it is not."""
+def mid_transient(seed: int, kind: int, n: int = N, past_bits: int = 8, bits: int = 30):
+    """A plant driven by an unlogged staircase of `past_bits` bit times before t = 0, logged under a
+    PRBS from t = 0 over `bits` time constants: the logged input takes the system to rest at its
+    first level, which it is not."""
     rng = np.random.default_rng(seed)
     g, k, rate = plant(kind)
     bit = 1.0 / rate
-    span = 30 * bit
+    span = bits * bit
     sw_past = -past_bits * bit + bit * np.arange(past_bits)
     lv_past = 2 * rng.uniform(-1, 1, past_bits)
     sw_log = 0.5 * bit * np.arange(int(span / (0.5 * bit)))
@@ -246,3 +247,19 @@ def test_figure_and_summary_show_the_free_response() -> None:
     text = m.summary()
     assert "initial state: not at rest" in text and f"{m.initial_response.input.time:.6g}" in text
     assert "initial state" not in ctkrs.identify(*at_rest(1, 2, n=800)[:2], at_rest(1, 2, n=800)[3]).summary()
+
+
+def test_long_records_compare_on_a_subsample(monkeypatch) -> None:
+    """Above initial.COMPARE_SAMPLES the choice is made on an evenly spaced subsample (first two
+    samples kept) and the free channel then fitted on the whole record: the same choice and, to the
+    band, the same DC as comparing on every sample."""
+    t, y, _, u, k = mid_transient(2, 0, n=4000)
+    full = ctkrs.identify(t, y, u, initial_state="estimate")
+    monkeypatch.setattr(initial, "COMPARE_SAMPLES", 1000)
+    ts, ys = initial.subsample(t, y)
+    assert ts.size <= 1002 and ts[0] == t.min() and ts[1] == np.sort(t)[1]
+    with pytest.warns(ctkrs.InitialStateWarning, match=r"on \d+ evenly spaced samples"):
+        m = ctkrs.identify(t, y, u)
+    assert m.initial_response is not None and m.n_samples == full.n_samples
+    assert m.dc_gain == pytest.approx(full.dc_gain, rel=1e-12)
+    assert abs(m.dc_gain - k) < 3 * m.dc_gain_std

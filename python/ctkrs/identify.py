@@ -256,27 +256,35 @@ def _transient_symptoms(model: KernelModel) -> bool:
 
 def _with_initial_state(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: Any, kw: dict[str, Any],
                         rest: KernelModel) -> KernelModel:
-    """initial_state="auto": the at-rest and free-response fits on the same samples; the model with
-    the free response when the likelihood prefers it (initial.prefers_estimate) and it is one the
+    """initial_state="auto": the at-rest and free-response fits on the same samples (an evenly spaced
+    subsample of initial.COMPARE_SAMPLES on longer records); the model with the free response, fitted
+    on the whole record, when the likelihood prefers it (initial.prefers_estimate) and it is one the
     system can make (initial.implausible), else ``rest``."""
+    step = initial.free_step(t)
+    ts, ys = initial.subsample(t, y)
     with warnings.catch_warnings():
         # the comparison fits' own warnings (bounds, an offset far from the one sample at rest)
         # are not the returned model's: that model is warned about by the caller
         warnings.simplefilter("ignore")
-        at_rest, _, _ = initial.fit(t, y, u, qs, baseline, kw, free=False)
-        free, b, bstd = initial.fit(t, y, u, qs, baseline, kw, free=True)
-    n = int(free.t.size)
-    cost_rest, cost_free = float(at_rest.neg_log_likelihood), float(free.neg_log_likelihood)
-    if not initial.prefers_estimate(n, cost_rest, cost_free):
-        return rest
-    model = initial.model(free, t, y, u, b, bstd)
+        at_rest, _, _ = initial.fit(ts, ys, u, qs, baseline, kw, free=False, step=step)
+        free, b, bstd = initial.fit(ts, ys, u, qs, baseline, kw, free=True, step=step)
+        n = int(free.t.size)
+        cost_rest, cost_free = float(at_rest.neg_log_likelihood), float(free.neg_log_likelihood)
+        if not initial.prefers_estimate(n, cost_rest, cost_free):
+            return rest
+        if ts.size < t.size and initial.implausible(initial.model(free, ts, ys, u, b, bstd, step)) is not None:
+            return rest
+        if ts.size < t.size:
+            free, b, bstd = initial.fit(t, y, u, qs, baseline, kw, free=True, step=step)
+    model = initial.model(free, t, y, u, b, bstd, step)
     if initial.implausible(model) is not None:
         return rest
+    scope = "" if ts.size == t.size else f" on {n} evenly spaced samples"
     warnings.warn(
         f"the record does not start at rest: the output holds a free response to the input before the first "
-        f"sample, which was estimated (model.initial_response; -2 log L lower by {cost_rest - cost_free:.1f}, more "
-        f"than 2 ln n = {2 * np.log(n):.1f}). Pass initial_state='rest' if the system was at rest, or 'estimate' to "
-        "always estimate it",
+        f"sample, which was estimated (model.initial_response; -2 log L{scope} lower by {cost_rest - cost_free:.1f}, "
+        f"more than 2 ln n = {2 * np.log(n):.1f}). Pass initial_state='rest' if the system was at rest, or "
+        "'estimate' to always estimate it",
         InitialStateWarning,
         stacklevel=4,
     )

@@ -31,7 +31,8 @@ from .inputs import Impulse, Input, Step
 if TYPE_CHECKING:
     from .model import KernelModel
 
-__all__ = ["free_step", "blocker", "fit", "prefers_estimate", "implausible", "model", "RATE_RATIO"]
+__all__ = ["free_step", "blocker", "subsample", "fit", "prefers_estimate", "implausible", "model", "RATE_RATIO",
+           "COMPARE_SAMPLES"]
 
 #: The options a fit with the initial state takes: those of the lag-grid search with white noise.
 _UNSUPPORTED = "the initial state is estimated on the lag grid with white noise and the stable spline"
@@ -67,14 +68,30 @@ def blocker(t: np.ndarray, u: Input, method: str, noise: str, kernel: str, kw: M
     return None
 
 
+#: Above this many samples "auto" compares rest with the free channel on an evenly spaced subsample
+#: of this size (the first two samples kept): at 10^6 the two lag-grid fits took 54 s and 32 s,
+#: against 6.9 s for the at-rest fit (benches/initial_state_table.py --big).
+COMPARE_SAMPLES = 20_000
+
+
+def subsample(t: np.ndarray, y: np.ndarray, m: int | None = None) -> "tuple[np.ndarray, np.ndarray]":
+    """(t, y) sorted by time, or an evenly spaced subsample of ``m`` (default COMPARE_SAMPLES) of them
+    that keeps the first two."""
+    m = COMPARE_SAMPLES if m is None else m
+    order = np.argsort(t, kind="stable")
+    if t.size > m:
+        order = order[np.unique(np.r_[0, 1, np.linspace(0, t.size - 1, m).astype(np.int64)])]
+    return t[order], y[order]
+
+
 def fit(t: np.ndarray, y: np.ndarray, u: Input, qs: Sequence[int], baseline: Any, kw: Mapping[str, Any],
-        *, free: bool) -> "tuple[Any, float, float]":
-    """The lag-grid fit on the samples after the free step (or the input start, if earlier), with the
-    free-response channel (``free``) or at rest: (core fit, baseline, std of the baseline's error). Both use the same samples and
+        *, free: bool, step: Step | None = None) -> "tuple[Any, float, float]":
+    """The lag-grid fit on the samples after the free step (``step``, default :func:`free_step`) or the
+    input start, if earlier, with the free-response channel (``free``) or at rest: (core fit, baseline, std of the baseline's error). Both use the same samples and
     baseline, so their costs compare."""
     from .miso import fit_channels
 
-    step = free_step(t)
+    step = free_step(t) if step is None else step
     start = min(step.time, u.start)
     base = v.baseline(t, y, start, baseline)
     grid_kw = {k: x for k, x in kw.items() if k.startswith("grid_") or k in ("r_bounds", "max_iter")}
@@ -119,7 +136,8 @@ def implausible(m: "KernelModel") -> str | None:
     return None
 
 
-def model(f: Any, t: np.ndarray, y: np.ndarray, u: Input, base: float, bstd: float) -> "KernelModel":
+def model(f: Any, t: np.ndarray, y: np.ndarray, u: Input, base: float, bstd: float,
+          step: Step | None = None) -> "KernelModel":
     """The KernelModel of input ``u`` from a fit with the free-response channel: channel 0, with the
     whole record as its ``y``, the free response as :attr:`KernelModel.initial_response`, and the
     joint posterior of both channels behind every band."""
@@ -127,7 +145,7 @@ def model(f: Any, t: np.ndarray, y: np.ndarray, u: Input, base: float, bstd: flo
     from .miso import MisoModel
     from .persist import frozen
 
-    step = free_step(t)
+    step = free_step(t) if step is None else step
     miso = MisoModel._from_fit(f, [u, step], base + f.offset, bstd)
     ch, free = miso.channels
     pre = t <= min(step.time, u.start)

@@ -281,16 +281,21 @@ def _levels(u: Input, t: np.ndarray) -> np.ndarray:
 
 
 def _check_collinear(us: Sequence[Input], t: np.ndarray) -> None:
-    """InputError when two inputs' levels at the samples are collinear (the channels are then not
-    separately identifiable from these samples), a warning when nearly so."""
+    """InputError when an input never acts on the samples (its level 0 at every one: it changes
+    after the last), or when two inputs' levels at the samples are collinear (the channels are then
+    not separately identifiable from these samples), a warning when nearly so. An input whose level
+    is constant but not 0 changed before the first sample: its channel is a transient (the
+    free-response channel of a record not at rest), compared with no other."""
     levels = [_levels(u, t) for u in us]
+    for i, lv in enumerate(levels):
+        if not np.any(lv):
+            raise InputError(f"inputs[{i}] is constant over the samples: it carries no information about its channel")
     for i in range(len(us)):
         for j in range(i + 1, len(us)):
+            if np.ptp(levels[i]) == 0.0 or np.ptp(levels[j]) == 0.0:
+                continue
             a, b = levels[i] - levels[i].mean(), levels[j] - levels[j].mean()
             na, nb = np.linalg.norm(a), np.linalg.norm(b)
-            if not (na > 0 and nb > 0):
-                which = i if not na > 0 else j
-                raise InputError(f"inputs[{which}] is constant over the samples: it carries no information about its channel")
             corr = abs(float(a @ b) / (na * nb))
             if corr >= 1.0 - COLLINEAR_ERROR:
                 raise InputError(
