@@ -263,3 +263,10 @@ def test_long_records_compare_on_a_subsample(monkeypatch) -> None:
     assert m.initial_response is not None and m.n_samples == full.n_samples
     assert m.dc_gain == pytest.approx(full.dc_gain, rel=1e-12)
     assert abs(m.dc_gain - k) < 3 * m.dc_gain_std
+
+
+def test_a_batch_says_once_which_records_do_not_start_at_rest() -> None:
+    recs = [(t, y, u) for t, y, _, u, _ in (mid_transient(3, 0, n=800), at_rest(4, 0, n=800))]
+    with pytest.warns(ctkrs.InitialStateWarning, match=r"1 of 2 records do not start at rest \(records 0\)"):
+        models = ctkrs.identify_many(recs)
+    assert models[0].initial_response is not None and models[1].initial_response is None

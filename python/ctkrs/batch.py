@@ -61,8 +61,8 @@ the same ctkrs error class with ``record i:`` in front of its message (and
 ``record_index`` set); pending records are cancelled. ``errors="return"`` puts
 the :class:`~ctkrs.CtkrsError` in that record's slot and carries on. Anything
 that is not a ctkrs error (a worker that kept dying, a bug) always propagates.
-The per-record :class:`~ctkrs.BoundWarning`, :class:`~ctkrs.ConvergenceWarning`
-and :class:`~ctkrs.NoiseWarning` of ``identify`` are replaced by one warning
+The per-record :class:`~ctkrs.BoundWarning`, :class:`~ctkrs.ConvergenceWarning`,
+:class:`~ctkrs.InitialStateWarning` and :class:`~ctkrs.NoiseWarning` of ``identify`` are replaced by one warning
 per kind listing the record numbers, issued in the calling thread (warnings on
 remote workers would be lost, and ``warnings.catch_warnings`` is not
 thread-safe). While a batch runs, these warning kinds are silenced
@@ -85,7 +85,7 @@ import numpy as np
 
 from ._validate import has_ou
 from .diagnostics import bound_hits, warn_noise, warn_search
-from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InputError, NoiseWarning
+from .errors import BoundWarning, ConvergenceWarning, CtkrsError, InitialStateWarning, InputError, NoiseWarning
 from .identify import identify
 from .model import KernelModel
 
@@ -96,6 +96,9 @@ __all__ = ["identify_many"]
 _PROCESS_TOKEN = uuid.uuid4().hex
 # Per-update_graph payload: stays well under distributed's large-graph warning (10 MB).
 _GRAPH_BATCH_BYTES = 4_000_000
+
+#: The per-model warnings a batch gives once for all its models (_reissue_warnings), not per record.
+_REISSUED = (BoundWarning, ConvergenceWarning, NoiseWarning, InitialStateWarning)
 
 _IDENTIFY_PARAMS = frozenset(inspect.signature(identify).parameters) - {"t", "y", "input", "progress"}
 
@@ -129,9 +132,8 @@ def _remote_job(job: _Job, token: str) -> tuple[str, Any]:
         # re-issues them. (With several threads per worker two overlapping catch_warnings can
         # leave this filter in place in the worker process, which is harmless there.)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", BoundWarning)
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            warnings.simplefilter("ignore", NoiseWarning)
+            for w in _REISSUED:
+                warnings.simplefilter("ignore", w)
             status, value = _identify_job(job)
     if status == "ok":
         value = _to_wire(value)
@@ -211,14 +213,14 @@ def _unpack(rec: Any) -> tuple[Any, Any, Any]:
 @contextlib.contextmanager
 def _model_warnings_silenced() -> Iterator[None]:
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", BoundWarning)
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        warnings.simplefilter("ignore", NoiseWarning)
+        for w in _REISSUED:
+            warnings.simplefilter("ignore", w)
         yield
 
 
 def _reissue_warnings(named: list[tuple[Any, Any]], n: int, what: str) -> None:
-    """One BoundWarning / ConvergenceWarning / NoiseWarning for all the models among ``named`` (name, result) pairs."""
+    """One BoundWarning / ConvergenceWarning / InitialStateWarning / NoiseWarning for all the models among
+    ``named`` (name, result) pairs."""
     models = [(name, m) for name, m in named if isinstance(m, KernelModel)]
     bound = [name for name, m in models if any(m.at_bound.values())]
     hits = sorted({h for _, m in models for h in bound_hits(m.at_bound)})
@@ -229,6 +231,14 @@ def _reissue_warnings(named: list[tuple[Any, Any]], n: int, what: str) -> None:
         hits=hits,
         stacklevel=3,
     )
+    moving = [name for name, m in models if m.initial_response is not None]
+    if moving:
+        warnings.warn(
+            f"{len(moving)} of {n} {what} do not start at rest ({_ids(what, moving)}): their free response to the input "
+            "before the first sample was estimated (model.initial_response); pass initial_state='rest' if they were at rest",
+            InitialStateWarning,
+            stacklevel=3,
+        )
     coloured = [(name, m) for name, m in models if not m.residuals().whiteness.white]
     if coloured:
         warn_noise(
