@@ -318,3 +318,12 @@ def test_a_saved_model_is_the_same_model(plant, tmp_path):
     broken["scales"] = broken["scales"][:1]
     with pytest.raises(ctkrs.ModelFileError, match="one scale per channel"):
         ctkrs.MisoModel.from_dict(broken)
+
+
+def test_a_bound_hit_by_several_channels_is_explained_once():
+    """Two channels on their beta lower bound: the BoundWarning says what that bound means once."""
+    from ctkrs.diagnostics import BOUND_ADVICE, bound_advice
+
+    once = bound_advice(["beta_lower"])
+    assert once == BOUND_ADVICE["beta_lower"]
+    assert bound_advice(["beta_lower", "r_upper", "beta_lower"]) == f"{once}; {BOUND_ADVICE['r_upper']}"

@@ -57,8 +57,9 @@ BOUND_ADVICE = {
 
 
 def bound_advice(hits: Sequence[str]) -> str:
-    """The meaning of each bound in ``hits`` and what to do, joined; see :data:`BOUND_ADVICE`."""
-    return "; ".join(BOUND_ADVICE.get(h, h) for h in hits)
+    """The meaning of each bound in ``hits`` and what to do, joined, once per kind (several inputs
+    hit the same bound per channel); see :data:`BOUND_ADVICE`."""
+    return "; ".join(BOUND_ADVICE.get(h, h) for h in dict.fromkeys(hits))
 
 
 def warn_search(
