@@ -415,7 +415,7 @@ class KernelModel:
         :attr:`outliers` of a Student-t model (a glitch is not the system's output). A model
         without those samples (:attr:`t_pre` None: a file from an older ctkrs) measures the samples
         after the input start only; :attr:`fit_scope` says which. InputError when the record is constant."""
-        return self.record_fit_of(self.fitted - self.baseline - self._free_response)
+        return self._whole_record_fit(self.fitted - self.baseline)
 
     def record_fit_of(self, y_hat: Any) -> float:
         """FIT (eq. 27) of an output ``y_hat`` at :attr:`t` (baseline removed; the response from rest
@@ -423,10 +423,13 @@ class KernelModel:
         :attr:`outliers`, with the estimated free response (:attr:`initial_response`) added. Every
         FIT on the identification record (this model's, its rational and reduced models', the
         second-order fit's) is this one."""
+        return self._whole_record_fit(np.asarray(y_hat, dtype=float) + self._free_response)
+
+    def _whole_record_fit(self, y_hat: np.ndarray) -> float:
+        """FIT of the whole output ``y_hat`` at :attr:`t` (free response included), less the outliers."""
         from .metrics import whole_record_fit
 
         keep = ~self._outlier_mask
-        y_hat = np.asarray(y_hat, dtype=float) + self._free_response
         return whole_record_fit(y_hat[keep], self.y[keep], self.y_pre)
 
     @cached_property

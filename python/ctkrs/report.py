@@ -266,9 +266,8 @@ def _initial_state_text(model: "KernelModel") -> str:
     free = model.initial_response
     if free is None:
         return ""
-    x = free.predict(model.t)
     return (f"not at rest: a free response estimated from t = {free.input.time:.6g} (0 there, settling at "
-            f"{free.dc_gain:.4g}; range {np.ptp(x):.4g} over the record; beta_0 = {free.beta:.4g}; model.initial_response)")
+            f"{free.dc_gain:.4g}; range {np.ptp(model._free_response):.4g} over the record; beta_0 = {free.beta:.4g}; model.initial_response)")
 
 
 def miso_summary(model: "MisoModel") -> str:
