@@ -296,6 +296,36 @@ pub fn fk(k: u32, x: f64) -> f64 {
     }
 }
 
+/// Coefficients (-1)^j / (j! (j + 3)) of the series of f_3, j < 16: for x < 0.5 the first omitted
+/// term is below 1e-19 relative. Precomputed, so the series is a Horner loop without divisions.
+const F3_SERIES: [f64; 16] = {
+    let mut c = [0.0; 16];
+    let mut fact = 1.0;
+    let mut j = 0;
+    while j < 16 {
+        if j > 0 {
+            fact *= j as f64;
+        }
+        let sign = if j % 2 == 0 { 1.0 } else { -1.0 };
+        c[j] = sign / (fact * (j + 3) as f64);
+        j += 1;
+    }
+    c
+};
+
+/// [f_1, f_2, f_3](x) for 0 <= x < 0.5 given e = e^-x: one series (f_3), then the downward
+/// recurrence f_(k-1) = (x f_k + e^-x) / (k - 1), whose terms are all positive, so every f_k keeps
+/// full relative accuracy (the upward recurrence would cancel like eps / x^k).
+#[inline]
+pub fn f123_small(x: f64, e: f64) -> [f64; 3] {
+    let mut f3 = F3_SERIES[15];
+    for &c in F3_SERIES[..15].iter().rev() {
+        f3 = f3 * x + c;
+    }
+    let f2 = 0.5 * (x * f3 + e);
+    [x * f2 + e, f2, f3]
+}
+
 /// `f_1` on [`Real`]: (1 - e^-x)/x with exact tangent -f_2.
 #[inline]
 pub fn g1<T: Real>(x: T) -> T {

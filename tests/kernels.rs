@@ -218,3 +218,70 @@ fn dc_contains_tc_and_searches_agree() {
     let q1 = fit(&rec, &ss).unwrap();
     assert!(dense.neg_log_likelihood <= q1.neg_log_likelihood + 1e-6, "{} vs {}", dense.neg_log_likelihood, q1.neg_log_likelihood);
 }
+
+/// The generators as they were formed term by term below FAST_LIMIT: phi_h and S_h each with its
+/// own series or expm1 (StableSpline::phi, s_h), e^(-beta m_h b) by its own exp. Accurate to
+/// ~1e-15 but for K2(b, b), where the difference form of S_h (B' beta b >= 0.5) loses ~eps / (beta b).
+fn per_term_generators<T: Real>(k: &StableSpline<T>, b: f64, out: &mut [T]) {
+    let mut f = T::cst(0.0);
+    for h in 0..k.q {
+        let g = (k.beta * -(k.m[h] * b)).exp() * k.phi(h, b) / (k.beta * k.m[h]);
+        f += (k.s_h(h, b) + g) * k.gam[h];
+        out[h + 1] = -g * k.gam[h];
+    }
+    out[0] = f;
+}
+
+/// K2(b, b) = sum_h gam_h 2 int_0^b e^(-beta m_h y) phi_h(y) dy and its tangent in ln beta by
+/// quadrature of positive integrands (d/d ln beta of e^(-beta m y) phi_h(y) is
+/// -e^(-beta m y) (beta m y phi_h(y) + y (beta h y) f_2(beta h y))), so neither cancels.
+fn k2_diag_quadrature(q: usize, beta: f64, b: f64) -> (f64, f64) {
+    let k = StableSpline::new(q, beta).unwrap();
+    let (mut v, mut d) = (0.0, 0.0);
+    for h in 0..q {
+        let (m, hf) = (k.m[h], h as f64);
+        let s = gauss(|y| 2.0 * (-beta * m * y).exp() * k.phi(h, y), 0.0, b, 4);
+        let ds = gauss(
+            |y| -2.0 * (-beta * m * y).exp() * (beta * m * y * k.phi(h, y) + y * beta * hf * y * ctkrs::scalar::fk(2, beta * hf * y)),
+            0.0,
+            b,
+            4,
+        );
+        v += k.gam[h] * s;
+        d += k.gam[h] * ds;
+    }
+    (v, d)
+}
+
+/// Below beta b = 0.5 the step generators are positive sums over powers of e^(-beta b) with one
+/// series for every h (method.md section 2.4). From beta b = 1e-8 to 0.5, q = 1..3, value and
+/// tangent agree to 1e-14 relative with the per-term forms, and K2(b, b) with quadrature.
+#[test]
+fn shared_small_lag_generators_are_accurate() {
+    let (mut worst_v, mut worst_d) = (0.0f64, 0.0f64);
+    for q in 1..=3 {
+        for &beta in &[0.8, 3e-3] {
+            let k = StableSpline::new(q, Dual::<1>::var(beta, 0, beta)).unwrap();
+            let kf = StableSpline::new(q, beta).unwrap();
+            for i in 0..=64 {
+                let x = (1e-8f64.ln() + (0.4999f64 / 1e-8).ln() * i as f64 / 64.0).exp();
+                let b = x / beta;
+                let (mut got, mut want) = ([Dual::<1>::cst(0.0); 4], [Dual::<1>::cst(0.0); 4]);
+                let diag = k.step_generators(b, &mut got[..q + 1]);
+                per_term_generators(&k, b, &mut want[..q + 1]);
+                let (dv, dd) = k2_diag_quadrature(q, beta, b);
+                let pairs = got[..q + 1].iter().zip(&want[..q + 1]).map(|(g, w)| (*g, w.v, w.d[0]));
+                for (j, (g, v, d)) in pairs.chain([(diag, dv, dd)]).enumerate() {
+                    worst_v = worst_v.max(rel(g.v, v));
+                    worst_d = worst_d.max(rel(g.d[0], d));
+                    assert!(rel(g.v, v) < 1e-14, "q {q}, beta b {x:e}, {j}: {:e} vs {v:e}", g.v);
+                    assert!(rel(g.d[0], d) < 1e-14, "q {q}, beta b {x:e}, {j}: tangent {:e} vs {d:e}", g.d[0]);
+                }
+                // The value path (f64) is the Dual's value.
+                let mut plain = [0.0; 4];
+                assert_eq!(kf.step_generators(b, &mut plain[..q + 1]), diag.v);
+            }
+        }
+    }
+    println!("largest relative difference: value {worst_v:e}, tangent {worst_d:e}");
+}

@@ -10,7 +10,7 @@ use num_complex::Complex64 as C64;
 use super::{fk_c, Kernel, MAX_CARRIED};
 use crate::error::{Error, Result};
 use crate::input::Kind;
-use crate::scalar::{g1, g2, Real};
+use crate::scalar::{f123_small, g1, g2, Real};
 
 /// Largest kernel order accepted (gam_h and the series below are checked to it).
 pub const MAX_ORDER: usize = 8;
@@ -40,6 +40,12 @@ pub struct StableSpline<T: Real> {
     inv_bm: Vec<T>,
     inv_bh: Vec<T>,
     inv_bb: T,
+    /// The generators below FAST_LIMIT as positive sums of E^n = e^(-n beta b), n <= 2q - 3
+    /// (method.md section 2.4): entry 0 holds (n + 1) 2/B'^2 (V of S_0), entry h >= 1 the
+    /// coefficients of W_h times 2/(h m_h B'); `two_inv_b2` = 2/B'^2, `inv_h` = 1/h (entry 0 unused).
+    shared: Vec<Vec<f64>>,
+    two_inv_b2: f64,
+    inv_h: Vec<f64>,
 }
 
 impl<T: Real> StableSpline<T> {
@@ -79,7 +85,25 @@ impl<T: Real> StableSpline<T> {
         let inv_bm = m.iter().map(|&mh| one / (beta * mh)).collect();
         let inv_bh = (0..q).map(|h| if h == 0 { T::cst(0.0) } else { one / (beta * h as f64) }).collect();
         let inv_bb = one / (beta * big_b);
-        Ok(Self { q, beta, gam, m, series, inv_bm, inv_bh, inv_bb })
+        let two_inv_b2 = 2.0 / (big_b * big_b);
+        let shared = (0..q)
+            .map(|h| {
+                (0..2 * q - 2)
+                    .map(|n| {
+                        if h == 0 {
+                            (n + 1) as f64 * two_inv_b2
+                        } else {
+                            let mh = 2 * q - h - 1;
+                            // #{(j, k, l): j < m_h, k < h, l < m_h + k - j, j + l = n}
+                            let count = (n + 1).min(mh) * (h - (n + 1).saturating_sub(mh));
+                            2.0 * count as f64 / (h as f64 * m[h] * big_b)
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let inv_h = (0..q).map(|h| if h == 0 { 0.0 } else { 1.0 / h as f64 }).collect();
+        Ok(Self { q, beta, gam, m, series, inv_bm, inv_bh, inv_bb, shared, two_inv_b2, inv_h })
     }
 
     /// B = beta (2q - 1): m_h + h = 2q - 1 for every h.
@@ -198,10 +222,17 @@ impl<T: Real> StableSpline<T> {
     /// (the transported, bounded right generators) and returns K2(b, b).
     ///
     /// For beta b >= FAST_LIMIT everything follows from one exponential E = e^(-beta b) and
-    /// its powers (cancellation there costs at most a factor ~10); below it the
-    /// series forms of [`Self::s_h`] keep full accuracy.
+    /// its powers (cancellation there costs at most a factor ~10). Below it, phi_h and S_h are
+    /// sums of positive terms in f_1(beta b), f_2(beta b) (one series for every h) and powers
+    /// of E (method.md section 2.4): full relative accuracy, and tangents that do not cancel.
     pub fn step_generators(&self, b: f64, out: &mut [T]) -> T {
         self.step_generators_with(b, (self.beta * -b).exp(), out)
+    }
+
+    /// sum_n shared[h][n] E^n from the powers `pw`.
+    #[inline]
+    fn powers_sum(&self, h: usize, pw: &[T]) -> T {
+        self.shared[h].iter().zip(pw).fold(T::cst(0.0), |acc, (&c, &w)| acc + w * c)
     }
 
     /// [`Self::step_generators`] given `e` = e^(-beta b) (the sweep carries it along).
@@ -215,6 +246,14 @@ impl<T: Real> StableSpline<T> {
         }
         let one = T::cst(1.0);
         let fast = x.val() >= FAST_LIMIT;
+        let (f1, f2) = if fast {
+            (one, one)
+        } else {
+            let [f1, f2, f3] = f123_small(x.val(), e.val());
+            (x.chain(f1, -f2), x.chain(f2, -f3))
+        };
+        // P_h = 1 + E + .. + E^(h-1): 1 - E^h = (1 - E) P_h.
+        let mut p = T::cst(0.0);
         let (mut f, mut diag) = (T::cst(0.0), T::cst(0.0));
         for h in 0..q {
             let em = pw[2 * q - 1 - h];
@@ -226,8 +265,16 @@ impl<T: Real> StableSpline<T> {
                     let ibh = self.inv_bh[h];
                     ((one - pw[h]) * ibh, ((one - em) * self.inv_bm[h] - (one - pw[2 * q - 1]) * ib) * (ibh * 2.0))
                 }
+            } else if h == 0 {
+                // 1 - E^B'(1 + B' x) = x^2 (f_2 P_B' + E f_1 V), V = sum_n (n + 1) E^n.
+                let p_b = pw[..2 * q - 1].iter().fold(T::cst(0.0), |acc, &w| acc + w);
+                let v = self.powers_sum(0, &pw);
+                (T::cst(b), (f2 * p_b * self.two_inv_b2 + pw[1] * f1 * v) * (b * b))
             } else {
-                (self.phi(h, b), self.s_h(h, b))
+                // phi_h = b f_1(h x) = b f_1(x) P_h / h; S_h = 2 b^2 f_1(x)^2 W_h / (h m_h B'), from
+                // h P_m - m E^m P_h = sum_(j<m, k<h) (E^j - E^(m+k)), each term (1 - E) times a P.
+                p += pw[h - 1];
+                (f1 * p * (b * self.inv_h[h]), f1 * f1 * self.powers_sum(h, &pw) * (b * b))
             };
             let g = em * phi * self.inv_bm[h];
             f += (s + g) * self.gam[h];
