@@ -318,10 +318,14 @@ const F3_SERIES: [f64; 16] = {
 /// full relative accuracy (the upward recurrence would cancel like eps / x^k).
 #[inline]
 pub fn f123_small(x: f64, e: f64) -> [f64; 3] {
-    let mut f3 = F3_SERIES[15];
-    for &c in F3_SERIES[..15].iter().rev() {
-        f3 = f3 * x + c;
-    }
+    // Estrin's scheme: pairs in x, x^2, x^4, x^8, so the chain of dependent multiply-adds is 4 long,
+    // not Horner's 15 (which set the cost of the whole small-lag path).
+    let c = &F3_SERIES;
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let a: [f64; 8] = std::array::from_fn(|i| c[2 * i] + c[2 * i + 1] * x);
+    let b: [f64; 4] = std::array::from_fn(|i| a[2 * i] + a[2 * i + 1] * x2);
+    let f3 = (b[0] + b[1] * x4) + (b[2] + b[3] * x4) * (x4 * x4);
     let f2 = 0.5 * (x * f3 + e);
     [x * f2 + e, f2, f3]
 }
