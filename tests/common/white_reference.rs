@@ -6,6 +6,10 @@
 //! began to stop halving below the resolution of l (docs/method.md 3.6): that search had accepted a
 //! gain below 1e-9, and its optimum moved by at most 2.8e-6 relative in the hyperparameters, at the
 //! same cost to 1.5e-10 (1.4e-13 relative). The "terms" lines, the likelihood itself, are unchanged.
+//! The "structured" step lines were regenerated when the step generators below FAST_LIMIT became
+//! sums over powers of e^(-beta b) (issue 24, docs/method.md 2.4): they moved by at most 1.3e-12
+//! relative (a gradient; values 1e-13, the fit's optimum 8.9e-12 at a cost 8.4e-14 away), each less
+//! than the structured path already differed from the dense one there.
 
 use ctkrs::input::{Excitation, Kind};
 use ctkrs::kernels::{AnyKernel, StableSpline};
