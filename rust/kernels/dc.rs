@@ -60,12 +60,13 @@ impl<T: Real> DiagonalCorrelated<T> {
 pub(crate) fn divided_f1<T: Real>(x: T, y: T) -> T {
     let (lo, gap) = if x.val() <= y.val() { (x, y - x) } else { (y, x - y) };
     if gap.val() < 0.5 * lo.val().max(1.0) {
+        let f = fk_table(lo.val());
         let mut acc = T::cst(0.0);
         let mut pw = T::cst(1.0);
         let mut fact = 1.0;
-        for j in 0..60u32 {
+        for j in 0..SERIES_TERMS {
             fact *= (j + 1) as f64;
-            let term = pw * fk_t(j + 2, lo) / fact;
+            let term = pw * lo.chain(f[j + 2], -f[j + 3]) / fact;
             acc += term;
             if term.val().abs() <= 1e-17 * acc.val().abs() {
                 break;
@@ -78,11 +79,32 @@ pub(crate) fn divided_f1<T: Real>(x: T, y: T) -> T {
     }
 }
 
-/// f_k on [`Real`], stable for every k and x >= 0 (the tangent is -f_(k+1)).
-fn fk_t<T: Real>(k: u32, x: T) -> T {
-    let xv = x.val();
-    let df = if T::NT == 0 { 0.0 } else { -fk_stable(k + 1, xv) };
-    x.chain(fk_stable(k, xv), df)
+/// Terms of the series of [`divided_f1`] at most (ratio of terms <= 1/2: 2^-60 ~ 1e-18).
+const SERIES_TERMS: usize = 60;
+
+/// f_k(x), k = 1..=SERIES_TERMS + 2, for x >= 0 (entry 0 unused), from one pass: the forward
+/// recurrence f_k = ((k - 1) f_(k-1) - e^-x) / x while k <= x (stable there, `scalar::fk`'s),
+/// above it the downward one f_(k-1) = (x f_k + e^-x) / (k - 1) from [`fk_stable`] at the top
+/// (positive terms). The series used to take each f_k from scratch (per term an 18-term series,
+/// a forward recurrence or a positive series of up to 2000 terms).
+fn fk_table(x: f64) -> [f64; SERIES_TERMS + 3] {
+    const TOP: usize = SERIES_TERMS + 2;
+    let mut f = [0.0; SERIES_TERMS + 3];
+    let e = (-x).exp();
+    let forward = (x.floor() as usize).min(TOP);
+    if forward >= 1 {
+        f[1] = -(-x).exp_m1() / x;
+        for k in 2..=forward {
+            f[k] = ((k - 1) as f64 * f[k - 1] - e) / x;
+        }
+    }
+    if forward < TOP {
+        f[TOP] = fk_stable(TOP as u32, x);
+        for k in (forward + 2..=TOP).rev() {
+            f[k - 1] = (x * f[k] + e) / (k - 1) as f64;
+        }
+    }
+    f
 }
 
 /// f_k(x) for any k >= 1, x >= 0: `scalar::fk` (series below 0.5, forward recurrence, stable
