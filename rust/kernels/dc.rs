@@ -60,11 +60,20 @@ impl<T: Real> DiagonalCorrelated<T> {
 pub(crate) fn divided_f1<T: Real>(x: T, y: T) -> T {
     let (lo, gap) = if x.val() <= y.val() { (x, y - x) } else { (y, x - y) };
     if gap.val() < 0.5 * lo.val().max(1.0) {
-        let f = fk_table(lo.val());
+        // Terms the sum takes: each is at most gap / max(j + 2, lo) times the one before
+        // (f_(k+1) <= min(1, k / x) f_k) and the sum at least half the first, so it stops by the
+        // first term below 5e-18 times the first; only the f_k up to there are formed.
+        let (g, l) = (gap.val(), lo.val());
+        let (mut bound, mut terms) = (1.0, 1);
+        while terms < SERIES_TERMS && bound > 5e-18 {
+            bound *= g / ((terms + 1) as f64).max(l);
+            terms += 1;
+        }
+        let f = fk_table(l, terms + 2);
         let mut acc = T::cst(0.0);
         let mut pw = T::cst(1.0);
         let mut fact = 1.0;
-        for j in 0..SERIES_TERMS {
+        for j in 0..terms {
             fact *= (j + 1) as f64;
             let term = pw * lo.chain(f[j + 2], -f[j + 3]) / fact;
             acc += term;
@@ -82,25 +91,24 @@ pub(crate) fn divided_f1<T: Real>(x: T, y: T) -> T {
 /// Terms of the series of [`divided_f1`] at most (ratio of terms <= 1/2: 2^-60 ~ 1e-18).
 const SERIES_TERMS: usize = 60;
 
-/// f_k(x), k = 1..=SERIES_TERMS + 2, for x >= 0 (entry 0 unused), from one pass: the forward
+/// f_k(x), k = 1..=top <= SERIES_TERMS + 2, for x >= 0 (entry 0 unused), from one pass: the forward
 /// recurrence f_k = ((k - 1) f_(k-1) - e^-x) / x while k <= x (stable there, `scalar::fk`'s),
 /// above it the downward one f_(k-1) = (x f_k + e^-x) / (k - 1) from [`fk_stable`] at the top
 /// (positive terms). The series used to take each f_k from scratch (per term an 18-term series,
 /// a forward recurrence or a positive series of up to 2000 terms).
-fn fk_table(x: f64) -> [f64; SERIES_TERMS + 3] {
-    const TOP: usize = SERIES_TERMS + 2;
+fn fk_table(x: f64, top: usize) -> [f64; SERIES_TERMS + 3] {
     let mut f = [0.0; SERIES_TERMS + 3];
     let e = (-x).exp();
-    let forward = (x.floor() as usize).min(TOP);
+    let forward = (x.floor() as usize).min(top);
     if forward >= 1 {
         f[1] = -(-x).exp_m1() / x;
         for k in 2..=forward {
             f[k] = ((k - 1) as f64 * f[k - 1] - e) / x;
         }
     }
-    if forward < TOP {
-        f[TOP] = fk_stable(TOP as u32, x);
-        for k in (forward + 2..=TOP).rev() {
+    if forward < top {
+        f[top] = fk_stable(top as u32, x);
+        for k in (forward + 2..=top).rev() {
             f[k - 1] = (x * f[k] + e) / (k - 1) as f64;
         }
     }
