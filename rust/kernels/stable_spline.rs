@@ -246,6 +246,7 @@ impl<T: Real> StableSpline<T> {
         }
         let one = T::cst(1.0);
         let fast = x.val() >= FAST_LIMIT;
+        // f_1(x), f_2(x) with their tangents: only the small-lag sums use them.
         let (f1, f2) = if fast {
             (one, one)
         } else {
