@@ -312,3 +312,38 @@ fn ou_fit_dense_matches_structured() {
         assert!((a / b - 1.0).abs() < 1e-3, "{name}: dense {a} vs structured {b}");
     }
 }
+
+/// The OU term's Kalman filter (rust/noise/whiten.rs) is the Cholesky factor of I + kappa E: L^-1 x
+/// and log det against faer's dense Cholesky at random irregular times, gaps from 1e-4 ell to 10 ell.
+#[test]
+fn the_ou_filter_is_the_cholesky_factor() {
+    use ctkrs::noise::whiten::Whitening;
+    let mut s = 0x9e3779b97f4a7c15u64;
+    let mut next = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let n = 120;
+    let (kappa, ell) = (7.5, 0.8);
+    let mut t = vec![0.3];
+    for _ in 1..n {
+        let gap = ell * 10f64.powf(-4.0 + 5.0 * next());
+        t.push(t.last().unwrap() + gap);
+    }
+    let x: Vec<f64> = (0..n).map(|_| next() - 0.5).collect();
+    let sigma = faer::Mat::<f64>::from_fn(n, n, |i, j| kappa * (-(t[i] - t[j]).abs() / ell).exp() + if i == j { 1.0 } else { 0.0 });
+    let llt = sigma.llt(faer::Side::Lower).expect("I + kappa E is positive definite");
+    let l = llt.L();
+    let mut z = faer::Mat::<f64>::from_fn(n, 1, |i, _| x[i]);
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(l, z.as_mut(), faer::Par::Seq);
+    let w = Whitening::new(kappa, ell).unwrap();
+    let got = w.whiten(&t, &x);
+    let scale = got.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    for i in 0..n {
+        assert!((got[i] - z[(i, 0)]).abs() <= 1e-12 * scale, "sample {i}: {} vs {}", got[i], z[(i, 0)]);
+    }
+    let logdet: f64 = (0..n).map(|i| 2.0 * l[(i, i)].ln()).sum();
+    let g = w.gains(&t);
+    assert!((g.logdet - logdet).abs() <= 1e-12 * logdet.abs(), "{} vs {logdet}", g.logdet);
+    assert!(Whitening::new(0.0, 1.0).is_err() && Whitening::new(1.0, f64::NAN).is_err());
+}

@@ -189,8 +189,8 @@ def test_bad_inputs(plant):
         ctkrs.identify(t, y, [])
     with pytest.raises(ctkrs.InputError, match="lag grid only"):
         ctkrs.identify(t, y, [u1, u2], method="dense")
-    with pytest.raises(ctkrs.InputError, match="white noise only"):
-        ctkrs.identify(t, y, [u1, u2], noise="ou")
+    with pytest.raises(ctkrs.InputError, match="Gaussian noise only"):
+        ctkrs.identify(t, y, [u1, u2], noise="ou+student")
     with pytest.raises(ctkrs.InputError, match=r"inputs\[2\] is constant over the samples"):
         ctkrs.identify(t, y, [u1, u2, ctkrs.Step(250.0)], orders=(1,))
     many = [prbs(np.random.default_rng(k), 1.0, 190.0, 2.0) for k in range(_core.MISO_MAX_INPUTS + 1)]

@@ -127,5 +127,5 @@ def test_student_noise_errors_say_what_to_use():
 def test_several_inputs_refuse_student_noise():
     t = np.linspace(0, 10, 400)
     y = np.tanh(t)
-    with pytest.raises(InputError, match="several inputs have white noise only.*'student'"):
+    with pytest.raises(InputError, match="several inputs have Gaussian noise only.*'student'"):
         ctkrs.identify(t, y, [Step(0.0, 1.0), Step(2.0, 1.0)], noise="student")

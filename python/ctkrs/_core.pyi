@@ -138,11 +138,17 @@ def fit_miso(
     grid_knots: Sequence[float] | None = None,
     offset: bool = False,
     start: float | None = None,
+    noise: Literal["white", "ou", "auto"] = "white",
 ) -> MisoFit:
     """Several step inputs at once (MISO) on the lag grid: per input (beta_i, prior scale), one
-    shared kernel order and white noise, by the marginal likelihood (eq. 7, lambda profiled out).
+    shared kernel order and the noise (white, or white plus the OU term; "auto" keeps it by BIC),
+    by the marginal likelihood (eq. 7, lambda profiled out).
     ``beta_bounds``: one pair for all inputs or one per input (default: each input's own record).
     ``start``: the record holds the samples after it (default: after the earliest input start)."""
+
+def noise_innovations(t: _F64, x: _F64, tau: float, tau_ou: float, ell: float) -> _F64:
+    """L^-1 x at ascending times ``t`` with L L' the noise covariance (white ``tau`` plus the OU term
+    ``tau_ou``, ``ell``; ``tau_ou`` = 0 for none): i.i.d. N(0, 1) when x is that noise."""
 
 def rest_mean_variance(t: _F64, tau: float, tau_ou: float, ell: float) -> float:
     """Variance of the mean of samples at times ``t`` under white noise ``tau`` plus the OU term
@@ -409,6 +415,8 @@ class MisoPosterior:
         betas: Sequence[float],
         tau: float,
         knots: Sequence[_F64],
+        tau_ou: float = 0.0,
+        ell: float = 0.0,
     ) -> MisoPosterior: ...
     def output_variance(self, i: int, at: _F64, input: _InputSpec) -> _F64:
         """Posterior variances of channel ``i``'s outputs (g or S of the channel)."""
@@ -474,6 +482,12 @@ class MisoFit:
     def lam(self) -> float: ...
     @property
     def tau(self) -> float: ...
+    @property
+    def noise(self) -> Literal["white", "ou"]: ...
+    @property
+    def tau_ou(self) -> float: ...
+    @property
+    def ell(self) -> float: ...
     @property
     def rho(self) -> float: ...
     @property

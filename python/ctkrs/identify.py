@@ -83,7 +83,8 @@ def identify(
         unsorted, repeated times), sorted internally.
     input : :class:`Step`, :class:`Impulse`, :class:`PiecewiseConstant` or :class:`Sampled`; a list
         of Step, PiecewiseConstant or Sampled inputs identifies one channel per input (MISO, on the
-        lag grid, white noise) and returns a :class:`ctkrs.miso.MisoModel` (``progress`` is ignored).
+        lag grid, white or white plus OU noise) and returns a :class:`ctkrs.miso.MisoModel`
+        (``progress`` is ignored).
         Not given: a unit step at t = 0, with an :class:`AssumedInputWarning` that says so (pass
         ``input=Step(time, amplitude)`` to silence it).
     orders : kernel orders q to try; the one with the best marginal likelihood wins.
@@ -93,8 +94,8 @@ def identify(
         exact), a number, or None (0).
     method : ``"dense"`` (faer Cholesky, O(n^3)), ``"structured"`` (O(n) sweep, a single step or
         impulse), ``"grid"`` (the step response on a lag grid: one O(n p) pass over the record, then
-        O(p^3) per evaluation whatever n; piecewise-constant and sampled inputs, white noise only,
-        docs/method.md section 10) or ``"auto"`` (by measured cost).
+        O(p^3) per evaluation whatever n; piecewise-constant and sampled inputs, white noise only for
+        one input, docs/method.md section 10) or ``"auto"`` (by measured cost).
     noise : ``"white"`` (paper eq. 2), ``"ou"`` (white plus an exponential, Ornstein-Uhlenbeck,
         term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell)) or ``"auto"``: the OU term is kept
         when it improves the marginal likelihood by more than BIC asks for two extra

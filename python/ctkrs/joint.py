@@ -21,12 +21,13 @@ __all__ = ["JointPosterior", "ChannelPosterior", "joined"]
 
 class JointPosterior:
     """The joint posterior of all channels (``_core.MisoPosterior``), built on first use from the
-    record's times, the inputs and each channel's (lam, beta, knots)."""
+    record's times, the inputs, each channel's (lam, beta, knots) and the shared noise model."""
 
     def __init__(self, t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> None:
         self._args = (
             frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
             [float(ch.beta) for ch in channels], float(channels[0].tau), [frozen(ch.knots) for ch in channels],
+            float(channels[0].tau_ou), float(channels[0].ell),
         )
         self._core: "_core.MisoPosterior | None" = None
 

@@ -3,7 +3,8 @@
 The output is the sum of one channel per input, y = sum_i g_i * u_i + e, each channel the
 stable-spline model of its step response on its own lag grid (method "grid",
 docs/method.md section 10) with its own (beta_i, prior scale); one kernel order q for all
-channels and white noise, all by the marginal likelihood (rust/search/miso.rs). Each channel is a
+channels, white noise or white plus the OU term (section 10.4), all by the marginal likelihood
+(rust/search/miso.rs). Each channel is a
 :class:`~ctkrs.KernelModel` of that input, so every response of one applies to it
 (impulse, step and frequency responses, DC gain, the rational model and transfer function).
 """
@@ -46,7 +47,8 @@ class MisoModel:
     """A model of several inputs: ``channels[i]`` is input i's :class:`KernelModel` (its ``y`` the
     output less the other channels' fitted contributions, so its residuals are the model's).
 
-    Attributes: ``order`` (shared q), ``tau`` (white-noise variance), ``neg_log_likelihood``
+    Attributes: ``order`` (shared q), ``tau`` (white-noise variance), ``noise`` ("white" or "ou",
+    with ``tau_ou`` and ``ell`` of the OU term, 0 without), ``neg_log_likelihood``
     (eq. 7 at the optimum), ``baseline``, ``inputs``, ``t``, ``y`` (baseline removed), ``scales``
     (each channel's prior output variance relative to channel 0's), the search diagnostics
     ``converged``, ``at_bound`` (per channel and shared), ``per_order``; ``method`` is "grid"."""
@@ -65,6 +67,8 @@ class MisoModel:
     y: np.ndarray = field(repr=False)
     method: str = "grid"
     noise: str = "white"
+    tau_ou: float = 0.0
+    ell: float = 0.0
     baseline_std: float = 0.0
     """Std of the "auto" baseline's error (0 for a given baseline): it enters every band."""
     _joint: "JointPosterior | None" = field(default=None, repr=False, compare=False)
@@ -73,6 +77,7 @@ class MisoModel:
     def _from_fit(cls, f: "_core.MisoFit", inputs: Sequence[Input], baseline: float, baseline_std: float = 0.0) -> "MisoModel":
         t, y = frozen(f.t), frozen(f.y)
         chans = f.channels
+        noise, tau_ou, ell = str(f.noise), float(f.tau_ou), float(f.ell)
         parts = [ch.model.predict(t, u.components()) for ch, u in zip(chans, inputs)]
         total = np.sum(parts, axis=0)
         models = tuple(
@@ -81,7 +86,8 @@ class MisoModel:
                 neg_log_likelihood=float(f.neg_log_likelihood), baseline=0.0, input=u, method="grid",
                 beta_bounds=tuple(map(float, ch.beta_bounds)),  # type: ignore[arg-type]
                 r_bounds=tuple(map(float, f.r_bounds)),  # type: ignore[arg-type]
-                converged=bool(ch.best.converged), at_bound=at_bound(ch.best.at_bound, "white"),
+                converged=bool(ch.best.converged), at_bound=at_bound(ch.best.at_bound, noise),
+                noise=noise, tau_ou=tau_ou, ell=ell,
                 per_order=tuple(order_dict(o) for o in ch.per_order),
                 t=t, y=frozen(y - (total - part)), c=frozen(ch.c), knots=frozen(ch.knots), _core_model=ch.model,
                 baseline_std=baseline_std, _baseline_share=0.0,
@@ -96,7 +102,9 @@ class MisoModel:
             if i:
                 bounds[f"scale_lower[{i}]"] = bool(ch.scale_lower)
                 bounds[f"scale_upper[{i}]"] = bool(ch.scale_upper)
-        bounds["r_lower"], bounds["r_upper"] = models[0].at_bound["r_lower"], models[0].at_bound["r_upper"]
+        for k in ("r_lower", "r_upper", "r_ou_lower", "r_ou_upper", "ell_lower", "ell_upper"):
+            if k in models[0].at_bound:
+                bounds[k] = models[0].at_bound[k]
         per_order = tuple(
             {**{k: d[k] for k in ("order", "r", "neg_log_likelihood", "converged", "iterations", "evaluations")},
              "betas": [m.per_order[k]["beta"] for m in models]}
@@ -106,7 +114,8 @@ class MisoModel:
             channels=models, inputs=tuple(inputs), order=int(f.order), tau=float(f.tau),
             neg_log_likelihood=float(f.neg_log_likelihood), baseline=float(baseline),
             scales=tuple(float(ch.scale) for ch in chans), converged=all(m.converged for m in models),
-            at_bound=bounds, per_order=per_order, t=t, y=y, baseline_std=float(baseline_std), _joint=joint,
+            at_bound=bounds, per_order=per_order, t=t, y=y, noise=noise, tau_ou=tau_ou, ell=ell,
+            baseline_std=float(baseline_std), _joint=joint,
         )
         return model
 
@@ -145,7 +154,8 @@ class MisoModel:
                 channels=channels, inputs=inputs, order=int(d["order"]), tau=float(d["tau"]),
                 neg_log_likelihood=float(d["neg_log_likelihood"]), baseline=float(d["baseline"]), scales=scales,
                 converged=bool(d["converged"]), at_bound={str(k): bool(x) for k, x in dict(d["at_bound"]).items()},
-                per_order=tuple(dict(o) for o in d["per_order"]), t=t, y=y,
+                per_order=tuple(dict(o) for o in d["per_order"]), t=t, y=y, noise=channels[0].noise,
+                tau_ou=channels[0].tau_ou, ell=channels[0].ell,
                 baseline_std=float(d["baseline_std"]), _joint=joined(t, inputs, channels),
             )
 
@@ -169,7 +179,7 @@ class MisoModel:
 
         ``std=True`` returns ``(mean, std)`` from the joint posterior of all channels (given the
         identified hyperparameters, with the baseline's error; docs/method.md section 11), of the
-        noise-free output, or with ``include_noise=True`` of a new measurement (+ tau)."""
+        noise-free output, or with ``include_noise=True`` of a new measurement (+ tau, + tau_ou)."""
         t = v.array1("t", t, allow_empty=True)
         us = self.inputs if inputs is None else _inputs(inputs, self.n_inputs)
         mean = self.baseline + np.sum([m.predict(t, u) for m, u in zip(self.channels, us)], axis=0)
@@ -184,7 +194,7 @@ class MisoModel:
             h = np.sum([m._offset_model.predict(t, u.components()) for m, u in zip(self.channels, us)], axis=0)
             var = var + self.baseline_std**2 * (1.0 - h) ** 2
         if include_noise:
-            var = var + self.tau
+            var = var + self.tau + self.tau_ou
         return mean, frozen(np.sqrt(var))
 
     def impulse_response(self, t: Any) -> np.ndarray:
@@ -222,8 +232,8 @@ class MisoModel:
 
     def residuals(self) -> "Residuals":
         """Residual analysis of the fit (the channels' residuals are these, see the class note); the
-        cross-correlation is with the first input. As a grid fit's: the ordinary residuals scaled by
-        the noise std stand in for the innovations."""
+        cross-correlation is with the first input. As a grid fit's: the ordinary residuals, whitened
+        by the noise model, stand in for the innovations."""
         return self.channels[0].residuals()
 
     # -- display ---------------------------------------------------------------------------
@@ -329,15 +339,16 @@ def identify_miso(
     """:func:`ctkrs.identify` with a list of inputs (see there and :class:`MisoModel`).
 
     ``beta_bounds``: one (lo, hi) pair for every input or a list of one pair per input. Methods
-    other than "grid" ("auto" takes it) and the OU noise term are not available for several inputs.
+    other than "grid" ("auto" takes it) and Student-t noise are not available for several inputs;
+    ``noise`` "white", "ou" or "auto" (the OU term kept by the likelihood with BIC's penalty).
     """
     t, y = v.samples(t, y)
     us = _inputs(inputs)
     if v.method(method) not in ("auto", "grid"):
         raise InputError(f"several inputs are identified on the lag grid only: use method 'grid' or 'auto', got {method!r}")
-    if v.noise(noise) != "auto" and noise != "white":
-        raise InputError(f"several inputs have white noise only (the lag-grid path): use noise 'white' or 'auto', "
-                         f"got {noise!r}")
+    if v.heavy_tailed(v.noise(noise)):
+        raise InputError(f"several inputs have Gaussian noise only (the lag-grid path's statistics are unweighted): use "
+                         f"noise 'white', 'ou' or 'auto', got {noise!r}")
     for u in us:
         if isinstance(u, Sampled):
             u.check_covers(t)
@@ -365,7 +376,7 @@ def identify_miso(
         if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
             raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
         kw["max_iter"] = int(max_iter)
-    f, bstd = fit_channels(t, yb, us, qs, baseline, kw, start)
+    f, bstd = fit_channels(t, yb, us, qs, baseline, {**kw, "noise": noise}, start)
     model = MisoModel._from_fit(f, us, base + f.offset, bstd)
     _warn(model)
     return model
@@ -378,9 +389,10 @@ def fit_channels(t: np.ndarray, yb: np.ndarray, us: Sequence[Input], qs: Sequenc
     the samples at rest (at or before ``start``). What identify_miso and the initial-state fits run."""
     offset = v.estimates_offset(baseline)
     f = _core.fit_miso(t, yb, [u.components() for u in us], list(qs), offset=offset, start=start, **kw)
-    bstd = f.offset_std if offset else v.baseline_std(t, start, baseline, float(f.tau))
+    noise = (float(f.tau), float(f.tau_ou), float(f.ell))
+    bstd = f.offset_std if offset else v.baseline_std(t, start, baseline, *noise)
     if offset:
-        warn_offset_far_from_rest(float(f.offset), v.baseline_std(t, start, "rest", float(f.tau)),
+        warn_offset_far_from_rest(float(f.offset), v.baseline_std(t, start, "rest", *noise),
                                   int(np.sum(t <= start)), start, stacklevel=4)
     return f, float(bstd)
 
@@ -395,4 +407,4 @@ def _warn(model: MisoModel) -> None:
     )
     white = model.residuals().whiteness
     if not white.white:
-        warn_noise(f"the residuals are not white ({white.describe()})", ou=False, stacklevel=4)
+        warn_noise(f"the residuals are not white ({white.describe()})", ou=v.has_ou(model.noise), stacklevel=4)

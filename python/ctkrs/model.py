@@ -454,9 +454,9 @@ class KernelModel:
 
         if self.knots is not None:
             # Lag grid: Sigma is never formed; the ordinary residuals of the fit (p << n effective
-            # parameters) stand in for both, scaled by the noise std.
+            # parameters) stand in for both, whitened by the noise model (white: scaled by its std).
             e = frozen(self.y + self.baseline - self.fitted)
-            return analyse(self.t, e, e / math.sqrt(self.tau), self.input, self.noise)
+            return analyse(self.t, e, _core.noise_innovations(self.t, e, self.tau, self.tau_ou, self.ell), self.input, self.noise)
         r = self._fitted_core.residuals()
         return analyse(self.t, r.loo, r.innovations / math.sqrt(self.lam), self.input, self.noise)
 

@@ -283,6 +283,8 @@ def miso_summary(model: "MisoModel") -> str:
         f"MisoModel: {model.n_inputs} inputs, stable-spline order q = {model.order}, {model.n_samples} samples (grid path)",
         f"  tau = {model.tau:.6g} (noise std {math.sqrt(model.tau):.4g}), -log marginal likelihood (eq. 7) = "
         f"{model.neg_log_likelihood:.6g}",
+        *([f"  coloured noise (OU): tau_ou = {model.tau_ou:.6g} (std {math.sqrt(model.tau_ou):.4g}), "
+           f"correlation time ell = {model.ell:.6g}"] if has_ou(model.noise) else []),
         f"  FIT on the record = {fit}",
     ]
     for i, (m, s) in enumerate(zip(model.channels, model.scales)):
@@ -290,7 +292,8 @@ def miso_summary(model: "MisoModel") -> str:
             f"  channel {i}: beta = {m.beta:.6g}, lam = {m.lam:.6g}, relative prior scale {s:.4g}, "
             f"DC gain = {m.dc_gain:.6g}, {m.knots.size - 1} knots"
         )
-    lines.append(f"  residuals (white noise model): {model.residuals().whiteness.describe()}")
+    lines.append(f"  residuals ({'white + OU' if has_ou(model.noise) else 'white'} noise model): "
+                 f"{model.residuals().whiteness.describe()}")
     lines += [f"  WARNING: {note}" for note in search_notes(model.at_bound, model.converged)]
     return "\n".join(lines)
 

@@ -28,6 +28,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernels::{splits, AnyKernel, Kernel, MAX_RANK};
+use crate::noise::whiten::{Gains, Whitening};
 use crate::noise::{Noise, OffsetTerms, Terms};
 use crate::record::Record;
 use crate::scalar::{KahanSum, Real};
@@ -373,30 +374,60 @@ pub fn design(input: &Excitation, grid: &LagGrid, at: &[f64]) -> Result<Mat<f64>
 }
 
 /// G = [A y 1]'[A y 1] ((p + 2) square, symmetric; the column of ones for the offset of
-/// docs/method.md section 12) in one pass over the samples: tasks of
+/// docs/method.md section 12) in one pass over the samples, with each row first whitened by the
+/// OU term's filter if `white` (then G = X' Sigma_n^-1 X, X = [A y 1]; section 10.4): tasks of
 /// TASK_BLOCKS row blocks each fold their blocks into one lower triangle, TASKS_PER_ROUND tasks
 /// run in parallel, their sums are added in task order. Fixed split and order: the result does
 /// not depend on the thread count.
-fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64]) -> Mat<f64> {
+fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Gains>) -> Mat<f64> {
     let (n, p) = (t.len(), inputs.iter().map(|(_, g)| g.p()).sum::<usize>());
     let task_rows = TASK_BLOCKS * BLOCK_ROWS;
     let tasks: Vec<(usize, usize)> =
         (0..n.div_ceil(task_rows)).map(|k| (k * task_rows, ((k + 1) * task_rows).min(n))).collect();
+    // The block's rows as columns (each row's entries are contiguous as they are filled), whitened
+    // in sample order from the filter state `m`.
+    let block = |b0: usize, b1: usize, m: &mut [f64]| {
+        let mut cols = Mat::<f64>::zeros(p + 2, b1 - b0);
+        visit_blocks(inputs, &t[b0..b1], |i, j, w| cols[(j, i)] += w);
+        for i in b0..b1 {
+            cols[(p, i - b0)] = y[i];
+            cols[(p + 1, i - b0)] = 1.0;
+        }
+        if let Some(g) = white {
+            let mut x = vec![0.0; p + 2];
+            for i in b0..b1 {
+                for (r, xr) in x.iter_mut().enumerate() {
+                    *xr = cols[(r, i - b0)];
+                }
+                g.step(i, m, &mut x);
+                for (r, xr) in x.iter().enumerate() {
+                    cols[(r, i - b0)] = *xr;
+                }
+            }
+        }
+        cols
+    };
+    // The filter is sequential: one O(n p) pass gives its state where each task starts.
+    let mut states = vec![vec![0.0; if white.is_some() { p + 2 } else { 0 }]; tasks.len()];
+    if white.is_some() {
+        let mut m = vec![0.0; p + 2];
+        for (k, &(i0, i1)) in tasks.iter().enumerate() {
+            states[k].copy_from_slice(&m);
+            for b0 in (i0..i1).step_by(BLOCK_ROWS) {
+                block(b0, (b0 + BLOCK_ROWS).min(i1), &mut m);
+            }
+        }
+    }
     let mut acc = Mat::<f64>::zeros(p + 2, p + 2);
-    for round in tasks.chunks(TASKS_PER_ROUND) {
+    for (round, starts) in tasks.chunks(TASKS_PER_ROUND).zip(states.chunks(TASKS_PER_ROUND)) {
         let parts: Vec<Mat<f64>> = round
             .par_iter()
-            .map(|&(i0, i1)| {
+            .zip(starts)
+            .map(|(&(i0, i1), m0)| {
                 let mut g = Mat::<f64>::zeros(p + 2, p + 2);
+                let mut m = m0.clone();
                 for b0 in (i0..i1).step_by(BLOCK_ROWS) {
-                    let b1 = (b0 + BLOCK_ROWS).min(i1);
-                    // The block's rows as columns: each row's entries are contiguous as they are filled.
-                    let mut cols = Mat::<f64>::zeros(p + 2, b1 - b0);
-                    visit_blocks(inputs, &t[b0..b1], |i, j, w| cols[(j, i)] += w);
-                    for i in b0..b1 {
-                        cols[(p, i - b0)] = y[i];
-                        cols[(p + 1, i - b0)] = 1.0;
-                    }
+                    let cols = block(b0, (b0 + BLOCK_ROWS).min(i1), &mut m);
                     triangular::matmul(
                         g.as_mut(),
                         BlockStructure::TriangularLower,
@@ -446,6 +477,9 @@ pub struct Stats {
     perp: f64,
     /// The times at rest when the offset is estimated (`Record::offset`).
     offset: Option<Vec<f64>>,
+    /// The OU term the statistics are whitened by (section 10.4), and log det (I + kappa E).
+    pub white: Option<Whitening>,
+    noise_logdet: f64,
     /// (1/m) sum a_i a_i' over the (at most) 64 evenly spaced samples of
     /// noise::kernel_scale, so that <S, K2> is the mean diagonal of A K2 A' there.
     scale_gram: Mat<f64>,
@@ -473,6 +507,12 @@ impl Stats {
 
     /// Several step inputs (MISO), y = sum_i A_i s_i + e, each on its own grid; `t` ascending.
     pub fn multi(t: &[f64], y: &[f64], inputs: &[Excitation], grids: &[LagGrid]) -> Result<Self> {
+        Self::multi_whitened(t, y, inputs, grids, None)
+    }
+
+    /// [`Stats::multi`] with the noise tau (I + kappa E) of the OU term `white` (section 10.4):
+    /// the statistics of L^-1 [A y 1], and log det (I + kappa E) added to every log det.
+    pub fn multi_whitened(t: &[f64], y: &[f64], inputs: &[Excitation], grids: &[LagGrid], white: Option<Whitening>) -> Result<Self> {
         crate::record::check_samples(t, y)?;
         if inputs.is_empty() || inputs.len() != grids.len() {
             return Err(Error::Input(format!(
@@ -487,7 +527,8 @@ impl Stats {
         let blocks: Vec<(Switches, &LagGrid)> =
             inputs.iter().zip(grids).map(|(e, g)| Switches::new(e).map(|sw| (sw, g))).collect::<Result<_>>()?;
         let (n, p) = (t.len(), grids.iter().map(LagGrid::p).sum::<usize>());
-        let g = gram(&blocks, t, y);
+        let gains = white.map(|w| w.gains(t));
+        let g = gram(&blocks, t, y, gains.as_ref());
         // D A'A D with unit diagonal (D = diag(A'A)^(-1/2); 0 for columns no lag reaches), so
         // the rank cut does not depend on the column scales: A'A = D^-1 V L V' D^-1,
         // R = L^(1/2) V' D^-1, z = L^(-1/2) V' D A'y.
@@ -521,7 +562,8 @@ impl Stats {
         visit_blocks(&blocks, &ts, |i, j, w| rows[(i, j)] += w);
         let mut scale_gram = Mat::<f64>::zeros(p, p);
         matmul(scale_gram.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0 / m as f64, Par::Seq);
-        Ok(Self { grids: grids.to_vec(), n, rank, r, z, resid, z1, cross, perp, offset: None, scale_gram })
+        let noise_logdet = gains.map_or(0.0, |g| g.logdet);
+        Ok(Self { grids: grids.to_vec(), n, rank, r, z, resid, z1, cross, perp, offset: None, white, noise_logdet, scale_gram })
     }
 
     /// The lag grid of the first (for a single input, the only) input.
@@ -710,7 +752,7 @@ pub fn terms_multi<T: Real>(
     let m = m_factor(st, &kv, rv)?;
     let l = m.as_ref();
     let free = st.n as f64 - rk as f64;
-    let mut logdet = free * rv.ln();
+    let mut logdet = free * rv.ln() + st.noise_logdet;
     for i in 0..rk {
         let d = l[(i, i)];
         if !(d > 0.0 && d.is_finite()) {
@@ -734,7 +776,8 @@ pub fn terms_multi<T: Real>(
         (v, u)
     };
     let (v, u) = col(0);
-    let prior = st.offset.as_ref().and_then(|pre| crate::noise::offset_prior(pre, rho, None));
+    let ou = st.white.map(|w| (rho * w.kappa, T::cst(1.0 / w.ell)));
+    let prior = st.offset.as_ref().and_then(|pre| crate::noise::offset_prior(pre, rho, ou));
     let offset = |db: &[f64], ds: &[f64]| {
         bs.map(|(b, s)| OffsetTerms { b: T::with_tangents(b, db), s: T::with_tangents(s, ds), v: prior })
     };

@@ -4,6 +4,7 @@
 
 pub mod correlation;
 pub mod student;
+pub mod whiten;
 
 use crate::error::{Error, Result};
 use crate::kernels::AnyKernel;

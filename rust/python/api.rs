@@ -182,10 +182,12 @@ fn families(kernel: &str) -> Result<Vec<Family>> {
 }
 
 /// Identify several step inputs at once (MISO) on the lag grid (rust/search/miso.rs): per input (beta,
-/// scale), a shared order and white noise. `beta_bounds`: one pair for all inputs or one per input.
+/// scale), a shared order and the noise model `noise` ("white", "ou" or "auto"). `beta_bounds`: one
+/// pair for all inputs or one per input.
 #[pyfunction]
 #[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None,
-                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false, start=None))]
+                    grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false, start=None,
+                    noise=Wrap(NoiseModel::White)))]
 #[allow(clippy::too_many_arguments)]
 fn fit_miso(
     py: Python<'_>,
@@ -204,6 +206,7 @@ fn fit_miso(
     grid_knots: Option<Vec<f64>>,
     offset: bool,
     start: Option<f64>,
+    noise: Wrap<NoiseModel>,
 ) -> PyResult<MisoFit> {
     let (t, y) = (vec1(&t), vec1(&y));
     let fit = run(py, || {
@@ -213,6 +216,7 @@ fn fit_miso(
         opts.beta_bounds = beta_bounds;
         opts.offset = offset;
         opts.start = start;
+        opts.noise = noise.0;
         if let Some(r) = r_bounds {
             opts.r_bounds = r;
         }
@@ -246,6 +250,37 @@ fn rest_mean_variance(py: Python<'_>, t: PyReadonlyArray1<'_, f64>, tau: f64, ta
         crate::noise::offset_prior(&t, tau, (tau_ou > 0.0).then(|| (tau_ou, 1.0 / ell)))
             .ok_or_else(|| Error::Input("no sample times: the mean of no samples has no variance".into()))
     })
+}
+
+/// Standardised innovations of `x` at ascending times `t` under white noise of variance `tau` plus
+/// the OU term (`tau_ou`, `ell`; tau_ou = 0: none): L^-1 x with Sigma_n = L L', i.i.d. N(0, 1) when
+/// x ~ N(0, Sigma_n) (noise::whiten; the lag grid's residual tests, docs/method.md section 10.4).
+#[pyfunction]
+fn noise_innovations<'py>(
+    py: Python<'py>,
+    t: PyReadonlyArray1<'py, f64>,
+    x: PyReadonlyArray1<'py, f64>,
+    tau: f64,
+    tau_ou: f64,
+    ell: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (t, x) = (vec1(&t), vec1(&x));
+    let out = run(py, || {
+        crate::record::check_samples(&t, &x)?;
+        if let Some(i) = t.windows(2).position(|w| w[1] < w[0]) {
+            return Err(Error::Input(format!("t must be ascending: t[{}] < t[{i}]", i + 1)));
+        }
+        if !(tau > 0.0 && tau.is_finite() && tau_ou >= 0.0) {
+            return Err(Error::Input(format!("tau > 0 and tau_ou >= 0, finite; got tau = {tau}, tau_ou = {tau_ou}")));
+        }
+        let sd = tau.sqrt();
+        if tau_ou == 0.0 {
+            return Ok(x.iter().map(|v| v / sd).collect::<Vec<f64>>());
+        }
+        let w = crate::noise::whiten::Whitening::new(tau_ou / tau, ell)?;
+        Ok(w.whiten(&t, &x).into_iter().map(|v| v / sd).collect())
+    })?;
+    Ok(out.into_pyarray(py))
 }
 
 /// Sums of a_i b_j and pair counts per lag bin of sorted times (noise::correlation, docs/method.md
@@ -306,6 +341,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(outlier_threshold, m)?)?;
     m.add_function(wrap_pyfunction!(rest_mean_variance, m)?)?;
     m.add_function(wrap_pyfunction!(binned_correlation, m)?)?;
+    m.add_function(wrap_pyfunction!(noise_innovations, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
     m.add_class::<AtBound>()?;
     m.add_class::<OrderFit>()?;

@@ -80,7 +80,7 @@ pub struct MisoPosterior {
 #[pymethods]
 impl MisoPosterior {
     #[new]
-    #[pyo3(signature = (t, inputs, order, lams, betas, tau, knots))]
+    #[pyo3(signature = (t, inputs, order, lams, betas, tau, knots, tau_ou=0.0, ell=0.0))]
     fn py_new(
         py: Python<'_>,
         t: PyReadonlyArray1<'_, f64>,
@@ -90,13 +90,17 @@ impl MisoPosterior {
         betas: Vec<f64>,
         tau: f64,
         knots: Vec<PyReadonlyArray1<'_, f64>>,
+        tau_ou: f64,
+        ell: f64,
     ) -> PyResult<Self> {
         let t = vec1(&t);
         let knots: Vec<Vec<f64>> = knots.iter().map(vec1).collect();
         run(py, || {
             let ks = betas.iter().map(|&b| Spec::stable_spline(order).build(&[b])).collect::<crate::error::Result<Vec<_>>>()?;
             let inputs = inputs.into_iter().map(excitation).collect::<crate::error::Result<Vec<_>>>()?;
-            Ok(Self { inner: JointCovariance::new(ks, lams, tau, &t, inputs, knots)? })
+            // tau_ou = 0: white noise; else the OU term as a ratio to the white noise (section 10.4).
+            let white = if tau_ou == 0.0 { None } else { Some(crate::noise::whiten::Whitening::new(tau_ou / tau, ell)?) };
+            Ok(Self { inner: JointCovariance::new(ks, lams, tau, &t, inputs, knots, white)? })
         })
     }
 

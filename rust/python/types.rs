@@ -625,6 +625,13 @@ pub struct MisoFit {
     lam: f64,
     #[pyo3(get)]
     tau: f64,
+    /// "white" or "ou" (the model chosen), with the OU term's variance and correlation time (0 without).
+    #[pyo3(get)]
+    noise: &'static str,
+    #[pyo3(get)]
+    tau_ou: f64,
+    #[pyo3(get)]
+    ell: f64,
     #[pyo3(get)]
     rho: f64,
     #[pyo3(get)]
@@ -650,32 +657,40 @@ impl MisoFit {
         let err = |e| super::errors::to_pyerr(py, e);
         let best = fit.best().clone();
         // The search of each order as channel i sees it: its beta, the shared r and cost.
-        let order_fit = |o: &crate::search::miso::MisoOrderFit, i: usize| OrderFit {
-            kernel: crate::kernels::Family::StableSpline.name(),
-            order: o.q,
-            beta: o.betas[i],
-            ratio: 0.0,
-            r: o.r,
-            noise: NoiseModel::White.name(),
-            r_ou: 0.0,
-            ell: 0.0,
-            neg_log_likelihood: o.cost,
-            converged: o.converged,
-            iterations: o.iterations,
-            evaluations: o.evaluations,
-            grad_norm: o.grad_norm,
-            at_bound: AtBound {
-                beta_lower: o.beta_at_bound[i].lower,
-                beta_upper: o.beta_at_bound[i].upper,
-                r_lower: o.r_at_bound.lower,
-                r_upper: o.r_at_bound.upper,
-                r_ou_lower: false,
-                r_ou_upper: false,
-                ell_lower: false,
-                ell_upper: false,
-                ratio_lower: false,
-                ratio_upper: false,
-            },
+        let order_fit = |o: &crate::search::miso::MisoOrderFit, i: usize| {
+            // The OU term as the one-input fits report it: r_ou = rho_ou / (kernel scale) = kappa r.
+            let none = crate::search::miso::Ends::default();
+            let (noise, r_ou, ell, ko, eo) = match o.ou {
+                Some((w, ko, eo)) => (NoiseModel::Ou, w.kappa * o.r, w.ell, ko, eo),
+                None => (NoiseModel::White, 0.0, 0.0, none, none),
+            };
+            OrderFit {
+                kernel: crate::kernels::Family::StableSpline.name(),
+                order: o.q,
+                beta: o.betas[i],
+                ratio: 0.0,
+                r: o.r,
+                noise: noise.name(),
+                r_ou,
+                ell,
+                neg_log_likelihood: o.cost,
+                converged: o.converged,
+                iterations: o.iterations,
+                evaluations: o.evaluations,
+                grad_norm: o.grad_norm,
+                at_bound: AtBound {
+                    beta_lower: o.beta_at_bound[i].lower,
+                    beta_upper: o.beta_at_bound[i].upper,
+                    r_lower: o.r_at_bound.lower,
+                    r_upper: o.r_at_bound.upper,
+                    r_ou_lower: ko.lower,
+                    r_ou_upper: ko.upper,
+                    ell_lower: eo.lower,
+                    ell_upper: eo.upper,
+                    ratio_lower: false,
+                    ratio_upper: false,
+                },
+            }
         };
         let mut channels = Vec::with_capacity(fit.channels.len());
         for (i, ch) in fit.channels.iter().enumerate() {
@@ -712,6 +727,9 @@ impl MisoFit {
             order: fit.q,
             lam: fit.lam,
             tau: fit.tau,
+            noise: fit.noise.name(),
+            tau_ou: fit.white.map_or(0.0, |w| w.kappa * fit.tau),
+            ell: fit.white.map_or(0.0, |w| w.ell),
             rho: fit.rho,
             r: fit.r,
             neg_log_likelihood: fit.neg_log_likelihood,

@@ -10,6 +10,14 @@
 //! input the cost is the single-input grid cost in the same (beta, r), hence the same fit.
 //! One kernel order q is shared by the inputs and chosen among the candidates by the likelihood
 //! (per-input orders would multiply the searches by the number of order combinations).
+//!
+//! Coloured noise (docs/method.md section 10.4): Sigma_n = tau (I + kappa E), the OU term as a
+//! ratio kappa to the white noise, so that the statistics whitened by its Kalman filter
+//! ([`grid::Stats::multi_whitened`]) serve every (beta_i, s_i, r) at that (kappa, ell). The search
+//! runs in (x_white, ln kappa, ln ell) from the white optimum; the gradient in the two noise
+//! parameters is a central difference of the cost at fixed x_white (each difference point is one
+//! whitening pass, O(n p^2)), on at most [`OU_SEARCH_SAMPLES`] evenly spaced samples; the white
+//! part is then re-optimised on every sample at the (kappa, ell) found.
 
 use rayon::prelude::*;
 
@@ -18,7 +26,8 @@ use crate::likelihood::grid::{self, GridSpec, LagGrid, Posterior, Stats};
 use crate::input::Excitation;
 use crate::kernels::Spec;
 use crate::likelihood::{profiled, Noise};
-use crate::search::{self, minimize, Minimum, BETA_HI_SPACING, BETA_LO_SPAN};
+use crate::noise::whiten::Whitening;
+use crate::search::{self, minimize, Minimum, NoiseModel, BETA_HI_SPACING, BETA_LO_SPAN, ELL_HI_SPAN, ELL_LO_SPACING, OU_GRID};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
 
@@ -26,6 +35,18 @@ use crate::scalar::{Dual, Real};
 pub const MAX_INPUTS: usize = 4;
 /// Default search box of s_i, the prior output variance of channel i relative to channel 1's.
 pub const SCALE_BOUNDS: (f64, f64) = (1e-6, 1e6);
+/// Search box of kappa = tau_ou / tau: from an OU term 1e-4 of the white noise (white again) to
+/// white noise 1e-4 of the OU term's.
+pub const KAPPA_BOUNDS: (f64, f64) = (1e-4, 1e4);
+/// Starting values of kappa (with ell on OU_GRID.0 points of its box).
+pub const KAPPA_STARTS: [f64; 3] = [0.1, 1.0, 10.0];
+/// Most samples the OU search runs on (evenly spaced, the first and last kept); each of its cost
+/// evaluations whitens the record's statistics, O(n p^2).
+pub const OU_SEARCH_SAMPLES: usize = 5000;
+/// Step in ln kappa and ln ell of the central differences of the OU search's gradient (forward
+/// differences, half the whitening passes, took 42 iterations where these took 23: q = 3, 3000
+/// samples, two inputs).
+const OU_STEP: f64 = 1e-4;
 
 #[derive(Clone, Debug)]
 pub struct MisoOptions {
@@ -50,6 +71,8 @@ pub struct MisoOptions {
     /// most that start. Two fits with the same `start` use the same samples, so their costs
     /// compare: the initial-state choice fits "at rest" this way (python/ctkrs/initial.py).
     pub start: Option<f64>,
+    /// White, Ou, or Auto (the OU term kept by [`NoiseModel::bic_prefers_ou`]); no Student-t on the grid.
+    pub noise: NoiseModel,
 }
 
 impl MisoOptions {
@@ -67,6 +90,7 @@ impl MisoOptions {
             lag_grid: o.lag_grid,
             offset: false,
             start: None,
+            noise: NoiseModel::White,
         }
     }
 }
@@ -96,6 +120,8 @@ pub struct MisoOrderFit {
     /// s_1 is fixed: never at a bound.
     pub scale_at_bound: Vec<Ends>,
     pub r_at_bound: Ends,
+    /// The OU term (kappa, ell) and where it sits in its box; None for white noise.
+    pub ou: Option<(Whitening, Ends, Ends)>,
 }
 
 /// One input's channel: the paper's model of a unit step at 0 "sampled" at the knots,
@@ -126,6 +152,9 @@ pub struct MisoFit {
     pub lam: f64,
     /// White-noise variance.
     pub tau: f64,
+    /// White or Ou (the model chosen), with tau_ou = kappa tau and ell.
+    pub noise: NoiseModel,
+    pub white: Option<Whitening>,
     /// tau / lam.
     pub rho: f64,
     pub r: f64,
@@ -172,8 +201,19 @@ impl MisoFit {
 struct Problem {
     st: Stats,
     beta_bounds: Vec<(f64, f64)>,
+    ell_bounds: (f64, f64),
     t: Vec<f64>,
     y: Vec<f64>,
+    inputs: Vec<Excitation>,
+    grids: Vec<LagGrid>,
+    offset: Option<Vec<f64>>,
+}
+
+impl Problem {
+    /// The statistics of the samples (t, y) (a subset of the record's) whitened by `white`.
+    fn stats(&self, t: &[f64], y: &[f64], white: Option<Whitening>) -> Result<Stats> {
+        Ok(Stats::multi_whitened(t, y, &self.inputs, &self.grids, white)?.with_offset(self.offset.clone()))
+    }
 }
 
 fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<Problem> {
@@ -240,8 +280,13 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
     if opts.offset {
         rec = rec.with_offset(t);
     }
+    if opts.noise.heavy_tailed() {
+        return Err(Error::Input(search::STUDENT_ON_GRID.into()));
+    }
     let st = Stats::multi(&rec.t, &rec.y, inputs, &grids)?.with_offset(rec.offset.clone());
-    Ok(Problem { st, beta_bounds, t: rec.t, y: rec.y })
+    let ell_bounds = (ELL_LO_SPACING * rec.median_spacing(), ELL_HI_SPAN * rec.span());
+    search::check_box("the OU correlation time's box (from the sample spacing and the span)", ell_bounds)?;
+    Ok(Problem { st, beta_bounds, ell_bounds, t: rec.t, y: rec.y, inputs: inputs.to_vec(), grids, offset: rec.offset })
 }
 
 /// Whether b = c a for a constant c: the same switch times, proportional level changes.
@@ -280,15 +325,16 @@ fn objective<const N: usize>(q: usize, st: &Stats, x: [f64; N], grad: bool) -> (
 pub fn fit(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<MisoFit> {
     match inputs.len() {
         0 => Err(Error::Input("no inputs: pass at least one".into())),
-        1 => fit_n::<2>(t, y, inputs, opts),
-        2 => fit_n::<4>(t, y, inputs, opts),
-        3 => fit_n::<6>(t, y, inputs, opts),
-        4 => fit_n::<8>(t, y, inputs, opts),
+        1 => fit_n::<2, 4>(t, y, inputs, opts),
+        2 => fit_n::<4, 6>(t, y, inputs, opts),
+        3 => fit_n::<6, 8>(t, y, inputs, opts),
+        4 => fit_n::<8, 10>(t, y, inputs, opts),
         m => Err(Error::Input(format!("{m} inputs; at most {MAX_INPUTS} are supported"))),
     }
 }
 
-fn fit_n<const N: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<MisoFit> {
+/// N = 2m white-noise parameters, NO = N + 2 with the OU term's (ln kappa, ln ell).
+fn fit_n<const N: usize, const NO: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<MisoFit> {
     let m = N / 2;
     let pb = problem(t, y, inputs, opts)?;
     let st = &pb.st;
@@ -325,22 +371,137 @@ fn fit_n<const N: usize>(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &Mis
         .par_iter()
         .map(|&(q, x0)| (q, minimize(|x, grad| objective(q, st, x, grad), x0, lo, hi, opts.max_iter)))
         .collect();
-    let per_order: Vec<MisoOrderFit> = opts
+    let best_white: Vec<(usize, &Minimum<N>)> = opts
         .orders
         .iter()
         .filter_map(|&q| {
             let best = minima.iter().filter(|(mq, mm)| *mq == q && mm.f.is_finite()).map(|(_, mm)| mm);
-            best.min_by(|a, b| a.f.total_cmp(&b.f)).map(|mm| order_fit(q, mm, lo, hi))
+            best.min_by(|a, b| a.f.total_cmp(&b.f)).map(|mm| (q, mm))
         })
         .collect();
-    let best = search::lowest(&per_order, |o| o.cost)?;
-    finish(pb, best, per_order, opts)
+    let whites: Vec<MisoOrderFit> = best_white.iter().map(|&(q, mm)| order_fit(q, mm, lo, hi, None)).collect();
+    let white = search::lowest(&whites, |o| o.cost)?;
+    if opts.noise == NoiseModel::White {
+        return finish(pb, white, whites, opts);
+    }
+    // The OU term searched at the best white order; the other orders at the (kappa, ell) found.
+    let &(qw, mw) = best_white.iter().find(|(q, _)| *q == white.q).expect("the best white order has a minimum");
+    let forced = opts.noise == NoiseModel::Ou;
+    let Some(ou) = ou_order::<N, NO>(&pb, qw, mw.x, lo, hi, opts, forced)? else {
+        return finish(pb, white, whites, opts);
+    };
+    let (w, ko, eo) = ou.ou.expect("an OU fit has its term");
+    let st_w = pb.stats(&pb.t, &pb.y, Some(w))?;
+    let ous: Vec<MisoOrderFit> = best_white
+        .par_iter()
+        .map(|&(q, mm)| {
+            if q == qw {
+                return ou.clone();
+            }
+            let mo = minimize(|x, grad| objective(q, &st_w, x, grad), mm.x, lo, hi, opts.max_iter);
+            order_fit(q, &mo, lo, hi, Some((w, ko, eo)))
+        })
+        .filter(|o| o.cost.is_finite())
+        .collect();
+    let best = search::lowest(&ous, |o| o.cost)?;
+    if forced || NoiseModel::bic_prefers_ou(pb.st.n, white.cost, best.cost) {
+        finish(pb, best, ous, opts)
+    } else {
+        finish(pb, white, whites, opts)
+    }
 }
 
-fn order_fit<const N: usize>(q: usize, mm: &Minimum<N>, lo: [f64; N], hi: [f64; N]) -> MisoOrderFit {
+/// Evenly spaced indices of at most `k` of `n` samples, the first and last kept.
+fn spread(n: usize, k: usize) -> Vec<usize> {
+    if n <= k {
+        return (0..n).collect();
+    }
+    (0..k).map(|j| j * (n - 1) / (k - 1)).collect()
+}
+
+/// The OU search of order q from the white optimum `xw` (see the module note): the best of the
+/// starts (kappa in KAPPA_STARTS, ell on its grid, the white part at its optimum), then the
+/// quasi-Newton search, on at most OU_SEARCH_SAMPLES samples; then the white part again on every
+/// sample. Unless `forced`, None when no start passes BIC's rule against white noise on its own
+/// (on a white-noise record the search then ran for nothing: two inputs, 7200 samples, 47 s
+/// against 5 s white; an OU record's starts beat white by hundreds of nats).
+fn ou_order<const N: usize, const NO: usize>(
+    pb: &Problem,
+    q: usize,
+    xw: [f64; N],
+    lo: [f64; N],
+    hi: [f64; N],
+    opts: &MisoOptions,
+    forced: bool,
+) -> Result<Option<MisoOrderFit>> {
+    let idx = spread(pb.t.len(), OU_SEARCH_SAMPLES);
+    let (ts, ys): (Vec<f64>, Vec<f64>) = idx.iter().map(|&i| (pb.t[i], pb.y[i])).unzip();
+    let (el, eh) = (pb.ell_bounds.0.ln(), pb.ell_bounds.1.ln());
+    let lo_o: [f64; NO] = std::array::from_fn(|i| if i < N { lo[i] } else if i == N { KAPPA_BOUNDS.0.ln() } else { el });
+    let hi_o: [f64; NO] = std::array::from_fn(|i| if i < N { hi[i] } else if i == N { KAPPA_BOUNDS.1.ln() } else { eh });
+    let whitened = |x: &[f64; NO]| Whitening::new(x[N].exp(), x[N + 1].exp()).and_then(|w| pb.stats(&ts, &ys, Some(w)));
+    let white_part = |x: &[f64; NO]| -> [f64; N] { std::array::from_fn(|i| x[i]) };
+    let cost = |x: [f64; NO], grad: bool| -> (f64, [f64; NO]) {
+        let Ok(st) = whitened(&x) else { return (f64::INFINITY, [0.0; NO]) };
+        let (f, gw) = objective(q, &st, white_part(&x), grad);
+        let mut g = [0.0; NO];
+        g[..N].copy_from_slice(&gw);
+        if grad && f.is_finite() {
+            for j in N..NO {
+                let at = |d: f64| {
+                    let mut xd = x;
+                    xd[j] += d;
+                    whitened(&xd).map_or(f64::INFINITY, |s| objective(q, &s, white_part(&xd), false).0)
+                };
+                g[j] = (at(OU_STEP) - at(-OU_STEP)) / (2.0 * OU_STEP);
+            }
+        }
+        if g.iter().all(|v| v.is_finite()) { (f, g) } else { (f64::INFINITY, [0.0; NO]) }
+    };
+    let ells = search::grid(el, eh, OU_GRID.0);
+    let starts: Vec<[f64; NO]> = KAPPA_STARTS
+        .iter()
+        .flat_map(|&k| ells.iter().map(move |&e| (k, e)))
+        .map(|(k, e)| std::array::from_fn(|i| if i < N { xw[i] } else if i == N { k.ln() } else { e }))
+        .collect();
+    let values: Vec<f64> = starts.par_iter().map(|x| cost(*x, false).0).collect();
+    let (x0, &f0) = starts
+        .iter()
+        .zip(&values)
+        .filter(|(_, v)| v.is_finite())
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .ok_or_else(|| Error::Numerical("the likelihood with the OU term is not finite at any start".into()))?;
+    let white_cost = objective(q, &pb.stats(&ts, &ys, None)?, xw, false).0;
+    if !forced && !NoiseModel::bic_prefers_ou(ts.len(), white_cost, f0) {
+        return Ok(None);
+    }
+    let mut mm = minimize(cost, *x0, lo_o, hi_o, opts.max_iter);
+    if idx.len() < pb.t.len() {
+        // The white part on every sample at the (kappa, ell) found.
+        let st = pb.stats(&pb.t, &pb.y, Some(Whitening::new(mm.x[N].exp(), mm.x[N + 1].exp())?))?;
+        let full = minimize(|x, grad| objective(q, &st, x, grad), white_part(&mm.x), lo, hi, opts.max_iter);
+        mm.x[..N].copy_from_slice(&full.x);
+        mm.f = full.f;
+        mm.converged &= full.converged;
+        mm.iterations += full.iterations;
+        mm.evaluations += full.evaluations;
+        mm.grad_norm = full.grad_norm;
+    }
+    if !mm.f.is_finite() {
+        return Err(Error::Convergence("the search with the OU term reached no finite likelihood".into()));
+    }
+    let ends = |i: usize| Ends { lower: mm.x[i] <= lo_o[i] + BOUND_TOL, upper: mm.x[i] >= hi_o[i] - BOUND_TOL };
+    let w = Whitening::new(mm.x[N].exp(), mm.x[N + 1].exp())?;
+    let white = Minimum { x: white_part(&mm.x), f: mm.f, converged: mm.converged, iterations: mm.iterations, evaluations: mm.evaluations, grad_norm: mm.grad_norm };
+    Ok(Some(order_fit(q, &white, lo, hi, Some((w, ends(N), ends(N + 1))))))
+}
+
+/// Distance in ln of a parameter from its bound within which it counts as on it.
+const BOUND_TOL: f64 = 1e-6;
+
+fn order_fit<const N: usize>(q: usize, mm: &Minimum<N>, lo: [f64; N], hi: [f64; N], ou: Option<(Whitening, Ends, Ends)>) -> MisoOrderFit {
     let m = N / 2;
-    let tol = 1e-6;
-    let ends = |i: usize| Ends { lower: mm.x[i] <= lo[i] + tol, upper: mm.x[i] >= hi[i] - tol };
+    let ends = |i: usize| Ends { lower: mm.x[i] <= lo[i] + BOUND_TOL, upper: mm.x[i] >= hi[i] - BOUND_TOL };
     MisoOrderFit {
         q,
         betas: (0..m).map(|i| mm.x[i].exp()).collect(),
@@ -354,12 +515,18 @@ fn order_fit<const N: usize>(q: usize, mm: &Minimum<N>, lo: [f64; N], hi: [f64; 
         beta_at_bound: (0..m).map(ends).collect(),
         scale_at_bound: (0..m).map(|i| if i == 0 { Ends::default() } else { ends(m + i - 1) }).collect(),
         r_at_bound: ends(N - 1),
+        ou,
     }
 }
 
 /// lam_hat, tau_hat and the channels' posteriors at the chosen optimum.
 fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &MisoOptions) -> Result<MisoFit> {
-    let st = &pb.st;
+    let white = best.ou.map(|(w, _, _)| w);
+    let whitened = match white {
+        Some(w) => Some(pb.stats(&pb.t, &pb.y, Some(w))?),
+        None => None,
+    };
+    let st = whitened.as_ref().unwrap_or(&pb.st);
     let ks = best.betas.iter().map(|&b| Spec::stable_spline(best.q).build(&[b])).collect::<Result<Vec<_>>>()?;
     let c = grid::input_scales(&ks, st)?;
     let scales: Vec<f64> = best.scales.iter().zip(&c).map(|(s, ci)| s / ci).collect();
@@ -392,6 +559,8 @@ fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &
         q: best.q,
         lam,
         tau: rho * lam,
+        noise: if white.is_some() { NoiseModel::Ou } else { NoiseModel::White },
+        white,
         rho,
         r: best.r,
         neg_log_likelihood: profiled(n, &terms),

@@ -811,7 +811,7 @@ struct FamilyFit {
 }
 
 /// Why the lag-grid path has no Student-t noise: its statistics fold the noise in unweighted.
-const STUDENT_ON_GRID: &str = "Student-t noise is not available on the lag-grid path (method grid): its statistics A'A, \
+pub(crate) const STUDENT_ON_GRID: &str = "Student-t noise is not available on the lag-grid path (method grid): its statistics A'A, \
      A'y, y'y are unweighted; use method structured or dense (step and impulse inputs), or noise white";
 
 /// What [`Search::dispatch`] runs for a candidate in its layout.
