@@ -916,3 +916,31 @@ fn miso_matches_the_dense_sum_of_kernels() {
     tu.swap(3, 40);
     assert!(matches!(Stats::multi(&tu, &y, &inputs, &[g1.clone(), g2.clone()]), Err(ctkrs::Error::Input(_))));
 }
+
+/// The whitened Gram (Stats::multi_whitened, docs/method.md 10.4) carries the OU filter's state
+/// across row blocks and parallel tasks: over 70000 samples (3 tasks of 8 blocks), y~'y~ =
+/// resid + z'z equals |L^-1 y|^2 from the sequential filter, and log det enters the cost.
+#[test]
+fn whitened_statistics_carry_the_filter_across_blocks() {
+    use ctkrs::noise::whiten::Whitening;
+    let mut s = 77u64;
+    let n = 70_000;
+    let mut t: Vec<f64> = (0..n).map(|_| 700.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    let y: Vec<f64> = (0..n).map(|_| normal(&mut s)).collect();
+    let input = Excitation::step(0.0, 1.0).unwrap();
+    let rec = Record::new(&t, &y, input.clone()).unwrap();
+    let g = GridSpec { uniform: 8, ratio: 1.3, ..GridSpec::default() }.build(&rec).unwrap();
+    let w = Whitening::new(3.0, 0.05).unwrap();
+    let st = Stats::multi_whitened(&rec.t, &rec.y, &[input.clone()], &[g.clone()], Some(w)).unwrap();
+    let yy: f64 = w.whiten(&rec.t, &rec.y).iter().map(|v| v * v).sum();
+    let zz: f64 = st.z().iter().map(|v| v * v).sum();
+    assert!(rel(st.resid() + zz, yy) <= 1e-11, "{} vs {yy}", st.resid() + zz);
+    // the cost differs from the unwhitened statistics' by more than the log det alone
+    let plain = Stats::multi(&rec.t, &rec.y, &[input], &[g]).unwrap();
+    let k = AnyKernel::from(StableSpline::new(1, 1.0).unwrap());
+    let (a, _) = grid::terms(&k, &st, Noise::Rho(0.5), false).unwrap();
+    let (b, _) = grid::terms(&k, &plain, Noise::Rho(0.5), false).unwrap();
+    let logdet = w.gains(&rec.t).logdet;
+    assert!(logdet > 0.0 && (a.logdet - b.logdet - logdet).abs() > 1e-6 * logdet);
+}

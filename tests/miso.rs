@@ -177,3 +177,42 @@ fn the_record_start_sets_the_samples() {
         other => panic!("expected an input error, got {other:?}"),
     }
 }
+
+/// The OU term on a record longer than OU_SEARCH_SAMPLES (the search on the middle window, the
+/// white part then on every sample): one input, 12000 samples, OU noise of std 0.05 and
+/// correlation time 2 s over white noise of std 0.01. "auto" keeps the term, finds its
+/// correlation time and variance, and the DC gain; the forced white fit's cost is worse by far.
+#[test]
+fn the_ou_term_on_a_long_record() {
+    use ctkrs::search::NoiseModel;
+    let mut s = 23u64;
+    let t = random_times(&mut s, 12_000, 600.0);
+    let e = prbs(&mut s, 1.0, 590.0, 4.0);
+    let g = first_order(1.5, 5.0);
+    let (sd, ell) = (0.05, 2.0);
+    let mut v = sd * normal(&mut s);
+    let y: Vec<f64> = response(&g, &e, &t)
+        .iter()
+        .enumerate()
+        .map(|(i, y0)| {
+            if i > 0 {
+                let f = (-(t[i] - t[i - 1]) / ell).exp();
+                v = f * v + sd * (1.0 - f * f).sqrt() * normal(&mut s);
+            }
+            y0 + v + 0.01 * normal(&mut s)
+        })
+        .collect();
+    let mut opts = MisoOptions::new(vec![1, 2]);
+    opts.noise = NoiseModel::Auto;
+    let m = miso::fit(&t, &y, &[e.clone()], &opts).unwrap();
+    let w = m.ou.expect("auto keeps the OU term");
+    assert_eq!(m.noise, NoiseModel::Ou);
+    assert!(rel(w.ell, ell) < 0.3, "ell {}", w.ell);
+    assert!(rel((w.kappa * m.tau).sqrt(), sd) < 0.2 && rel(m.tau.sqrt(), 0.01) < 0.1, "tau_ou {} tau {}", w.kappa * m.tau, m.tau);
+    let ch = &m.channels[0];
+    let dc = Model::new(AnyKernel::from(StableSpline::new(m.q, ch.beta).unwrap()), ch.lam, &ch.grid.knots()[1..], &Excitation::step(0.0, 1.0).unwrap(), &ch.c()).unwrap().dc_gain().unwrap();
+    assert!(rel(dc, 1.5) < 0.02, "DC {dc}");
+    opts.noise = NoiseModel::White;
+    let white = miso::fit(&t, &y, &[e], &opts).unwrap();
+    assert!(white.ou.is_none() && white.neg_log_likelihood > m.neg_log_likelihood + 1000.0);
+}

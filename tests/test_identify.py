@@ -309,7 +309,7 @@ def test_version_1_model_files_still_load(paper_uniform, tmp_path):
     t, y, _ = paper_uniform
     m = ctkrs.identify(t[::4], y[::4], STEP, orders=(2,), noise="white")
     d = m.to_dict()
-    assert d["version"] == 6 and d["noise"]["model"] == "white" and d["baseline_std"] > 0
+    assert d["version"] == 7 and d["noise"]["model"] == "white" and d["baseline_std"] > 0
     assert d["kernel"] == {"family": "ss", "ratio": 0.0}
     d["version"] = 1
     del d["noise"], d["baseline_std"], d["kernel"]

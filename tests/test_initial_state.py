@@ -131,7 +131,7 @@ def test_saved_model_keeps_its_initial_response(tmp_path) -> None:
     path = tmp_path / "m.json"
     m.save(path)
     d = json.loads(path.read_text())
-    assert d["version"] == 6 and "initial_state" in d
+    assert d["version"] == 7 and "initial_state" in d
     back = ctkrs.load(path)
     assert back.initial_response is not None
     assert back.initial_response.input == m.initial_response.input

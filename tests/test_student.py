@@ -55,7 +55,7 @@ def test_student_model_file_round_trip(raw_tclab, tmp_path):
     p = tmp_path / "m.json"
     raw_tclab.save(p)
     d = json.loads(p.read_text())
-    assert d["version"] == 6 and d["noise"]["model"] == raw_tclab.noise and len(d["noise"]["weights"]) == raw_tclab.t.size
+    assert d["version"] == 7 and d["noise"]["model"] == raw_tclab.noise and len(d["noise"]["weights"]) == raw_tclab.t.size
     back = ctkrs.load(p)
     assert back.noise == raw_tclab.noise and back.nu == raw_tclab.nu
     np.testing.assert_array_equal(back.weights, raw_tclab.weights)

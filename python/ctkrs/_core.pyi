@@ -27,6 +27,7 @@ __all__ = [
     "outlier_threshold",
     "rest_mean_variance",
     "binned_correlation",
+    "noise_innovations",
     "_raise_error",
     "AtBound",
     "OrderFit",

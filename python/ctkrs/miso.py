@@ -106,7 +106,8 @@ class MisoModel:
             if k in models[0].at_bound:
                 bounds[k] = models[0].at_bound[k]
         per_order = tuple(
-            {**{k: d[k] for k in ("order", "r", "neg_log_likelihood", "converged", "iterations", "evaluations")},
+            {**{k: d[k] for k in ("order", "r", "neg_log_likelihood", "converged", "iterations", "evaluations")
+                 + (("noise", "r_ou", "ell") if v.has_ou(noise) else ())},
              "betas": [m.per_order[k]["beta"] for m in models]}
             for k, d in enumerate(models[0].per_order)
         )
@@ -173,13 +174,18 @@ class MisoModel:
     def n_samples(self) -> int:
         return int(self.t.size)
 
+    @property
+    def noise_variance(self) -> float:
+        """The variance of a new sample's noise (the channels share the noise model)."""
+        return self.channels[0].noise_variance
+
     def predict(self, t: Any, inputs: Sequence[Input] | None = None, *, std: bool = False, include_noise: bool = False) -> Any:
         """Predicted output at times ``t`` (baseline included): the sum of the channels' outputs
         to ``inputs`` (default: the identification inputs), one per channel in their order.
 
         ``std=True`` returns ``(mean, std)`` from the joint posterior of all channels (given the
         identified hyperparameters, with the baseline's error; docs/method.md section 11), of the
-        noise-free output, or with ``include_noise=True`` of a new measurement (+ tau, + tau_ou)."""
+        noise-free output, or with ``include_noise=True`` of a new measurement (+ :attr:`noise_variance`)."""
         t = v.array1("t", t, allow_empty=True)
         us = self.inputs if inputs is None else _inputs(inputs, self.n_inputs)
         mean = self.baseline + np.sum([m.predict(t, u) for m, u in zip(self.channels, us)], axis=0)
@@ -194,7 +200,7 @@ class MisoModel:
             h = np.sum([m._offset_model.predict(t, u.components()) for m, u in zip(self.channels, us)], axis=0)
             var = var + self.baseline_std**2 * (1.0 - h) ** 2
         if include_noise:
-            var = var + self.tau + self.tau_ou
+            var = var + self.noise_variance
         return mean, frozen(np.sqrt(var))
 
     def impulse_response(self, t: Any) -> np.ndarray:

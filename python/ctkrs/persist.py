@@ -32,7 +32,9 @@ FORMAT = "ctkrs.KernelModel"
 #: 2 adds the noise model ("noise": {"model", "tau_ou", "ell"}); version-1 files load as white noise.
 #: 4 adds the kernel ("kernel": {"family", "ratio"}); earlier files load as the stable spline.
 #: 6 adds the estimated initial state ("initial_state": {"response": a KernelModel dict}).
-FORMAT_VERSION = 6
+#: 7: several-input models may carry the OU term (in their channels' "noise"); a reader of 6 would
+#: take their bands as white noise's, so it must refuse them.
+FORMAT_VERSION = 7
 
 #: ``from_dict`` of each model kind, by the file's ``kind`` (None: a KernelModel, whose files have
 #: none). The model modules register theirs: they import this module for the format, so it cannot

@@ -307,7 +307,7 @@ def miso_figure(model: "MisoModel", units: Sequence[str] = ("s", "")) -> "Figure
     ax[0, 0].legend(fontsize="small", markerscale=4)
     ax[0, 1].plot(model.t, y_data - fitted, ".", ms=1.5, color="C3")
     ax[0, 1].axhline(0.0, color="k", lw=0.8)
-    ax[0, 1].set(xlabel=f"time [{t_unit}]", title=f"residuals (noise std {math.sqrt(model.tau):.3g})")
+    ax[0, 1].set(xlabel=f"time [{t_unit}]", title=f"residuals (noise std {math.sqrt(model.noise_variance):.3g})")
     span = float(model.t.max() - min(u.start for u in model.inputs))
     tg = np.linspace(0.0, span, 1000)
     w = frequency_grid(model.channels[0])

@@ -411,11 +411,12 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
     let mut states = vec![vec![0.0; if white.is_some() { p + 2 } else { 0 }]; tasks.len()];
     if white.is_some() {
         let mut m = vec![0.0; p + 2];
-        for (k, &(i0, i1)) in tasks.iter().enumerate() {
-            states[k].copy_from_slice(&m);
+        // (the last task's end state is not needed)
+        for (k, &(i0, i1)) in tasks.iter().enumerate().take(tasks.len().saturating_sub(1)) {
             for b0 in (i0..i1).step_by(BLOCK_ROWS) {
                 block(b0, (b0 + BLOCK_ROWS).min(i1), &mut m);
             }
+            states[k + 1].copy_from_slice(&m);
         }
     }
     let mut acc = Mat::<f64>::zeros(p + 2, p + 2);
@@ -478,7 +479,7 @@ pub struct Stats {
     /// The times at rest when the offset is estimated (`Record::offset`).
     offset: Option<Vec<f64>>,
     /// The OU term the statistics are whitened by (section 10.4), and log det (I + kappa E).
-    pub white: Option<Whitening>,
+    ou: Option<Whitening>,
     noise_logdet: f64,
     /// (1/m) sum a_i a_i' over the (at most) 64 evenly spaced samples of
     /// noise::kernel_scale, so that <S, K2> is the mean diagonal of A K2 A' there.
@@ -512,7 +513,7 @@ impl Stats {
 
     /// [`Stats::multi`] with the noise tau (I + kappa E) of the OU term `white` (section 10.4):
     /// the statistics of L^-1 [A y 1], and log det (I + kappa E) added to every log det.
-    pub fn multi_whitened(t: &[f64], y: &[f64], inputs: &[Excitation], grids: &[LagGrid], white: Option<Whitening>) -> Result<Self> {
+    pub fn multi_whitened(t: &[f64], y: &[f64], inputs: &[Excitation], grids: &[LagGrid], ou: Option<Whitening>) -> Result<Self> {
         crate::record::check_samples(t, y)?;
         if inputs.is_empty() || inputs.len() != grids.len() {
             return Err(Error::Input(format!(
@@ -527,7 +528,7 @@ impl Stats {
         let blocks: Vec<(Switches, &LagGrid)> =
             inputs.iter().zip(grids).map(|(e, g)| Switches::new(e).map(|sw| (sw, g))).collect::<Result<_>>()?;
         let (n, p) = (t.len(), grids.iter().map(LagGrid::p).sum::<usize>());
-        let gains = white.map(|w| w.gains(t));
+        let gains = ou.map(|w| w.gains(t));
         let g = gram(&blocks, t, y, gains.as_ref());
         // D A'A D with unit diagonal (D = diag(A'A)^(-1/2); 0 for columns no lag reaches), so
         // the rank cut does not depend on the column scales: A'A = D^-1 V L V' D^-1,
@@ -563,7 +564,7 @@ impl Stats {
         let mut scale_gram = Mat::<f64>::zeros(p, p);
         matmul(scale_gram.as_mut(), Accum::Replace, rows.transpose(), rows.as_ref(), 1.0 / m as f64, Par::Seq);
         let noise_logdet = gains.map_or(0.0, |g| g.logdet);
-        Ok(Self { grids: grids.to_vec(), n, rank, r, z, resid, z1, cross, perp, offset: None, white, noise_logdet, scale_gram })
+        Ok(Self { grids: grids.to_vec(), n, rank, r, z, resid, z1, cross, perp, offset: None, ou, noise_logdet, scale_gram })
     }
 
     /// The lag grid of the first (for a single input, the only) input.
@@ -776,7 +777,7 @@ pub fn terms_multi<T: Real>(
         (v, u)
     };
     let (v, u) = col(0);
-    let ou = st.white.map(|w| (rho * w.kappa, T::cst(1.0 / w.ell)));
+    let ou = st.ou.map(|w| (rho * w.kappa, T::cst(1.0 / w.ell)));
     let prior = st.offset.as_ref().and_then(|pre| crate::noise::offset_prior(pre, rho, ou));
     let offset = |db: &[f64], ds: &[f64]| {
         bs.map(|(b, s)| OffsetTerms { b: T::with_tangents(b, db), s: T::with_tangents(s, ds), v: prior })

@@ -43,6 +43,17 @@ impl Whitening {
         Ok(Self { kappa, ell })
     }
 
+    /// The term of white variance `tau` and OU variance `tau_ou` (0: none, then None) with
+    /// correlation time `ell`, as the bindings receive it.
+    pub fn from_variances(tau: f64, tau_ou: f64, ell: f64) -> Result<Option<Self>> {
+        if !(tau > 0.0 && tau.is_finite() && tau_ou >= 0.0) {
+            return Err(Error::Input(format!(
+                "the noise needs tau > 0 and tau_ou >= 0, finite; got tau = {tau:e}, tau_ou = {tau_ou:e}"
+            )));
+        }
+        if tau_ou == 0.0 { Ok(None) } else { Self::new(tau_ou / tau, ell).map(Some) }
+    }
+
     /// The filter's gains at the ascending times `t`.
     pub fn gains(self, t: &[f64]) -> Gains {
         let n = t.len();

@@ -308,7 +308,7 @@ impl Covariance {
 }
 
 /// The joint posterior of a several-input model on its stacked lag grid (docs/method.md
-/// section 11): Sigma = sum_i lam_i A_i K2_i A_i' + tau I, s = [s_1; ...; s_r]. A functional of
+/// section 11): Sigma = sum_i lam_i A_i K2_i A_i' + tau I (+ tau_ou E, section 10.4), s = [s_1; ...; s_r]. A functional of
 /// channel i has c nonzero on block i only; a predicted output of all channels stacks their
 /// design rows.
 pub struct JointCovariance {
@@ -319,7 +319,7 @@ pub struct JointCovariance {
     inputs: Vec<Excitation>,
     grids: Vec<LagGrid>,
     /// The OU term of the noise, tau (I + kappa E) (section 10.4), if any.
-    white: Option<Whitening>,
+    ou: Option<Whitening>,
     /// X = L_M^-1 R of the stacked statistics (lam = 1, scales lam_i), rk x P.
     x: Mat<f64>,
     offsets: Vec<usize>,
@@ -333,7 +333,7 @@ impl JointCovariance {
         t: &[f64],
         inputs: Vec<Excitation>,
         knots: Vec<Vec<f64>>,
-        white: Option<Whitening>,
+        ou: Option<Whitening>,
     ) -> Result<Self> {
         if ks.len() != lams.len() || ks.len() != inputs.len() || ks.len() != knots.len() || ks.is_empty() {
             return Err(Error::Input(format!(
@@ -348,13 +348,13 @@ impl JointCovariance {
             return Err(Error::Input(format!("tau and every channel's lam must be positive and finite, got {tau:e} and {lams:?}")));
         }
         let grids = knots.into_iter().map(LagGrid::new).collect::<Result<Vec<_>>>()?;
-        let st = Stats::multi_whitened(t, &vec![0.0; t.len()], &inputs, &grids, white)?;
+        let st = Stats::multi_whitened(t, &vec![0.0; t.len()], &inputs, &grids, ou)?;
         let x = grid::covariance_factor_multi(&ks, &lams, &st, tau)?;
         let mut offsets = vec![0];
         for g in &grids {
             offsets.push(offsets.last().copied().unwrap_or(0) + g.p());
         }
-        Ok(Self { ks, lams, tau, t: t.to_vec(), inputs, grids, white, x, offsets })
+        Ok(Self { ks, lams, tau, t: t.to_vec(), inputs, grids, ou, x, offsets })
     }
 
     fn channel(&self, i: usize) -> Result<()> {
@@ -441,7 +441,7 @@ impl JointCovariance {
     /// lam_i A_i' Sigma^-1 1: channel i's knot weights for a record of ones (the baseline's effect).
     pub fn offset_weights(&self, i: usize) -> Result<Vec<f64>> {
         self.channel(i)?;
-        let st = Stats::multi_whitened(&self.t, &vec![1.0; self.t.len()], &self.inputs, &self.grids, self.white)?;
+        let st = Stats::multi_whitened(&self.t, &vec![1.0; self.t.len()], &self.inputs, &self.grids, self.ou)?;
         let (_, w) = grid::terms_multi(&self.ks, &self.lams, &st, Noise::Rho(self.tau), true)?;
         let w = w.ok_or_else(|| Error::Numerical("the grid weights were not computed".into()))?;
         Ok(w[self.offsets[i]..self.offsets[i + 1]].iter().map(|x| x * self.lams[i]).collect())

@@ -187,7 +187,10 @@ fn families(kernel: &str) -> Result<Vec<Family>> {
 #[pyfunction]
 #[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None,
                     grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false, start=None,
-                    noise=Wrap(NoiseModel::White)))]
+                    noise=Wrap(NoiseModel::White)),
+       text_signature = "(t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None, \
+                         grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, \
+                         offset=False, start=None, noise='white')")]
 #[allow(clippy::too_many_arguments)]
 fn fit_miso(
     py: Python<'_>,
@@ -270,15 +273,11 @@ fn noise_innovations<'py>(
         if let Some(i) = t.windows(2).position(|w| w[1] < w[0]) {
             return Err(Error::Input(format!("t must be ascending: t[{}] < t[{i}]", i + 1)));
         }
-        if !(tau > 0.0 && tau.is_finite() && tau_ou >= 0.0) {
-            return Err(Error::Input(format!("tau > 0 and tau_ou >= 0, finite; got tau = {tau}, tau_ou = {tau_ou}")));
-        }
         let sd = tau.sqrt();
-        if tau_ou == 0.0 {
-            return Ok(x.iter().map(|v| v / sd).collect::<Vec<f64>>());
-        }
-        let w = crate::noise::whiten::Whitening::new(tau_ou / tau, ell)?;
-        Ok(w.whiten(&t, &x).into_iter().map(|v| v / sd).collect())
+        Ok(match crate::noise::whiten::Whitening::from_variances(tau, tau_ou, ell)? {
+            None => x.iter().map(|v| v / sd).collect::<Vec<f64>>(),
+            Some(w) => w.whiten(&t, &x).into_iter().map(|v| v / sd).collect(),
+        })
     })?;
     Ok(out.into_pyarray(py))
 }

@@ -99,8 +99,8 @@ impl MisoPosterior {
             let ks = betas.iter().map(|&b| Spec::stable_spline(order).build(&[b])).collect::<crate::error::Result<Vec<_>>>()?;
             let inputs = inputs.into_iter().map(excitation).collect::<crate::error::Result<Vec<_>>>()?;
             // tau_ou = 0: white noise; else the OU term as a ratio to the white noise (section 10.4).
-            let white = if tau_ou == 0.0 { None } else { Some(crate::noise::whiten::Whitening::new(tau_ou / tau, ell)?) };
-            Ok(Self { inner: JointCovariance::new(ks, lams, tau, &t, inputs, knots, white)? })
+            let ou = crate::noise::whiten::Whitening::from_variances(tau, tau_ou, ell)?;
+            Ok(Self { inner: JointCovariance::new(ks, lams, tau, &t, inputs, knots, ou)? })
         })
     }
 

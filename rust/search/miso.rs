@@ -16,7 +16,7 @@
 //! ([`grid::Stats::multi_whitened`]) serve every (beta_i, s_i, r) at that (kappa, ell). The search
 //! runs in (x_white, ln kappa, ln ell) from the white optimum; the gradient in the two noise
 //! parameters is a central difference of the cost at fixed x_white (each difference point is one
-//! whitening pass, O(n p^2)), on at most [`OU_SEARCH_SAMPLES`] evenly spaced samples; the white
+//! whitening pass, O(n p^2)), on at most [`OU_SEARCH_SAMPLES`] consecutive samples (the middle of the record); the white
 //! part is then re-optimised on every sample at the (kappa, ell) found.
 
 use rayon::prelude::*;
@@ -40,7 +40,7 @@ pub const SCALE_BOUNDS: (f64, f64) = (1e-6, 1e6);
 pub const KAPPA_BOUNDS: (f64, f64) = (1e-4, 1e4);
 /// Starting values of kappa (with ell on OU_GRID.0 points of its box).
 pub const KAPPA_STARTS: [f64; 3] = [0.1, 1.0, 10.0];
-/// Most samples the OU search runs on (evenly spaced, the first and last kept); each of its cost
+/// Most samples the OU search runs on (consecutive, the middle of the record); each of its cost
 /// evaluations whitens the record's statistics, O(n p^2).
 pub const OU_SEARCH_SAMPLES: usize = 5000;
 /// Step in ln kappa and ln ell of the central differences of the OU search's gradient (forward
@@ -154,7 +154,7 @@ pub struct MisoFit {
     pub tau: f64,
     /// White or Ou (the model chosen), with tau_ou = kappa tau and ell.
     pub noise: NoiseModel,
-    pub white: Option<Whitening>,
+    pub ou: Option<Whitening>,
     /// tau / lam.
     pub rho: f64,
     pub r: f64,
@@ -387,41 +387,51 @@ fn fit_n<const N: usize, const NO: usize>(t: &[f64], y: &[f64], inputs: &[Excita
     // The OU term searched at the best white order; the other orders at the (kappa, ell) found.
     let &(qw, mw) = best_white.iter().find(|(q, _)| *q == white.q).expect("the best white order has a minimum");
     let forced = opts.noise == NoiseModel::Ou;
-    let Some(ou) = ou_order::<N, NO>(&pb, qw, mw.x, lo, hi, opts, forced)? else {
-        return finish(pb, white, whites, opts);
+    let ous = || -> Result<Option<Vec<MisoOrderFit>>> {
+        let Some(ou) = ou_order::<N, NO>(&pb, qw, mw.x, lo, hi, opts, forced)? else { return Ok(None) };
+        let Some((w, ko, eo)) = ou.ou else { return Ok(None) };
+        let st_w = pb.stats(&pb.t, &pb.y, Some(w))?;
+        Ok(Some(
+            best_white
+                .par_iter()
+                .map(|&(q, mm)| {
+                    if q == qw {
+                        return ou.clone();
+                    }
+                    let mo = minimize(|x, grad| objective(q, &st_w, x, grad), mm.x, lo, hi, opts.max_iter);
+                    order_fit(q, &mo, lo, hi, Some((w, ko, eo)))
+                })
+                .filter(|o| o.cost.is_finite())
+                .collect(),
+        ))
     };
-    let (w, ko, eo) = ou.ou.expect("an OU fit has its term");
-    let st_w = pb.stats(&pb.t, &pb.y, Some(w))?;
-    let ous: Vec<MisoOrderFit> = best_white
-        .par_iter()
-        .map(|&(q, mm)| {
-            if q == qw {
-                return ou.clone();
-            }
-            let mo = minimize(|x, grad| objective(q, &st_w, x, grad), mm.x, lo, hi, opts.max_iter);
-            order_fit(q, &mo, lo, hi, Some((w, ko, eo)))
-        })
-        .filter(|o| o.cost.is_finite())
-        .collect();
-    let best = search::lowest(&ous, |o| o.cost)?;
-    if forced || NoiseModel::bic_prefers_ou(pb.st.n, white.cost, best.cost) {
-        finish(pb, best, ous, opts)
-    } else {
-        finish(pb, white, whites, opts)
+    // "auto" keeps the white fit when the OU branch fails (a numerically singular whitening, no
+    // finite start); a forced OU model reports why.
+    let ous = match ous() {
+        Ok(o) => o,
+        Err(e) if forced => return Err(e),
+        Err(_) => None,
+    };
+    let Some(ous) = ous else { return finish(pb, white, whites, opts) };
+    match search::lowest(&ous, |o| o.cost) {
+        Ok(best) if forced || NoiseModel::bic_prefers_ou(pb.st.n, white.cost, best.cost) => finish(pb, best, ous, opts),
+        Err(e) if forced => Err(e),
+        _ => finish(pb, white, whites, opts),
     }
 }
 
-/// Evenly spaced indices of at most `k` of `n` samples, the first and last kept.
-fn spread(n: usize, k: usize) -> Vec<usize> {
-    if n <= k {
-        return (0..n).collect();
-    }
-    (0..k).map(|j| j * (n - 1) / (k - 1)).collect()
+/// The middle `k` of `n` consecutive samples (all when n <= k): consecutive, so that the OU
+/// search sees the record's own spacing (a decimated record turns correlation times below its
+/// coarser spacing into white noise).
+fn window(n: usize, k: usize) -> std::ops::Range<usize> {
+    let k = k.min(n);
+    let a = (n - k) / 2;
+    a..a + k
 }
 
 /// The OU search of order q from the white optimum `xw` (see the module note): the best of the
 /// starts (kappa in KAPPA_STARTS, ell on its grid, the white part at its optimum), then the
-/// quasi-Newton search, on at most OU_SEARCH_SAMPLES samples; then the white part again on every
+/// quasi-Newton search, on at most OU_SEARCH_SAMPLES consecutive samples; then the white part again on every
 /// sample. Unless `forced`, None when no start passes BIC's rule against white noise on its own
 /// (on a white-noise record the search then ran for nothing: two inputs, 7200 samples, 47 s
 /// against 5 s white; an OU record's starts beat white by hundreds of nats).
@@ -434,12 +444,12 @@ fn ou_order<const N: usize, const NO: usize>(
     opts: &MisoOptions,
     forced: bool,
 ) -> Result<Option<MisoOrderFit>> {
-    let idx = spread(pb.t.len(), OU_SEARCH_SAMPLES);
-    let (ts, ys): (Vec<f64>, Vec<f64>) = idx.iter().map(|&i| (pb.t[i], pb.y[i])).unzip();
+    let idx = window(pb.t.len(), OU_SEARCH_SAMPLES);
+    let (ts, ys) = (&pb.t[idx.clone()], &pb.y[idx.clone()]);
     let (el, eh) = (pb.ell_bounds.0.ln(), pb.ell_bounds.1.ln());
     let lo_o: [f64; NO] = std::array::from_fn(|i| if i < N { lo[i] } else if i == N { KAPPA_BOUNDS.0.ln() } else { el });
     let hi_o: [f64; NO] = std::array::from_fn(|i| if i < N { hi[i] } else if i == N { KAPPA_BOUNDS.1.ln() } else { eh });
-    let whitened = |x: &[f64; NO]| Whitening::new(x[N].exp(), x[N + 1].exp()).and_then(|w| pb.stats(&ts, &ys, Some(w)));
+    let whitened = |x: &[f64; NO]| Whitening::new(x[N].exp(), x[N + 1].exp()).and_then(|w| pb.stats(ts, ys, Some(w)));
     let white_part = |x: &[f64; NO]| -> [f64; N] { std::array::from_fn(|i| x[i]) };
     let cost = |x: [f64; NO], grad: bool| -> (f64, [f64; NO]) {
         let Ok(st) = whitened(&x) else { return (f64::INFINITY, [0.0; NO]) };
@@ -453,7 +463,12 @@ fn ou_order<const N: usize, const NO: usize>(
                     xd[j] += d;
                     whitened(&xd).map_or(f64::INFINITY, |s| objective(q, &s, white_part(&xd), false).0)
                 };
-                g[j] = (at(OU_STEP) - at(-OU_STEP)) / (2.0 * OU_STEP);
+                // one-sided where the other side is not finite (a whitening on the edge of singular)
+                g[j] = match (at(OU_STEP), at(-OU_STEP)) {
+                    (up, down) if up.is_finite() && down.is_finite() => (up - down) / (2.0 * OU_STEP),
+                    (up, _) if up.is_finite() => (up - f) / OU_STEP,
+                    (_, down) => (f - down) / OU_STEP,
+                };
             }
         }
         if g.iter().all(|v| v.is_finite()) { (f, g) } else { (f64::INFINITY, [0.0; NO]) }
@@ -471,12 +486,12 @@ fn ou_order<const N: usize, const NO: usize>(
         .filter(|(_, v)| v.is_finite())
         .min_by(|a, b| a.1.total_cmp(b.1))
         .ok_or_else(|| Error::Numerical("the likelihood with the OU term is not finite at any start".into()))?;
-    let white_cost = objective(q, &pb.stats(&ts, &ys, None)?, xw, false).0;
+    let white_cost = objective(q, &pb.stats(ts, ys, None)?, xw, false).0;
     if !forced && !NoiseModel::bic_prefers_ou(ts.len(), white_cost, f0) {
         return Ok(None);
     }
     let mut mm = minimize(cost, *x0, lo_o, hi_o, opts.max_iter);
-    if idx.len() < pb.t.len() {
+    if ts.len() < pb.t.len() {
         // The white part on every sample at the (kappa, ell) found.
         let st = pb.stats(&pb.t, &pb.y, Some(Whitening::new(mm.x[N].exp(), mm.x[N + 1].exp())?))?;
         let full = minimize(|x, grad| objective(q, &st, x, grad), white_part(&mm.x), lo, hi, opts.max_iter);
@@ -521,8 +536,8 @@ fn order_fit<const N: usize>(q: usize, mm: &Minimum<N>, lo: [f64; N], hi: [f64; 
 
 /// lam_hat, tau_hat and the channels' posteriors at the chosen optimum.
 fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &MisoOptions) -> Result<MisoFit> {
-    let white = best.ou.map(|(w, _, _)| w);
-    let whitened = match white {
+    let ou = best.ou.map(|(w, _, _)| w);
+    let whitened = match ou {
         Some(w) => Some(pb.stats(&pb.t, &pb.y, Some(w))?),
         None => None,
     };
@@ -559,8 +574,8 @@ fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &
         q: best.q,
         lam,
         tau: rho * lam,
-        noise: if white.is_some() { NoiseModel::Ou } else { NoiseModel::White },
-        white,
+        noise: if ou.is_some() { NoiseModel::Ou } else { NoiseModel::White },
+        ou,
         rho,
         r: best.r,
         neg_log_likelihood: profiled(n, &terms),
