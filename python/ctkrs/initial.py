@@ -153,5 +153,6 @@ def model(f: Any, t: np.ndarray, y: np.ndarray, u: Input, base: float, bstd: flo
         ch, y=miso.y, initial_response=free, t_pre=frozen(t[pre]), y_pre=frozen(y[pre] - miso.baseline),
         baseline=miso.baseline, _baseline_share=1.0,
     )
-    joined(miso.t, [u, step], [out, free])
+    assert miso._joint is not None, "a fitted MisoModel has its joint posterior"
+    joined(miso._joint, [out, free])
     return out

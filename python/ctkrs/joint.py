@@ -1,11 +1,12 @@
 """The joint posterior of several channels (several inputs, or an input and the free response of
 a record that does not start at rest): every channel's bands carry every channel's uncertainty
-(docs/method.md section 11). :class:`JointPosterior` is built on first use from the record's times,
-the inputs and each channel's (lam, beta, knots); :func:`joined` gives each channel its view."""
+(docs/method.md section 11). :class:`JointPosterior` is built on first use, from the fit itself
+(``_core.MisoFit.posterior``) or, for a model read from a file, from its saved values
+(:func:`from_channels`); :func:`joined` gives each channel its view."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
@@ -16,25 +17,33 @@ from .persist import frozen
 if TYPE_CHECKING:
     from .model import KernelModel
 
-__all__ = ["JointPosterior", "ChannelPosterior", "joined"]
+__all__ = ["JointPosterior", "ChannelPosterior", "joined", "from_channels"]
 
 
 class JointPosterior:
-    """The joint posterior of all channels (``_core.MisoPosterior``), built on first use from the
-    record's times, the inputs, each channel's (lam, beta, knots) and the shared noise model."""
+    """The joint posterior of all channels (``_core.MisoPosterior``), built on first use by
+    ``build`` (a fit's ``_core.MisoFit.posterior``, or :func:`from_channels`)."""
 
-    def __init__(self, t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> None:
-        self._args = (
-            frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
-            [float(ch.beta) for ch in channels], float(channels[0].tau), [frozen(ch.knots) for ch in channels],
-            float(channels[0].tau_ou), float(channels[0].ell),
-        )
+    def __init__(self, build: "Callable[[], _core.MisoPosterior]") -> None:
+        self._build = build
         self._core: "_core.MisoPosterior | None" = None
 
     def get(self) -> "_core.MisoPosterior":
         if self._core is None:
-            self._core = _core.MisoPosterior(*self._args)
+            self._core = self._build()
         return self._core
+
+
+def from_channels(t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> JointPosterior:
+    """A saved model's joint posterior, rebuilt once from its file's values (the record's times, the
+    inputs, each channel's (lam, beta, knots) and the shared noise model), as a saved KernelModel
+    rebuilds its core model."""
+    args = (
+        frozen(t), [u.components() for u in inputs], int(channels[0].order), [float(ch.lam) for ch in channels],
+        [float(ch.beta) for ch in channels], float(channels[0].tau), [frozen(ch.knots) for ch in channels],
+        float(channels[0].tau_ou), float(channels[0].ell),
+    )
+    return JointPosterior(lambda: _core.MisoPosterior(*args))
 
 
 class ChannelPosterior:
@@ -65,10 +74,9 @@ class ChannelPosterior:
         return self._joint.get().offset_weights(self._i)
 
 
-def joined(t: np.ndarray, inputs: Sequence[Input], channels: Sequence[KernelModel]) -> JointPosterior:
+def joined(joint: JointPosterior, channels: Sequence[KernelModel]) -> JointPosterior:
     """The joint posterior, injected as each channel's: its bands carry every channel's uncertainty
     (KernelModel._posterior is a cached_property, whose cache slot is the instance dict)."""
-    joint = JointPosterior(t, inputs, channels)
     for i, m in enumerate(channels):
         m.__dict__["_posterior"] = ChannelPosterior(joint, i)
     return joint

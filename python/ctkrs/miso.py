@@ -24,7 +24,7 @@ from . import _validate as v
 from .diagnostics import bound_hits, warn_noise, warn_offset_far_from_rest, warn_search
 from .errors import InputError, ModelFileError
 from .inputs import Impulse, Input, Sampled
-from .joint import JointPosterior, joined
+from .joint import JointPosterior, from_channels, joined
 from .model import KernelModel
 from .persist import FORMAT, FORMAT_VERSION, at_bound, corrupted, frozen, order_dict, register, write_json
 
@@ -94,7 +94,7 @@ class MisoModel:
             )
             for ch, u, part in zip(chans, inputs, parts)
         )
-        joint = joined(t, inputs, models)
+        joint = joined(JointPosterior(f.posterior), models)
         bounds: dict[str, bool] = {}
         for i, (ch, m) in enumerate(zip(chans, models)):
             bounds[f"beta_lower[{i}]"] = m.at_bound["beta_lower"]
@@ -157,7 +157,7 @@ class MisoModel:
                 converged=bool(d["converged"]), at_bound={str(k): bool(x) for k, x in dict(d["at_bound"]).items()},
                 per_order=tuple(dict(o) for o in d["per_order"]), t=t, y=y, noise=channels[0].noise,
                 tau_ou=channels[0].tau_ou, ell=channels[0].ell,
-                baseline_std=float(d["baseline_std"]), _joint=joined(t, inputs, channels),
+                baseline_std=float(d["baseline_std"]), _joint=joined(from_channels(t, inputs, channels), channels),
             )
 
     def save(self, path: str | os.PathLike[str]) -> None:

@@ -593,9 +593,9 @@ class KernelModel:
                 **scalars,
             )
             if free is not None:
-                from .joint import joined
+                from .joint import from_channels, joined
 
-                joined(t, [model.input, free.input], [model, free])
+                joined(from_channels(t, [model.input, free.input], [model, free]), [model, free])
             return model
 
     def save(self, path: str | os.PathLike[str]) -> None:

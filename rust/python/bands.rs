@@ -77,6 +77,17 @@ pub struct MisoPosterior {
     inner: JointCovariance,
 }
 
+impl MisoPosterior {
+    /// The joint posterior of a fit, from its own kernels, scales, noise and lag grids (nothing
+    /// re-passed through Python; a saved model rebuilds it once with [`MisoPosterior::py_new`]).
+    pub(super) fn of_fit(fit: &crate::search::miso::MisoFit) -> crate::error::Result<Self> {
+        let ks = fit.channels.iter().map(|c| Spec::stable_spline(fit.q).build(&[c.beta])).collect::<crate::error::Result<Vec<_>>>()?;
+        let lams = fit.channels.iter().map(|c| c.lam).collect();
+        let knots = fit.channels.iter().map(|c| c.grid.knots().to_vec()).collect();
+        Ok(Self { inner: JointCovariance::new(ks, lams, fit.tau, &fit.t, fit.inputs.clone(), knots, fit.ou)? })
+    }
+}
+
 #[pymethods]
 impl MisoPosterior {
     #[new]

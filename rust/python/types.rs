@@ -650,6 +650,8 @@ pub struct MisoFit {
     t: Vec<f64>,
     y: Vec<f64>,
     channels: Vec<Py<MisoChannel>>,
+    /// The search's own fit, for the joint posterior.
+    core: crate::search::miso::MisoFit,
 }
 
 impl MisoFit {
@@ -737,9 +739,10 @@ impl MisoFit {
             scale_bounds: fit.scale_bounds,
             offset: fit.offset,
             offset_std: fit.offset_std,
-            t: fit.t,
-            y: fit.y,
+            t: fit.t.clone(),
+            y: fit.y.clone(),
             channels,
+            core: fit,
         })
     }
 }
@@ -762,6 +765,12 @@ impl MisoFit {
     #[getter]
     fn channels(&self, py: Python<'_>) -> Vec<Py<MisoChannel>> {
         self.channels.iter().map(|c| c.clone_ref(py)).collect()
+    }
+
+    /// The joint posterior of all channels at this fit's hyperparameters, noise model and lag grids
+    /// (one O(n p^2) pass over the samples, then queries).
+    fn posterior(&self, py: Python<'_>) -> PyResult<super::bands::MisoPosterior> {
+        run(py, || super::bands::MisoPosterior::of_fit(&self.core))
     }
 
     fn __repr__(&self) -> String {

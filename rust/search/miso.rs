@@ -164,6 +164,8 @@ pub struct MisoFit {
     pub scale_bounds: (f64, f64),
     pub channels: Vec<Channel>,
     pub per_order: Vec<MisoOrderFit>,
+    /// The inputs, one per channel.
+    pub inputs: Vec<Excitation>,
     /// The samples used (sorted, after the earliest input start), y less the offset.
     pub t: Vec<f64>,
     pub y: Vec<f64>,
@@ -583,6 +585,7 @@ fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &
         scale_bounds: opts.scale_bounds,
         channels,
         per_order,
+        inputs: pb.inputs,
         t: pb.t,
         y: pb.y.iter().map(|v| v - delta).collect(),
         offset: delta,
