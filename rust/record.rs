@@ -142,6 +142,14 @@ pub fn check_samples(t: &[f64], y: &[f64]) -> Result<()> {
     check_finite("y", y)
 }
 
+/// Sorted ascending (ties allowed): the filters and sweeps over sample times need it.
+pub fn check_sorted(name: &str, t: &[f64]) -> Result<()> {
+    if let Some(i) = t.windows(2).position(|w| w[1] < w[0]) {
+        return Err(Error::Input(format!("{name} must be sorted: {name}[{}] = {} < {name}[{i}] = {}", i + 1, t[i + 1], t[i])));
+    }
+    Ok(())
+}
+
 pub fn check_finite(name: &str, x: &[f64]) -> Result<()> {
     if let Some(i) = x.iter().position(|v| !v.is_finite()) {
         return Err(Error::Input(format!(

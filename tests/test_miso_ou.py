@@ -35,7 +35,7 @@ def test_innovations_are_the_dense_cholesky():
     np.testing.assert_allclose(_core.noise_innovations(t, x, tau, tau_ou, ell), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
     # white noise: x / sqrt(tau) exactly
     np.testing.assert_array_equal(_core.noise_innovations(t, x, tau, 0.0, 0.0), x / np.sqrt(tau))
-    with pytest.raises(ctkrs.InputError, match="ascending"):
+    with pytest.raises(ctkrs.InputError, match=r"t must be sorted: t\[1\] = .* < t\[0\] = "):
         _core.noise_innovations(t[::-1].copy(), x, tau, tau_ou, ell)
 
 

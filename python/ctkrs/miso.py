@@ -48,7 +48,7 @@ class MisoModel:
     output less the other channels' fitted contributions, so its residuals are the model's).
 
     Attributes: ``order`` (shared q), ``tau`` (white-noise variance), ``noise`` ("white" or "ou",
-    with ``tau_ou`` and ``ell`` of the OU term, 0 without), ``neg_log_likelihood``
+    with the properties ``tau_ou`` and ``ell`` of the OU term, 0 without), ``neg_log_likelihood``
     (eq. 7 at the optimum), ``baseline``, ``inputs``, ``t``, ``y`` (baseline removed), ``scales``
     (each channel's prior output variance relative to channel 0's), the search diagnostics
     ``converged``, ``at_bound`` (per channel and shared), ``per_order``; ``method`` is "grid"."""
@@ -67,8 +67,6 @@ class MisoModel:
     y: np.ndarray = field(repr=False)
     method: str = "grid"
     noise: str = "white"
-    tau_ou: float = 0.0
-    ell: float = 0.0
     baseline_std: float = 0.0
     """Std of the "auto" baseline's error (0 for a given baseline): it enters every band."""
     _joint: "JointPosterior | None" = field(default=None, repr=False, compare=False)
@@ -115,8 +113,7 @@ class MisoModel:
             channels=models, inputs=tuple(inputs), order=int(f.order), tau=float(f.tau),
             neg_log_likelihood=float(f.neg_log_likelihood), baseline=float(baseline),
             scales=tuple(float(ch.scale) for ch in chans), converged=all(m.converged for m in models),
-            at_bound=bounds, per_order=per_order, t=t, y=y, noise=noise, tau_ou=tau_ou, ell=ell,
-            baseline_std=float(baseline_std), _joint=joint,
+            at_bound=bounds, per_order=per_order, t=t, y=y, noise=noise, baseline_std=float(baseline_std), _joint=joint,
         )
         return model
 
@@ -156,7 +153,6 @@ class MisoModel:
                 neg_log_likelihood=float(d["neg_log_likelihood"]), baseline=float(d["baseline"]), scales=scales,
                 converged=bool(d["converged"]), at_bound={str(k): bool(x) for k, x in dict(d["at_bound"]).items()},
                 per_order=tuple(dict(o) for o in d["per_order"]), t=t, y=y, noise=channels[0].noise,
-                tau_ou=channels[0].tau_ou, ell=channels[0].ell,
                 baseline_std=float(d["baseline_std"]), _joint=joined(from_channels(t, inputs, channels), channels),
             )
 
@@ -175,8 +171,18 @@ class MisoModel:
         return int(self.t.size)
 
     @property
+    def tau_ou(self) -> float:
+        """The OU term's variance (0 for white noise; the channels share the noise model)."""
+        return self.channels[0].tau_ou
+
+    @property
+    def ell(self) -> float:
+        """The OU term's correlation time (0 for white noise)."""
+        return self.channels[0].ell
+
+    @property
     def noise_variance(self) -> float:
-        """The variance of a new sample's noise (the channels share the noise model)."""
+        """The variance of a new sample's noise."""
         return self.channels[0].noise_variance
 
     def predict(self, t: Any, inputs: Sequence[Input] | None = None, *, std: bool = False, include_noise: bool = False) -> Any:

@@ -522,9 +522,7 @@ impl Stats {
                 grids.len()
             )));
         }
-        if let Some(i) = t.windows(2).position(|w| w[1] < w[0]) {
-            return Err(Error::Input(format!("t must be sorted ascending: t[{}] = {} < t[{i}] = {}", i + 1, t[i + 1], t[i])));
-        }
+        crate::record::check_sorted("t", t)?;
         let blocks: Vec<(Switches, &LagGrid)> =
             inputs.iter().zip(grids).map(|(e, g)| Switches::new(e).map(|sw| (sw, g))).collect::<Result<_>>()?;
         let (n, p) = (t.len(), grids.iter().map(LagGrid::p).sum::<usize>());

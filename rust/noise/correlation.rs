@@ -24,9 +24,7 @@ pub fn binned_correlation(t: &[f64], a: &[f64], b: &[f64], spacing: f64, lags: &
     if !(spacing.is_finite() && spacing > 0.0) {
         return Err(Error::Input(format!("spacing must be finite and > 0, got {spacing}")));
     }
-    if let Some(i) = t.windows(2).position(|w| w[1] < w[0]) {
-        return Err(Error::Input(format!("t must be sorted: t[{}] = {} < t[{i}] = {}", i + 1, t[i + 1], t[i])));
-    }
+    crate::record::check_sorted("t", t)?;
     let (Some(&lo), Some(&hi)) = (lags.iter().min(), lags.iter().max()) else {
         return Err(Error::Input("lags is empty: give at least one lag".into()));
     };

@@ -270,9 +270,7 @@ fn noise_innovations<'py>(
     let (t, x) = (vec1(&t), vec1(&x));
     let out = run(py, || {
         crate::record::check_samples(&t, &x)?;
-        if let Some(i) = t.windows(2).position(|w| w[1] < w[0]) {
-            return Err(Error::Input(format!("t must be ascending: t[{}] < t[{i}]", i + 1)));
-        }
+        crate::record::check_sorted("t", &t)?;
         let sd = tau.sqrt();
         Ok(match crate::noise::whiten::Whitening::from_variances(tau, tau_ou, ell)? {
             None => x.iter().map(|v| v / sd).collect::<Vec<f64>>(),

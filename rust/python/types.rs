@@ -647,10 +647,8 @@ pub struct MisoFit {
     offset: f64,
     #[pyo3(get)]
     offset_std: f64,
-    t: Vec<f64>,
-    y: Vec<f64>,
     channels: Vec<Py<MisoChannel>>,
-    /// The search's own fit, for the joint posterior.
+    /// The search's own fit: its samples and the joint posterior.
     core: crate::search::miso::MisoFit,
 }
 
@@ -739,8 +737,6 @@ impl MisoFit {
             scale_bounds: fit.scale_bounds,
             offset: fit.offset,
             offset_std: fit.offset_std,
-            t: fit.t.clone(),
-            y: fit.y.clone(),
             channels,
             core: fit,
         })
@@ -752,13 +748,13 @@ impl MisoFit {
     /// Sample times used (sorted, after the earliest input start).
     #[getter]
     fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.t.clone().into_pyarray(py)
+        self.core.t.clone().into_pyarray(py)
     }
 
     /// Outputs at `t` (baseline removed).
     #[getter]
     fn y<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.y.clone().into_pyarray(py)
+        self.core.y.clone().into_pyarray(py)
     }
 
     /// One channel per input, in the order of the inputs.
@@ -780,7 +776,7 @@ impl MisoFit {
             self.channels.len(),
             self.lam,
             self.tau,
-            self.t.len()
+            self.core.t.len()
         )
     }
 }

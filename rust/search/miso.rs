@@ -212,9 +212,9 @@ struct Problem {
 }
 
 impl Problem {
-    /// The statistics of the samples (t, y) (a subset of the record's) whitened by `white`.
-    fn stats(&self, t: &[f64], y: &[f64], white: Option<Whitening>) -> Result<Stats> {
-        Ok(Stats::multi_whitened(t, y, &self.inputs, &self.grids, white)?.with_offset(self.offset.clone()))
+    /// The statistics of the samples (t, y) (the record's, or a window of them) whitened by `ou`.
+    fn stats(&self, t: &[f64], y: &[f64], ou: Option<Whitening>) -> Result<Stats> {
+        Ok(Stats::multi_whitened(t, y, &self.inputs, &self.grids, ou)?.with_offset(self.offset.clone()))
     }
 }
 
@@ -384,28 +384,28 @@ fn fit_n<const N: usize, const NO: usize>(t: &[f64], y: &[f64], inputs: &[Excita
     let whites: Vec<MisoOrderFit> = best_white.iter().map(|&(q, mm)| order_fit(q, mm, lo, hi, None)).collect();
     let white = search::lowest(&whites, |o| o.cost)?;
     if opts.noise == NoiseModel::White {
-        return finish(pb, white, whites, opts);
+        return finish(pb, white, whites, opts, None);
     }
     // The OU term searched at the best white order; the other orders at the (kappa, ell) found.
     let &(qw, mw) = best_white.iter().find(|(q, _)| *q == white.q).expect("the best white order has a minimum");
     let forced = opts.noise == NoiseModel::Ou;
-    let ous = || -> Result<Option<Vec<MisoOrderFit>>> {
-        let Some(ou) = ou_order::<N, NO>(&pb, qw, mw.x, lo, hi, opts, forced)? else { return Ok(None) };
+    // Each order's OU fit, and the record's statistics whitened at the (kappa, ell) found (built
+    // once: the other orders and finish use them).
+    let ous = || -> Result<Option<(Vec<MisoOrderFit>, Stats)>> {
+        let Some((ou, st_w)) = ou_order::<N, NO>(&pb, qw, mw.x, lo, hi, opts, forced)? else { return Ok(None) };
         let Some((w, ko, eo)) = ou.ou else { return Ok(None) };
-        let st_w = pb.stats(&pb.t, &pb.y, Some(w))?;
-        Ok(Some(
-            best_white
-                .par_iter()
-                .map(|&(q, mm)| {
-                    if q == qw {
-                        return ou.clone();
-                    }
-                    let mo = minimize(|x, grad| objective(q, &st_w, x, grad), mm.x, lo, hi, opts.max_iter);
-                    order_fit(q, &mo, lo, hi, Some((w, ko, eo)))
-                })
-                .filter(|o| o.cost.is_finite())
-                .collect(),
-        ))
+        let fits = best_white
+            .par_iter()
+            .map(|&(q, mm)| {
+                if q == qw {
+                    return ou.clone();
+                }
+                let mo = minimize(|x, grad| objective(q, &st_w, x, grad), mm.x, lo, hi, opts.max_iter);
+                order_fit(q, &mo, lo, hi, Some((w, ko, eo)))
+            })
+            .filter(|o| o.cost.is_finite())
+            .collect();
+        Ok(Some((fits, st_w)))
     };
     // "auto" keeps the white fit when the OU branch fails (a numerically singular whitening, no
     // finite start); a forced OU model reports why.
@@ -414,11 +414,11 @@ fn fit_n<const N: usize, const NO: usize>(t: &[f64], y: &[f64], inputs: &[Excita
         Err(e) if forced => return Err(e),
         Err(_) => None,
     };
-    let Some(ous) = ous else { return finish(pb, white, whites, opts) };
+    let Some((ous, st_w)) = ous else { return finish(pb, white, whites, opts, None) };
     match search::lowest(&ous, |o| o.cost) {
-        Ok(best) if forced || NoiseModel::bic_prefers_ou(pb.st.n, white.cost, best.cost) => finish(pb, best, ous, opts),
+        Ok(best) if forced || NoiseModel::bic_prefers_ou(pb.st.n, white.cost, best.cost) => finish(pb, best, ous, opts, Some(st_w)),
         Err(e) if forced => Err(e),
-        _ => finish(pb, white, whites, opts),
+        _ => finish(pb, white, whites, opts, None),
     }
 }
 
@@ -434,7 +434,8 @@ fn window(n: usize, k: usize) -> std::ops::Range<usize> {
 /// The OU search of order q from the white optimum `xw` (see the module note): the best of the
 /// starts (kappa in KAPPA_STARTS, ell on its grid, the white part at its optimum), then the
 /// quasi-Newton search, on at most OU_SEARCH_SAMPLES consecutive samples; then the white part again on every
-/// sample. Unless `forced`, None when no start passes BIC's rule against white noise on its own
+/// sample. With the fit, the record's statistics whitened at its (kappa, ell).
+/// Unless `forced`, None when no start passes BIC's rule against white noise on its own
 /// (on a white-noise record the search then ran for nothing: two inputs, 7200 samples, 47 s
 /// against 5 s white; an OU record's starts beat white by hundreds of nats).
 fn ou_order<const N: usize, const NO: usize>(
@@ -445,7 +446,7 @@ fn ou_order<const N: usize, const NO: usize>(
     hi: [f64; N],
     opts: &MisoOptions,
     forced: bool,
-) -> Result<Option<MisoOrderFit>> {
+) -> Result<Option<(MisoOrderFit, Stats)>> {
     let idx = window(pb.t.len(), OU_SEARCH_SAMPLES);
     let (ts, ys) = (&pb.t[idx.clone()], &pb.y[idx.clone()]);
     let (el, eh) = (pb.ell_bounds.0.ln(), pb.ell_bounds.1.ln());
@@ -488,14 +489,17 @@ fn ou_order<const N: usize, const NO: usize>(
         .filter(|(_, v)| v.is_finite())
         .min_by(|a, b| a.1.total_cmp(b.1))
         .ok_or_else(|| Error::Numerical("the likelihood with the OU term is not finite at any start".into()))?;
-    let white_cost = objective(q, &pb.stats(ts, ys, None)?, xw, false).0;
+    let windowed = ts.len() < pb.t.len();
+    // (on the whole record, the white statistics are the problem's own)
+    let white_cost = if windowed { objective(q, &pb.stats(ts, ys, None)?, xw, false).0 } else { objective(q, &pb.st, xw, false).0 };
     if !forced && !NoiseModel::bic_prefers_ou(ts.len(), white_cost, f0) {
         return Ok(None);
     }
     let mut mm = minimize(cost, *x0, lo_o, hi_o, opts.max_iter);
-    if ts.len() < pb.t.len() {
+    let w = Whitening::new(mm.x[N].exp(), mm.x[N + 1].exp())?;
+    let st = pb.stats(&pb.t, &pb.y, Some(w))?;
+    if windowed {
         // The white part on every sample at the (kappa, ell) found.
-        let st = pb.stats(&pb.t, &pb.y, Some(Whitening::new(mm.x[N].exp(), mm.x[N + 1].exp())?))?;
         let full = minimize(|x, grad| objective(q, &st, x, grad), white_part(&mm.x), lo, hi, opts.max_iter);
         mm.x[..N].copy_from_slice(&full.x);
         mm.f = full.f;
@@ -508,9 +512,8 @@ fn ou_order<const N: usize, const NO: usize>(
         return Err(Error::Convergence("the search with the OU term reached no finite likelihood".into()));
     }
     let ends = |i: usize| Ends { lower: mm.x[i] <= lo_o[i] + BOUND_TOL, upper: mm.x[i] >= hi_o[i] - BOUND_TOL };
-    let w = Whitening::new(mm.x[N].exp(), mm.x[N + 1].exp())?;
     let white = Minimum { x: white_part(&mm.x), f: mm.f, converged: mm.converged, iterations: mm.iterations, evaluations: mm.evaluations, grad_norm: mm.grad_norm };
-    Ok(Some(order_fit(q, &white, lo, hi, Some((w, ends(N), ends(N + 1))))))
+    Ok(Some((order_fit(q, &white, lo, hi, Some((w, ends(N), ends(N + 1)))), st)))
 }
 
 /// Distance in ln of a parameter from its bound within which it counts as on it.
@@ -536,13 +539,10 @@ fn order_fit<const N: usize>(q: usize, mm: &Minimum<N>, lo: [f64; N], hi: [f64; 
     }
 }
 
-/// lam_hat, tau_hat and the channels' posteriors at the chosen optimum.
-fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &MisoOptions) -> Result<MisoFit> {
+/// lam_hat, tau_hat and the channels' posteriors at the chosen optimum; `whitened`: the record's
+/// statistics at its OU term (None: white noise, the problem's own).
+fn finish(pb: Problem, best: MisoOrderFit, per_order: Vec<MisoOrderFit>, opts: &MisoOptions, whitened: Option<Stats>) -> Result<MisoFit> {
     let ou = best.ou.map(|(w, _, _)| w);
-    let whitened = match ou {
-        Some(w) => Some(pb.stats(&pb.t, &pb.y, Some(w))?),
-        None => None,
-    };
     let st = whitened.as_ref().unwrap_or(&pb.st);
     let ks = best.betas.iter().map(|&b| Spec::stable_spline(best.q).build(&[b])).collect::<Result<Vec<_>>>()?;
     let c = grid::input_scales(&ks, st)?;
