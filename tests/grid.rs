@@ -944,3 +944,57 @@ fn whitened_statistics_carry_the_filter_across_blocks() {
     let logdet = w.gains(&rec.t).logdet;
     assert!(logdet > 0.0 && (a.logdet - b.logdet - logdet).abs() > 1e-6 * logdet);
 }
+
+/// One-switch inputs (steps, as the free-response channel) are folded into the Gram as sparse
+/// rows, the other inputs by the dense product: with two steps around a staircase, over 70000
+/// samples (3 parallel tasks), R'R = A'A and R'z = A'y of the whole design A = [A_1 A_2 A_3] to
+/// 1e-10, every cross block included.
+#[test]
+fn step_channels_are_folded_in_sparse() {
+    let mut s = 71u64;
+    let n = 70_000;
+    let mut t: Vec<f64> = (0..n).map(|_| 0.01 + 50.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    let d: Vec<f64> = (0..40).map(|_| 45.0 * lcg(&mut s)).collect();
+    let du: Vec<f64> = (0..40).map(|_| lcg(&mut s) - 0.5).collect();
+    let inputs = [
+        Excitation::step(0.005, 1.0).unwrap(),
+        Excitation::new(Kind::Step, d, du).unwrap(),
+        Excitation::step(20.0, -0.7).unwrap(),
+    ];
+    let grids = [
+        LagGrid::geometric(0.05, 10, 1.1, 50.0).unwrap(),
+        LagGrid::geometric(0.1, 8, 1.2, 50.0).unwrap(),
+        LagGrid::geometric(0.2, 5, 1.15, 30.0).unwrap(),
+    ];
+    let y: Vec<f64> = (0..n).map(|_| normal(&mut s)).collect();
+    let st = Stats::multi(&t, &y, &inputs, &grids).unwrap();
+    let blocks: Vec<_> = inputs.iter().zip(&grids).map(|(e, g)| grid::design(e, g, &t).unwrap()).collect();
+    let col = |c: usize| -> Vec<f64> {
+        let mut c = c;
+        for b in &blocks {
+            if c < b.ncols() {
+                return (0..n).map(|i| b[(i, c)]).collect();
+            }
+            c -= b.ncols();
+        }
+        unreachable!()
+    };
+    let p = st.p();
+    let cols: Vec<Vec<f64>> = (0..p).map(col).collect();
+    let (r, z) = (st.r(), st.z());
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut big = 0.0f64;
+    for j in 0..p {
+        for l in 0..=j {
+            let v = dot(&cols[j], &cols[l]);
+            let rr: f64 = (0..st.rank).map(|i| r[(i, j)] * r[(i, l)]).sum();
+            big = big.max(v.abs());
+            assert!((rr - v).abs() <= 1e-10 * (1.0 + v.abs()), "A'A[{j},{l}] {rr} vs {v}");
+        }
+        let v = dot(&cols[j], &y);
+        let rz: f64 = (0..st.rank).map(|i| r[(i, j)] * z[i]).sum();
+        assert!((rz - v).abs() <= 1e-10 * (1.0 + v.abs()), "A'y[{j}] {rz} vs {v}");
+    }
+    assert!(big > 100.0);
+}

@@ -216,3 +216,31 @@ fn the_ou_term_on_a_long_record() {
     let white = miso::fit(&t, &y, &[e], &opts).unwrap();
     assert!(white.ou.is_none() && white.neg_log_likelihood > m.neg_log_likelihood + 1000.0);
 }
+
+/// The free-response channel (`free_response`, the last input: one step between the first two
+/// samples) gets its own coarser lag grid, FREE_GRID_UNIFORM intervals of the inputs' h0 then
+/// growth FREE_GRID_RATIO; the input keeps the default grid. An input of several switches in that
+/// place is refused.
+#[test]
+fn the_free_response_channel_has_its_own_grid() {
+    use ctkrs::likelihood::grid::GridSpec;
+    let mut s = 5u64;
+    let t = random_times(&mut s, 2000, 30.0);
+    let e = prbs(&mut s, 0.0, 30.0, 1.5);
+    let free = Excitation::step(0.5 * (t[0] + t[1]), 1.0).unwrap();
+    let y: Vec<f64> = response(&first_order(2.0, 1.0), &e, &t).iter().map(|v| v + 0.01 * normal(&mut s)).collect();
+    let mut o = MisoOptions::new(vec![1]);
+    o.start = Some(free.start().min(e.start()));
+    o.free_response = true;
+    let f = miso::fit(&t, &y, &[e.clone(), free.clone()], &o).unwrap();
+    let own = GridSpec::default().build(&Record::new(&t, &y, e.clone()).unwrap()).unwrap();
+    let coarse = GridSpec { uniform: miso::FREE_GRID_UNIFORM, ratio: miso::FREE_GRID_RATIO, ..GridSpec::default() };
+    let coarse = coarse.build(&Record::new(&t, &y, free.clone()).unwrap()).unwrap();
+    assert_eq!(f.channels[0].grid, own);
+    assert_eq!(f.channels[1].grid, coarse);
+    assert!(coarse.p() < own.p(), "{} knots against {}", coarse.p(), own.p());
+    match miso::fit(&t, &y, &[free, e], &o) {
+        Err(ctkrs::Error::Input(msg)) => assert!(msg.contains("must be one step"), "{msg}"),
+        other => panic!("expected an input error, got {other:?}"),
+    }
+}

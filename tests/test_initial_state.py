@@ -13,6 +13,7 @@ import pytest
 
 import ctkrs
 from ctkrs import initial
+from ctkrs.miso import MisoModel
 from ctkrs.simulate import simulate
 
 N = 3000
@@ -91,13 +92,19 @@ def test_auto_keeps_rest_on_a_record_at_rest(kind: int) -> None:
 
 
 def test_estimate_is_the_free_response_channel_of_the_several_input_fit() -> None:
-    """initial_state="estimate" is identify(t, y, [u, Step(between the first two samples)]) presented
-    as one input: the same fit, responses, fitted output and joint bands."""
+    """initial_state="estimate" is the several-input fit of [u, Step(between the first two samples)],
+    the step as the free-response channel on its own coarser grid, presented as one input: the same
+    fit, responses, fitted output and joint bands. On the inputs' grid for both channels
+    (identify(t, y, [u, step])) the DC gain is the same to a small fraction of its std."""
     t, y, _, u, _ = mid_transient(3, 0, n=1500)
     m = ctkrs.identify(t, y, u, initial_state="estimate")
     step = initial.free_step(t)
     assert step.time == pytest.approx(0.5 * (t[0] + t[1]), rel=0, abs=0)
-    miso = ctkrs.identify(t, y, [u, step])
+    f, base, bstd = initial.fit(t, y, u, [1, 2, 3], "auto", {}, free=True, step=step)
+    miso = MisoModel._from_fit(f, [u, step], base + f.offset, bstd)
+    assert len(f.channels[1].knots) < len(f.channels[0].knots)
+    plain = ctkrs.identify(t, y, [u, step])
+    assert abs(m.dc_gain - plain.dc_gains[0]) < 0.1 * m.dc_gain_std
     assert m.neg_log_likelihood == miso.neg_log_likelihood
     assert m.dc_gain == miso.dc_gains[0]
     assert m.initial_response.dc_gain == miso.dc_gains[1]
@@ -181,16 +188,16 @@ def test_bic_rule() -> None:
 
 
 def test_daisy_keeps_rest_where_the_free_channel_would_take_up_drift() -> None:
-    """DaISy's heating record: the free channel improves -2 log L by ~540 but its beta_0 sits on the
-    lower bound (a "free response" that rises by 17 and falls by 50 within the record): auto keeps
-    rest, "estimate" says so."""
+    """DaISy's heating record: the free channel improves -2 log L by ~400 but takes up drift (on the
+    inputs' grid its beta_0 sat on the lower bound, a "free response" that rises by 17 and falls by 50
+    within the record; on its own grid beta_0 / beta = 0.32): auto keeps rest, "estimate" says so."""
     from ctkrs import datasets
 
     rec = datasets.daisy_heating()
     with pytest.warns(ctkrs.NoiseWarning):
         m = ctkrs.identify(rec.t, rec.y, rec.input)
     assert m.initial_response is None
-    with pytest.warns(ctkrs.InitialStateWarning, match="does not decay within the record"):
+    with pytest.warns(ctkrs.InitialStateWarning, match="not one the system makes: it decays at a rate unlike"):
         with pytest.warns(ctkrs.NoiseWarning):
             e = ctkrs.identify(rec.t, rec.y, rec.input, initial_state="estimate")
     assert initial.implausible(e) is not None

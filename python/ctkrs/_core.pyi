@@ -140,12 +140,15 @@ def fit_miso(
     offset: bool = False,
     start: float | None = None,
     noise: Literal["white", "ou", "auto"] = "white",
+    free_response: bool = False,
 ) -> MisoFit:
     """Several step inputs at once (MISO) on the lag grid: per input (beta_i, prior scale), one
     shared kernel order and the noise (white, or white plus the OU term; "auto" keeps it by BIC),
     by the marginal likelihood (eq. 7, lambda profiled out).
     ``beta_bounds``: one pair for all inputs or one per input (default: each input's own record).
-    ``start``: the record holds the samples after it (default: after the earliest input start)."""
+    ``start``: the record holds the samples after it (default: after the earliest input start).
+    ``free_response``: the last input is the free-response channel of a record not at rest (one step
+    between the first two samples), on its own coarser lag grid (docs/method.md section 15)."""
 
 def noise_innovations(t: _F64, x: _F64, tau: float, tau_ou: float, ell: float) -> _F64:
     """L^-1 x at ascending times ``t`` with L L' the noise covariance (white ``tau`` plus the OU term

@@ -97,6 +97,8 @@ def fit(t: np.ndarray, y: np.ndarray, u: Input, qs: Sequence[int], baseline: Any
     grid_kw = {k: x for k, x in kw.items() if k.startswith("grid_") or k in ("r_bounds", "max_iter")}
     if "beta_bounds" in kw:
         grid_kw["beta_bounds"] = [kw["beta_bounds"]]
+    if free:
+        grid_kw["free_response"] = True
     f, bstd = fit_channels(t, y - base, [u, step] if free else [u], qs, baseline, grid_kw, start)
     return f, base, bstd
 

@@ -381,20 +381,39 @@ pub fn design(input: &Excitation, grid: &LagGrid, at: &[f64]) -> Result<Mat<f64>
 /// not depend on the thread count.
 fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Gains>) -> Mat<f64> {
     let (n, p) = (t.len(), inputs.iter().map(|(_, g)| g.p()).sum::<usize>());
+    // A one-switch input (a step, e.g. the free-response channel of docs/method.md section 15) has
+    // at most two entries per row. Unwhitened, its columns are folded in as sparse rows, O(p) per
+    // row, where the dense product costs O(p^2) per row (10^6 samples, two channels of ~340 knots:
+    // 4x the one-input pass). The dense product holds the other inputs' columns, y and 1 (with no
+    // sparse input: every column, in order, as before).
+    let sparse: Vec<bool> = inputs.iter().map(|(sw, _)| white.is_none() && sw.d.len() == 1).collect();
+    let (mut dense_at, mut sparse_at) = (Vec::new(), Vec::new());
+    let mut off = 0;
+    for ((_, g), &sp) in inputs.iter().zip(&sparse) {
+        (if sp { &mut sparse_at } else { &mut dense_at }).extend(off..off + g.p());
+        off += g.p();
+    }
+    let (pd, ps) = (dense_at.len(), sparse_at.len());
+    // where each column of the dense product and of the sparse part sits in G
+    let dense_at: Vec<usize> = dense_at.into_iter().chain([p, p + 1]).collect();
     let task_rows = TASK_BLOCKS * BLOCK_ROWS;
     let tasks: Vec<(usize, usize)> =
         (0..n.div_ceil(task_rows)).map(|k| (k * task_rows, ((k + 1) * task_rows).min(n))).collect();
-    // The block's rows as columns (each row's entries are contiguous as they are filled), whitened
-    // in sample order from the filter state `m`.
+    // The block's rows of the dense product as columns (each row's entries are contiguous as they
+    // are filled), whitened in sample order from the filter state `m`.
     let block = |b0: usize, b1: usize, m: &mut [f64]| {
-        let mut cols = Mat::<f64>::zeros(p + 2, b1 - b0);
-        visit_blocks(inputs, &t[b0..b1], |i, j, w| cols[(j, i)] += w);
+        let mut cols = Mat::<f64>::zeros(pd + 2, b1 - b0);
+        let mut doff = 0;
+        for ((sw, g), _) in inputs.iter().zip(&sparse).filter(|(_, &sp)| !sp) {
+            visit_rows(sw, &g.knots, &t[b0..b1], |i, j, w| cols[(doff + j, i)] += w);
+            doff += g.p();
+        }
         for i in b0..b1 {
-            cols[(p, i - b0)] = y[i];
-            cols[(p + 1, i - b0)] = 1.0;
+            cols[(pd, i - b0)] = y[i];
+            cols[(pd + 1, i - b0)] = 1.0;
         }
         if let Some(g) = white {
-            let mut x = vec![0.0; p + 2];
+            let mut x = vec![0.0; pd + 2];
             for i in b0..b1 {
                 for (r, xr) in x.iter_mut().enumerate() {
                     *xr = cols[(r, i - b0)];
@@ -407,10 +426,29 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
         }
         cols
     };
+    // The sparse inputs' entries of the block's rows, (row, column of the sparse part, value),
+    // by row, each (row, column) once.
+    let entries = |b0: usize, b1: usize| -> Vec<(usize, usize, f64)> {
+        let mut e = Vec::new();
+        let mut soff = 0;
+        for ((sw, g), _) in inputs.iter().zip(&sparse).filter(|(_, &sp)| sp) {
+            visit_rows(sw, &g.knots, &t[b0..b1], |i, j, w| e.push((i, soff + j, w)));
+            soff += g.p();
+        }
+        e.sort_by_key(|&(i, j, _)| (i, j));
+        e.dedup_by(|b, a| {
+            let same = a.0 == b.0 && a.1 == b.1;
+            if same {
+                a.2 += b.2;
+            }
+            same
+        });
+        e
+    };
     // The filter is sequential: one O(n p) pass gives its state where each task starts.
-    let mut states = vec![vec![0.0; if white.is_some() { p + 2 } else { 0 }]; tasks.len()];
+    let mut states = vec![vec![0.0; if white.is_some() { pd + 2 } else { 0 }]; tasks.len()];
     if white.is_some() {
-        let mut m = vec![0.0; p + 2];
+        let mut m = vec![0.0; pd + 2];
         // (the last task's end state is not needed)
         for (k, &(i0, i1)) in tasks.iter().enumerate().take(tasks.len().saturating_sub(1)) {
             for b0 in (i0..i1).step_by(BLOCK_ROWS) {
@@ -421,14 +459,18 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
     }
     let mut acc = Mat::<f64>::zeros(p + 2, p + 2);
     for (round, starts) in tasks.chunks(TASKS_PER_ROUND).zip(states.chunks(TASKS_PER_ROUND)) {
-        let parts: Vec<Mat<f64>> = round
+        // per task: the dense product's lower triangle, the sparse columns against the dense ones
+        // ((pd + 2) x ps) and the sparse columns' own lower triangle (ps x ps)
+        let parts: Vec<(Mat<f64>, Mat<f64>, Mat<f64>)> = round
             .par_iter()
             .zip(starts)
             .map(|(&(i0, i1), m0)| {
-                let mut g = Mat::<f64>::zeros(p + 2, p + 2);
+                let mut g = Mat::<f64>::zeros(pd + 2, pd + 2);
+                let (mut cross, mut own) = (Mat::<f64>::zeros(pd + 2, ps), Mat::<f64>::zeros(ps, ps));
                 let mut m = m0.clone();
                 for b0 in (i0..i1).step_by(BLOCK_ROWS) {
-                    let cols = block(b0, (b0 + BLOCK_ROWS).min(i1), &mut m);
+                    let b1 = (b0 + BLOCK_ROWS).min(i1);
+                    let cols = block(b0, b1, &mut m);
                     triangular::matmul(
                         g.as_mut(),
                         BlockStructure::TriangularLower,
@@ -440,14 +482,39 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
                         1.0,
                         Par::Seq,
                     );
+                    if ps == 0 {
+                        continue;
+                    }
+                    let e = entries(b0, b1);
+                    for row in e.chunk_by(|a, b| a.0 == b.0) {
+                        let x = cols.col(row[0].0);
+                        for (a, &(_, j, w)) in row.iter().enumerate() {
+                            for (c, xv) in cross.col_mut(j).iter_mut().zip(x.iter()) {
+                                *c += w * xv;
+                            }
+                            for &(_, l, v) in &row[..=a] {
+                                own[(j.max(l), j.min(l))] += w * v;
+                            }
+                        }
+                    }
                 }
-                g
+                (g, cross, own)
             })
             .collect();
-        for g in parts {
-            for j in 0..p + 2 {
-                for i in j..p + 2 {
-                    acc[(i, j)] += g[(i, j)];
+        for (g, cross, own) in parts {
+            for j in 0..pd + 2 {
+                for i in j..pd + 2 {
+                    let (a, b) = (dense_at[i].max(dense_at[j]), dense_at[i].min(dense_at[j]));
+                    acc[(a, b)] += g[(i, j)];
+                }
+            }
+            for j in 0..ps {
+                for i in 0..pd + 2 {
+                    let (a, b) = (dense_at[i].max(sparse_at[j]), dense_at[i].min(sparse_at[j]));
+                    acc[(a, b)] += cross[(i, j)];
+                }
+                for i in j..ps {
+                    acc[(sparse_at[i], sparse_at[j])] += own[(i, j)];
                 }
             }
         }
@@ -590,11 +657,6 @@ impl Stats {
         self.resid
     }
 
-    /// Kernel scale: the mean diagonal of A K2 A' at the samples of noise::kernel_scale.
-    fn scale<T: Real>(&self, k2: &[T]) -> T {
-        self.scale_block(k2, 0, self.p())
-    }
-
     /// The mean diagonal of A_b K2 A_b' for the columns off..off + p of A and a p x p `k2`.
     fn scale_block<T: Real>(&self, k2: &[T], off: usize, p: usize) -> T {
         let mut s = T::cst(0.0);
@@ -679,9 +741,10 @@ fn knot_kernel<T: Real>(k: &AnyKernel<T>, knots: &[f64]) -> Vec<T> {
     out
 }
 
-/// The prior covariance of s = [s_1; ...; s_r] at lam = 1: blockdiag(scale_i K2_i) (row-major,
-/// p x p), one kernel and scale per input of `st`.
-fn prior<T: Real>(ks: &[AnyKernel<T>], scales: &[T], st: &Stats) -> Result<Vec<T>> {
+/// The prior covariance of s = [s_1; ...; s_r] at lam = 1, blockdiag(scale_i K2_i): its diagonal
+/// blocks scale_i K2_i (row-major, p_i x p_i), one kernel and scale per input of `st`. Every
+/// product with it goes block by block (the off-diagonal blocks are zero).
+fn prior<T: Real>(ks: &[AnyKernel<T>], scales: &[T], st: &Stats) -> Result<Vec<Vec<T>>> {
     if ks.len() != st.grids.len() || scales.len() != st.grids.len() {
         return Err(Error::Input(format!(
             "{} kernels and {} scales for {} inputs; give one of each per input",
@@ -693,20 +756,22 @@ fn prior<T: Real>(ks: &[AnyKernel<T>], scales: &[T], st: &Stats) -> Result<Vec<T
     if let Some(i) = scales.iter().position(|s| !(s.val() > 0.0 && s.val().is_finite())) {
         return Err(Error::Input(format!("input scales must be positive and finite, got {:?} for input {i}", scales[i].val())));
     }
-    let p = st.p();
-    let mut out = vec![T::cst(0.0); p * p];
+    Ok(ks.iter().zip(scales).zip(&st.grids).map(|((k, &sc), g)| knot_kernel(k, &g.knots).into_iter().map(|v| v * sc).collect()).collect())
+}
+
+/// The blocks' values as matrices, with their first column in s.
+fn block_values<T: Real>(blocks: &[Vec<T>], st: &Stats) -> Vec<(usize, Mat<f64>)> {
     let mut off = 0;
-    for ((k, &sc), g) in ks.iter().zip(scales).zip(&st.grids) {
-        let pi = g.p();
-        let block = knot_kernel(k, &g.knots);
-        for j in 0..pi {
-            for l in 0..pi {
-                out[(off + j) * p + off + l] = block[j * pi + l] * sc;
-            }
-        }
-        off += pi;
-    }
-    Ok(out)
+    blocks
+        .iter()
+        .zip(&st.grids)
+        .map(|(b, g)| {
+            let pi = g.p();
+            let at = off;
+            off += pi;
+            (at, Mat::from_fn(pi, pi, |i, j| b[i * pi + j].val()))
+        })
+        .collect()
 }
 
 /// rho for this kernel on the grid (the scale of [`Stats`] for relative noise).
@@ -717,10 +782,17 @@ pub fn rho<T: Real>(k: &AnyKernel<T>, st: &Stats, noise: Noise<T>) -> Result<T> 
     })
 }
 
-fn rho_with<T: Real>(k2: &[T], st: &Stats, noise: Noise<T>) -> T {
+fn rho_with<T: Real>(blocks: &[Vec<T>], st: &Stats, noise: Noise<T>) -> T {
     match noise {
         Noise::Rho(r) => r,
-        Noise::Relative(r) => r * st.scale(k2),
+        Noise::Relative(r) => {
+            let (mut s, mut off) = (T::cst(0.0), 0);
+            for (b, g) in blocks.iter().zip(&st.grids) {
+                s += st.scale_block(b, off, g.p());
+                off += g.p();
+            }
+            r * s
+        }
     }
 }
 
@@ -747,7 +819,7 @@ pub fn terms_multi<T: Real>(
     if !(rv > 0.0 && rv.is_finite()) {
         return Err(Error::Numerical(format!("noise ratio rho = {rv:e} is not positive and finite")));
     }
-    let kv = Mat::from_fn(p, p, |i, j| k2[i * p + j].val());
+    let kv = block_values(&k2, st);
     let m = m_factor(st, &kv, rv)?;
     let l = m.as_ref();
     let free = st.n as f64 - rk as f64;
@@ -784,11 +856,19 @@ pub fn terms_multi<T: Real>(
         let terms = Terms { quad: T::cst(quad), logdet: T::cst(logdet), alpha: None, loo: None, inv_diag: None, innovations: None, offset: offset(&[], &[]) };
         return Ok((terms, want_w.then_some(u)));
     }
-    // W = R' M^-1 R = X'X with X = L^-1 R; tr M^-1 = |L^-1|_F^2
+    // W = R' M^-1 R = X'X with X = L^-1 R, its diagonal blocks (where the tangents of K2 are);
+    // tr M^-1 = |L^-1|_F^2
     let mut xr = st.r.clone();
     solve_lower_triangular_in_place(l, xr.as_mut(), Par::Seq);
-    let mut w = Mat::<f64>::zeros(p, p);
-    matmul(w.as_mut(), Accum::Replace, xr.transpose(), xr.as_ref(), 1.0, Par::Seq);
+    let ws: Vec<Mat<f64>> = kv
+        .iter()
+        .map(|(off, b)| {
+            let x = xr.as_ref().subcols(*off, b.ncols());
+            let mut w = Mat::<f64>::zeros(b.ncols(), b.ncols());
+            matmul(w.as_mut(), Accum::Replace, x.transpose(), x, 1.0, Par::Seq);
+            w
+        })
+        .collect();
     let mut linv = Mat::<f64>::identity(rk, rk);
     solve_lower_triangular_in_place(l, linv.as_mut(), Par::Seq);
     let tr_minv: f64 = (0..rk).map(|j| (j..rk).map(|i| linv[(i, j)] * linv[(i, j)]).sum::<f64>()).sum();
@@ -806,12 +886,15 @@ pub fn terms_multi<T: Real>(
     for t in 0..T::NT {
         let mut tr = 0.0;
         let mut uku = vec![0.0; forms.len()];
-        for j in 0..p {
-            for l2 in 0..p {
-                let d = k2[j * p + l2].tan(t);
-                tr += w[(j, l2)] * d;
-                for (acc, (ux, uw, _)) in uku.iter_mut().zip(&forms) {
-                    *acc += ux[j] * d * uw[l2];
+        for ((blk, w), (off, _)) in k2.iter().zip(&ws).zip(&kv) {
+            let pi = w.ncols();
+            for j in 0..pi {
+                for l2 in 0..pi {
+                    let d = blk[j * pi + l2].tan(t);
+                    tr += w[(j, l2)] * d;
+                    for (acc, (ux, uw, _)) in uku.iter_mut().zip(&forms) {
+                        *acc += ux[off + j] * d * uw[off + l2];
+                    }
                 }
             }
         }
@@ -836,12 +919,15 @@ pub fn terms_multi<T: Real>(
     Ok((terms, want_w.then_some(u)))
 }
 
-/// L with L L' = M = rho I + R K2 R' (K2 at lam = 1 in `kv`): the factor every evaluation
-/// solves with; it reads the lower triangle only.
-fn m_factor(st: &Stats, kv: &Mat<f64>, rv: f64) -> Result<Mat<f64>> {
+/// L with L L' = M = rho I + R K2 R' (K2 at lam = 1, its diagonal blocks in `kv`): the factor
+/// every evaluation solves with; it reads the lower triangle only.
+fn m_factor(st: &Stats, kv: &[(usize, Mat<f64>)], rv: f64) -> Result<Mat<f64>> {
     let (p, rk) = (st.p(), st.rank);
     let mut rkm = Mat::<f64>::zeros(rk, p);
-    matmul(rkm.as_mut(), Accum::Replace, st.r.as_ref(), kv.as_ref(), 1.0, Par::Seq);
+    for (off, b) in kv {
+        let pi = b.ncols();
+        matmul(rkm.as_mut().subcols_mut(*off, pi), Accum::Replace, st.r.as_ref().subcols(*off, pi), b.as_ref(), 1.0, Par::Seq);
+    }
     let mut m = Mat::<f64>::zeros(rk, rk);
     matmul(m.as_mut(), Accum::Replace, rkm.as_ref(), st.r.transpose(), 1.0, Par::Seq);
     for i in 0..rk {
@@ -861,9 +947,7 @@ pub fn covariance_factor(k: &AnyKernel<f64>, st: &Stats, rho: f64) -> Result<Mat
 
 /// [`covariance_factor`] for several inputs: prior blockdiag(scale_i K2_i) on s = [s_1; ...].
 pub fn covariance_factor_multi(ks: &[AnyKernel<f64>], scales: &[f64], st: &Stats, rho: f64) -> Result<Mat<f64>> {
-    let p = st.p();
-    let k2 = prior(ks, scales, st)?;
-    let kv = Mat::from_fn(p, p, |i, j| k2[i * p + j]);
+    let kv = block_values(&prior(ks, scales, st)?, st);
     let m = m_factor(st, &kv, rho)?;
     let mut x = st.r.clone();
     solve_lower_triangular_in_place(m.as_ref(), x.as_mut(), Par::Seq);

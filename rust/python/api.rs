@@ -187,10 +187,10 @@ fn families(kernel: &str) -> Result<Vec<Family>> {
 #[pyfunction]
 #[pyo3(signature = (t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None,
                     grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, offset=false, start=None,
-                    noise=Wrap(NoiseModel::White)),
+                    noise=Wrap(NoiseModel::White), free_response=false),
        text_signature = "(t, y, inputs, orders, beta_bounds=None, r_bounds=None, scale_bounds=None, max_iter=None, \
                          grid_h0=None, grid_uniform=None, grid_ratio=None, grid_horizon=None, grid_knots=None, \
-                         offset=False, start=None, noise='white')")]
+                         offset=False, start=None, noise='white', free_response=False)")]
 #[allow(clippy::too_many_arguments)]
 fn fit_miso(
     py: Python<'_>,
@@ -210,6 +210,7 @@ fn fit_miso(
     offset: bool,
     start: Option<f64>,
     noise: Wrap<NoiseModel>,
+    free_response: bool,
 ) -> PyResult<MisoFit> {
     let (t, y) = (vec1(&t), vec1(&y));
     let fit = run(py, || {
@@ -220,6 +221,7 @@ fn fit_miso(
         opts.offset = offset;
         opts.start = start;
         opts.noise = noise.0;
+        opts.free_response = free_response;
         if let Some(r) = r_bounds {
             opts.r_bounds = r;
         }

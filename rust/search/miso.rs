@@ -47,6 +47,14 @@ pub const OU_SEARCH_SAMPLES: usize = 5000;
 /// differences, half the whitening passes, took 42 iterations where these took 23: q = 3, 3000
 /// samples, two inputs).
 const OU_STEP: f64 = 1e-4;
+/// The free-response channel's lag grid (docs/method.md section 15): FREE_GRID_UNIFORM intervals
+/// of the inputs' h0, then growth by FREE_GRID_RATIO (the inputs': 64, 1.04). Its response is one
+/// smooth function of the time since the first sample, not a sum over switches. Measured on the 24
+/// records not at rest of benches/initial_state_table.py: DC within 0.03 std and -2 log L within
+/// 3 nats of the inputs' grid; growth 1.08 or 1.1 moved DC by up to 0.35 std and -2 log L by 11.
+/// At 10^6 samples: 209 knots against 344.
+pub const FREE_GRID_RATIO: f64 = 1.06;
+pub const FREE_GRID_UNIFORM: usize = 32;
 
 #[derive(Clone, Debug)]
 pub struct MisoOptions {
@@ -73,6 +81,9 @@ pub struct MisoOptions {
     pub start: Option<f64>,
     /// White, Ou, or Auto (the OU term kept by [`NoiseModel::bic_prefers_ou`]); no Student-t on the grid.
     pub noise: NoiseModel,
+    /// The last input is the free-response channel of a record not at rest (a one-switch step
+    /// between the first two samples, docs/method.md section 15), on its own coarser lag grid.
+    pub free_response: bool,
 }
 
 impl MisoOptions {
@@ -91,6 +102,7 @@ impl MisoOptions {
             offset: false,
             start: None,
             noise: NoiseModel::White,
+            free_response: false,
         }
     }
 }
@@ -257,7 +269,8 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
         };
         search::check_box(&format!("beta_bounds of inputs[{i}]"), b)?;
         beta_bounds.push(b);
-        grids.push(opts.lag_grid.build(&rec).map_err(tag)?);
+        let spec = if opts.free_response && i + 1 == m { free_grid(&opts.lag_grid) } else { opts.lag_grid.clone() };
+        grids.push(spec.build(&rec).map_err(tag)?);
     }
     for i in 0..m {
         if let Some(j) = (i + 1..m).find(|&j| proportional(&inputs[i], &inputs[j])) {
@@ -278,6 +291,12 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
             )))
         }
     };
+    if opts.free_response && inputs[m - 1].len() != 1 {
+        return Err(Error::Input(format!(
+            "the free-response channel (the last input) must be one step, got an input of {} switches",
+            inputs[m - 1].len()
+        )));
+    }
     let mut rec = Record::new(t, y, anchor)?;
     if opts.offset {
         rec = rec.with_offset(t);
@@ -289,6 +308,12 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
     let ell_bounds = (ELL_LO_SPACING * rec.median_spacing(), ELL_HI_SPAN * rec.span());
     search::check_box("the OU correlation time's box (from the sample spacing and the span)", ell_bounds)?;
     Ok(Problem { st, beta_bounds, ell_bounds, t: rec.t, y: rec.y, inputs: inputs.to_vec(), grids, offset: rec.offset })
+}
+
+/// The free-response channel's grid: `spec` (the inputs' one) with FREE_GRID_UNIFORM intervals of
+/// its h0 and growth FREE_GRID_RATIO.
+fn free_grid(spec: &GridSpec) -> GridSpec {
+    GridSpec { uniform: FREE_GRID_UNIFORM, ratio: FREE_GRID_RATIO, ..spec.clone() }
 }
 
 /// Whether b = c a for a constant c: the same switch times, proportional level changes.
