@@ -218,10 +218,12 @@ def test_too_large_multistep_advice_is_consistent():
     u = ctkrs.PiecewiseConstant([0.0, 5.0], [1.0, 2.0])
     try:
         with warnings.catch_warnings():
-            # y = 1 - exp(-t) is not this input's response: the residuals are rightly not white, and
-            # initial_state="auto" rightly takes it for the free response of a record not at rest
+            # y = 1 - exp(-t) is not this input's response: the residuals are rightly not white,
+            # initial_state="auto" rightly takes it for the free response of a record not at rest, and
+            # g, left with nothing to explain, may sit on its beta bound
             warnings.simplefilter("ignore", ctkrs.NoiseWarning)
             warnings.simplefilter("ignore", ctkrs.InitialStateWarning)
+            warnings.simplefilter("ignore", ctkrs.BoundWarning)
             m = ctkrs.identify(t, 1 - np.exp(-t), u, orders=(1,), method="auto")
         assert m.method == "grid"  # the lag grid takes step trains of any length
     except ctkrs.TooLargeError as e:

@@ -277,3 +277,19 @@ def test_a_batch_says_once_which_records_do_not_start_at_rest() -> None:
     with pytest.warns(ctkrs.InitialStateWarning, match=r"1 of 2 records do not start at rest \(records 0\)"):
         models = ctkrs.identify_many(recs)
     assert models[0].initial_response is not None and models[1].initial_response is None
+
+
+@pytest.mark.parametrize("kind", [0, 1])
+def test_a_first_level_equal_to_initial_is_not_the_input_start(kind: int) -> None:
+    """PiecewiseConstant(times, values, initial=values[0]): the first time is no change of level, so
+    the input starts at the first change (as in the core) and the samples before it are at rest. On a
+    record whose past is removed (the true free response subtracted), the at-rest fit is unbiased;
+    with the start at times[0] the baseline was the first sample alone while the offset prior took
+    every sample up to the first change (z +2.9 to +6.5 on these records)."""
+    t, y, y0, u, k = mid_transient(1, kind)
+    assert u.values[0] == u.initial
+    assert u.start == u.steps()[0][0] > u.times[0]
+    x = y0 - simulate(plant(kind)[0], t, u)
+    m = ctkrs.identify(t, y - x + x[0], u, initial_state="rest")
+    assert abs(m.dc_gain - k) < 2.0 * m.dc_gain_std
+    assert abs(m.dc_gain / k - 1) < 0.002

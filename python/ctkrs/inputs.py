@@ -122,7 +122,9 @@ class PiecewiseConstant:
 
     @property
     def start(self) -> float:
-        return self.times[0]
+        """Time of the first level change (the system is at rest before it; a first value equal to
+        ``initial`` is not a change), as the core's input start."""
+        return self.steps()[0][0]
 
     def steps(self) -> tuple[tuple[float, float], ...]:
         """Switching times with the level changes Delta_k (method.md section 2)."""
