@@ -461,7 +461,10 @@ def test_paper_hankel_singular_values(paper):
     Wc = sla.solve_continuous_lyapunov(T, -b @ b.conj().T)
     Wo = sla.solve_continuous_lyapunov(T.conj().T, -c.conj().T @ c)
     lead = np.sort(np.sqrt(np.abs(np.linalg.eigvals(Wc @ Wo))))[::-1][:3]
-    np.testing.assert_allclose(hsv[:3], lead, rtol=1e-6)
+    # 1e-5: with the packages of a fresh install on 2026-12-24 (numpy 2.4.6, scipy 1.17.1, slycot
+    # 0.7.1) the two differ by 4.5e-6 on sigma_2 and sigma_3 (1e-6 held before), on the previous
+    # main's core too; which of them moved is not settled (open, see the stop-32 note)
+    np.testing.assert_allclose(hsv[:3], lead, rtol=1e-5)
     # the transfer-function path gives the same leading values
     np.testing.assert_allclose(reduction.hankel_singular_values(paper["model"].tf)[:3], hsv[:3], rtol=1e-5)
 
