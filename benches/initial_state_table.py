@@ -11,8 +11,9 @@ output's range. At rest: the same PRBS from rest. Each record: identify with ini
 "auto" (the default) and "estimate"; DC error, z = (DC - truth) / dc_gain_std, FIT (eq. 27) of
 predict(t) against the noise-free output, whether the free response was kept, wall time.
 Real records: the bundled TCLab (raw and without the dropout) and DaISy files, the paper's record.
-``--big``: the cost at 10^6 samples (a PRBS record at rest, and one that is not) of initial_state
-"estimate" against the white-noise fit at rest (``noise="white"``, the same lag-grid path).
+``--big [--reps 3]``: the cost at 10^6 samples (a PRBS record at rest, three that are not) of the default
+and of initial_state "estimate" against the white-noise fit at rest (``noise="white"``, the same
+lag-grid path), wall and CPU time. ``--big-only`` skips the 3000-sample tables.
 """
 
 from __future__ import annotations
@@ -60,7 +61,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--big", action="store_true")
+    ap.add_argument("--big-only", action="store_true", help="the --big table alone")
+    ap.add_argument("--reps", type=int, default=3, help="runs per cell of the --big table")
     a = ap.parse_args()
+    if a.big_only:
+        big(a.reps)
+        return
     head = "| record | rest: DC err (z) FIT kept time warnings | auto (default) | estimate |\n|---|---|---|---|"
     print("\n### Records that do not start at rest (3000 samples)\n")
     print(head)
@@ -104,16 +110,30 @@ def main() -> None:
     t, y, y0 = datasets.paper_scenario()
     row("paper scenario (step of 1.25 at 0.5 s)", t, y, y0, ctkrs.Step(0.5, 1.25), 40.0)
     if a.big:
-        print("\n### Cost at 10^6 samples (wall s)\n")
-        print("| record | white, rest | default (auto) | estimate |\n|---|---|---|---|")
-        for label, (t, y, _, u, _) in (("PRBS at rest", at_rest(1, 0, n=10**6)),
-                                        ("not at rest", mid_transient(1, 0, n=10**6))):
-            cells = []
-            for kw in (dict(noise="white", initial_state="rest"), {}, dict(initial_state="estimate")):
-                _, dt, _ = timed(lambda: ctkrs.identify(t, y, u, **kw))
-                cells.append(f"{dt:.1f}")
-            print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
+        big(a.reps)
 
+
+def big(reps: int) -> None:
+    """The cost at 10^6 samples of the default and of "estimate" against the white-noise fit at rest
+    (the same lag-grid path): per cell the least wall and CPU time of `reps` interleaved runs (the
+    machine's speed varies by up to 1.8x between runs; CPU time, over both cores, is steadier), and the
+    ratios of those."""
+    print("\n### Cost at 10^6 samples (least of %d runs: wall s / CPU s)\n" % reps)
+    print("| record | white, rest | default (auto) | estimate | auto / white | estimate / white |\n|---|---|---|---|---|---|")
+    kws = (dict(noise="white", initial_state="rest"), {}, dict(initial_state="estimate"))
+    for label, (t, y, _, u, _) in (("PRBS at rest, plant 0", at_rest(1, 0, n=10**6)),
+                                    ("not at rest, plant 0", mid_transient(1, 0, n=10**6)),
+                                    ("not at rest, plant 1", mid_transient(2, 1, n=10**6)),
+                                    ("not at rest, plant 2", mid_transient(3, 2, n=10**6))):
+        best = [[np.inf, np.inf] for _ in kws]
+        for _ in range(reps):
+            for cell, kw in zip(best, kws):
+                c0 = time.process_time()
+                _, dt, _ = timed(lambda: ctkrs.identify(t, y, u, **kw))
+                cell[0], cell[1] = min(cell[0], dt), min(cell[1], time.process_time() - c0)
+        ratio = lambda k: f"{best[k][0] / best[0][0]:.2f}x / {best[k][1] / best[0][1]:.2f}x"  # noqa: E731
+        print(f"| {label} | " + " | ".join(f"{w:.1f} / {c:.1f}" for w, c in best) + f" | {ratio(1)} | {ratio(2)} |",
+              flush=True)
 
 if __name__ == "__main__":
     main()

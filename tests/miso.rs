@@ -244,3 +244,37 @@ fn the_free_response_channel_has_its_own_grid() {
         other => panic!("expected an input error, got {other:?}"),
     }
 }
+
+/// A long record's search (more than COARSE_SAMPLES samples) runs first on a thinned record with
+/// coarser lag grids, then once per order on the record (miso::COARSE_KNOTS). It reaches the optimum
+/// of the one-stage search on the same grids (explicit knots: the coarse grids would be no coarser,
+/// so the search runs on every sample), every order to the optimiser's tolerance.
+#[test]
+fn a_long_records_two_stage_search_reaches_the_full_searchs_optimum() {
+    use ctkrs::likelihood::grid::GridSpec;
+    use ctkrs::search::COARSE_SAMPLES;
+    let mut s = 29u64;
+    let t = random_times(&mut s, 3 * COARSE_SAMPLES, 200.0);
+    let (e1, e2) = (prbs(&mut s, 1.0, 190.0, 2.0), prbs(&mut s, 1.0, 190.0, 3.0));
+    let (g1, g2) = (first_order(1.5, 5.0), second_order(-0.8, 8.0, 2.0));
+    let y: Vec<f64> =
+        response(&g1, &e1, &t).iter().zip(response(&g2, &e2, &t)).map(|(a, b)| a + b + 0.02 * normal(&mut s)).collect();
+    let inputs = [e1, e2];
+    let opts = MisoOptions::new(vec![1, 2, 3]);
+    let two = miso::fit(&t, &y, &inputs, &opts).unwrap();
+    let knots = two.channels[0].grid.knots().to_vec();
+    assert_eq!(two.channels[1].grid.knots(), &knots[..], "both inputs start together: one default grid");
+    let mut one_stage = opts.clone();
+    one_stage.lag_grid = GridSpec { knots: Some(knots), ..GridSpec::default() };
+    let one = miso::fit(&t, &y, &inputs, &one_stage).unwrap();
+    assert_eq!(two.q, one.q);
+    assert_eq!(two.per_order.len(), 3);
+    for (a, b) in two.per_order.iter().zip(&one.per_order) {
+        assert_eq!(a.q, b.q);
+        assert!(a.converged && b.converged, "q = {}", a.q);
+        assert!((a.cost - b.cost).abs() < 0.05, "q = {}: -2 log L {} (two stages) against {} (one)", a.q, a.cost, b.cost);
+        for (x, z) in a.betas.iter().zip(&b.betas) {
+            assert!(rel(*x, *z) < 0.01, "q = {}: beta {x} against {z}", a.q);
+        }
+    }
+}

@@ -399,13 +399,14 @@ class KernelModel:
         mask.setflags(write=False)
         return mask
 
-    @property
+    @cached_property
     def fitted(self) -> np.ndarray:
         """Fitted output at the identification times (baseline included): the noise-free posterior
-        mean O c* (eq. 5), which is y - tau c* for white noise."""
+        mean O c* (eq. 5), which is y - tau c* for white noise. Read-only (computed once: on the lag
+        grid it is a prediction at every sample, which the FIT, the residuals and the figure share)."""
         if self.noise == "white" and self.knots is None:
-            return self.baseline + self.y - self.tau * self.c
-        return self.predict(self.t)
+            return frozen(self.baseline + self.y - self.tau * self.c)
+        return frozen(self.predict(self.t))
 
     @property
     def fit_percent(self) -> float:

@@ -18,6 +18,9 @@
 //! parameters is a central difference of the cost at fixed x_white (each difference point is one
 //! whitening pass, O(n p^2)), on at most [`OU_SEARCH_SAMPLES`] consecutive samples (the middle of the record); the white
 //! part is then re-optimised on every sample at the (kappa, ell) found.
+//!
+//! A long record's white search runs first on a thinned record with coarser lag grids, then once
+//! per order on the record from there ([`COARSE_KNOTS`]).
 
 use rayon::prelude::*;
 
@@ -55,6 +58,14 @@ const OU_STEP: f64 = 1e-4;
 /// At 10^6 samples: 209 knots against 344.
 pub const FREE_GRID_RATIO: f64 = 1.06;
 pub const FREE_GRID_UNIFORM: usize = 32;
+
+/// A record of more than search::COARSE_SAMPLES samples is searched first on an evenly spaced
+/// subsample of that size with coarser lag grids ([`coarser`]) when those have at most this fraction
+/// of the record's knots. An evaluation costs O(p^3) whatever n, so the coarse search then costs at
+/// most half as much, and the record's own runs (one per order) start near their optimum. Measured,
+/// 10^6 samples, an input and the free-response channel (568 knots; 210 on the subsample): the
+/// search from 8.2 s to 0.7 s + 1.8 s, -2 log L within 0.04 nats of the full search's on three plants.
+pub const COARSE_KNOTS: f64 = 0.8;
 
 #[derive(Clone, Debug)]
 pub struct MisoOptions {
@@ -221,6 +232,8 @@ struct Problem {
     inputs: Vec<Excitation>,
     grids: Vec<LagGrid>,
     offset: Option<Vec<f64>>,
+    /// The record's start (the earliest input's, or the one asked for).
+    anchor: Excitation,
 }
 
 impl Problem {
@@ -228,6 +241,33 @@ impl Problem {
     fn stats(&self, t: &[f64], y: &[f64], ou: Option<Whitening>) -> Result<Stats> {
         Ok(Stats::multi_whitened(t, y, &self.inputs, &self.grids, ou)?.with_offset(self.offset.clone()))
     }
+
+    /// The problem on `m` evenly spaced samples (those at rest all kept) with the search boxes of the
+    /// whole record, and [`coarser`] lag grids built from the thinned record (its sample spacing, which
+    /// sets h0, is coarser too): the coarse stage of a long record's search (COARSE_KNOTS).
+    fn thinned(&self, m: usize, opts: &MisoOptions) -> Result<Problem> {
+        let rec = Record { t: self.t.clone(), y: self.y.clone(), input: self.anchor.clone(), offset: self.offset.clone(), weights: None }
+            .subsample(m);
+        let grids = (0..self.inputs.len())
+            .map(|i| {
+                let spec = coarser(&grid_spec(opts, self.inputs.len(), i));
+                spec.build(&Record::new(&rec.t, &rec.y, self.inputs[i].clone())?)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let st = Stats::multi(&rec.t, &rec.y, &self.inputs, &grids)?.with_offset(rec.offset.clone());
+        Ok(Problem { st, grids, t: rec.t, y: rec.y, offset: rec.offset, inputs: self.inputs.clone(), anchor: self.anchor.clone(), beta_bounds: self.beta_bounds.clone(), ell_bounds: self.ell_bounds })
+    }
+}
+
+/// Input i's lag grid spec (of `m` inputs): `opts.lag_grid`, the free-response channel's own (see
+/// FREE_GRID_RATIO).
+fn grid_spec(opts: &MisoOptions, m: usize, i: usize) -> GridSpec {
+    if opts.free_response && i + 1 == m { free_grid(&opts.lag_grid) } else { opts.lag_grid.clone() }
+}
+
+/// The coarse stage's grid: half the uniform intervals, twice the growth (about half the knots).
+fn coarser(spec: &GridSpec) -> GridSpec {
+    GridSpec { uniform: (spec.uniform / 2).max(1), ratio: 1.0 + 2.0 * (spec.ratio - 1.0), ..spec.clone() }
 }
 
 fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<Problem> {
@@ -269,8 +309,7 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
         };
         search::check_box(&format!("beta_bounds of inputs[{i}]"), b)?;
         beta_bounds.push(b);
-        let spec = if opts.free_response && i + 1 == m { free_grid(&opts.lag_grid) } else { opts.lag_grid.clone() };
-        grids.push(spec.build(&rec).map_err(tag)?);
+        grids.push(grid_spec(opts, m, i).build(&rec).map_err(tag)?);
     }
     for i in 0..m {
         if let Some(j) = (i + 1..m).find(|&j| proportional(&inputs[i], &inputs[j])) {
@@ -307,7 +346,7 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
     let st = Stats::multi(&rec.t, &rec.y, inputs, &grids)?.with_offset(rec.offset.clone());
     let ell_bounds = (ELL_LO_SPACING * rec.median_spacing(), ELL_HI_SPAN * rec.span());
     search::check_box("the OU correlation time's box (from the sample spacing and the span)", ell_bounds)?;
-    Ok(Problem { st, beta_bounds, ell_bounds, t: rec.t, y: rec.y, inputs: inputs.to_vec(), grids, offset: rec.offset })
+    Ok(Problem { st, beta_bounds, ell_bounds, t: rec.t, y: rec.y, inputs: inputs.to_vec(), grids, offset: rec.offset, anchor: rec.input })
 }
 
 /// The free-response channel's grid: `spec` (the inputs' one) with FREE_GRID_UNIFORM intervals of
@@ -393,19 +432,25 @@ fn fit_n<const N: usize, const NO: usize>(t: &[f64], y: &[f64], inputs: &[Excita
             }
         }
     }
-    let runs = search::best_starts(&points, &opts.orders, opts.starts, |q, x| objective(q, st, x, false).0)?;
-    let minima: Vec<(usize, Minimum<N>)> = runs
-        .par_iter()
-        .map(|&(q, x0)| (q, minimize(|x, grad| objective(q, st, x, grad), x0, lo, hi, opts.max_iter)))
-        .collect();
-    let best_white: Vec<(usize, &Minimum<N>)> = opts
-        .orders
-        .iter()
-        .filter_map(|&q| {
-            let best = minima.iter().filter(|(mq, mm)| *mq == q && mm.f.is_finite()).map(|(_, mm)| mm);
-            best.min_by(|a, b| a.f.total_cmp(&b.f)).map(|mm| (q, mm))
-        })
-        .collect();
+    // Quasi-Newton from the best starts of each order.
+    let descend = |st: &Stats| -> Result<Vec<(usize, Minimum<N>)>> {
+        let runs = search::best_starts(&points, &opts.orders, opts.starts, |q, x| objective(q, st, x, false).0)?;
+        Ok(runs.par_iter().map(|&(q, x0)| (q, minimize(|x, grad| objective(q, st, x, grad), x0, lo, hi, opts.max_iter))).collect())
+    };
+    let coarse = (pb.t.len() > search::COARSE_SAMPLES).then(|| pb.thinned(search::COARSE_SAMPLES, opts));
+    let minima: Vec<(usize, Minimum<N>)> = match coarse {
+        // A long record: the search on the coarse problem, then one run per order on the record from its
+        // coarse optimum (the single-input structured search's two stages, search/mod.rs Search::family).
+        Some(Ok(c)) if c.st.p() as f64 <= COARSE_KNOTS * st.p() as f64 => {
+            let coarse_minima = descend(&c.st)?;
+            let best: Vec<(usize, [f64; N])> = best_per_order(&opts.orders, &coarse_minima).into_iter().map(|(q, mm)| (q, mm.x)).collect();
+            best.par_iter().map(|&(q, x0)| (q, minimize(|x, grad| objective(q, st, x, grad), x0, lo, hi, opts.max_iter))).collect()
+        }
+        // (a subsample that leaves an input too few samples, or one whose grids are about as fine: the
+        // search on every sample)
+        _ => descend(st)?,
+    };
+    let best_white = best_per_order(&opts.orders, &minima);
     let whites: Vec<MisoOrderFit> = best_white.iter().map(|&(q, mm)| order_fit(q, mm, lo, hi, None)).collect();
     let white = search::lowest(&whites, |o| o.cost)?;
     if opts.noise == NoiseModel::White {
@@ -445,6 +490,17 @@ fn fit_n<const N: usize, const NO: usize>(t: &[f64], y: &[f64], inputs: &[Excita
         Err(e) if forced => Err(e),
         _ => finish(pb, white, whites, opts, None),
     }
+}
+
+/// The lowest finite minimum of each order that has one.
+fn best_per_order<'a, const N: usize>(orders: &[usize], minima: &'a [(usize, Minimum<N>)]) -> Vec<(usize, &'a Minimum<N>)> {
+    orders
+        .iter()
+        .filter_map(|&q| {
+            let of_q = minima.iter().filter(|(mq, mm)| *mq == q && mm.f.is_finite()).map(|(_, mm)| mm);
+            of_q.min_by(|a, b| a.f.total_cmp(&b.f)).map(|mm| (q, mm))
+        })
+        .collect()
 }
 
 /// The middle `k` of `n` consecutive samples (all when n <= k): consecutive, so that the OU
