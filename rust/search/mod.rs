@@ -961,15 +961,23 @@ impl Search<'_> {
             idx.dedup();
             let sub_rec = rec.subset(&idx);
             let sub = Search { rec: &sub_rec, coarse_n: usize::MAX, ..*self };
-            let mut per = Vec::new();
             let full = Search { max_reweight: crate::noise::student::FULL_REWEIGHT, steps: 1, cost_stall: crate::noise::student::COST_STALL, ..*self };
-            for (f, weighted, nu) in sub.heavy_fits(white, ou, whites)? {
-                // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
-                let mut w = vec![1.0; n];
-                for (&i, &wi) in idx.iter().zip(weighted.weights.iter().flatten()) {
-                    w[i] = wi;
-                }
-                match full.dispatch(&f, Step::Reweight(Some(nu)), Some(w)) {
+            // The candidates in parallel: each reweighting's Newton step is mostly one sweep at a time.
+            let runs: Vec<Result<Stepped>> = sub
+                .heavy_fits(white, ou, whites)?
+                .par_iter()
+                .map(|(f, weighted, nu)| {
+                    // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
+                    let mut w = vec![1.0; n];
+                    for (&i, &wi) in idx.iter().zip(weighted.weights.iter().flatten()) {
+                        w[i] = wi;
+                    }
+                    full.dispatch(f, Step::Reweight(Some(*nu)), Some(w))
+                })
+                .collect();
+            let mut per = Vec::new();
+            for run in runs {
+                match run {
                     Ok(r) => per.extend(r.fit),
                     Err(e) if !auto => return Err(e),
                     Err(_) => {}
