@@ -93,8 +93,9 @@ def test_residuals_of_a_grid_fit_are_white_on_white_noise(prbs_model):
 
 def test_grid_refusals(prbs, prbs_model):
     t, y, _, u = prbs
-    with pytest.raises(ctkrs.InputError, match="lag-grid path"):
-        ctkrs.identify(t, y, u, method="grid", noise="ou")
+    # noise="ou" on the grid takes the stable spline (tests/test_miso_ou.py); the DC kernel is refused
+    with pytest.raises(ctkrs.InputError, match="lag-grid path .* for this kernel.*use kernel 'ss'"):
+        ctkrs.identify(t, y, u, method="grid", noise="ou", kernel="dc")
     with pytest.raises(ctkrs.InputError, match="per lag-grid knot"):
         prbs_model.coefficients("l1")
     with pytest.raises(ctkrs.InputError, match="needs a step or piecewise-constant input"):

@@ -4,6 +4,8 @@ the joint bands against the dense stacked kernel with Sigma = sum_i lam_i O_i + 
 a lattice (where the grid is exact); the innovations against a dense Cholesky; two inputs with OU
 noise, where white noise misses both DC gains; the file round trip; the refusals."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -140,3 +142,29 @@ def test_student_noise_is_refused_for_several_inputs(lattice):
     t, y, us, _ = lattice
     with pytest.raises(ctkrs.InputError, match="Gaussian noise only"):
         ctkrs.identify(t, y, list(us), noise="student")
+
+
+def test_one_input_with_ou_noise_on_the_lag_grid_is_the_dense_fit():
+    """noise="ou" for one input on the lag grid runs the several-input search with one channel (the
+    single-input grid search has white noise only). On a lattice, where the grid is exact, its
+    optimum is the dense path's: the same cost, DC and noise, found by another search."""
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.choice(np.arange(1, 251), 220, replace=False)).astype(float)
+    s = np.arange(0, 240, 5).astype(float)
+    u = ctkrs.PiecewiseConstant(s, rng.choice([0.0, 1.0], s.size))
+    y = 1.0 + response(step1, u, t) + ou_noise(rng, t, 0.1, 6.0) + 0.02 * rng.standard_normal(t.size)
+    grid = ctkrs.identify(t, y, u, orders=(2,), noise="ou")  # "auto" takes the lag grid here
+    dense = ctkrs.identify(t, y, u, orders=(2,), method="dense", noise="ou")
+    assert grid.method == "grid" and dense.method == "dense" and grid.noise == dense.noise == "ou"
+    assert grid.converged and dense.converged
+    # the same likelihood (exact on the lattice), optimised by two searches: equal to their tolerance
+    assert abs(grid.neg_log_likelihood - dense.neg_log_likelihood) < 1e-3, (grid.neg_log_likelihood, dense.neg_log_likelihood)
+    for name in ("dc_gain", "dc_gain_std", "beta", "tau", "tau_ou", "ell"):
+        a, b = getattr(grid, name), getattr(dense, name)
+        assert abs(a / b - 1) < 1e-3, (name, a, b)
+    np.testing.assert_allclose(grid.fitted, dense.fitted, rtol=0, atol=2e-3 * np.ptp(dense.fitted))
+    # white noise on the grid misses the DC gain the OU fit finds (truth: K1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the white fit's NoiseWarning
+        white = ctkrs.identify(t, y, u, orders=(2,), method="grid", noise="white", initial_state="rest")
+    assert abs(grid.dc_gain / K1 - 1) < abs(white.dc_gain / K1 - 1)

@@ -21,6 +21,7 @@ __all__ = [
     "cross_kernel",
     "neg_log_likelihood",
     "profiled_cost",
+    "resolved_method",
     "fit",
     "fit_miso",
     "kernel_weights",
@@ -92,6 +93,9 @@ def neg_log_likelihood(
 ) -> float:
     """Negative log marginal likelihood y' (O + tau I)^-1 y + log det(O + tau I) (eq. 7), not profiled.
     ``method``: "dense", "structured" or "auto"."""
+
+def resolved_method(t: _F64, y: _F64, input: _InputSpec, method: _Method) -> Literal["dense", "structured", "grid"]:
+    """The likelihood path ``method`` takes on this record (``"auto"``: the one fit would choose)."""
 
 def profiled_cost(
     t: _F64, y: _F64, input: _InputSpec, order: int, beta: float, r: float, method: _Method, offset: bool = False

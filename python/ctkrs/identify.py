@@ -97,9 +97,11 @@ def identify(
         O(p^3) per evaluation whatever n; piecewise-constant and sampled inputs, white noise only for
         one input, docs/method.md section 10) or ``"auto"`` (by measured cost).
     noise : ``"white"`` (paper eq. 2), ``"ou"`` (white plus an exponential, Ornstein-Uhlenbeck,
-        term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell)) or ``"auto"``: the OU term is kept
-        when it improves the marginal likelihood by more than BIC asks for two extra
-        hyperparameters, -2 log L lower by more than 2 ln n (docs/method.md section 9);
+        term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell); on the lag grid fitted as the
+        several-input case with one channel, docs/method.md section 10) or ``"auto"``: the OU term is
+        kept when it improves the marginal likelihood by more than BIC asks for two extra
+        hyperparameters, -2 log L lower by more than 2 ln n (docs/method.md section 9; on the lag
+        grid one input keeps white noise);
         ``"student"`` and ``"ou+student"``: the same with Student-t white noise, robust to glitches
         (each sample's variance tau / w_i by reweighting, nu chosen by the likelihood;
         ``model.outliers``). ``"auto"`` tries them when a Gaussian fit leaves a sample beyond the
@@ -200,6 +202,10 @@ def identify(
             )
         _warn(model, "white")
         return model
+    if noise_model == "ou" and kernel == "ss" and _core.resolved_method(t, yb, spec, meth) == "grid":
+        model = _ou_on_the_grid(t, y, u, qs, baseline, kw)
+        _warn(model, noise_model)
+        return model
     at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
 
     def search(q: list[int]) -> Any:
@@ -246,6 +252,20 @@ def identify(
                     warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
             _warn(model, noise_model)
     return model
+
+
+def _ou_on_the_grid(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: Any,
+                    kw: dict[str, Any]) -> KernelModel:
+    """noise="ou" on the lag grid: the several-input search with this one channel, whose statistics
+    the OU term's Kalman filter whitens (docs/method.md section 10.4; the single-input grid search
+    has white noise only)."""
+    from .miso import as_kernel_model, fit_as_channels
+
+    if isinstance(kw.get("grid_horizon"), tuple):
+        raise InputError("a list of lag-grid horizons with noise='ou': pass one horizon (the OU term on the lag grid "
+                         "is fitted by the several-input search, which takes one)")
+    f, b, bstd = fit_as_channels(t, y, [u], qs, baseline, kw, u.start, noise="ou")
+    return as_kernel_model(f, t, y, [u], b, bstd, u.start)
 
 
 def _transient_symptoms(model: KernelModel) -> bool:

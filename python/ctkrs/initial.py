@@ -18,13 +18,11 @@ near g's).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
-from . import _validate as v
 from .errors import InputError
 from .inputs import Impulse, Input, Step
 
@@ -87,20 +85,13 @@ def subsample(t: np.ndarray, y: np.ndarray, m: int | None = None) -> "tuple[np.n
 def fit(t: np.ndarray, y: np.ndarray, u: Input, qs: Sequence[int], baseline: Any, kw: Mapping[str, Any],
         *, free: bool, step: Step | None = None) -> "tuple[Any, float, float]":
     """The lag-grid fit on the samples after the free step (``step``, default :func:`free_step`) or the
-    input start, if earlier, with the free-response channel (``free``) or at rest: (core fit, baseline, std of the baseline's error). Both use the same samples and
-    baseline, so their costs compare."""
-    from .miso import fit_channels
+    input start, if earlier, with the free-response channel (``free``) or at rest: (core fit, baseline,
+    std of the baseline's error). Both use the same samples and baseline, so their costs compare."""
+    from .miso import fit_as_channels
 
     step = free_step(t) if step is None else step
-    start = min(step.time, u.start)
-    base = v.baseline(t, y, start, baseline)
-    grid_kw = {k: x for k, x in kw.items() if k.startswith("grid_") or k in ("r_bounds", "max_iter")}
-    if "beta_bounds" in kw:
-        grid_kw["beta_bounds"] = [kw["beta_bounds"]]
-    if free:
-        grid_kw["free_response"] = True
-    f, bstd = fit_channels(t, y - base, [u, step] if free else [u], qs, baseline, grid_kw, start)
-    return f, base, bstd
+    return fit_as_channels(t, y, [u, step] if free else [u], qs, baseline, kw, min(step.time, u.start),
+                           free_response=free)
 
 
 def prefers_estimate(n: int, cost_rest: float, cost_free: float) -> bool:
@@ -140,21 +131,9 @@ def implausible(m: "KernelModel") -> str | None:
 
 def model(f: Any, t: np.ndarray, y: np.ndarray, u: Input, base: float, bstd: float,
           step: Step | None = None) -> "KernelModel":
-    """The KernelModel of input ``u`` from a fit with the free-response channel: channel 0, with the
-    whole record as its ``y``, the free response as :attr:`KernelModel.initial_response`, and the
-    joint posterior of both channels behind every band."""
-    from .joint import joined
-    from .miso import MisoModel
-    from .persist import frozen
+    """The KernelModel of input ``u`` from a fit with the free-response channel (:func:`fit`), the free
+    response as :attr:`KernelModel.initial_response`."""
+    from .miso import as_kernel_model
 
     step = free_step(t) if step is None else step
-    miso = MisoModel._from_fit(f, [u, step], base + f.offset, bstd)
-    ch, free = miso.channels
-    pre = t <= min(step.time, u.start)
-    out = dataclasses.replace(
-        ch, y=miso.y, initial_response=free, t_pre=frozen(t[pre]), y_pre=frozen(y[pre] - miso.baseline),
-        baseline=miso.baseline, _baseline_share=1.0,
-    )
-    assert miso._joint is not None, "a fitted MisoModel has its joint posterior"
-    joined(miso._joint, [out, free])
-    return out
+    return as_kernel_model(f, t, y, [u, step], base, bstd, min(step.time, u.start))

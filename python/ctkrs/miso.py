@@ -394,6 +394,41 @@ def identify_miso(
     return model
 
 
+def fit_as_channels(t: np.ndarray, y: np.ndarray, us: Sequence[Input], qs: Sequence[int], baseline: Any,
+                    kw: Mapping[str, Any], start: float, *, noise: str = "white",
+                    free_response: bool = False) -> "tuple[_core.MisoFit, float, float]":
+    """A single-input identify fitted as the several-input case: the lag-grid fit of inputs ``us``
+    (the input, and the free-response channel last with ``free_response``) on the samples after
+    ``start``, with identify's checked keywords ``kw`` and the baseline at ``start``: (core fit,
+    baseline, std of the baseline's error). What the OU term on the lag grid and the initial state
+    (python/ctkrs/initial.py) run; :func:`as_kernel_model` presents the result."""
+    base = v.baseline(t, y, start, baseline)
+    grid_kw = {k: x for k, x in kw.items() if k.startswith("grid_") or k in ("r_bounds", "max_iter")}
+    if "beta_bounds" in kw:
+        grid_kw["beta_bounds"] = [kw["beta_bounds"]]
+    f, bstd = fit_channels(t, y - base, us, qs, baseline, {**grid_kw, "noise": noise, "free_response": free_response},
+                           start)
+    return f, base, bstd
+
+
+def as_kernel_model(f: "_core.MisoFit", t: np.ndarray, y: np.ndarray, us: Sequence[Input], base: float,
+                    bstd: float, start: float) -> KernelModel:
+    """The KernelModel of input ``us[0]`` from a several-input fit of ``us`` on the samples after
+    ``start`` (:func:`fit_as_channels`): channel 0, with the whole record as its ``y`` and the samples
+    at or before ``start`` at rest (for the FIT), a second channel (the free response) as
+    :attr:`KernelModel.initial_response`, and the joint posterior of all channels behind every band."""
+    miso = MisoModel._from_fit(f, us, base + f.offset, bstd)
+    ch, *free = miso.channels
+    pre = t <= start
+    out = dataclasses.replace(
+        ch, y=miso.y, initial_response=free[0] if free else None, t_pre=frozen(t[pre]),
+        y_pre=frozen(y[pre] - miso.baseline), baseline=miso.baseline, _baseline_share=1.0,
+    )
+    assert miso._joint is not None, "a fitted MisoModel has its joint posterior"
+    joined(miso._joint, [out, *free])
+    return out
+
+
 def fit_channels(t: np.ndarray, yb: np.ndarray, us: Sequence[Input], qs: Sequence[int], baseline: Any,
                  kw: Mapping[str, Any], start: float) -> "tuple[_core.MisoFit, float]":
     """The core fit of checked arguments on the samples after ``start`` (``yb``: y less the baseline

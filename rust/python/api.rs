@@ -73,6 +73,14 @@ fn on_record<T: Send>(
     })
 }
 
+/// The likelihood path `method` takes on the record of (t, y, input), by name ("auto": the one
+/// [`Method::parse`] chooses for it).
+#[pyfunction]
+#[pyo3(signature = (t, y, input, method))]
+fn resolved_method(py: Python<'_>, t: PyReadonlyArray1<'_, f64>, y: PyReadonlyArray1<'_, f64>, input: InputSpec, method: String) -> PyResult<&'static str> {
+    on_record(py, (t, y), input, &method, false, |_, method| Ok(method.name()))
+}
+
 /// Negative log marginal likelihood, eq. 7 (not profiled).
 #[pyfunction]
 #[pyo3(signature = (t, y, input, order, lam, beta, tau, method))]
@@ -334,6 +342,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(cross_kernel, m)?)?;
     m.add_function(wrap_pyfunction!(neg_log_likelihood, m)?)?;
     m.add_function(wrap_pyfunction!(profiled_cost, m)?)?;
+    m.add_function(wrap_pyfunction!(resolved_method, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(fit_miso, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_weights, m)?)?;

@@ -401,9 +401,12 @@ fn eval_terms<T: Real>(
     }
 }
 
-/// Why the lag-grid path has no coloured-noise term: its statistics fold the noise in as rho I.
-const OU_ON_GRID: &str = "the coloured (OU) noise term is not available on the lag-grid path (method grid): its \
-     statistics A'A, A'y, y'y assume white noise; use noise white, or method dense for a short record";
+/// Why this search has no coloured-noise term on the lag grid: its statistics fold the noise in as
+/// rho I. The several-input search whitens them (search/miso.rs), for the stable spline; Python's
+/// identify sends one input with noise "ou" there.
+const OU_ON_GRID: &str = "the coloured (OU) noise term is not available on the lag-grid path (method grid) for this \
+     kernel: the grid's OU term is fitted with the stable spline only; use kernel 'ss', noise 'white', or method \
+     dense for a short record";
 
 /// Profiled cost and gradient in x (see [`Layout`]: the kernel's log hyperparameters, ln r, and
 /// with the OU term ln r_ou, ln ell); +inf where the matrix is numerically not positive definite
