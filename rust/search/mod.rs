@@ -1018,37 +1018,36 @@ impl Search<'_> {
             v
         };
         let mut students: Vec<(OrderFit, Record, f64)> = Vec::new();
-        let mut nu_s = None;
-        for w in first(white.spec()) {
-            let student = self.dispatch(w, Step::Reweight(nu_s), None).and_then(|r| {
-                r.fit.ok_or_else(|| Error::Convergence("the Student-t fit reached no finite likelihood".into()))
-            });
-            match student {
-                Ok(f) => {
-                    nu_s.get_or_insert(f.2);
-                    students.push(f);
-                }
+        let student = |w: &OrderFit, nu: Option<f64>| {
+            self.dispatch(w, Step::Reweight(nu), None).and_then(|r| {
+                r.fit.map(Some).ok_or_else(|| Error::Convergence("the Student-t fit reached no finite likelihood".into()))
+            })
+        };
+        for f in at_shared_nu(&first(white.spec()), student) {
+            match f {
+                Ok(f) => students.extend(f),
                 Err(e) if !auto => return Err(e),
                 Err(_) => {}
             }
         }
         let mut with_ous: Vec<(OrderFit, Record, f64)> = Vec::new();
         if with_ou {
-            let mut nu_o = None;
-            for w in first(ou.map_or(white.spec(), |o| o.spec())) {
-                let Some(student) = students.iter().find(|s| s.0.spec() == w.spec()) else { continue };
+            // the candidates with a Student-t fit, each searched for the OU term on the record as it left it
+            let cands: Vec<&OrderFit> = first(ou.map_or(white.spec(), |o| o.spec()))
+                .into_iter()
+                .filter(|w| students.iter().any(|s| s.0.spec() == w.spec()))
+                .collect();
+            let with_ou_fit = |w: &OrderFit, nu: Option<f64>| {
+                let student = students.iter().find(|s| s.0.spec() == w.spec()).expect("a candidate with a Student-t fit");
                 let sub = Search { rec: &student.1, ..*self };
-                let ou_fit = sub.dispatch(w, Step::Ou, None).and_then(|o| {
+                sub.dispatch(w, Step::Ou, None).and_then(|o| {
                     let (o, _, _) = o.fit.ok_or_else(|| Error::Convergence("the OU search reached no finite likelihood".into()))?;
-                    self.dispatch(&o, Step::Reweight(nu_o), student.1.weights.clone())
-                });
-                match ou_fit {
-                    Ok(r) => {
-                        if let Some(f) = r.fit {
-                            nu_o.get_or_insert(f.2);
-                            with_ous.push(f);
-                        }
-                    }
+                    Ok(self.dispatch(&o, Step::Reweight(nu), student.1.weights.clone())?.fit)
+                })
+            };
+            for f in at_shared_nu(&cands, with_ou_fit) {
+                match f {
+                    Ok(f) => with_ous.extend(f),
                     Err(e) if noise == NoiseModel::OuStudent => return Err(e),
                     Err(_) => {}
                 }
@@ -1578,6 +1577,29 @@ fn newton<const N: usize>(
         converged = it > 0 && relative_gradient(pg_norm, fx, n) <= REFINE_REL_GRAD;
     }
     Minimum { x, f: fx, converged, iterations: it, evaluations: evals, grad_norm: pg_norm }
+}
+
+/// `fit` of each candidate at a nu: in order, each searching nu (None), until one gives it (the
+/// last of the fit's tuple); the rest at that nu in parallel (independent then). The results in
+/// the candidates' order, as one pass in order gives them (which stopped at an error the caller
+/// returns: the first one in order here too).
+fn at_shared_nu<F: Send>(
+    cands: &[&OrderFit],
+    fit: impl Fn(&OrderFit, Option<f64>) -> Result<Option<(OrderFit, F, f64)>> + Sync,
+) -> Vec<Result<Option<(OrderFit, F, f64)>>> {
+    let mut out = Vec::with_capacity(cands.len());
+    let mut nu = None;
+    for w in cands {
+        if nu.is_some() {
+            break;
+        }
+        let f = fit(w, None);
+        nu = f.as_ref().ok().and_then(|f| f.as_ref().map(|f| f.2));
+        out.push(f);
+    }
+    let rest: Vec<_> = cands[out.len()..].par_iter().map(|w| fit(w, nu)).collect();
+    out.extend(rest);
+    out
 }
 
 /// The best minimum of each candidate, as an [`OrderFit`] (its [`Layout`] from the length N).
