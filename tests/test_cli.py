@@ -744,3 +744,31 @@ def test_progress_covers_the_command(tmp_path, capsys):
                                             "done"], err
     assert [label for n, _, label in draws if n == "5"] == ["done"] * 2, err  # the last update, and the bar closing
     assert png.exists() and "reduced transfer function" in out
+
+
+@pytest.mark.parametrize("options", [["--initial-state", "estimate"], ["--noise", "ou", "--initial-state", "rest"]])
+def test_identify_fits_as_channels_with_the_progress_stages(tmp_path, capsys, options):
+    """The fits that run as the several-input case (the free response of a record not at rest, the OU
+    term on the lag grid) go through the CLI's progress stages (they crashed it) and give identify's
+    model of the same log."""
+    from test_initial_state import mid_transient
+
+    t, y, _, u, k = mid_transient(1, 2, n=1500)
+    path = write_csv(tmp_path / "running.csv", {"time": t, "u": u(t), "y": y})
+    js = tmp_path / "m.json"
+    code, out, err = run(["identify", path, "--time", "time", "--output", "y", "--input", "u", "--orders", "2",
+                          "--no-rational", "--json", str(js), *options], capsys)
+    assert code == 0, err
+    m = ctkrs.load(js)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # what the CLI printed as warnings
+        ref = ctkrs.identify(t, y, m.input, orders=(2,), **{o.lstrip("-").replace("-", "_"): v
+                                                            for o, v in zip(options[::2], options[1::2])})
+    assert m.method == ref.method == "grid"
+    assert m.dc_gain == pytest.approx(ref.dc_gain, rel=1e-9)
+    if "estimate" in options:
+        # (the input as logged at 1500 random sample times is too late by up to a sample gap at each switch:
+        # here that error exceeds the noise, and the DC gain is far off with a band that says so)
+        assert m.initial_response is not None and abs(m.dc_gain - k) < 2 * m.dc_gain_std, (m.dc_gain, m.dc_gain_std)
+    else:
+        assert m.noise == "ou" and m.initial_response is None

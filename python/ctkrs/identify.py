@@ -189,23 +189,9 @@ def identify(
         raise InputError(f"initial_state='estimate' cannot be used with {free_blocker}")
     if input is _ASSUMED_INPUT:  # after every check: an error in the arguments comes first
         warn_assumed_input()
-    if istate == "estimate":
-        f, b, bstd = initial.fit(t, y, u, qs, baseline, kw, free=True)
-        model = initial.model(f, t, y, u, b, bstd)
-        why = initial.implausible(model)
-        if why is not None:
-            warnings.warn(
-                f"the estimated free response is not one the system makes: {why} rather than for the initial "
-                "state (compare initial_state='rest'; a longer record settles it)",
-                InitialStateWarning,
-                stacklevel=2,
-            )
-        _warn(model, "white")
-        return model
-    if noise_model == "ou" and kernel == "ss" and _core.resolved_method(t, yb, spec, meth) == "grid":
-        model = _ou_on_the_grid(t, y, u, qs, baseline, kw)
-        _warn(model, noise_model)
-        return model
+    # fitted as the several-input case (one search for all orders: the bar moves by blocks)
+    as_channels = istate == "estimate" or (
+        noise_model == "ou" and kernel == "ss" and _core.resolved_method(t, yb, spec, meth) == "grid")
     at_rest = np.argsort(t, kind="stable")[np.sort(t, kind="stable") <= u.start]
 
     def search(q: list[int]) -> Any:
@@ -226,6 +212,13 @@ def identify(
     labels = progress_stages(qs)
     with nullcontext(progress) if isinstance(progress, Stages) else Stages(
             labels, desc="ctkrs identify", enabled=bool(progress)) as bar:
+        if as_channels:
+            with bar.stage(*labels[:-1]):
+                model = (_free_response_model(t, y, u, qs, baseline, kw) if istate == "estimate"
+                         else _ou_on_the_grid(t, y, u, qs, baseline, kw))
+            with bar.stage(labels[-1]):
+                _warn(model, noise_model)
+            return model
         if bar.shown and kernel == "ss":
             # one search per order, so that the bar moves (the joint search runs the orders in parallel, silently;
             # DC has no order, and "auto" compares the families in one search)
@@ -251,6 +244,23 @@ def identify(
                 for w in rest_warnings:
                     warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
             _warn(model, noise_model)
+    return model
+
+
+def _free_response_model(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: Any,
+                         kw: dict[str, Any]) -> KernelModel:
+    """initial_state="estimate": the model with the free-response channel (python/ctkrs/initial.py),
+    with a warning when its free response is not one the system makes."""
+    f, b, bstd = initial.fit(t, y, u, qs, baseline, kw, free=True)
+    model = initial.model(f, t, y, u, b, bstd)
+    why = initial.implausible(model)
+    if why is not None:
+        warnings.warn(
+            f"the estimated free response is not one the system makes: {why} rather than for the initial "
+            "state (compare initial_state='rest'; a longer record settles it)",
+            InitialStateWarning,
+            stacklevel=3,
+        )
     return model
 
 
