@@ -164,7 +164,10 @@ def test_one_input_with_ou_noise_on_the_lag_grid_is_the_dense_fit():
         assert abs(a / b - 1) < 1e-3, (name, a, b)
     np.testing.assert_allclose(grid.fitted, dense.fitted, rtol=0, atol=2e-3 * np.ptp(dense.fitted))
     # white noise on the grid misses the DC gain the OU fit finds (truth: K1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the white fit's NoiseWarning
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         white = ctkrs.identify(t, y, u, orders=(2,), method="grid", noise="white", initial_state="rest")
     assert abs(grid.dc_gain / K1 - 1) < abs(white.dc_gain / K1 - 1)
+    # whose residuals are not white, and the advice is the option that helps on the grid
+    noise = [str(w.message) for w in caught if w.category is ctkrs.NoiseWarning]
+    assert noise and 'noise="ou" (on the lag grid "auto" keeps white noise for one input)' in noise[0], noise

@@ -80,10 +80,16 @@ def warn_search(
         warnings.warn(f"{bound}: {advice}see model.at_bound", BoundWarning, stacklevel=stacklevel + 1)
 
 
-def warn_noise(subject: str, *, ou: bool, stacklevel: int = 2) -> None:
+def warn_noise(subject: str, *, ou: bool, auto_tries_ou: bool = True, stacklevel: int = 2) -> None:
     """A :class:`NoiseWarning` starting with ``subject`` (whose residuals are not white), with what it
-    means and what to try; ``ou``: the model(s) already have the OU noise term."""
-    advice = "decimate the record or check the sensor" if ou else 'identify with noise="ou" or "auto", or decimate the record'
+    means and what to try; ``ou``: the model(s) already have the OU noise term; ``auto_tries_ou``:
+    noise "auto" would try it (not for one input on the lag grid, which "auto" keeps white)."""
+    if ou:
+        advice = "decimate the record or check the sensor"
+    elif auto_tries_ou:
+        advice = 'identify with noise="ou" or "auto", or decimate the record'
+    else:
+        advice = 'identify with noise="ou" (on the lag grid "auto" keeps white noise for one input), or decimate the record'
     warnings.warn(
         f"{subject}: the noise is coloured or the model misses something, and the likelihood may have explained "
         f"noise with the impulse response, so the fit can look better than the model is; see model.residuals(); "

@@ -355,4 +355,5 @@ def _warn(model: KernelModel, noise: str) -> None:
             warn_outliers(glitches, auto=noise == "auto", stacklevel=3)
     white = res.whiteness
     if not white.white:
-        warn_noise(f"the residuals are not white ({white.describe()})", ou=v.has_ou(model.noise), stacklevel=3)
+        warn_noise(f"the residuals are not white ({white.describe()})", ou=v.has_ou(model.noise),
+                   auto_tries_ou=model.method != "grid", stacklevel=3)
