@@ -64,7 +64,8 @@ pub const FREE_GRID_UNIFORM: usize = 32;
 /// of the record's knots. An evaluation costs O(p^3) whatever n, so the coarse search then costs at
 /// most half as much, and the record's own runs (one per order) start near their optimum. Measured,
 /// 10^6 samples, an input and the free-response channel (568 knots; 210 on the subsample): the
-/// search from 8.2 s to 0.7 s + 1.8 s, -2 log L within 0.04 nats of the full search's on three plants.
+/// search from 8.2 s to 0.7 s + 1.8-2.5 s; -2 log L within 0.04 nats of the one-stage search's on four
+/// of five records and 0.8 lower on the fifth (docs/method.md 3.6).
 pub const COARSE_KNOTS: f64 = 0.8;
 
 #[derive(Clone, Debug)]
@@ -492,15 +493,9 @@ fn fit_n<const N: usize, const NO: usize>(t: &[f64], y: &[f64], inputs: &[Excita
     }
 }
 
-/// The lowest finite minimum of each order that has one.
+/// The lowest finite minimum of each order that has one ([`search::best_of`]).
 fn best_per_order<'a, const N: usize>(orders: &[usize], minima: &'a [(usize, Minimum<N>)]) -> Vec<(usize, &'a Minimum<N>)> {
-    orders
-        .iter()
-        .filter_map(|&q| {
-            let of_q = minima.iter().filter(|(mq, mm)| *mq == q && mm.f.is_finite()).map(|(_, mm)| mm);
-            of_q.min_by(|a, b| a.f.total_cmp(&b.f)).map(|mm| (q, mm))
-        })
-        .collect()
+    orders.iter().filter_map(|&q| search::best_of(minima, q).map(|mm| (q, mm))).collect()
 }
 
 /// The middle `k` of `n` consecutive samples (all when n <= k): consecutive, so that the OU

@@ -734,7 +734,8 @@ fn descend<const N: usize>(
         .collect()
 }
 
-fn best_of<const N: usize>(minima: &[(Spec, Minimum<N>)], q: Spec) -> Option<&Minimum<N>> {
+/// The lowest finite minimum of candidate `q` (a kernel spec, or a MISO order).
+pub(crate) fn best_of<K: PartialEq, const N: usize>(minima: &[(K, Minimum<N>)], q: K) -> Option<&Minimum<N>> {
     minima.iter().filter(|(mq, m)| *mq == q && m.f.is_finite()).map(|(_, m)| m).min_by(|a, b| a.f.total_cmp(&b.f))
 }
 
