@@ -188,3 +188,34 @@ fn auto_keeps_gaussian_noise_on_clean_records() {
         assert!(!f.noise.heavy_tailed() && f.weights.is_none(), "seed {seed}: {:?}", f.noise);
     }
 }
+
+/// A long record's Student-t fit (every candidate and nu on a subsample with the flagged samples,
+/// then passes on the full record from the subsample's weights and optimum, each pass's Newton
+/// step from the last one's Hessian) reaches the fixed point of the reweighting on every sample:
+/// the same nu and outliers, each order's t cost and hyperparameters to the passes' stopping rule
+/// (measured: 0.0014 nats, beta 3e-5). nu was chosen on the subsample before: 8 against 16 here.
+#[test]
+fn a_long_records_student_fit_reaches_the_one_stage_fixed_point() {
+    use ctkrs::search::COARSE_SAMPLES;
+    let (rec, at) = record(31, 3 * COARSE_SAMPLES, 6);
+    let mut opts = Options::new(vec![1, 2], Method::Structured);
+    opts.noise = NoiseModel::Student;
+    let two = fit(&rec, &opts).unwrap();
+    let mut one_stage = opts.clone();
+    one_stage.subsample = Some(usize::MAX);
+    let one = fit(&rec, &one_stage).unwrap();
+    assert_eq!((two.q, two.nu), (one.q, one.nu));
+    let outliers = |f: &ctkrs::search::Fit| -> Vec<f64> {
+        rec.t.iter().zip(f.weights.as_ref().unwrap()).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect()
+    };
+    assert_eq!(outliers(&two), at);
+    assert_eq!(outliers(&one), at);
+    for (a, b) in two.per_order.iter().zip(&one.per_order) {
+        assert_eq!(a.q, b.q);
+        // the passes stop when the weighted cost moves by less than 1e-6 of max(|l_p|, n)
+        let tol = 1e-6 * (rec.len() as f64).max(b.cost.abs());
+        assert!((a.cost - b.cost).abs() < tol, "q = {}: t cost {} (two stages) against {} (one)", a.q, a.cost, b.cost);
+        assert!(close(a.beta, b.beta, 1e-4), "q = {}: beta {} against {}", a.q, a.beta, b.beta);
+    }
+    assert!(close(two.tau, one.tau, 1e-4), "tau {} against {}", two.tau, one.tau);
+}

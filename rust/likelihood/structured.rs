@@ -270,7 +270,9 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
         z_prev = z;
     }
     let (kv, inv_ell_v) = (k.values(), inv_ell.val());
-    let alpha = want_alpha.then(|| {
+    // The two backward sweeps are independent: in parallel (a core left idle by the caller's
+    // parallel tasks, e.g. the third of three reweightings on two cores, takes one).
+    let backward_alpha = || {
         // Backward sweep: alpha = L^-T D^-1 z with g_i = sum_{j>i} exp(-c (a_j - a_i)) alpha_j.
         let mut alpha = vec![0.0; n];
         let mut gsum = [0.0f64; P];
@@ -285,8 +287,11 @@ fn sweep<T: Real, const P: usize, const OU: bool>(
             alpha[i] = zv[i] / dv[i] - acc;
         }
         alpha
-    });
-    let inv_diag = want.loo.then(|| inverse_diagonal::<P, OU>(t, &dv, &wv, &kv, kind, inv_ell_v));
+    };
+    let (alpha, inv_diag) = rayon::join(
+        || want_alpha.then(backward_alpha),
+        || want.loo.then(|| inverse_diagonal::<P, OU>(t, &dv, &wv, &kv, kind, inv_ell_v)),
+    );
     let loo = match (&alpha, &inv_diag) {
         (Some(alpha), Some(x)) => Some(x.iter().zip(alpha).map(|(x, a)| a / x).collect()),
         _ => None,

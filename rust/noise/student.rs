@@ -14,6 +14,17 @@
 /// gave l_t = -1629, from nu = 4's fit the glitch stays down-weighted). The EM update of nu
 /// instead goes to 2.5 there, where l_t is worse than at 4 (-3155 against -3217 with the OU term).
 pub const NU_GRID: [f64; 6] = [2.5, 4.0, 8.0, 16.0, 32.0, 100.0];
+/// The degrees of freedom a reweighting walks: NU_GRID (None), or this nu alone.
+pub fn walk(nu: Option<f64>) -> Vec<f64> {
+    nu.map_or(NU_GRID.to_vec(), |v| vec![v])
+}
+
+/// NU_GRID from `nu` up: a long record's walk from its subsample's nu, which is biased low (the
+/// subsample keeps every flagged sample, a larger share of outliers than the record holds).
+pub fn walk_from(nu: f64) -> Vec<f64> {
+    NU_GRID.iter().copied().filter(|&v| v >= nu).collect()
+}
+
 /// A sample whose weight falls below this counts for less than a tenth of a sample with a unit
 /// standardised residual: it is reported as an outlier (`Fit::weights`, Python `model.outliers`).
 pub const OUTLIER_WEIGHT: f64 = 0.1;

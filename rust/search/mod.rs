@@ -184,6 +184,10 @@ pub struct Options {
     pub ell_bounds: Option<(f64, f64)>,
     /// The lag grid of [`Method::Grid`] (default: from the record, see [`GridSpec`]).
     pub lag_grid: GridSpec,
+    /// Above this many samples the search (and the Student-t fit) runs first on an evenly spaced
+    /// subsample of this size, then on the record from there; None: [`COARSE_SAMPLES`]
+    /// ([`COARSE_SAMPLES_DENSE`] on the dense path). The grid path has no subsample stage.
+    pub subsample: Option<usize>,
 }
 
 impl Options {
@@ -201,6 +205,7 @@ impl Options {
             r_ou_bounds: R_OU_BOUNDS,
             ell_bounds: None,
             lag_grid: GridSpec::default(),
+            subsample: None,
         }
     }
 
@@ -587,6 +592,9 @@ fn check_options(opts: &Options, rec: &Record) -> Result<((f64, f64), (f64, f64)
     };
     check_box("beta_bounds", beta_bounds)?;
     check_box("r_bounds", opts.r_bounds)?;
+    if opts.subsample.is_some_and(|m| m < MIN_SUBSAMPLE) {
+        return Err(Error::Input(format!("subsample must be at least {MIN_SUBSAMPLE} samples (or None for the default)")));
+    }
     Ok((beta_bounds, opts.r_bounds))
 }
 
@@ -604,11 +612,8 @@ fn ou_box<const NW: usize, const NO: usize>(opts: &Options, rec: &Record, lo: [f
         Some(b) => b,
         None => (ELL_LO_SPACING * rec.median_spacing(), ELL_HI_SPAN * rec.span()),
     };
-    for (name, (lo, hi)) in [("r_ou_bounds", opts.r_ou_bounds), ("ell_bounds", ell_bounds)] {
-        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
-            return Err(Error::Input(format!("{name} must satisfy 0 < lo < hi < inf, got ({lo}, {hi})")));
-        }
-    }
+    check_box("r_ou_bounds", opts.r_ou_bounds)?;
+    check_box("ell_bounds", ell_bounds)?;
     let (r_ou, ell) = (opts.r_ou_bounds, ell_bounds);
     let extend = |w: [f64; NW], a: f64, b: f64| std::array::from_fn(|i| if i < NW { w[i] } else if i == NW { a } else { b });
     Ok((extend(lo, r_ou.0.ln(), ell.0.ln()), extend(hi, r_ou.1.ln(), ell.1.ln())))
@@ -618,6 +623,8 @@ fn ou_box<const NW: usize, const NO: usize>(opts: &Options, rec: &Record, lo: [f
 pub const COARSE_SAMPLES: usize = 20_000;
 /// The same for the dense path, whose evaluations cost O(n^3).
 pub const COARSE_SAMPLES_DENSE: usize = 500;
+/// The least [`Options::subsample`]: a start grid's optimum on fewer samples says little of the record's.
+pub const MIN_SUBSAMPLE: usize = 100;
 
 /// Starting points: the best distinct points of a log grid, per candidate (one family).
 fn starts<const N: usize>(
@@ -762,8 +769,8 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     };
     let st = st.as_ref();
     let coarse_n = match opts.method {
-        Method::Structured => COARSE_SAMPLES,
-        Method::Dense => COARSE_SAMPLES_DENSE,
+        Method::Structured => opts.subsample.unwrap_or(COARSE_SAMPLES),
+        Method::Dense => opts.subsample.unwrap_or(COARSE_SAMPLES_DENSE),
         Method::Grid => usize::MAX,
     };
     let search = Search { rec, opts, st, coarse_n, max_reweight: crate::noise::student::MAX_REWEIGHT, steps: crate::noise::student::REWEIGHT_STEPS, cost_stall: 0.0, beta_bounds, r_bounds };
@@ -818,13 +825,24 @@ struct FamilyFit {
 pub(crate) const STUDENT_ON_GRID: &str = "Student-t noise is not available on the lag-grid path (method grid): its statistics A'A, \
      A'y, y'y are unweighted; use method structured or dense (step and impulse inputs), or noise white";
 
+/// How [`Search::reweight`] starts.
+enum Start {
+    /// The weights from the candidate's residuals on the record.
+    Residuals,
+    /// These weights (a fit's own, of this record).
+    Weights(Vec<f64>),
+    /// The weights from the residuals on the record weighted with these: a long record's subsample
+    /// weights, 1 elsewhere (as first weights, every sample the subsample left out would count as a
+    /// unit residual and the first pass would be spent).
+    Weighted(Vec<f64>),
+}
+
 /// What [`Search::dispatch`] runs for a candidate in its layout.
-#[derive(Clone, Copy)]
 enum Step {
     /// The leave-one-out z^2 of the screen.
     Residuals,
-    /// The Student-t fit by reweighting, at this nu or (None) on student::NU_GRID.
-    Reweight(Option<f64>),
+    /// The Student-t fit by reweighting, walking these nu (student::walk), from this start.
+    Reweight(Vec<f64>, Start),
     /// The OU search from a white optimum (on this search's record).
     Ou,
 }
@@ -947,7 +965,7 @@ impl Search<'_> {
         if auto || long {
             let threshold = crate::noise::student::screen_threshold(n);
             for f in std::iter::once(white).chain(ou) {
-                let z2 = self.dispatch(f, Step::Residuals, None)?.u;
+                let z2 = self.dispatch(f, Step::Residuals)?.u;
                 flagged.extend(z2.iter().enumerate().filter(|(_, &z)| z > threshold).map(|(i, _)| i));
             }
             flagged.sort_unstable();
@@ -958,7 +976,7 @@ impl Search<'_> {
         }
         let per = if long {
             // A long record: every candidate, nu and the OU term on the evenly spaced subsample and the
-            // flagged samples, then each candidate once more on the full record at its nu, from there.
+            // flagged samples, then each candidate once more on the full record from there.
             let m = self.coarse_n;
             let mut idx: Vec<usize> = (0..m).map(|j| j * (n - 1) / (m - 1)).chain(flagged).collect();
             idx.sort_unstable();
@@ -966,19 +984,37 @@ impl Search<'_> {
             let sub_rec = rec.subset(&idx);
             let sub = Search { rec: &sub_rec, coarse_n: usize::MAX, ..*self };
             let full = Search { max_reweight: crate::noise::student::FULL_REWEIGHT, steps: 1, cost_stall: crate::noise::student::COST_STALL, ..*self };
-            // The candidates in parallel: each reweighting's Newton step is mostly one sweep at a time.
-            let runs: Vec<Result<Stepped>> = sub
-                .heavy_fits(white, ou, whites)?
+            let fits = sub.heavy_fits(white, ou, whites)?;
+            // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
+            let start = |weighted: &Record| {
+                let mut w = vec![1.0; n];
+                for (&i, &wi) in idx.iter().zip(weighted.weights.iter().flatten()) {
+                    w[i] = wi;
+                }
+                Start::Weighted(w)
+            };
+            // nu is chosen on the full record: the subsample keeps every flagged sample, so it holds a
+            // larger share of outliers than the record and its nu is too small (measured: 8 against 16
+            // on 6 x 10^4 samples, 16 against 32 at 10^6; the t cost 465 and 3077 above the full
+            // search's). The candidate of lowest cost on the subsample walks nu up from the
+            // subsample's on the full record (student::walk_from); the others then take its nu, in
+            // parallel (each reweighting's Newton step is mostly one sweep at a time).
+            let penalised = |f: &(OrderFit, Record, f64)| f.0.noise.penalised(sub_rec.len(), f.0.cost);
+            let lead = (0..fits.len()).min_by(|&a, &b| penalised(&fits[a]).total_cmp(&penalised(&fits[b])));
+            let mut lead_run = lead.map(|l| {
+                let (f, weighted, nu) = &fits[l];
+                full.dispatch(f, Step::Reweight(crate::noise::student::walk_from(*nu), start(weighted)))
+            });
+            let nu_full = lead_run.as_ref().and_then(|r| r.as_ref().ok()).and_then(|r| r.fit.as_ref().map(|f| f.2));
+            let others: Vec<Option<Result<Stepped>>> = fits
                 .par_iter()
-                .map(|(f, weighted, nu)| {
-                    // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
-                    let mut w = vec![1.0; n];
-                    for (&i, &wi) in idx.iter().zip(weighted.weights.iter().flatten()) {
-                        w[i] = wi;
-                    }
-                    full.dispatch(f, Step::Reweight(Some(*nu)), Some(w))
+                .enumerate()
+                .map(|(i, (f, weighted, nu))| {
+                    (Some(i) != lead).then(|| full.dispatch(f, Step::Reweight(vec![nu_full.unwrap_or(*nu)], start(weighted))))
                 })
                 .collect();
+            // in the candidates' order
+            let runs = others.into_iter().map(|r| r.or_else(|| lead_run.take()).expect("the lead's run fills its place"));
             let mut per = Vec::new();
             for run in runs {
                 match run {
@@ -1020,7 +1056,7 @@ impl Search<'_> {
         };
         let mut students: Vec<(OrderFit, Record, f64)> = Vec::new();
         let student = |w: &OrderFit, nu: Option<f64>| {
-            self.dispatch(w, Step::Reweight(nu), None).and_then(|r| {
+            self.dispatch(w, Step::Reweight(crate::noise::student::walk(nu), Start::Residuals)).and_then(|r| {
                 r.fit.map(Some).ok_or_else(|| Error::Convergence("the Student-t fit reached no finite likelihood".into()))
             })
         };
@@ -1041,9 +1077,9 @@ impl Search<'_> {
             let with_ou_fit = |w: &OrderFit, nu: Option<f64>| {
                 let student = students.iter().find(|s| s.0.spec() == w.spec()).expect("a candidate with a Student-t fit");
                 let sub = Search { rec: &student.1, ..*self };
-                sub.dispatch(w, Step::Ou, None).and_then(|o| {
+                sub.dispatch(w, Step::Ou).and_then(|o| {
                     let (o, _, _) = o.fit.ok_or_else(|| Error::Convergence("the OU search reached no finite likelihood".into()))?;
-                    Ok(self.dispatch(&o, Step::Reweight(nu), student.1.weights.clone())?.fit)
+                    Ok(self.dispatch(&o, Step::Reweight(crate::noise::student::walk(nu), student.1.weights.clone().map_or(Start::Residuals, Start::Weights)))?.fit)
                 })
             };
             for f in at_shared_nu(&cands, with_ou_fit) {
@@ -1065,24 +1101,23 @@ impl Search<'_> {
         Ok(per)
     }
 
-    /// (`start`: the weights of the first reweighting, else from f's own residuals.)
-    fn dispatch(&self, f: &OrderFit, step: Step, start: Option<Vec<f64>>) -> Result<Stepped> {
+    fn dispatch(&self, f: &OrderFit, step: Step) -> Result<Stepped> {
         match (f.family, f.noise.has_ou()) {
-            (Family::StableSpline, false) => self.step::<2, 2, 4>(f, step, start),
-            (Family::StableSpline, true) => self.step::<2, 4, 4>(f, step, start),
-            (Family::DiagonalCorrelated, false) => self.step::<3, 3, 5>(f, step, start),
-            (Family::DiagonalCorrelated, true) => self.step::<3, 5, 5>(f, step, start),
+            (Family::StableSpline, false) => self.step::<2, 2, 4>(f, step),
+            (Family::StableSpline, true) => self.step::<2, 4, 4>(f, step),
+            (Family::DiagonalCorrelated, false) => self.step::<3, 3, 5>(f, step),
+            (Family::DiagonalCorrelated, true) => self.step::<3, 5, 5>(f, step),
         }
     }
 
     /// `step` in the layout of length N (NW white, NO with the OU pair).
-    fn step<const NW: usize, const N: usize, const NO: usize>(&self, f: &OrderFit, step: Step, start: Option<Vec<f64>>) -> Result<Stepped> {
+    fn step<const NW: usize, const N: usize, const NO: usize>(&self, f: &OrderFit, step: Step) -> Result<Stepped> {
         let x: [f64; N] = f.x();
         Ok(match step {
             Step::Residuals => Stepped { u: self.loo_standardised(f.spec(), x)?, fit: None },
-            Step::Reweight(nu) => {
+            Step::Reweight(nus, start) => {
                 let (lo, hi) = self.layout_box::<NW, N>()?;
-                Stepped { u: Vec::new(), fit: Some(self.reweight(f, x, lo, hi, start, nu)?) }
+                Stepped { u: Vec::new(), fit: Some(self.reweight(f, x, lo, hi, start, nus)?) }
             }
             Step::Ou => {
                 let (lo, hi) = self.white_box::<NW>();
@@ -1158,45 +1193,60 @@ impl Search<'_> {
         Ok((u, mean, cost))
     }
 
-    /// Iterative reweighting from `f`'s optimum x0 at each nu of student::NU_GRID in turn (warm;
-    /// or at `nu` alone): weights from the residuals (student::weights), then REWEIGHT_STEPS Newton
+    /// Iterative reweighting from `f`'s optimum x0 at each of `nus` in turn (ascending, warm; see
+    /// student::walk): weights from the residuals (student::weights), then REWEIGHT_STEPS Newton
     /// steps of the hyperparameters on the weighted record, until no weight moves by WEIGHT_TOL;
     /// the nu of lowest cost is kept, and the grid stops where the cost rises (it is unimodal on
-    /// the records of method.md section 14). `start`: the first weights, else from x0's residuals.
+    /// the records of method.md section 14). Each pass's Newton starts from the last one's Hessian.
     fn reweight<const N: usize>(
         &self,
         f: &OrderFit,
         x0: [f64; N],
         lo: [f64; N],
         hi: [f64; N],
-        mut start: Option<Vec<f64>>,
-        nu: Option<f64>,
+        start: Start,
+        nus: Vec<f64>,
     ) -> Result<(OrderFit, Record, f64)> {
         use crate::noise::student;
-        let grid = nu.map_or(student::NU_GRID.to_vec(), |v| vec![v]);
         let (rec, opts, spec) = (self.rec, self.opts, f.spec());
         let n = rec.len();
         let mut x = x0;
-        let mut weighted = rec.clone();
+        let (mut weighted, mut first) = match start {
+            Start::Residuals => (rec.clone(), None),
+            Start::Weights(w) => (rec.clone(), Some(w)),
+            Start::Weighted(w) => (rec.clone().with_weights(Some(w))?, None),
+        };
         let mut evaluations = 0;
+        let mut hessian = None;
+        // The residuals at the current x on the current weighted record: a level's last ones are the
+        // next level's first (the same pass, not repeated).
+        let mut at_x: Option<(Vec<f64>, Vec<f64>, f64)> = None;
         let mut best: Option<(OrderFit, Record, f64)> = None;
-        for nu in grid {
+        for nu in nus {
             let mut last: Option<(Vec<f64>, Minimum<N>)> = None;
             let mut converged = false;
-            let mut at_end = None;
             for _ in 0..self.max_reweight {
-                let (u, mean, gauss) = self.standardised(spec, x, &weighted)?;
-                let w = start.take().unwrap_or_else(|| student::weights(&u, nu));
-                if let Some((wp, _)) = &last {
-                    if wp.iter().zip(&w).all(|(a, b)| (a - b).abs() <= student::WEIGHT_TOL) {
-                        converged = true;
-                        at_end = Some((mean, gauss));
-                        break;
+                let w = match first.take() {
+                    Some(w) => w,
+                    None => {
+                        let (u, mean, gauss) = match at_x.take() {
+                            Some(v) => v,
+                            None => self.standardised(spec, x, &weighted)?,
+                        };
+                        let w = student::weights(&u, nu);
+                        if let Some((wp, _)) = &last {
+                            if wp.iter().zip(&w).all(|(a, b)| (a - b).abs() <= student::WEIGHT_TOL) {
+                                converged = true;
+                                at_x = Some((u, mean, gauss));
+                                break;
+                            }
+                        }
+                        w
                     }
-                }
+                };
                 weighted = rec.clone().with_weights(Some(w.clone()))?;
                 let steps = self.steps.min(opts.max_iter);
-                let m = newton(|x, g| objective(opts.method, spec, &weighted, None, x, g), x, lo, hi, n, steps);
+                let m = newton(|x, g| objective(opts.method, spec, &weighted, None, x, g), x, lo, hi, n, steps, &mut hessian);
                 if !m.f.is_finite() {
                     return Err(Error::Numerical("the reweighted likelihood is not finite".into()));
                 }
@@ -1212,16 +1262,13 @@ impl Search<'_> {
                 }
             }
             let (w, m) = last.ok_or_else(|| Error::Convergence("no reweighting was run".into()))?;
-            let (mean, gauss) = match at_end {
-                Some(v) => v,
-                None => {
-                    let (_, mean, gauss) = self.standardised(spec, x, &weighted)?;
-                    (mean, gauss)
-                }
-            };
+            if at_x.is_none() {
+                at_x = Some(self.standardised(spec, x, &weighted)?);
+            }
+            let (_, mean, gauss) = at_x.as_ref().expect("the residuals at x were just computed");
             let mut of = order_fits(&[spec], &[(spec, m)], lo, hi).remove(0);
             of.noise = if f.noise.has_ou() { NoiseModel::OuStudent } else { NoiseModel::Student };
-            of.cost = student::cost(gauss, &mean, &w, nu);
+            of.cost = student::cost(*gauss, mean, &w, nu);
             of.converged = converged;
             if best.as_ref().is_some_and(|b| of.cost > b.0.cost) {
                 break;
@@ -1317,7 +1364,7 @@ fn refine<const N: usize>(
         .par_iter()
         .map(|&(q, x0)| {
             let f = |x: [f64; N], grad: bool| objective(opts.method, q, rec, None, x, grad);
-            (q, newton(f, x0, lo, hi, rec.len(), opts.max_iter))
+            (q, newton(f, x0, lo, hi, rec.len(), opts.max_iter, &mut None))
         })
         .collect()
 }
@@ -1441,11 +1488,16 @@ enum Curvature {
     Fallback,
 }
 
+/// [`newton`]'s Hessian, the variables it was formed on, and where its curvature comes from.
+type Hessian<const N: usize> = ([[f64; N]; N], [bool; N], Curvature);
+
 /// Projected Newton on an N-D box, for the full record from the subsample's optimum: the Hessian
 /// from differences of the exact gradient, refreshed after a step the line search had to
 /// shorten and when a pinned variable comes free, BFGS-updated in between; an Armijo
 /// backtracking safeguard, judged by the projected gradient where the decrease is below the
 /// resolution of l_p. Stops at relative gradient [`REFINE_REL_GRAD`]; `n` sets its scale.
+/// `b`: the Hessian it starts from (None: measured at x0) and the one it leaves: a reweighting's
+/// passes carry it, as their weights and optimum move little from one pass to the next.
 fn newton<const N: usize>(
     f: impl Fn([f64; N], bool) -> (f64, [f64; N]) + Sync,
     x0: [f64; N],
@@ -1453,12 +1505,11 @@ fn newton<const N: usize>(
     hi: [f64; N],
     n: usize,
     max_iter: usize,
+    b: &mut Option<Hessian<N>>,
 ) -> Minimum<N> {
     let mut x = project(x0, lo, hi);
     let (mut fx, mut g) = f(x, true);
     let mut evals = 1;
-    // The Hessian, the variables it was formed on, and where its curvature comes from.
-    let mut b: Option<([[f64; N]; N], [bool; N], Curvature)> = None;
     let mut converged = false;
     let mut pg_norm = f64::INFINITY;
     let mut it = 0;
@@ -1471,7 +1522,7 @@ fn newton<const N: usize>(
             converged = true;
             break;
         }
-        let (hess, curvature) = match b {
+        let (hess, curvature) = match *b {
             Some((h, was_free, c)) if (0..N).all(|i| was_free[i] || !free[i]) => (h, c),
             _ => {
                 evals += free.iter().filter(|&&v| v).count();
@@ -1480,7 +1531,7 @@ fn newton<const N: usize>(
                     Some(h) => (h, Curvature::Measured),
                     None => (identity::<N>().map(|r| r.map(|v| v * n as f64)), Curvature::Fallback),
                 };
-                b = Some((h, free, c));
+                *b = Some((h, free, c));
                 (h, c)
             }
         };
@@ -1497,7 +1548,7 @@ fn newton<const N: usize>(
                 // 9 units of l_p above the optimum): the decrement counts only with the Hessian
                 // measured at this point.
                 Curvature::Updated => {
-                    b = None;
+                    *b = None;
                     continue;
                 }
                 Curvature::Fallback => {}
@@ -1555,7 +1606,7 @@ fn newton<const N: usize>(
             converged = relative_gradient(pg_norm, fx, n) <= REFINE_REL_GRAD_STALL;
             break;
         }
-        match (&mut b, full) {
+        match (&mut *b, full) {
             // BFGS update of the Hessian: B <- B - B s s' B / (s' B s) + y y' / (y' s).
             (Some((h, _, c)), true) if dot(&s, &yv) > 1e-12 * dot(&s, &s).sqrt() * dot(&yv, &yv).sqrt() => {
                 let bs: [f64; N] = std::array::from_fn(|i| dot(&h[i], &s));
@@ -1569,7 +1620,7 @@ fn newton<const N: usize>(
                     }
                 }
             }
-            _ => b = None,
+            _ => *b = None,
         }
     }
     if it == max_iter && !converged && fx.is_finite() {
