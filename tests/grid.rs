@@ -597,6 +597,41 @@ fn prbs_of_1e5_samples() {
     assert!(rel(dc, 40.0) < 0.01, "DC gain {dc}");
 }
 
+/// A long record's search on the lag grid runs first on a subsample with coarser lag grids
+/// (search::COARSE_KNOTS), then once per order on the record from there: the same optimum as the
+/// search on the record's statistics alone (`subsample` above n), every order to the optimiser's
+/// tolerance, at fewer evaluations on the record.
+#[test]
+fn a_long_records_two_stage_grid_search_reaches_the_one_stage_optimum() {
+    use ctkrs::search::COARSE_SAMPLES;
+    let mut s = 43u64;
+    let n = 3 * COARSE_SAMPLES;
+    let mut t: Vec<f64> = (0..n).map(|_| 100.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    let (mut d, mut du, mut level) = (vec![0.0], vec![1.0], 1.0);
+    for k in 1..5000 {
+        if lcg(&mut s) < 0.5 {
+            d.push(0.02 * k as f64);
+            du.push(-2.0 * level);
+            level = -level;
+        }
+    }
+    let (rec, _) = g0_record(&mut s, &t, &d, &du, 0.02);
+    let opts = Options::new(vec![1, 2, 3], Method::Grid);
+    let two = fit(&rec, &opts).unwrap();
+    let mut one_stage = opts.clone();
+    one_stage.subsample = Some(usize::MAX);
+    let one = fit(&rec, &one_stage).unwrap();
+    assert_eq!(two.q, one.q);
+    for (a, b) in two.per_order.iter().zip(&one.per_order) {
+        assert_eq!(a.q, b.q);
+        assert!((a.cost - b.cost).abs() < 0.05, "q = {}: -2 log L {} (two stages) against {} (one)", a.q, a.cost, b.cost);
+        assert!(rel(a.beta, b.beta) < 0.01, "q = {}: beta {} against {}", a.q, a.beta, b.beta);
+    }
+    let evaluations = |f: &Fit| f.per_order.iter().map(|o| o.evaluations).sum::<usize>();
+    assert!(evaluations(&two) < evaluations(&one), "{} evaluations on the record against {}", evaluations(&two), evaluations(&one));
+}
+
 /// The `auto` threshold (likelihood::AUTO_GRID_FROM): identify times on both paths and the
 /// grid's cost and FIT differences, for the paper's staircase and a 40-switch train.
 /// Run: `cargo test --release --test grid auto_threshold -- --ignored --nocapture`.

@@ -246,7 +246,7 @@ fn the_free_response_channel_has_its_own_grid() {
 }
 
 /// A long record's search (more than COARSE_SAMPLES samples) runs first on a thinned record with
-/// coarser lag grids, then once per order on the record (miso::COARSE_KNOTS). It reaches the optimum
+/// coarser lag grids, then once per order on the record (search::COARSE_KNOTS). It reaches the optimum
 /// of the one-stage search on the same grids (explicit knots: the coarse grids would be no coarser,
 /// so the search runs on every sample), every order to the optimiser's tolerance.
 #[test]

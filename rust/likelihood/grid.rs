@@ -173,6 +173,14 @@ pub struct GridSpec {
     pub knots: Option<Vec<f64>>,
 }
 
+impl GridSpec {
+    /// A long record's coarse search stage's grid (search::COARSE_KNOTS): half the uniform
+    /// intervals, twice the growth (about half the knots).
+    pub fn coarser(&self) -> GridSpec {
+        GridSpec { uniform: (self.uniform / 2).max(1), ratio: 1.0 + 2.0 * (self.ratio - 1.0), ..self.clone() }
+    }
+}
+
 impl Default for GridSpec {
     fn default() -> Self {
         Self {

@@ -20,7 +20,7 @@
 //! part is then re-optimised on every sample at the (kappa, ell) found.
 //!
 //! A long record's white search runs first on a thinned record with coarser lag grids, then once
-//! per order on the record from there ([`COARSE_KNOTS`]).
+//! per order on the record from there ([`search::COARSE_KNOTS`]).
 
 use rayon::prelude::*;
 
@@ -30,7 +30,7 @@ use crate::input::Excitation;
 use crate::kernels::Spec;
 use crate::likelihood::{profiled, Noise};
 use crate::noise::whiten::Whitening;
-use crate::search::{self, minimize, Minimum, NoiseModel, BETA_HI_SPACING, BETA_LO_SPAN, ELL_HI_SPAN, ELL_LO_SPACING, OU_GRID};
+use crate::search::{self, minimize, Minimum, NoiseModel, BETA_HI_SPACING, BETA_LO_SPAN, COARSE_KNOTS, ELL_HI_SPAN, ELL_LO_SPACING, OU_GRID};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
 
@@ -58,15 +58,6 @@ const OU_STEP: f64 = 1e-4;
 /// At 10^6 samples: 209 knots against 344.
 pub const FREE_GRID_RATIO: f64 = 1.06;
 pub const FREE_GRID_UNIFORM: usize = 32;
-
-/// A record of more than search::COARSE_SAMPLES samples is searched first on an evenly spaced
-/// subsample of that size with coarser lag grids ([`coarser`]) when those have at most this fraction
-/// of the record's knots. An evaluation costs O(p^3) whatever n, so the coarse search then costs at
-/// most half as much, and the record's own runs (one per order) start near their optimum. Measured,
-/// 10^6 samples, an input and the free-response channel (568 knots; 210 on the subsample): the
-/// search from 8.2 s to 0.7 s + 1.8-2.5 s; -2 log L within 0.04 nats of the one-stage search's on four
-/// of five records and 0.8 lower on the fifth (docs/method.md 3.6).
-pub const COARSE_KNOTS: f64 = 0.8;
 
 #[derive(Clone, Debug)]
 pub struct MisoOptions {
@@ -244,14 +235,15 @@ impl Problem {
     }
 
     /// The problem on `m` evenly spaced samples (those at rest all kept) with the search boxes of the
-    /// whole record, and [`coarser`] lag grids built from the thinned record (its sample spacing, which
-    /// sets h0, is coarser too): the coarse stage of a long record's search (COARSE_KNOTS).
+    /// whole record, and coarser lag grids ([`GridSpec::coarser`]) built from the thinned record (its
+    /// sample spacing, which sets h0, is coarser too): the coarse stage of a long record's search
+    /// (search::COARSE_KNOTS).
     fn thinned(&self, m: usize, opts: &MisoOptions) -> Result<Problem> {
         let rec = Record { t: self.t.clone(), y: self.y.clone(), input: self.anchor.clone(), offset: self.offset.clone(), weights: None }
             .subsample(m);
         let grids = (0..self.inputs.len())
             .map(|i| {
-                let spec = coarser(&grid_spec(opts, self.inputs.len(), i));
+                let spec = grid_spec(opts, self.inputs.len(), i).coarser();
                 spec.build(&Record::new(&rec.t, &rec.y, self.inputs[i].clone())?)
             })
             .collect::<Result<Vec<_>>>()?;
@@ -264,11 +256,6 @@ impl Problem {
 /// FREE_GRID_RATIO).
 fn grid_spec(opts: &MisoOptions, m: usize, i: usize) -> GridSpec {
     if opts.free_response && i + 1 == m { free_grid(&opts.lag_grid) } else { opts.lag_grid.clone() }
-}
-
-/// The coarse stage's grid: half the uniform intervals, twice the growth (about half the knots).
-fn coarser(spec: &GridSpec) -> GridSpec {
-    GridSpec { uniform: (spec.uniform / 2).max(1), ratio: 1.0 + 2.0 * (spec.ratio - 1.0), ..spec.clone() }
 }
 
 fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> Result<Problem> {

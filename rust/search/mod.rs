@@ -621,6 +621,14 @@ fn ou_box<const NW: usize, const NO: usize>(opts: &Options, rec: &Record, lo: [f
 
 /// Above this many samples the search runs first on an evenly spaced subsample of this size.
 pub const COARSE_SAMPLES: usize = 20_000;
+/// On the lag grid (one input or several), the search's first stage runs on that subsample with
+/// coarser lag grids ([`GridSpec::coarser`]) when those have at most this fraction of the record's
+/// knots. An evaluation costs O(p^3) whatever n, so the coarse search then costs at most half as
+/// much, and the record's own runs (one per order) start near their optimum. Measured, 10^6 samples,
+/// an input and the free-response channel (568 knots; 210 on the subsample): the search from 8.2 s
+/// to 0.7 s + 1.8-2.5 s; -2 log L within 0.04 nats of the one-stage search's on four of five records
+/// and 0.8 lower on the fifth (docs/method.md 3.6).
+pub const COARSE_KNOTS: f64 = 0.8;
 /// The same for the dense path, whose evaluations cost O(n^3).
 pub const COARSE_SAMPLES_DENSE: usize = 500;
 /// The least [`Options::subsample`]: a start grid's optimum on fewer samples says little of the record's.
@@ -761,8 +769,8 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     if opts.method == Method::Grid && opts.noise.heavy_tailed() {
         return Err(Error::Input(STUDENT_ON_GRID.into()));
     }
-    // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the
-    // grid path needs no subsample stage.
+    // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the grid
+    // path's subsample stage is on coarser grids (Search::family).
     let st = match opts.method {
         Method::Grid => Some(grid::Stats::new(rec, &opts.lag_grid.build(rec)?)?),
         _ => None,
@@ -899,15 +907,31 @@ impl Search<'_> {
     fn family<const NW: usize, const NO: usize>(&self, specs: &[Spec]) -> Result<FamilyFit> {
         let (rec, opts, st, coarse_n) = (self.rec, self.opts, self.st, self.coarse_n);
         let (lo, hi) = self.white_box::<NW>();
-        let minima = if rec.len() > coarse_n {
+        let each = |minima: &[(Spec, Minimum<NW>)]| -> Vec<(Spec, [f64; NW])> {
+            specs.iter().filter_map(|&q| best_of(minima, q).map(|m| (q, m.x))).collect()
+        };
+        // The lag grid on a long record: the statistics of a subsample on coarser grids, when those
+        // have at most COARSE_KNOTS of the record's knots (else, or when the subsample cannot hold
+        // them, the search on the record's).
+        let m = opts.subsample.unwrap_or(COARSE_SAMPLES);
+        let grid_coarse = st.filter(|_| rec.len() > m).and_then(|st| {
+            let coarse = rec.subsample(m);
+            let cst = opts.lag_grid.coarser().build(&coarse).and_then(|g| grid::Stats::new(&coarse, &g)).ok()?;
+            (cst.p() as f64 <= COARSE_KNOTS * st.p() as f64).then_some((coarse, cst))
+        });
+        let minima = if let Some((coarse, cst)) = &grid_coarse {
+            // search there, then one BFGS run per candidate on the record from its coarse optimum (as
+            // for several inputs, miso.rs)
+            let runs = starts(coarse, Some(cst), opts, specs, lo, hi)?;
+            let coarse_minima = descend(coarse, Some(cst), opts, &runs, lo, hi);
+            descend(rec, st, opts, &each(&coarse_minima), lo, hi)
+        } else if rec.len() > coarse_n {
             // Long record: search on an evenly spaced subsample, then Newton on the full
             // record from each candidate's coarse optimum (a few full-data evaluations).
             let coarse = rec.subsample(coarse_n);
             let runs = starts(&coarse, None, opts, specs, lo, hi)?;
             let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
-            let starts: Vec<(Spec, [f64; NW])> =
-                specs.iter().filter_map(|&q| best_of(&coarse_minima, q).map(|m| (q, m.x))).collect();
-            refine(rec, opts, &starts, lo, hi)
+            refine(rec, opts, &each(&coarse_minima), lo, hi)
         } else {
             let runs = starts(rec, st, opts, specs, lo, hi)?;
             descend(rec, st, opts, &runs, lo, hi)
