@@ -219,10 +219,11 @@ def test_too_large_multistep_advice_is_consistent():
     try:
         with warnings.catch_warnings():
             # y = 1 - exp(-t) is not this input's response: the residuals are rightly not white,
-            # initial_state="auto" rightly takes it for the free response of a record not at rest, and
-            # g, left with nothing to explain, may sit on its beta bound
+            # noise="auto" takes the OU term for what the input does not explain, noise-free, with the
+            # white noise on its lower bound, where the optimiser stops early (noise="ou" gives the same
+            # model), and g, left with nothing to explain, may sit on its beta bound
             warnings.simplefilter("ignore", ctkrs.NoiseWarning)
-            warnings.simplefilter("ignore", ctkrs.InitialStateWarning)
+            warnings.simplefilter("ignore", ctkrs.ConvergenceWarning)
             warnings.simplefilter("ignore", ctkrs.BoundWarning)
             m = ctkrs.identify(t, 1 - np.exp(-t), u, orders=(1,), method="auto")
         assert m.method == "grid"  # the lag grid takes step trains of any length

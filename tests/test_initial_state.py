@@ -188,20 +188,25 @@ def test_bic_rule() -> None:
 
 
 def test_daisy_keeps_rest_where_the_free_channel_would_take_up_drift() -> None:
-    """DaISy's heating record: the free channel improves -2 log L by ~400 but takes up drift (on the
-    inputs' grid its beta_0 sat on the lower bound, a "free response" that rises by 17 and falls by 50
-    within the record; on its own grid beta_0 / beta = 0.32): auto keeps rest, "estimate" says so."""
+    """DaISy's heating record: the free channel improves the white fit's -2 log L by ~400 but takes up
+    drift (on the inputs' grid its beta_0 sat on the lower bound, a "free response" that rises by 17 and
+    falls by 50 within the record; on its own grid beta_0 / beta = 0.32): "estimate" says so, and the
+    default keeps rest, with the OU term for the drift (docs/method.md 10), better still."""
     from ctkrs import datasets
 
     rec = datasets.daisy_heating()
-    with pytest.warns(ctkrs.NoiseWarning):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ctkrs.NoiseWarning)
         m = ctkrs.identify(rec.t, rec.y, rec.input)
-    assert m.initial_response is None
+    assert m.initial_response is None and m.noise == "ou"
+    with pytest.warns(ctkrs.NoiseWarning):
+        white = ctkrs.identify(rec.t, rec.y, rec.input, noise="white", initial_state="rest")
     with pytest.warns(ctkrs.InitialStateWarning, match="not one the system makes: it decays at a rate unlike"):
         with pytest.warns(ctkrs.NoiseWarning):
             e = ctkrs.identify(rec.t, rec.y, rec.input, initial_state="estimate")
     assert initial.implausible(e) is not None
-    assert m.neg_log_likelihood - e.neg_log_likelihood > 100
+    assert white.neg_log_likelihood - e.neg_log_likelihood > 100
+    assert e.neg_log_likelihood - m.neg_log_likelihood > 100
 
 
 def test_compare_estimates_a_new_records_initial_state_exactly() -> None:

@@ -168,6 +168,25 @@ def test_one_input_with_ou_noise_on_the_lag_grid_is_the_dense_fit():
         warnings.simplefilter("always")
         white = ctkrs.identify(t, y, u, orders=(2,), method="grid", noise="white", initial_state="rest")
     assert abs(grid.dc_gain / K1 - 1) < abs(white.dc_gain / K1 - 1)
-    # whose residuals are not white, and the advice is the option that helps on the grid
+    # whose residuals are not white, and the advice is the options that help on the grid
     noise = [str(w.message) for w in caught if w.category is ctkrs.NoiseWarning]
-    assert noise and 'noise="ou" (on the lag grid "auto" keeps white noise for one input)' in noise[0], noise
+    assert noise and 'identify with noise="ou" or "auto"' in noise[0], noise
+    # the default ("auto"): the single-input grid search's white fit fails the whiteness test, so the
+    # several-input search with this channel chooses by BIC, and takes the OU term: the OU fit
+    auto = ctkrs.identify(t, y, u, orders=(2,))
+    assert auto.method == "grid" and auto.noise == "ou"
+    assert auto.neg_log_likelihood == grid.neg_log_likelihood and auto.dc_gain == grid.dc_gain
+
+
+def test_one_input_on_the_lag_grid_keeps_white_noise_when_its_residuals_are_white():
+    """The default on a one-input lag-grid record with white noise: the white fit passes the
+    whiteness test and is kept as the single-input search gave it (noise="white" gives the same model)."""
+    rng = np.random.default_rng(6)
+    t = np.sort(rng.uniform(0.0, 300.0, 1500))
+    u = prbs(rng, 1.0, 290.0, 2.0)
+    y = 1.0 + response(step1, u, t) + 0.02 * rng.standard_normal(t.size)
+    auto = ctkrs.identify(t, y, u)
+    white = ctkrs.identify(t, y, u, noise="white")
+    assert auto.method == "grid" and auto.noise == "white" and auto.residuals().whiteness.white
+    assert auto.neg_log_likelihood == white.neg_log_likelihood and auto.dc_gain == white.dc_gain
+    assert abs(auto.dc_gain / K1 - 1) < 0.02

@@ -83,13 +83,13 @@ def warn_search(
 def warn_noise(subject: str, *, ou: bool, auto_tries_ou: bool = True, stacklevel: int = 2) -> None:
     """A :class:`NoiseWarning` starting with ``subject`` (whose residuals are not white), with what it
     means and what to try; ``ou``: the model(s) already have the OU noise term; ``auto_tries_ou``:
-    noise "auto" would try it (not for one input on the lag grid, which "auto" keeps white)."""
+    noise "auto" would try it (not for the DC kernel on the lag grid, whose search is white only)."""
     if ou:
         advice = "decimate the record or check the sensor"
     elif auto_tries_ou:
         advice = 'identify with noise="ou" or "auto", or decimate the record'
     else:
-        advice = 'identify with noise="ou" (on the lag grid "auto" keeps white noise for one input), or decimate the record'
+        advice = 'identify with kernel="ss" and noise="ou" or "auto" (the DC kernel on the lag grid has white noise only), or decimate the record'
     warnings.warn(
         f"{subject}: the noise is coloured or the model misses something, and the likelihood may have explained "
         f"noise with the impulse response, so the fit can look better than the model is; see model.residuals(); "

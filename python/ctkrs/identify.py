@@ -214,8 +214,12 @@ def identify(
             labels, desc="ctkrs identify", enabled=bool(progress)) as bar:
         if as_channels:
             with bar.stage(*labels[:-1]):
-                model = (_free_response_model(t, y, u, qs, baseline, kw) if istate == "estimate"
-                         else _ou_on_the_grid(t, y, u, qs, baseline, kw))
+                if istate == "estimate":
+                    model = _free_response_model(t, y, u, qs, baseline, kw)
+                else:
+                    ou = _ou_on_the_grid(t, y, u, qs, baseline, kw)
+                    assert ou is not None, "noise='ou' fits the OU term"
+                    model = ou
             with bar.stage(labels[-1]):
                 _warn(model, noise_model)
             return model
@@ -236,6 +240,8 @@ def identify(
             model = model_of(best, per_order)
         rest = model
         with bar.stage(labels[-1]):
+            if noise_model == "auto" and _grid_white_only(model, kw) and not model.residuals().whiteness.white:
+                model = _ou_by_bic(t, y, u, qs, baseline, kw, model)
             # the comparison is of white-noise fits: where the likelihood chose coloured or heavy-tailed noise,
             # that is what the residuals showed, and a free-response channel would take it up instead
             if istate == "auto" and free_blocker is None and model.noise == "white" and _transient_symptoms(model):
@@ -265,17 +271,40 @@ def _free_response_model(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], 
 
 
 def _ou_on_the_grid(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: Any,
-                    kw: dict[str, Any]) -> KernelModel:
+                    kw: dict[str, Any], noise: str = "ou") -> KernelModel | None:
     """noise="ou" on the lag grid: the several-input search with this one channel, whose statistics
     the OU term's Kalman filter whitens (docs/method.md section 10.4; the single-input grid search
-    has white noise only)."""
+    has white noise only). With noise "auto" that search chooses by BIC: None when it keeps white."""
     from .miso import as_kernel_model, fit_as_channels
 
     if isinstance(kw.get("grid_horizon"), tuple):
         raise InputError("a list of lag-grid horizons with noise='ou': pass one horizon (the OU term on the lag grid "
                          "is fitted by the several-input search, which takes one)")
-    f, b, bstd = fit_as_channels(t, y, [u], qs, baseline, kw, u.start, noise="ou")
-    return as_kernel_model(f, t, y, [u], b, bstd, u.start)
+    f, b, bstd = fit_as_channels(t, y, [u], qs, baseline, kw, u.start, noise=noise)
+    return as_kernel_model(f, t, y, [u], b, bstd, u.start) if f.noise == "ou" else None
+
+
+def _grid_white_only(model: KernelModel, kw: dict[str, Any]) -> bool:
+    """Whether ``model`` came from the single-input lag-grid search (white noise only) and the
+    several-input search, which has the OU term, can fit it: the stable spline, one horizon."""
+    return model.method == "grid" and model.kernel == "ss" and not isinstance(kw.get("grid_horizon"), tuple)
+
+
+def _ou_by_bic(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: Any, kw: dict[str, Any],
+               white: KernelModel) -> KernelModel:
+    """noise="auto" for one input on the lag grid, when the white fit's residuals are not white: the
+    several-input search with this one channel under "auto", which keeps the OU term when BIC prefers
+    it (docs/method.md 10.4, as for several inputs); its model then, else ``white``. Records whose
+    white fit passes the whiteness test pay nothing (benches/grid_auto_ou_table.py). An OU term whose
+    correlation time sits on its upper bound (the record span) stands in for a drift or for the free
+    response of a record not at rest, not for sensor noise: the white fit is kept then, and the
+    initial state's check follows (measured: on the records not at rest of tests/test_initial_state.py
+    the OU term otherwise takes the free response, with ell on that bound)."""
+    with warnings.catch_warnings():
+        # the comparison fit's own warnings: the returned model is warned about by the caller
+        warnings.simplefilter("ignore")
+        ou = _ou_on_the_grid(t, y, u, qs, baseline, kw, noise="auto")
+    return white if ou is None or ou.at_bound.get("ell_upper") else ou
 
 
 def _transient_symptoms(model: KernelModel) -> bool:
@@ -356,4 +385,4 @@ def _warn(model: KernelModel, noise: str) -> None:
     white = res.whiteness
     if not white.white:
         warn_noise(f"the residuals are not white ({white.describe()})", ou=v.has_ou(model.noise),
-                   auto_tries_ou=model.method != "grid", stacklevel=3)
+                   auto_tries_ou=model.method != "grid" or model.kernel == "ss", stacklevel=3)
