@@ -559,15 +559,12 @@ fn grid_fit_matches_dense_fit_on_the_multistep_scenario() {
     }
 }
 
-/// Issue 14 acceptance and timing: G0 under a PRBS, 1e5 random non-uniform samples over 100 s,
-/// 2 % noise: FIT >= 99 % against the noise-free output, DC gain within 1 %.
-#[test]
-fn prbs_of_1e5_samples() {
-    let mut s = 41u64;
-    let n = 100_000;
+/// G0 under a PRBS (clock 0.02 s, a level change with probability 1/2 per tick, levels +-1) at n
+/// random non-uniform samples over 100 s, 2 % noise: the times, the record and its noise-free output.
+fn prbs_g0(seed: u64, n: usize) -> (Vec<f64>, Record, Vec<f64>) {
+    let mut s = seed;
     let mut t: Vec<f64> = (0..n).map(|_| 100.0 * lcg(&mut s)).collect();
     t.sort_by(f64::total_cmp);
-    // clock 0.02 s, a level change with probability 1/2 per tick, levels +-1
     let (mut d, mut du, mut level) = (vec![0.0], vec![1.0], 1.0);
     for k in 1..5000 {
         if lcg(&mut s) < 0.5 {
@@ -577,6 +574,14 @@ fn prbs_of_1e5_samples() {
         }
     }
     let (rec, y0) = g0_record(&mut s, &t, &d, &du, 0.02);
+    (t, rec, y0)
+}
+
+/// Issue 14 acceptance and timing: G0 under a PRBS, 1e5 random non-uniform samples over 100 s,
+/// 2 % noise: FIT >= 99 % against the noise-free output, DC gain within 1 %.
+#[test]
+fn prbs_of_1e5_samples() {
+    let (t, rec, y0) = prbs_g0(41, 100_000);
     let start = std::time::Instant::now();
     let f = fit(&rec, &Options::new(vec![1, 2, 3], Method::Grid)).unwrap();
     let wall = start.elapsed().as_secs_f64();
@@ -603,20 +608,7 @@ fn prbs_of_1e5_samples() {
 /// tolerance, at fewer evaluations on the record.
 #[test]
 fn a_long_records_two_stage_grid_search_reaches_the_one_stage_optimum() {
-    use ctkrs::search::COARSE_SAMPLES;
-    let mut s = 43u64;
-    let n = 3 * COARSE_SAMPLES;
-    let mut t: Vec<f64> = (0..n).map(|_| 100.0 * lcg(&mut s)).collect();
-    t.sort_by(f64::total_cmp);
-    let (mut d, mut du, mut level) = (vec![0.0], vec![1.0], 1.0);
-    for k in 1..5000 {
-        if lcg(&mut s) < 0.5 {
-            d.push(0.02 * k as f64);
-            du.push(-2.0 * level);
-            level = -level;
-        }
-    }
-    let (rec, _) = g0_record(&mut s, &t, &d, &du, 0.02);
+    let (_, rec, _) = prbs_g0(43, 3 * ctkrs::search::COARSE_SAMPLES);
     let opts = Options::new(vec![1, 2, 3], Method::Grid);
     let two = fit(&rec, &opts).unwrap();
     let mut one_stage = opts.clone();
