@@ -770,16 +770,15 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         return Err(Error::Input(STUDENT_ON_GRID.into()));
     }
     // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the grid
-    // path's subsample stage is on coarser grids (Search::family).
+    // path's subsample stage is on coarser grids (Search::family); it has no Student-t stage.
     let st = match opts.method {
         Method::Grid => Some(grid::Stats::new(rec, &opts.lag_grid.build(rec)?)?),
         _ => None,
     };
     let st = st.as_ref();
     let coarse_n = match opts.method {
-        Method::Structured => opts.subsample.unwrap_or(COARSE_SAMPLES),
         Method::Dense => opts.subsample.unwrap_or(COARSE_SAMPLES_DENSE),
-        Method::Grid => usize::MAX,
+        Method::Structured | Method::Grid => opts.subsample.unwrap_or(COARSE_SAMPLES),
     };
     let search = Search { rec, opts, st, coarse_n, max_reweight: crate::noise::student::MAX_REWEIGHT, steps: crate::noise::student::REWEIGHT_STEPS, cost_stall: 0.0, beta_bounds, r_bounds };
     let mut found: Vec<FamilyFit> = Vec::new();
@@ -910,31 +909,32 @@ impl Search<'_> {
         let each = |minima: &[(Spec, Minimum<NW>)]| -> Vec<(Spec, [f64; NW])> {
             specs.iter().filter_map(|&q| best_of(minima, q).map(|m| (q, m.x))).collect()
         };
-        // The lag grid on a long record: the statistics of a subsample on coarser grids, when those
-        // have at most COARSE_KNOTS of the record's knots (else, or when the subsample cannot hold
-        // them, the search on the record's).
-        let m = opts.subsample.unwrap_or(COARSE_SAMPLES);
-        let grid_coarse = st.filter(|_| rec.len() > m).and_then(|st| {
-            let coarse = rec.subsample(m);
-            let cst = opts.lag_grid.coarser().build(&coarse).and_then(|g| grid::Stats::new(&coarse, &g)).ok()?;
-            (cst.p() as f64 <= COARSE_KNOTS * st.p() as f64).then_some((coarse, cst))
-        });
-        let minima = if let Some((coarse, cst)) = &grid_coarse {
-            // search there, then one BFGS run per candidate on the record from its coarse optimum (as
-            // for several inputs, miso.rs)
-            let runs = starts(coarse, Some(cst), opts, specs, lo, hi)?;
-            let coarse_minima = descend(coarse, Some(cst), opts, &runs, lo, hi);
-            descend(rec, st, opts, &each(&coarse_minima), lo, hi)
-        } else if rec.len() > coarse_n {
+        let one_stage = || -> Result<Vec<(Spec, Minimum<NW>)>> { Ok(descend(rec, st, opts, &starts(rec, st, opts, specs, lo, hi)?, lo, hi)) };
+        let minima = match st {
+            _ if rec.len() <= coarse_n => one_stage()?,
+            // The lag grid on a long record: the statistics of a subsample on coarser grids, when those
+            // have at most COARSE_KNOTS of the record's knots (else, or when the subsample cannot hold
+            // them, the search on the record's); the search there, then one BFGS run per candidate on
+            // the record from its coarse optimum (as for several inputs, miso.rs).
+            Some(full) => {
+                let coarse = rec.subsample(coarse_n);
+                let cst = opts.lag_grid.coarser().build(&coarse).and_then(|g| grid::Stats::new(&coarse, &g)).ok();
+                match cst.filter(|c| c.p() as f64 <= COARSE_KNOTS * full.p() as f64) {
+                    Some(cst) => {
+                        let coarse_minima = descend(&coarse, Some(&cst), opts, &starts(&coarse, Some(&cst), opts, specs, lo, hi)?, lo, hi);
+                        descend(rec, st, opts, &each(&coarse_minima), lo, hi)
+                    }
+                    None => one_stage()?,
+                }
+            }
             // Long record: search on an evenly spaced subsample, then Newton on the full
             // record from each candidate's coarse optimum (a few full-data evaluations).
-            let coarse = rec.subsample(coarse_n);
-            let runs = starts(&coarse, None, opts, specs, lo, hi)?;
-            let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
-            refine(rec, opts, &each(&coarse_minima), lo, hi)
-        } else {
-            let runs = starts(rec, st, opts, specs, lo, hi)?;
-            descend(rec, st, opts, &runs, lo, hi)
+            None => {
+                let coarse = rec.subsample(coarse_n);
+                let runs = starts(&coarse, None, opts, specs, lo, hi)?;
+                let coarse_minima = descend(&coarse, None, opts, &runs, lo, hi);
+                refine(rec, opts, &each(&coarse_minima), lo, hi)
+            }
         };
         let mut per_order = order_fits(specs, &minima, lo, hi);
         let whites = per_order.clone();
