@@ -949,7 +949,7 @@ fn miso_matches_the_dense_sum_of_kernels() {
 /// resid + z'z equals |L^-1 y|^2 from the sequential filter, and log det enters the cost.
 #[test]
 fn whitened_statistics_carry_the_filter_across_blocks() {
-    use ctkrs::noise::whiten::Whitening;
+    use ctkrs::noise::whiten::{GridNoise, Whitening};
     let mut s = 77u64;
     let n = 70_000;
     let mut t: Vec<f64> = (0..n).map(|_| 700.0 * lcg(&mut s)).collect();
@@ -959,7 +959,7 @@ fn whitened_statistics_carry_the_filter_across_blocks() {
     let rec = Record::new(&t, &y, input.clone()).unwrap();
     let g = GridSpec { uniform: 8, ratio: 1.3, ..GridSpec::default() }.build(&rec).unwrap();
     let w = Whitening::new(3.0, 0.05).unwrap();
-    let st = Stats::multi_whitened(&rec.t, &rec.y, &[input.clone()], &[g.clone()], Some(w)).unwrap();
+    let st = Stats::multi_whitened(&rec.t, &rec.y, &[input.clone()], &[g.clone()], &GridNoise::ou(Some(w))).unwrap();
     let yy: f64 = w.whiten(&rec.t, &rec.y).iter().map(|v| v * v).sum();
     let zz: f64 = st.z().iter().map(|v| v * v).sum();
     assert!(rel(st.resid() + zz, yy) <= 1e-11, "{} vs {yy}", st.resid() + zz);
@@ -1024,4 +1024,55 @@ fn step_channels_are_folded_in_sparse() {
         assert!((rz - v).abs() <= 1e-10 * (1.0 + v.abs()), "A'y[{j}] {rz} vs {v}");
     }
     assert!(big > 100.0);
+}
+
+/// Student-t weights on the lag grid (docs/method.md 14.7): the weighted statistics' Q and
+/// log det, and the noise posterior of the E step (alpha = Sigma1^-1 y, diag Sigma1^-1), against
+/// the dense Sigma1 = A K2 A' + rho W^-1 of the design A, over 3000 samples (one block of rows
+/// and a partial one) under a staircase, weights from 0.01 to 1.5.
+#[test]
+fn weighted_statistics_and_noise_posterior_match_the_dense_design() {
+    use faer::linalg::solvers::{DenseSolveCore, Solve};
+    let mut s = 83u64;
+    let n = 3000;
+    let mut t: Vec<f64> = (0..n).map(|_| 0.01 + 30.0 * lcg(&mut s)).collect();
+    t.sort_by(f64::total_cmp);
+    let d: Vec<f64> = (0..12).map(|k| 2.0 * k as f64).collect();
+    let du: Vec<f64> = (0..12).map(|_| lcg(&mut s) - 0.5).collect();
+    let input = Excitation::new(Kind::Step, d, du.clone()).unwrap();
+    let (_, y0) = g0_record(&mut s, &t, &input.times, &du, 0.0);
+    let mut w: Vec<f64> = (0..n).map(|_| 0.2 + 1.3 * lcg(&mut s)).collect();
+    w[17] = 0.01;
+    w[2500] = 0.03;
+    let y: Vec<f64> = y0.iter().zip(&w).map(|(v, wi)| v + 0.05 * normal(&mut s) / wi.sqrt()).collect();
+    let rec = Record::new(&t, &y, input.clone()).unwrap().with_weights(Some(w.clone())).unwrap();
+    let g = GridSpec { uniform: 16, ratio: 1.1, ..GridSpec::default() }.build(&rec).unwrap();
+    let st = Stats::new(&rec, &g).unwrap();
+    let k = AnyKernel::from(StableSpline::new(2, 0.7).unwrap());
+    let rho = 3e-3;
+    let (terms, _) = grid::terms(&k, &st, Noise::Rho(rho), false).unwrap();
+    let (alpha, inv_diag) = grid::noise_posterior(&k, &st, &rec, rho).unwrap();
+    // the dense reference
+    let a = grid::design(&input, &g, &rec.t).unwrap();
+    let k2 = grid::knot_kernel_mat(&k, &g);
+    let mut sigma = &a * &k2 * a.transpose();
+    for i in 0..n {
+        sigma[(i, i)] += rho / w[i];
+    }
+    let llt = sigma.llt(faer::Side::Lower).unwrap();
+    let logdet: f64 = (0..n).map(|i| 2.0 * llt.L()[(i, i)].ln()).sum();
+    let x = llt.solve(faer::Mat::from_fn(n, 1, |i, _| rec.y[i]));
+    let quad: f64 = (0..n).map(|i| rec.y[i] * x[(i, 0)]).sum();
+    let inv = llt.inverse();
+    assert!(rel(terms.quad, quad) <= 1e-9, "Q {} vs {quad}", terms.quad);
+    assert!((terms.logdet - logdet).abs() <= 1e-9 * logdet.abs().max(n as f64), "log det {} vs {logdet}", terms.logdet);
+    let worst = |u: &[f64], v: &dyn Fn(usize) -> f64| (0..n).map(|i| (u[i] - v(i)).abs() / v(i).abs().max(1e-300)).fold(0.0, f64::max);
+    let alpha_scale = (0..n).map(|i| x[(i, 0)].abs()).fold(0.0, f64::max);
+    let e_alpha = (0..n).map(|i| (alpha[i] - x[(i, 0)]).abs()).fold(0.0, f64::max) / alpha_scale;
+    assert!(e_alpha <= 1e-8, "alpha off by {e_alpha:e} of its largest entry");
+    let e_diag = worst(&inv_diag, &|i| inv[(i, i)]);
+    assert!(e_diag <= 1e-8, "diag Sigma1^-1 off by {e_diag:e} (relative)");
+    // the leverage term matters here: diag Sigma1^-1 differs from w / rho
+    let lev = (0..n).map(|i| 1.0 - inv[(i, i)] * rho / w[i]).fold(0.0, f64::max);
+    assert!(lev > 1e-3, "{lev}");
 }

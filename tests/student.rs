@@ -219,3 +219,53 @@ fn a_long_records_student_fit_reaches_the_one_stage_fixed_point() {
     }
     assert!(close(two.tau, one.tau, 1e-4), "tau {} against {}", two.tau, one.tau);
 }
+
+/// The lag grid's Student-t fit (weighted statistics, docs/method.md 14.7) on a step record that
+/// the structured path also takes: the same order, nu and outliers (exactly the glitches), and
+/// beta, tau and the t cost to the grid's interpolation error (measured: beta 3e-4, tau 8e-5,
+/// cost 0.3 nats on 3000 samples).
+#[test]
+fn the_lag_grids_student_fit_matches_the_structured_one() {
+    let (rec, at) = record(14, 3000, 3);
+    let mut opts = Options::new(vec![1, 2], Method::Structured);
+    opts.noise = NoiseModel::Student;
+    let sf = fit(&rec, &opts).unwrap();
+    opts.method = Method::Grid;
+    let gf = fit(&rec, &opts).unwrap();
+    let outliers = |f: &ctkrs::search::Fit| -> Vec<f64> {
+        rec.t.iter().zip(f.weights.as_ref().unwrap()).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect()
+    };
+    assert_eq!(outliers(&gf), at);
+    assert_eq!(outliers(&sf), at);
+    assert_eq!((gf.q, gf.nu), (sf.q, sf.nu));
+    assert!(close(gf.beta, sf.beta, 1e-3), "beta {} (grid) against {}", gf.beta, sf.beta);
+    assert!(close(gf.tau, sf.tau, 1e-3), "tau {} (grid) against {}", gf.tau, sf.tau);
+    assert!((gf.neg_log_likelihood - sf.neg_log_likelihood).abs() < 1.0, "{} against {}", gf.neg_log_likelihood, sf.neg_log_likelihood);
+}
+
+/// On the lag grid, too, a long record's two-stage Student-t fit reaches the fixed point of the
+/// reweighting on every sample (as `a_long_records_student_fit_reaches_the_one_stage_fixed_point`).
+#[test]
+fn a_long_records_student_fit_on_the_lag_grid_reaches_the_one_stage_fixed_point() {
+    use ctkrs::search::COARSE_SAMPLES;
+    let (rec, at) = record(32, 3 * COARSE_SAMPLES, 6);
+    let mut opts = Options::new(vec![1, 2], Method::Grid);
+    opts.noise = NoiseModel::Student;
+    let two = fit(&rec, &opts).unwrap();
+    let mut one_stage = opts.clone();
+    one_stage.subsample = Some(usize::MAX);
+    let one = fit(&rec, &one_stage).unwrap();
+    assert_eq!((two.q, two.nu), (one.q, one.nu));
+    let outliers = |f: &ctkrs::search::Fit| -> Vec<f64> {
+        rec.t.iter().zip(f.weights.as_ref().unwrap()).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect()
+    };
+    assert_eq!(outliers(&two), at);
+    assert_eq!(outliers(&one), at);
+    for (a, b) in two.per_order.iter().zip(&one.per_order) {
+        let tol = 1e-6 * (rec.len() as f64).max(b.cost.abs());
+        assert!((a.cost - b.cost).abs() < tol, "q = {}: t cost {} (two stages) against {} (one)", a.q, a.cost, b.cost);
+        // (measured: beta 3.2e-4 apart at costs 1.3e-3 nats apart: the cost is that flat there)
+        assert!(close(a.beta, b.beta, 1e-3), "q = {}: beta {} against {}", a.q, a.beta, b.beta);
+    }
+    assert!(close(two.tau, one.tau, 1e-4), "tau {} against {}", two.tau, one.tau);
+}

@@ -5,6 +5,7 @@ file round trip, the summary and the figure."""
 import json
 import warnings
 
+import control
 import numpy as np
 import pytest
 
@@ -120,8 +121,69 @@ def test_student_noise_errors_say_what_to_use():
     t, y, _ = datasets.paper_scenario(300)
     with pytest.raises(InputError, match="'student', 'ou\\+student'"):
         ctkrs.identify(t, y, Step(0.5, 1.25), noise="huber")
-    with pytest.raises(InputError, match="not available on the lag-grid path"):
-        ctkrs.identify(t, y, Step(0.5, 1.25), noise="student", method="grid")
+    with pytest.raises(InputError, match="ou\\+student.*not available on the lag-grid path"):
+        ctkrs.identify(t, y, Step(0.5, 1.25), noise="ou+student", method="grid")
+
+
+G0 = datasets.paper_system()
+
+
+def glitched_prbs(n, seed, share=0.005):
+    """G0 under a PRBS (levels +-1, 0.05 s clock) at n random times over 10 s, 1 % noise (of the
+    peak), and ``share`` of the samples glitched: half dropouts to 0, half spikes of +-20 noise std
+    (fine-grid ZOH simulation by python-control). The times, the record, its noise-free output, the
+    input and the glitched samples' indices."""
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.uniform(0.0, 10.0, n))
+    switch = np.arange(0.05, 10.0, 0.05)
+    u = ctkrs.PiecewiseConstant(switch, rng.choice([-1.0, 1.0], switch.size), initial=0.0)
+    fine = np.linspace(0.0, 10.0, 40001)
+    y0 = np.interp(t, fine, control.forced_response(G0, T=fine, U=u(fine))[1])
+    sd = 0.01 * np.abs(y0).max()
+    y = y0 + sd * rng.standard_normal(n)
+    bad = np.sort(rng.choice(np.flatnonzero(t > 0.5), int(share * n), replace=False))
+    half = bad.size // 2
+    y[bad[:half]] = 0.0
+    y[bad[half:]] += 20.0 * sd * rng.choice([-1.0, 1.0], bad.size - half)
+    return t, y, y0, u, bad, sd
+
+
+def test_a_glitched_log_on_the_lag_grid_down_weights_the_glitches():
+    # issue 23's acceptance record, with a logged PRBS instead of a step: the lag grid's Student-t model
+    t, y, y0, u, bad, sd = glitched_prbs(20_000, 1)
+    with warnings.catch_warnings():
+        # the residual whiteness test fails at 1 % on these records, glitched or clean (p = 0.008 and 0.001)
+        warnings.simplefilter("ignore", NoiseWarning)
+        m = ctkrs.identify(t, y, u)
+    assert m.method == "grid" and m.noise == "student"
+    assert abs(m.dc_gain / float(control.dcgain(G0)) - 1) < 0.02
+    assert ctkrs.fit_index(m.predict(t), y0) >= 98.0
+    # every sample it down-weights is a glitch, and it finds those that stand out of the noise
+    glitch = np.zeros(t.size, bool)
+    glitch[bad] = True
+    assert np.all(glitch[np.isin(t, m.outliers)])
+    visible = bad[np.abs(y[bad] - y0[bad]) > 8 * sd]
+    assert np.isin(t[visible], m.outliers).mean() >= 0.95
+    # the residual tests, the bands and the file use the weights: the innovations are N(0, 1) but
+    # for the heavier tails (unweighted, each glitch would add ~ 20^2 / n to their variance)
+    z = m.residuals().z
+    assert 0.8 < np.std(z) < 1.2 and np.abs(z).max() < 6.0
+    _, std = m.predict(t[:50], std=True)
+    assert np.all(np.isfinite(std) & (std > 0))
+    back = ctkrs.model.KernelModel.from_dict(m.to_dict())
+    np.testing.assert_array_equal(back.outliers, m.outliers)
+    np.testing.assert_array_equal(back.predict(t[:50], std=True)[1], std)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NoiseWarning)
+        white = ctkrs.identify(t, y, u, noise="white")
+    assert m.tau < 0.5 * white.tau
+
+
+def test_clean_logs_on_the_lag_grid_keep_gaussian_noise():
+    for seed in range(4):
+        t, y, _, u, _, _ = glitched_prbs(3000, 10 + seed, share=0.0)
+        m = ctkrs.identify(t, y, u)
+        assert m.method == "grid" and m.noise == "white" and m.outliers.size == 0, seed
 
 
 def test_several_inputs_refuse_student_noise():

@@ -154,9 +154,10 @@ def fit_miso(
     ``free_response``: the last input is the free-response channel of a record not at rest (one step
     between the first two samples), on its own coarser lag grid (docs/method.md section 15)."""
 
-def noise_innovations(t: _F64, x: _F64, tau: float, tau_ou: float, ell: float) -> _F64:
-    """L^-1 x at ascending times ``t`` with L L' the noise covariance (white ``tau`` plus the OU term
-    ``tau_ou``, ``ell``; ``tau_ou`` = 0 for none): i.i.d. N(0, 1) when x is that noise."""
+def noise_innovations(t: _F64, x: _F64, tau: float, tau_ou: float, ell: float, weights: _F64 | None = None) -> _F64:
+    """L^-1 x at ascending times ``t`` with L L' the noise covariance (white ``tau``, ``tau / w_i``
+    with Student-t ``weights``, plus the OU term ``tau_ou``, ``ell``; ``tau_ou`` = 0 for none):
+    i.i.d. N(0, 1) when x is that noise."""
 
 def rest_mean_variance(t: _F64, tau: float, tau_ou: float, ell: float) -> float:
     """Variance of the mean of samples at times ``t`` under white noise ``tau`` plus the OU term

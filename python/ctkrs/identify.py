@@ -94,8 +94,8 @@ def identify(
         exact), a number, or None (0).
     method : ``"dense"`` (faer Cholesky, O(n^3)), ``"structured"`` (O(n) sweep, a single step or
         impulse), ``"grid"`` (the step response on a lag grid: one O(n p) pass over the record, then
-        O(p^3) per evaluation whatever n; piecewise-constant and sampled inputs, white noise only for
-        one input, docs/method.md section 10) or ``"auto"`` (by measured cost).
+        O(p^3) per evaluation whatever n; piecewise-constant and sampled inputs, docs/method.md
+        section 10) or ``"auto"`` (by measured cost).
     noise : ``"white"`` (paper eq. 2), ``"ou"`` (white plus an exponential, Ornstein-Uhlenbeck,
         term: Sigma = O + tau I + tau_ou exp(-|t_i - t_j| / ell); on the lag grid fitted as the
         several-input case with one channel, docs/method.md section 10) or ``"auto"``: the OU term is
@@ -106,7 +106,8 @@ def identify(
         (each sample's variance tau / w_i by reweighting, nu chosen by the likelihood;
         ``model.outliers``). ``"auto"`` tries them when a Gaussian fit leaves a sample beyond the
         1 % Bonferroni level and keeps them when -2 log L is lower by more than ln n per extra
-        hyperparameter (docs/method.md section 14). Dense and structured paths only.
+        hyperparameter (docs/method.md section 14). On the lag grid (one input) "student" only, with
+        its statistics weighted (section 14.7); several inputs have Gaussian noise.
     kernel : the prior on g: ``"ss"``, the stable spline of each order in ``orders`` (paper eq.
         10), ``"dc"``, the diagonal/correlated kernel exp(-beta (t + s) / 2) exp(-gamma |t - s|)
         (one more hyperparameter, gamma / beta; ``orders`` does not apply), or ``"auto"``: both,
@@ -285,9 +286,11 @@ def _ou_on_the_grid(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], basel
 
 
 def _grid_white_only(model: KernelModel, kw: dict[str, Any]) -> bool:
-    """Whether ``model`` came from the single-input lag-grid search (white noise only) and the
-    several-input search, which has the OU term, can fit it: the stable spline, one horizon."""
-    return model.method == "grid" and model.kernel == "ss" and not isinstance(kw.get("grid_horizon"), tuple)
+    """Whether ``model`` came from the single-input lag-grid search with white noise (it has no OU
+    term; a Student-t model is what its residuals showed) and the several-input search, which has
+    the OU term, can fit it: the stable spline, one horizon."""
+    return (model.method == "grid" and model.noise == "white" and model.kernel == "ss"
+            and not isinstance(kw.get("grid_horizon"), tuple))
 
 
 def _ou_by_bic(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: Any, kw: dict[str, Any],

@@ -457,7 +457,8 @@ class KernelModel:
             # Lag grid: Sigma is never formed; the ordinary residuals of the fit (p << n effective
             # parameters) stand in for both, whitened by the noise model (white: scaled by its std).
             e = frozen(self.y + self.baseline - self.fitted)
-            return analyse(self.t, e, _core.noise_innovations(self.t, e, self.tau, self.tau_ou, self.ell), self.input, self.noise)
+            white = _core.noise_innovations(self.t, e, self.tau, self.tau_ou, self.ell, self.weights)
+            return analyse(self.t, e, white, self.input, self.noise)
         r = self._fitted_core.residuals()
         return analyse(self.t, r.loo, r.innovations / math.sqrt(self.lam), self.input, self.noise)
 

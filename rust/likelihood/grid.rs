@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::input::{Excitation, Kind};
 use crate::kernels::{splits, AnyKernel, Kernel, MAX_RANK};
-use crate::noise::whiten::{Gains, Whitening};
+use crate::noise::whiten::{Gains, GridNoise, Whitening};
 use crate::noise::{Noise, OffsetTerms, Terms};
 use crate::record::Record;
 use crate::scalar::{KahanSum, Real};
@@ -383,7 +383,8 @@ pub fn design(input: &Excitation, grid: &LagGrid, at: &[f64]) -> Result<Mat<f64>
 
 /// G = [A y 1]'[A y 1] ((p + 2) square, symmetric; the column of ones for the offset of
 /// docs/method.md section 12) in one pass over the samples, with each row first whitened by the
-/// OU term's filter if `white` (then G = X' Sigma_n^-1 X, X = [A y 1]; section 10.4): tasks of
+/// noise's filter if `white` (then G = X' Sigma_n^-1 X, X = [A y 1]: the OU term of section 10.4,
+/// the Student-t weights of section 14, where each row is scaled by sqrt(w_i)): tasks of
 /// TASK_BLOCKS row blocks each fold their blocks into one lower triangle, TASKS_PER_ROUND tasks
 /// run in parallel, their sums are added in task order. Fixed split and order: the result does
 /// not depend on the thread count.
@@ -394,7 +395,10 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
     // row, where the dense product costs O(p^2) per row (10^6 samples, two channels of ~340 knots:
     // 4x the one-input pass). The dense product holds the other inputs' columns, y and 1 (with no
     // sparse input: every column, in order, as before).
-    let sparse: Vec<bool> = inputs.iter().map(|(sw, _)| white.is_none() && sw.d.len() == 1).collect();
+    // Rows are whitened independently unless the filter carries a state.
+    let memory = white.is_some_and(|g| g.memory);
+    let scale = |i: usize| white.map_or(1.0, |g| g.inv_sd[i]);
+    let sparse: Vec<bool> = inputs.iter().map(|(sw, _)| !memory && sw.d.len() == 1).collect();
     let (mut dense_at, mut sparse_at) = (Vec::new(), Vec::new());
     let mut off = 0;
     for ((_, g), &sp) in inputs.iter().zip(&sparse) {
@@ -420,17 +424,26 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
             cols[(pd, i - b0)] = y[i];
             cols[(pd + 1, i - b0)] = 1.0;
         }
-        if let Some(g) = white {
-            let mut x = vec![0.0; pd + 2];
-            for i in b0..b1 {
-                for (r, xr) in x.iter_mut().enumerate() {
-                    *xr = cols[(r, i - b0)];
-                }
-                g.step(i, m, &mut x);
-                for (r, xr) in x.iter().enumerate() {
-                    cols[(r, i - b0)] = *xr;
+        match white {
+            Some(g) if g.memory => {
+                let mut x = vec![0.0; pd + 2];
+                for i in b0..b1 {
+                    for (r, xr) in x.iter_mut().enumerate() {
+                        *xr = cols[(r, i - b0)];
+                    }
+                    g.step(i, m, &mut x);
+                    for (r, xr) in x.iter().enumerate() {
+                        cols[(r, i - b0)] = *xr;
+                    }
                 }
             }
+            Some(g) => {
+                for i in b0..b1 {
+                    let s = g.inv_sd[i];
+                    cols.col_mut(i - b0).iter_mut().for_each(|x| *x *= s);
+                }
+            }
+            None => {}
         }
         cols
     };
@@ -440,7 +453,7 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
         let mut e = Vec::new();
         let mut soff = 0;
         for ((sw, g), _) in inputs.iter().zip(&sparse).filter(|(_, &sp)| sp) {
-            visit_rows(sw, &g.knots, &t[b0..b1], |i, j, w| e.push((i, soff + j, w)));
+            visit_rows(sw, &g.knots, &t[b0..b1], |i, j, w| e.push((i, soff + j, w * scale(b0 + i))));
             soff += g.p();
         }
         e.sort_by_key(|&(i, j, _)| (i, j));
@@ -454,8 +467,8 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
         e
     };
     // The filter is sequential: one O(n p) pass gives its state where each task starts.
-    let mut states = vec![vec![0.0; if white.is_some() { pd + 2 } else { 0 }]; tasks.len()];
-    if white.is_some() {
+    let mut states = vec![vec![0.0; if memory { pd + 2 } else { 0 }]; tasks.len()];
+    if memory {
         let mut m = vec![0.0; pd + 2];
         // (the last task's end state is not needed)
         for (k, &(i0, i1)) in tasks.iter().enumerate().take(tasks.len().saturating_sub(1)) {
@@ -490,18 +503,17 @@ fn gram(inputs: &[(Switches, &LagGrid)], t: &[f64], y: &[f64], white: Option<&Ga
                         1.0,
                         Par::Seq,
                     );
-                    if ps == 0 {
-                        continue;
-                    }
-                    let e = entries(b0, b1);
-                    for row in e.chunk_by(|a, b| a.0 == b.0) {
-                        let x = cols.col(row[0].0);
-                        for (a, &(_, j, w)) in row.iter().enumerate() {
-                            for (c, xv) in cross.col_mut(j).iter_mut().zip(x.iter()) {
-                                *c += w * xv;
-                            }
-                            for &(_, l, v) in &row[..=a] {
-                                own[(j.max(l), j.min(l))] += w * v;
+                    if ps > 0 {
+                        let e = entries(b0, b1);
+                        for row in e.chunk_by(|a, b| a.0 == b.0) {
+                            let x = cols.col(row[0].0);
+                            for (a, &(_, j, w)) in row.iter().enumerate() {
+                                for (c, xv) in cross.col_mut(j).iter_mut().zip(x.iter()) {
+                                    *c += w * xv;
+                                }
+                                for &(_, l, v) in &row[..=a] {
+                                    own[(j.max(l), j.min(l))] += w * v;
+                                }
                             }
                         }
                     }
@@ -562,10 +574,13 @@ pub struct Stats {
 }
 
 impl Stats {
-    /// The record's statistics on `grid`: one pass over the data, O(n p^2), A never stored;
+    /// The record's statistics on `grid` (its Student-t weights, if any, whiten the rows): one
+    /// pass over the data, O(n p^2), A never stored;
     /// then an O(p^3) eigendecomposition of A'A.
     pub fn new(rec: &Record, grid: &LagGrid) -> Result<Self> {
-        Ok(Self::multi(&rec.t, &rec.y, std::slice::from_ref(&rec.input), std::slice::from_ref(grid))?.with_offset(rec.offset.clone()))
+        let noise = GridNoise { weights: rec.weights.clone(), ou: None };
+        Ok(Self::multi_whitened(&rec.t, &rec.y, std::slice::from_ref(&rec.input), std::slice::from_ref(grid), &noise)?
+            .with_offset(rec.offset.clone()))
     }
 
     /// The statistics with the offset estimated from the times at rest `pre` (`Record::offset`).
@@ -583,12 +598,13 @@ impl Stats {
 
     /// Several step inputs (MISO), y = sum_i A_i s_i + e, each on its own grid; `t` ascending.
     pub fn multi(t: &[f64], y: &[f64], inputs: &[Excitation], grids: &[LagGrid]) -> Result<Self> {
-        Self::multi_whitened(t, y, inputs, grids, None)
+        Self::multi_whitened(t, y, inputs, grids, &GridNoise::default())
     }
 
-    /// [`Stats::multi`] with the noise tau (I + kappa E) of the OU term `white` (section 10.4):
-    /// the statistics of L^-1 [A y 1], and log det (I + kappa E) added to every log det.
-    pub fn multi_whitened(t: &[f64], y: &[f64], inputs: &[Excitation], grids: &[LagGrid], ou: Option<Whitening>) -> Result<Self> {
+    /// [`Stats::multi`] with the noise tau (W^-1 + kappa E) of `noise` (the OU term of section
+    /// 10.4, the Student-t weights of section 14): the statistics of L^-1 [A y 1], and
+    /// log det (W^-1 + kappa E) added to every log det.
+    pub fn multi_whitened(t: &[f64], y: &[f64], inputs: &[Excitation], grids: &[LagGrid], noise: &GridNoise) -> Result<Self> {
         crate::record::check_samples(t, y)?;
         if inputs.is_empty() || inputs.len() != grids.len() {
             return Err(Error::Input(format!(
@@ -601,7 +617,8 @@ impl Stats {
         let blocks: Vec<(Switches, &LagGrid)> =
             inputs.iter().zip(grids).map(|(e, g)| Switches::new(e).map(|sw| (sw, g))).collect::<Result<_>>()?;
         let (n, p) = (t.len(), grids.iter().map(LagGrid::p).sum::<usize>());
-        let gains = ou.map(|w| w.gains(t));
+        let gains = noise.gains(t)?;
+        let ou = noise.ou;
         let g = gram(&blocks, t, y, gains.as_ref());
         // D A'A D with unit diagonal (D = diag(A'A)^(-1/2); 0 for columns no lag reaches), so
         // the rank cut does not depend on the column scales: A'A = D^-1 V L V' D^-1,
@@ -1001,6 +1018,60 @@ pub fn posterior_multi(ks: &[AnyKernel<f64>], scales: &[f64], st: &Stats, rho: f
         out.push(Posterior::from_weights(k, grid, w)?);
     }
     Ok(out)
+}
+
+/// What the Student-t E step and the leave-one-out screen need of the noise on the lag grid
+/// (docs/method.md 14.7), at lam = 1 with Sigma1 = A K2 A' + rho W^-1 (the record's weights W;
+/// white noise, no offset: the caller shifts y by the offset's mean): alpha = Sigma1^-1 y and
+/// diag Sigma1^-1, per sample of `rec`, whose statistics `st` are. By the push-through identity
+/// alpha_i = (w_i / rho) (y_i - a_i' s_hat) and [Sigma1^-1]_ii = w_i / rho - (w_i / rho)^2 h_i,
+/// h_i = a_i' P a_i with P = K2 - (X K2)'(X K2) the posterior covariance of s (X of
+/// [`covariance_factor`]); P = C C' from its eigendecomposition, so h_i = |C' a_i|^2: one
+/// O(n p c) pass over the samples, c the rank of P.
+pub fn noise_posterior(k: &AnyKernel<f64>, st: &Stats, rec: &Record, rho: f64) -> Result<(Vec<f64>, Vec<f64>)> {
+    if st.ou.is_some() || st.offset.is_some() || st.n != rec.len() || st.grids.len() != 1 {
+        return Err(Error::Input("the lag grid's noise posterior is for one input's white noise, offset removed".into()));
+    }
+    let grid = st.grid();
+    let p = grid.p();
+    let post = posterior(k, st, rho)?;
+    let x = covariance_factor(k, st, rho)?;
+    let k2 = knot_kernel_mat(k, grid);
+    let mut xk = Mat::<f64>::zeros(x.nrows(), p);
+    matmul(xk.as_mut(), Accum::Replace, x.as_ref(), k2.as_ref(), 1.0, Par::Seq);
+    let mut pm = k2.clone();
+    matmul(pm.as_mut(), Accum::Add, xk.transpose(), xk.as_ref(), -1.0, Par::Seq);
+    let eig = pm
+        .self_adjoint_eigen(faer::Side::Lower)
+        .map_err(|_| Error::Numerical("the eigendecomposition of the posterior covariance on the lag grid did not converge".into()))?;
+    let (vals, vecs) = (eig.S().column_vector(), eig.U());
+    // P is PSD: the eigenvalues below rounding (those of K2's size times eps) are dropped
+    let top = vals.iter().fold(0.0f64, |m, &v| m.max(v.abs()));
+    let keep: Vec<usize> = (0..p).filter(|&c| vals[c] > 1e-14 * top).collect();
+    let ct = Mat::from_fn(keep.len(), p, |c, j| vals[keep[c]].sqrt() * vecs[(j, keep[c])]);
+    let sw = Switches::new(&rec.input)?;
+    let out: Vec<(Vec<f64>, Vec<f64>)> = rec
+        .t
+        .par_chunks(BLOCK_ROWS)
+        .enumerate()
+        .map(|(b, ts)| {
+            let i0 = b * BLOCK_ROWS;
+            let mut rows = Mat::<f64>::zeros(p, ts.len());
+            visit_rows(&sw, &grid.knots, ts, |i, j, v| rows[(j, i)] += v);
+            let mut ca = Mat::<f64>::zeros(ct.nrows(), ts.len());
+            matmul(ca.as_mut(), Accum::Replace, ct.as_ref(), rows.as_ref(), 1.0, Par::Seq);
+            (0..ts.len())
+                .map(|i| {
+                    let f: f64 = rows.col(i).iter().zip(&post.s_hat).map(|(a, s)| a * s).sum();
+                    let h: f64 = ca.col(i).iter().map(|v| v * v).sum();
+                    let wr = 1.0 / (rho * rec.inv_weight(i0 + i));
+                    (wr * (rec.y[i0 + i] - f), wr - wr * wr * h)
+                })
+                .unzip()
+        })
+        .collect();
+    let (alpha, inv_diag): (Vec<Vec<f64>>, Vec<Vec<f64>>) = out.into_iter().unzip();
+    Ok((alpha.concat(), inv_diag.concat()))
 }
 
 impl Posterior {

@@ -23,7 +23,7 @@ use crate::likelihood::grid::{self, LagGrid, Stats};
 use crate::input::{Excitation, Kind};
 use crate::kernels::{splits, AnyKernel, Kernel, MAX_RANK};
 use crate::likelihood::Method;
-use crate::noise::whiten::Whitening;
+use crate::noise::whiten::GridNoise;
 use crate::noise::{Noise, Ou};
 use crate::kernels::okernel::{active, cross, output_kernel};
 use crate::record::{check_finite, Record};
@@ -188,11 +188,11 @@ impl Covariance {
                 Factor::Samples(SampleFactor::Structured(structured::factors(&k, &rec, Noise::Rho(rho), ou)?))
             }
             Method::Grid => {
-                if ou.is_some() || rec.weights.is_some() {
-                    return Err(Error::Input("the lag-grid path has unweighted white noise only".into()));
+                if ou.is_some() {
+                    return Err(Error::Input("a single-input lag-grid model has white noise (its OU term is the several-input search's)".into()));
                 }
                 let knots = knots.ok_or_else(|| Error::Input("method grid needs the model's lag grid".into()))?;
-                let joint = JointCovariance::new(vec![k.clone()], vec![lam], rho * lam, &rec.t, vec![rec.input.clone()], vec![knots.to_vec()], None)?;
+                let joint = JointCovariance::new(vec![k.clone()], vec![lam], rho * lam, &rec.t, vec![rec.input.clone()], vec![knots.to_vec()], GridNoise { weights: rec.weights.clone(), ou: None })?;
                 Factor::Grid(joint)
             }
         };
@@ -318,8 +318,9 @@ pub struct JointCovariance {
     t: Vec<f64>,
     inputs: Vec<Excitation>,
     grids: Vec<LagGrid>,
-    /// The OU term of the noise, tau (I + kappa E) (section 10.4), if any.
-    ou: Option<Whitening>,
+    /// The noise, tau (W^-1 + kappa E): the Student-t weights (section 14) and the OU term
+    /// (section 10.4), if any.
+    noise: GridNoise,
     /// X = L_M^-1 R of the stacked statistics (lam = 1, scales lam_i), rk x P.
     x: Mat<f64>,
     offsets: Vec<usize>,
@@ -333,7 +334,7 @@ impl JointCovariance {
         t: &[f64],
         inputs: Vec<Excitation>,
         knots: Vec<Vec<f64>>,
-        ou: Option<Whitening>,
+        noise: GridNoise,
     ) -> Result<Self> {
         if ks.len() != lams.len() || ks.len() != inputs.len() || ks.len() != knots.len() || ks.is_empty() {
             return Err(Error::Input(format!(
@@ -348,13 +349,13 @@ impl JointCovariance {
             return Err(Error::Input(format!("tau and every channel's lam must be positive and finite, got {tau:e} and {lams:?}")));
         }
         let grids = knots.into_iter().map(LagGrid::new).collect::<Result<Vec<_>>>()?;
-        let st = Stats::multi_whitened(t, &vec![0.0; t.len()], &inputs, &grids, ou)?;
+        let st = Stats::multi_whitened(t, &vec![0.0; t.len()], &inputs, &grids, &noise)?;
         let x = grid::covariance_factor_multi(&ks, &lams, &st, tau)?;
         let mut offsets = vec![0];
         for g in &grids {
             offsets.push(offsets.last().copied().unwrap_or(0) + g.p());
         }
-        Ok(Self { ks, lams, tau, t: t.to_vec(), inputs, grids, ou, x, offsets })
+        Ok(Self { ks, lams, tau, t: t.to_vec(), inputs, grids, noise, x, offsets })
     }
 
     fn channel(&self, i: usize) -> Result<()> {
@@ -441,7 +442,7 @@ impl JointCovariance {
     /// lam_i A_i' Sigma^-1 1: channel i's knot weights for a record of ones (the baseline's effect).
     pub fn offset_weights(&self, i: usize) -> Result<Vec<f64>> {
         self.channel(i)?;
-        let st = Stats::multi_whitened(&self.t, &vec![1.0; self.t.len()], &self.inputs, &self.grids, self.ou)?;
+        let st = Stats::multi_whitened(&self.t, &vec![1.0; self.t.len()], &self.inputs, &self.grids, &self.noise)?;
         let (_, w) = grid::terms_multi(&self.ks, &self.lams, &st, Noise::Rho(self.tau), true)?;
         let w = w.ok_or_else(|| Error::Numerical("the grid weights were not computed".into()))?;
         Ok(w[self.offsets[i]..self.offsets[i + 1]].iter().map(|x| x * self.lams[i]).collect())

@@ -265,10 +265,12 @@ fn rest_mean_variance(py: Python<'_>, t: PyReadonlyArray1<'_, f64>, tau: f64, ta
     })
 }
 
-/// Standardised innovations of `x` at ascending times `t` under white noise of variance `tau` plus
-/// the OU term (`tau_ou`, `ell`; tau_ou = 0: none): L^-1 x with Sigma_n = L L', i.i.d. N(0, 1) when
-/// x ~ N(0, Sigma_n) (noise::whiten; the lag grid's residual tests, docs/method.md section 10.4).
+/// Standardised innovations of `x` at ascending times `t` under white noise of variance `tau` (at
+/// sample i tau / w_i with Student-t `weights`) plus the OU term (`tau_ou`, `ell`; tau_ou = 0:
+/// none): L^-1 x with Sigma_n = L L', i.i.d. N(0, 1) when x ~ N(0, Sigma_n) (noise::whiten; the
+/// lag grid's residual tests, docs/method.md section 10.4).
 #[pyfunction]
+#[pyo3(signature = (t, x, tau, tau_ou, ell, weights=None))]
 fn noise_innovations<'py>(
     py: Python<'py>,
     t: PyReadonlyArray1<'py, f64>,
@@ -276,15 +278,17 @@ fn noise_innovations<'py>(
     tau: f64,
     tau_ou: f64,
     ell: f64,
+    weights: Option<PyReadonlyArray1<'py, f64>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let (t, x) = (vec1(&t), vec1(&x));
+    let (t, x, weights) = (vec1(&t), vec1(&x), weights.as_ref().map(vec1));
     let out = run(py, || {
         crate::record::check_samples(&t, &x)?;
         crate::record::check_sorted("t", &t)?;
         let sd = tau.sqrt();
-        Ok(match crate::noise::whiten::Whitening::from_variances(tau, tau_ou, ell)? {
+        let noise = crate::noise::whiten::GridNoise { weights, ou: crate::noise::whiten::Whitening::from_variances(tau, tau_ou, ell)? };
+        Ok(match noise.gains(&t)? {
             None => x.iter().map(|v| v / sd).collect::<Vec<f64>>(),
-            Some(w) => w.whiten(&t, &x).into_iter().map(|v| v / sd).collect(),
+            Some(g) => g.whiten(&x).into_iter().map(|v| v / sd).collect(),
         })
     })?;
     Ok(out.into_pyarray(py))

@@ -9,6 +9,7 @@ use super::convert::{excitation, vec1, InputSpec};
 use crate::posterior::bands::{Covariance, JointCovariance, Query};
 use crate::error::Error;
 use crate::kernels::Spec;
+use crate::noise::whiten::GridNoise;
 
 /// Sigma1 of an identified model, factored once (dense, structured or grid path); every band
 /// is a query against it. Conditioned on the identified hyperparameters.
@@ -84,7 +85,7 @@ impl MisoPosterior {
         let ks = fit.channels.iter().map(|c| Spec::stable_spline(fit.q).build(&[c.beta])).collect::<crate::error::Result<Vec<_>>>()?;
         let lams = fit.channels.iter().map(|c| c.lam).collect();
         let knots = fit.channels.iter().map(|c| c.grid.knots().to_vec()).collect();
-        Ok(Self { inner: JointCovariance::new(ks, lams, fit.tau, &fit.t, fit.inputs.clone(), knots, fit.ou)? })
+        Ok(Self { inner: JointCovariance::new(ks, lams, fit.tau, &fit.t, fit.inputs.clone(), knots, GridNoise::ou(fit.ou))? })
     }
 }
 
@@ -111,7 +112,7 @@ impl MisoPosterior {
             let inputs = inputs.into_iter().map(excitation).collect::<crate::error::Result<Vec<_>>>()?;
             // tau_ou = 0: white noise; else the OU term as a ratio to the white noise (section 10.4).
             let ou = crate::noise::whiten::Whitening::from_variances(tau, tau_ou, ell)?;
-            Ok(Self { inner: JointCovariance::new(ks, lams, tau, &t, inputs, knots, ou)? })
+            Ok(Self { inner: JointCovariance::new(ks, lams, tau, &t, inputs, knots, GridNoise::ou(ou))? })
         })
     }
 

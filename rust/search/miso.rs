@@ -29,7 +29,7 @@ use crate::likelihood::grid::{self, GridSpec, LagGrid, Posterior, Stats};
 use crate::input::Excitation;
 use crate::kernels::Spec;
 use crate::likelihood::{profiled, Noise};
-use crate::noise::whiten::Whitening;
+use crate::noise::whiten::{GridNoise, Whitening};
 use crate::search::{self, minimize, Minimum, NoiseModel, BETA_HI_SPACING, BETA_LO_SPAN, COARSE_KNOTS, ELL_HI_SPAN, ELL_LO_SPACING, OU_GRID};
 use crate::record::Record;
 use crate::scalar::{Dual, Real};
@@ -231,7 +231,7 @@ struct Problem {
 impl Problem {
     /// The statistics of the samples (t, y) (the record's, or a window of them) whitened by `ou`.
     fn stats(&self, t: &[f64], y: &[f64], ou: Option<Whitening>) -> Result<Stats> {
-        Ok(Stats::multi_whitened(t, y, &self.inputs, &self.grids, ou)?.with_offset(self.offset.clone()))
+        Ok(Stats::multi_whitened(t, y, &self.inputs, &self.grids, &GridNoise::ou(ou))?.with_offset(self.offset.clone()))
     }
 
     /// The problem on `m` evenly spaced samples (those at rest all kept) with the search boxes of the
@@ -329,7 +329,11 @@ fn problem(t: &[f64], y: &[f64], inputs: &[Excitation], opts: &MisoOptions) -> R
         rec = rec.with_offset(t);
     }
     if opts.noise.heavy_tailed() {
-        return Err(Error::Input(search::STUDENT_ON_GRID.into()));
+        return Err(Error::Input(
+            "Student-t noise is not available for several inputs (their search reweights no samples); use noise white, ou \
+             or auto, or identify one input at a time"
+                .into(),
+        ));
     }
     let st = Stats::multi(&rec.t, &rec.y, inputs, &grids)?.with_offset(rec.offset.clone());
     let ell_bounds = (ELL_LO_SPACING * rec.median_spacing(), ELL_HI_SPAN * rec.span());

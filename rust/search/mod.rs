@@ -763,14 +763,15 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     if opts.method == Method::Dense {
         crate::likelihood::dense::check_size(rec.len(), &rec.input)?;
     }
+    if opts.method == Method::Grid && opts.noise == NoiseModel::OuStudent {
+        return Err(Error::Input(OU_STUDENT_ON_GRID.into()));
+    }
     if opts.method == Method::Grid && opts.noise.has_ou() {
         return Err(Error::Input(OU_ON_GRID.into()));
     }
-    if opts.method == Method::Grid && opts.noise.heavy_tailed() {
-        return Err(Error::Input(STUDENT_ON_GRID.into()));
-    }
     // The grid statistics are built once; evaluations on them cost O(p^3) whatever n, so the grid
-    // path's subsample stage is on coarser grids (Search::family); it has no Student-t stage.
+    // path's subsample stage is on coarser grids (Search::family). Its Student-t stage reweights
+    // them (one pass over the data per reweighting, Search::reweight).
     let st = match opts.method {
         Method::Grid => Some(grid::Stats::new(rec, &opts.lag_grid.build(rec)?)?),
         _ => None,
@@ -802,8 +803,8 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         .ok_or_else(|| Error::Convergence("no kernel reached a finite likelihood".into()))?;
     let white = best_order(&whites)?;
     let cost_white = white.cost;
-    // Heavy tails for the chosen prior (the grid path has none: its statistics are unweighted).
-    let heavy = if st.is_none() { search.heavy(&best, &white, ou.as_ref(), &whites)? } else { None };
+    // Heavy tails for the chosen prior.
+    let heavy = search.heavy(&best, &white, ou.as_ref(), &whites)?;
     let Some(per) = heavy else {
         return finish(rec, st, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white);
     };
@@ -811,7 +812,8 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
     let (b, weighted, nu) = lowest(&per, |f| f.0.noise.penalised(n, f.0.cost))?;
     per_order = per.into_iter().map(|f| f.0).collect();
     best = b;
-    let mut fit = finish(&weighted, None, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)?;
+    let wst = search.stats_of(&weighted)?;
+    let mut fit = finish(&weighted, wst.as_ref(), opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)?;
     // finish's cost is the weighted Gaussian's; the model's is the t model's (student::cost).
     fit.neg_log_likelihood = best.cost;
     fit.nu = nu;
@@ -828,9 +830,10 @@ struct FamilyFit {
     whites: Vec<OrderFit>,
 }
 
-/// Why the lag-grid path has no Student-t noise: its statistics fold the noise in unweighted.
-pub(crate) const STUDENT_ON_GRID: &str = "Student-t noise is not available on the lag-grid path (method grid): its statistics A'A, \
-     A'y, y'y are unweighted; use method structured or dense (step and impulse inputs), or noise white";
+/// Why the lag-grid path has no Student-t noise with the OU term: the OU term on the grid is the
+/// several-input search's, whose statistics are unweighted.
+pub(crate) const OU_STUDENT_ON_GRID: &str = "Student-t noise with the OU term (noise ou+student) is not available on the lag-grid path \
+     (method grid); use noise student (or auto), or method structured or dense (step and impulse inputs)";
 
 /// How [`Search::reweight`] starts.
 enum Start {
@@ -887,6 +890,12 @@ struct Search<'a> {
 }
 
 impl Search<'_> {
+    /// The lag grid's statistics of `rec` (a subsample, or reweighted) on this search's grid; None
+    /// off the grid.
+    fn stats_of(&self, rec: &Record) -> Result<Option<grid::Stats>> {
+        self.st.map(|st| grid::Stats::new(rec, st.grid())).transpose()
+    }
+
     /// The white search box of a family with `NW` entries (see [`Layout`]).
     fn white_box<const NW: usize>(&self) -> ([f64; NW], [f64; NW]) {
         let (b, r) = (self.beta_bounds, self.r_bounds);
@@ -1006,7 +1015,8 @@ impl Search<'_> {
             idx.sort_unstable();
             idx.dedup();
             let sub_rec = rec.subset(&idx);
-            let sub = Search { rec: &sub_rec, coarse_n: usize::MAX, ..*self };
+            let sub_st = self.stats_of(&sub_rec)?;
+            let sub = Search { rec: &sub_rec, st: sub_st.as_ref(), coarse_n: usize::MAX, ..*self };
             let full = Search { max_reweight: crate::noise::student::FULL_REWEIGHT, steps: 1, cost_stall: crate::noise::student::COST_STALL, ..*self };
             let fits = sub.heavy_fits(white, ou, whites)?;
             // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
@@ -1155,7 +1165,7 @@ impl Search<'_> {
     /// z_i^2 = e_i^2 / var(e_i) of the leave-one-out residuals e_i at x on the record (offset at its
     /// posterior mean): e_i = alpha1_i / [Sigma1^-1]_ii, var(e_i) = lam / [Sigma1^-1]_ii, so z_i^2 = alpha1_i^2 / (lam [Sigma1^-1]_ii), N(0, 1)^2 under the model.
     fn loo_standardised<const N: usize>(&self, spec: Spec, x: [f64; N]) -> Result<Vec<f64>> {
-        let p = self.posterior_pass(spec, x, self.rec)?;
+        let p = self.posterior_pass(spec, x, self.rec, self.st)?;
         let z2: Vec<f64> = p.alpha.iter().zip(&p.inv_diag).map(|(a, d)| a * a / (d * p.lam)).collect();
         if !z2.iter().all(|v| v.is_finite()) {
             return Err(Error::Numerical("the leave-one-out residuals of the Gaussian model are not finite".into()));
@@ -1163,11 +1173,30 @@ impl Search<'_> {
         Ok(z2)
     }
 
-    /// alpha1 = Sigma1^-1 y, diag Sigma1^-1, lam_hat, l_p and rho at x on `rec`: one pass without an
-    /// offset; with one, a second on y less the offset's posterior mean (lam_hat and l_p keep its terms).
-    fn posterior_pass<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record) -> Result<PosteriorPass> {
+    /// alpha1 = Sigma1^-1 y, diag Sigma1^-1, lam_hat, l_p and rho at x on `rec` (with its lag-grid
+    /// statistics `st` on the grid): one pass without an offset; with one, a second on y less the
+    /// offset's posterior mean (lam_hat and l_p keep its terms).
+    fn posterior_pass<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record, st: Option<&grid::Stats>) -> Result<PosteriorPass> {
         let (k, noise, ou) = self.at(spec, x)?;
         let method = self.opts.method;
+        if let Some(st) = st {
+            // the lag grid: the terms from its statistics, then one pass over the samples
+            let t = eval_terms(method, &k, rec, Some(st), noise, ou)?;
+            let n = rec.len();
+            let (quad, _, n_eff) = t.marginal(n);
+            let (lam, cost, rho) = (quad.val() / n_eff as f64, profiled(n, &t), grid::rho(&k, st, noise)?);
+            if !(lam > 0.0 && cost.is_finite()) {
+                return Err(Error::Numerical("the Gaussian model's noise scale or cost is not positive and finite".into()));
+            }
+            let (alpha, inv_diag) = match t.offset {
+                Some(off) => {
+                    let delta = off.posterior().0;
+                    grid::noise_posterior(&k, &st.shifted(delta), &rec.shifted(delta), rho)?
+                }
+                None => grid::noise_posterior(&k, st, rec, rho)?,
+            };
+            return Ok(PosteriorPass { alpha, inv_diag, lam, cost, rho });
+        }
         let want = Want { alpha: true, loo: true };
         let t = terms_with(method, &k, rec, noise, ou, if rec.offset.is_some() { Want::default() } else { want })?;
         let n = rec.len();
@@ -1200,8 +1229,8 @@ impl Search<'_> {
     /// [Sigma1^-1 y]_i and variance lam (rho_i - rho_i^2 [Sigma1^-1]_ii), rho_i = rho / w_i,
     /// tau = lam_hat rho; the plug-in r_i^2 alone is shrunk by the fit and drives nu and tau to
     /// their lower bounds. Also the posterior-mean part r_i^2 / tau, and l_p at x on `rec`.
-    fn standardised<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record) -> Result<(Vec<f64>, Vec<f64>, f64)> {
-        let PosteriorPass { alpha, inv_diag, lam, cost, rho } = self.posterior_pass(spec, x, rec)?;
+    fn standardised<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record, st: Option<&grid::Stats>) -> Result<(Vec<f64>, Vec<f64>, f64)> {
+        let PosteriorPass { alpha, inv_diag, lam, cost, rho } = self.posterior_pass(spec, x, rec, st)?;
         let n = rec.len();
         let (mut u, mut mean) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for (i, (a, d)) in alpha.iter().zip(&inv_diag).enumerate() {
@@ -1240,6 +1269,11 @@ impl Search<'_> {
             Start::Weights(w) => (rec.clone(), Some(w)),
             Start::Weighted(w) => (rec.clone().with_weights(Some(w))?, None),
         };
+        // the lag grid's statistics of the weighted record (the search's own while it is unweighted)
+        let mut wst = match weighted.weights {
+            Some(_) => self.stats_of(&weighted)?.map(std::borrow::Cow::Owned),
+            None => self.st.map(std::borrow::Cow::Borrowed),
+        };
         let mut evaluations = 0;
         let mut hessian = None;
         // The residuals at the current x on the current weighted record: a level's last ones are the
@@ -1255,7 +1289,7 @@ impl Search<'_> {
                     None => {
                         let (u, mean, gauss) = match at_x.take() {
                             Some(v) => v,
-                            None => self.standardised(spec, x, &weighted)?,
+                            None => self.standardised(spec, x, &weighted, wst.as_deref())?,
                         };
                         let w = student::weights(&u, nu);
                         if let Some((wp, _)) = &last {
@@ -1269,8 +1303,9 @@ impl Search<'_> {
                     }
                 };
                 weighted = rec.clone().with_weights(Some(w.clone()))?;
+                wst = self.stats_of(&weighted)?.map(std::borrow::Cow::Owned);
                 let steps = self.steps.min(opts.max_iter);
-                let m = newton(|x, g| objective(opts.method, spec, &weighted, None, x, g), x, lo, hi, n, steps, &mut hessian);
+                let m = newton(|x, g| objective(opts.method, spec, &weighted, wst.as_deref(), x, g), x, lo, hi, n, steps, &mut hessian);
                 if !m.f.is_finite() {
                     return Err(Error::Numerical("the reweighted likelihood is not finite".into()));
                 }
@@ -1287,7 +1322,7 @@ impl Search<'_> {
             }
             let (w, m) = last.ok_or_else(|| Error::Convergence("no reweighting was run".into()))?;
             if at_x.is_none() {
-                at_x = Some(self.standardised(spec, x, &weighted)?);
+                at_x = Some(self.standardised(spec, x, &weighted, wst.as_deref())?);
             }
             let (_, mean, gauss) = at_x.as_ref().expect("the residuals at x were just computed");
             let mut of = order_fits(&[spec], &[(spec, m)], lo, hi).remove(0);
