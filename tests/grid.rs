@@ -1051,7 +1051,7 @@ fn weighted_statistics_and_noise_posterior_match_the_dense_design() {
     let k = AnyKernel::from(StableSpline::new(2, 0.7).unwrap());
     let rho = 3e-3;
     let (terms, _) = grid::terms(&k, &st, Noise::Rho(rho), false).unwrap();
-    let (alpha, inv_diag) = grid::noise_posterior(&k, &st, &rec, rho).unwrap();
+    let (alpha, inv_diag) = grid::noise_posterior(&k, &st, &rec, rho, None).unwrap();
     // the dense reference
     let a = grid::design(&input, &g, &rec.t).unwrap();
     let k2 = grid::knot_kernel_mat(&k, &g);
@@ -1075,4 +1075,22 @@ fn weighted_statistics_and_noise_posterior_match_the_dense_design() {
     // the leverage term matters here: diag Sigma1^-1 differs from w / rho
     let lev = (0..n).map(|i| 1.0 - inv[(i, i)] * rho / w[i]).fold(0.0, f64::max);
     assert!(lev > 1e-3, "{lev}");
+    // the screen: exact where alpha_i^2 / [Sigma1^-1]_ii exceeds the bound, else a lower bound of
+    // the diagonal entry that keeps it at or below (the glitch-free samples of a long record)
+    let z2 = |i: usize| x[(i, 0)] * x[(i, 0)] / inv[(i, i)];
+    let mut sorted: Vec<f64> = (0..n).map(z2).collect();
+    sorted.sort_by(f64::total_cmp);
+    let bound = sorted[n - 20];
+    let (sa, sd) = grid::noise_posterior(&k, &st, &rec, rho, Some(bound)).unwrap();
+    assert_eq!(sa, alpha);
+    let mut bounded = 0;
+    for i in 0..n {
+        if z2(i) > bound * (1.0 + 1e-6) {
+            assert!((sd[i] - inv[(i, i)]).abs() <= 1e-8 * inv[(i, i)], "sample {i} above the bound: {} vs {}", sd[i], inv[(i, i)]);
+        } else {
+            assert!(sd[i] <= inv[(i, i)] * (1.0 + 1e-8) && sa[i] * sa[i] <= bound * sd[i] * (1.0 + 1e-8), "sample {i}");
+            bounded += (sd[i] != inv_diag[i]) as usize;
+        }
+    }
+    assert!(bounded > n / 2, "the bound served {bounded} of {n} samples");
 }

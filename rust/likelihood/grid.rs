@@ -1024,11 +1024,17 @@ pub fn posterior_multi(ks: &[AnyKernel<f64>], scales: &[f64], st: &Stats, rho: f
 /// (docs/method.md 14.7), at lam = 1 with Sigma1 = A K2 A' + rho W^-1 (the record's weights W;
 /// white noise, no offset: the caller shifts y by the offset's mean): alpha = Sigma1^-1 y and
 /// diag Sigma1^-1, per sample of `rec`, whose statistics `st` are. By the push-through identity
-/// alpha_i = (w_i / rho) (y_i - a_i' s_hat) and [Sigma1^-1]_ii = w_i / rho - (w_i / rho)^2 h_i,
-/// h_i = a_i' P a_i with P = K2 - (X K2)'(X K2) the posterior covariance of s (X of
-/// [`covariance_factor`]); P = C C' from its eigendecomposition, so h_i = |C' a_i|^2: one
-/// O(n p c) pass over the samples, c the rank of P.
-pub fn noise_posterior(k: &AnyKernel<f64>, st: &Stats, rec: &Record, rho: f64) -> Result<(Vec<f64>, Vec<f64>)> {
+/// alpha_i = (w_i / rho) (y_i - a_i' s_hat) and [Sigma1^-1]_ii = (w_i / rho) (1 - v_i), with
+/// v_i = w_i h_i / rho the leverage and h_i = a_i' P a_i, P = K2 - (X K2)'(X K2) the posterior
+/// covariance of s (X of [`covariance_factor`]); P = C C' from its eigendecomposition, so h_i =
+/// |C' a_i|^2: O(p c) per sample, c the rank of P.
+///
+/// `screen = Some(b)`: only whether alpha_i^2 / [Sigma1^-1]_ii exceeds b is asked (the
+/// leave-one-out screen, z_i^2 > threshold at b = threshold lam). Since v_i <= u_i = w_i l_max
+/// |a_i|^2 / rho (l_max the largest eigenvalue of P), a sample for which the lower bound
+/// (w_i / rho)(1 - u_i) of its diagonal entry already puts it at or below b gets that bound, in
+/// O(p); h_i is computed for the others (on a long record, the few samples that stand out).
+pub fn noise_posterior(k: &AnyKernel<f64>, st: &Stats, rec: &Record, rho: f64, screen: Option<f64>) -> Result<(Vec<f64>, Vec<f64>)> {
     if st.ou.is_some() || st.offset.is_some() || st.n != rec.len() || st.grids.len() != 1 {
         return Err(Error::Input("the lag grid's noise posterior is for one input's white noise, offset removed".into()));
     }
@@ -1049,6 +1055,8 @@ pub fn noise_posterior(k: &AnyKernel<f64>, st: &Stats, rec: &Record, rho: f64) -
     let top = vals.iter().fold(0.0f64, |m, &v| m.max(v.abs()));
     let keep: Vec<usize> = (0..p).filter(|&c| vals[c] > 1e-14 * top).collect();
     let ct = Mat::from_fn(keep.len(), p, |c, j| vals[keep[c]].sqrt() * vecs[(j, keep[c])]);
+    // (the bound's l_max with a margin for the eigenvalues' rounding)
+    let l_max = top * (1.0 + 1e-8);
     let sw = Switches::new(&rec.input)?;
     let out: Vec<(Vec<f64>, Vec<f64>)> = rec
         .t
@@ -1058,16 +1066,33 @@ pub fn noise_posterior(k: &AnyKernel<f64>, st: &Stats, rec: &Record, rho: f64) -
             let i0 = b * BLOCK_ROWS;
             let mut rows = Mat::<f64>::zeros(p, ts.len());
             visit_rows(&sw, &grid.knots, ts, |i, j, v| rows[(j, i)] += v);
-            let mut ca = Mat::<f64>::zeros(ct.nrows(), ts.len());
-            matmul(ca.as_mut(), Accum::Replace, ct.as_ref(), rows.as_ref(), 1.0, Par::Seq);
-            (0..ts.len())
-                .map(|i| {
-                    let f: f64 = rows.col(i).iter().zip(&post.s_hat).map(|(a, s)| a * s).sum();
-                    let h: f64 = ca.col(i).iter().map(|v| v * v).sum();
-                    let wr = 1.0 / (rho * rec.inv_weight(i0 + i));
-                    (wr * (rec.y[i0 + i] - f), wr - wr * wr * h)
-                })
-                .unzip()
+            let (mut alpha, mut diag, mut exact) = (Vec::with_capacity(ts.len()), Vec::with_capacity(ts.len()), Vec::new());
+            for i in 0..ts.len() {
+                let a = rows.col(i);
+                let f: f64 = a.iter().zip(&post.s_hat).map(|(a, s)| a * s).sum();
+                let wr = 1.0 / (rho * rec.inv_weight(i0 + i));
+                let al = wr * (rec.y[i0 + i] - f);
+                let lower = screen.and_then(|bound| {
+                    let u = wr * l_max * a.iter().map(|v| v * v).sum::<f64>();
+                    let d = wr * (1.0 - u);
+                    (u < 1.0 && al * al <= bound * d).then_some(d)
+                });
+                alpha.push(al);
+                diag.push(lower.unwrap_or(wr));
+                if lower.is_none() {
+                    exact.push(i);
+                }
+            }
+            if !exact.is_empty() {
+                let sel = Mat::from_fn(p, exact.len(), |j, c| rows[(j, exact[c])]);
+                let mut ca = Mat::<f64>::zeros(ct.nrows(), exact.len());
+                matmul(ca.as_mut(), Accum::Replace, ct.as_ref(), sel.as_ref(), 1.0, Par::Seq);
+                for (c, &i) in exact.iter().enumerate() {
+                    let h: f64 = ca.col(c).iter().map(|v| v * v).sum();
+                    diag[i] -= diag[i] * diag[i] * h;
+                }
+            }
+            (alpha, diag)
         })
         .collect();
     let (alpha, inv_diag): (Vec<Vec<f64>>, Vec<Vec<f64>>) = out.into_iter().unzip();

@@ -1164,8 +1164,11 @@ impl Search<'_> {
 
     /// z_i^2 = e_i^2 / var(e_i) of the leave-one-out residuals e_i at x on the record (offset at its
     /// posterior mean): e_i = alpha1_i / [Sigma1^-1]_ii, var(e_i) = lam / [Sigma1^-1]_ii, so z_i^2 = alpha1_i^2 / (lam [Sigma1^-1]_ii), N(0, 1)^2 under the model.
+    /// For the screen (student::screen_threshold): on the lag grid, a sample certified below the
+    /// threshold gets an upper bound of its z_i^2 (grid::noise_posterior).
     fn loo_standardised<const N: usize>(&self, spec: Spec, x: [f64; N]) -> Result<Vec<f64>> {
-        let p = self.posterior_pass(spec, x, self.rec, self.st)?;
+        let screen = crate::noise::student::screen_threshold(self.rec.len());
+        let p = self.posterior_pass(spec, x, self.rec, self.st, Some(screen))?;
         let z2: Vec<f64> = p.alpha.iter().zip(&p.inv_diag).map(|(a, d)| a * a / (d * p.lam)).collect();
         if !z2.iter().all(|v| v.is_finite()) {
             return Err(Error::Numerical("the leave-one-out residuals of the Gaussian model are not finite".into()));
@@ -1175,8 +1178,17 @@ impl Search<'_> {
 
     /// alpha1 = Sigma1^-1 y, diag Sigma1^-1, lam_hat, l_p and rho at x on `rec` (with its lag-grid
     /// statistics `st` on the grid): one pass without an offset; with one, a second on y less the
-    /// offset's posterior mean (lam_hat and l_p keep its terms).
-    fn posterior_pass<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record, st: Option<&grid::Stats>) -> Result<PosteriorPass> {
+    /// offset's posterior mean (lam_hat and l_p keep its terms). `screen`: on the lag grid, where
+    /// z_i^2 = alpha1_i^2 / (lam [Sigma1^-1]_ii) is certified at or below this, a lower bound of
+    /// [Sigma1^-1]_ii that keeps it there (grid::noise_posterior).
+    fn posterior_pass<const N: usize>(
+        &self,
+        spec: Spec,
+        x: [f64; N],
+        rec: &Record,
+        st: Option<&grid::Stats>,
+        screen: Option<f64>,
+    ) -> Result<PosteriorPass> {
         let (k, noise, ou) = self.at(spec, x)?;
         let method = self.opts.method;
         if let Some(st) = st {
@@ -1188,12 +1200,13 @@ impl Search<'_> {
             if !(lam > 0.0 && cost.is_finite()) {
                 return Err(Error::Numerical("the Gaussian model's noise scale or cost is not positive and finite".into()));
             }
+            let bound = screen.map(|z2| z2 * lam);
             let (alpha, inv_diag) = match t.offset {
                 Some(off) => {
                     let delta = off.posterior().0;
-                    grid::noise_posterior(&k, &st.shifted(delta), &rec.shifted(delta), rho)?
+                    grid::noise_posterior(&k, &st.shifted(delta), &rec.shifted(delta), rho, bound)?
                 }
-                None => grid::noise_posterior(&k, st, rec, rho)?,
+                None => grid::noise_posterior(&k, st, rec, rho, bound)?,
             };
             return Ok(PosteriorPass { alpha, inv_diag, lam, cost, rho });
         }
@@ -1230,7 +1243,7 @@ impl Search<'_> {
     /// tau = lam_hat rho; the plug-in r_i^2 alone is shrunk by the fit and drives nu and tau to
     /// their lower bounds. Also the posterior-mean part r_i^2 / tau, and l_p at x on `rec`.
     fn standardised<const N: usize>(&self, spec: Spec, x: [f64; N], rec: &Record, st: Option<&grid::Stats>) -> Result<(Vec<f64>, Vec<f64>, f64)> {
-        let PosteriorPass { alpha, inv_diag, lam, cost, rho } = self.posterior_pass(spec, x, rec, st)?;
+        let PosteriorPass { alpha, inv_diag, lam, cost, rho } = self.posterior_pass(spec, x, rec, st, None)?;
         let n = rec.len();
         let (mut u, mut mean) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for (i, (a, d)) in alpha.iter().zip(&inv_diag).enumerate() {
