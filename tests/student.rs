@@ -165,9 +165,7 @@ fn auto_down_weights_the_glitches_and_only_them() {
         opts.noise = NoiseModel::Auto;
         let f = fit(&rec, &opts).unwrap();
         assert!(f.noise.heavy_tailed(), "n = {n}: {:?}", f.noise);
-        let w = f.weights.as_ref().unwrap();
-        let out: Vec<f64> = rec.t.iter().zip(w).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect();
-        assert_eq!(out, at, "n = {n}");
+        assert_eq!(outliers(&rec, &f), at, "n = {n}");
         let white = {
             let mut o = opts.clone();
             o.noise = NoiseModel::White;
@@ -189,35 +187,43 @@ fn auto_keeps_gaussian_noise_on_clean_records() {
     }
 }
 
-/// A long record's Student-t fit (every candidate and nu on a subsample with the flagged samples,
-/// then passes on the full record from the subsample's weights and optimum, each pass's Newton
-/// step from the last one's Hessian) reaches the fixed point of the reweighting on every sample:
-/// the same nu and outliers, each order's t cost and hyperparameters to the passes' stopping rule
-/// (measured: 0.0014 nats, beta 3e-5). nu was chosen on the subsample before: 8 against 16 here.
-#[test]
-fn a_long_records_student_fit_reaches_the_one_stage_fixed_point() {
+/// The times of the samples a Student-t fit down-weighted as outliers.
+fn outliers(rec: &Record, f: &ctkrs::search::Fit) -> Vec<f64> {
+    rec.t.iter().zip(f.weights.as_ref().unwrap()).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect()
+}
+
+/// A long record's two-stage Student-t fit on `method` (record(seed, 6 x 10^4 samples, 6 glitches))
+/// against the reweighting on every sample: the same order, nu and outliers (the glitches), each
+/// order's t cost to the passes' stopping rule (the weighted cost moves by less than 1e-6 of
+/// max(|l_p|, n)) and beta within `beta_tol`, tau within 1e-4.
+fn two_stages_reach_the_one_stage_fixed_point(method: Method, seed: u64, beta_tol: f64) {
     use ctkrs::search::COARSE_SAMPLES;
-    let (rec, at) = record(31, 3 * COARSE_SAMPLES, 6);
-    let mut opts = Options::new(vec![1, 2], Method::Structured);
+    let (rec, at) = record(seed, 3 * COARSE_SAMPLES, 6);
+    let mut opts = Options::new(vec![1, 2], method);
     opts.noise = NoiseModel::Student;
     let two = fit(&rec, &opts).unwrap();
     let mut one_stage = opts.clone();
     one_stage.subsample = Some(usize::MAX);
     let one = fit(&rec, &one_stage).unwrap();
     assert_eq!((two.q, two.nu), (one.q, one.nu));
-    let outliers = |f: &ctkrs::search::Fit| -> Vec<f64> {
-        rec.t.iter().zip(f.weights.as_ref().unwrap()).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect()
-    };
-    assert_eq!(outliers(&two), at);
-    assert_eq!(outliers(&one), at);
+    assert_eq!(outliers(&rec, &two), at);
+    assert_eq!(outliers(&rec, &one), at);
     for (a, b) in two.per_order.iter().zip(&one.per_order) {
         assert_eq!(a.q, b.q);
-        // the passes stop when the weighted cost moves by less than 1e-6 of max(|l_p|, n)
         let tol = 1e-6 * (rec.len() as f64).max(b.cost.abs());
         assert!((a.cost - b.cost).abs() < tol, "q = {}: t cost {} (two stages) against {} (one)", a.q, a.cost, b.cost);
-        assert!(close(a.beta, b.beta, 1e-4), "q = {}: beta {} against {}", a.q, a.beta, b.beta);
+        assert!(close(a.beta, b.beta, beta_tol), "q = {}: beta {} against {}", a.q, a.beta, b.beta);
     }
     assert!(close(two.tau, one.tau, 1e-4), "tau {} against {}", two.tau, one.tau);
+}
+
+/// A long record's Student-t fit (every candidate and nu on a subsample with the flagged samples,
+/// then passes on the full record from the subsample's weights and optimum, each pass's Newton
+/// step from the last one's Hessian) reaches the fixed point of the reweighting on every sample
+/// (measured: 0.0014 nats, beta 3e-5). nu was chosen on the subsample before: 8 against 16 here.
+#[test]
+fn a_long_records_student_fit_reaches_the_one_stage_fixed_point() {
+    two_stages_reach_the_one_stage_fixed_point(Method::Structured, 31, 1e-4);
 }
 
 /// The lag grid's Student-t fit (weighted statistics, docs/method.md 14.7) on a step record that
@@ -232,11 +238,8 @@ fn the_lag_grids_student_fit_matches_the_structured_one() {
     let sf = fit(&rec, &opts).unwrap();
     opts.method = Method::Grid;
     let gf = fit(&rec, &opts).unwrap();
-    let outliers = |f: &ctkrs::search::Fit| -> Vec<f64> {
-        rec.t.iter().zip(f.weights.as_ref().unwrap()).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect()
-    };
-    assert_eq!(outliers(&gf), at);
-    assert_eq!(outliers(&sf), at);
+    assert_eq!(outliers(&rec, &gf), at);
+    assert_eq!(outliers(&rec, &sf), at);
     assert_eq!((gf.q, gf.nu), (sf.q, sf.nu));
     assert!(close(gf.beta, sf.beta, 1e-3), "beta {} (grid) against {}", gf.beta, sf.beta);
     assert!(close(gf.tau, sf.tau, 1e-3), "tau {} (grid) against {}", gf.tau, sf.tau);
@@ -244,28 +247,9 @@ fn the_lag_grids_student_fit_matches_the_structured_one() {
 }
 
 /// On the lag grid, too, a long record's two-stage Student-t fit reaches the fixed point of the
-/// reweighting on every sample (as `a_long_records_student_fit_reaches_the_one_stage_fixed_point`).
+/// reweighting on every sample (measured: beta 3.2e-4 apart at t costs 1.3e-3 nats apart: the
+/// cost is that flat in beta there).
 #[test]
 fn a_long_records_student_fit_on_the_lag_grid_reaches_the_one_stage_fixed_point() {
-    use ctkrs::search::COARSE_SAMPLES;
-    let (rec, at) = record(32, 3 * COARSE_SAMPLES, 6);
-    let mut opts = Options::new(vec![1, 2], Method::Grid);
-    opts.noise = NoiseModel::Student;
-    let two = fit(&rec, &opts).unwrap();
-    let mut one_stage = opts.clone();
-    one_stage.subsample = Some(usize::MAX);
-    let one = fit(&rec, &one_stage).unwrap();
-    assert_eq!((two.q, two.nu), (one.q, one.nu));
-    let outliers = |f: &ctkrs::search::Fit| -> Vec<f64> {
-        rec.t.iter().zip(f.weights.as_ref().unwrap()).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect()
-    };
-    assert_eq!(outliers(&two), at);
-    assert_eq!(outliers(&one), at);
-    for (a, b) in two.per_order.iter().zip(&one.per_order) {
-        let tol = 1e-6 * (rec.len() as f64).max(b.cost.abs());
-        assert!((a.cost - b.cost).abs() < tol, "q = {}: t cost {} (two stages) against {} (one)", a.q, a.cost, b.cost);
-        // (measured: beta 3.2e-4 apart at costs 1.3e-3 nats apart: the cost is that flat there)
-        assert!(close(a.beta, b.beta, 1e-3), "q = {}: beta {} against {}", a.q, a.beta, b.beta);
-    }
-    assert!(close(two.tau, one.tau, 1e-4), "tau {} against {}", two.tau, one.tau);
+    two_stages_reach_the_one_stage_fixed_point(Method::Grid, 32, 1e-3);
 }

@@ -46,6 +46,9 @@ pub const DEFAULT_FINEST: f64 = 1.0 / 2000.0;
 pub const MAX_KNOTS: usize = 4000;
 /// Rows per block of A: fixed, so the sums (and the result) do not depend on the thread count.
 const BLOCK_ROWS: usize = 4096;
+/// Rows per block of [`noise_posterior`], whose blocks stay in cache (no sums across them; at
+/// 4096 rows, filling them cost 5x the products at 10^6 samples, 343 knots).
+const POSTERIOR_ROWS: usize = 256;
 /// Eigenvalues of the unit-diagonal D A'A D below this fraction of the largest are dropped:
 /// directions of s the data do not see to working precision (A restricted to the others
 /// differs from A by at most sqrt(RANK_TOL) of its column scale).
@@ -54,6 +57,11 @@ pub const RANK_TOL: f64 = 1e-13;
 const TASK_BLOCKS: usize = 8;
 /// Tasks run in parallel per round before their sums are added (bounded memory).
 const TASKS_PER_ROUND: usize = 8;
+/// Directions of the posterior covariance of s (largest eigenvalues first) the leave-one-out
+/// screen computes for every sample ([`noise_posterior`]); the others enter by a bound. Measured at
+/// 10^6 samples (G0 under a PRBS, 343 knots): P's 17th eigenvalue times the largest |a_i|^2 is 1 %
+/// of the noise ratio, so the bound certifies every glitch-free sample; with P's largest alone, none.
+pub const SCREEN_DIRECTIONS: usize = 16;
 /// Samples in the subsample that defines the kernel scale (as noise::kernel_scale).
 const SCALE_SAMPLES: usize = 64;
 
@@ -1030,10 +1038,11 @@ pub fn posterior_multi(ks: &[AnyKernel<f64>], scales: &[f64], st: &Stats, rho: f
 /// |C' a_i|^2: O(p c) per sample, c the rank of P.
 ///
 /// `screen = Some(b)`: only whether alpha_i^2 / [Sigma1^-1]_ii exceeds b is asked (the
-/// leave-one-out screen, z_i^2 > threshold at b = threshold lam). Since v_i <= u_i = w_i l_max
-/// |a_i|^2 / rho (l_max the largest eigenvalue of P), a sample for which the lower bound
-/// (w_i / rho)(1 - u_i) of its diagonal entry already puts it at or below b gets that bound, in
-/// O(p); h_i is computed for the others (on a long record, the few samples that stand out).
+/// leave-one-out screen, z_i^2 > threshold at b = threshold lam). h_i is at most its part on the
+/// SCREEN_DIRECTIONS directions of P's largest eigenvalues plus the next eigenvalue times
+/// |a_i|^2: a sample that this bound of its leverage already keeps at or below b gets the lower
+/// bound of its diagonal entry, in O(p SCREEN_DIRECTIONS); h_i is completed for the others (on a
+/// long record, the few samples that stand out).
 pub fn noise_posterior(k: &AnyKernel<f64>, st: &Stats, rec: &Record, rho: f64, screen: Option<f64>) -> Result<(Vec<f64>, Vec<f64>)> {
     if st.ou.is_some() || st.offset.is_some() || st.n != rec.len() || st.grids.len() != 1 {
         return Err(Error::Input("the lag grid's noise posterior is for one input's white noise, offset removed".into()));
@@ -1051,45 +1060,56 @@ pub fn noise_posterior(k: &AnyKernel<f64>, st: &Stats, rec: &Record, rho: f64, s
         .self_adjoint_eigen(faer::Side::Lower)
         .map_err(|_| Error::Numerical("the eigendecomposition of the posterior covariance on the lag grid did not converge".into()))?;
     let (vals, vecs) = (eig.S().column_vector(), eig.U());
-    // P is PSD: the eigenvalues below rounding (those of K2's size times eps) are dropped
+    // P is PSD: the eigenvalues below rounding (those of K2's size times eps) are dropped; C' by
+    // rows, largest eigenvalue first
     let top = vals.iter().fold(0.0f64, |m, &v| m.max(v.abs()));
-    let keep: Vec<usize> = (0..p).filter(|&c| vals[c] > 1e-14 * top).collect();
+    let keep: Vec<usize> = (0..p).rev().filter(|&c| vals[c] > 1e-14 * top).collect();
     let ct = Mat::from_fn(keep.len(), p, |c, j| vals[keep[c]].sqrt() * vecs[(j, keep[c])]);
-    // (the bound's l_max with a margin for the eigenvalues' rounding)
-    let l_max = top * (1.0 + 1e-8);
+    let lead = SCREEN_DIRECTIONS.min(keep.len());
+    // what the other directions add to h_i at most, per |a_i|^2 (with a margin for rounding)
+    let rest = keep.get(lead).map_or(1e-14 * top, |&c| vals[c]) * (1.0 + 1e-8);
     let sw = Switches::new(&rec.input)?;
     let out: Vec<(Vec<f64>, Vec<f64>)> = rec
         .t
-        .par_chunks(BLOCK_ROWS)
+        .par_chunks(POSTERIOR_ROWS)
         .enumerate()
         .map(|(b, ts)| {
-            let i0 = b * BLOCK_ROWS;
+            let i0 = b * POSTERIOR_ROWS;
             let mut rows = Mat::<f64>::zeros(p, ts.len());
             visit_rows(&sw, &grid.knots, ts, |i, j, v| rows[(j, i)] += v);
-            let (mut alpha, mut diag, mut exact) = (Vec::with_capacity(ts.len()), Vec::with_capacity(ts.len()), Vec::new());
+            let first = if screen.is_some() { lead } else { ct.nrows() };
+            let mut ca = Mat::<f64>::zeros(first, ts.len());
+            matmul(ca.as_mut(), Accum::Replace, ct.as_ref().subrows(0, first), rows.as_ref(), 1.0, Par::Seq);
+            let (mut alpha, mut diag, mut rest_of) = (Vec::with_capacity(ts.len()), Vec::with_capacity(ts.len()), Vec::new());
             for i in 0..ts.len() {
                 let a = rows.col(i);
                 let f: f64 = a.iter().zip(&post.s_hat).map(|(a, s)| a * s).sum();
                 let wr = 1.0 / (rho * rec.inv_weight(i0 + i));
                 let al = wr * (rec.y[i0 + i] - f);
-                let lower = screen.and_then(|bound| {
-                    let u = wr * l_max * a.iter().map(|v| v * v).sum::<f64>();
-                    let d = wr * (1.0 - u);
-                    (u < 1.0 && al * al <= bound * d).then_some(d)
-                });
+                let h: f64 = ca.col(i).iter().map(|v| v * v).sum();
+                let d = match screen {
+                    None => wr - wr * wr * h,
+                    Some(bound) => {
+                        let lower = wr - wr * wr * (h + rest * a.iter().map(|v| v * v).sum::<f64>());
+                        if lower > 0.0 && al * al <= bound * lower {
+                            lower
+                        } else {
+                            rest_of.push(i);
+                            wr - wr * wr * h
+                        }
+                    }
+                };
                 alpha.push(al);
-                diag.push(lower.unwrap_or(wr));
-                if lower.is_none() {
-                    exact.push(i);
-                }
+                diag.push(d);
             }
-            if !exact.is_empty() {
-                let sel = Mat::from_fn(p, exact.len(), |j, c| rows[(j, exact[c])]);
-                let mut ca = Mat::<f64>::zeros(ct.nrows(), exact.len());
-                matmul(ca.as_mut(), Accum::Replace, ct.as_ref(), sel.as_ref(), 1.0, Par::Seq);
-                for (c, &i) in exact.iter().enumerate() {
-                    let h: f64 = ca.col(c).iter().map(|v| v * v).sum();
-                    diag[i] -= diag[i] * diag[i] * h;
+            if !rest_of.is_empty() {
+                // the screen's samples above the bound: h_i completed by the other directions
+                let sel = Mat::from_fn(p, rest_of.len(), |j, c| rows[(j, rest_of[c])]);
+                let mut cr = Mat::<f64>::zeros(ct.nrows() - lead, rest_of.len());
+                matmul(cr.as_mut(), Accum::Replace, ct.as_ref().subrows(lead, ct.nrows() - lead), sel.as_ref(), 1.0, Par::Seq);
+                for (c, &i) in rest_of.iter().enumerate() {
+                    let wr = 1.0 / (rho * rec.inv_weight(i0 + i));
+                    diag[i] -= wr * wr * cr.col(c).iter().map(|v| v * v).sum::<f64>();
                 }
             }
             (alpha, diag)
