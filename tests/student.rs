@@ -192,13 +192,13 @@ fn outliers(rec: &Record, f: &ctkrs::search::Fit) -> Vec<f64> {
     rec.t.iter().zip(f.weights.as_ref().unwrap()).filter(|(_, &w)| w < student::OUTLIER_WEIGHT).map(|(&t, _)| t).collect()
 }
 
-/// A long record's two-stage Student-t fit on `method` (record(seed, 6 x 10^4 samples, 6 glitches))
+/// A long record's two-stage Student-t fit on `method` (record(seed, 6 x 10^4 samples, `glitches`))
 /// against the reweighting on every sample: the same order, nu and outliers (the glitches), each
 /// order's t cost to the passes' stopping rule (the weighted cost moves by less than 1e-6 of
 /// max(|l_p|, n)) and beta within `beta_tol`, tau within 1e-4.
-fn two_stages_reach_the_one_stage_fixed_point(method: Method, seed: u64, beta_tol: f64) {
+fn two_stages_reach_the_one_stage_fixed_point(method: Method, seed: u64, glitches: usize, beta_tol: f64) {
     use ctkrs::search::COARSE_SAMPLES;
-    let (rec, at) = record(seed, 3 * COARSE_SAMPLES, 6);
+    let (rec, at) = record(seed, 3 * COARSE_SAMPLES, glitches);
     let mut opts = Options::new(vec![1, 2], method);
     opts.noise = NoiseModel::Student;
     let two = fit(&rec, &opts).unwrap();
@@ -223,7 +223,7 @@ fn two_stages_reach_the_one_stage_fixed_point(method: Method, seed: u64, beta_to
 /// (measured: 0.0014 nats, beta 3e-5). nu was chosen on the subsample before: 8 against 16 here.
 #[test]
 fn a_long_records_student_fit_reaches_the_one_stage_fixed_point() {
-    two_stages_reach_the_one_stage_fixed_point(Method::Structured, 31, 1e-4);
+    two_stages_reach_the_one_stage_fixed_point(Method::Structured, 31, 6, 1e-4);
 }
 
 /// The lag grid's Student-t fit (weighted statistics, docs/method.md 14.7) on a step record that
@@ -251,5 +251,13 @@ fn the_lag_grids_student_fit_matches_the_structured_one() {
 /// cost is that flat in beta there).
 #[test]
 fn a_long_records_student_fit_on_the_lag_grid_reaches_the_one_stage_fixed_point() {
-    two_stages_reach_the_one_stage_fixed_point(Method::Grid, 32, 1e-3);
+    two_stages_reach_the_one_stage_fixed_point(Method::Grid, 32, 6, 1e-3);
+}
+
+/// With many glitches (300 in 6 x 10^4 samples, 100 of them in the subsample's evenly spaced part)
+/// the two stages reach the same fixed point. (Leaving the other flagged samples out of the
+/// subsample, which then has them at the record's rate, stopped the two stages 0.72 nats short.)
+#[test]
+fn a_long_record_with_many_glitches_reaches_the_one_stage_fixed_point() {
+    two_stages_reach_the_one_stage_fixed_point(Method::Grid, 33, 300, 1e-3);
 }
