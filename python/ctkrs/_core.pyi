@@ -170,6 +170,10 @@ def binned_correlation(
     """Sums of a_i b_j and pair counts over the pairs of sorted times t whose difference, over
     ``spacing`` and rounded half to even, is each of ``lags`` (docs/method.md section 9)."""
 
+def penalised_cost(noise: str, n: int, cost: float) -> float:
+    """``cost`` plus ln ``n`` per hyperparameter of ``noise`` beyond white noise (OU 2, Student-t 1):
+    what noise="auto" compares (docs/method.md section 14.4)."""
+
 def outlier_threshold(n: int) -> float:
     """The squared leave-one-out z beyond which one of ``n`` Gaussian samples is a glitch at the 1 %
     Bonferroni level (the screen of noise="auto", docs/method.md 14.4)."""

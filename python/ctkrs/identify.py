@@ -243,9 +243,11 @@ def identify(
         with bar.stage(labels[-1]):
             if noise_model == "auto" and _grid_white_only(model, kw) and not model.residuals().whiteness.white:
                 model = _ou_by_bic(t, y, u, qs, baseline, kw, model)
-            # the comparison is of white-noise fits: where the likelihood chose coloured or heavy-tailed noise,
-            # that is what the residuals showed, and a free-response channel would take it up instead
-            if istate == "auto" and free_blocker is None and model.noise == "white" and _transient_symptoms(model):
+            # the comparison is of white-noise fits: where the likelihood chose coloured noise, that is what
+            # the residuals showed, and a free-response channel would take it up instead. Student-t noise
+            # is compared too: the lag grid's screen flags the first samples of a record not at rest,
+            # whose at-rest fit misses the transient (tests/test_initial_state.py)
+            if istate == "auto" and free_blocker is None and model.noise in ("white", "student") and _transient_symptoms(model):
                 model = _with_initial_state(t, y, u, qs, baseline, kw, model)
             if model is rest:
                 for w in rest_warnings:
@@ -286,18 +288,18 @@ def _ou_on_the_grid(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], basel
 
 
 def _grid_white_only(model: KernelModel, kw: dict[str, Any]) -> bool:
-    """Whether ``model`` came from the single-input lag-grid search with white noise (it has no OU
-    term; a Student-t model is what its residuals showed) and the several-input search, which has
-    the OU term, can fit it: the stable spline, one horizon."""
-    return (model.method == "grid" and model.noise == "white" and model.kernel == "ss"
-            and not isinstance(kw.get("grid_horizon"), tuple))
+    """Whether ``model`` came from the single-input lag-grid search (white or Student-t noise: it has
+    no OU term) and the several-input search, which has the OU term, can fit it: the stable
+    spline, one horizon."""
+    return model.method == "grid" and model.kernel == "ss" and not isinstance(kw.get("grid_horizon"), tuple)
 
 
 def _ou_by_bic(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: Any, kw: dict[str, Any],
-               white: KernelModel) -> KernelModel:
-    """noise="auto" for one input on the lag grid, when the white fit's residuals are not white: the
-    several-input search with this one channel under "auto", which keeps the OU term when BIC prefers
-    it (docs/method.md 10.4, as for several inputs); its model then, else ``white``. Records whose
+               fit: KernelModel) -> KernelModel:
+    """noise="auto" for one input on the lag grid, when the white (or Student-t) fit's residuals are
+    not white: the several-input search with this one channel under "auto", which keeps the OU term
+    when BIC prefers it over white noise (docs/method.md 10.4, as for several inputs), and over the
+    Student-t model by their penalised costs; its model then, else ``fit``. Records whose
     white fit passes the whiteness test pay nothing (benches/grid_auto_ou_table.py). An OU term whose
     correlation time sits on its upper bound (the record span) stands in for a drift or for the free
     response of a record not at rest, not for sensor noise: the white fit is kept then, and the
@@ -307,7 +309,13 @@ def _ou_by_bic(t: np.ndarray, y: np.ndarray, u: Input, qs: list[int], baseline: 
         # the comparison fit's own warnings: the returned model is warned about by the caller
         warnings.simplefilter("ignore")
         ou = _ou_on_the_grid(t, y, u, qs, baseline, kw, noise="auto")
-    return white if ou is None or ou.at_bound.get("ell_upper") else ou
+    if ou is None or ou.at_bound.get("ell_upper"):
+        return fit
+    # a Student-t model (the single-input search's choice over white noise) against the OU model, on
+    # the same samples with the penalty of each
+    n = fit.t.size
+    keep = _core.penalised_cost(fit.noise, n, fit.neg_log_likelihood) <= _core.penalised_cost(ou.noise, n, ou.neg_log_likelihood)
+    return fit if fit.noise != "white" and keep else ou
 
 
 def _transient_symptoms(model: KernelModel) -> bool:

@@ -317,6 +317,13 @@ fn outlier_threshold(n: usize) -> f64 {
     crate::noise::student::screen_threshold(n)
 }
 
+/// The cost of noise model `noise` ("white", "ou", "student", "ou+student") on `n` samples with its
+/// penalty, ln n per hyperparameter beyond white noise: what noise="auto" compares (method.md 14.4).
+#[pyfunction]
+fn penalised_cost(py: Python<'_>, noise: &str, n: usize, cost: f64) -> PyResult<f64> {
+    run(py, || Ok(crate::search::NoiseModel::parse(noise)?.penalised(n, cost)))
+}
+
 /// gam_h of eq. 10 for order q (docs/method.md section 1).
 #[pyfunction]
 fn kernel_weights(py: Python<'_>, order: usize) -> PyResult<Vec<f64>> {
@@ -354,6 +361,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rest_mean_variance, m)?)?;
     m.add_function(wrap_pyfunction!(binned_correlation, m)?)?;
     m.add_function(wrap_pyfunction!(noise_innovations, m)?)?;
+    m.add_function(wrap_pyfunction!(penalised_cost, m)?)?;
     m.add_function(wrap_pyfunction!(_raise_error, m)?)?;
     m.add_class::<AtBound>()?;
     m.add_class::<OrderFit>()?;
