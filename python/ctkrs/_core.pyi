@@ -29,6 +29,7 @@ __all__ = [
     "rest_mean_variance",
     "binned_correlation",
     "noise_innovations",
+    "penalised_cost",
     "_raise_error",
     "AtBound",
     "OrderFit",
