@@ -33,7 +33,7 @@ pub const OUTLIER_WEIGHT: f64 = 0.1;
 /// exceed it with this probability (Bonferroni): on a record the Gaussian model explains, the
 /// t model is not fitted at all (its cost would be ~0).
 pub const SCREEN_LEVEL: f64 = 0.01;
-/// Reweighting stops when no weight moves by more than this (absolute; weights are <= (nu+1)/nu).
+/// Reweighting stops when no weight moves by more than this (absolute; the mean weight is 1).
 pub const WEIGHT_TOL: f64 = 1e-3;
 /// ... or when the weighted cost l_p changes by less than this relative to max(|l_p|, n): the
 /// relative resolution at which the full-record refinement calls a stalled point converged
@@ -88,9 +88,16 @@ pub fn log_density(u: f64, nu: f64) -> f64 {
     log_constant(nu) - 0.5 * (nu + 1.0) * (u / nu).ln_1p()
 }
 
-/// The weights w_i = (nu + 1) / (nu + u_i).
+/// The weights w_i = c (nu + 1) / (nu + u_i), c = n / sum_i (nu + 1) / (nu + u_i): the E step
+/// of the parameter-expanded EM (Liu, Rubin & Wu 1998; for the t model Kent, Tyler & Vardi 1994,
+/// where tau = sum w_i r_i^2 / sum w_i replaces / n). The scale of the weights is confounded with
+/// tau, and plain EM walks it to its limit, where the mean weight is 1, at a linear rate (measured:
+/// mean w 1.25, 1.13, 1.06, ... per pass on a glitched record, the slowest direction of the
+/// iteration); c puts it there at once, and the fixed point is the same one.
 pub fn weights(u: &[f64], nu: f64) -> Vec<f64> {
-    u.iter().map(|&ui| (nu + 1.0) / (nu + ui)).collect()
+    let w: Vec<f64> = u.iter().map(|&ui| (nu + 1.0) / (nu + ui)).collect();
+    let c = w.len() as f64 / w.iter().sum::<f64>();
+    w.iter().map(|x| x * c).collect()
 }
 
 /// erfc(x) for x >= 0 (Numerical Recipes' Chebyshev fit, relative error < 1.2e-7).

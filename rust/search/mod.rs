@@ -809,10 +809,9 @@ pub fn fit(rec: &Record, opts: &Options) -> Result<Fit> {
         return finish(rec, st, opts.method, &best, per_order, beta_bounds, r_bounds, cost_white);
     };
     let n = rec.len();
-    let (b, weighted, nu) = lowest(&per, |f| f.0.noise.penalised(n, f.0.cost))?;
+    let (b, Reweighted { weighted, st: wst }, nu) = lowest(&per, |f| f.0.noise.penalised(n, f.0.cost))?;
     per_order = per.into_iter().map(|f| f.0).collect();
     best = b;
-    let wst = search.stats_of(&weighted)?;
     let mut fit = finish(&weighted, wst.as_ref(), opts.method, &best, per_order, beta_bounds, r_bounds, cost_white)?;
     // finish's cost is the weighted Gaussian's; the model's is the t model's (student::cost).
     fit.neg_log_likelihood = best.cost;
@@ -845,6 +844,18 @@ enum Start {
     /// weights, 1 elsewhere (as first weights, every sample the subsample left out would count as a
     /// unit residual and the first pass would be spent).
     Weighted(Vec<f64>),
+    /// Another candidate's fixed point on this record, as first weights with their statistics: a
+    /// long record's other candidates start from the lead's (the weights mark the same glitches
+    /// whatever the order), so their first pass needs no pass over the data.
+    Fixed(Reweighted),
+}
+
+/// A Student-t fit's record: the record weighted as the fit left it, with its lag-grid statistics
+/// (None off the grid).
+#[derive(Clone)]
+struct Reweighted {
+    weighted: Record,
+    st: Option<grid::Stats>,
 }
 
 /// What [`Search::dispatch`] runs for a candidate in its layout.
@@ -868,7 +879,7 @@ struct PosteriorPass {
 
 struct Stepped {
     u: Vec<f64>,
-    fit: Option<(OrderFit, Record, f64)>,
+    fit: Option<(OrderFit, Reweighted, f64)>,
 }
 
 /// One record's search, shared by the kernel families.
@@ -983,7 +994,7 @@ impl Search<'_> {
     /// or under "auto" when the Gaussian optimum `best` leaves a sample it does not expect, from
     /// the white optimum and (when searched) the OU one, kept when its penalised cost is lower.
     /// The weighted record and nu with it.
-    fn heavy(&self, best: &OrderFit, white: &OrderFit, ou: Option<&OrderFit>, whites: &[OrderFit]) -> Result<Option<Vec<(OrderFit, Record, f64)>>> {
+    fn heavy(&self, best: &OrderFit, white: &OrderFit, ou: Option<&OrderFit>, whites: &[OrderFit]) -> Result<Option<Vec<(OrderFit, Reweighted, f64)>>> {
         let (rec, noise) = (self.rec, self.opts.noise);
         let n = rec.len();
         let auto = noise == NoiseModel::Auto;
@@ -1020,9 +1031,9 @@ impl Search<'_> {
             let full = Search { max_reweight: crate::noise::student::FULL_REWEIGHT, steps: 1, cost_stall: crate::noise::student::COST_STALL, ..*self };
             let fits = sub.heavy_fits(white, ou, whites)?;
             // the subsample's weights where it has them (every flagged sample), 1 elsewhere, to start
-            let start = |weighted: &Record| {
+            let start = |sub_fit: &Reweighted| {
                 let mut w = vec![1.0; n];
-                for (&i, &wi) in idx.iter().zip(weighted.weights.iter().flatten()) {
+                for (&i, &wi) in idx.iter().zip(sub_fit.weighted.weights.iter().flatten()) {
                     w[i] = wi;
                 }
                 Start::Weighted(w)
@@ -1032,19 +1043,31 @@ impl Search<'_> {
             // on 6 x 10^4 samples, 16 against 32 at 10^6; the t cost 465 and 3077 above the full
             // search's). The candidate of lowest cost on the subsample walks nu up from the
             // subsample's on the full record (student::walk_from); the others then take its nu, in
-            // parallel (each reweighting's Newton step is mostly one sweep at a time).
-            let penalised = |f: &(OrderFit, Record, f64)| f.0.noise.penalised(sub_rec.len(), f.0.cost);
+            // parallel (each reweighting's Newton step is mostly one sweep at a time), from the lead's
+            // fixed point (measured at 10^6 samples: 6 passes each from their subsample weights).
+            let penalised = |f: &(OrderFit, Reweighted, f64)| f.0.noise.penalised(sub_rec.len(), f.0.cost);
             let lead = (0..fits.len()).min_by(|&a, &b| penalised(&fits[a]).total_cmp(&penalised(&fits[b])));
             let mut lead_run = lead.map(|l| {
                 let (f, weighted, nu) = &fits[l];
                 full.dispatch(f, Step::Reweight(crate::noise::student::walk_from(*nu), start(weighted)))
             });
-            let nu_full = lead_run.as_ref().and_then(|r| r.as_ref().ok()).and_then(|r| r.fit.as_ref().map(|f| f.2));
+            let lead_fit = lead_run.as_ref().and_then(|r| r.as_ref().ok()).and_then(|r| r.fit.as_ref());
+            let nu_full = lead_fit.map(|f| f.2);
+            // From the lead's weights a candidate's hyperparameters start far from their optimum
+            // there, while the weights are close to its fixed point: each pass takes the full Newton
+            // steps (one step a pass stopped beta 2.5e-4 short on tests/student.rs's record).
+            let from_lead = Search { steps: crate::noise::student::REWEIGHT_STEPS, ..full };
             let others: Vec<Option<Result<Stepped>>> = fits
                 .par_iter()
                 .enumerate()
-                .map(|(i, (f, weighted, nu))| {
-                    (Some(i) != lead).then(|| full.dispatch(f, Step::Reweight(vec![nu_full.unwrap_or(*nu)], start(weighted))))
+                .map(|(i, (f, sub_fit, nu))| {
+                    (Some(i) != lead).then(|| {
+                        let step = |from| Step::Reweight(vec![nu_full.unwrap_or(*nu)], from);
+                        match lead_fit {
+                            Some(l) => from_lead.dispatch(f, step(Start::Fixed(l.1.clone()))),
+                            None => full.dispatch(f, step(start(sub_fit))),
+                        }
+                    })
                 })
                 .collect();
             // in the candidates' order
@@ -1071,12 +1094,12 @@ impl Search<'_> {
 
     /// The Student-t fit of every candidate (the better of it with and without the OU term under
     /// "auto"), with its weighted record and nu.
-    fn heavy_fits(&self, white: &OrderFit, ou: Option<&OrderFit>, whites: &[OrderFit]) -> Result<Vec<(OrderFit, Record, f64)>> {
+    fn heavy_fits(&self, white: &OrderFit, ou: Option<&OrderFit>, whites: &[OrderFit]) -> Result<Vec<(OrderFit, Reweighted, f64)>> {
         let (rec, noise) = (self.rec, self.opts.noise);
         let n = rec.len();
         let auto = noise == NoiseModel::Auto;
         let with_ou = noise != NoiseModel::Student && (ou.is_some() || noise == NoiseModel::OuStudent);
-        let penalised = |f: &(OrderFit, Record, f64)| f.0.noise.penalised(n, f.0.cost);
+        let penalised = |f: &(OrderFit, Reweighted, f64)| f.0.noise.penalised(n, f.0.cost);
         // Every candidate, each from its white optimum: Student-t white noise by reweighting; with
         // the OU term, the OU search (its grid of starts) on the record weighted as that fit left it,
         // then reweighting from there. From the Gaussian OU optimum instead, the OU term keeps the
@@ -1088,7 +1111,7 @@ impl Search<'_> {
             v.sort_by_key(|w| w.spec() != lead);
             v
         };
-        let mut students: Vec<(OrderFit, Record, f64)> = Vec::new();
+        let mut students: Vec<(OrderFit, Reweighted, f64)> = Vec::new();
         let student = |w: &OrderFit, nu: Option<f64>| {
             self.dispatch(w, Step::Reweight(crate::noise::student::walk(nu), Start::Residuals)).and_then(|r| {
                 r.fit.map(Some).ok_or_else(|| Error::Convergence("the Student-t fit reached no finite likelihood".into()))
@@ -1101,7 +1124,7 @@ impl Search<'_> {
                 Err(_) => {}
             }
         }
-        let mut with_ous: Vec<(OrderFit, Record, f64)> = Vec::new();
+        let mut with_ous: Vec<(OrderFit, Reweighted, f64)> = Vec::new();
         if with_ou {
             // the candidates with a Student-t fit, each searched for the OU term on the record as it left it
             let cands: Vec<&OrderFit> = first(ou.map_or(white.spec(), |o| o.spec()))
@@ -1110,10 +1133,10 @@ impl Search<'_> {
                 .collect();
             let with_ou_fit = |w: &OrderFit, nu: Option<f64>| {
                 let student = students.iter().find(|s| s.0.spec() == w.spec()).expect("a candidate with a Student-t fit");
-                let sub = Search { rec: &student.1, ..*self };
+                let sub = Search { rec: &student.1.weighted, ..*self };
                 sub.dispatch(w, Step::Ou).and_then(|o| {
                     let (o, _, _) = o.fit.ok_or_else(|| Error::Convergence("the OU search reached no finite likelihood".into()))?;
-                    Ok(self.dispatch(&o, Step::Reweight(crate::noise::student::walk(nu), student.1.weights.clone().map_or(Start::Residuals, Start::Weights)))?.fit)
+                    Ok(self.dispatch(&o, Step::Reweight(crate::noise::student::walk(nu), student.1.weighted.weights.clone().map_or(Start::Residuals, Start::Weights)))?.fit)
                 })
             };
             for f in at_shared_nu(&cands, with_ou_fit) {
@@ -1127,7 +1150,7 @@ impl Search<'_> {
         if noise == NoiseModel::OuStudent {
             students.clear();
         }
-        let mut per: Vec<(OrderFit, Record, f64)> = Vec::new();
+        let mut per: Vec<(OrderFit, Reweighted, f64)> = Vec::new();
         for w in whites {
             let of_spec = students.iter().chain(&with_ous).filter(|f| f.0.spec() == w.spec());
             per.extend(of_spec.min_by(|a, b| penalised(a).total_cmp(&penalised(b))).cloned());
@@ -1157,7 +1180,7 @@ impl Search<'_> {
                 let (lo, hi) = self.white_box::<NW>();
                 let (lo_ou, hi_ou) = ou_box::<NW, NO>(self.opts, self.rec, lo, hi)?;
                 let ou = best_order(&self.ou::<NW, NO>(&[f.spec()], std::slice::from_ref(f), lo_ou, hi_ou)?)?;
-                Stepped { u: Vec::new(), fit: Some((ou, self.rec.clone(), 0.0)) }
+                Stepped { u: Vec::new(), fit: Some((ou, Reweighted { weighted: self.rec.clone(), st: None }, 0.0)) }
             }
         })
     }
@@ -1272,15 +1295,17 @@ impl Search<'_> {
         hi: [f64; N],
         start: Start,
         nus: Vec<f64>,
-    ) -> Result<(OrderFit, Record, f64)> {
+    ) -> Result<(OrderFit, Reweighted, f64)> {
         use crate::noise::student;
         let (rec, opts, spec) = (self.rec, self.opts, f.spec());
         let n = rec.len();
         let mut x = x0;
-        let (mut weighted, mut first) = match start {
-            Start::Residuals => (rec.clone(), None),
-            Start::Weights(w) => (rec.clone(), Some(w)),
-            Start::Weighted(w) => (rec.clone().with_weights(Some(w))?, None),
+        // the first weights, and their statistics when given
+        let (mut weighted, mut first, mut first_st) = match start {
+            Start::Residuals => (rec.clone(), None, None),
+            Start::Weights(w) => (rec.clone(), Some(w), None),
+            Start::Weighted(w) => (rec.clone().with_weights(Some(w))?, None, None),
+            Start::Fixed(r) => (rec.clone(), r.weighted.weights, Some(r.st)),
         };
         // the lag grid's statistics of the weighted record (the search's own while it is unweighted)
         let mut wst = match weighted.weights {
@@ -1292,7 +1317,7 @@ impl Search<'_> {
         // The residuals at the current x on the current weighted record: a level's last ones are the
         // next level's first (the same pass, not repeated).
         let mut at_x: Option<(Vec<f64>, Vec<f64>, f64)> = None;
-        let mut best: Option<(OrderFit, Record, f64)> = None;
+        let mut best: Option<(OrderFit, Reweighted, f64)> = None;
         for nu in nus {
             let mut last: Option<(Vec<f64>, Minimum<N>)> = None;
             let mut converged = false;
@@ -1316,7 +1341,11 @@ impl Search<'_> {
                     }
                 };
                 weighted = rec.clone().with_weights(Some(w.clone()))?;
-                wst = self.stats_of(&weighted)?.map(std::borrow::Cow::Owned);
+                let st = match first_st.take() {
+                    Some(st) => st,
+                    None => self.stats_of(&weighted)?,
+                };
+                wst = st.map(std::borrow::Cow::Owned);
                 let steps = self.steps.min(opts.max_iter);
                 let m = newton(|x, g| objective(opts.method, spec, &weighted, wst.as_deref(), x, g), x, lo, hi, n, steps, &mut hessian);
                 if !m.f.is_finite() {
@@ -1345,7 +1374,7 @@ impl Search<'_> {
             if best.as_ref().is_some_and(|b| of.cost > b.0.cost) {
                 break;
             }
-            best = Some((of, weighted.clone(), nu));
+            best = Some((of, Reweighted { weighted: weighted.clone(), st: wst.as_deref().cloned() }, nu));
         }
         let (mut of, weighted, nu) = best.ok_or_else(|| Error::Convergence("no reweighting was run".into()))?;
         of.evaluations = evaluations;
