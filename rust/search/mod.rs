@@ -1105,15 +1105,20 @@ impl Search<'_> {
         // then reweighting from there. From the Gaussian OU optimum instead, the OU term keeps the
         // glitches it absorbed (measured on the raw TCLab file). nu is searched on the grid for the
         // best Gaussian candidate (white, and OU's for the OU term), and the other candidates are
-        // refitted at that nu (a sixth of the cost; their costs still compare).
+        // refitted at that nu (a sixth of the cost; their costs still compare), Student-t white noise
+        // from the lead's fixed point (its weights mark the glitches whatever the order).
         let first = |lead: Spec| -> Vec<&OrderFit> {
             let mut v: Vec<&OrderFit> = whites.iter().collect();
             v.sort_by_key(|w| w.spec() != lead);
             v
         };
         let mut students: Vec<(OrderFit, Reweighted, f64)> = Vec::new();
-        let student = |w: &OrderFit, nu: Option<f64>| {
-            self.dispatch(w, Step::Reweight(crate::noise::student::walk(nu), Start::Residuals)).and_then(|r| {
+        let student = |w: &OrderFit, lead: Option<&(OrderFit, Reweighted, f64)>| {
+            let step = match lead {
+                None => Step::Reweight(crate::noise::student::walk(None), Start::Residuals),
+                Some(l) => Step::Reweight(vec![l.2], Start::Fixed(l.1.clone())),
+            };
+            self.dispatch(w, step).and_then(|r| {
                 r.fit.map(Some).ok_or_else(|| Error::Convergence("the Student-t fit reached no finite likelihood".into()))
             })
         };
@@ -1131,7 +1136,8 @@ impl Search<'_> {
                 .into_iter()
                 .filter(|w| students.iter().any(|s| s.0.spec() == w.spec()))
                 .collect();
-            let with_ou_fit = |w: &OrderFit, nu: Option<f64>| {
+            let with_ou_fit = |w: &OrderFit, lead: Option<&(OrderFit, Reweighted, f64)>| {
+                let nu = lead.map(|l| l.2);
                 let student = students.iter().find(|s| s.0.spec() == w.spec()).expect("a candidate with a Student-t fit");
                 let sub = Search { rec: &student.1.weighted, ..*self };
                 sub.dispatch(w, Step::Ou).and_then(|o| {
@@ -1733,24 +1739,23 @@ fn newton<const N: usize>(
 }
 
 /// `fit` of each candidate at a nu: in order, each searching nu (None), until one gives it (the
-/// last of the fit's tuple); the rest at that nu in parallel (independent then). The results in
+/// last of the fit's tuple); the rest in parallel, each given that lead's fit (its nu, and the fixed
+/// point to start from). The results in
 /// the candidates' order, as one pass in order gives them (which stopped at an error the caller
 /// returns: the first one in order here too).
-fn at_shared_nu<F: Send>(
+fn at_shared_nu<F: Send + Sync>(
     cands: &[&OrderFit],
-    fit: impl Fn(&OrderFit, Option<f64>) -> Result<Option<(OrderFit, F, f64)>> + Sync,
+    fit: impl Fn(&OrderFit, Option<&(OrderFit, F, f64)>) -> Result<Option<(OrderFit, F, f64)>> + Sync,
 ) -> Vec<Result<Option<(OrderFit, F, f64)>>> {
-    let mut out = Vec::with_capacity(cands.len());
-    let mut nu = None;
+    let mut out: Vec<Result<Option<(OrderFit, F, f64)>>> = Vec::with_capacity(cands.len());
     for w in cands {
-        if nu.is_some() {
+        if out.last().is_some_and(|f| f.as_ref().is_ok_and(|f| f.is_some())) {
             break;
         }
-        let f = fit(w, None);
-        nu = f.as_ref().ok().and_then(|f| f.as_ref().map(|f| f.2));
-        out.push(f);
+        out.push(fit(w, None));
     }
-    let rest: Vec<_> = cands[out.len()..].par_iter().map(|w| fit(w, nu)).collect();
+    let lead = out.last().and_then(|f| f.as_ref().ok()).and_then(|f| f.as_ref());
+    let rest: Vec<_> = cands[out.len()..].par_iter().map(|w| fit(w, lead)).collect();
     out.extend(rest);
     out
 }
