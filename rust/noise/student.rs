@@ -46,9 +46,10 @@ pub const REWEIGHT_STEPS: usize = 3;
 /// At most this many reweightings (each a warm-started search of the hyperparameters).
 pub const MAX_REWEIGHT: usize = 30;
 /// On a long record the candidates are fitted on a subsample with the flagged samples, then
-/// reweighted at most this many times on the full record from there, starting from the subsample's
-/// weights (the fixed point is close: the first pass fits the hyperparameters at them, the second
-/// updates the weights of the samples the subsample left out, the next ones check).
+/// reweighted at most this many times per nu on the full record from there: the lead from the
+/// subsample's weights (the fixed point is close: the first pass fits the hyperparameters at them,
+/// the second updates the weights of the samples the subsample left out, the next ones check), the
+/// others from the lead's fixed point (search::Search::heavy).
 pub const FULL_REWEIGHT: usize = 6;
 
 /// ln Gamma(x) for x > 0: Lanczos (g = 7, 9 terms), |relative error| < 2e-15 on x >= 0.5, and
