@@ -26,16 +26,14 @@ from ctkrs import datasets
 G0 = datasets.paper_system()
 
 
-def simulate(t: np.ndarray, u: ctkrs.PiecewiseConstant, G=G0) -> np.ndarray:
-    """Exact output of a strictly proper G with simple poles from rest: y(t) = sum_{d_k < t} du_k
-    S(t - d_k), S = G(0) + sum_i c_i e^(p_i a) (c_i the residues of G(s)/s), each mode carried from
-    switch to switch. (control.forced_response on a fine grid was used before: on the 10^5-switch
-    record its error was slowly varying, rms 0.047 = 19 % of the noise, and it biased the DC gain
-    to 44.6.)"""
-    num, den = G.num[0][0], G.den[0][0]
+def simulate(t: np.ndarray, u: ctkrs.PiecewiseConstant) -> np.ndarray:
+    """Exact output of G0 from rest: y(t) = sum_{d_k < t} du_k S(t - d_k), S = 40 + sum_i c_i e^(p_i a)
+    (c_i the residues of G0(s)/s), each mode carried from switch to switch. (control.forced_response
+    on a fine grid was used before: on the 10^5-switch record its error was slowly varying, rms 0.047
+    = 19 % of the noise, and it biased the DC gain to 44.6.)"""
+    num, den = G0.num[0][0], G0.den[0][0]
     poles = np.roots(den)
     res = np.array([np.polyval(num, p) / (p * np.polyval(np.polyder(den), p)) for p in poles])
-    dc = float(np.polyval(num, 0.0) / np.polyval(den, 0.0))
     d, du = (np.array(x, dtype=float) for x in zip(*u.steps()))
     state = np.empty((d.size, poles.size), complex)  # modal state just after switch k
     x = np.zeros(poles.size, complex)
@@ -45,7 +43,7 @@ def simulate(t: np.ndarray, u: ctkrs.PiecewiseConstant, G=G0) -> np.ndarray:
     k = np.searchsorted(d, t, side="left") - 1  # the last switch strictly before t
     kk = np.maximum(k, 0)
     modal = (state[kk] * np.exp(np.outer(t - d[kk], poles))).sum(1).real
-    return np.where(k >= 0, dc * np.cumsum(du)[kk] + modal, 0.0)
+    return np.where(k >= 0, 40.0 * np.cumsum(du)[kk] + modal, 0.0)
 
 
 def daisy_split(cut: float = 1000.0):

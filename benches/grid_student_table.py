@@ -1,8 +1,8 @@
 """Student-t noise on the lag grid (docs/method.md 14.7): logged PRBS inputs into two plants, clean
 and with 0.5 % glitches (half dropouts to 0, half spikes of +-20 noise std), at 2 x 10^4, 10^5 and
 (with --big) 10^6 random sample times: identify with the defaults (noise "auto") against
-noise="white". DC error, FIT of predict(t) against the noise-free output (exact: the modal
-superposition of bench_grid.simulate), outliers found / glitches put in, wall and CPU seconds.
+noise="white". DC error, FIT of predict(t) against the noise-free output (exact:
+ctkrs.simulate.simulate), outliers found / glitches put in, wall and CPU seconds.
 
     python benches/grid_student_table.py [--big] [--sizes 20000,100000]
 """
@@ -15,8 +15,8 @@ import control
 import numpy as np
 
 import ctkrs
-from bench_grid import simulate  # benches/ is on the path when run as a script
 from ctkrs import datasets
+from ctkrs.simulate import simulate
 
 PLANTS = {
     "G0 (paper, 3 poles)": datasets.paper_system(),
@@ -31,7 +31,7 @@ def record(G, n, seed, share):
     t = np.sort(rng.uniform(0.0, span, n))
     switch = np.arange(clock, span, clock)
     u = ctkrs.PiecewiseConstant(switch, rng.choice([-1.0, 1.0], switch.size), initial=0.0)
-    y0 = simulate(t, u, G)
+    y0 = simulate(G, t, u)
     sd = 0.01 * np.abs(y0).max()
     y = y0 + sd * rng.standard_normal(n)
     bad = np.sort(rng.choice(np.flatnonzero(t > 2 * clock), int(share * n), replace=False))

@@ -12,6 +12,7 @@ import pytest
 import ctkrs
 from ctkrs import Step, datasets
 from ctkrs.errors import InputError, NoiseWarning
+from ctkrs.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -131,14 +132,13 @@ G0 = datasets.paper_system()
 def glitched_prbs(n, seed, share=0.005):
     """G0 under a PRBS (levels +-1, 0.05 s clock) at n random times over 10 s, 1 % noise (of the
     peak), and ``share`` of the samples glitched: half dropouts to 0, half spikes of +-20 noise std
-    (fine-grid ZOH simulation by python-control). The times, the record, its noise-free output, the
-    input and the glitched samples' indices."""
+    (exact: ctkrs.simulate.simulate). The times, the record, its noise-free output, the input, the glitched
+    samples' indices and the noise std."""
     rng = np.random.default_rng(seed)
     t = np.sort(rng.uniform(0.0, 10.0, n))
     switch = np.arange(0.05, 10.0, 0.05)
     u = ctkrs.PiecewiseConstant(switch, rng.choice([-1.0, 1.0], switch.size), initial=0.0)
-    fine = np.linspace(0.0, 10.0, 40001)
-    y0 = np.interp(t, fine, control.forced_response(G0, T=fine, U=u(fine))[1])
+    y0 = simulate(G0, t, u)
     sd = 0.01 * np.abs(y0).max()
     y = y0 + sd * rng.standard_normal(n)
     bad = np.sort(rng.choice(np.flatnonzero(t > 0.5), int(share * n), replace=False))
@@ -151,10 +151,10 @@ def glitched_prbs(n, seed, share=0.005):
 def test_a_glitched_log_on_the_lag_grid_down_weights_the_glitches():
     # issue 23's acceptance record, with a logged PRBS instead of a step: the lag grid's Student-t model
     t, y, y0, u, bad, sd = glitched_prbs(20_000, 1)
-    with warnings.catch_warnings():
-        # the residual whiteness test fails at 1 % on these records, glitched or clean (p = 0.008 and 0.001)
-        warnings.simplefilter("ignore", NoiseWarning)
-        m = ctkrs.identify(t, y, u)
+    # no warning: its residuals pass the whiteness test (p = 0.79; filterwarnings = error). They failed
+    # it, glitched or clean (p = 0.008 and 0.001), when the noise-free output came from
+    # python-control on a 40 001-point grid
+    m = ctkrs.identify(t, y, u)
     assert m.method == "grid" and m.noise == "student"
     assert abs(m.dc_gain / float(control.dcgain(G0)) - 1) < 0.02
     assert ctkrs.fit_index(m.predict(t), y0) >= 98.0
