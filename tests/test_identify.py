@@ -522,3 +522,26 @@ def test_identify_with_an_input_does_not_warn_of_it():
     with pytest.warns(ctkrs.AssumedInputWarning):
         c = ctkrs.identify(t, y, orders=(1,))
     assert a.to_dict() == b.to_dict() == c.to_dict()
+
+
+def test_an_input_logged_at_the_sample_times_is_named_in_the_noise_warning():
+    # A PRBS (1 s clock) into 2 / (s^2 + 1.2 s + 1) at 3000 random times over 200 s, identified once
+    # with its own switch times and once as logged with the output (each switch at the first sample
+    # after it): the late switches leave correlated residuals and a worse model, and the warning says
+    # why (measured: FIT 99.88 % against 89.96 %, p = 0.041 against 2e-34).
+    import control
+
+    from ctkrs.simulate import simulate
+
+    rng = np.random.default_rng(3)
+    t = np.sort(rng.uniform(0.0, 200.0, 3000))
+    u = ctkrs.PiecewiseConstant(np.arange(1.0, 200.0), rng.choice([-1.0, 1.0], 199), initial=0.0)
+    y0 = simulate(control.tf([2.0], [1.0, 1.2, 1.0]), t, u)
+    y = y0 + 0.01 * np.abs(y0).max() * rng.standard_normal(t.size)
+    seen = u(t)
+    k = np.flatnonzero(np.diff(seen) != 0) + 1
+    logged = ctkrs.PiecewiseConstant(t[k], seen[k], initial=0.0)
+    true = ctkrs.identify(t, y, u)  # no warning (filterwarnings = error)
+    with pytest.warns(ctkrs.NoiseWarning, match="every switch of the input is at a sample time"):
+        late = ctkrs.identify(t, y, logged)
+    assert ctkrs.fit_index(late.predict(t), y0) < 95.0 < ctkrs.fit_index(true.predict(t), y0)

@@ -80,16 +80,31 @@ def warn_search(
         warnings.warn(f"{bound}: {advice}see model.at_bound", BoundWarning, stacklevel=stacklevel + 1)
 
 
-def warn_noise(subject: str, *, ou: bool, auto_tries_ou: bool = True, stacklevel: int = 2) -> None:
+# Why the hint of warn_noise's `switches_at_samples` (docs/method.md section 9): a PRBS (1 s clock) into
+# 2 / (s^2 + 1.2 s + 1), 3000 random samples over 200 s, its switches moved to the first sample
+# after each: FIT 89.96 % against 99.88 % with the true switch times, DC -1.6 %, residuals p = 2e-34
+# (the default then takes the OU term, which cannot fit it either).
+SWITCH_TIMING_HINT = (
+    "; every switch of the input is at a sample time: if the input was logged with the output, each switch "
+    "can be up to one sampling interval late, which no model fits (residuals correlated with the input's "
+    "changes); give the input's own switch times (PiecewiseConstant, Sampled) or sample faster"
+)
+
+
+def warn_noise(subject: str, *, ou: bool, auto_tries_ou: bool = True, switches_at_samples: bool = False,
+               stacklevel: int = 2) -> None:
     """A :class:`NoiseWarning` starting with ``subject`` (whose residuals are not white), with what it
     means and what to try; ``ou``: the model(s) already have the OU noise term; ``auto_tries_ou``:
-    noise "auto" would try it (not for the DC kernel on the lag grid, whose search is white only)."""
+    noise "auto" would try it (not for the DC kernel on the lag grid, whose search is white only);
+    ``switches_at_samples``: every switch of the input is at a sample time (SWITCH_TIMING_HINT)."""
     if ou:
         advice = "decimate the record or check the sensor"
     elif auto_tries_ou:
         advice = 'identify with noise="ou" or "auto", or decimate the record'
     else:
         advice = 'identify with kernel="ss" and noise="ou" or "auto" (the DC kernel on the lag grid has white noise only), or decimate the record'
+    if switches_at_samples:
+        advice += SWITCH_TIMING_HINT
     warnings.warn(
         f"{subject}: the noise is coloured or the model misses something, and the likelihood may have explained "
         f"noise with the impulse response, so the fit can look better than the model is; see model.residuals(); "

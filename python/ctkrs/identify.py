@@ -396,4 +396,16 @@ def _warn(model: KernelModel, noise: str) -> None:
     white = res.whiteness
     if not white.white:
         warn_noise(f"the residuals are not white ({white.describe()})", ou=v.has_ou(model.noise),
-                   auto_tries_ou=model.method != "grid" or model.kernel == "ss", stacklevel=3)
+                   auto_tries_ou=model.method != "grid" or model.kernel == "ss",
+                   switches_at_samples=_switches_at_samples(model), stacklevel=3)
+
+
+def _switches_at_samples(model: KernelModel) -> bool:
+    """Whether the input changes level at least twice and only at sample times, as an input logged
+    with the output and read as a zero-order hold does (a CSV column: ctkrs.csvlog)."""
+    steps = getattr(model.input, "steps", None)
+    if steps is None:
+        return False
+    times = np.array([s for s, _ in steps()], dtype=float)
+    samples = model.t if model.t_pre is None else np.concatenate([model.t_pre, model.t])
+    return times.size >= 2 and bool(np.isin(times, samples).all())
