@@ -86,8 +86,8 @@ def warn_search(
 # (the default then takes the OU term, which cannot fit it either).
 SWITCH_TIMING_HINT = (
     "; every switch of the input is at a sample time: if the input was logged with the output, each switch "
-    "can be up to one sampling interval late, which no model fits (residuals correlated with the input's "
-    "changes); give the input's own switch times (PiecewiseConstant, Sampled) or sample faster"
+    "can be up to one sampling interval late, which no model fits; give the input's own switch times (a "
+    "PiecewiseConstant, or Sampled with the input's timestamps) or sample faster"
 )
 
 
